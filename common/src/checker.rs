@@ -1,0 +1,1 @@
+//! The solution checker: reports every violation of a multi-robot plan.

@@ -1,0 +1,1 @@
+//! Classical MAPF planners: space-time A*, prioritised planning and conflict-based search.

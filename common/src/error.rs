@@ -1,0 +1,1 @@
+//! Errors for bad input: every variant names the file, line or field and what is wrong.

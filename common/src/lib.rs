@@ -1,0 +1,25 @@
+//! qfleet-common: everything qfleet does that needs no network.
+//!
+//! Data flows one way through these modules, and no module reaches back up the chain:
+//!
+//! scenario ([`scenario`], [`mapfile`]) -> map ([`grid`], [`distance`]) -> window encoding
+//! ([`mapf`]) -> QUBO ([`qubo`]) -> solver ([`solver`]) -> decode/repair and the windowed
+//! planner ([`planner`], with the classical planners of [`classical`] as yardstick and safety
+//! net) -> validated plan ([`solution`], [`checker`]) -> wire messages ([`wire`]).
+
+pub mod checker;
+pub mod classical;
+pub mod distance;
+pub mod error;
+pub mod grid;
+pub mod mapf;
+pub mod mapfile;
+pub mod planner;
+pub mod qubo;
+pub mod render;
+pub mod scenario;
+pub mod solution;
+pub mod solver;
+pub mod wire;
+
+pub use grid::{CellId, Grid, Pos};

@@ -1,0 +1,1 @@
+//! Loading grid maps: MovingAI `.map` files and inline ASCII rows from scenario files.

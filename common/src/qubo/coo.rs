@@ -1,0 +1,1 @@
+//! dimod-compatible COO text files (`dimod.serialization.coo`) for QUBO models.

@@ -1,0 +1,1 @@
+//! SVG drawings: maps with robot paths, and QUBO sparsity patterns.

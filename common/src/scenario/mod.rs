@@ -1,0 +1,1 @@
+//! Scenarios: TOML scenario files and scenarios built from a MovingAI `.map` + `.scen` pair.
