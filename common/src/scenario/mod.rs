@@ -1,1 +1,3 @@
 //! Scenarios: TOML scenario files and scenarios built from a MovingAI `.map` + `.scen` pair.
+
+pub mod run;
