@@ -1,1 +1,0 @@
-//! Wire messages exchanged by the fleet and the one codec module that encodes them.

@@ -1,0 +1,114 @@
+//! The fleet's message types, one struct per key expression, with a schema version field `v`.
+//!
+//! Field names and value shapes are the public protocol: a plain Zenoh client in any language
+//! can join a fleet by sending these as JSON. Coordinates are `[x, y]` as in MovingAI.
+
+use crate::grid::Pos;
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+
+/// The schema version every message carries in `v`; a message with another version is dropped.
+pub const WIRE_VERSION: u32 = 1;
+
+/// A message the codec can carry: serde both ways, and a version it can be checked against.
+pub trait WireMessage: Serialize + DeserializeOwned {
+    /// A short name for logs and errors (`"state"`, `"plan"`, ...).
+    const KIND: &'static str;
+    /// The schema version this message claims.
+    fn version(&self) -> u32;
+}
+
+/// What a robot is doing, as reported in its state.
+#[derive(Copy, Clone, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    /// Following the coordinator's window plans.
+    Centralized,
+    /// The coordinator is silent: finishing its committed window or planning locally.
+    Fallback,
+    /// At its goal, staying there.
+    Arrived,
+}
+
+/// `robot/{id}/state`: published by each agent every tick and at once on a mode change.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct StateMsg {
+    pub v: u32,
+    pub robot: u32,
+    /// The global tick this state describes.
+    pub tick: u64,
+    pub pos: [u32; 2],
+    pub goal: [u32; 2],
+    pub mode: Mode,
+    /// The coordinator window the robot is executing, if any.
+    pub plan_window: Option<u64>,
+}
+
+/// `robot/{id}/plan`: one committed window for one robot, from the coordinator.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct PlanMsg {
+    pub v: u32,
+    pub robot: u32,
+    pub window: u64,
+    /// The coordinator's epoch; agents ignore plans from an older epoch.
+    pub epoch: u64,
+    /// The tick at which the robot is at `path[0]`; `path[i]` is its cell at `start_tick + i`.
+    pub start_tick: u64,
+    pub path: Vec<[u32; 2]>,
+}
+
+/// `robot/{id}/intent`: the path an agent in fallback will follow, for its peers to avoid.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct IntentMsg {
+    pub v: u32,
+    pub robot: u32,
+    /// The tick at which the robot is at `path[0]`.
+    pub start_tick: u64,
+    pub path: Vec<[u32; 2]>,
+}
+
+/// `coordinator/heartbeat`: the coordinator's clock, published every tick.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct HeartbeatMsg {
+    pub v: u32,
+    pub tick: u64,
+    pub epoch: u64,
+    /// How many robots the coordinator currently plans for.
+    pub robots: u32,
+}
+
+/// The reply of the `map` queryable: the grid as MovingAI rows (`.` free, `@` blocked).
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct MapMsg {
+    pub v: u32,
+    pub width: u32,
+    pub height: u32,
+    pub rows: Vec<String>,
+}
+
+macro_rules! wire_message {
+    ($ty:ty, $kind:literal) => {
+        impl WireMessage for $ty {
+            const KIND: &'static str = $kind;
+            fn version(&self) -> u32 {
+                self.v
+            }
+        }
+    };
+}
+
+wire_message!(StateMsg, "state");
+wire_message!(PlanMsg, "plan");
+wire_message!(IntentMsg, "intent");
+wire_message!(HeartbeatMsg, "heartbeat");
+wire_message!(MapMsg, "map");
+
+/// A grid position as the wire's `[x, y]`.
+pub fn to_wire_pos(p: Pos) -> [u32; 2] {
+    [p.x, p.y]
+}
+
+/// The wire's `[x, y]` as a grid position.
+pub fn from_wire_pos(p: [u32; 2]) -> Pos {
+    Pos::new(p[0], p[1])
+}

@@ -1,0 +1,15 @@
+//! Wire messages exchanged by the fleet and the one codec module that encodes them.
+//!
+//! [`messages`] owns the message shapes (the JSON shapes documented in the README under
+//! "Fleet over Zenoh"); [`codec`] owns how they become bytes: bincode by default, JSON for
+//! clients that send `application/json`. Nothing here touches the network, so the codec can be
+//! used and tested without Zenoh.
+
+pub mod codec;
+pub mod messages;
+
+pub use codec::{Encoding, MAX_MESSAGE_BYTES, WireError, decode, encode};
+pub use messages::{
+    HeartbeatMsg, IntentMsg, MapMsg, Mode, PlanMsg, StateMsg, WIRE_VERSION, WireMessage, from_wire_pos,
+    to_wire_pos,
+};
