@@ -1,0 +1,75 @@
+//! Planner settings: window length, commit length, pruning slack, solver effort and penalty set.
+
+use std::time::Duration;
+
+/// Which QUBO solver handles components too large for exact enumeration.
+#[derive(Copy, Clone, Debug, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Annealer {
+    /// Simulated annealing (default).
+    #[default]
+    Sa,
+    /// Exact enumeration for every component that fits; annealing above the limit.
+    Exact,
+    /// Simulated QAOA for tiny components; annealing above its qubit limit.
+    Qaoa,
+}
+
+/// Which objective and penalty weights encode a window.
+#[derive(Copy, Clone, Debug, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PenaltyPreset {
+    /// Sum of costs plus exact cost-to-go, hard weights derived from the soft terms.
+    #[default]
+    Qfleet,
+    /// The paper's hand-tuned weight set and soft terms.
+    Paper,
+}
+
+/// Everything a window solve may be told.
+#[derive(Clone, Debug)]
+pub struct PlannerConfig {
+    /// Steps planned per window (W); paths have `window + 1` cells.
+    pub window: usize,
+    /// Steps committed per window before re-planning (E <= W), used by the receding horizon.
+    pub commit: usize,
+    /// Detour slack K of the pruning rule (extra steps a robot may lose within a window).
+    pub slack: usize,
+    /// Annealing reads per component.
+    pub reads: usize,
+    /// Annealing sweeps per read.
+    pub sweeps: usize,
+    pub seed: u64,
+    /// Deadline for one window solve; the best valid plan so far is returned when it runs out.
+    pub time_budget: Option<Duration>,
+    pub annealer: Annealer,
+    pub penalties: PenaltyPreset,
+    /// Re-solve attempts (new seed, stronger penalties) before widening and repair.
+    pub max_tries: usize,
+    /// Components with at most this many variables are solved exactly.
+    pub exact_limit: usize,
+    /// Windows without progress of the summed goal distance before escalating.
+    pub livelock_windows: usize,
+    /// Upper bound on windows in a whole-scenario run.
+    pub max_windows: usize,
+}
+
+impl Default for PlannerConfig {
+    fn default() -> Self {
+        PlannerConfig {
+            window: 6,
+            commit: 3,
+            slack: 2,
+            reads: 4,
+            sweeps: 200,
+            seed: 1,
+            time_budget: None,
+            annealer: Annealer::Sa,
+            penalties: PenaltyPreset::Qfleet,
+            max_tries: 3,
+            exact_limit: 20,
+            livelock_windows: 4,
+            max_windows: 10_000,
+        }
+    }
+}

@@ -1,0 +1,95 @@
+//! Space-time obstacles: cells and moves other robots are known to use, plus static cells.
+//!
+//! Ticks are offsets from the start of the plan being made (tick 0 = the robot's current cell).
+//! A robot whose known path ends is assumed to wait at its last cell from then on, which is the
+//! safe reading of a peer's intent.
+
+use crate::grid::Pos;
+use std::collections::{HashMap, HashSet};
+
+/// Cells and moves a single robot must keep clear of.
+#[derive(Clone, Debug, Default)]
+pub struct SpaceTimeObstacles {
+    cells: HashSet<(u32, Pos)>,
+    moves: HashSet<(u32, Pos, Pos)>,
+    parked_from: HashMap<Pos, u32>,
+    statics: HashSet<Pos>,
+}
+
+impl SpaceTimeObstacles {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Another robot's path: `path[i]` is occupied at tick `start_offset + i`, the move
+    /// `path[i] -> path[i+1]` happens between those ticks, and the last cell stays occupied.
+    pub fn add_path(&mut self, start_offset: u32, path: &[Pos]) -> &mut Self {
+        for (i, &p) in path.iter().enumerate() {
+            let tick = start_offset + i as u32;
+            self.cells.insert((tick, p));
+            if let Some(&next) = path.get(i + 1)
+                && next != p
+            {
+                self.moves.insert((tick, p, next));
+            }
+        }
+        if let Some(&last) = path.last() {
+            let from = start_offset + path.len() as u32 - 1;
+            let entry = self.parked_from.entry(last).or_insert(from);
+            *entry = (*entry).min(from);
+        }
+        self
+    }
+
+    /// A cell blocked at every tick.
+    pub fn add_static(&mut self, pos: Pos) -> &mut Self {
+        self.statics.insert(pos);
+        self
+    }
+
+    /// A single occupied cell at one tick.
+    pub fn add_cell(&mut self, tick: u32, pos: Pos) -> &mut Self {
+        self.cells.insert((tick, pos));
+        self
+    }
+
+    /// True when `pos` is taken at `tick`.
+    pub fn blocks_cell(&self, tick: u32, pos: Pos) -> bool {
+        self.statics.contains(&pos)
+            || self.cells.contains(&(tick, pos))
+            || self.parked_from.get(&pos).is_some_and(|&from| tick >= from)
+    }
+
+    /// True when moving `from -> to` between `tick` and `tick + 1` would swap with another robot
+    /// or end on a taken cell.
+    pub fn blocks_move(&self, tick: u32, from: Pos, to: Pos) -> bool {
+        self.blocks_cell(tick + 1, to) || (from != to && self.moves.contains(&(tick, to, from)))
+    }
+
+    /// True when nothing is blocked at all.
+    pub fn is_empty(&self) -> bool {
+        self.cells.is_empty() && self.statics.is_empty() && self.parked_from.is_empty()
+    }
+
+    pub fn statics(&self) -> impl Iterator<Item = Pos> + '_ {
+        self.statics.iter().copied()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn path_blocks_cells_moves_and_parks() {
+        let mut o = SpaceTimeObstacles::new();
+        o.add_path(1, &[Pos::new(0, 0), Pos::new(1, 0)]);
+        assert!(o.blocks_cell(1, Pos::new(0, 0)));
+        assert!(!o.blocks_cell(2, Pos::new(0, 0)));
+        assert!(o.blocks_cell(2, Pos::new(1, 0)));
+        assert!(o.blocks_cell(9, Pos::new(1, 0)), "parked after its path ends");
+        assert!(o.blocks_move(1, Pos::new(1, 0), Pos::new(0, 0)) || o.blocks_cell(2, Pos::new(0, 0)));
+        assert!(o.blocks_move(1, Pos::new(1, 0), Pos::new(0, 0)), "swap is blocked");
+        assert!(!o.blocks_move(0, Pos::new(0, 1), Pos::new(0, 2)));
+    }
+}

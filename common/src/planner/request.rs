@@ -1,0 +1,77 @@
+//! The window request a caller hands to the planner, the validated plan it gets back, and errors.
+
+use crate::distance::DistanceCache;
+use crate::grid::{Grid, Pos};
+
+/// One robot taking part in a window: where it is now and where it must end up.
+#[derive(Copy, Clone, Debug, PartialEq, Eq)]
+pub struct WindowRobot {
+    pub id: u32,
+    pub pos: Pos,
+    pub goal: Pos,
+}
+
+/// One planning window: the robots' current cells, goals and the cells nobody may enter.
+#[derive(Clone, Copy, Debug)]
+pub struct WindowRequest<'a> {
+    pub grid: &'a Grid,
+    pub distances: &'a DistanceCache,
+    pub robots: &'a [WindowRobot],
+    /// Cells blocked for the whole window (dead robots, robots about to appear, ...).
+    pub static_obstacles: &'a [Pos],
+    /// Index of the window, mixed into the solver seed.
+    pub window_index: u64,
+}
+
+/// Counters and sizes of one window solve.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct WindowStats {
+    /// The paper's count: grid cells x window steps x robots.
+    pub variables_full: usize,
+    /// Position variables kept after pruning.
+    pub variables_kept: usize,
+    /// Auxiliary swap-product variables added on top of the kept ones.
+    pub variables_aux: usize,
+    /// Linear plus quadratic terms over all components.
+    pub qubo_terms: usize,
+    /// Independent QUBO components the window split into.
+    pub components: usize,
+    /// Extra solve attempts after the first.
+    pub retries: usize,
+    /// Times the pruning slack was widened.
+    pub widenings: usize,
+    /// Robots re-planned by space-time A* after the QUBO answer was rejected.
+    pub repairs: usize,
+    /// The window was planned classically instead of by the QUBO.
+    pub classical: bool,
+    /// Wall time spent inside QUBO solvers.
+    pub solver_ms: f64,
+    /// Wall time of the whole window.
+    pub total_ms: f64,
+}
+
+/// A validated window plan: `paths[r]` belongs to `robots[r]` and has `window + 1` cells.
+#[derive(Clone, Debug, PartialEq)]
+pub struct WindowPlan {
+    pub paths: Vec<Vec<Pos>>,
+    pub stats: WindowStats,
+}
+
+/// Why a window (or a scenario) could not be planned.
+#[derive(Debug, thiserror::Error)]
+pub enum PlanError {
+    #[error("robot {id} stands on {pos}, which is outside the map or blocked")]
+    BadStart { id: u32, pos: Pos },
+    #[error("robot {id} has goal {pos}, which is outside the map or blocked")]
+    BadGoal { id: u32, pos: Pos },
+    #[error("robot {id} cannot reach its goal {goal} from {pos}")]
+    Unreachable { id: u32, pos: Pos, goal: Pos },
+    #[error("robots {a} and {b} both stand on {pos}")]
+    SharedStart { a: u32, b: u32, pos: Pos },
+    #[error("invalid configuration: {0}")]
+    Config(String),
+    #[error("no valid plan found for the window: {0}")]
+    NoPlan(String),
+    #[error(transparent)]
+    Solver(#[from] crate::solver::SolveError),
+}
