@@ -1,0 +1,150 @@
+//! Prioritised planning: robots planned one after another with space-time A*.
+//!
+//! Each robot is planned against the reservations of every robot planned before it (their cells,
+//! their moves, and their goals from arrival on), then its own path is added to the table. Fast
+//! and usually good, but incomplete: an early robot can wall in a later one, which is then
+//! reported as the failed robot. The order is the input order or longest BFS distance first.
+
+use crate::classical::astar::{SearchLimits, goal_search_input, search};
+use crate::classical::reservation::ReservationTable;
+use crate::classical::{Time, pad_paths, sum_of_costs};
+use crate::distance::DistanceCache;
+use crate::grid::{Grid, Pos};
+
+/// Which robot is planned first.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum PriorityOrder {
+    /// Robots in the order given.
+    #[default]
+    Input,
+    /// Longest BFS distance from start to goal first (ties keep the input order).
+    LongestFirst,
+}
+
+/// The outcome of prioritised planning.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct PlanResult {
+    /// `paths[r][t]` for robot `r` in input order. When solved, all are padded to one length by
+    /// staying on the last cell. When not, robots planned before the failure keep their paths
+    /// and the others are empty.
+    pub paths: Vec<Vec<Pos>>,
+    pub solved: bool,
+    /// The robot (input index) for which no path was found.
+    pub failed_robot: Option<usize>,
+    /// The order the robots were planned in (input indices).
+    pub order: Vec<usize>,
+    /// Sum over robots of the tick after which each stays at its goal (0 when not solved).
+    pub soc: u64,
+    /// Latest such tick (0 when not solved).
+    pub makespan: u64,
+    /// States expanded by all searches together.
+    pub expansions: u64,
+}
+
+/// Plan every robot from `starts[r]` to `goals[r]` in priority order, each with space-time A*
+/// against the robots before it. `limits` bounds each single search.
+pub fn prioritized(
+    grid: &Grid,
+    distances: &DistanceCache,
+    starts: &[Pos],
+    goals: &[Pos],
+    order: PriorityOrder,
+    limits: &SearchLimits,
+) -> PlanResult {
+    let n = starts.len().min(goals.len());
+    let order = planning_order(grid, distances, &starts[..n], &goals[..n], order);
+    let mut table = ReservationTable::new(grid);
+    let mut paths = vec![Vec::new(); n];
+    let mut expansions = 0u64;
+    for &r in &order {
+        let dist = distances.to_goal(grid, goals[r]);
+        let found = goal_search_input(grid, &dist, starts[r], goals[r], 0, &table, None, limits)
+            .map(|input| search(&input));
+        expansions += found.as_ref().map_or(0, |out| out.expansions as u64);
+        let Some(cells) = found.and_then(|out| out.path) else {
+            return PlanResult {
+                paths,
+                solved: false,
+                failed_robot: Some(r),
+                order,
+                soc: 0,
+                makespan: 0,
+                expansions,
+            };
+        };
+        let path: Vec<Pos> = cells.into_iter().map(|c| grid.pos(c)).collect();
+        table.add_parked_path(0, &path);
+        paths[r] = path;
+    }
+    let (soc, makespan) = sum_of_costs(&paths, &goals[..n]);
+    pad_paths(&mut paths);
+    PlanResult { paths, solved: true, failed_robot: None, order, soc, makespan, expansions }
+}
+
+/// Input indices in planning order.
+fn planning_order(
+    grid: &Grid,
+    distances: &DistanceCache,
+    starts: &[Pos],
+    goals: &[Pos],
+    order: PriorityOrder,
+) -> Vec<usize> {
+    let mut indices: Vec<usize> = (0..starts.len()).collect();
+    if order == PriorityOrder::LongestFirst {
+        let length = |r: usize| -> Time {
+            if !grid.is_free(starts[r]) || !grid.is_free(goals[r]) {
+                return Time::MAX;
+            }
+            distances.to_goal(grid, goals[r]).get(grid.index(starts[r]))
+        };
+        let lengths: Vec<Time> = indices.iter().map(|&r| length(r)).collect();
+        indices.sort_by_key(|&r| std::cmp::Reverse(lengths[r]));
+    }
+    indices
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn longest_first_orders_by_distance() {
+        let g = Grid::open(6, 1);
+        let cache = DistanceCache::new();
+        let starts = [Pos::new(4, 0), Pos::new(0, 0), Pos::new(3, 0)];
+        let goals = [Pos::new(5, 0), Pos::new(2, 0), Pos::new(1, 0)];
+        assert_eq!(planning_order(&g, &cache, &starts, &goals, PriorityOrder::LongestFirst), vec![1, 2, 0]);
+        assert_eq!(planning_order(&g, &cache, &starts, &goals, PriorityOrder::Input), vec![0, 1, 2]);
+    }
+
+    #[test]
+    fn later_robot_waits_for_an_earlier_one() {
+        // Two robots cross at (1,1) on a plus-shaped map; the second must wait one tick.
+        let mut g = Grid::open(3, 3);
+        for p in [Pos::new(0, 0), Pos::new(2, 0), Pos::new(0, 2), Pos::new(2, 2)] {
+            g.set_free(p, false);
+        }
+        let cache = DistanceCache::new();
+        let starts = [Pos::new(0, 1), Pos::new(1, 0)];
+        let goals = [Pos::new(2, 1), Pos::new(1, 2)];
+        let result = prioritized(&g, &cache, &starts, &goals, PriorityOrder::Input, &SearchLimits::default());
+        assert!(result.solved);
+        assert_eq!(result.soc, 2 + 3);
+        assert_eq!(result.makespan, 3);
+        assert!(result.paths.iter().all(|p| p.len() == 4));
+    }
+
+    #[test]
+    fn walled_in_robot_is_reported() {
+        // Robot 0 parks in the middle of a corridor that robot 1 must cross.
+        let g = Grid::open(4, 1);
+        let cache = DistanceCache::new();
+        let starts = [Pos::new(1, 0), Pos::new(0, 0)];
+        let goals = [Pos::new(2, 0), Pos::new(3, 0)];
+        let result = prioritized(&g, &cache, &starts, &goals, PriorityOrder::Input, &SearchLimits::default());
+        assert!(!result.solved);
+        assert_eq!(result.failed_robot, Some(1));
+        assert_eq!(result.paths[0], vec![Pos::new(1, 0), Pos::new(2, 0)]);
+        assert!(result.paths[1].is_empty());
+    }
+}
