@@ -9,10 +9,12 @@
 //! one: the tick after which it stays at its goal for good.
 
 pub mod astar;
+pub mod cbs;
 pub mod prioritized;
 pub mod reservation;
 
 pub use astar::{SearchLimits, space_time_astar, space_time_astar_window};
+pub use cbs::{CbsLimits, CbsResult, CbsSolution, GiveUpReason, cbs};
 pub use prioritized::{PlanResult, PriorityOrder, prioritized};
 pub use reservation::ReservationTable;
 
