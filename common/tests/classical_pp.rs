@@ -77,9 +77,12 @@ fn a_pocket_out_of_reach_defeats_prioritised_planning() {
     }
 }
 
+/// Starts and goals.
+type Robots = (Vec<Pos>, Vec<Pos>);
+
 #[test]
 fn paper_scenarios_are_solved_validly() {
-    let cases: Vec<(Grid, (Vec<Pos>, Vec<Pos>))> = vec![
+    let cases: Vec<(Grid, Robots)> = vec![
         (paper_grid(5, EASY_5), two_robots_5()),
         (paper_grid(5, MEDIUM_5), two_robots_5()),
         (paper_grid(5, HARD_5), two_robots_5()),
