@@ -3,7 +3,10 @@
 mod classical_util;
 
 use classical_util::*;
-use qfleet_common::classical::{CbsLimits, CbsResult, CbsSolution, GiveUpReason, cbs};
+use qfleet_common::classical::{
+    CbsLimits, CbsResult, CbsSolution, GiveUpReason, PriorityOrder, SearchLimits, cbs, cbs_with_start_times,
+    prioritized_with_start_times,
+};
 use qfleet_common::distance::DistanceCache;
 use qfleet_common::{Grid, Pos};
 
@@ -92,4 +95,33 @@ fn paper_10x10_four_robots_cost_72() {
         assert_eq!(solution.soc, 72, "obstacles {obstacles:?}");
         assert_eq!(solution.makespan, 18);
     }
+}
+
+#[test]
+fn paper_10x10_hard_with_two_late_robots() {
+    // The seed's variant: robots 3 and 4 appear at tick 2 and wait on their starts until then.
+    let (starts, goals) = four_robots_10();
+    let grid = paper_grid(10, HARD_10);
+    let start_times = [0, 0, 2, 2];
+    let limits = CbsLimits { time_limit: None, ..CbsLimits::default() };
+    let result = cbs_with_start_times(&grid, &DistanceCache::new(), &starts, &goals, &start_times, &limits);
+    let solution = result.solution().expect("solvable");
+    assert_eq!(violations(&grid, &starts, &goals, &solution.paths), Vec::<String>::new());
+    for r in [2, 3] {
+        assert_eq!(solution.paths[r][..3], [starts[r]; 3], "robot {r} must not move before tick 2");
+    }
+    // The lower bound adds the two ticks of waiting for each late robot: 72 + 4.
+    assert_eq!(solution.soc, 76);
+    let pp = prioritized_with_start_times(
+        &grid,
+        &DistanceCache::new(),
+        &starts,
+        &goals,
+        &start_times,
+        PriorityOrder::Input,
+        &SearchLimits::default(),
+    );
+    assert!(pp.solved);
+    assert_eq!(violations(&grid, &starts, &goals, &pp.paths), Vec::<String>::new());
+    assert!(pp.soc >= solution.soc);
 }

@@ -171,8 +171,24 @@ pub fn cbs(
     goals: &[Pos],
     limits: &CbsLimits,
 ) -> CbsResult {
+    cbs_with_start_times(grid, distances, starts, goals, &[], limits)
+}
+
+/// [`cbs`] for robots that start moving late: robot `r` stands on its start until tick
+/// `start_times[r]` (missing entries are 0). Paths begin at tick 0 with those waits, and costs
+/// count from tick 0, as the checker reads padded plans.
+pub fn cbs_with_start_times(
+    grid: &Grid,
+    distances: &DistanceCache,
+    starts: &[Pos],
+    goals: &[Pos],
+    start_times: &[Time],
+    limits: &CbsLimits,
+) -> CbsResult {
     let n = starts.len().min(goals.len());
+    let start_times: Vec<Time> = (0..n).map(|r| start_times.get(r).copied().unwrap_or(0)).collect();
     let mut search = Cbs::new(grid, distances, &starts[..n], &goals[..n], limits);
+    search.start_times = start_times;
     search.run()
 }
 
@@ -181,6 +197,8 @@ struct Cbs<'a> {
     distances: &'a DistanceCache,
     starts: &'a [Pos],
     goals: &'a [Pos],
+    /// Tick each robot starts moving at (it stands on its start before).
+    start_times: Vec<Time>,
     limits: &'a CbsLimits,
     nodes: Vec<Node>,
     open: BinaryHeap<Reverse<(u64, usize, usize)>>,
@@ -200,6 +218,7 @@ impl<'a> Cbs<'a> {
             distances,
             starts,
             goals,
+            start_times: vec![0; starts.len()],
             limits,
             nodes: Vec::new(),
             open: BinaryHeap::new(),
@@ -283,11 +302,15 @@ impl<'a> Cbs<'a> {
     }
 
     /// The best path for `robot` under `constraints`, fewest conflicts with `others` among them.
+    /// A robot that has not started yet cannot obey a constraint before its start tick: such a
+    /// child is dropped (`None`), and the conflict is resolved by the other branch.
     fn low_level(&self, robot: usize, constraints: &[Constraint], others: &[Path]) -> Option<Vec<CellId>> {
         let grid = self.grid;
+        let t0 = self.start_times[robot];
         let mut hard = ReservationTable::new(grid);
         for c in constraints {
             match *c {
+                Constraint::Vertex { t, .. } if t < t0 => return None,
                 Constraint::Vertex { cell, t, .. } => hard.reserve_vertex_id(t, cell),
                 Constraint::Move { from, to, t, .. } => hard.forbid_move_id(t, from, to),
             }
@@ -301,8 +324,11 @@ impl<'a> Cbs<'a> {
         }
         let dist = self.distances.to_goal(grid, self.goals[robot]);
         let (start, goal) = (self.starts[robot], self.goals[robot]);
-        let input = goal_search_input(grid, &dist, start, goal, 0, &hard, Some(&soft), &self.limits.search)?;
-        search(&input).path
+        let input = goal_search_input(grid, &dist, start, goal, t0, &hard, Some(&soft), &self.limits.search)?;
+        let moving = search(&input).path?;
+        let mut path = vec![grid.index(start); t0 as usize];
+        path.extend(moving);
+        Some(path)
     }
 
     fn solution(&self, id: usize, root_soc: u64, expanded: usize) -> CbsSolution {

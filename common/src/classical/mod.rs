@@ -14,8 +14,8 @@ pub mod prioritized;
 pub mod reservation;
 
 pub use astar::{SearchLimits, space_time_astar, space_time_astar_window};
-pub use cbs::{CbsLimits, CbsResult, CbsSolution, GiveUpReason, cbs};
-pub use prioritized::{PlanResult, PriorityOrder, prioritized};
+pub use cbs::{CbsLimits, CbsResult, CbsSolution, GiveUpReason, cbs, cbs_with_start_times};
+pub use prioritized::{PlanResult, PriorityOrder, prioritized, prioritized_with_start_times};
 pub use reservation::ReservationTable;
 
 use crate::grid::Pos;

@@ -51,14 +51,34 @@ pub fn prioritized(
     order: PriorityOrder,
     limits: &SearchLimits,
 ) -> PlanResult {
+    prioritized_with_start_times(grid, distances, starts, goals, &[], order, limits)
+}
+
+/// [`prioritized`] for robots that start moving late: robot `r` stands on its start until tick
+/// `start_times[r]` (missing entries are 0) and only then moves. Its path still begins at tick 0
+/// (the waits included) and its cost counts from tick 0, as the checker reads padded plans.
+pub fn prioritized_with_start_times(
+    grid: &Grid,
+    distances: &DistanceCache,
+    starts: &[Pos],
+    goals: &[Pos],
+    start_times: &[Time],
+    order: PriorityOrder,
+    limits: &SearchLimits,
+) -> PlanResult {
     let n = starts.len().min(goals.len());
     let order = planning_order(grid, distances, &starts[..n], &goals[..n], order);
+    let start_time = |r: usize| start_times.get(r).copied().unwrap_or(0);
     let mut table = ReservationTable::new(grid);
+    for r in 0..n {
+        reserve_waiting_start(grid, &mut table, starts[r], start_time(r));
+    }
     let mut paths = vec![Vec::new(); n];
     let mut expansions = 0u64;
     for &r in &order {
         let dist = distances.to_goal(grid, goals[r]);
-        let found = goal_search_input(grid, &dist, starts[r], goals[r], 0, &table, None, limits)
+        let t0 = start_time(r);
+        let found = goal_search_input(grid, &dist, starts[r], goals[r], t0, &table, None, limits)
             .map(|input| search(&input));
         expansions += found.as_ref().map_or(0, |out| out.expansions as u64);
         let Some(cells) = found.and_then(|out| out.path) else {
@@ -72,13 +92,32 @@ pub fn prioritized(
                 expansions,
             };
         };
-        let path: Vec<Pos> = cells.into_iter().map(|c| grid.pos(c)).collect();
-        table.add_parked_path(0, &path);
+        let moving: Vec<Pos> = cells.into_iter().map(|c| grid.pos(c)).collect();
+        table.add_parked_path(t0, &moving);
+        let mut path = vec![starts[r]; t0 as usize];
+        path.extend(moving);
         paths[r] = path;
     }
     let (soc, makespan) = sum_of_costs(&paths, &goals[..n]);
     pad_paths(&mut paths);
     PlanResult { paths, solved: true, failed_robot: None, order, soc, makespan, expansions }
+}
+
+/// A robot that starts at tick `t0` holds its start cell for everyone else up to and including
+/// `t0`: the ticks before as vertex reservations, and tick `t0` by forbidding every move into
+/// the cell just before it (nobody can stand there at `t0 - 1` either), which leaves the robot's
+/// own search free to start there.
+fn reserve_waiting_start(grid: &Grid, table: &mut ReservationTable, start: Pos, t0: Time) {
+    if t0 == 0 || !grid.is_free(start) {
+        return;
+    }
+    for t in 0..t0 {
+        table.reserve_vertex(t, start);
+    }
+    let cell = grid.index(start);
+    for neighbour in grid.neighbors(cell) {
+        table.forbid_move(t0 - 1, grid.pos(neighbour), start);
+    }
 }
 
 /// Input indices in planning order.
@@ -132,6 +171,23 @@ mod tests {
         assert_eq!(result.soc, 2 + 3);
         assert_eq!(result.makespan, 3);
         assert!(result.paths.iter().all(|p| p.len() == 4));
+    }
+
+    #[test]
+    fn a_late_robot_blocks_its_start_until_it_moves() {
+        // Robot 1 stands on (1,0) until tick 3; robot 0 must wait behind it although robot 0 is
+        // planned first, then both move right.
+        let g = Grid::open(5, 1);
+        let cache = DistanceCache::new();
+        let starts = [Pos::new(0, 0), Pos::new(1, 0)];
+        let goals = [Pos::new(3, 0), Pos::new(4, 0)];
+        let limits = SearchLimits::default();
+        let result =
+            prioritized_with_start_times(&g, &cache, &starts, &goals, &[0, 3], PriorityOrder::Input, &limits);
+        assert!(result.solved);
+        assert_eq!(result.paths[1][..4], [Pos::new(1, 0); 4]);
+        assert_eq!(result.paths[0][..3], [Pos::new(0, 0); 3], "robot 0 may only follow robot 1");
+        assert_eq!(result.soc, (3 + 3) + (3 + 3));
     }
 
     #[test]
