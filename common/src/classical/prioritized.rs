@@ -70,8 +70,8 @@ pub fn prioritized_with_start_times(
     let order = planning_order(grid, distances, &starts[..n], &goals[..n], order);
     let start_time = |r: usize| start_times.get(r).copied().unwrap_or(0);
     let mut table = ReservationTable::new(grid);
-    for r in 0..n {
-        reserve_waiting_start(grid, &mut table, starts[r], start_time(r));
+    for (r, &start) in starts[..n].iter().enumerate() {
+        reserve_waiting_start(grid, &mut table, start, start_time(r));
     }
     let mut paths = vec![Vec::new(); n];
     let mut expansions = 0u64;
