@@ -52,6 +52,9 @@ pub struct PlannerConfig {
     pub livelock_windows: usize,
     /// Upper bound on windows in a whole-scenario run.
     pub max_windows: usize,
+    /// Start the solver from the classical window plan (and the previous plan), and keep the
+    /// classical cells inside the pruned domains.
+    pub warm_start: bool,
 }
 
 impl Default for PlannerConfig {
@@ -70,6 +73,7 @@ impl Default for PlannerConfig {
             exact_limit: 20,
             livelock_windows: 4,
             max_windows: 10_000,
+            warm_start: true,
         }
     }
 }

@@ -42,6 +42,8 @@ pub struct WindowStats {
     pub widenings: usize,
     /// Robots re-planned by space-time A* after the QUBO answer was rejected.
     pub repairs: usize,
+    /// Components where a solver sample beat the warm starts (strictly lower energy).
+    pub solver_improved: usize,
     /// The window was planned classically instead of by the QUBO.
     pub classical: bool,
     /// Wall time spent inside QUBO solvers.

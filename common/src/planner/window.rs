@@ -1,16 +1,270 @@
-//! One planning window for many robots: encode, decompose, solve, decode, validate, repair.
+//! One planning window for many robots: prune, decompose, solve, decode, validate, repair.
+//!
+//! The pipeline per window:
+//! 1. the classical window plan (prioritised space-time A*) is computed as warm start; its cells
+//!    are added to the robots' pruned domains, so a valid state always exists in the encoding,
+//! 2. robots are split into independent components (see [`super::decompose`]), each encoded as
+//!    its own QUBO and solved in parallel; results are merged in component order, so they do not
+//!    depend on the thread count,
+//! 3. the merged window is checked; on failure it is re-solved with another seed and stronger
+//!    penalties, then with a wider slack, then the offending robots are repaired with space-time
+//!    A*, and as a last resort the classical window is used. No invalid window is returned.
 
-use super::config::PlannerConfig;
-use super::request::{PlanError, WindowPlan, WindowRequest};
+use super::classical_window::classical_paths;
+use super::config::{PenaltyPreset, PlannerConfig};
+use super::decompose::components;
+use super::repair::repair_offenders;
+use super::request::{PlanError, WindowPlan, WindowRequest, WindowStats};
+use super::solve::{ComponentInput, ComponentResult, solve_component, window_report_ok};
+use crate::checker::check_window_with_static;
+use crate::distance::{DistanceTable, UNREACHABLE};
+use crate::grid::{CellId, Pos};
+use crate::mapf::{DomainLimits, EncodeRobot, EncodedWindow, Penalties, RobotDomain, robot_domain};
+use rayon::prelude::*;
+use std::collections::{HashMap, HashSet};
+use std::sync::Arc;
+use std::time::Instant;
+
+/// Extra knowledge the receding horizon passes between windows.
+#[derive(Clone, Debug, Default)]
+pub struct WindowContext {
+    /// Cells each robot (by id) visited in earlier windows (softened backtracking).
+    pub history: HashMap<u32, Vec<CellId>>,
+    /// The previous window's plan by robot id, already shifted by the committed steps.
+    pub previous: HashMap<u32, Vec<Pos>>,
+    /// Keep every component's encoded QUBO in the result (for `--export-qubo`).
+    pub keep_encodings: bool,
+}
+
+/// A window plan together with the QUBOs it was solved from (when asked for).
+#[derive(Clone, Debug)]
+pub struct DetailedWindowPlan {
+    pub plan: WindowPlan,
+    /// `(robot indices of the component, encoded QUBO)`.
+    pub encodings: Vec<(Vec<usize>, EncodedWindow)>,
+}
 
 /// Plan one window with the QUBO; the returned paths are validated.
 pub fn plan_window(req: &WindowRequest, cfg: &PlannerConfig) -> Result<WindowPlan, PlanError> {
-    let _ = (req, cfg);
-    Err(PlanError::NoPlan("the QUBO window planner is being built".into()))
+    plan_window_with(req, &WindowContext::default(), cfg).map(|d| d.plan)
 }
 
-/// Plan one window with prioritised space-time A* (the classical safety net); validated.
-pub fn plan_window_classical(req: &WindowRequest, cfg: &PlannerConfig) -> Result<WindowPlan, PlanError> {
-    let _ = (req, cfg);
-    Err(PlanError::NoPlan("the classical window planner is being built".into()))
+/// [`plan_window`] with history, a previous plan to warm-start from, and optional encodings.
+pub fn plan_window_with(
+    req: &WindowRequest,
+    ctx: &WindowContext,
+    cfg: &PlannerConfig,
+) -> Result<DetailedWindowPlan, PlanError> {
+    let started = Instant::now();
+    validate_request(req)?;
+    check_config(cfg)?;
+    let w = cfg.window;
+    let n = req.robots.len();
+    let grid = req.grid;
+    let tables: Vec<Arc<DistanceTable>> =
+        req.robots.iter().map(|r| req.distances.to_goal(grid, r.goal)).collect();
+    let starts: Vec<CellId> = req.robots.iter().map(|r| grid.index(r.pos)).collect();
+    let classical: Vec<Vec<CellId>> =
+        classical_paths(req, w).iter().map(|p| p.iter().map(|&c| grid.index(c)).collect()).collect();
+    let previous = previous_paths(req, ctx, w);
+    let history: Vec<Vec<CellId>> =
+        req.robots.iter().map(|r| ctx.history.get(&r.id).cloned().unwrap_or_default()).collect();
+    let mut stats = WindowStats { variables_full: grid.cell_count() * w * n, ..WindowStats::default() };
+    let base = match cfg.penalties {
+        PenaltyPreset::Qfleet => Penalties::qfleet(),
+        PenaltyPreset::Paper => Penalties::paper(),
+    };
+    let blocked: HashSet<CellId> =
+        req.static_obstacles.iter().filter(|p| grid.in_bounds(**p)).map(|&p| grid.index(p)).collect();
+    let mut slack = cfg.slack;
+    let mut encodings = Vec::new();
+    let attempts = cfg.max_tries.max(1) + 1; // the last attempt runs with a widened slack
+    let deadline = cfg.time_budget.map(|b| started + b);
+    let mut paths: Vec<Vec<CellId>> = Vec::new();
+    let mut valid = false;
+    for attempt in 0..attempts {
+        if attempt + 1 == attempts {
+            slack += cfg.slack.max(1) * 2;
+            stats.widenings += 1;
+        }
+        if attempt > 0 {
+            stats.retries += 1;
+        }
+        let domains: Vec<RobotDomain> = (0..n)
+            .map(|r| {
+                let limits = DomainLimits { window: w, slack };
+                let mut d = robot_domain(grid, &tables[r], starts[r], limits, |_, c| blocked.contains(&c));
+                if cfg.warm_start {
+                    include_path(&mut d, &classical[r]);
+                }
+                d
+            })
+            .collect();
+        if attempt == 0 {
+            stats.variables_kept = domains.iter().map(RobotDomain::variable_count).sum();
+        }
+        let groups = components(&domains, grid.cell_count());
+        stats.components = groups.len();
+        let penalties = base.strengthened(2f64.powi(attempt as i32));
+        let seed = mix(cfg.seed, req.window_index, attempt as u64);
+        let results: Vec<ComponentResult> = groups
+            .par_iter()
+            .map(|group| {
+                let robots: Vec<EncodeRobot> = group
+                    .iter()
+                    .map(|&r| EncodeRobot { domain: &domains[r], to_goal: &tables[r], history: &history[r] })
+                    .collect();
+                let group_starts: Vec<CellId> = group.iter().map(|&r| starts[r]).collect();
+                let mut warm = Vec::new();
+                if cfg.warm_start {
+                    warm.push(group.iter().map(|&r| classical[r].clone()).collect());
+                    if let Some(prev) = &previous {
+                        warm.push(group.iter().map(|&r| prev[r].clone()).collect());
+                    }
+                }
+                let input = ComponentInput {
+                    grid,
+                    robots: &robots,
+                    starts: &group_starts,
+                    warm: &warm,
+                    static_obstacles: req.static_obstacles,
+                    penalties,
+                    seed: mix(seed, group[0] as u64, req.robots[group[0]].id as u64),
+                    keep_encoding: ctx.keep_encodings,
+                };
+                solve_component(&input, cfg, deadline)
+            })
+            .collect();
+        paths = vec![Vec::new(); n];
+        if attempt == 0 {
+            stats.variables_aux = results.iter().map(|r| r.aux_vars).sum();
+            stats.qubo_terms = results.iter().map(|r| r.terms).sum();
+        }
+        stats.solver_ms += results.iter().map(|r| r.solver_ms).sum::<f64>();
+        stats.solver_improved += results.iter().filter(|r| r.solver_won).count();
+        encodings.clear();
+        for (group, result) in groups.iter().zip(results) {
+            for (k, &r) in group.iter().enumerate() {
+                paths[r] = result.paths.get(k).cloned().unwrap_or_else(|| vec![starts[r]; w + 1]);
+            }
+            if let Some(enc) = result.encoded {
+                encodings.push((group.clone(), enc));
+            }
+        }
+        valid = window_report_ok(grid, &to_pos(req, &paths), req.static_obstacles);
+        if valid || deadline.is_some_and(|d| Instant::now() >= d) {
+            break;
+        }
+    }
+    let mut pos_paths = to_pos(req, &paths);
+    if !valid {
+        let report = check_window_with_static(grid, &pos_paths, req.static_obstacles);
+        let offenders: Vec<usize> = report.violations.iter().flat_map(|v| v.robots.iter().copied()).collect();
+        match repair_offenders(req, &pos_paths, &offenders, w) {
+            Some((repaired, count)) => {
+                pos_paths = repaired;
+                stats.repairs += count;
+            }
+            None => {
+                pos_paths = classical.iter().map(|p| p.iter().map(|&c| grid.pos(c)).collect()).collect();
+                stats.classical = true;
+            }
+        }
+    }
+    stats.total_ms = started.elapsed().as_secs_f64() * 1e3;
+    let plan = checked(req, cfg, WindowPlan { paths: pos_paths, stats })?;
+    Ok(DetailedWindowPlan { plan, encodings })
+}
+
+/// The previous plan shifted by the committed steps, padded by waiting, as cells per robot;
+/// `None` unless every robot has one that starts at its current cell.
+fn previous_paths(req: &WindowRequest, ctx: &WindowContext, w: usize) -> Option<Vec<Vec<CellId>>> {
+    req.robots
+        .iter()
+        .map(|r| {
+            let prev = ctx.previous.get(&r.id)?;
+            (prev.first() == Some(&r.pos)).then(|| {
+                let mut cells: Vec<CellId> = prev.iter().take(w + 1).map(|&p| req.grid.index(p)).collect();
+                let last = *cells.last().unwrap_or(&req.grid.index(r.pos));
+                cells.resize(w + 1, last);
+                cells
+            })
+        })
+        .collect()
+}
+
+/// Add a known path's cells to a domain, so the path is representable.
+fn include_path(domain: &mut RobotDomain, path: &[CellId]) {
+    for (t, &c) in path.iter().enumerate().skip(1) {
+        if let Some(layer) = domain.layers.get_mut(t)
+            && let Err(i) = layer.binary_search(&c)
+        {
+            layer.insert(i, c);
+        }
+    }
+}
+
+fn to_pos(req: &WindowRequest, paths: &[Vec<CellId>]) -> Vec<Vec<Pos>> {
+    paths.iter().map(|p| p.iter().map(|&c| req.grid.pos(c)).collect()).collect()
+}
+
+/// A seed for one (window, attempt, component), independent of thread scheduling.
+pub(crate) fn mix(a: u64, b: u64, c: u64) -> u64 {
+    let mut z = a ^ b.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ c.wrapping_mul(0xC2B2_AE3D_27D4_EB4F);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// Reject requests no planner can serve: robots off the map, on walls, sharing a cell, or with
+/// unreachable goals.
+pub(crate) fn validate_request(req: &WindowRequest) -> Result<(), PlanError> {
+    let mut seen: HashMap<Pos, u32> = HashMap::new();
+    for r in req.robots {
+        if !req.grid.is_free(r.pos) {
+            return Err(PlanError::BadStart { id: r.id, pos: r.pos });
+        }
+        if !req.grid.is_free(r.goal) {
+            return Err(PlanError::BadGoal { id: r.id, pos: r.goal });
+        }
+        if let Some(&other) = seen.get(&r.pos) {
+            return Err(PlanError::SharedStart { a: other, b: r.id, pos: r.pos });
+        }
+        seen.insert(r.pos, r.id);
+        if req.distances.to_goal(req.grid, r.goal).get(req.grid.index(r.pos)) == UNREACHABLE {
+            return Err(PlanError::Unreachable { id: r.id, pos: r.pos, goal: r.goal });
+        }
+    }
+    Ok(())
+}
+
+fn check_config(cfg: &PlannerConfig) -> Result<(), PlanError> {
+    if cfg.window == 0 {
+        return Err(PlanError::Config("window must be at least 1 step".into()));
+    }
+    if cfg.commit == 0 || cfg.commit > cfg.window {
+        return Err(PlanError::Config(format!(
+            "commit must be between 1 and the window ({}), got {}",
+            cfg.window, cfg.commit
+        )));
+    }
+    Ok(())
+}
+
+/// The final gate: shape and checker verdict. Every plan leaving the planner passes here.
+pub(crate) fn checked(
+    req: &WindowRequest,
+    cfg: &PlannerConfig,
+    plan: WindowPlan,
+) -> Result<WindowPlan, PlanError> {
+    let shape_ok = plan.paths.len() == req.robots.len()
+        && plan.paths.iter().zip(req.robots).all(|(p, r)| p.len() == cfg.window + 1 && p[0] == r.pos);
+    if !shape_ok {
+        return Err(PlanError::NoPlan("window paths have the wrong shape".into()));
+    }
+    let report = check_window_with_static(req.grid, &plan.paths, req.static_obstacles);
+    if !report.feasible {
+        return Err(PlanError::NoPlan(format!("window failed validation: {}", report.summary(3))));
+    }
+    Ok(plan)
 }
