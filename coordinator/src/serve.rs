@@ -1,11 +1,221 @@
-//! `qfleet-coordinator serve`.
+//! `qfleet-coordinator serve`: the fleet coordinator over Zenoh.
+//!
+//! This file owns the command line and start-up; the coordinator itself is split by concern:
+//! [`clock`] (global ticks), [`fleet`] (membership and prediction), [`pipeline`] (planning a
+//! window against a deadline), [`io`] (Zenoh subscriptions and the map queryable), [`node`]
+//! (the event loop) and [`stats`] (what `--stats-out` records).
 
+mod clock;
+mod fleet;
+mod io;
+mod node;
+mod pipeline;
+mod stats;
+
+use pipeline::{PlannerKind, WindowPlanner};
+use qfleet_common::distance::DistanceCache;
+use qfleet_common::planner::{Annealer, PenaltyPreset, PlannerConfig};
+use qfleet_common::scenario::{PlannerSection, Scenario};
+use qfleet_net::{FleetKeys, Role, ZenohArgs};
+use std::path::PathBuf;
 use std::process::ExitCode;
+use std::sync::Arc;
+use std::time::Duration;
 
-#[derive(clap::Args)]
-pub struct ServeArgs {}
+#[derive(clap::Args, Debug)]
+pub struct ServeArgs {
+    /// Scenario file (TOML). Alternatively --map, --scen and --agents.
+    #[arg(required_unless_present = "map", conflicts_with = "map")]
+    pub scenario: Option<PathBuf>,
+    /// MovingAI map file.
+    #[arg(long, requires_all = ["scen", "agents"])]
+    pub map: Option<PathBuf>,
+    /// MovingAI scenario file.
+    #[arg(long)]
+    pub scen: Option<PathBuf>,
+    /// Number of agents taken from the .scen file.
+    #[arg(long)]
+    pub agents: Option<usize>,
+    /// Fleet name: key expressions live under qfleet/{fleet}/.
+    #[arg(long, default_value = "default")]
+    pub fleet: String,
+    #[command(flatten)]
+    pub zenoh: ZenohArgs,
+    /// Tick length in milliseconds (default: the scenario's [run] tick_ms, else 100).
+    #[arg(long)]
+    pub tick_ms: Option<u64>,
+    /// How long before its start a window must be published, in milliseconds (default: tick/5).
+    #[arg(long)]
+    pub lead_ms: Option<u64>,
+    /// Planner seed (default: the scenario's, else the planner's).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Window planner.
+    #[arg(long, value_enum, default_value = "qubo")]
+    pub planner: PlannerKind,
+    /// Robots that must be seen before tick 0 (default: the scenario's robots starting at 0).
+    #[arg(long)]
+    pub expect: Option<usize>,
+    /// Epoch of this coordinator (default: unix time in ms); agents ignore older epochs.
+    #[arg(long)]
+    pub epoch: Option<u64>,
+    /// Write counters and per-window latencies as JSON here when stopping.
+    #[arg(long)]
+    pub stats_out: Option<PathBuf>,
+}
 
-pub fn run(_args: ServeArgs) -> ExitCode {
-    eprintln!("qfleet-coordinator serve: not built yet");
-    ExitCode::from(2)
+fn load_scenario(args: &ServeArgs) -> Result<Scenario, String> {
+    match (&args.scenario, &args.map, &args.scen, args.agents) {
+        (Some(path), _, _, _) => Scenario::load(path).map_err(|e| e.to_string()),
+        (None, Some(map), Some(scen), Some(n)) => {
+            Scenario::from_movingai(map, scen, n).map_err(|e| e.to_string())
+        }
+        _ => Err("give a scenario file, or --map, --scen and --agents".to_string()),
+    }
+}
+
+/// The planner settings: defaults, then the scenario's [planner] section, then flags.
+pub fn planner_config(section: &PlannerSection, seed: Option<u64>) -> Result<PlannerConfig, String> {
+    let mut cfg = PlannerConfig::default();
+    if let Some(w) = section.window {
+        cfg.window = w;
+    }
+    if let Some(e) = section.commit {
+        cfg.commit = e;
+    }
+    if let Some(k) = section.slack {
+        cfg.slack = k;
+    }
+    if let Some(r) = section.reads {
+        cfg.reads = r;
+    }
+    if let Some(s) = section.sweeps {
+        cfg.sweeps = s;
+    }
+    if let Some(s) = seed.or(section.seed) {
+        cfg.seed = s;
+    }
+    if let Some(p) = &section.penalties {
+        cfg.penalties = match p.as_str() {
+            "qfleet" => PenaltyPreset::Qfleet,
+            "paper" => PenaltyPreset::Paper,
+            other => return Err(format!("[planner] penalties: unknown preset `{other}` (qfleet or paper)")),
+        };
+    }
+    if let Some(a) = &section.annealer {
+        cfg.annealer = match a.as_str() {
+            "sa" => Annealer::Sa,
+            "exact" => Annealer::Exact,
+            "qaoa" => Annealer::Qaoa,
+            other => {
+                return Err(format!("[planner] annealer: unknown annealer `{other}` (sa, exact or qaoa)"));
+            }
+        };
+    }
+    if cfg.commit == 0 || cfg.commit > cfg.window {
+        return Err(format!(
+            "[planner] commit must be between 1 and window ({}), got {}",
+            cfg.window, cfg.commit
+        ));
+    }
+    Ok(cfg)
+}
+
+fn unix_ms() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_millis() as u64)
+        .unwrap_or(0)
+}
+
+/// Resolves on SIGINT or SIGTERM.
+async fn shutdown_signal() {
+    let ctrl_c = tokio::signal::ctrl_c();
+    #[cfg(unix)]
+    {
+        let mut term = match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(s) => s,
+            Err(e) => {
+                tracing::warn!("cannot listen for SIGTERM: {e}");
+                let _ = ctrl_c.await;
+                return;
+            }
+        };
+        tokio::select! {
+            _ = ctrl_c => {}
+            _ = term.recv() => {}
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = ctrl_c.await;
+    }
+}
+
+pub fn run(args: ServeArgs) -> ExitCode {
+    let _ = tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| "info,zenoh=warn".into()),
+        )
+        .try_init();
+    match serve(args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("qfleet-coordinator serve: {e}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn serve(args: ServeArgs) -> Result<(), String> {
+    let scenario = load_scenario(&args)?;
+    let cfg = planner_config(&scenario.planner, args.seed)?;
+    let tick_ms = args.tick_ms.or(scenario.run.tick_ms).unwrap_or(100);
+    if tick_ms == 0 {
+        return Err("--tick-ms must be at least 1".into());
+    }
+    let lead_ms = args.lead_ms.unwrap_or(tick_ms / 5);
+    let expect = args.expect.unwrap_or_else(|| scenario.robots.iter().filter(|r| r.start_time == 0).count());
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| format!("cannot start the async runtime: {e}"))?;
+    let grid = Arc::new(scenario.grid.clone());
+    let planner = WindowPlanner {
+        grid: grid.clone(),
+        distances: Arc::new(DistanceCache::new()),
+        cfg,
+        kind: args.planner,
+    };
+    let settings = node::Settings {
+        tick: Duration::from_millis(tick_ms),
+        lead: Duration::from_millis(lead_ms),
+        expect,
+        epoch: args.epoch.unwrap_or_else(unix_ms),
+        scenario_robots: scenario.robots.clone(),
+    };
+    let stale = Duration::from_millis(tick_ms * 10).max(Duration::from_secs(1));
+    let fleet = fleet::Fleet::new(scenario.robots.iter().map(|r| r.id), stale);
+    let keys = FleetKeys::new(&args.fleet);
+    let stats = runtime.block_on(async {
+        let session = qfleet_net::config::open(&args.zenoh, Role::Coordinator).await.map_err(|e| e.to_string())?;
+        let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
+        let subs = io::declare(&session, &keys, &grid, tx).await.map_err(|e| format!("cannot declare: {e}"))?;
+        tracing::info!(
+            fleet = %args.fleet, robots = scenario.robots.len(), expect, tick_ms, lead_ms, planner = ?args.planner,
+            "coordinator up: {}", scenario.name
+        );
+        let mut coordinator = node::Coordinator::new(session.clone(), keys, planner, fleet, settings);
+        coordinator.run(rx, shutdown_signal()).await;
+        drop(subs);
+        let _ = session.close().await;
+        Ok::<_, String>(coordinator.stats)
+    })?;
+    tracing::info!(windows = stats.windows_planned, missed = stats.missed_deadlines, "coordinator stopped");
+    if let Some(path) = &args.stats_out {
+        stats.write(path)?;
+    }
+    Ok(())
 }

@@ -1,0 +1,296 @@
+//! Fleet membership: which robots exist, where they are, whether they are alive, what they run.
+//!
+//! Built only from what agents publish (states, intents, liveliness tokens), so a restarted
+//! coordinator rebuilds it from scratch. It also predicts where each robot will be at a future
+//! tick, which is what the next window is planned from.
+
+use qfleet_common::distance::DistanceCache;
+use qfleet_common::grid::{Grid, Pos};
+use qfleet_common::wire::{Encoding, IntentMsg, Mode, StateMsg, from_wire_pos};
+use std::collections::{BTreeMap, HashSet, VecDeque};
+use std::time::{Duration, Instant};
+
+/// A window plan published to one robot.
+#[derive(Clone, Debug)]
+pub struct SentPlan {
+    pub start_tick: u64,
+    pub path: Vec<Pos>,
+}
+
+impl SentPlan {
+    /// The plan's cell at `tick`, if the plan covers it.
+    pub fn cell_at(&self, tick: u64) -> Option<Pos> {
+        let i = usize::try_from(tick.checked_sub(self.start_tick)?).ok()?;
+        self.path.get(i).copied()
+    }
+}
+
+/// What the coordinator knows about one robot.
+#[derive(Clone, Debug)]
+pub struct Robot {
+    pub id: u32,
+    pub pos: Pos,
+    pub goal: Pos,
+    /// Tick of the latest state.
+    pub tick: u64,
+    pub mode: Mode,
+    /// The encoding its states come in, used for everything sent to it.
+    pub encoding: Encoding,
+    /// Liveliness token: `None` until one is seen.
+    pub token: Option<bool>,
+    pub last_seen: Instant,
+    /// Latest intent published in fallback: `(start_tick, path)`.
+    pub intent: Option<(u64, Vec<Pos>)>,
+    /// The last plans sent to it in this epoch, oldest first.
+    pub plans: VecDeque<SentPlan>,
+}
+
+impl Robot {
+    /// The cell the robot should be in at `tick` according to the plans sent to it.
+    fn planned_cell(&self, tick: u64) -> Option<Pos> {
+        self.plans.iter().rev().find_map(|p| p.cell_at(tick))
+    }
+
+    /// Where the robot will be at `tick` (>= its latest state's tick).
+    ///
+    /// On track with our plans: the plan's cell. In fallback with an intent: the intent's cell
+    /// (its last cell once it ends, where it waits). Otherwise it is not following anything and
+    /// waits where it is.
+    pub fn predicted(&self, tick: u64) -> Pos {
+        if self.mode != Mode::Fallback && self.planned_cell(self.tick) == Some(self.pos) {
+            if let Some(p) = self.planned_cell(tick) {
+                return p;
+            }
+            if let Some(last) = self.plans.back().and_then(|p| p.path.last()) {
+                return *last;
+            }
+        }
+        if self.mode == Mode::Fallback
+            && let Some((start, path)) = &self.intent
+            && *start <= tick
+        {
+            let i = usize::try_from(tick - start).unwrap_or(usize::MAX).min(path.len().saturating_sub(1));
+            if let Some(p) = path.get(i) {
+                return *p;
+            }
+        }
+        self.pos
+    }
+}
+
+/// Why an incoming message was not taken.
+#[derive(Debug, PartialEq, Eq)]
+pub enum Rejected {
+    /// The id is not one of the fleet's robots.
+    UnknownRobot(u32),
+    /// The message is well-formed but makes no sense on this map.
+    Inconsistent(String),
+}
+
+/// All robots the coordinator knows, by id.
+pub struct Fleet {
+    robots: BTreeMap<u32, Robot>,
+    /// Ids allowed to join (the scenario's robots).
+    allowed: HashSet<u32>,
+    /// A robot with no state for this long counts as stopped.
+    stale_after: Duration,
+}
+
+impl Fleet {
+    pub fn new(allowed: impl IntoIterator<Item = u32>, stale_after: Duration) -> Self {
+        Fleet { robots: BTreeMap::new(), allowed: allowed.into_iter().collect(), stale_after }
+    }
+
+    /// Take a robot's state; a new robot joins the fleet.
+    pub fn observe_state(
+        &mut self,
+        msg: &StateMsg,
+        encoding: Encoding,
+        now: Instant,
+        grid: &Grid,
+        distances: &DistanceCache,
+    ) -> Result<bool, Rejected> {
+        if !self.allowed.contains(&msg.robot) {
+            return Err(Rejected::UnknownRobot(msg.robot));
+        }
+        let (pos, goal) = (from_wire_pos(msg.pos), from_wire_pos(msg.goal));
+        if !grid.is_free(pos) || !grid.is_free(goal) {
+            return Err(Rejected::Inconsistent(format!(
+                "robot {}: pos {pos} or goal {goal} is outside the map or blocked",
+                msg.robot
+            )));
+        }
+        if distances.to_goal(grid, goal).distance(grid.index(pos)).is_none() {
+            return Err(Rejected::Inconsistent(format!(
+                "robot {}: goal {goal} unreachable from {pos}",
+                msg.robot
+            )));
+        }
+        let joined = !self.robots.contains_key(&msg.robot);
+        let robot = self.robots.entry(msg.robot).or_insert_with(|| Robot {
+            id: msg.robot,
+            pos,
+            goal,
+            tick: msg.tick,
+            mode: msg.mode,
+            encoding,
+            token: None,
+            last_seen: now,
+            intent: None,
+            plans: VecDeque::new(),
+        });
+        if msg.tick >= robot.tick || joined {
+            robot.pos = pos;
+            robot.goal = goal;
+            robot.tick = msg.tick;
+            robot.mode = msg.mode;
+        }
+        robot.encoding = encoding;
+        robot.last_seen = now;
+        Ok(joined)
+    }
+
+    /// Take a robot's fallback intent.
+    pub fn observe_intent(&mut self, msg: &IntentMsg, grid: &Grid) -> Result<(), Rejected> {
+        if !self.allowed.contains(&msg.robot) {
+            return Err(Rejected::UnknownRobot(msg.robot));
+        }
+        let path: Vec<Pos> = msg.path.iter().copied().map(from_wire_pos).collect();
+        if path.is_empty()
+            || path.iter().any(|p| !grid.is_free(*p))
+            || path.windows(2).any(|w| !w[0].is_step_to(w[1]))
+        {
+            return Err(Rejected::Inconsistent(format!("robot {}: intent is not a legal path", msg.robot)));
+        }
+        if let Some(robot) = self.robots.get_mut(&msg.robot) {
+            robot.intent = Some((msg.start_tick, path));
+        }
+        Ok(())
+    }
+
+    /// A robot's liveliness token appeared or went away.
+    pub fn set_token(&mut self, id: u32, alive: bool) -> Result<(), Rejected> {
+        if !self.allowed.contains(&id) {
+            return Err(Rejected::UnknownRobot(id));
+        }
+        if let Some(robot) = self.robots.get_mut(&id) {
+            robot.token = Some(alive);
+        }
+        Ok(())
+    }
+
+    /// True when the robot's agent is running: its token is up (or not seen yet) and it talks.
+    pub fn is_active(&self, robot: &Robot, now: Instant) -> bool {
+        robot.token != Some(false) && now.saturating_duration_since(robot.last_seen) <= self.stale_after
+    }
+
+    pub fn get(&self, id: u32) -> Option<&Robot> {
+        self.robots.get(&id)
+    }
+
+    /// Active robots, by id.
+    pub fn active(&self, now: Instant) -> impl Iterator<Item = &Robot> {
+        self.robots.values().filter(move |r| self.is_active(r, now))
+    }
+
+    /// Robots whose agent died or went silent: obstacles at their last cell.
+    pub fn stopped(&self, now: Instant) -> impl Iterator<Item = &Robot> {
+        self.robots.values().filter(move |r| !self.is_active(r, now))
+    }
+
+    /// Remember the plan sent to a robot (the last two are kept, enough to check it is on track).
+    pub fn record_plan(&mut self, id: u32, plan: SentPlan) {
+        if let Some(robot) = self.robots.get_mut(&id) {
+            robot.plans.push_back(plan);
+            while robot.plans.len() > 2 {
+                robot.plans.pop_front();
+            }
+        }
+    }
+
+    /// Forget every plan sent (a new epoch starts: only states and intents count).
+    pub fn forget_plans(&mut self) {
+        for robot in self.robots.values_mut() {
+            robot.plans.clear();
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use qfleet_common::wire::{WIRE_VERSION, to_wire_pos};
+
+    fn state(id: u32, tick: u64, pos: Pos, mode: Mode) -> StateMsg {
+        StateMsg {
+            v: WIRE_VERSION,
+            robot: id,
+            tick,
+            pos: to_wire_pos(pos),
+            goal: [3, 3],
+            mode,
+            plan_window: None,
+        }
+    }
+
+    #[test]
+    fn unknown_ids_and_bad_cells_are_rejected() {
+        let grid = Grid::open(4, 4);
+        let d = DistanceCache::new();
+        let mut f = Fleet::new([0, 1], Duration::from_secs(1));
+        let now = Instant::now();
+        let bad =
+            f.observe_state(&state(7, 0, Pos::new(0, 0), Mode::Centralized), Encoding::Json, now, &grid, &d);
+        assert_eq!(bad, Err(Rejected::UnknownRobot(7)));
+        let off =
+            f.observe_state(&state(0, 0, Pos::new(9, 0), Mode::Centralized), Encoding::Json, now, &grid, &d);
+        assert!(matches!(off, Err(Rejected::Inconsistent(_))));
+        assert_eq!(
+            f.observe_state(&state(0, 0, Pos::new(0, 0), Mode::Centralized), Encoding::Json, now, &grid, &d),
+            Ok(true)
+        );
+        assert_eq!(f.get(0).map(|r| r.encoding), Some(Encoding::Json));
+    }
+
+    #[test]
+    fn prediction_follows_plans_intents_or_waits() {
+        let grid = Grid::open(4, 4);
+        let d = DistanceCache::new();
+        let mut f = Fleet::new([0], Duration::from_secs(1));
+        let now = Instant::now();
+        f.observe_state(&state(0, 5, Pos::new(0, 0), Mode::Centralized), Encoding::Bincode, now, &grid, &d)
+            .unwrap();
+        assert_eq!(f.get(0).unwrap().predicted(8), Pos::new(0, 0), "no plan: waits");
+        let path = vec![Pos::new(0, 0), Pos::new(1, 0), Pos::new(2, 0)];
+        f.record_plan(0, SentPlan { start_tick: 5, path });
+        assert_eq!(f.get(0).unwrap().predicted(6), Pos::new(1, 0));
+        assert_eq!(f.get(0).unwrap().predicted(9), Pos::new(2, 0), "waits at the plan's end");
+        // Off track (it did not move at tick 6): predicted to stay.
+        f.observe_state(&state(0, 6, Pos::new(0, 0), Mode::Centralized), Encoding::Bincode, now, &grid, &d)
+            .unwrap();
+        assert_eq!(f.get(0).unwrap().predicted(7), Pos::new(0, 0));
+        // Fallback with an intent.
+        f.observe_state(&state(0, 7, Pos::new(0, 1), Mode::Fallback), Encoding::Bincode, now, &grid, &d)
+            .unwrap();
+        let intent = IntentMsg { v: 1, robot: 0, start_tick: 7, path: vec![[0, 1], [0, 2], [1, 2]] };
+        f.observe_intent(&intent, &grid).unwrap();
+        assert_eq!(f.get(0).unwrap().predicted(8), Pos::new(0, 2));
+        assert_eq!(f.get(0).unwrap().predicted(20), Pos::new(1, 2));
+    }
+
+    #[test]
+    fn a_dead_token_stops_a_robot() {
+        let grid = Grid::open(4, 4);
+        let d = DistanceCache::new();
+        let mut f = Fleet::new([0], Duration::from_secs(1));
+        let now = Instant::now();
+        f.observe_state(&state(0, 0, Pos::new(0, 0), Mode::Centralized), Encoding::Bincode, now, &grid, &d)
+            .unwrap();
+        assert_eq!(f.active(now).count(), 1);
+        f.set_token(0, false).unwrap();
+        assert_eq!(f.active(now).count(), 0);
+        assert_eq!(f.stopped(now).count(), 1);
+        f.set_token(0, true).unwrap();
+        assert_eq!(f.active(now).count(), 1);
+    }
+}

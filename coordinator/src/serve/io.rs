@@ -1,0 +1,131 @@
+//! The coordinator's Zenoh side: subscriptions turned into events, the map queryable, and
+//! publishing in each robot's encoding.
+//!
+//! Subscriber callbacks only decode and forward; every decision is taken by the event loop.
+//! A payload that fails to decode becomes a [`Event::Dropped`] so it is counted there.
+
+use qfleet_common::grid::Grid;
+use qfleet_common::wire::{self, Encoding, IntentMsg, MapMsg, StateMsg, WIRE_VERSION, WireMessage};
+use qfleet_net::FleetKeys;
+use qfleet_net::payload::{decode_sample, wire_encoding, zenoh_encoding};
+use std::time::Instant;
+use tokio::sync::mpsc::UnboundedSender;
+use zenoh::Session;
+use zenoh::sample::{Sample, SampleKind};
+
+/// Something the network told the coordinator.
+#[derive(Debug)]
+pub enum Event {
+    State {
+        msg: StateMsg,
+        encoding: Encoding,
+        at: Instant,
+    },
+    Intent {
+        msg: IntentMsg,
+    },
+    Token {
+        robot: u32,
+        alive: bool,
+    },
+    /// A payload that could not be used, with the reason for the log.
+    Dropped {
+        key: String,
+        reason: String,
+    },
+}
+
+/// Declared entities; dropping this undeclares them.
+pub struct Subscriptions {
+    _states: zenoh::pubsub::Subscriber<()>,
+    _intents: zenoh::pubsub::Subscriber<()>,
+    _tokens: zenoh::pubsub::Subscriber<()>,
+    _alive: zenoh::liveliness::LivelinessToken,
+    _map: tokio::task::JoinHandle<()>,
+}
+
+/// Decode a robot message and check that the id in the key matches the id in the body.
+fn robot_message<T: WireMessage>(
+    keys: &FleetKeys,
+    sample: &Sample,
+    id_of: impl Fn(&T) -> u32,
+) -> Result<(T, Encoding), String> {
+    let key = sample.key_expr().as_str();
+    let (msg, enc) = decode_sample::<T>(sample).map_err(|e| e.to_string())?;
+    match keys.robot_id(key) {
+        Some(id) if id == id_of(&msg) => Ok((msg, enc)),
+        _ => Err(format!("robot id {} in the body does not match the key", id_of(&msg))),
+    }
+}
+
+/// Declare subscriptions, the coordinator's liveliness token and the map queryable.
+pub async fn declare(
+    session: &Session,
+    keys: &FleetKeys,
+    grid: &Grid,
+    events: UnboundedSender<Event>,
+) -> zenoh::Result<Subscriptions> {
+    let tx = events.clone();
+    let k = keys.clone();
+    let states = session
+        .declare_subscriber(keys.all_states())
+        .callback(move |sample: Sample| {
+            let event = match robot_message::<StateMsg>(&k, &sample, |m| m.robot) {
+                Ok((msg, encoding)) => Event::State { msg, encoding, at: Instant::now() },
+                Err(reason) => Event::Dropped { key: sample.key_expr().to_string(), reason },
+            };
+            let _ = tx.send(event);
+        })
+        .await?;
+    let tx = events.clone();
+    let k = keys.clone();
+    let intents = session
+        .declare_subscriber(keys.all_intents())
+        .callback(move |sample: Sample| {
+            let event = match robot_message::<IntentMsg>(&k, &sample, |m| m.robot) {
+                Ok((msg, _)) => Event::Intent { msg },
+                Err(reason) => Event::Dropped { key: sample.key_expr().to_string(), reason },
+            };
+            let _ = tx.send(event);
+        })
+        .await?;
+    let tx = events;
+    let k = keys.clone();
+    let tokens = session
+        .liveliness()
+        .declare_subscriber(keys.all_robots_alive())
+        .history(true)
+        .callback(move |sample: Sample| {
+            if let Some(robot) = k.robot_id(sample.key_expr().as_str()) {
+                let _ = tx.send(Event::Token { robot, alive: sample.kind() == SampleKind::Put });
+            }
+        })
+        .await?;
+    let alive = session.liveliness().declare_token(keys.coordinator_alive()).await?;
+    let map = serve_map(session, keys, grid).await?;
+    Ok(Subscriptions { _states: states, _intents: intents, _tokens: tokens, _alive: alive, _map: map })
+}
+
+/// Answer `map` queries with the grid: JSON when the query asks for it (`?encoding=json`, or a
+/// JSON payload), bincode otherwise.
+async fn serve_map(
+    session: &Session,
+    keys: &FleetKeys,
+    grid: &Grid,
+) -> zenoh::Result<tokio::task::JoinHandle<()>> {
+    let msg = MapMsg { v: WIRE_VERSION, width: grid.width(), height: grid.height(), rows: grid.to_rows() };
+    let queryable = session.declare_queryable(keys.map()).await?;
+    let key = keys.map();
+    Ok(tokio::spawn(async move {
+        while let Ok(query) = queryable.recv_async().await {
+            let wants_json = query.parameters().get("encoding") == Some("json")
+                || query.encoding().is_some_and(|e| wire_encoding(e) == Encoding::Json);
+            let enc = if wants_json { Encoding::Json } else { Encoding::Bincode };
+            let reply =
+                query.reply(key.as_str(), wire::encode(&msg, enc)).encoding(zenoh_encoding(enc)).await;
+            if let Err(e) = reply {
+                tracing::warn!("map reply failed: {e}");
+            }
+        }
+    }))
+}

@@ -1,0 +1,154 @@
+//! Planning one window off the event loop, against a deadline, with the classical safety net.
+//!
+//! The QUBO planner runs on a blocking thread with a time budget taken from the time left
+//! before the window must be published. If it misses the deadline or fails, the same window is
+//! planned classically (counted). Whatever comes back is checked once more before it may be
+//! published: right length, right first cells, and the window checker.
+
+use qfleet_common::checker::check_window_with_static;
+use qfleet_common::distance::DistanceCache;
+use qfleet_common::grid::{Grid, Pos};
+use qfleet_common::planner::{
+    PlanError, PlannerConfig, WindowPlan, WindowRequest, WindowRobot, plan_window, plan_window_classical,
+};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// Which planner plans the windows.
+#[derive(Copy, Clone, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum PlannerKind {
+    /// The windowed QUBO planner (classical only when it misses its deadline or fails).
+    Qubo,
+    /// Prioritised space-time A* for every window.
+    Classical,
+}
+
+/// One window to plan.
+#[derive(Clone, Debug)]
+pub struct WindowJob {
+    pub window: u64,
+    pub start_tick: u64,
+    /// Robots in id order, at their predicted cells at `start_tick`.
+    pub robots: Vec<WindowRobot>,
+    /// Cells of stopped robots.
+    pub statics: Vec<Pos>,
+    /// When the plan must be ready.
+    pub deadline: Instant,
+}
+
+/// What came of a window.
+#[derive(Debug)]
+pub struct Outcome {
+    pub job: WindowJob,
+    /// Validated paths, one per robot of the job (`None` when nothing valid was found).
+    pub paths: Option<Vec<Vec<Pos>>>,
+    pub missed_deadline: bool,
+    pub classical: bool,
+    pub repairs: u64,
+    pub invalid_rejected: bool,
+    pub error: Option<String>,
+}
+
+/// The planners and what they share across windows.
+#[derive(Clone)]
+pub struct WindowPlanner {
+    pub grid: Arc<Grid>,
+    pub distances: Arc<DistanceCache>,
+    pub cfg: PlannerConfig,
+    pub kind: PlannerKind,
+}
+
+/// Time kept back from the QUBO budget for the classical fallback and publishing.
+const RESERVE: Duration = Duration::from_millis(3);
+
+impl WindowPlanner {
+    /// Plan `job`: QUBO with a deadline, classical if that fails, then the final check.
+    pub async fn plan(&self, job: WindowJob) -> Outcome {
+        let mut out = Outcome {
+            job,
+            paths: None,
+            missed_deadline: false,
+            classical: false,
+            repairs: 0,
+            invalid_rejected: false,
+            error: None,
+        };
+        let mut result = None;
+        if self.kind == PlannerKind::Qubo {
+            let budget = out.job.deadline.saturating_duration_since(Instant::now()).saturating_sub(RESERVE);
+            if budget.is_zero() {
+                out.missed_deadline = true;
+            } else {
+                match tokio::time::timeout(budget + RESERVE / 2, self.solve(&out.job, false, Some(budget)))
+                    .await
+                {
+                    Ok(Ok(plan)) => result = Some(plan),
+                    Ok(Err(e)) => out.error = Some(format!("QUBO window {}: {e}", out.job.window)),
+                    Err(_) => out.missed_deadline = true,
+                }
+            }
+        }
+        if result.is_none() {
+            out.classical = true;
+            match self.solve(&out.job, true, None).await {
+                Ok(plan) => result = Some(plan),
+                Err(e) => out.error = Some(format!("classical window {}: {e}", out.job.window)),
+            }
+        }
+        if let Some(plan) = result {
+            out.repairs = plan.stats.repairs as u64;
+            match self.check(&out.job, &plan.paths) {
+                Ok(()) => out.paths = Some(plan.paths),
+                Err(why) => {
+                    out.invalid_rejected = true;
+                    out.error = Some(format!("window {} rejected: {why}", out.job.window));
+                }
+            }
+        }
+        out
+    }
+
+    async fn solve(
+        &self,
+        job: &WindowJob,
+        classical: bool,
+        budget: Option<Duration>,
+    ) -> Result<WindowPlan, String> {
+        let (grid, distances) = (self.grid.clone(), self.distances.clone());
+        let mut cfg = self.cfg.clone();
+        cfg.time_budget = budget;
+        let (robots, statics, window) = (job.robots.clone(), job.statics.clone(), job.window);
+        let task = tokio::task::spawn_blocking(move || -> Result<WindowPlan, PlanError> {
+            let req = WindowRequest {
+                grid: &grid,
+                distances: &distances,
+                robots: &robots,
+                static_obstacles: &statics,
+                window_index: window,
+            };
+            if classical { plan_window_classical(&req, &cfg) } else { plan_window(&req, &cfg) }
+        });
+        match task.await {
+            Ok(r) => r.map_err(|e| e.to_string()),
+            Err(e) => Err(format!("planner thread failed: {e}")),
+        }
+    }
+
+    /// The coordinator's own check of a plan before it leaves: cheap, and independent of the
+    /// planner's internal validation.
+    fn check(&self, job: &WindowJob, paths: &[Vec<Pos>]) -> Result<(), String> {
+        if paths.len() != job.robots.len() {
+            return Err(format!("{} paths for {} robots", paths.len(), job.robots.len()));
+        }
+        for (robot, path) in job.robots.iter().zip(paths) {
+            if path.first() != Some(&robot.pos) {
+                return Err(format!("robot {} path does not start at {}", robot.id, robot.pos));
+            }
+            if path.len() < 2 {
+                return Err(format!("robot {} path has {} cells", robot.id, path.len()));
+            }
+        }
+        let report = check_window_with_static(&self.grid, paths, &job.statics);
+        if report.feasible { Ok(()) } else { Err(report.summary(3)) }
+    }
+}

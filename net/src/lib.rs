@@ -1,0 +1,14 @@
+//! qfleet-net: the Zenoh plumbing every qfleet process shares.
+//!
+//! [`config`] builds a session configuration (the embedded loopback default, or a user's
+//! JSON5 file for `zenohd` deployments), [`keys`] names every key expression of a fleet, and
+//! [`payload`] puts wire messages on samples and takes them off again, choosing bincode or JSON
+//! from the sample's encoding. The message types and codec themselves live in
+//! `qfleet_common::wire`; nothing here plans or simulates.
+
+pub mod config;
+pub mod keys;
+pub mod payload;
+
+pub use config::{NetError, Role, ZenohArgs};
+pub use keys::FleetKeys;
