@@ -10,9 +10,11 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 use std::time::Duration;
 
 pub mod exact;
+pub mod qaoa;
 pub mod sa;
 
 pub use exact::ExactSolver;
+pub use qaoa::Qaoa;
 pub use sa::SimulatedAnnealing;
 
 /// What a solve call may use.
