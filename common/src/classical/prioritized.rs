@@ -4,6 +4,8 @@
 //! their moves, and their goals from arrival on), then its own path is added to the table. Fast
 //! and usually good, but incomplete: an early robot can wall in a later one, which is then
 //! reported as the failed robot. The order is the input order or longest BFS distance first.
+//! Among equally short paths, each robot takes the one crossing the fewest goals of robots
+//! still to be planned, which spares those robots long waits for a free goal.
 
 use crate::classical::astar::{SearchLimits, goal_search_input, search};
 use crate::classical::reservation::ReservationTable;
@@ -75,11 +77,13 @@ pub fn prioritized_with_start_times(
     }
     let mut paths = vec![Vec::new(); n];
     let mut expansions = 0u64;
-    for &r in &order {
+    for (rank, &r) in order.iter().enumerate() {
         let dist = distances.to_goal(grid, goals[r]);
         let t0 = start_time(r);
-        let found = goal_search_input(grid, &dist, starts[r], goals[r], t0, &table, None, limits)
-            .map(|input| search(&input));
+        let later_goals = goals_of(grid, order[rank + 1..].iter().map(|&q| goals[q]));
+        let found =
+            goal_search_input(grid, &dist, starts[r], goals[r], t0, &table, Some(&later_goals), limits)
+                .map(|input| search(&input));
         expansions += found.as_ref().map_or(0, |out| out.expansions as u64);
         let Some(cells) = found.and_then(|out| out.path) else {
             return PlanResult {
@@ -101,6 +105,17 @@ pub fn prioritized_with_start_times(
     let (soc, makespan) = sum_of_costs(&paths, &goals[..n]);
     pad_paths(&mut paths);
     PlanResult { paths, solved: true, failed_robot: None, order, soc, makespan, expansions }
+}
+
+/// The goals of robots planned later, as soft reservations: among its shortest paths a robot
+/// prefers the ones that keep off them, so fewer later robots must wait for it to pass their
+/// goal before they can settle there.
+fn goals_of(grid: &Grid, goals: impl Iterator<Item = Pos>) -> ReservationTable {
+    let mut soft = ReservationTable::new(grid);
+    for goal in goals.filter(|&g| grid.is_free(g)) {
+        soft.park(goal, 0);
+    }
+    soft
 }
 
 /// A robot that starts at tick `t0` holds its start cell for everyone else up to and including
@@ -188,6 +203,21 @@ mod tests {
         assert_eq!(result.paths[1][..4], [Pos::new(1, 0); 4]);
         assert_eq!(result.paths[0][..3], [Pos::new(0, 0); 3], "robot 0 may only follow robot 1");
         assert_eq!(result.soc, (3 + 3) + (3 + 3));
+    }
+
+    #[test]
+    fn shortest_paths_keep_off_later_goals() {
+        // Robot 0 crosses a 3x3 room corner to corner; robot 1, planned later, steps up to
+        // (1,0). A shortest path of robot 0 over (1,0) would make robot 1 wait; keeping off it
+        // costs robot 0 nothing.
+        let g = Grid::open(3, 3);
+        let cache = DistanceCache::new();
+        let starts = [Pos::new(0, 0), Pos::new(1, 1)];
+        let goals = [Pos::new(2, 2), Pos::new(1, 0)];
+        let result = prioritized(&g, &cache, &starts, &goals, PriorityOrder::Input, &SearchLimits::default());
+        assert!(result.solved);
+        assert!(!result.paths[0].contains(&Pos::new(1, 0)), "robot 0 went over robot 1's goal");
+        assert_eq!(result.soc, 4 + 1);
     }
 
     #[test]
