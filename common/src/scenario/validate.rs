@@ -1,0 +1,92 @@
+//! Scenario checks shared by every way of building a scenario: robots inside the map, on free
+//! cells, with distinct ids, starts and goals, and every goal reachable from its start.
+
+use crate::distance::DistanceTable;
+use crate::error::{InputError, Location};
+use crate::grid::{Grid, Pos};
+use crate::scenario::RobotSpec;
+use std::collections::HashMap;
+
+/// Check a robot list against its grid. `origin` names the whole input (for "no robots"),
+/// `locate(i, field)` the field (`id`, `start`, `goal`) of robot `i` (0-based list position).
+pub fn robots(
+    grid: &Grid,
+    robots: &[RobotSpec],
+    origin: &Location,
+    locate: &dyn Fn(usize, &str) -> Location,
+) -> Result<(), InputError> {
+    if robots.is_empty() {
+        return Err(InputError::NoRobots { at: origin.clone() });
+    }
+    let mut ids: HashMap<u32, usize> = HashMap::new();
+    let mut starts: HashMap<Pos, u32> = HashMap::new();
+    let mut goals: HashMap<Pos, u32> = HashMap::new();
+    for (i, robot) in robots.iter().enumerate() {
+        if ids.insert(robot.id, i).is_some() {
+            return Err(InputError::DuplicateId { at: locate(i, "id"), robot: robot.id });
+        }
+        cell(grid, robot.id, "start", robot.start, locate(i, "start"))?;
+        cell(grid, robot.id, "goal", robot.goal, locate(i, "goal"))?;
+        if let Some(&other) = starts.get(&robot.start) {
+            let at = locate(i, "start");
+            return Err(InputError::DuplicateCell {
+                at,
+                robot: robot.id,
+                other,
+                what: "start",
+                pos: robot.start,
+            });
+        }
+        starts.insert(robot.start, robot.id);
+        if let Some(&other) = goals.get(&robot.goal) {
+            let at = locate(i, "goal");
+            return Err(InputError::DuplicateCell {
+                at,
+                robot: robot.id,
+                other,
+                what: "goal",
+                pos: robot.goal,
+            });
+        }
+        goals.insert(robot.goal, robot.id);
+    }
+    reachable(grid, robots, locate)
+}
+
+/// One start or goal cell: inside the map and free.
+fn cell(grid: &Grid, robot: u32, what: &'static str, pos: Pos, at: Location) -> Result<(), InputError> {
+    if !grid.in_bounds(pos) {
+        return Err(InputError::OutOfBounds {
+            at,
+            robot,
+            what,
+            pos,
+            width: grid.width(),
+            height: grid.height(),
+        });
+    }
+    if !grid.is_free(pos) {
+        return Err(InputError::OnObstacle { at, robot, what, pos });
+    }
+    Ok(())
+}
+
+/// Every goal reachable from its start (one BFS per distinct goal).
+fn reachable(
+    grid: &Grid,
+    robots: &[RobotSpec],
+    locate: &dyn Fn(usize, &str) -> Location,
+) -> Result<(), InputError> {
+    for (i, robot) in robots.iter().enumerate() {
+        let table = DistanceTable::from_target(grid, grid.index(robot.goal));
+        if table.distance(grid.index(robot.start)).is_none() {
+            return Err(InputError::Unreachable {
+                at: locate(i, "goal"),
+                robot: robot.id,
+                start: robot.start,
+                goal: robot.goal,
+            });
+        }
+    }
+    Ok(())
+}
