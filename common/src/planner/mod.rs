@@ -8,6 +8,7 @@
 pub mod classical_window;
 pub mod config;
 pub mod decompose;
+pub mod horizon;
 pub mod obstacles;
 pub mod repair;
 pub mod request;
@@ -17,6 +18,7 @@ pub mod window;
 
 pub use classical_window::plan_window_classical;
 pub use config::{Annealer, PenaltyPreset, PlannerConfig};
+pub use horizon::{PlanStats, ScenarioPlan, ScenarioRobot, plan_scenario, plan_scenario_with};
 pub use obstacles::SpaceTimeObstacles;
 pub use request::{PlanError, WindowPlan, WindowRequest, WindowRobot, WindowStats};
 pub use single::plan_single;

@@ -4,7 +4,8 @@
 //! A robot whose known path ends is assumed to wait at its last cell from then on, which is the
 //! safe reading of a peer's intent.
 
-use crate::grid::Pos;
+use crate::classical::{ReservationTable, Time};
+use crate::grid::{Grid, Pos};
 use std::collections::{HashMap, HashSet};
 
 /// Cells and moves a single robot must keep clear of.
@@ -73,6 +74,37 @@ impl SpaceTimeObstacles {
 
     pub fn statics(&self) -> impl Iterator<Item = Pos> + '_ {
         self.statics.iter().copied()
+    }
+
+    /// True when `path` (starting at tick 0) never enters a taken cell or swaps with a move.
+    pub fn path_is_clear(&self, path: &[Pos]) -> bool {
+        path.windows(2).enumerate().all(|(t, step)| !self.blocks_move(t as u32, step[0], step[1]))
+    }
+
+    /// The same obstacles as a reservation table for space-time A*.
+    pub fn to_reservations(&self, grid: &Grid) -> ReservationTable {
+        let mut table = ReservationTable::new(grid);
+        for &(t, p) in &self.cells {
+            if grid.in_bounds(p) {
+                table.reserve_vertex(t as Time, p);
+            }
+        }
+        for &(t, from, to) in &self.moves {
+            if grid.in_bounds(from) && grid.in_bounds(to) {
+                table.reserve_move(t as Time, from, to);
+            }
+        }
+        for (&p, &from) in &self.parked_from {
+            if grid.in_bounds(p) {
+                table.park(p, from as Time);
+            }
+        }
+        for &p in &self.statics {
+            if grid.in_bounds(p) {
+                table.block(p);
+            }
+        }
+        table
     }
 }
 

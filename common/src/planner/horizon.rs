@@ -1,0 +1,235 @@
+//! Receding horizon: plan W steps, commit E, re-plan from the committed cells until all arrive.
+//!
+//! Robots join the encoding at their `start_time` on the global clock; until then they wait on
+//! their start cell (as in the solution format), which is a static obstacle for everyone else.
+//! Commits are cut short so a robot always joins at a window boundary. When the summed distance
+//! to the goals has not fallen for `livelock_windows` windows, the planner escalates: first a
+//! doubled window with more slack, then classical windows, and finally a full prioritised plan
+//! to the goals; progress resets the escalation.
+
+use super::config::PlannerConfig;
+use super::request::{PlanError, WindowRequest, WindowRobot};
+use super::window::{DetailedWindowPlan, WindowContext, plan_window_with};
+use crate::checker::check_window;
+use crate::classical::{PriorityOrder, SearchLimits, prioritized};
+use crate::distance::DistanceCache;
+use crate::grid::{Grid, Pos};
+use std::collections::HashMap;
+use std::time::Instant;
+
+/// A robot of a whole scenario.
+#[derive(Copy, Clone, Debug, PartialEq, Eq)]
+pub struct ScenarioRobot {
+    pub id: u32,
+    pub start: Pos,
+    pub goal: Pos,
+    /// Global tick at which the robot appears and starts moving.
+    pub start_time: u64,
+}
+
+/// Totals over a whole receding-horizon run.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct PlanStats {
+    pub windows: usize,
+    pub retries: usize,
+    pub widenings: usize,
+    pub repairs: usize,
+    pub escalations: usize,
+    pub classical_windows: usize,
+    /// Components where a QUBO sample beat the warm starts.
+    pub solver_improved: usize,
+    /// Components solved in total.
+    pub components: usize,
+    pub variables_full: usize,
+    pub variables_kept: usize,
+    pub variables_aux: usize,
+    pub qubo_terms: usize,
+    pub solver_ms: f64,
+    pub planning_ms: f64,
+    /// Wall time of each window, in order.
+    pub window_ms: Vec<f64>,
+}
+
+impl PlanStats {
+    /// Share of the paper's full variable count removed by pruning, in percent.
+    pub fn reduction_pct(&self) -> f64 {
+        if self.variables_full == 0 {
+            return 0.0;
+        }
+        100.0 * (1.0 - self.variables_kept as f64 / self.variables_full as f64)
+    }
+}
+
+/// The planned scenario: `paths[r]` for `robots[r]`, all of one length.
+#[derive(Clone, Debug)]
+pub struct ScenarioPlan {
+    pub paths: Vec<Vec<Pos>>,
+    pub solved: bool,
+    pub stats: PlanStats,
+}
+
+/// Plan a whole scenario with the windowed QUBO planner.
+pub fn plan_scenario(
+    grid: &Grid,
+    robots: &[ScenarioRobot],
+    cfg: &PlannerConfig,
+) -> Result<ScenarioPlan, PlanError> {
+    plan_scenario_with(grid, robots, cfg, false, &mut |_, _, _| {})
+}
+
+/// Escalation levels after livelock.
+const LEVEL_WIDE: usize = 1;
+const LEVEL_CLASSICAL: usize = 2;
+const LEVEL_FULL_PLAN: usize = 3;
+
+/// [`plan_scenario`], calling `on_window(window_index, robots, plan)` after every window
+/// (with the encoded QUBOs when `keep_encodings`).
+pub fn plan_scenario_with(
+    grid: &Grid,
+    robots: &[ScenarioRobot],
+    cfg: &PlannerConfig,
+    keep_encodings: bool,
+    on_window: &mut dyn FnMut(u64, &[WindowRobot], &DetailedWindowPlan),
+) -> Result<ScenarioPlan, PlanError> {
+    let started = Instant::now();
+    let distances = DistanceCache::new();
+    let mut paths: Vec<Vec<Pos>> = robots.iter().map(|r| vec![r.start]).collect();
+    let mut ctx = WindowContext { keep_encodings, ..WindowContext::default() };
+    let mut stats = PlanStats::default();
+    let mut tau: u64 = 0;
+    let mut best_remaining = u64::MAX;
+    let mut stalled = 0;
+    let mut level = 0;
+    let mut solved = false;
+    for window_index in 0..cfg.max_windows as u64 {
+        let pos: Vec<Pos> = paths.iter().map(|p| *p.last().unwrap_or(&Pos::new(0, 0))).collect();
+        let all_started = robots.iter().all(|r| r.start_time <= tau);
+        if all_started && robots.iter().zip(&pos).all(|(r, p)| r.goal == *p) {
+            solved = true;
+            break;
+        }
+        let active: Vec<usize> = (0..robots.len()).filter(|&r| robots[r].start_time <= tau).collect();
+        let waiting: Vec<Pos> =
+            (0..robots.len()).filter(|&r| robots[r].start_time > tau).map(|r| robots[r].start).collect();
+        let next_start = robots.iter().map(|r| r.start_time).filter(|&s| s > tau).min();
+        let window_robots: Vec<WindowRobot> = active
+            .iter()
+            .map(|&r| WindowRobot { id: robots[r].id, pos: pos[r], goal: robots[r].goal })
+            .collect();
+        let mut wcfg = cfg.clone();
+        if level >= LEVEL_WIDE {
+            wcfg.window = cfg.window * 2;
+            wcfg.commit = cfg.commit.min(wcfg.window);
+            wcfg.slack = cfg.slack + 2;
+        }
+        let req = WindowRequest {
+            grid,
+            distances: &distances,
+            robots: &window_robots,
+            static_obstacles: &waiting,
+            window_index,
+        };
+        let step_paths: Vec<Vec<Pos>> = if window_robots.is_empty() {
+            Vec::new()
+        } else if level >= LEVEL_FULL_PLAN && waiting.is_empty() {
+            match full_plan(grid, &distances, &window_robots) {
+                Some(full) => full,
+                None => window_paths(&req, &ctx, &wcfg, true, &mut stats, on_window)?,
+            }
+        } else {
+            window_paths(&req, &ctx, &wcfg, level >= LEVEL_CLASSICAL, &mut stats, on_window)?
+        };
+        let horizon = step_paths.first().map_or(1, |p| p.len() - 1).max(1);
+        let mut commit = if level >= LEVEL_FULL_PLAN { horizon } else { wcfg.commit.min(horizon) };
+        if let Some(s) = next_start {
+            commit = commit.min((s - tau) as usize).max(1);
+        }
+        for (k, &r) in active.iter().enumerate() {
+            paths[r].extend_from_slice(&step_paths[k][1..=commit]);
+        }
+        for r in (0..robots.len()).filter(|&r| robots[r].start_time > tau) {
+            let here = pos[r];
+            paths[r].extend(std::iter::repeat_n(here, commit));
+        }
+        remember(&mut ctx, grid, &window_robots, &step_paths, commit);
+        tau += commit as u64;
+        stats.windows += 1;
+        let remaining: u64 = robots
+            .iter()
+            .zip(&paths)
+            .map(|(r, p)| {
+                u64::from(distances.to_goal(grid, r.goal).get(grid.index(*p.last().unwrap_or(&r.start))))
+            })
+            .sum();
+        if remaining < best_remaining {
+            best_remaining = remaining;
+            stalled = 0;
+            level = 0;
+        } else {
+            stalled += 1;
+            if stalled >= cfg.livelock_windows.max(1) {
+                level = (level + 1).min(LEVEL_FULL_PLAN);
+                stats.escalations += 1;
+                stalled = 0;
+            }
+        }
+    }
+    crate::classical::pad_paths(&mut paths);
+    stats.planning_ms = started.elapsed().as_secs_f64() * 1e3;
+    Ok(ScenarioPlan { paths, solved, stats })
+}
+
+/// One window, QUBO or classical, with its statistics folded into `stats`.
+fn window_paths(
+    req: &WindowRequest,
+    ctx: &WindowContext,
+    cfg: &PlannerConfig,
+    classical: bool,
+    stats: &mut PlanStats,
+    on_window: &mut dyn FnMut(u64, &[WindowRobot], &DetailedWindowPlan),
+) -> Result<Vec<Vec<Pos>>, PlanError> {
+    let detailed = if classical {
+        let plan = super::plan_window_classical(req, cfg)?;
+        DetailedWindowPlan { plan, encodings: Vec::new() }
+    } else {
+        plan_window_with(req, ctx, cfg)?
+    };
+    let s = &detailed.plan.stats;
+    stats.retries += s.retries;
+    stats.widenings += s.widenings;
+    stats.repairs += s.repairs;
+    stats.classical_windows += usize::from(s.classical);
+    stats.solver_improved += s.solver_improved;
+    stats.components += s.components;
+    stats.variables_full += s.variables_full;
+    stats.variables_kept += s.variables_kept;
+    stats.variables_aux += s.variables_aux;
+    stats.qubo_terms += s.qubo_terms;
+    stats.solver_ms += s.solver_ms;
+    stats.window_ms.push(s.total_ms);
+    on_window(req.window_index, req.robots, &detailed);
+    Ok(detailed.plan.paths)
+}
+
+/// A full prioritised plan from the current cells to the goals (the last escalation step).
+fn full_plan(grid: &Grid, distances: &DistanceCache, robots: &[WindowRobot]) -> Option<Vec<Vec<Pos>>> {
+    let starts: Vec<Pos> = robots.iter().map(|r| r.pos).collect();
+    let goals: Vec<Pos> = robots.iter().map(|r| r.goal).collect();
+    let result =
+        prioritized(grid, distances, &starts, &goals, PriorityOrder::LongestFirst, &SearchLimits::default());
+    (result.solved && check_window(grid, &result.paths).feasible && result.paths.iter().all(|p| p.len() >= 2))
+        .then_some(result.paths)
+}
+
+/// Store the uncommitted rest of the window (warm start) and the visited cells (history).
+fn remember(ctx: &mut WindowContext, grid: &Grid, robots: &[WindowRobot], paths: &[Vec<Pos>], commit: usize) {
+    let mut previous = HashMap::new();
+    for (robot, path) in robots.iter().zip(paths) {
+        previous.insert(robot.id, path[commit..].to_vec());
+        let seen = ctx.history.entry(robot.id).or_default();
+        seen.extend(path[..=commit].iter().map(|&p| grid.index(p)));
+        seen.sort_unstable();
+        seen.dedup();
+    }
+    ctx.previous = previous;
+}
