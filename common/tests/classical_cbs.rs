@@ -16,7 +16,11 @@ fn solve(grid: &Grid, starts: &[Pos], goals: &[Pos]) -> CbsSolution {
         CbsResult::Solved(solution) => {
             let problems = violations(grid, starts, goals, &solution.paths);
             assert!(problems.is_empty(), "invalid CBS plan: {problems:?}");
-            assert_eq!(soc(&solution.paths, goals), solution.soc, "reported SOC differs from the paths");
+            assert_eq!(
+                soc(grid, starts, goals, &solution.paths),
+                solution.soc,
+                "reported SOC differs from the paths"
+            );
             solution
         }
         other => panic!("CBS did not solve: {other:?}"),

@@ -96,7 +96,7 @@ fn paper_scenarios_are_solved_validly() {
                 prioritized(&grid, &DistanceCache::new(), &starts, &goals, order, &SearchLimits::default());
             assert!(result.solved, "{order:?} on {:?}", grid.to_rows());
             assert_eq!(violations(&grid, &starts, &goals, &result.paths), Vec::<String>::new());
-            assert_eq!(soc(&result.paths, &goals), result.soc);
+            assert_eq!(soc(&grid, &starts, &goals, &result.paths), result.soc);
             assert!(result.soc >= soc_lower_bound(&grid, &starts, &goals));
         }
     }
@@ -118,5 +118,5 @@ fn random_32_32_10_with_100_agents() {
     assert_eq!(violations(&grid, &starts, &goals, &result.paths), Vec::<String>::new());
     let lb = soc_lower_bound(&grid, &starts, &goals);
     assert!(result.soc >= lb);
-    assert_eq!(soc(&result.paths, &goals), result.soc);
+    assert_eq!(soc(&grid, &starts, &goals, &result.paths), result.soc);
 }

@@ -1,8 +1,10 @@
-//! Shared helpers of the classical planner tests: paper maps built from obstacle lists and a
-//! plan validator.
+//! Shared helpers of the classical planner tests: the paper's maps built from their obstacle
+//! lists, MovingAI instances, and the checker's verdict and metrics in a handy shape.
 #![allow(dead_code)]
 
-use qfleet_common::classical::path_cost;
+use qfleet_common::checker;
+use qfleet_common::scenario::Scenario;
+use qfleet_common::solution::metrics;
 use qfleet_common::{Grid, Pos};
 use std::path::PathBuf;
 
@@ -67,97 +69,25 @@ pub fn shared_mapf(file: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join("..").join("shared").join("mapf").join(file)
 }
 
-/// Every violation of a plan (empty when valid): wrong start, goal not held at the end, off the
-/// map or on an obstacle, jumps, vertex and swap conflicts. Paths may differ in length; robots
-/// stay on their last cell.
+/// Every violation the checker finds in a plan, as messages (empty when valid).
 pub fn violations(grid: &Grid, starts: &[Pos], goals: &[Pos], paths: &[Vec<Pos>]) -> Vec<String> {
-    let mut found = Vec::new();
-    if paths.len() != starts.len() {
-        found.push(format!("{} paths for {} robots", paths.len(), starts.len()));
-        return found;
-    }
-    let horizon = paths.iter().map(Vec::len).max().unwrap_or(0);
-    let at = |r: usize, t: usize| paths[r][t.min(paths[r].len() - 1)];
-    for (r, path) in paths.iter().enumerate() {
-        if path.is_empty() {
-            found.push(format!("robot {r}: empty path"));
-            return found;
-        }
-        if path[0] != starts[r] {
-            found.push(format!("robot {r}: starts at {} not {}", path[0], starts[r]));
-        }
-        if path.last() != Some(&goals[r]) {
-            found.push(format!("robot {r}: ends off its goal"));
-        }
-        for (t, &p) in path.iter().enumerate() {
-            if !grid.is_free(p) {
-                found.push(format!("robot {r}: on blocked {p} at {t}"));
-            }
-        }
-        for (t, w) in path.windows(2).enumerate() {
-            if !w[0].is_step_to(w[1]) {
-                found.push(format!("robot {r}: jump {} -> {} at {t}", w[0], w[1]));
-            }
-        }
-    }
-    for t in 0..horizon {
-        for a in 0..paths.len() {
-            for b in a + 1..paths.len() {
-                if at(a, t) == at(b, t) {
-                    found.push(format!("vertex conflict {a}/{b} on {} at {t}", at(a, t)));
-                }
-                if t + 1 < horizon
-                    && at(a, t) == at(b, t + 1)
-                    && at(b, t) == at(a, t + 1)
-                    && at(a, t) != at(a, t + 1)
-                {
-                    found.push(format!("swap conflict {a}/{b} at {t}"));
-                }
-            }
-        }
-    }
-    found
+    checker::check(grid, starts, goals, paths).violations.into_iter().map(|v| v.message).collect()
 }
 
-/// Sum of lacam3 costs of a plan.
-pub fn soc(paths: &[Vec<Pos>], goals: &[Pos]) -> u64 {
-    paths.iter().zip(goals).map(|(p, &g)| path_cost(p, g)).sum()
+/// Sum of lacam3 costs of a plan, as the checker computes it.
+pub fn soc(grid: &Grid, starts: &[Pos], goals: &[Pos], paths: &[Vec<Pos>]) -> u64 {
+    metrics(grid, starts, goals, paths).soc
 }
 
 /// Sum of BFS distances: the lower bound of the sum of costs.
 pub fn soc_lower_bound(grid: &Grid, starts: &[Pos], goals: &[Pos]) -> u64 {
-    starts
-        .iter()
-        .zip(goals)
-        .map(|(&s, &g)| {
-            let table = qfleet_common::distance::DistanceTable::from_target(grid, grid.index(g));
-            u64::from(table.get(grid.index(s)))
-        })
-        .sum()
+    metrics(grid, starts, goals, &[]).soc_lb
 }
 
-/// A MovingAI map and the first `n` rows of a scenario (columns: bucket, map, width, height,
-/// start x, start y, goal x, goal y, distance).
+/// A MovingAI map and the first `n` usable rows of one of its scenarios, from the shared folder.
 pub fn movingai(map: &str, scen: &str, n: usize) -> (Grid, Vec<Pos>, Vec<Pos>) {
-    let map_text = std::fs::read_to_string(shared_mapf(map)).expect("map file");
-    let mut lines = map_text.lines().skip(1);
-    let mut header = |key: &str| -> u32 {
-        let line = lines.next().expect("header line");
-        line.strip_prefix(key).expect("header key").trim().parse().expect("header number")
-    };
-    let height = header("height");
-    let width = header("width");
-    assert_eq!(lines.next(), Some("map"));
-    let free: Vec<bool> =
-        lines.take(height as usize).flat_map(|row| row.chars().map(|c| c == '.' || c == 'G')).collect();
-    let grid = Grid::from_free(width, height, free);
-    let scen_text = std::fs::read_to_string(shared_mapf(scen)).expect("scen file");
-    let (mut starts, mut goals) = (Vec::new(), Vec::new());
-    for row in scen_text.lines().skip(1).take(n) {
-        let cols: Vec<u32> =
-            row.split('\t').skip(4).take(4).map(|c| c.parse().expect("scen number")).collect();
-        starts.push(Pos::new(cols[0], cols[1]));
-        goals.push(Pos::new(cols[2], cols[3]));
-    }
-    (grid, starts, goals)
+    let scenario =
+        Scenario::from_movingai(&shared_mapf(map), &shared_mapf(scen), n).unwrap_or_else(|e| panic!("{e}"));
+    let (starts, goals) = (scenario.starts(), scenario.goals());
+    (scenario.grid, starts, goals)
 }
