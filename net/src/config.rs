@@ -88,9 +88,11 @@ pub fn build_config(args: &ZenohArgs, role: Role) -> Result<zenoh::Config, NetEr
     set(&mut config, "scouting/multicast/enabled", "false")?;
     set(&mut config, "scouting/gossip/enabled", "true")?;
     set(&mut config, "scouting/delay", "100")?;
-    set(&mut config, "connect/retry/period_init_ms", "50")?;
-    set(&mut config, "connect/retry/period_max_ms", "250")?;
-    set(&mut config, "connect/retry/period_increase_factor", "1.5")?;
+    set(
+        &mut config,
+        "connect/retry",
+        "{ period_init_ms: 50, period_max_ms: 250, period_increase_factor: 1.5 }",
+    )?;
     set(&mut config, "transport/link/tx/lease", &DEFAULT_LEASE_MS.to_string())?;
     set(&mut config, "transport/link/tx/keep_alive", "4")?;
     Ok(config)
