@@ -6,6 +6,7 @@ use std::process::ExitCode;
 mod plan;
 mod qubo;
 mod serve;
+mod source;
 mod validate;
 
 #[derive(Parser)]

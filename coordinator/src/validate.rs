@@ -1,11 +1,103 @@
-//! `qfleet-coordinator validate`.
+//! `qfleet-coordinator validate`: check a solution file against a map or scenario and print
+//! the checker's report as JSON. Exit 0 when feasible, 1 when not, 2 when an input cannot be
+//! read.
+//!
+//! Starts and goals come from the scenario (TOML, or `--scen` + `--agents` with a `.map`);
+//! with a bare `.map` they come from the solution file's `starts=` and `goals=` lines. When
+//! both are known, the solution's own lists must agree with the scenario's.
 
+use qfleet_common::checker::{self, Violation, ViolationKind};
+use qfleet_common::error::InputError;
+use qfleet_common::mapfile;
+use qfleet_common::scenario::Scenario;
+use qfleet_common::solution::Solution;
+use qfleet_common::{Grid, Pos};
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-#[derive(clap::Args)]
-pub struct ValidateArgs {}
+#[derive(clap::Args, Debug)]
+pub struct ValidateArgs {
+    /// A MovingAI .map file, or a scenario file (.toml).
+    #[arg(value_name = "MAP_OR_SCENARIO")]
+    pub input: PathBuf,
+    /// The solution file (lacam3/pibt2 format).
+    #[arg(value_name = "SOLUTION")]
+    pub solution: PathBuf,
+    /// With a .map: take starts and goals from this .scen file (first --agents rows).
+    #[arg(long, value_name = "SCEN", requires = "agents")]
+    pub scen: Option<PathBuf>,
+    /// With --scen: how many agents.
+    #[arg(long, value_name = "N", requires = "scen")]
+    pub agents: Option<usize>,
+}
 
-pub fn run(_args: ValidateArgs) -> ExitCode {
-    eprintln!("qfleet-coordinator validate: not built yet");
-    ExitCode::from(2)
+/// The instance a solution is checked against.
+struct Instance {
+    grid: Grid,
+    /// Starts and goals from a scenario, when one was given.
+    robots: Option<(Vec<Pos>, Vec<Pos>)>,
+}
+
+pub fn run(args: ValidateArgs) -> ExitCode {
+    let (instance, solution) = match load(&args) {
+        Ok(loaded) => loaded,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let (starts, goals) =
+        instance.robots.clone().unwrap_or((solution.starts.clone(), solution.goals.clone()));
+    let mut report = checker::check(&instance.grid, &starts, &goals, &solution.paths);
+    if instance.robots.is_some() {
+        let before = report.violations.len();
+        list_mismatches(&solution, &starts, &goals, &mut report.violations);
+        report.counts.agent_count += report.violations.len() - before;
+        report.feasible = report.violations.is_empty();
+    }
+    match serde_json::to_string(&report) {
+        Ok(json) => println!("{json}"),
+        Err(e) => {
+            eprintln!("error: cannot serialise the report: {e}");
+            return ExitCode::from(2);
+        }
+    }
+    if report.feasible { ExitCode::SUCCESS } else { ExitCode::from(1) }
+}
+
+fn load(args: &ValidateArgs) -> Result<(Instance, Solution), InputError> {
+    let instance = load_instance(&args.input, args.scen.as_deref(), args.agents)?;
+    let solution = Solution::load(&args.solution)?;
+    Ok((instance, solution))
+}
+
+fn load_instance(input: &Path, scen: Option<&Path>, agents: Option<usize>) -> Result<Instance, InputError> {
+    let is_toml = input.extension().is_some_and(|e| e == "toml");
+    if is_toml {
+        let s = Scenario::load(input)?;
+        return Ok(Instance { robots: Some((s.starts(), s.goals())), grid: s.grid });
+    }
+    match (scen, agents) {
+        (Some(scen), Some(n)) => {
+            let s = Scenario::from_movingai(input, scen, n)?;
+            Ok(Instance { robots: Some((s.starts(), s.goals())), grid: s.grid })
+        }
+        _ => Ok(Instance { grid: mapfile::load_map(input)?, robots: None }),
+    }
+}
+
+/// The solution file's `starts=`/`goals=` lists must match the scenario's (when it lists them).
+fn list_mismatches(solution: &Solution, starts: &[Pos], goals: &[Pos], out: &mut Vec<Violation>) {
+    for (what, listed, expected) in [("starts", &solution.starts, starts), ("goals", &solution.goals, goals)]
+    {
+        if !listed.is_empty() && listed.as_slice() != expected {
+            out.push(Violation {
+                kind: ViolationKind::AgentCount,
+                robots: Vec::new(),
+                time: None,
+                cells: Vec::new(),
+                message: format!("the solution's {what}= line does not match the scenario's {what}"),
+            });
+        }
+    }
 }
