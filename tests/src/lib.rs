@@ -1,2 +1,17 @@
 //! The qfleet scenario runner: spawns real coordinator and agent processes, injects faults,
 //! records the trace and measures the run.
+//!
+//! [`runner`] drives one run from [`process`] (children and their guards), [`faults`] (the
+//! schedule), [`recorder`] (the Zenoh trace subscription) and [`trace`] (JSONL and executed
+//! trajectories); [`report`] and [`stats`] turn it into numbers, [`study`] into tables and
+//! plots, and [`progress`] shows it live.
+
+pub mod faults;
+pub mod process;
+pub mod progress;
+pub mod recorder;
+pub mod report;
+pub mod runner;
+pub mod stats;
+pub mod study;
+pub mod trace;

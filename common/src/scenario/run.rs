@@ -1,22 +1,231 @@
 //! The `[run]` and `[[faults]]` sections of a scenario file: how a multi-process fleet run is
-//! scripted (tick length, limits, and faults injected at given ticks).
+//! scripted (fleet name, clock, limits, and faults injected at given ticks).
+//!
+//! Fault actions are parsed into [`FaultAction`] when the file is read, so a typo such as
+//! `kill-coordinatr` is reported with the field name instead of being ignored at run time.
 
 use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::str::FromStr;
 
 /// `[run]`: settings for `qfleet-scenario run`; every key optional, command-line flags win.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RunSection {
+    /// Zenoh fleet name: every key expression lives under `qfleet/{fleet}/`.
+    pub fleet: Option<String>,
     /// Length of one tick of the global clock, in milliseconds.
     pub tick_ms: Option<u64>,
     /// Stop the run after this many ticks even if robots have not arrived.
     pub max_ticks: Option<u64>,
+    /// An agent declares the coordinator lost after this much silence (default: three ticks).
+    pub silence_ms: Option<u64>,
+    /// The coordinator publishes each window this long before it starts.
+    pub lead_ms: Option<u64>,
+    /// Coordinator planner: `qubo` or `classical`.
+    pub planner: Option<String>,
+    /// Seed handed to the coordinator and (offset by robot id) to the agents.
+    pub seed: Option<u64>,
 }
 
 /// One `[[faults]]` entry: `action` (e.g. `kill-coordinator`, `kill-agent:3`) applied at `tick`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FaultSection {
-    pub action: String,
+    pub action: FaultAction,
+    /// Tick of the global clock at which the action is applied (ignored by `no-coordinator`).
+    #[serde(default)]
     pub tick: u64,
+}
+
+/// Something the runner does to the fleet while it runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(try_from = "String", into = "String")]
+pub enum FaultAction {
+    /// SIGKILL the coordinator.
+    KillCoordinator,
+    /// SIGSTOP the coordinator: it stays connected but silent until resumed.
+    FreezeCoordinator,
+    /// SIGCONT a frozen coordinator.
+    ResumeCoordinator,
+    /// Start a new coordinator process (new epoch) on the same endpoint, killing any old one.
+    RestartCoordinator,
+    /// SIGKILL one agent.
+    KillAgent(u32),
+    /// Start a killed agent again from its last published cell.
+    RestartAgent(u32),
+    /// Never start a coordinator: agents plan locally from a shared clock origin.
+    NoCoordinator,
+}
+
+/// The accepted spellings, for error messages and `--help`.
+pub const FAULT_ACTIONS: &str = "kill-coordinator, freeze-coordinator, resume-coordinator, \
+     restart-coordinator, kill-agent:ID, restart-agent:ID, no-coordinator";
+
+/// Why a fault action or an `ACTION@TICK` string could not be parsed.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum FaultParseError {
+    #[error("unknown fault action `{0}` (expected one of: {FAULT_ACTIONS})")]
+    UnknownAction(String),
+    #[error("fault action `{action}` needs a robot id, e.g. `{action}:3`")]
+    MissingRobot { action: String },
+    #[error("fault action `{0}`: robot id is not a non-negative integer")]
+    BadRobot(String),
+    #[error("fault `{0}`: expected ACTION@TICK, e.g. kill-coordinator@20")]
+    MissingTick(String),
+    #[error("fault `{0}`: tick is not a non-negative integer")]
+    BadTick(String),
+}
+
+impl FromStr for FaultAction {
+    type Err = FaultParseError;
+
+    fn from_str(text: &str) -> Result<Self, Self::Err> {
+        let text = text.trim();
+        let (name, robot) = match text.split_once(':') {
+            Some((name, id)) => (name, Some(id)),
+            None => (text, None),
+        };
+        let simple = match name {
+            "kill-coordinator" => Some(FaultAction::KillCoordinator),
+            "freeze-coordinator" => Some(FaultAction::FreezeCoordinator),
+            "resume-coordinator" => Some(FaultAction::ResumeCoordinator),
+            "restart-coordinator" => Some(FaultAction::RestartCoordinator),
+            "no-coordinator" => Some(FaultAction::NoCoordinator),
+            _ => None,
+        };
+        if let Some(action) = simple {
+            return match robot {
+                None => Ok(action),
+                Some(_) => Err(FaultParseError::UnknownAction(text.to_string())),
+            };
+        }
+        let make: fn(u32) -> FaultAction = match name {
+            "kill-agent" => FaultAction::KillAgent,
+            "restart-agent" => FaultAction::RestartAgent,
+            _ => return Err(FaultParseError::UnknownAction(text.to_string())),
+        };
+        let id = robot.ok_or_else(|| FaultParseError::MissingRobot { action: name.to_string() })?;
+        id.trim().parse::<u32>().map(make).map_err(|_| FaultParseError::BadRobot(text.to_string()))
+    }
+}
+
+impl fmt::Display for FaultAction {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            FaultAction::KillCoordinator => f.write_str("kill-coordinator"),
+            FaultAction::FreezeCoordinator => f.write_str("freeze-coordinator"),
+            FaultAction::ResumeCoordinator => f.write_str("resume-coordinator"),
+            FaultAction::RestartCoordinator => f.write_str("restart-coordinator"),
+            FaultAction::KillAgent(id) => write!(f, "kill-agent:{id}"),
+            FaultAction::RestartAgent(id) => write!(f, "restart-agent:{id}"),
+            FaultAction::NoCoordinator => f.write_str("no-coordinator"),
+        }
+    }
+}
+
+impl TryFrom<String> for FaultAction {
+    type Error = FaultParseError;
+
+    fn try_from(text: String) -> Result<Self, Self::Error> {
+        text.parse()
+    }
+}
+
+impl From<FaultAction> for String {
+    fn from(action: FaultAction) -> String {
+        action.to_string()
+    }
+}
+
+impl FaultSection {
+    /// Parses the command-line form `ACTION@TICK` (`no-coordinator` may omit `@TICK`).
+    pub fn parse_cli(text: &str) -> Result<Self, FaultParseError> {
+        let text = text.trim();
+        match text.rsplit_once('@') {
+            Some((action, tick)) => {
+                let action = action.parse()?;
+                let tick = tick.trim().parse().map_err(|_| FaultParseError::BadTick(text.to_string()))?;
+                Ok(FaultSection { action, tick })
+            }
+            None => match text.parse()? {
+                FaultAction::NoCoordinator => {
+                    Ok(FaultSection { action: FaultAction::NoCoordinator, tick: 0 })
+                }
+                _ => Err(FaultParseError::MissingTick(text.to_string())),
+            },
+        }
+    }
+}
+
+impl fmt::Display for FaultSection {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}@{}", self.action, self.tick)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_action_round_trips_through_its_spelling() {
+        let all = [
+            FaultAction::KillCoordinator,
+            FaultAction::FreezeCoordinator,
+            FaultAction::ResumeCoordinator,
+            FaultAction::RestartCoordinator,
+            FaultAction::KillAgent(3),
+            FaultAction::RestartAgent(12),
+            FaultAction::NoCoordinator,
+        ];
+        for action in all {
+            assert_eq!(action.to_string().parse::<FaultAction>(), Ok(action));
+        }
+    }
+
+    #[test]
+    fn cli_form_carries_the_tick() {
+        let fault = FaultSection::parse_cli("kill-agent:2@15").unwrap();
+        assert_eq!(fault, FaultSection { action: FaultAction::KillAgent(2), tick: 15 });
+        assert_eq!(FaultSection::parse_cli("no-coordinator").unwrap().tick, 0);
+        assert!(matches!(FaultSection::parse_cli("kill-coordinator"), Err(FaultParseError::MissingTick(_))));
+        assert!(matches!(FaultSection::parse_cli("kill-coordinator@soon"), Err(FaultParseError::BadTick(_))));
+    }
+
+    #[test]
+    fn bad_actions_are_named() {
+        assert!(
+            matches!("kill-coordinatr".parse::<FaultAction>(), Err(FaultParseError::UnknownAction(a)) if a == "kill-coordinatr")
+        );
+        assert!(matches!("kill-agent".parse::<FaultAction>(), Err(FaultParseError::MissingRobot { .. })));
+        assert!(matches!("kill-agent:x".parse::<FaultAction>(), Err(FaultParseError::BadRobot(_))));
+        assert!(matches!(
+            "kill-coordinator:1".parse::<FaultAction>(),
+            Err(FaultParseError::UnknownAction(_))
+        ));
+    }
+
+    #[test]
+    fn toml_error_names_the_field() {
+        #[derive(Debug, Deserialize)]
+        struct File {
+            #[allow(dead_code)]
+            faults: Vec<FaultSection>,
+        }
+        let err =
+            toml::from_str::<File>("[[faults]]\naction = \"explode\"\ntick = 3\n").unwrap_err().to_string();
+        assert!(err.contains("action"), "{err}");
+        assert!(err.contains("unknown fault action `explode`"), "{err}");
+        let ok: File = toml::from_str("[[faults]]\naction = \"kill-agent:1\"\ntick = 3\n").unwrap();
+        assert_eq!(ok.faults[0].action, FaultAction::KillAgent(1));
+    }
+
+    #[test]
+    fn run_section_rejects_unknown_keys() {
+        assert!(toml::from_str::<RunSection>("tick_ms = 50\ntickms = 3\n").is_err());
+        let run: RunSection = toml::from_str("tick_ms = 50\nfleet = \"a\"\n").unwrap();
+        assert_eq!(run.tick_ms, Some(50));
+        assert_eq!(run.fleet.as_deref(), Some("a"));
+    }
 }

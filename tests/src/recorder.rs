@@ -1,0 +1,127 @@
+//! Trace recording: the runner's own Zenoh session, subscribed to `qfleet/{fleet}/**`, decoding
+//! every message with `qfleet_common::wire` and handing it, stamped on receipt, to the run loop.
+//!
+//! The session listens on its own loopback port (the fleet's rendezvous point when there is no
+//! coordinator) and connects to the coordinator's endpoint, retrying across restarts.
+
+use crate::trace::TraceEvent;
+use qfleet_common::wire::{self, Encoding, HeartbeatMsg, IntentMsg, PlanMsg, StateMsg, WireMessage};
+use qfleet_net::config::build_config;
+use qfleet_net::{Role, ZenohArgs};
+use std::sync::mpsc::Sender;
+use std::time::Instant;
+use zenoh::Wait;
+
+/// A decoded message and when it arrived.
+pub type Received = (Instant, TraceEvent);
+
+/// An open recording session; dropping it closes the subscription and the session.
+pub struct Recorder {
+    _subscriber: zenoh::pubsub::Subscriber<()>,
+    session: zenoh::Session,
+}
+
+/// The Zenoh configuration of the runner's session: the fleet's embedded default for an
+/// observer, listening on `listen` and connecting to `connect` (retried, so it follows
+/// coordinator restarts).
+pub fn session_config(listen: &str, connect: &str) -> Result<zenoh::Config, String> {
+    let args = ZenohArgs {
+        listen: vec![listen.to_string()],
+        connect: vec![connect.to_string()],
+        zenoh_config: None,
+    };
+    build_config(&args, Role::Observer).map_err(|e| e.to_string())
+}
+
+impl Recorder {
+    /// Opens the session and starts forwarding every message under `qfleet/{fleet}/`.
+    pub fn start(config: zenoh::Config, fleet: &str, events: Sender<Received>) -> Result<Self, String> {
+        let session = zenoh::open(config).wait().map_err(|e| format!("cannot open zenoh: {e}"))?;
+        let prefix = format!("qfleet/{fleet}/");
+        let key = format!("{prefix}**");
+        let subscriber = session
+            .declare_subscriber(key.as_str())
+            .callback(move |sample| {
+                let at = Instant::now();
+                let key = sample.key_expr().as_str();
+                let encoding = if *sample.encoding() == zenoh::bytes::Encoding::APPLICATION_JSON {
+                    Encoding::Json
+                } else {
+                    Encoding::Bincode
+                };
+                let rest = key.strip_prefix(&prefix).unwrap_or(key);
+                if let Some(event) = decode(rest, key, &sample.payload().to_bytes(), encoding) {
+                    // The run loop may be gone while the session shuts down.
+                    let _ = events.send((at, event));
+                }
+            })
+            .wait()
+            .map_err(|e| format!("cannot subscribe to {key}: {e}"))?;
+        Ok(Recorder { _subscriber: subscriber, session })
+    }
+
+    /// Closes the session.
+    pub fn close(self) {
+        if let Err(err) = self.session.close().wait() {
+            tracing::debug!("closing the recorder session: {err}");
+        }
+    }
+}
+
+/// Decodes one message by the last part of its key (`robot/{id}/state`, `coordinator/heartbeat`,
+/// ...); keys the trace does not record give `None`, undecodable payloads a `Malformed` event.
+pub fn decode(rest: &str, key: &str, bytes: &[u8], encoding: Encoding) -> Option<TraceEvent> {
+    fn parse<T: WireMessage>(
+        bytes: &[u8],
+        encoding: Encoding,
+        wrap: fn(T) -> TraceEvent,
+    ) -> Result<TraceEvent, String> {
+        wire::decode::<T>(bytes, encoding).map(wrap).map_err(|e| e.to_string())
+    }
+    let parts: Vec<&str> = rest.split('/').collect();
+    let decoded = match parts.as_slice() {
+        ["robot", _, "state"] => parse::<StateMsg>(bytes, encoding, TraceEvent::State),
+        ["robot", _, "plan"] => parse::<PlanMsg>(bytes, encoding, TraceEvent::Plan),
+        ["robot", _, "intent"] => parse::<IntentMsg>(bytes, encoding, TraceEvent::Intent),
+        ["coordinator", "heartbeat"] => parse::<HeartbeatMsg>(bytes, encoding, TraceEvent::Heartbeat),
+        _ => return None,
+    };
+    Some(decoded.unwrap_or_else(|reason| TraceEvent::Malformed { key: key.to_string(), reason }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use qfleet_common::wire::{Mode, WIRE_VERSION};
+
+    #[test]
+    fn messages_decode_by_key_and_garbage_is_marked() {
+        let state = StateMsg {
+            v: WIRE_VERSION,
+            robot: 1,
+            tick: 2,
+            pos: [0, 1],
+            goal: [3, 3],
+            mode: Mode::Fallback,
+            plan_window: None,
+        };
+        for enc in [Encoding::Bincode, Encoding::Json] {
+            let bytes = wire::encode(&state, enc);
+            assert_eq!(decode("robot/1/state", "k", &bytes, enc), Some(TraceEvent::State(state.clone())));
+        }
+        let got = decode("robot/1/state", "qfleet/f/robot/1/state", b"\xff\x00", Encoding::Bincode);
+        assert!(matches!(got, Some(TraceEvent::Malformed { key, .. }) if key == "qfleet/f/robot/1/state"));
+        assert_eq!(decode("robot/1/alive", "k", b"", Encoding::Bincode), None);
+        let hb = HeartbeatMsg { v: WIRE_VERSION, tick: 3, epoch: 1, robots: 4 };
+        let bytes = wire::encode(&hb, Encoding::Bincode);
+        assert_eq!(
+            decode("coordinator/heartbeat", "k", &bytes, Encoding::Bincode),
+            Some(TraceEvent::Heartbeat(hb))
+        );
+    }
+
+    #[test]
+    fn session_config_is_accepted_by_zenoh() {
+        session_config("tcp/127.0.0.1:0", "tcp/127.0.0.1:7447").unwrap();
+    }
+}

@@ -1,0 +1,480 @@
+//! The run report: what `qfleet-scenario run` writes as JSON and prints as a table, computed
+//! from the trace, the checker's verdict on the executed trajectories, and the statistics the
+//! coordinator and agents flush on exit.
+//!
+//! Latencies (detection, rejoin) are measured on the runner's clock, from the moment it sent a
+//! fault signal to the moment it received an agent's state showing the reaction.
+
+use crate::stats::{AgentStats, CoordinatorStats};
+use crate::trace::{Executed, TraceEvent, TraceLine};
+use qfleet_common::Pos;
+use qfleet_common::scenario::run::FaultAction;
+use qfleet_common::wire::Mode;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// The report of one run; the JSON keys are the documented interface.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Report {
+    /// Every robot arrived and the executed trajectories have no violation at all.
+    pub success: bool,
+    pub agents: usize,
+    pub arrived: usize,
+    pub makespan: usize,
+    pub soc: usize,
+    pub soc_lb: usize,
+    pub conflicts: Conflicts,
+    pub fallback: FallbackReport,
+    pub windows: WindowsReport,
+    pub messages: MessagesReport,
+    pub stalls: u64,
+}
+
+/// Vertex and swap conflicts in the executed run, split by the mode the robots were in.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Conflicts {
+    pub vertex: usize,
+    pub swap: usize,
+    pub by_mode: ConflictsByMode,
+}
+
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ConflictsByMode {
+    pub centralized: ConflictCount,
+    pub fallback: ConflictCount,
+}
+
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ConflictCount {
+    pub vertex: usize,
+    pub swap: usize,
+}
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct FallbackReport {
+    /// Robots that reported `fallback` at least once.
+    pub agents_switched: usize,
+    /// Longest time from a kill/freeze of the coordinator to an agent's first `fallback` state.
+    pub detection_ms_max: Option<f64>,
+    /// Longest time from a coordinator restart to an agent's first `centralized` state again.
+    pub rejoin_ms_max: Option<f64>,
+    /// Robot-ticks spent in `fallback`, summed over robots.
+    pub ticks_in_fallback: usize,
+}
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct WindowsReport {
+    pub planned: u64,
+    pub missed_deadline: u64,
+    pub repaired: u64,
+    pub plan_ms_p50: Option<f64>,
+    pub plan_ms_p99: Option<f64>,
+}
+
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct MessagesReport {
+    pub sent: u64,
+    pub malformed_dropped: u64,
+}
+
+/// The kinds of violation the checker reports.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum ViolationKind {
+    WrongStart,
+    GoalNotReached,
+    OutOfMap,
+    Obstacle,
+    Jump,
+    Vertex,
+    Swap,
+}
+
+/// One violation: its kind, the robots (scenario indices) and the tick.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Violation {
+    pub kind: ViolationKind,
+    pub robots: Vec<usize>,
+    pub time: usize,
+}
+
+/// The checker's verdict on the executed trajectories.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct Verdict {
+    pub violations: Vec<Violation>,
+    pub soc: usize,
+    pub makespan: usize,
+    pub soc_lb: usize,
+}
+
+/// Everything a report is computed from.
+pub struct ReportInputs<'a> {
+    pub trace: &'a [TraceLine],
+    pub executed: &'a Executed,
+    pub goals: &'a [Pos],
+    pub verdict: &'a Verdict,
+    pub coordinators: &'a [CoordinatorStats],
+    pub agents: &'a [AgentStats],
+}
+
+/// Computes the report.
+pub fn compute(inputs: &ReportInputs) -> Report {
+    let executed = inputs.executed;
+    let arrived =
+        executed.paths.iter().zip(inputs.goals).filter(|(path, goal)| path.last() == Some(goal)).count();
+    let agents = inputs.goals.len();
+    Report {
+        success: arrived == agents && inputs.verdict.violations.is_empty(),
+        agents,
+        arrived,
+        makespan: inputs.verdict.makespan,
+        soc: inputs.verdict.soc,
+        soc_lb: inputs.verdict.soc_lb,
+        conflicts: conflicts(&inputs.verdict.violations, executed),
+        fallback: fallback(inputs.trace, executed),
+        windows: windows(inputs.coordinators),
+        messages: MessagesReport {
+            sent: inputs.coordinators.iter().map(|c| c.messages_sent).sum::<u64>()
+                + inputs.agents.iter().map(|a| a.messages_sent).sum::<u64>(),
+            malformed_dropped: inputs.coordinators.iter().map(|c| c.malformed_dropped).sum::<u64>()
+                + inputs.agents.iter().map(|a| a.malformed_dropped).sum::<u64>(),
+        },
+        stalls: inputs.agents.iter().map(|a| a.stalls).sum(),
+    }
+}
+
+/// Counts vertex and swap conflicts; one is a fallback conflict when any robot involved was in
+/// `fallback` at that tick (or, for a swap, the tick before).
+fn conflicts(violations: &[Violation], executed: &Executed) -> Conflicts {
+    let mode_at = |r: usize, t: usize| executed.modes.get(r).and_then(|m| m.get(t)).copied();
+    let mut out = Conflicts::default();
+    for v in violations {
+        let in_fallback = v.robots.iter().any(|&r| {
+            mode_at(r, v.time) == Some(Mode::Fallback)
+                || (v.kind == ViolationKind::Swap
+                    && v.time > 0
+                    && mode_at(r, v.time - 1) == Some(Mode::Fallback))
+        });
+        let bucket = if in_fallback { &mut out.by_mode.fallback } else { &mut out.by_mode.centralized };
+        match v.kind {
+            ViolationKind::Vertex => {
+                out.vertex += 1;
+                bucket.vertex += 1;
+            }
+            ViolationKind::Swap => {
+                out.swap += 1;
+                bucket.swap += 1;
+            }
+            _ => {}
+        }
+    }
+    out
+}
+
+/// The states of each robot in order of receipt: `(t_ms, mode)`.
+fn state_timeline(trace: &[TraceLine]) -> BTreeMap<u32, Vec<(f64, Mode)>> {
+    let mut timeline: BTreeMap<u32, Vec<(f64, Mode)>> = BTreeMap::new();
+    for line in trace {
+        if let TraceEvent::State(s) = &line.event {
+            timeline.entry(s.robot).or_default().push((line.t_ms, s.mode));
+        }
+    }
+    timeline
+}
+
+/// The faults the runner applied, in order: `(t_ms, action)`.
+fn applied_faults(trace: &[TraceLine]) -> Vec<(f64, FaultAction)> {
+    trace
+        .iter()
+        .filter_map(|line| match &line.event {
+            TraceEvent::Fault { action, .. } => action.parse().ok().map(|a| (line.t_ms, a)),
+            _ => None,
+        })
+        .collect()
+}
+
+/// The mode of a robot's last state received before `t_ms`.
+fn mode_before(states: &[(f64, Mode)], t_ms: f64) -> Option<Mode> {
+    states.iter().take_while(|(t, _)| *t < t_ms).last().map(|s| s.1)
+}
+
+/// How long after `t_ms` the robot first reported `mode`.
+fn first_after(states: &[(f64, Mode)], t_ms: f64, mode: Mode) -> Option<f64> {
+    states.iter().find(|(t, m)| *t >= t_ms && *m == mode).map(|(t, _)| t - t_ms)
+}
+
+fn max_latency(values: impl Iterator<Item = f64>) -> Option<f64> {
+    values.fold(None, |acc: Option<f64>, v| Some(acc.map_or(v, |a| a.max(v))))
+}
+
+/// Fallback metrics: detection after each kill/freeze for robots that were still moving
+/// (arrived robots keep reporting `arrived`), rejoin after each restart for robots that were in
+/// fallback at the restart.
+fn fallback(trace: &[TraceLine], executed: &Executed) -> FallbackReport {
+    let timeline = state_timeline(trace);
+    let faults = applied_faults(trace);
+    let detections = faults
+        .iter()
+        .filter(|(_, a)| matches!(a, FaultAction::KillCoordinator | FaultAction::FreezeCoordinator))
+        .flat_map(|&(t_f, _)| {
+            timeline.values().filter_map(move |states| match mode_before(states, t_f) {
+                Some(Mode::Centralized) => first_after(states, t_f, Mode::Fallback),
+                _ => None,
+            })
+        });
+    let rejoins = faults
+        .iter()
+        .filter(|(_, a)| matches!(a, FaultAction::RestartCoordinator | FaultAction::ResumeCoordinator))
+        .flat_map(|&(t_r, _)| {
+            timeline.values().filter_map(move |states| match mode_before(states, t_r) {
+                Some(Mode::Fallback) => first_after(states, t_r, Mode::Centralized),
+                _ => None,
+            })
+        });
+    FallbackReport {
+        agents_switched: timeline
+            .values()
+            .filter(|states| states.iter().any(|s| s.1 == Mode::Fallback))
+            .count(),
+        detection_ms_max: max_latency(detections),
+        rejoin_ms_max: max_latency(rejoins),
+        ticks_in_fallback: executed.modes.iter().flatten().filter(|m| **m == Mode::Fallback).count(),
+    }
+}
+
+/// Nearest-rank percentile of an unsorted sample.
+pub fn percentile(values: &[f64], p: f64) -> Option<f64> {
+    if values.is_empty() {
+        return None;
+    }
+    let mut sorted = values.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    let rank = ((p / 100.0) * sorted.len() as f64).ceil() as usize;
+    Some(sorted[rank.clamp(1, sorted.len()) - 1])
+}
+
+/// Window statistics summed over every coordinator of the run (restarts add one).
+fn windows(coordinators: &[CoordinatorStats]) -> WindowsReport {
+    let plan_ms: Vec<f64> = coordinators.iter().flat_map(|c| c.plan_ms.iter().copied()).collect();
+    WindowsReport {
+        planned: coordinators.iter().map(|c| c.windows_planned).sum(),
+        missed_deadline: coordinators.iter().map(|c| c.missed_deadline).sum(),
+        repaired: coordinators.iter().map(|c| c.repaired).sum(),
+        plan_ms_p50: percentile(&plan_ms, 50.0),
+        plan_ms_p99: percentile(&plan_ms, 99.0),
+    }
+}
+
+fn ms(value: Option<f64>) -> String {
+    value.map_or_else(|| "-".to_string(), |v| format!("{v:.1} ms"))
+}
+
+impl Report {
+    /// The short human-readable table printed at the end of a run.
+    pub fn table(&self) -> String {
+        let c = &self.conflicts;
+        let rows = [
+            ("success", self.success.to_string()),
+            ("arrived", format!("{}/{}", self.arrived, self.agents)),
+            ("makespan", self.makespan.to_string()),
+            ("soc (lower bound)", format!("{} ({})", self.soc, self.soc_lb)),
+            (
+                "conflicts v/s",
+                format!(
+                    "{}/{} (centralized {}/{}, fallback {}/{})",
+                    c.vertex,
+                    c.swap,
+                    c.by_mode.centralized.vertex,
+                    c.by_mode.centralized.swap,
+                    c.by_mode.fallback.vertex,
+                    c.by_mode.fallback.swap
+                ),
+            ),
+            (
+                "fallback",
+                format!(
+                    "{} agents, {} robot-ticks",
+                    self.fallback.agents_switched, self.fallback.ticks_in_fallback
+                ),
+            ),
+            ("detection max", ms(self.fallback.detection_ms_max)),
+            ("rejoin max", ms(self.fallback.rejoin_ms_max)),
+            (
+                "windows",
+                format!(
+                    "{} planned, {} missed deadline, {} repaired",
+                    self.windows.planned, self.windows.missed_deadline, self.windows.repaired
+                ),
+            ),
+            ("plan p50/p99", format!("{} / {}", ms(self.windows.plan_ms_p50), ms(self.windows.plan_ms_p99))),
+            (
+                "messages",
+                format!("{} sent, {} malformed dropped", self.messages.sent, self.messages.malformed_dropped),
+            ),
+            ("stalls", self.stalls.to_string()),
+        ];
+        let width = rows.iter().map(|r| r.0.len()).max().unwrap_or(0);
+        rows.iter().map(|(k, v)| format!("{k:<width$}  {v}\n")).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::trace::tests::state;
+    use crate::trace::{TrackedRobot, rebuild};
+
+    fn fault(t_ms: f64, action: &str) -> TraceLine {
+        TraceLine { t_ms, event: TraceEvent::Fault { action: action.into(), tick: 0 } }
+    }
+
+    /// Two robots; the coordinator is killed at 100 ms and restarted at 400 ms.
+    fn kill_and_restart_trace() -> Vec<TraceLine> {
+        use Mode::*;
+        vec![
+            state(0.0, 0, 0, [0, 0], Centralized),
+            state(0.0, 1, 0, [2, 0], Centralized),
+            state(50.0, 0, 1, [1, 0], Centralized),
+            state(50.0, 1, 1, [2, 1], Centralized),
+            fault(100.0, "kill-coordinator"),
+            state(103.0, 0, 1, [1, 0], Fallback),
+            state(130.0, 1, 1, [2, 1], Fallback),
+            state(150.0, 0, 2, [1, 1], Fallback),
+            state(150.0, 1, 2, [2, 2], Arrived),
+            fault(400.0, "restart-coordinator"),
+            state(450.0, 0, 3, [1, 1], Fallback),
+            state(450.0, 1, 3, [2, 2], Arrived),
+            state(700.0, 0, 4, [1, 1], Centralized),
+            state(750.0, 0, 5, [1, 2], Arrived),
+            state(750.0, 1, 5, [2, 2], Arrived),
+        ]
+    }
+
+    #[test]
+    fn detection_rejoin_and_fallback_ticks_come_from_the_trace() {
+        let trace = kill_and_restart_trace();
+        let robots =
+            [TrackedRobot { id: 0, start: Pos::new(0, 0) }, TrackedRobot { id: 1, start: Pos::new(2, 0) }];
+        let executed = rebuild(&trace, &robots);
+        let report = compute(&ReportInputs {
+            trace: &trace,
+            executed: &executed,
+            goals: &[Pos::new(1, 2), Pos::new(2, 2)],
+            verdict: &Verdict { violations: vec![], soc: 7, makespan: 5, soc_lb: 5 },
+            coordinators: &[],
+            agents: &[],
+        });
+        assert!(report.success);
+        assert_eq!(report.arrived, 2);
+        assert_eq!(report.fallback.agents_switched, 2);
+        assert_eq!(report.fallback.detection_ms_max, Some(30.0));
+        assert_eq!(report.fallback.rejoin_ms_max, Some(300.0));
+        // robot 0 is in fallback at ticks 1..=3, robot 1 at tick 1
+        assert_eq!(report.fallback.ticks_in_fallback, 4);
+    }
+
+    #[test]
+    fn conflicts_are_split_by_mode_and_fail_the_run() {
+        let trace = kill_and_restart_trace();
+        let robots =
+            [TrackedRobot { id: 0, start: Pos::new(0, 0) }, TrackedRobot { id: 1, start: Pos::new(2, 0) }];
+        let executed = rebuild(&trace, &robots);
+        let violations = vec![
+            Violation { kind: ViolationKind::Vertex, robots: vec![0, 1], time: 0 },
+            Violation { kind: ViolationKind::Swap, robots: vec![0, 1], time: 2 },
+            Violation { kind: ViolationKind::Vertex, robots: vec![0, 1], time: 2 },
+            Violation { kind: ViolationKind::Jump, robots: vec![1], time: 2 },
+        ];
+        let report = compute(&ReportInputs {
+            trace: &trace,
+            executed: &executed,
+            goals: &[Pos::new(1, 2), Pos::new(2, 2)],
+            verdict: &Verdict { violations, soc: 7, makespan: 5, soc_lb: 5 },
+            coordinators: &[],
+            agents: &[],
+        });
+        assert!(!report.success);
+        assert_eq!((report.conflicts.vertex, report.conflicts.swap), (2, 1));
+        assert_eq!(report.conflicts.by_mode.centralized, ConflictCount { vertex: 1, swap: 0 });
+        assert_eq!(report.conflicts.by_mode.fallback, ConflictCount { vertex: 1, swap: 1 });
+    }
+
+    #[test]
+    fn stats_are_summed_and_percentiles_taken() {
+        let coordinators = [
+            CoordinatorStats {
+                windows_planned: 3,
+                missed_deadline: 1,
+                repaired: 0,
+                plan_ms: vec![1.0, 2.0, 3.0],
+                messages_sent: 10,
+                malformed_dropped: 2,
+            },
+            CoordinatorStats { windows_planned: 1, plan_ms: vec![10.0], ..Default::default() },
+        ];
+        let agents = [
+            AgentStats { stalls: 2, messages_sent: 5, malformed_dropped: 1, ticks_in_fallback: 0 },
+            AgentStats { stalls: 1, messages_sent: 5, malformed_dropped: 0, ticks_in_fallback: 0 },
+        ];
+        let executed = rebuild(&[], &[]);
+        let report = compute(&ReportInputs {
+            trace: &[],
+            executed: &executed,
+            goals: &[],
+            verdict: &Verdict::default(),
+            coordinators: &coordinators,
+            agents: &agents,
+        });
+        assert_eq!(report.windows.planned, 4);
+        assert_eq!(report.windows.missed_deadline, 1);
+        assert_eq!(report.windows.plan_ms_p50, Some(2.0));
+        assert_eq!(report.windows.plan_ms_p99, Some(10.0));
+        assert_eq!(report.messages, MessagesReport { sent: 20, malformed_dropped: 3 });
+        assert_eq!(report.stalls, 3);
+        assert_eq!(report.fallback.detection_ms_max, None);
+    }
+
+    #[test]
+    fn report_json_has_exactly_the_documented_keys() {
+        let executed = rebuild(&[], &[]);
+        let report = compute(&ReportInputs {
+            trace: &[],
+            executed: &executed,
+            goals: &[],
+            verdict: &Verdict::default(),
+            coordinators: &[],
+            agents: &[],
+        });
+        let json = serde_json::to_value(&report).unwrap();
+        let keys: Vec<&str> = json.as_object().unwrap().keys().map(String::as_str).collect();
+        let mut expected = vec![
+            "success",
+            "agents",
+            "arrived",
+            "makespan",
+            "soc",
+            "soc_lb",
+            "conflicts",
+            "fallback",
+            "windows",
+            "messages",
+            "stalls",
+        ];
+        expected.sort();
+        let mut keys = keys;
+        keys.sort();
+        assert_eq!(keys, expected);
+        assert!(json["conflicts"]["by_mode"]["fallback"]["swap"].is_number());
+        assert!(json["fallback"]["detection_ms_max"].is_null());
+        assert!(json["windows"]["plan_ms_p99"].is_null());
+        assert!(json["messages"]["malformed_dropped"].is_number());
+    }
+
+    #[test]
+    fn percentile_uses_nearest_rank() {
+        let v: Vec<f64> = (1..=100).map(f64::from).collect();
+        assert_eq!(percentile(&v, 50.0), Some(50.0));
+        assert_eq!(percentile(&v, 99.0), Some(99.0));
+        assert_eq!(percentile(&[5.0], 99.0), Some(5.0));
+        assert_eq!(percentile(&[], 50.0), None);
+    }
+}

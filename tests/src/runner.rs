@@ -1,0 +1,652 @@
+//! One fleet run end to end: start the coordinator and one agent per robot as OS processes,
+//! record the trace, apply the scripted faults at their ticks, stop everything, then rebuild,
+//! check and report the executed run.
+//!
+//! Ports are ephemeral loopback ports and every file of the run (logs, statistics, the trace)
+//! lives in the run's own directory, so runs can go in parallel.
+
+use crate::faults::FaultSchedule;
+use crate::process::{Binaries, ChildGuard, ProcessError, free_port};
+use crate::progress::{Progress, Snapshot};
+use crate::recorder::{Received, Recorder, session_config};
+use crate::report::{self, Report, ReportInputs, Verdict, Violation, ViolationKind};
+use crate::stats::{AgentStats, CoordinatorStats, read_json};
+use crate::trace::{Executed, TraceEvent, TraceLine, TraceWriter, TrackedRobot, rebuild};
+use nix::sys::signal::Signal;
+use qfleet_common::Pos;
+use qfleet_common::checker::{self, CheckReport};
+use qfleet_common::mapfile::to_movingai;
+use qfleet_common::scenario::Scenario;
+use qfleet_common::scenario::run::{FaultAction, FaultSection};
+use qfleet_common::solution::Solution;
+use qfleet_common::wire::{Mode, StateMsg};
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::{self, Receiver};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+/// Set by the interrupt handler of the binary: the run stops, and the guards kill everything.
+pub static INTERRUPTED: AtomicBool = AtomicBool::new(false);
+
+/// Where the robots come from.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Source {
+    /// A TOML scenario file.
+    Toml(PathBuf),
+    /// A MovingAI map and the first `agents` rows of a `.scen` file.
+    MovingAi { map: PathBuf, scen: PathBuf, agents: usize },
+}
+
+impl Source {
+    fn load(&self) -> Result<Scenario, String> {
+        match self {
+            Source::Toml(path) => Scenario::load(path).map_err(|e| e.to_string()),
+            Source::MovingAi { map, scen, agents } => {
+                Scenario::from_movingai(map, scen, *agents).map_err(|e| e.to_string())
+            }
+        }
+    }
+
+    /// The arguments that tell a coordinator or agent which scenario to load.
+    fn args(&self) -> Vec<String> {
+        match self {
+            Source::Toml(path) => vec![path.display().to_string()],
+            Source::MovingAi { map, scen, agents } => vec![
+                "--map".into(),
+                map.display().to_string(),
+                "--scen".into(),
+                scen.display().to_string(),
+                "--agents".into(),
+                agents.to_string(),
+            ],
+        }
+    }
+}
+
+/// What to run; `None` fields fall back to the scenario's `[run]` section, then to defaults.
+#[derive(Clone, Debug, Default)]
+pub struct RunOptions {
+    pub tick_ms: Option<u64>,
+    pub max_ticks: Option<u64>,
+    pub silence_ms: Option<u64>,
+    pub lead_ms: Option<u64>,
+    pub planner: Option<String>,
+    pub seed: Option<u64>,
+    pub fleet: Option<String>,
+    /// Replaces the scenario's `[[faults]]` when given.
+    pub faults: Option<Vec<FaultSection>>,
+    /// Directory for logs, statistics and the trace (default: a fresh one under the temp dir).
+    pub work_dir: Option<PathBuf>,
+    /// Draw the live progress bar (on a terminal).
+    pub progress: bool,
+    /// Binaries to run (default: next to the current executable, built if missing).
+    pub binaries: Option<Binaries>,
+}
+
+/// Default tick length when neither the flags nor the scenario give one.
+pub const DEFAULT_TICK_MS: u64 = 100;
+/// Default tick limit.
+pub const DEFAULT_MAX_TICKS: u64 = 400;
+/// How long the fleet may take to reach tick 0.
+const STARTUP_TIMEOUT: Duration = Duration::from_secs(60);
+/// How long a stopping process may take to flush its statistics.
+const STOP_GRACE: Duration = Duration::from_secs(5);
+
+/// The resolved settings of a run.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Settings {
+    pub fleet: String,
+    pub tick_ms: u64,
+    pub max_ticks: u64,
+    pub silence_ms: Option<u64>,
+    pub lead_ms: Option<u64>,
+    pub planner: Option<String>,
+    pub seed: u64,
+}
+
+impl Settings {
+    fn resolve(opts: &RunOptions, scenario: &Scenario) -> Self {
+        let run = &scenario.run;
+        Settings {
+            fleet: opts.fleet.clone().or_else(|| run.fleet.clone()).unwrap_or_else(unique_fleet_name),
+            tick_ms: opts.tick_ms.or(run.tick_ms).unwrap_or(DEFAULT_TICK_MS).max(1),
+            max_ticks: opts.max_ticks.or(run.max_ticks).unwrap_or(DEFAULT_MAX_TICKS),
+            silence_ms: opts.silence_ms.or(run.silence_ms),
+            lead_ms: opts.lead_ms.or(run.lead_ms),
+            planner: opts.planner.clone().or_else(|| run.planner.clone()),
+            seed: opts.seed.or(run.seed).unwrap_or(1),
+        }
+    }
+}
+
+/// A fleet name no other run on this machine uses.
+fn unique_fleet_name() -> String {
+    static COUNTER: AtomicU64 = AtomicU64::new(0);
+    format!("run-{}-{}", std::process::id(), COUNTER.fetch_add(1, Ordering::Relaxed))
+}
+
+fn unix_ms() -> u64 {
+    SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_millis() as u64)
+}
+
+/// Everything a finished run produced.
+pub struct RunOutcome {
+    pub report: Report,
+    pub settings: Settings,
+    pub scenario: Scenario,
+    pub trace: Vec<TraceLine>,
+    pub executed: Executed,
+    pub check: CheckReport,
+    pub solution: Solution,
+    /// Faults whose tick never came (the fleet finished first).
+    pub unapplied: Vec<FaultSection>,
+    pub work_dir: PathBuf,
+    /// Why the run ended.
+    pub ended: Ended,
+}
+
+/// Why the run loop stopped.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Ended {
+    AllArrived,
+    MaxTicks,
+    TimedOut,
+}
+
+/// Runs one scenario. Errors are set-up failures (bad scenario, a binary that cannot start or
+/// dies on its own); a fleet that does not finish is a report with `success: false`.
+pub fn run(source: &Source, opts: &RunOptions) -> Result<RunOutcome, String> {
+    let scenario = source.load()?;
+    let settings = Settings::resolve(opts, &scenario);
+    let faults = opts.faults.clone().unwrap_or_else(|| scenario.faults.clone());
+    let schedule = FaultSchedule::new(&faults);
+    for id in schedule.robots() {
+        if scenario.robot(id).is_none() {
+            return Err(format!("fault names robot {id}, which is not in the scenario"));
+        }
+    }
+    let work_dir = match &opts.work_dir {
+        Some(dir) => dir.clone(),
+        None => std::env::temp_dir().join(format!("qfleet-{}", settings.fleet)),
+    };
+    std::fs::create_dir_all(&work_dir).map_err(|e| format!("{}: {e}", work_dir.display()))?;
+    let binaries = match &opts.binaries {
+        Some(b) => b.clone(),
+        None => Binaries::locate(false).map_err(|e| e.to_string())?,
+    };
+    let mut fleet = Fleet::new(source.clone(), &scenario, settings.clone(), binaries, &work_dir)?;
+    let progress = Progress::new(&scenario.name, settings.max_ticks, opts.progress);
+    let looped = fleet.drive(schedule, &progress);
+    progress.finish();
+    fleet.stop_all();
+    let (trace, ended, unapplied) = looped?;
+    finish(scenario, settings, trace, ended, unapplied, &fleet, work_dir)
+}
+
+/// The processes of a run and what the run loop knows about them.
+struct Fleet {
+    source: Source,
+    settings: Settings,
+    binaries: Binaries,
+    work_dir: PathBuf,
+    robots: Vec<(u32, Pos)>,
+    goals: BTreeMap<u32, Pos>,
+    coordinator_endpoint: String,
+    runner_endpoint: String,
+    coordinators: Vec<ChildGuard>,
+    agents: BTreeMap<u32, ChildGuard>,
+    /// Agents the runner killed (their robots stay where they are).
+    dead: BTreeSet<u32>,
+    /// Stats files written by processes that were asked to stop.
+    coordinator_stats: Vec<PathBuf>,
+    agent_stats: Vec<PathBuf>,
+    clock_origin_ms: Option<u64>,
+    restarts: BTreeMap<u32, usize>,
+    start: Instant,
+    events: Receiver<Received>,
+    recorder: Option<Recorder>,
+}
+
+impl Fleet {
+    fn new(
+        source: Source,
+        scenario: &Scenario,
+        settings: Settings,
+        binaries: Binaries,
+        work_dir: &Path,
+    ) -> Result<Self, String> {
+        let port = |_| free_port().map_err(|e: ProcessError| e.to_string());
+        let coordinator_endpoint = format!("tcp/127.0.0.1:{}", port(0)?);
+        let runner_endpoint = format!("tcp/127.0.0.1:{}", port(1)?);
+        let (tx, rx) = mpsc::channel();
+        let config = session_config(&runner_endpoint, &coordinator_endpoint)?;
+        let recorder = Recorder::start(config, &settings.fleet, tx)?;
+        Ok(Fleet {
+            source,
+            settings,
+            binaries,
+            work_dir: work_dir.to_path_buf(),
+            robots: scenario.robots.iter().map(|r| (r.id, r.start)).collect(),
+            goals: scenario.robots.iter().map(|r| (r.id, r.goal)).collect(),
+            coordinator_endpoint,
+            runner_endpoint,
+            coordinators: Vec::new(),
+            agents: BTreeMap::new(),
+            dead: BTreeSet::new(),
+            coordinator_stats: Vec::new(),
+            agent_stats: Vec::new(),
+            clock_origin_ms: None,
+            restarts: BTreeMap::new(),
+            start: Instant::now(),
+            events: rx,
+            recorder: Some(recorder),
+        })
+    }
+
+    fn ms_since_start(&self, at: Instant) -> f64 {
+        at.saturating_duration_since(self.start).as_secs_f64() * 1000.0
+    }
+
+    fn start_coordinator(&mut self) -> Result<(), String> {
+        let n = self.coordinators.len();
+        let stats = self.work_dir.join(format!("coordinator-{n}.stats.json"));
+        let mut args = vec!["serve".to_string()];
+        args.extend(self.source.args());
+        args.extend([
+            "--fleet".into(),
+            self.settings.fleet.clone(),
+            "--listen".into(),
+            self.coordinator_endpoint.clone(),
+            "--tick-ms".into(),
+            self.settings.tick_ms.to_string(),
+            "--seed".into(),
+            self.settings.seed.to_string(),
+            "--expect".into(),
+            (self.robots.len() - self.dead.len()).to_string(),
+            "--epoch".into(),
+            unix_ms().to_string(),
+            "--stats-out".into(),
+            stats.display().to_string(),
+        ]);
+        if let Some(lead) = self.settings.lead_ms {
+            args.extend(["--lead-ms".into(), lead.to_string()]);
+        }
+        if let Some(planner) = &self.settings.planner {
+            args.extend(["--planner".into(), planner.clone()]);
+        }
+        let log = self.work_dir.join(format!("coordinator-{n}.log"));
+        let child = ChildGuard::spawn(&format!("coordinator-{n}"), &self.binaries.coordinator, &args, &log)
+            .map_err(|e| e.to_string())?;
+        self.coordinators.push(child);
+        self.coordinator_stats.push(stats);
+        Ok(())
+    }
+
+    /// Starts the agent of robot `id`: from the scenario, or (on a restart) from `resume_at`.
+    fn start_agent(&mut self, id: u32, resume_at: Option<Pos>) -> Result<(), String> {
+        let run = self.restarts.entry(id).or_insert(0);
+        let suffix = if *run == 0 { String::new() } else { format!("-{run}") };
+        *run += 1;
+        let stats = self.work_dir.join(format!("agent-{id}{suffix}.stats.json"));
+        let mut args = match resume_at {
+            None => self.source.args(),
+            Some(pos) => {
+                let goal = self.goals.get(&id).copied().unwrap_or(pos);
+                vec![
+                    "--start".into(),
+                    format!("{},{}", pos.x, pos.y),
+                    "--goal".into(),
+                    format!("{},{}", goal.x, goal.y),
+                    "--map-file".into(),
+                    self.work_dir.join("map.map").display().to_string(),
+                ]
+            }
+        };
+        args.extend([
+            "--robot".into(),
+            id.to_string(),
+            "--fleet".into(),
+            self.settings.fleet.clone(),
+            "--connect".into(),
+            self.coordinator_endpoint.clone(),
+            "--connect".into(),
+            self.runner_endpoint.clone(),
+            "--tick-ms".into(),
+            self.settings.tick_ms.to_string(),
+            "--seed".into(),
+            self.settings.seed.to_string(),
+            "--stats-out".into(),
+            stats.display().to_string(),
+        ]);
+        if let Some(silence) = self.settings.silence_ms {
+            args.extend(["--silence-ms".into(), silence.to_string()]);
+        }
+        if let Some(origin) = self.clock_origin_ms {
+            args.extend(["--clock-origin-ms".into(), origin.to_string()]);
+        }
+        let log = self.work_dir.join(format!("agent-{id}{suffix}.log"));
+        let child = ChildGuard::spawn(&format!("agent-{id}"), &self.binaries.agent, &args, &log)
+            .map_err(|e| e.to_string())?;
+        self.agents.insert(id, child);
+        self.agent_stats.push(stats);
+        Ok(())
+    }
+
+    /// Starts the fleet, then loops until every live robot arrived, the tick limit, or the
+    /// wall-clock limit; returns the trace.
+    fn drive(
+        &mut self,
+        mut schedule: FaultSchedule,
+        progress: &Progress,
+    ) -> Result<(Vec<TraceLine>, Ended, Vec<FaultSection>), String> {
+        let mut trace = Vec::new();
+        let trace_path = self.work_dir.join("trace.jsonl");
+        let file =
+            std::fs::File::create(&trace_path).map_err(|e| format!("{}: {e}", trace_path.display()))?;
+        let mut writer = TraceWriter::new(file);
+        let mut live = LiveView::default();
+        if schedule.no_coordinator() {
+            // Tick 0 a little after every agent had time to start and connect.
+            let warmup = 1500 + 50 * self.robots.len() as u64;
+            self.clock_origin_ms = Some(unix_ms() + warmup);
+            let fault = TraceLine {
+                t_ms: 0.0,
+                event: TraceEvent::Fault { action: FaultAction::NoCoordinator.to_string(), tick: 0 },
+            };
+            writer.write(&fault).map_err(|e| e.to_string())?;
+            trace.push(fault);
+        } else {
+            self.start_coordinator()?;
+        }
+        self.write_map_file()?;
+        for (id, _) in self.robots.clone() {
+            self.start_agent(id, None)?;
+        }
+        let startup_deadline = Instant::now() + STARTUP_TIMEOUT;
+        let run_limit = Duration::from_millis(self.settings.tick_ms * (self.settings.max_ticks + 20));
+        let mut run_deadline: Option<Instant> = None;
+        let mut last_health_check = Instant::now();
+        let ended = loop {
+            if INTERRUPTED.load(Ordering::Relaxed) {
+                return Err("interrupted".into());
+            }
+            for (at, event) in self.poll_events() {
+                live.observe(&event);
+                let line = TraceLine { t_ms: self.ms_since_start(at), event };
+                writer.write(&line).map_err(|e| format!("{}: {e}", trace_path.display()))?;
+                trace.push(line);
+            }
+            let tick = self.current_tick(&live);
+            if let Some(tick) = tick {
+                run_deadline.get_or_insert_with(|| Instant::now() + run_limit);
+                for fault in schedule.take_due(tick) {
+                    let line = self.apply(&fault, &live)?;
+                    writer.write(&line).map_err(|e| e.to_string())?;
+                    live.last_fault = Some(fault.to_string());
+                    trace.push(line);
+                }
+                if live.all_arrived(self.goals.keys().filter(|id| !self.dead.contains(id))) {
+                    break Ended::AllArrived;
+                }
+                if tick >= self.settings.max_ticks {
+                    break Ended::MaxTicks;
+                }
+            }
+            let now = Instant::now();
+            if run_deadline.map_or(now > startup_deadline, |d| now > d) {
+                tracing::warn!("run timed out (tick {tick:?})");
+                break Ended::TimedOut;
+            }
+            if now - last_health_check > Duration::from_millis(200) {
+                last_health_check = now;
+                self.check_health()?;
+            }
+            progress.update(&live.snapshot(tick.unwrap_or(0), self.robots.len()));
+        };
+        writer.flush().map_err(|e| e.to_string())?;
+        Ok((trace, ended, schedule.pending().to_vec()))
+    }
+
+    fn poll_events(&self) -> Vec<Received> {
+        let mut out = Vec::new();
+        if let Ok(first) = self.events.recv_timeout(Duration::from_millis(5)) {
+            out.push(first);
+            out.extend(self.events.try_iter());
+        }
+        out
+    }
+
+    /// The fleet's tick: the coordinator's heartbeats and the agents' states, or the shared
+    /// clock origin when there is no coordinator. `None` before tick 0.
+    fn current_tick(&self, live: &LiveView) -> Option<u64> {
+        match self.clock_origin_ms {
+            Some(origin) => unix_ms().checked_sub(origin).map(|ms| ms / self.settings.tick_ms),
+            None => live.tick,
+        }
+    }
+
+    fn write_map_file(&self) -> Result<(), String> {
+        let scenario = self.source.load()?;
+        let path = self.work_dir.join("map.map");
+        std::fs::write(&path, to_movingai(&scenario.grid)).map_err(|e| format!("{}: {e}", path.display()))
+    }
+
+    /// A process the runner did not stop that exited is a set-up failure: report its log.
+    fn check_health(&mut self) -> Result<(), String> {
+        let mut failed = Vec::new();
+        if let Some(c) = self.coordinators.last_mut()
+            && !c.is_stopped_by_us()
+            && !c.is_running()
+        {
+            failed.push((c.name().to_string(), self.work_dir.join(format!("{}.log", c.name()))));
+        }
+        for (id, agent) in &mut self.agents {
+            if !self.dead.contains(id) && !agent.is_running() {
+                let suffix = match self.restarts.get(id) {
+                    Some(n) if *n > 1 => format!("-{}", n - 1),
+                    _ => String::new(),
+                };
+                failed
+                    .push((agent.name().to_string(), self.work_dir.join(format!("agent-{id}{suffix}.log"))));
+            }
+        }
+        match failed.first() {
+            None => Ok(()),
+            Some((name, log)) => {
+                Err(format!("{name} exited on its own; last lines of {}:\n{}", log.display(), tail(log, 15)))
+            }
+        }
+    }
+
+    /// Applies one fault and returns its trace line (stamped when the signal was sent).
+    fn apply(&mut self, fault: &FaultSection, live: &LiveView) -> Result<TraceLine, String> {
+        tracing::info!("tick {:?}: {fault}", live.tick);
+        match fault.action {
+            FaultAction::KillCoordinator => self.signal_coordinator(Signal::SIGKILL),
+            FaultAction::FreezeCoordinator => self.signal_coordinator(Signal::SIGSTOP),
+            FaultAction::ResumeCoordinator => self.signal_coordinator(Signal::SIGCONT),
+            FaultAction::RestartCoordinator => {
+                if let Some(old) = self.coordinators.last_mut() {
+                    old.kill();
+                }
+                self.start_coordinator()?;
+            }
+            FaultAction::KillAgent(id) => {
+                if let Some(agent) = self.agents.get_mut(&id) {
+                    agent.kill();
+                }
+                self.dead.insert(id);
+            }
+            FaultAction::RestartAgent(id) => {
+                if let Some(agent) = self.agents.get_mut(&id) {
+                    agent.kill();
+                }
+                let at = live.latest.get(&id).map(|s| Pos::new(s.pos[0], s.pos[1]));
+                let at = at.or_else(|| self.robots.iter().find(|r| r.0 == id).map(|r| r.1));
+                self.dead.remove(&id);
+                self.start_agent(id, at)?;
+            }
+            FaultAction::NoCoordinator => {}
+        }
+        Ok(TraceLine {
+            t_ms: self.ms_since_start(Instant::now()),
+            event: TraceEvent::Fault { action: fault.action.to_string(), tick: fault.tick },
+        })
+    }
+
+    fn signal_coordinator(&mut self, signal: Signal) {
+        match self.coordinators.last_mut() {
+            Some(c) => {
+                if signal == Signal::SIGKILL {
+                    c.kill();
+                } else {
+                    c.signal(signal);
+                }
+            }
+            None => tracing::warn!("no coordinator to send {signal} to"),
+        }
+    }
+
+    /// Asks every process to stop (so it flushes its statistics), waits, kills stragglers.
+    fn stop_all(&mut self) {
+        for child in self.agents.values_mut().chain(self.coordinators.iter_mut()) {
+            child.request_stop();
+        }
+        let deadline = Instant::now() + STOP_GRACE;
+        for child in self.agents.values_mut().chain(self.coordinators.iter_mut()) {
+            child.wait_until(deadline);
+        }
+        if let Some(recorder) = self.recorder.take() {
+            recorder.close();
+        }
+    }
+}
+
+/// The last `n` lines of a log file.
+fn tail(path: &Path, n: usize) -> String {
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    let lines: Vec<&str> = text.lines().collect();
+    lines[lines.len().saturating_sub(n)..].join("\n")
+}
+
+/// What the run loop knows of the fleet right now.
+#[derive(Default)]
+struct LiveView {
+    latest: BTreeMap<u32, StateMsg>,
+    tick: Option<u64>,
+    last_fault: Option<String>,
+}
+
+impl LiveView {
+    fn observe(&mut self, event: &TraceEvent) {
+        match event {
+            TraceEvent::Heartbeat(hb) => self.tick = Some(self.tick.map_or(hb.tick, |t| t.max(hb.tick))),
+            TraceEvent::State(s) => {
+                if s.tick > 0 {
+                    self.tick = Some(self.tick.map_or(s.tick, |t| t.max(s.tick)));
+                }
+                self.latest.insert(s.robot, s.clone());
+            }
+            _ => {}
+        }
+    }
+
+    fn all_arrived<'a>(&self, mut ids: impl Iterator<Item = &'a u32>) -> bool {
+        ids.all(|id| self.latest.get(id).is_some_and(|s| s.mode == Mode::Arrived && s.pos == s.goal))
+    }
+
+    fn snapshot(&self, tick: u64, agents: usize) -> Snapshot {
+        Snapshot {
+            tick,
+            arrived: self.latest.values().filter(|s| s.mode == Mode::Arrived).count(),
+            agents,
+            in_fallback: self.latest.values().filter(|s| s.mode == Mode::Fallback).count(),
+            last_fault: self.last_fault.clone(),
+        }
+    }
+}
+
+/// Rebuilds, checks and reports the recorded run.
+fn finish(
+    scenario: Scenario,
+    settings: Settings,
+    trace: Vec<TraceLine>,
+    ended: Ended,
+    unapplied: Vec<FaultSection>,
+    fleet: &Fleet,
+    work_dir: PathBuf,
+) -> Result<RunOutcome, String> {
+    if !unapplied.is_empty() {
+        let list: Vec<String> = unapplied.iter().map(ToString::to_string).collect();
+        tracing::warn!("the run ended before these faults were due: {}", list.join(", "));
+    }
+    let robots: Vec<TrackedRobot> =
+        scenario.robots.iter().map(|r| TrackedRobot { id: r.id, start: r.start }).collect();
+    let executed = rebuild(&trace, &robots);
+    if executed.gaps > 0 {
+        tracing::warn!(
+            "{} robot-ticks had no state in the trace; the previous cell was assumed",
+            executed.gaps
+        );
+    }
+    let (starts, goals) = (scenario.starts(), scenario.goals());
+    let check = checker::check(&scenario.grid, &starts, &goals, &executed.paths);
+    let verdict = verdict(&check);
+    let coordinators: Vec<CoordinatorStats> = fleet
+        .coordinator_stats
+        .iter()
+        .filter_map(|p| read_json(p))
+        .map(|v| CoordinatorStats::from_json(&v))
+        .collect();
+    let agents: Vec<AgentStats> =
+        fleet.agent_stats.iter().filter_map(|p| read_json(p)).map(|v| AgentStats::from_json(&v)).collect();
+    let report = report::compute(&ReportInputs {
+        trace: &trace,
+        executed: &executed,
+        goals: &goals,
+        verdict: &verdict,
+        coordinators: &coordinators,
+        agents: &agents,
+    });
+    let mut solution =
+        Solution::new(&scenario.map_label(), "qfleet-fleet", starts, goals, executed.paths.clone());
+    solution.solved = report.success;
+    solution.seed = Some(settings.seed);
+    Ok(RunOutcome {
+        report,
+        settings,
+        scenario,
+        trace,
+        executed,
+        check,
+        solution,
+        unapplied,
+        work_dir,
+        ended,
+    })
+}
+
+/// The checker's report in the report module's terms.
+fn verdict(check: &CheckReport) -> Verdict {
+    use checker::ViolationKind as K;
+    let violations = check
+        .violations
+        .iter()
+        .map(|v| Violation {
+            kind: match v.kind {
+                K::AgentCount | K::WrongStart => ViolationKind::WrongStart,
+                K::GoalNotReached => ViolationKind::GoalNotReached,
+                K::OutOfMap => ViolationKind::OutOfMap,
+                K::Obstacle => ViolationKind::Obstacle,
+                K::Jump => ViolationKind::Jump,
+                K::Vertex => ViolationKind::Vertex,
+                K::Swap => ViolationKind::Swap,
+            },
+            robots: v.robots.clone(),
+            time: v.time.unwrap_or(0),
+        })
+        .collect();
+    let m = check.metrics.unwrap_or_default();
+    Verdict { violations, soc: m.soc as usize, makespan: m.makespan as usize, soc_lb: m.soc_lb as usize }
+}

@@ -1,0 +1,429 @@
+//! The study: every scenario under every mode (centralized, coordinator faults, no
+//! coordinator) and seed, run for real, summarised as a Markdown table, a CSV of every run, and
+//! an SVG plot comparing the modes.
+
+use crate::faults::Mode;
+use crate::report::Report;
+use crate::runner::{self, RunOptions, Source};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use svg::Document;
+use svg::node::element::{Group, Line, Rectangle, Text};
+
+/// What to study.
+pub struct StudyOptions {
+    pub scenarios: Vec<PathBuf>,
+    pub modes: Vec<Mode>,
+    pub seeds: u64,
+    /// Settings shared by every run (tick length, ...); faults and seed are set per run.
+    pub base: RunOptions,
+    pub out: PathBuf,
+}
+
+/// One run of the matrix.
+#[derive(Clone, Debug)]
+pub struct StudyRun {
+    pub scenario: String,
+    pub mode: String,
+    pub seed: u64,
+    /// The report, or why the run could not be made.
+    pub result: Result<Report, String>,
+}
+
+/// Runs the matrix and writes `results.md`, `results.csv`, `results.svg` and one report per
+/// run under `runs/`; returns the Markdown table.
+pub fn run(opts: &StudyOptions) -> Result<String, String> {
+    let runs_dir = opts.out.join("runs");
+    std::fs::create_dir_all(&runs_dir).map_err(|e| format!("{}: {e}", runs_dir.display()))?;
+    let mut runs = Vec::new();
+    for path in &opts.scenarios {
+        let scenario = scenario_name(path);
+        for mode in &opts.modes {
+            for seed in 1..=opts.seeds {
+                let label = format!("{scenario}-{}-{seed}", sanitize(&mode.name));
+                tracing::info!("study: {label}");
+                let run_opts = RunOptions {
+                    faults: Some(mode.faults.clone()),
+                    seed: Some(seed),
+                    work_dir: Some(runs_dir.join(&label)),
+                    progress: false,
+                    ..opts.base.clone()
+                };
+                let result = runner::run(&Source::Toml(path.clone()), &run_opts).map(|o| o.report);
+                if let Ok(report) = &result {
+                    let json = serde_json::to_string_pretty(report).map_err(|e| e.to_string())?;
+                    let file = runs_dir.join(format!("{label}.json"));
+                    std::fs::write(&file, json).map_err(|e| format!("{}: {e}", file.display()))?;
+                }
+                if let Err(err) = &result {
+                    tracing::warn!("study: {label} failed: {err}");
+                }
+                runs.push(StudyRun { scenario: scenario.clone(), mode: mode.name.clone(), seed, result });
+            }
+        }
+    }
+    let table = markdown(&runs);
+    write(&opts.out.join("results.md"), &table)?;
+    write(&opts.out.join("results.csv"), &csv(&runs))?;
+    write(&opts.out.join("results.svg"), &plot(&runs).to_string())?;
+    Ok(table)
+}
+
+fn write(path: &Path, text: &str) -> Result<(), String> {
+    std::fs::write(path, text).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+fn scenario_name(path: &Path) -> String {
+    path.file_stem().map_or_else(|| path.display().to_string(), |s| s.to_string_lossy().into_owned())
+}
+
+fn sanitize(text: &str) -> String {
+    text.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' { c } else { '_' }).collect()
+}
+
+/// Aggregates over the seeds of one scenario and mode.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Cell {
+    pub scenario: String,
+    pub mode: String,
+    pub runs: usize,
+    pub errors: usize,
+    pub successes: usize,
+    pub soc_mean: f64,
+    pub soc_lb: usize,
+    pub conflicts_centralized: usize,
+    pub conflicts_fallback: usize,
+    pub fallback_ticks_mean: f64,
+    pub detection_ms_max: Option<f64>,
+    pub rejoin_ms_max: Option<f64>,
+    pub plan_ms_p99_max: Option<f64>,
+    pub stalls_mean: f64,
+}
+
+fn max_opt(a: Option<f64>, b: Option<f64>) -> Option<f64> {
+    match (a, b) {
+        (Some(x), Some(y)) => Some(x.max(y)),
+        (x, None) => x,
+        (None, y) => y,
+    }
+}
+
+/// Groups runs by (scenario, mode) in first-seen order.
+pub fn aggregate(runs: &[StudyRun]) -> Vec<Cell> {
+    let mut cells: Vec<Cell> = Vec::new();
+    for run in runs {
+        let index = match cells.iter().position(|c| c.scenario == run.scenario && c.mode == run.mode) {
+            Some(i) => i,
+            None => {
+                cells.push(Cell {
+                    scenario: run.scenario.clone(),
+                    mode: run.mode.clone(),
+                    ..Cell::default()
+                });
+                cells.len() - 1
+            }
+        };
+        let cell = &mut cells[index];
+        cell.runs += 1;
+        let Ok(r) = &run.result else {
+            cell.errors += 1;
+            continue;
+        };
+        let done = (cell.runs - cell.errors - 1) as f64;
+        let mean = |old: f64, new: f64| (old * done + new) / (done + 1.0);
+        cell.successes += usize::from(r.success);
+        cell.soc_mean = mean(cell.soc_mean, r.soc as f64);
+        cell.soc_lb = r.soc_lb;
+        let by = &r.conflicts.by_mode;
+        cell.conflicts_centralized += by.centralized.vertex + by.centralized.swap;
+        cell.conflicts_fallback += by.fallback.vertex + by.fallback.swap;
+        cell.fallback_ticks_mean = mean(cell.fallback_ticks_mean, r.fallback.ticks_in_fallback as f64);
+        cell.detection_ms_max = max_opt(cell.detection_ms_max, r.fallback.detection_ms_max);
+        cell.rejoin_ms_max = max_opt(cell.rejoin_ms_max, r.fallback.rejoin_ms_max);
+        cell.plan_ms_p99_max = max_opt(cell.plan_ms_p99_max, r.windows.plan_ms_p99);
+        cell.stalls_mean = mean(cell.stalls_mean, r.stalls as f64);
+    }
+    cells
+}
+
+fn opt_ms(v: Option<f64>) -> String {
+    v.map_or_else(|| "-".into(), |v| format!("{v:.0}"))
+}
+
+/// The Markdown summary table, one row per scenario and mode.
+pub fn markdown(runs: &[StudyRun]) -> String {
+    let mut out = String::from(
+        "| scenario | mode | success | SOC (mean) | SOC LB | conflicts centr. | conflicts fallback \
+         | fallback robot-ticks (mean) | detection ms (max) | rejoin ms (max) | plan p99 ms (max) \
+         | stalls (mean) |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for c in aggregate(runs) {
+        let errors = if c.errors > 0 { format!(" ({} errors)", c.errors) } else { String::new() };
+        let _ = writeln!(
+            out,
+            "| {} | {} | {}/{}{} | {:.1} | {} | {} | {} | {:.1} | {} | {} | {} | {:.1} |",
+            c.scenario,
+            c.mode,
+            c.successes,
+            c.runs,
+            errors,
+            c.soc_mean,
+            c.soc_lb,
+            c.conflicts_centralized,
+            c.conflicts_fallback,
+            c.fallback_ticks_mean,
+            opt_ms(c.detection_ms_max),
+            opt_ms(c.rejoin_ms_max),
+            c.plan_ms_p99_max.map_or_else(|| "-".into(), |v| format!("{v:.1}")),
+            c.stalls_mean
+        );
+    }
+    out
+}
+
+/// One CSV row per run.
+pub fn csv(runs: &[StudyRun]) -> String {
+    let mut out = String::from(
+        "scenario,mode,seed,error,success,agents,arrived,makespan,soc,soc_lb,vertex,swap,\
+         centralized_vertex,centralized_swap,fallback_vertex,fallback_swap,agents_switched,\
+         detection_ms_max,rejoin_ms_max,ticks_in_fallback,windows_planned,missed_deadline,repaired,\
+         plan_ms_p50,plan_ms_p99,messages_sent,malformed_dropped,stalls\n",
+    );
+    let opt = |v: Option<f64>| v.map_or_else(String::new, |v| format!("{v:.3}"));
+    for run in runs {
+        let quoted = |s: &str| format!("\"{}\"", s.replace('"', "\"\""));
+        match &run.result {
+            Err(err) => {
+                let _ = writeln!(
+                    out,
+                    "{},{},{},{}{}",
+                    run.scenario,
+                    run.mode,
+                    run.seed,
+                    quoted(err),
+                    ",".repeat(24)
+                );
+            }
+            Ok(r) => {
+                let c = &r.conflicts;
+                let _ = writeln!(
+                    out,
+                    "{},{},{},,{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+                    run.scenario,
+                    run.mode,
+                    run.seed,
+                    r.success,
+                    r.agents,
+                    r.arrived,
+                    r.makespan,
+                    r.soc,
+                    r.soc_lb,
+                    c.vertex,
+                    c.swap,
+                    c.by_mode.centralized.vertex,
+                    c.by_mode.centralized.swap,
+                    c.by_mode.fallback.vertex,
+                    c.by_mode.fallback.swap,
+                    r.fallback.agents_switched,
+                    opt(r.fallback.detection_ms_max),
+                    opt(r.fallback.rejoin_ms_max),
+                    r.fallback.ticks_in_fallback,
+                    r.windows.planned,
+                    r.windows.missed_deadline,
+                    r.windows.repaired,
+                    opt(r.windows.plan_ms_p50),
+                    opt(r.windows.plan_ms_p99),
+                    r.messages.sent,
+                    r.messages.malformed_dropped,
+                    r.stalls
+                );
+            }
+        }
+    }
+    out
+}
+
+const COLOURS: [&str; 6] = ["#4c72b0", "#dd8452", "#55a868", "#c44e52", "#8172b3", "#937860"];
+
+/// Four panels of grouped bars (one group per scenario, one bar per mode): success rate,
+/// SOC over its lower bound, conflicts, robot-ticks in fallback.
+pub fn plot(runs: &[StudyRun]) -> Document {
+    let cells = aggregate(runs);
+    let mut scenarios: Vec<String> = Vec::new();
+    let mut modes: Vec<String> = Vec::new();
+    for c in &cells {
+        if !scenarios.contains(&c.scenario) {
+            scenarios.push(c.scenario.clone());
+        }
+        if !modes.contains(&c.mode) {
+            modes.push(c.mode.clone());
+        }
+    }
+    type Metric = fn(&Cell) -> f64;
+    let panels: [(&str, Metric); 4] = [
+        ("success rate", |c| if c.runs == 0 { 0.0 } else { c.successes as f64 / c.runs as f64 }),
+        ("SOC / lower bound", |c| if c.soc_lb == 0 { 0.0 } else { c.soc_mean / c.soc_lb as f64 }),
+        ("conflicts (vertex + swap)", |c| (c.conflicts_centralized + c.conflicts_fallback) as f64),
+        ("robot-ticks in fallback (mean)", |c| c.fallback_ticks_mean),
+    ];
+    let (panel_w, panel_h, margin) = (420.0, 260.0, 40.0);
+    let width = 2.0 * panel_w + 3.0 * margin;
+    let legend_h = 30.0;
+    let height = 2.0 * panel_h + 3.0 * margin + legend_h;
+    let mut doc = Document::new()
+        .set("viewBox", (0, 0, width, height))
+        .set("width", width)
+        .set("height", height)
+        .set("font-family", "sans-serif")
+        .set("font-size", 11);
+    doc = doc.add(Rectangle::new().set("width", width).set("height", height).set("fill", "white"));
+    for (i, (title, metric)) in panels.iter().enumerate() {
+        let x0 = margin + (i % 2) as f64 * (panel_w + margin);
+        let y0 = legend_h + margin + (i / 2) as f64 * (panel_h + margin);
+        doc = doc.add(panel(title, *metric, &cells, &scenarios, &modes, (x0, y0, panel_w, panel_h)));
+    }
+    for (m, mode) in modes.iter().enumerate() {
+        let x = margin + m as f64 * 150.0;
+        doc = doc
+            .add(
+                Rectangle::new()
+                    .set("x", x)
+                    .set("y", 10)
+                    .set("width", 12)
+                    .set("height", 12)
+                    .set("fill", COLOURS[m % COLOURS.len()]),
+            )
+            .add(Text::new(mode.as_str()).set("x", x + 16.0).set("y", 20));
+    }
+    doc
+}
+
+fn panel(
+    title: &str,
+    metric: fn(&Cell) -> f64,
+    cells: &[Cell],
+    scenarios: &[String],
+    modes: &[String],
+    (x0, y0, w, h): (f64, f64, f64, f64),
+) -> Group {
+    let plot_h = h - 50.0;
+    let max = cells.iter().map(metric).fold(0.0_f64, f64::max).max(1e-9);
+    let group_w = w / scenarios.len().max(1) as f64;
+    let bar_w = (group_w * 0.8) / modes.len().max(1) as f64;
+    let base_y = y0 + 20.0 + plot_h;
+    let mut g = Group::new()
+        .add(Text::new(title).set("x", x0).set("y", y0 + 10.0).set("font-weight", "bold"))
+        .add(
+            Text::new(format!("max {max:.2}")).set("x", x0 + w).set("y", y0 + 10.0).set("text-anchor", "end"),
+        )
+        .add(
+            Line::new()
+                .set("x1", x0)
+                .set("y1", base_y)
+                .set("x2", x0 + w)
+                .set("y2", base_y)
+                .set("stroke", "black"),
+        );
+    for (s, scenario) in scenarios.iter().enumerate() {
+        let gx = x0 + s as f64 * group_w + group_w * 0.1;
+        for (m, mode) in modes.iter().enumerate() {
+            let Some(cell) = cells.iter().find(|c| &c.scenario == scenario && &c.mode == mode) else {
+                continue;
+            };
+            let value = metric(cell);
+            let bar_h = plot_h * value / max;
+            g = g.add(
+                Rectangle::new()
+                    .set("x", gx + m as f64 * bar_w)
+                    .set("y", base_y - bar_h)
+                    .set("width", bar_w * 0.9)
+                    .set("height", bar_h)
+                    .set("fill", COLOURS[m % COLOURS.len()]),
+            );
+        }
+        g = g.add(
+            Text::new(scenario.as_str())
+                .set("x", gx + group_w * 0.4)
+                .set("y", base_y + 14.0)
+                .set("text-anchor", "middle")
+                .set("font-size", 9),
+        );
+    }
+    g
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::report::{
+        ConflictCount, Conflicts, ConflictsByMode, FallbackReport, MessagesReport, WindowsReport,
+    };
+
+    fn report(success: bool, soc: usize, fallback_conflicts: usize) -> Report {
+        Report {
+            success,
+            agents: 4,
+            arrived: 4,
+            makespan: 10,
+            soc,
+            soc_lb: 20,
+            conflicts: Conflicts {
+                vertex: fallback_conflicts,
+                swap: 0,
+                by_mode: ConflictsByMode {
+                    centralized: ConflictCount::default(),
+                    fallback: ConflictCount { vertex: fallback_conflicts, swap: 0 },
+                },
+            },
+            fallback: FallbackReport {
+                agents_switched: 4,
+                detection_ms_max: Some(12.0),
+                rejoin_ms_max: None,
+                ticks_in_fallback: 8,
+            },
+            windows: WindowsReport { planned: 3, plan_ms_p99: Some(4.5), ..Default::default() },
+            messages: MessagesReport { sent: 100, malformed_dropped: 0 },
+            stalls: 2,
+        }
+    }
+
+    fn runs() -> Vec<StudyRun> {
+        let mk =
+            |mode: &str, seed, result| StudyRun { scenario: "s".into(), mode: mode.into(), seed, result };
+        vec![
+            mk("centralized", 1, Ok(report(true, 22, 0))),
+            mk("centralized", 2, Ok(report(true, 24, 0))),
+            mk("kill@5", 1, Ok(report(false, 30, 1))),
+            mk("kill@5", 2, Err("coordinator exited".into())),
+        ]
+    }
+
+    #[test]
+    fn cells_average_over_seeds_and_count_errors() {
+        let cells = aggregate(&runs());
+        assert_eq!(cells.len(), 2);
+        assert_eq!((cells[0].runs, cells[0].successes), (2, 2));
+        assert_eq!(cells[0].soc_mean, 23.0);
+        assert_eq!((cells[1].runs, cells[1].errors, cells[1].successes), (2, 1, 0));
+        assert_eq!(cells[1].conflicts_fallback, 1);
+        assert_eq!(cells[1].detection_ms_max, Some(12.0));
+    }
+
+    #[test]
+    fn outputs_have_a_row_per_cell_or_run() {
+        let runs = runs();
+        let md = markdown(&runs);
+        assert_eq!(md.lines().count(), 2 + 2);
+        assert!(md.contains("| s | kill@5 | 0/2 (1 errors) |"), "{md}");
+        let csv = csv(&runs);
+        let header_fields = csv.lines().next().unwrap().split(',').count();
+        assert_eq!(csv.lines().count(), 5);
+        for line in csv.lines().skip(1).filter(|l| !l.contains('"')) {
+            assert_eq!(line.split(',').count(), header_fields, "{line}");
+        }
+        let svg = plot(&runs).to_string();
+        assert!(svg.starts_with("<svg"));
+        assert!(svg.contains("success rate") && svg.contains("kill@5"));
+        assert!(svg.matches("<rect").count() >= 1 + 4 * 2);
+    }
+}
