@@ -150,3 +150,31 @@ fn every_paper_scenario_loads() {
         assert!(s.grid.width() == 5 || s.grid.width() == 10);
     }
 }
+
+#[test]
+fn map_file_and_scen_rows_in_a_scenario_file() {
+    let dir = tempfile::TempDir::new().unwrap();
+    let map = shared_mapf().join("random-32-32-10.map");
+    let scen = shared_mapf().join("random-32-32-10-random-1.scen");
+    let text = format!(
+        "name = \"r16\"\n[map]\nfile = {:?}\nscen = {:?}\nagents = 16\n[planner]\nsolver = \"pp\"\nwindow = 6\n",
+        map.display().to_string(),
+        scen.display().to_string()
+    );
+    let path = dir.path().join("r16.toml");
+    std::fs::write(&path, text).unwrap();
+    let s = Scenario::load(&path).unwrap_or_else(|e| panic!("{e}"));
+    let direct = Scenario::from_movingai(&map, &scen, 16).unwrap();
+    assert_eq!(s.robots, direct.robots);
+    assert_eq!(s.grid, direct.grid);
+    assert_eq!(s.map_label(), "random-32-32-10.map");
+    assert_eq!((s.planner.solver.as_deref(), s.planner.window), (Some("pp"), Some(6)));
+    // A relative map path is read next to the scenario file, not the working directory.
+    std::fs::copy(shared_mapf().join("empty-8-8.map"), dir.path().join("e.map")).unwrap();
+    let path = dir.path().join("e.toml");
+    std::fs::write(&path, "[map]\nfile = \"e.map\"\n[[robots]]\nid = 0\nstart = [0, 0]\ngoal = [7, 7]\nstart_time = 3\n")
+        .unwrap();
+    let s = Scenario::load(&path).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(s.robots[0].start_time, 3);
+    assert_eq!(s.name, "e");
+}
