@@ -12,6 +12,7 @@ use std::time::Duration;
 pub mod exact;
 pub mod qaoa;
 pub mod sa;
+pub mod sweep;
 
 pub use exact::ExactSolver;
 pub use qaoa::Qaoa;

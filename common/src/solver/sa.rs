@@ -1,12 +1,16 @@
-//! Simulated annealing: single-flip Metropolis sweeps over a flattened copy of the CSR.
+//! Simulated annealing: single-flip Metropolis sweeps in variable order over a flattened copy
+//! of the CSR (the kernels are in [`super::sweep`]).
 //!
 //! Each read keeps the local field `h_i + sum_j J_ij x_j` of every variable, so a flip test costs
 //! one multiply and a flip costs one pass over the variable's neighbours. The inverse temperature
 //! follows a geometric schedule; its default range is the one dwave-samplers derives from the
 //! biases (hot: the largest flip is accepted with probability 1/2; cold: the smallest non-zero
-//! flip with about 1%). Reads run in parallel with rayon, each with its own generator seeded by
-//! `(seed, read index)`, so a seed gives the same samples whatever the thread count.
+//! flip with about 1%). Reads run four at a time in lockstep and the groups run in parallel with
+//! rayon; each read has its own generator seeded by `(seed, read index)`, so a seed gives the
+//! same samples whatever the thread count.
 
+use super::sweep::LANES;
+pub use super::sweep::{AnnealState, LaneState, SweepKernel, exp_neg};
 use super::{
     Sample, SolveError, SolveOptions, Solver, check_initial_states, read_rng, sort_samples, with_threads,
 };
@@ -15,10 +19,6 @@ use rand::RngCore;
 use rand_xoshiro::Xoshiro256PlusPlus;
 use rayon::prelude::*;
 use std::time::Instant;
-
-/// `beta * delta` above this cannot be accepted: `exp(-44.37) < 2^-64`, the resolution of the
-/// 64-bit uniform draw, so such flips are skipped without drawing.
-const HOPELESS: f64 = 44.361_419_555_836_5;
 
 /// Greedy sweeps run at most this often after a time budget stops a read early.
 const QUENCH_SWEEPS: usize = 64;
@@ -48,15 +48,18 @@ impl Solver for SimulatedAnnealing {
         let schedule = geometric_schedule(hot, cold, options.sweeps);
         let kernel = SweepKernel::new(model);
         let deadline = options.time_budget.map(|b| Instant::now() + b);
-        let mut samples = with_threads(options.threads, || {
-            (0..options.reads)
+        let batches = options.reads.div_ceil(LANES);
+        let states = with_threads(options.threads, || {
+            (0..batches)
                 .into_par_iter()
-                .map(|read| {
-                    let state = anneal_read(&kernel, model, options, read, &schedule, deadline);
-                    Sample { energy: model.energy(&state), state }
-                })
+                .flat_map_iter(|batch| anneal_batch(&kernel, options, batch, &schedule, deadline))
                 .collect::<Vec<_>>()
         })?;
+        let mut samples: Vec<Sample> = states
+            .into_iter()
+            .take(options.reads)
+            .map(|state| Sample { energy: model.energy(&state), state })
+            .collect();
         sort_samples(&mut samples);
         Ok(samples)
     }
@@ -73,34 +76,50 @@ fn check_beta_range((hot, cold): (f64, f64)) -> Result<(f64, f64), SolveError> {
     }
 }
 
-/// One read: start state, the schedule, and a greedy finish if the deadline cut it short.
-fn anneal_read(
+/// Reads `LANES * batch ..` advanced together: start states, the schedule, and a greedy finish
+/// if the deadline cut it short. Lanes past the last read run too and are dropped by the caller,
+/// so a read's result never depends on how many reads share its batch.
+fn anneal_batch(
     kernel: &SweepKernel,
-    model: &Qubo,
     options: &SolveOptions,
-    read: usize,
+    batch: usize,
     schedule: &[f64],
     deadline: Option<Instant>,
-) -> Vec<u8> {
-    let mut rng = read_rng(options.seed, read as u64);
-    let start = if options.initial_states.is_empty() {
-        random_state(model.num_vars(), &mut rng)
-    } else {
-        options.initial_states[read % options.initial_states.len()].clone()
-    };
-    let mut state = kernel.state(&start);
+) -> Vec<Vec<u8>> {
+    let reads: [usize; LANES] = std::array::from_fn(|l| batch * LANES + l);
+    let mut rngs = reads.map(|read| read_rng(options.seed, read as u64));
+    let starts: Vec<Vec<u8>> = reads
+        .iter()
+        .zip(rngs.iter_mut())
+        .map(|(&read, rng)| {
+            if options.initial_states.is_empty() {
+                random_state(kernel.num_vars(), rng)
+            } else {
+                options.initial_states[read % options.initial_states.len()].clone()
+            }
+        })
+        .collect();
+    let [r0, r1, r2, r3] = &mut rngs;
+    let mut state = kernel.lane_state(std::array::from_fn(|l| starts[l].as_slice()), [r0, r1, r2, r3]);
     let mut finished = true;
     for &beta in schedule {
         if deadline.is_some_and(|d| Instant::now() >= d) {
             finished = false;
             break;
         }
-        kernel.sweep(&mut state, beta, &mut rng);
+        kernel.sweep_lanes(&mut state, beta);
     }
-    if !finished {
-        kernel.quench(&mut state, QUENCH_SWEEPS);
-    }
-    state.assignment()
+    (0..LANES)
+        .map(|l| {
+            if finished {
+                state.assignment(l)
+            } else {
+                let mut lane = kernel.lane(&state, l);
+                kernel.quench(&mut lane, QUENCH_SWEEPS);
+                lane.assignment()
+            }
+        })
+        .collect()
 }
 
 fn random_state(n: usize, rng: &mut Xoshiro256PlusPlus) -> Vec<u8> {
@@ -157,145 +176,13 @@ pub fn default_beta_range(model: &Qubo) -> (f64, f64) {
     (hot, cold)
 }
 
-/// The model flattened for the sweep loop: linear terms, and for each variable a contiguous
-/// run of `(neighbour, coupling)` pairs.
-#[derive(Clone, Debug)]
-pub struct SweepKernel {
-    linear: Vec<f64>,
-    starts: Vec<usize>,
-    cols: Vec<u32>,
-    vals: Vec<f64>,
-}
-
-/// One read's working state: the spin `1 - 2 x_i` (so the flip cost is `spin * field`) and the
-/// local field of every variable.
-#[derive(Clone, Debug)]
-pub struct AnnealState {
-    spin: Vec<f64>,
-    field: Vec<f64>,
-}
-
-impl AnnealState {
-    /// The 0/1 assignment.
-    pub fn assignment(&self) -> Vec<u8> {
-        self.spin.iter().map(|&s| u8::from(s < 0.0)).collect()
-    }
-}
-
-impl SweepKernel {
-    pub fn new(model: &Qubo) -> Self {
-        let n = model.num_vars();
-        let mut starts = Vec::with_capacity(n + 1);
-        let mut cols = Vec::new();
-        let mut vals = Vec::new();
-        starts.push(0);
-        for i in 0..n {
-            for (j, v) in model.neighbors(i) {
-                cols.push(j as u32);
-                vals.push(v);
-            }
-            starts.push(cols.len());
-        }
-        SweepKernel { linear: model.linear().to_vec(), starts, cols, vals }
-    }
-
-    pub fn num_vars(&self) -> usize {
-        self.linear.len()
-    }
-
-    /// The working state for assignment `x` (one entry per variable).
-    pub fn state(&self, x: &[u8]) -> AnnealState {
-        let spin: Vec<f64> = x.iter().map(|&b| if b != 0 { -1.0 } else { 1.0 }).collect();
-        let mut field = self.linear.clone();
-        for (i, &b) in x.iter().enumerate() {
-            if b != 0 {
-                self.add_to_neighbors(&mut field, i, 1.0);
-            }
-        }
-        AnnealState { spin, field }
-    }
-
-    #[inline(always)]
-    fn add_to_neighbors(&self, field: &mut [f64], i: usize, sign: f64) {
-        let (a, b) = (self.starts[i], self.starts[i + 1]);
-        for (&j, &v) in self.cols[a..b].iter().zip(&self.vals[a..b]) {
-            field[j as usize] += sign * v;
-        }
-    }
-
-    /// One Metropolis sweep over the variables in order at inverse temperature `beta`.
-    /// Returns the number of flips.
-    pub fn sweep(&self, st: &mut AnnealState, beta: f64, rng: &mut Xoshiro256PlusPlus) -> usize {
-        let threshold = HOPELESS / beta;
-        let n = self.linear.len();
-        let mut flips = 0;
-        for i in 0..n {
-            let s = st.spin[i];
-            let delta = s * st.field[i];
-            if delta >= threshold {
-                continue;
-            }
-            if delta > 0.0 {
-                let u = rng.next_u64() as f64 * (1.0 / 18_446_744_073_709_551_616.0);
-                if (-beta * delta).exp() <= u {
-                    continue;
-                }
-            }
-            st.spin[i] = -s;
-            self.add_to_neighbors(&mut st.field, i, s);
-            flips += 1;
-        }
-        flips
-    }
-
-    /// Greedy descent: flip every variable whose flip lowers the energy, until none does or
-    /// `max_sweeps` have run.
-    pub fn quench(&self, st: &mut AnnealState, max_sweeps: usize) {
-        for _ in 0..max_sweeps {
-            let mut flipped = false;
-            for i in 0..self.linear.len() {
-                let s = st.spin[i];
-                if s * st.field[i] < 0.0 {
-                    st.spin[i] = -s;
-                    self.add_to_neighbors(&mut st.field, i, s);
-                    flipped = true;
-                }
-            }
-            if !flipped {
-                return;
-            }
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::qubo::QuboBuilder;
 
     #[test]
     fn schedule_is_geometric_from_hot_to_cold() {
         let s = geometric_schedule(0.1, 10.0, 3);
         assert!((s[0] - 0.1).abs() < 1e-12 && (s[1] - 1.0).abs() < 1e-12 && (s[2] - 10.0).abs() < 1e-9);
-    }
-
-    #[test]
-    fn fields_stay_exact_after_sweeps() {
-        let mut b = QuboBuilder::new(4);
-        b.add_quadratic(0, 1, 2.0);
-        b.add_quadratic(1, 2, -3.0);
-        b.add_quadratic(2, 3, 1.5);
-        b.add_linear(0, -1.0);
-        let q = b.build();
-        let kernel = SweepKernel::new(&q);
-        let mut st = kernel.state(&[1, 0, 1, 1]);
-        let mut rng = read_rng(7, 0);
-        for _ in 0..50 {
-            kernel.sweep(&mut st, 0.5, &mut rng);
-        }
-        let x = st.assignment();
-        for i in 0..4 {
-            assert!((st.field[i] - q.local_field(&x, i)).abs() < 1e-12);
-        }
     }
 }
