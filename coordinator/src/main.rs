@@ -4,6 +4,7 @@ use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
 mod plan;
+mod plan_qubo;
 mod qubo;
 mod serve;
 mod source;

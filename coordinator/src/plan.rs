@@ -1,11 +1,275 @@
-//! `qfleet-coordinator plan`.
+//! `qfleet-coordinator plan`: plan a whole scenario offline with one solver, check the plan,
+//! write it in the lacam3/pibt2 solution format and print one JSON line of results.
+//!
+//! Exit codes: 0 solved with a valid plan, 1 not solved (or, never expected, a plan the
+//! checker rejects: it is then not written), 2 unreadable input.
 
+use crate::source::ScenarioSource;
+use qfleet_common::Pos;
+use qfleet_common::checker::{self, CheckReport};
+use qfleet_common::classical::{self, CbsLimits, CbsResult, PriorityOrder, SearchLimits};
+use qfleet_common::distance::DistanceCache;
+use qfleet_common::scenario::Scenario;
+use qfleet_common::solution::Solution;
+use serde_json::{Map, Value, json};
+use std::path::PathBuf;
 use std::process::ExitCode;
+use std::time::{Duration, Instant};
 
-#[derive(clap::Args)]
-pub struct PlanArgs {}
+/// Which planner plans the scenario.
+///
+/// To add a solver (e.g. the QUBO planner): add a variant here, its flags as a struct
+/// flattened into [`PlanArgs`] (`#[command(flatten)] pub qubo: crate::plan_qubo::QuboArgs`),
+/// and a match arm in [`solve`] returning a [`SolverOutcome`].
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SolverKind {
+    /// Prioritised planning with space-time A* (fast, incomplete).
+    Pp,
+    /// Conflict-based search (optimal sum of costs, small instances).
+    Cbs,
+    /// The windowed QUBO planner (flags --annealer, --window, --commit, ...).
+    Qubo,
+}
 
-pub fn run(_args: PlanArgs) -> ExitCode {
-    eprintln!("qfleet-coordinator plan: not built yet");
-    ExitCode::from(2)
+impl SolverKind {
+    fn name(self) -> &'static str {
+        match self {
+            SolverKind::Pp => "pp",
+            SolverKind::Cbs => "cbs",
+            SolverKind::Qubo => "qubo",
+        }
+    }
+}
+
+/// Robot order of prioritised planning.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum OrderKind {
+    /// In the order the scenario lists the robots.
+    Input,
+    /// Longest BFS distance first.
+    Longest,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct PlanArgs {
+    #[command(flatten)]
+    pub source: ScenarioSource,
+    /// Planner to use (default: the scenario's [planner] solver, else pp).
+    #[arg(long, value_enum)]
+    pub solver: Option<SolverKind>,
+    /// Robot order for --solver pp.
+    #[arg(long, value_enum, default_value = "input")]
+    pub order: OrderKind,
+    /// Random seed (default: the scenario's [planner] seed, else 0); recorded in the solution.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Write the solution file here.
+    #[arg(long, value_name = "FILE")]
+    pub out: Option<PathBuf>,
+    /// Give up after this many milliseconds of planning (CBS: default 60000).
+    #[arg(long, value_name = "MS")]
+    pub time_limit_ms: Option<u64>,
+    #[command(flatten)]
+    pub qubo: crate::plan_qubo::QuboArgs,
+}
+
+/// What a solver hands back to this command.
+pub struct SolverOutcome {
+    /// `paths[r][t]` in scenario robot order; empty when not solved.
+    pub paths: Vec<Vec<Pos>>,
+    pub solved: bool,
+    /// Why it is not solved, when it is not.
+    pub reason: Option<String>,
+    /// Extra keys for the JSON line (solver statistics).
+    pub extra: Map<String, Value>,
+}
+
+pub fn run(args: PlanArgs) -> ExitCode {
+    let scenario = match args.source.load() {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let solver = match resolve_solver(&args, &scenario) {
+        Ok(s) => s,
+        Err(message) => {
+            eprintln!("error: {message}");
+            return ExitCode::from(2);
+        }
+    };
+    let seed = args.seed.or(scenario.planner.seed).unwrap_or(0);
+    let qubo_cfg = match solver {
+        SolverKind::Qubo => match crate::plan_qubo::config(&args.qubo, seed, &scenario, args.time_limit_ms) {
+            Ok(cfg) => Some(cfg),
+            Err(message) => {
+                eprintln!("error: {message}");
+                return ExitCode::from(2);
+            }
+        },
+        _ => None,
+    };
+    let started = Instant::now();
+    let outcome = match &qubo_cfg {
+        Some(cfg) => crate::plan_qubo::solve(&args.qubo, cfg, &scenario),
+        None => solve(solver, &args, &scenario),
+    };
+    let planning_ms = started.elapsed().as_secs_f64() * 1000.0;
+    finish(&args, &scenario, solver, seed, outcome, planning_ms)
+}
+
+/// `--solver`, else the scenario's `[planner] solver`, else pp.
+fn resolve_solver(args: &PlanArgs, scenario: &Scenario) -> Result<SolverKind, String> {
+    if let Some(s) = args.solver {
+        return Ok(s);
+    }
+    match scenario.planner.solver.as_deref() {
+        None | Some("pp") => Ok(SolverKind::Pp),
+        Some("cbs") => Ok(SolverKind::Cbs),
+        Some("qubo") => Ok(SolverKind::Qubo),
+        Some(other) => Err(format!(
+            "{} ([planner] solver): unknown solver {other:?} for `plan`; use pp, cbs or qubo, or pass --solver",
+            scenario.source.display()
+        )),
+    }
+}
+
+/// Run the chosen planner on the scenario.
+fn solve(solver: SolverKind, args: &PlanArgs, scenario: &Scenario) -> SolverOutcome {
+    let distances = DistanceCache::new();
+    let (starts, goals) = (scenario.starts(), scenario.goals());
+    let start_times: Vec<u32> =
+        scenario.robots.iter().map(|r| u32::try_from(r.start_time).unwrap_or(u32::MAX)).collect();
+    let grid = &scenario.grid;
+    match solver {
+        SolverKind::Pp => {
+            let order = match args.order {
+                OrderKind::Input => PriorityOrder::Input,
+                OrderKind::Longest => PriorityOrder::LongestFirst,
+            };
+            let limits = SearchLimits::default();
+            let r = classical::prioritized_with_start_times(
+                grid,
+                &distances,
+                &starts,
+                &goals,
+                &start_times,
+                order,
+                &limits,
+            );
+            let mut extra = Map::new();
+            extra.insert("expansions".into(), json!(r.expansions));
+            let reason = r.failed_robot.map(|i| format!("no path found for robot {}", scenario.robots[i].id));
+            SolverOutcome {
+                paths: if r.solved { r.paths } else { Vec::new() },
+                solved: r.solved,
+                reason,
+                extra,
+            }
+        }
+        SolverKind::Qubo => unreachable_qubo(),
+        SolverKind::Cbs => {
+            let limit = args.time_limit_ms.map_or(Duration::from_secs(60), Duration::from_millis);
+            let limits = CbsLimits { time_limit: Some(limit), ..CbsLimits::default() };
+            let result =
+                classical::cbs_with_start_times(grid, &distances, &starts, &goals, &start_times, &limits);
+            cbs_outcome(result, scenario)
+        }
+    }
+}
+
+/// `run` sends `--solver qubo` to [`crate::plan_qubo::solve`] before [`solve`] is reached.
+fn unreachable_qubo() -> SolverOutcome {
+    SolverOutcome {
+        paths: Vec::new(),
+        solved: false,
+        reason: Some("the QUBO planner is run through plan_qubo".into()),
+        extra: Map::new(),
+    }
+}
+
+fn cbs_outcome(result: CbsResult, scenario: &Scenario) -> SolverOutcome {
+    let mut extra = Map::new();
+    match result {
+        CbsResult::Solved(s) => {
+            extra.insert("nodes_expanded".into(), json!(s.nodes_expanded));
+            extra.insert("nodes_generated".into(), json!(s.nodes_generated));
+            SolverOutcome { paths: s.paths, solved: true, reason: None, extra }
+        }
+        CbsResult::GaveUp { reason, nodes } => {
+            extra.insert("nodes_expanded".into(), json!(nodes));
+            SolverOutcome {
+                paths: Vec::new(),
+                solved: false,
+                reason: Some(format!("CBS gave up: {reason}")),
+                extra,
+            }
+        }
+        CbsResult::Infeasible { robot, nodes } => {
+            extra.insert("nodes_expanded".into(), json!(nodes));
+            let who = robot.map_or_else(String::new, |i| format!(" for robot {}", scenario.robots[i].id));
+            SolverOutcome {
+                paths: Vec::new(),
+                solved: false,
+                reason: Some(format!("no plan exists{who}")),
+                extra,
+            }
+        }
+    }
+}
+
+/// Check the plan, write the solution file, print the JSON line, pick the exit code.
+fn finish(
+    args: &PlanArgs,
+    scenario: &Scenario,
+    solver: SolverKind,
+    seed: u64,
+    outcome: SolverOutcome,
+    planning_ms: f64,
+) -> ExitCode {
+    let (starts, goals) = (scenario.starts(), scenario.goals());
+    let report: Option<CheckReport> =
+        outcome.solved.then(|| checker::check(&scenario.grid, &starts, &goals, &outcome.paths));
+    let valid = report.as_ref().is_some_and(|r| r.feasible);
+    let paths = if valid { outcome.paths } else { vec![Vec::new(); starts.len()] };
+    let mut solution = Solution::new(&scenario.map_label(), solver.name(), starts, goals, paths);
+    solution.solved = valid;
+    solution.comp_time_ms = planning_ms.round();
+    solution.seed = Some(seed);
+    let metrics = solution.metrics(&scenario.grid);
+    let mut line = json!({
+        "scenario": scenario.name,
+        "solver": solver.name(),
+        "solved": valid,
+        "agents": scenario.robots.len(),
+        "soc": if valid { metrics.soc } else { 0 },
+        "soc_lb": metrics.soc_lb,
+        "makespan": if valid { metrics.makespan } else { 0 },
+        "makespan_lb": metrics.makespan_lb,
+        "sum_of_loss": if valid { metrics.sum_of_loss } else { 0 },
+        "planning_ms": (planning_ms * 1000.0).round() / 1000.0,
+        "conflicts": report.as_ref().map_or(0, CheckReport::conflicts),
+        "seed": seed,
+    });
+    if let Some(obj) = line.as_object_mut() {
+        obj.extend(outcome.extra);
+        if let Some(reason) = &outcome.reason {
+            obj.insert("reason".into(), json!(reason));
+        }
+    }
+    if let Some(r) = report.as_ref().filter(|r| !r.feasible) {
+        eprintln!("error: the {} plan failed the checker, not writing it:\n{}", solver.name(), r.summary(10));
+    }
+    if let Some(out) = &args.out {
+        if let Err(e) = solution.write(out, &scenario.grid) {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+        if let Some(obj) = line.as_object_mut() {
+            obj.insert("out".into(), json!(out.display().to_string()));
+        }
+    }
+    println!("{line}");
+    if valid { ExitCode::SUCCESS } else { ExitCode::from(1) }
 }

@@ -32,6 +32,9 @@ pub struct EncodeRobot<'a> {
     pub to_goal: &'a DistanceTable,
     /// Cells visited in earlier windows (softened backtracking; only the paper's terms use it).
     pub history: &'a [CellId],
+    /// Extra cost per step off the goal (a robot that has arrived loses its arrival time when
+    /// pushed away: in sum of costs that is worth the time it has been parked).
+    pub off_goal_cost: f64,
 }
 
 /// What a variable stands for.
@@ -193,7 +196,7 @@ fn soft_terms(
             let frac = t as f64 / w as f64;
             for &(cell, v) in &index[r][t] {
                 let at_goal = cell == goal;
-                let mut h = if at_goal { 0.0 } else { p.step_cost };
+                let mut h = if at_goal { 0.0 } else { p.step_cost + robot.off_goal_cost };
                 if t == w {
                     h += p.cost_to_go * f64::from(robot.to_goal.get(cell));
                 }

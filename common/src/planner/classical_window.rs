@@ -51,7 +51,8 @@ pub(crate) fn classical_paths(req: &WindowRequest, horizon: usize) -> Vec<Vec<Po
     }
 }
 
-/// Robots farthest from their goals first (ties by input order).
+/// Robots already on their goals first (they stay parked and the others route around them, as
+/// in full prioritised planning), then the farthest from their goals (ties by input order).
 fn initial_order(req: &WindowRequest) -> Vec<usize> {
     let remaining: Vec<u32> = req
         .robots
@@ -59,7 +60,7 @@ fn initial_order(req: &WindowRequest) -> Vec<usize> {
         .map(|r| req.distances.to_goal(req.grid, r.goal).get(req.grid.index(r.pos)))
         .collect();
     let mut order: Vec<usize> = (0..req.robots.len()).collect();
-    order.sort_by_key(|&r| std::cmp::Reverse(remaining[r]));
+    order.sort_by_key(|&r| (remaining[r] != 0, std::cmp::Reverse(remaining[r])));
     order
 }
 

@@ -77,3 +77,54 @@ impl Default for PlannerConfig {
         }
     }
 }
+
+impl PlannerConfig {
+    /// Apply a scenario's `[planner]` section (only the keys it sets). Errors name the key.
+    pub fn apply_section(&mut self, s: &crate::scenario::PlannerSection) -> Result<(), String> {
+        if let Some(v) = s.window {
+            self.window = v;
+        }
+        if let Some(v) = s.commit {
+            self.commit = v;
+        } else if s.window.is_some() {
+            self.commit = self.commit.min(self.window).max(1);
+        }
+        if let Some(v) = s.slack {
+            self.slack = v;
+        }
+        if let Some(v) = s.reads {
+            self.reads = v;
+        }
+        if let Some(v) = s.sweeps {
+            self.sweeps = v;
+        }
+        if let Some(v) = s.seed {
+            self.seed = v;
+        }
+        if let Some(v) = s.time_limit_ms {
+            self.time_budget = Some(Duration::from_millis(v));
+        }
+        if let Some(p) = s.penalties.as_deref() {
+            self.penalties = match p {
+                "qfleet" => PenaltyPreset::Qfleet,
+                "paper" => PenaltyPreset::Paper,
+                other => {
+                    return Err(format!("[planner] penalties: unknown set {other:?}, use qfleet or paper"));
+                }
+            };
+        }
+        if let Some(a) = s.annealer.as_deref() {
+            self.annealer = match a {
+                "sa" => Annealer::Sa,
+                "exact" => Annealer::Exact,
+                "qaoa" => Annealer::Qaoa,
+                other => {
+                    return Err(format!(
+                        "[planner] annealer: unknown solver {other:?}, use sa, exact or qaoa"
+                    ));
+                }
+            };
+        }
+        Ok(())
+    }
+}

@@ -112,6 +112,7 @@ pub fn plan_scenario_with(
         let waiting: Vec<Pos> =
             (0..robots.len()).filter(|&r| robots[r].start_time > tau).map(|r| robots[r].start).collect();
         let next_start = robots.iter().map(|r| r.start_time).filter(|&s| s > tau).min();
+        park_costs(&mut ctx, robots, &paths, tau);
         let window_robots: Vec<WindowRobot> = active
             .iter()
             .map(|&r| WindowRobot { id: robots[r].id, pos: pos[r], goal: robots[r].goal })
@@ -219,6 +220,20 @@ fn full_plan(grid: &Grid, distances: &DistanceCache, robots: &[WindowRobot]) -> 
         prioritized(grid, distances, &starts, &goals, PriorityOrder::LongestFirst, &SearchLimits::default());
     (result.solved && check_window(grid, &result.paths).feasible && result.paths.iter().all(|p| p.len() >= 2))
         .then_some(result.paths)
+}
+
+/// A robot parked on its goal since tick `a` pays `(tau - a) / 2` extra per step off the goal:
+/// leaving and coming back (two steps at least) then costs what it adds to the sum of costs.
+fn park_costs(ctx: &mut WindowContext, robots: &[ScenarioRobot], paths: &[Vec<Pos>], tau: u64) {
+    ctx.off_goal_cost.clear();
+    for (robot, path) in robots.iter().zip(paths) {
+        if path.last() != Some(&robot.goal) {
+            continue;
+        }
+        let since = path.iter().rposition(|&p| p != robot.goal).map_or(0, |i| i + 1) as u64;
+        let since = since.max(robot.start_time);
+        ctx.off_goal_cost.insert(robot.id, tau.saturating_sub(since) as f64 / 2.0);
+    }
 }
 
 /// Store the uncommitted rest of the window (warm start) and the visited cells (history).

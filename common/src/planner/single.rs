@@ -58,7 +58,8 @@ pub fn plan_single(
             }
         }
         if domain.is_feasible() {
-            let robots = [EncodeRobot { domain: &domain, to_goal: &to_goal, history: &[] }];
+            let robots =
+                [EncodeRobot { domain: &domain, to_goal: &to_goal, history: &[], off_goal_cost: 0.0 }];
             let warm_paths: Vec<Vec<CellId>> = warm.iter().cloned().collect();
             let encoded = encode_window(
                 grid,

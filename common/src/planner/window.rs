@@ -32,6 +32,9 @@ pub struct WindowContext {
     pub history: HashMap<u32, Vec<CellId>>,
     /// The previous window's plan by robot id, already shifted by the committed steps.
     pub previous: HashMap<u32, Vec<Pos>>,
+    /// Extra cost per step off the goal for robots (by id) parked on their goals, typically half
+    /// the time they have been parked (see [`crate::mapf::EncodeRobot::off_goal_cost`]).
+    pub off_goal_cost: HashMap<u32, f64>,
     /// Keep every component's encoded QUBO in the result (for `--export-qubo`).
     pub keep_encodings: bool,
 }
@@ -69,6 +72,11 @@ pub fn plan_window_with(
     let previous = previous_paths(req, ctx, w);
     let history: Vec<Vec<CellId>> =
         req.robots.iter().map(|r| ctx.history.get(&r.id).cloned().unwrap_or_default()).collect();
+    let off_goal: Vec<f64> = req
+        .robots
+        .iter()
+        .map(|r| if r.pos == r.goal { ctx.off_goal_cost.get(&r.id).copied().unwrap_or(0.0) } else { 0.0 })
+        .collect();
     let mut stats = WindowStats { variables_full: grid.cell_count() * w * n, ..WindowStats::default() };
     let base = match cfg.penalties {
         PenaltyPreset::Qfleet => Penalties::qfleet(),
@@ -112,7 +120,12 @@ pub fn plan_window_with(
             .map(|group| {
                 let robots: Vec<EncodeRobot> = group
                     .iter()
-                    .map(|&r| EncodeRobot { domain: &domains[r], to_goal: &tables[r], history: &history[r] })
+                    .map(|&r| EncodeRobot {
+                        domain: &domains[r],
+                        to_goal: &tables[r],
+                        history: &history[r],
+                        off_goal_cost: off_goal[r],
+                    })
                     .collect();
                 let group_starts: Vec<CellId> = group.iter().map(|&r| starts[r]).collect();
                 let mut warm = Vec::new();

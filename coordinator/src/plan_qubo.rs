@@ -1,0 +1,259 @@
+//! `qfleet-coordinator plan --solver qubo`: the windowed QUBO planner on a whole scenario,
+//! with its flags, the per-window QUBO export and the SVG drawing of the plan.
+
+use crate::plan::SolverOutcome;
+use qfleet_common::grid::Grid;
+use qfleet_common::mapf::encode::VarKind;
+use qfleet_common::planner::{
+    Annealer, DetailedWindowPlan, PenaltyPreset, PlannerConfig, ScenarioRobot, WindowRobot,
+    plan_scenario_with,
+};
+use qfleet_common::qubo::coo;
+use qfleet_common::scenario::Scenario;
+use serde_json::{Map, Value, json};
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+/// Solver used for components above the exact limit.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum AnnealerArg {
+    Sa,
+    Exact,
+    Qaoa,
+}
+
+/// Penalty and objective set.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PenaltiesArg {
+    Qfleet,
+    Paper,
+}
+
+/// Flags of the QUBO planner (used with `--solver qubo`).
+#[derive(clap::Args, Debug, Default)]
+pub struct QuboArgs {
+    /// QUBO solver for components too large for exact enumeration.
+    #[arg(long, value_enum)]
+    pub annealer: Option<AnnealerArg>,
+    /// Window length W (steps per window).
+    #[arg(long, value_name = "W")]
+    pub window: Option<usize>,
+    /// Steps E committed per window (E <= W).
+    #[arg(long, value_name = "E")]
+    pub commit: Option<usize>,
+    /// Detour slack K of the pruning.
+    #[arg(long, value_name = "K")]
+    pub slack: Option<usize>,
+    /// Annealing reads per component.
+    #[arg(long, value_name = "R")]
+    pub reads: Option<usize>,
+    /// Annealing sweeps per read.
+    #[arg(long, value_name = "S")]
+    pub sweeps: Option<usize>,
+    /// Penalty set: qfleet (derived weights, sum of costs) or paper (the paper's weights).
+    #[arg(long, value_enum)]
+    pub penalties: Option<PenaltiesArg>,
+    /// Do not start the solver from the classical window plan.
+    #[arg(long)]
+    pub no_warm_start: bool,
+    /// Write every window's QUBO components as dimod COO plus a JSON variable map here.
+    #[arg(long, value_name = "DIR")]
+    pub export_qubo: Option<PathBuf>,
+    /// Draw the map and the planned paths as SVG.
+    #[arg(long, value_name = "FILE")]
+    pub svg: Option<PathBuf>,
+}
+
+/// The planner settings: defaults, then the scenario's `[planner]`, then the flags.
+pub fn config(
+    args: &QuboArgs,
+    seed: u64,
+    scenario: &Scenario,
+    time_limit_ms: Option<u64>,
+) -> Result<PlannerConfig, String> {
+    let mut cfg = PlannerConfig::default();
+    cfg.apply_section(&scenario.planner).map_err(|e| format!("{}: {e}", scenario.source.display()))?;
+    cfg.seed = seed;
+    if let Some(w) = args.window {
+        cfg.window = w;
+        cfg.commit = cfg.commit.min(w).max(1);
+    }
+    if let Some(e) = args.commit {
+        cfg.commit = e;
+    }
+    if let Some(k) = args.slack {
+        cfg.slack = k;
+    }
+    if let Some(r) = args.reads {
+        cfg.reads = r;
+    }
+    if let Some(s) = args.sweeps {
+        cfg.sweeps = s;
+    }
+    if let Some(a) = args.annealer {
+        cfg.annealer = match a {
+            AnnealerArg::Sa => Annealer::Sa,
+            AnnealerArg::Exact => Annealer::Exact,
+            AnnealerArg::Qaoa => Annealer::Qaoa,
+        };
+        if a == AnnealerArg::Exact {
+            cfg.exact_limit = 24;
+        }
+    }
+    if let Some(p) = args.penalties {
+        cfg.penalties = match p {
+            PenaltiesArg::Qfleet => PenaltyPreset::Qfleet,
+            PenaltiesArg::Paper => PenaltyPreset::Paper,
+        };
+    }
+    if let Some(ms) = time_limit_ms {
+        cfg.time_budget = Some(Duration::from_millis(ms));
+    }
+    cfg.warm_start = !args.no_warm_start;
+    if cfg.window == 0 {
+        return Err("--window must be at least 1".into());
+    }
+    if cfg.commit == 0 || cfg.commit > cfg.window {
+        return Err(format!(
+            "--commit must be between 1 and the window ({}), got {}",
+            cfg.window, cfg.commit
+        ));
+    }
+    if cfg.reads == 0 || cfg.sweeps == 0 {
+        return Err("--reads and --sweeps must be at least 1".into());
+    }
+    Ok(cfg)
+}
+
+/// Plan the scenario with the QUBO planner.
+pub fn solve(args: &QuboArgs, cfg: &PlannerConfig, scenario: &Scenario) -> SolverOutcome {
+    let robots: Vec<ScenarioRobot> = scenario
+        .robots
+        .iter()
+        .map(|r| ScenarioRobot { id: r.id, start: r.start, goal: r.goal, start_time: r.start_time })
+        .collect();
+    let mut export_error: Option<String> = None;
+    if let Some(dir) = &args.export_qubo
+        && let Err(e) = std::fs::create_dir_all(dir)
+    {
+        return failed(format!("cannot create {}: {e}", dir.display()));
+    }
+    let mut exported = 0usize;
+    let mut on_window = |index: u64, window_robots: &[WindowRobot], plan: &DetailedWindowPlan| {
+        if let (Some(dir), None) = (&args.export_qubo, &export_error) {
+            match export_window(dir, &scenario.grid, index, window_robots, plan) {
+                Ok(n) => exported += n,
+                Err(e) => export_error = Some(e),
+            }
+        }
+    };
+    let result = plan_scenario_with(&scenario.grid, &robots, cfg, args.export_qubo.is_some(), &mut on_window);
+    if let Some(e) = export_error {
+        return failed(e);
+    }
+    let plan = match result {
+        Ok(p) => p,
+        Err(e) => return failed(e.to_string()),
+    };
+    if let Some(svg) = &args.svg {
+        let labels: Vec<String> = scenario.robots.iter().map(|r| format!("robot {}", r.id)).collect();
+        if let Err(e) = qfleet_common::render::save_paths(svg, &scenario.grid, &plan.paths, &labels) {
+            return failed(format!("cannot write {}: {e}", svg.display()));
+        }
+    }
+    let s = &plan.stats;
+    let mut extra = Map::new();
+    let window_ms = percentiles(&s.window_ms);
+    for (k, v) in [
+        ("windows", json!(s.windows)),
+        ("retries", json!(s.retries)),
+        ("widenings", json!(s.widenings)),
+        ("repairs", json!(s.repairs)),
+        ("escalations", json!(s.escalations)),
+        ("classical_windows", json!(s.classical_windows)),
+        ("components", json!(s.components)),
+        ("solver_improved", json!(s.solver_improved)),
+        ("variables_full", json!(s.variables_full)),
+        ("variables_kept", json!(s.variables_kept)),
+        ("variables_aux", json!(s.variables_aux)),
+        ("reduction_pct", json!((s.reduction_pct() * 1000.0).round() / 1000.0)),
+        ("qubo_terms", json!(s.qubo_terms)),
+        ("solver_ms", json!((s.solver_ms * 1000.0).round() / 1000.0)),
+        ("window_ms_p50", json!(window_ms.0)),
+        ("window_ms_p99", json!(window_ms.1)),
+        ("window", json!(cfg.window)),
+        ("commit", json!(cfg.commit)),
+        ("slack", json!(cfg.slack)),
+        ("penalties", json!(if cfg.penalties == PenaltyPreset::Paper { "paper" } else { "qfleet" })),
+    ] {
+        extra.insert(k.into(), v);
+    }
+    if args.export_qubo.is_some() {
+        extra.insert("exported_qubos".into(), json!(exported));
+    }
+    let reason = (!plan.solved)
+        .then(|| format!("not every robot reached its goal within {} windows", cfg.max_windows));
+    SolverOutcome {
+        paths: if plan.solved { plan.paths } else { Vec::new() },
+        solved: plan.solved,
+        reason,
+        extra,
+    }
+}
+
+fn failed(reason: String) -> SolverOutcome {
+    SolverOutcome { paths: Vec::new(), solved: false, reason: Some(reason), extra: Map::new() }
+}
+
+/// Median and 99th percentile (nearest rank), rounded to microseconds.
+fn percentiles(values: &[f64]) -> (f64, f64) {
+    if values.is_empty() {
+        return (0.0, 0.0);
+    }
+    let mut v = values.to_vec();
+    v.sort_by(f64::total_cmp);
+    let rank = |q: f64| v[((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1];
+    let round = |x: f64| (x * 1000.0).round() / 1000.0;
+    (round(rank(0.5)), round(rank(0.99)))
+}
+
+/// Write each component of a window as `window_NNNN_cKK.coo` plus `window_NNNN_cKK.vars.json`.
+fn export_window(
+    dir: &Path,
+    grid: &Grid,
+    index: u64,
+    robots: &[WindowRobot],
+    plan: &DetailedWindowPlan,
+) -> Result<usize, String> {
+    for (k, (group, encoded)) in plan.encodings.iter().enumerate() {
+        let stem = format!("window_{index:04}_c{k:03}");
+        let coo_path = dir.join(format!("{stem}.coo"));
+        coo::write(&coo_path, &encoded.qubo)
+            .map_err(|e| format!("cannot write {}: {e}", coo_path.display()))?;
+        let vars: Vec<Value> = encoded
+            .vars
+            .iter()
+            .enumerate()
+            .map(|(i, v)| {
+                let p = grid.pos(v.cell);
+                let robot = robots[group[v.robot]].id;
+                match v.kind {
+                    VarKind::Position => json!({"index": i, "robot": robot, "t": v.t, "x": p.x, "y": p.y}),
+                    VarKind::Move { to } => {
+                        let q = grid.pos(to);
+                        json!({"index": i, "robot": robot, "t": v.t, "x": p.x, "y": p.y, "move_to": [q.x, q.y]})
+                    }
+                }
+            })
+            .collect();
+        let starts: Vec<Value> = group
+            .iter()
+            .map(|&r| json!({"robot": robots[r].id, "x": robots[r].pos.x, "y": robots[r].pos.y}))
+            .collect();
+        let doc = json!({"window": index, "hard_weight": encoded.hard_weight, "scale": encoded.scale, "starts": starts, "variables": vars});
+        let json_path = dir.join(format!("{stem}.vars.json"));
+        std::fs::write(&json_path, doc.to_string())
+            .map_err(|e| format!("cannot write {}: {e}", json_path.display()))?;
+    }
+    Ok(plan.encodings.len())
+}
