@@ -5,6 +5,7 @@ use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use qfleet_common::qubo::{Qubo, QuboBuilder};
 use qfleet_common::solver::read_rng;
 use qfleet_common::solver::sa::{SweepKernel, default_beta_range, geometric_schedule};
+use qfleet_common::solver::sweep::LANES;
 use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use std::hint::black_box;
@@ -25,7 +26,8 @@ fn random_model() -> Qubo {
     b.build()
 }
 
-/// One read of `SWEEPS` sweeps over the full default schedule: hot, mixing and frozen phases.
+/// `SWEEPS` sweeps over the full default schedule (hot, mixing and frozen phases): one read with
+/// the scalar kernel, and `LANES` reads with the lane kernel the solver uses.
 fn sweep_kernel(c: &mut Criterion) {
     let model = random_model();
     let kernel = SweepKernel::new(&model);
@@ -34,7 +36,7 @@ fn sweep_kernel(c: &mut Criterion) {
     let start = vec![0u8; VARIABLES];
     let mut group = c.benchmark_group("sa");
     group.throughput(Throughput::Elements((VARIABLES * SWEEPS) as u64));
-    group.bench_function("anneal_2000x100_sweeps", |b| {
+    group.bench_function("scalar_one_read", |b| {
         let mut read = 0;
         b.iter(|| {
             read += 1;
@@ -46,17 +48,20 @@ fn sweep_kernel(c: &mut Criterion) {
             black_box(state)
         })
     });
-    for (label, beta) in [("hot", hot), ("cold", cold)] {
-        let mut rng = read_rng(0, 0);
-        let mut state = kernel.state(&start);
-        for &b in &schedule {
-            kernel.sweep(&mut state, b.min(beta), &mut rng);
-        }
-        group.throughput(Throughput::Elements(VARIABLES as u64));
-        group.bench_function(format!("sweep_{label}"), |b| {
-            b.iter(|| black_box(kernel.sweep(&mut state, beta, &mut rng)))
-        });
-    }
+    group.throughput(Throughput::Elements((VARIABLES * SWEEPS * LANES) as u64));
+    group.bench_function("lanes_four_reads", |b| {
+        let mut read = 0;
+        b.iter(|| {
+            read += 1;
+            let mut rngs: [_; LANES] = std::array::from_fn(|l| read_rng(read, l as u64));
+            let [r0, r1, r2, r3] = &mut rngs;
+            let mut state = kernel.lane_state([start.as_slice(); LANES], [r0, r1, r2, r3]);
+            for &beta in &schedule {
+                kernel.sweep_lanes(&mut state, beta);
+            }
+            black_box(state)
+        })
+    });
     group.finish();
 }
 

@@ -287,24 +287,22 @@ impl LaneRng {
         LaneRng { s }
     }
 
-    /// One uniform draw in `[0, 1)` per lane (52 random bits each).
+    /// One uniform draw in `[0, 1)` per lane (52 random bits each). Written one operation
+    /// across all lanes at a time, which the compiler turns into vector instructions.
     #[inline(always)]
     fn uniform(&mut self) -> Lanes {
         let [s0, s1, s2, s3] = &mut self.s;
-        let mut out = [0.0; LANES];
-        for l in 0..LANES {
-            let sum = s0[l].wrapping_add(s3[l]);
-            let result = ((sum << 23) | (sum >> 41)).wrapping_add(s0[l]);
-            let t = s1[l] << 17;
-            s2[l] ^= s0[l];
-            s3[l] ^= s1[l];
-            s1[l] ^= s2[l];
-            s0[l] ^= s3[l];
-            s2[l] ^= t;
-            s3[l] = (s3[l] << 45) | (s3[l] >> 19);
-            out[l] = f64::from_bits((result >> 12) | 0x3ff0_0000_0000_0000) - 1.0;
-        }
-        out
+        let sum: [u64; LANES] = std::array::from_fn(|l| s0[l].wrapping_add(s3[l]));
+        let rot: [u64; LANES] = std::array::from_fn(|l| (sum[l] << 23) | (sum[l] >> 41));
+        let result: [u64; LANES] = std::array::from_fn(|l| rot[l].wrapping_add(s0[l]));
+        let t: [u64; LANES] = std::array::from_fn(|l| s1[l] << 17);
+        *s2 = std::array::from_fn(|l| s2[l] ^ s0[l]);
+        *s3 = std::array::from_fn(|l| s3[l] ^ s1[l]);
+        *s1 = std::array::from_fn(|l| s1[l] ^ s2[l]);
+        *s0 = std::array::from_fn(|l| s0[l] ^ s3[l]);
+        *s2 = std::array::from_fn(|l| s2[l] ^ t[l]);
+        *s3 = std::array::from_fn(|l| (s3[l] << 45) | (s3[l] >> 19));
+        std::array::from_fn(|l| f64::from_bits((result[l] >> 12) | 0x3ff0_0000_0000_0000) - 1.0)
     }
 }
 
