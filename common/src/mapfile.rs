@@ -57,7 +57,8 @@ pub fn grid_from_rows(
     if width == 0 {
         return Err(InputError::RowWidth { at: locate(0), found: 0, expected: 1 });
     }
-    let mut free = Vec::with_capacity(width * rows.len());
+    // Sized from the text, not the header, so a lying header cannot ask for a huge buffer.
+    let mut free = Vec::with_capacity(first.len().saturating_mul(rows.len()));
     for (y, row) in rows.iter().enumerate() {
         let found = row.chars().count();
         if found != width {

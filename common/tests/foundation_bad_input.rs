@@ -152,6 +152,27 @@ fn unknown_toml_keys_anywhere() {
 }
 
 #[test]
+fn wrong_value_types_name_the_line() {
+    let (err, msg) = scenario_err(&with_rows("[[robots]]\nid = 1\nstart = [-1, 0]\ngoal = [2, 0]\n"));
+    assert!(matches!(err, InputError::Toml { .. }), "{msg}");
+    assert!(msg.contains("bad.toml:10:"), "{msg}");
+    let (_, msg) = scenario_err(&with_rows("[[robots]]\nid = 1\nstart = [1]\ngoal = [2, 0]\n"));
+    assert!(msg.contains("bad.toml:10:"), "{msg}");
+    let (_, msg) = scenario_err(&with_rows("[[robots]]\nid = 1\ngoal = [2, 0]\n"));
+    assert!(msg.contains("missing field `start`"), "{msg}");
+    let (_, msg) = scenario_err("[map]\nrows = []\n");
+    assert!(msg.contains("(map.rows)"), "{msg}");
+}
+
+#[test]
+fn a_lying_header_is_an_error_not_an_allocation() {
+    let err = parse_map("type octile\nheight 1\nwidth 4000000000\nmap\n...\n", "m.map").unwrap_err();
+    assert!(matches!(err, InputError::RowWidth { found: 3, .. }), "{err}");
+    let err = parse_map("type octile\nheight 4000000000\nwidth 3\nmap\n...\n", "m.map").unwrap_err();
+    assert!(matches!(err, InputError::RowCount { found: 1, .. }), "{err}");
+}
+
+#[test]
 fn map_section_needs_exactly_one_source() {
     let (err, msg) = scenario_err(&format!("[map]\n{ROBOTS_OK}"));
     assert!(matches!(err, InputError::MapSection { .. }), "{msg}");
