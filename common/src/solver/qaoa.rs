@@ -283,7 +283,7 @@ fn nelder_mead(
     let mut evaluations = dim + 1;
     let point =
         |c: &[f64], w: &[f64], t: f64| c.iter().zip(w).map(|(c, w)| c + t * (w - c)).collect::<Vec<_>>();
-    while evaluations < max_evaluations && !deadline.is_some_and(|d| Instant::now() >= d) {
+    while evaluations < max_evaluations && deadline.is_none_or(|d| Instant::now() < d) {
         simplex.sort_by(|a, b| a.0.total_cmp(&b.0));
         if simplex[dim].0 - simplex[0].0 < 1e-10 {
             break;

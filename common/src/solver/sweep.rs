@@ -40,7 +40,7 @@ pub fn exp_neg(x: f64) -> f64 {
     let f = y - k;
     // Taylor coefficients of 2^f: ln(2)^n / n!
     let p = 1.0
-        + f * (0.693_147_180_559_945_3
+        + f * (std::f64::consts::LN_2
             + f * (0.240_226_506_959_100_7
                 + f * (0.055_504_108_664_821_58
                     + f * (0.009_618_129_107_628_477
@@ -293,7 +293,7 @@ impl LaneRng {
     fn uniform(&mut self) -> Lanes {
         let [s0, s1, s2, s3] = &mut self.s;
         let sum: [u64; LANES] = std::array::from_fn(|l| s0[l].wrapping_add(s3[l]));
-        let rot: [u64; LANES] = std::array::from_fn(|l| (sum[l] << 23) | (sum[l] >> 41));
+        let rot: [u64; LANES] = std::array::from_fn(|l| sum[l].rotate_left(23));
         let result: [u64; LANES] = std::array::from_fn(|l| rot[l].wrapping_add(s0[l]));
         let t: [u64; LANES] = std::array::from_fn(|l| s1[l] << 17);
         *s2 = std::array::from_fn(|l| s2[l] ^ s0[l]);
@@ -301,7 +301,7 @@ impl LaneRng {
         *s1 = std::array::from_fn(|l| s1[l] ^ s2[l]);
         *s0 = std::array::from_fn(|l| s0[l] ^ s3[l]);
         *s2 = std::array::from_fn(|l| s2[l] ^ t[l]);
-        *s3 = std::array::from_fn(|l| (s3[l] << 45) | (s3[l] >> 19));
+        *s3 = std::array::from_fn(|l| s3[l].rotate_left(45));
         std::array::from_fn(|l| f64::from_bits((result[l] >> 12) | 0x3ff0_0000_0000_0000) - 1.0)
     }
 }
