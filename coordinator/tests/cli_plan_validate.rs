@@ -1,0 +1,190 @@
+//! The `plan` and `validate` subcommands as a user runs them: the real binary, real files,
+//! exit codes 0 / 1 / 2, one JSON line, and clear messages (never a panic) for bad input.
+
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use tempfile::TempDir;
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn shared(name: &str) -> PathBuf {
+    root().join("../shared/mapf").join(name)
+}
+
+fn paper(name: &str) -> PathBuf {
+    root().join("scenarios/paper").join(name)
+}
+
+fn run(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_qfleet-coordinator")).args(args).output().expect("the binary runs")
+}
+
+fn code(out: &Output) -> i32 {
+    out.status.code().expect("exited normally, not by a signal")
+}
+
+fn stderr(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+fn json_line(out: &Output) -> Value {
+    let text = String::from_utf8_lossy(&out.stdout);
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines.len(), 1, "exactly one JSON line on stdout, got {text:?}");
+    serde_json::from_str(lines[0]).expect("stdout is JSON")
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+fn assert_no_panic(out: &Output) {
+    let err = stderr(out);
+    assert!(!err.contains("panicked"), "the binary panicked: {err}");
+}
+
+#[test]
+fn plan_cbs_on_paper_scenario_then_validate_exits_0() {
+    let dir = TempDir::new().unwrap();
+    let sol = dir.path().join("hard.txt");
+    let scenario = paper("10x10-hard-4.toml");
+    let out = run(&["plan", s(&scenario), "--solver", "cbs", "--out", s(&sol)]);
+    assert_eq!(code(&out), 0, "{}", stderr(&out));
+    let line = json_line(&out);
+    for key in ["solved", "agents", "soc", "soc_lb", "makespan", "planning_ms", "conflicts"] {
+        assert!(line.get(key).is_some(), "missing {key} in {line}");
+    }
+    assert_eq!(line["solved"], true);
+    assert_eq!(line["agents"], 4);
+    assert_eq!(line["soc"], 72);
+    assert_eq!(line["soc_lb"], 72);
+    assert_eq!(line["conflicts"], 0);
+    let out = run(&["validate", s(&scenario), s(&sol)]);
+    assert_eq!(code(&out), 0, "{}", stderr(&out));
+    let report = json_line(&out);
+    assert_eq!(report["feasible"], true);
+    assert_eq!(report["metrics"]["soc"], 72);
+}
+
+#[test]
+fn plan_pp_from_movingai_then_validate_with_map_and_with_scen() {
+    let dir = TempDir::new().unwrap();
+    let sol = dir.path().join("r.txt");
+    let (map, scen) = (shared("random-32-32-10.map"), shared("random-32-32-10-random-1.scen"));
+    let out = run(&[
+        "plan",
+        "--map",
+        s(&map),
+        "--scen",
+        s(&scen),
+        "--agents",
+        "30",
+        "--solver",
+        "pp",
+        "--order",
+        "longest",
+        "--out",
+        s(&sol),
+    ]);
+    assert_eq!(code(&out), 0, "{}", stderr(&out));
+    let line = json_line(&out);
+    assert_eq!(line["agents"], 30);
+    assert!(line["soc"].as_u64().unwrap() >= line["soc_lb"].as_u64().unwrap());
+    let text = std::fs::read_to_string(&sol).unwrap();
+    assert!(text.starts_with("agents=30\nmap_file=random-32-32-10.map\nsolver=pp\nsolved=1\n"), "{text}");
+    assert_eq!(code(&run(&["validate", s(&map), s(&sol)])), 0);
+    let out = run(&["validate", s(&map), s(&sol), "--scen", s(&scen), "--agents", "30"]);
+    assert_eq!(code(&out), 0, "{}", stderr(&out));
+}
+
+#[test]
+fn validate_exits_1_on_an_infeasible_plan_and_lists_violations() {
+    let dir = TempDir::new().unwrap();
+    // Two robots swap cells on an open 8x8 map, and the second one jumps.
+    let sol = dir.path().join("bad.txt");
+    std::fs::write(
+        &sol,
+        "agents=2\nmap_file=empty-8-8.map\nsolver=x\nsolved=1\nstarts=(0,0),(1,0),\ngoals=(1,0),(3,0),\n\
+         solution=\n0:(0,0),(1,0),\n1:(1,0),(0,0),\n2:(1,0),(3,0),\n",
+    )
+    .unwrap();
+    let out = run(&["validate", s(&shared("empty-8-8.map")), s(&sol)]);
+    assert_eq!(code(&out), 1, "{}", stderr(&out));
+    let report = json_line(&out);
+    assert_eq!(report["feasible"], false);
+    assert_eq!(report["counts"]["swap"], 1);
+    assert_eq!(report["counts"]["jump"], 1);
+    // A plan for another scenario: wrong starts against the paper scenario.
+    let out = run(&["validate", s(&paper("5x5-easy-2.toml")), s(&sol)]);
+    assert_eq!(code(&out), 1);
+    assert!(json_line(&out)["counts"]["wrong_start"].as_u64().unwrap() >= 1);
+}
+
+#[test]
+fn validate_exits_2_when_input_cannot_be_read() {
+    let dir = TempDir::new().unwrap();
+    let missing = dir.path().join("missing.txt");
+    let out = run(&["validate", s(&shared("empty-8-8.map")), s(&missing)]);
+    assert_eq!(code(&out), 2);
+    assert!(stderr(&out).contains("missing.txt: cannot read"), "{}", stderr(&out));
+    let garbage = dir.path().join("garbage.txt");
+    std::fs::write(&garbage, "agents=1\nstarts=(0,0),\ngoals=(1,0),\nsolution=\n0:(0,0)(\n").unwrap();
+    let out = run(&["validate", s(&shared("empty-8-8.map")), s(&garbage)]);
+    assert_eq!(code(&out), 2);
+    assert!(stderr(&out).contains("garbage.txt:5:"), "{}", stderr(&out));
+    assert_no_panic(&out);
+    assert!(out.stdout.is_empty(), "no report for unreadable input");
+}
+
+#[test]
+fn bad_scenario_exits_2_with_file_line_and_field() {
+    let dir = TempDir::new().unwrap();
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(
+        &bad,
+        "name = \"b\"\n[map]\nrows = [\"...\", \".@.\"]\n[[robots]]\nid = 1\nstart = [1, 1]\ngoal = [0, 0]\n",
+    )
+    .unwrap();
+    for sub in ["plan", "validate"] {
+        let args: Vec<&str> =
+            if sub == "plan" { vec!["plan", s(&bad)] } else { vec!["validate", s(&bad), "x.txt"] };
+        let out = run(&args);
+        assert_eq!(code(&out), 2, "{sub}");
+        let err = stderr(&out);
+        assert!(
+            err.contains("bad.toml:6 (robots[0].start)") && err.contains("on an obstacle"),
+            "{sub}: {err}"
+        );
+        assert_no_panic(&out);
+    }
+    std::fs::write(&bad, "[map]\nrows = [\"..\"]\nspeed = 3\n").unwrap();
+    let out = run(&["plan", s(&bad)]);
+    assert_eq!(code(&out), 2);
+    assert!(stderr(&out).contains("unknown field `speed`"), "{}", stderr(&out));
+}
+
+#[test]
+fn bad_movingai_input_exits_2() {
+    let dir = TempDir::new().unwrap();
+    let scen = dir.path().join("other.scen");
+    std::fs::write(&scen, "version 1\n0\tx.map\t16\t16\t0\t0\t1\t1\t2\n").unwrap();
+    let out = run(&["plan", "--map", s(&shared("empty-8-8.map")), "--scen", s(&scen), "--agents", "1"]);
+    assert_eq!(code(&out), 2);
+    assert!(stderr(&out).contains("other.scen:2:") && stderr(&out).contains("16x16"), "{}", stderr(&out));
+    assert_no_panic(&out);
+    let out = run(&["plan", "--map", s(&shared("empty-8-8.map"))]);
+    assert_eq!(code(&out), 2, "missing --scen/--agents is a usage error");
+}
+
+#[test]
+fn help_is_there_for_plan_and_validate() {
+    for sub in ["plan", "validate"] {
+        let out = run(&[sub, "--help"]);
+        assert_eq!(code(&out), 0);
+        let text = String::from_utf8_lossy(&out.stdout);
+        assert!(text.contains("Usage"), "{text}");
+    }
+}
