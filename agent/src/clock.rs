@@ -44,10 +44,6 @@ impl Clock {
         }
     }
 
-    pub fn tick_len(&self) -> Duration {
-        self.tick
-    }
-
     /// The tick running at `now`, or `None` before tick 0.
     pub fn tick_at(&self, now: Instant) -> Option<u64> {
         let elapsed = now.checked_duration_since(self.origin)?;

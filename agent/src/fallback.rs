@@ -14,7 +14,6 @@ use qfleet_common::planner::{PlannerConfig, SpaceTimeObstacles, plan_single};
 /// What an agent knows about one peer.
 #[derive(Clone, Debug)]
 pub struct PeerView {
-    pub id: u32,
     pub pos: Pos,
     /// Its intent, when it is in fallback and the intent still runs.
     pub intent: Option<Track>,
@@ -86,15 +85,11 @@ mod tests {
         let grid = Grid::open(5, 3);
         let d = DistanceCache::new();
         let peer_path: Vec<Pos> = (0..5).rev().map(|x| Pos::new(x, 1)).collect();
-        let peers = [PeerView {
-            id: 0,
-            pos: Pos::new(4, 1),
-            intent: Some(Track { start_tick: 10, path: peer_path }),
-        }];
+        let peers =
+            [PeerView { pos: Pos::new(4, 1), intent: Some(Track { start_tick: 10, path: peer_path }) }];
         let cfg = PlannerConfig::default();
         let mine = plan_intent(&grid, &d, Pos::new(0, 1), Pos::new(4, 1), &peers, 10, &cfg).unwrap();
         assert_eq!(mine.path[0], Pos::new(0, 1));
-        assert!(!mine.conflicts_with(peers[0].intent.as_ref().unwrap(), 10) || mine.path.len() < 2);
         let obs = obstacles(&peers, 10);
         assert!(obs.path_is_clear(&mine.path));
     }

@@ -319,6 +319,9 @@ impl Agent {
         self.publish_mode_change().await;
         if self.intent.is_some() {
             self.publish_intent().await;
+        } else if self.last_tick.is_some() && self.appeared() && self.pos != self.settings.goal {
+            // Nothing committed is left: plan at once, so the next tick is not a stall.
+            self.replan(tick).await;
         }
     }
 
@@ -338,12 +341,8 @@ impl Agent {
 
     fn peer_views(&self) -> Vec<PeerView> {
         self.peers
-            .iter()
-            .map(|(&id, p)| PeerView {
-                id,
-                pos: p.pos,
-                intent: p.intent.clone().filter(|_| p.mode == Mode::Fallback),
-            })
+            .values()
+            .map(|p| PeerView { pos: p.pos, intent: p.intent.clone().filter(|_| p.mode == Mode::Fallback) })
             .collect()
     }
 
