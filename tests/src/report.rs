@@ -58,7 +58,7 @@ pub struct FallbackReport {
     pub detection_ms_max: Option<f64>,
     /// Longest time from a coordinator restart to an agent's first `centralized` state again.
     pub rejoin_ms_max: Option<f64>,
-    /// Robot-ticks spent in `fallback`, summed over robots.
+    /// Robot-ticks spent in `fallback` before arriving, summed over robots.
     pub ticks_in_fallback: usize,
 }
 
@@ -130,7 +130,7 @@ pub fn compute(inputs: &ReportInputs) -> Report {
         soc: inputs.verdict.soc,
         soc_lb: inputs.verdict.soc_lb,
         conflicts: conflicts(&inputs.verdict.violations, executed),
-        fallback: fallback(inputs.trace, executed),
+        fallback: fallback(inputs.trace, executed, inputs.goals),
         windows: windows(inputs.coordinators),
         messages: MessagesReport {
             sent: inputs.coordinators.iter().map(|c| c.messages_sent).sum::<u64>()
@@ -209,7 +209,7 @@ fn max_latency(values: impl Iterator<Item = f64>) -> Option<f64> {
 /// Fallback metrics: detection after each kill/freeze for robots that were still moving
 /// (arrived robots keep reporting `arrived`), rejoin after each restart for robots that were in
 /// fallback at the restart.
-fn fallback(trace: &[TraceLine], executed: &Executed) -> FallbackReport {
+fn fallback(trace: &[TraceLine], executed: &Executed, goals: &[Pos]) -> FallbackReport {
     let timeline = state_timeline(trace);
     let faults = applied_faults(trace);
     let detections = faults
@@ -237,8 +237,23 @@ fn fallback(trace: &[TraceLine], executed: &Executed) -> FallbackReport {
             .count(),
         detection_ms_max: max_latency(detections),
         rejoin_ms_max: max_latency(rejoins),
-        ticks_in_fallback: executed.modes.iter().flatten().filter(|m| **m == Mode::Fallback).count(),
+        ticks_in_fallback: ticks_in_fallback(executed, goals),
     }
+}
+
+/// Robot-ticks in `fallback` before each robot's final arrival (parked at its goal for good),
+/// so a run that idles at the goals afterwards does not inflate it.
+fn ticks_in_fallback(executed: &Executed, goals: &[Pos]) -> usize {
+    executed
+        .paths
+        .iter()
+        .zip(&executed.modes)
+        .zip(goals)
+        .map(|((path, modes), goal)| {
+            let settled = path.iter().rposition(|p| p != goal).map_or(0, |t| t + 1);
+            modes[..settled.min(modes.len())].iter().filter(|m| **m == Mode::Fallback).count()
+        })
+        .sum()
 }
 
 /// Nearest-rank percentile of an unsorted sample.

@@ -386,7 +386,9 @@ impl Fleet {
                     live.last_fault = Some(fault.to_string());
                     trace.push(line);
                 }
-                if live.all_arrived(self.goals.keys().filter(|id| !self.dead.contains(id))) {
+                let live_ids: Vec<u32> =
+                    self.goals.keys().filter(|id| !self.dead.contains(id)).copied().collect();
+                if live.finished(&live_ids, tick) {
                     break Ended::AllArrived;
                 }
                 if tick >= self.settings.max_ticks {
@@ -536,7 +538,13 @@ struct LiveView {
     latest: BTreeMap<u32, StateMsg>,
     tick: Option<u64>,
     last_fault: Option<String>,
+    /// First tick at which every live robot was at its goal.
+    all_at_goal_since: Option<u64>,
 }
+
+/// Ticks every robot must stay at its goal before a run whose agents do not all report
+/// `arrived` (agents in fallback report `fallback` at their goal) counts as finished.
+const SETTLE_TICKS: u64 = 3;
 
 impl LiveView {
     fn observe(&mut self, event: &TraceEvent) {
@@ -552,8 +560,19 @@ impl LiveView {
         }
     }
 
-    fn all_arrived<'a>(&self, mut ids: impl Iterator<Item = &'a u32>) -> bool {
-        ids.all(|id| self.latest.get(id).is_some_and(|s| s.mode == Mode::Arrived && s.pos == s.goal))
+    /// Every robot reports `arrived`, or (agents in fallback keep reporting `fallback` at their
+    /// goal) every robot has been at its goal for [`SETTLE_TICKS`] ticks.
+    fn finished(&mut self, ids: &[u32], tick: u64) -> bool {
+        let state = |id: &u32| self.latest.get(id);
+        let at_goal = ids.iter().all(|id| state(id).is_some_and(|s| s.pos == s.goal));
+        let arrived =
+            ids.iter().all(|id| state(id).is_some_and(|s| s.mode == Mode::Arrived && s.pos == s.goal));
+        if !at_goal {
+            self.all_at_goal_since = None;
+            return false;
+        }
+        let since = *self.all_at_goal_since.get_or_insert(tick);
+        arrived || tick >= since + SETTLE_TICKS
     }
 
     fn snapshot(&self, tick: u64, agents: usize) -> Snapshot {

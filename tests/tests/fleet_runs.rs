@@ -1,0 +1,167 @@
+//! Multi-process fleet runs: the real coordinator and agent binaries over Zenoh on ephemeral
+//! loopback ports, with faults injected by the runner, checked on the executed trajectories.
+//!
+//! The binaries are built (once per test process) with the cargo that runs the tests, so a
+//! plain `cargo test --workspace` on a clean clone runs these against fresh binaries.
+
+use qfleet_common::checker::ViolationKind;
+use qfleet_common::scenario::run::{FaultAction, FaultSection};
+use qfleet_common::wire::Mode;
+use qfleet_tests::process::Binaries;
+use qfleet_tests::runner::{self, Ended, RunOptions, RunOutcome, Source};
+use qfleet_tests::trace::TraceEvent;
+use std::path::PathBuf;
+
+fn workspace() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn hard_4() -> Source {
+    Source::Toml(workspace().join("scenarios/paper/10x10-hard-4.toml"))
+}
+
+fn fault(action: FaultAction, tick: u64) -> FaultSection {
+    FaultSection { action, tick }
+}
+
+/// Runs the 10x10 hard scenario with 100 ms ticks and the given faults.
+fn run_hard_4(faults: Vec<FaultSection>) -> (RunOutcome, tempfile::TempDir) {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let binaries = Binaries::locate_once().expect("fleet binaries");
+    let opts = RunOptions {
+        tick_ms: Some(100),
+        max_ticks: Some(150),
+        faults: Some(faults),
+        work_dir: Some(dir.path().to_path_buf()),
+        binaries: Some(binaries),
+        ..RunOptions::default()
+    };
+    let outcome = runner::run(&hard_4(), &opts).unwrap_or_else(|e| panic!("run failed: {e}"));
+    (outcome, dir)
+}
+
+/// No vertex, swap, jump, obstacle or start violation in the executed trajectories.
+fn assert_valid_motion(outcome: &RunOutcome, allowed_unfinished: &[usize]) {
+    for v in &outcome.check.violations {
+        let unfinished = v.kind == ViolationKind::GoalNotReached
+            && v.robots.iter().all(|r| allowed_unfinished.contains(r));
+        assert!(
+            unfinished,
+            "executed run has a violation: {}\nrun dir {}",
+            v.message,
+            outcome.work_dir.display()
+        );
+    }
+}
+
+fn plan_epochs_after(outcome: &RunOutcome, t_ms: f64) -> Vec<u64> {
+    let mut epochs: Vec<u64> = outcome
+        .trace
+        .iter()
+        .filter(|l| l.t_ms > t_ms)
+        .filter_map(|l| match &l.event {
+            TraceEvent::Plan(p) => Some(p.epoch),
+            _ => None,
+        })
+        .collect();
+    epochs.dedup();
+    epochs
+}
+
+fn fault_time(outcome: &RunOutcome, action: FaultAction) -> f64 {
+    outcome
+        .trace
+        .iter()
+        .find_map(|l| match &l.event {
+            TraceEvent::Fault { action: a, .. } if *a == action.to_string() => Some(l.t_ms),
+            _ => None,
+        })
+        .unwrap_or_else(|| panic!("{action} was never applied"))
+}
+
+#[test]
+fn four_agents_arrive_with_a_valid_executed_trajectory() {
+    let (outcome, _dir) = run_hard_4(vec![]);
+    let r = &outcome.report;
+    assert_eq!(outcome.ended, Ended::AllArrived);
+    assert!(r.success, "report: {r:?}");
+    assert_eq!((r.agents, r.arrived), (4, 4));
+    assert_valid_motion(&outcome, &[]);
+    assert_eq!(r.conflicts.vertex + r.conflicts.swap, 0);
+    assert!(r.windows.planned > 0, "no window was planned: {r:?}");
+    assert_eq!(r.fallback.agents_switched, 0, "a healthy coordinator must not be abandoned");
+    assert!(r.soc >= r.soc_lb && r.soc_lb > 0);
+    // The solution file round-trips and checks clean.
+    let path = outcome.work_dir.join("run.solution");
+    outcome.solution.write(&path, &outcome.scenario.grid).unwrap();
+    let back = qfleet_common::solution::Solution::load(&path).unwrap();
+    assert_eq!(back.paths, outcome.solution.paths);
+}
+
+#[test]
+fn killed_coordinator_every_agent_falls_back_and_arrives() {
+    let (outcome, _dir) = run_hard_4(vec![fault(FaultAction::KillCoordinator, 4)]);
+    let r = &outcome.report;
+    assert_eq!((r.agents, r.arrived), (4, 4), "report: {r:?}");
+    assert_eq!(r.fallback.agents_switched, 4);
+    assert!(r.fallback.detection_ms_max.is_some());
+    assert!(r.fallback.ticks_in_fallback > 0);
+    assert_valid_motion(&outcome, &[]);
+    assert!(r.success);
+    // Nothing plans after the kill: no plan is published once the coordinator is gone.
+    let killed = fault_time(&outcome, FaultAction::KillCoordinator);
+    assert!(plan_epochs_after(&outcome, killed + 50.0).is_empty());
+}
+
+#[test]
+fn frozen_then_resumed_coordinator_agents_fall_back_and_arrive() {
+    let (outcome, _dir) =
+        run_hard_4(vec![fault(FaultAction::FreezeCoordinator, 4), fault(FaultAction::ResumeCoordinator, 14)]);
+    let r = &outcome.report;
+    assert_eq!((r.agents, r.arrived), (4, 4), "report: {r:?}");
+    assert_eq!(r.fallback.agents_switched, 4, "a coordinator frozen for 10 ticks must be noticed");
+    assert!(r.fallback.detection_ms_max.is_some());
+    assert_valid_motion(&outcome, &[]);
+    assert!(r.success);
+}
+
+#[test]
+fn restarted_coordinator_agents_rejoin_and_plans_resume() {
+    let (outcome, _dir) =
+        run_hard_4(vec![fault(FaultAction::KillCoordinator, 4), fault(FaultAction::RestartCoordinator, 8)]);
+    let r = &outcome.report;
+    assert_eq!((r.agents, r.arrived), (4, 4), "report: {r:?}");
+    assert_eq!(r.fallback.agents_switched, 4);
+    assert!(r.fallback.rejoin_ms_max.is_some(), "no agent rejoined: {r:?}");
+    let restarted = fault_time(&outcome, FaultAction::RestartCoordinator);
+    let killed = fault_time(&outcome, FaultAction::KillCoordinator);
+    let before = plan_epochs_after(&outcome, 0.0);
+    let after = plan_epochs_after(&outcome, restarted);
+    assert!(!after.is_empty(), "the new coordinator published no plan");
+    assert!(
+        after.iter().all(|e| before.first() != Some(e)),
+        "plans after the restart must carry a new epoch"
+    );
+    // Centralised operation resumes: some robot reports `centralized` after the restart.
+    let rejoined = outcome.trace.iter().any(|l| {
+        l.t_ms > restarted && matches!(&l.event, TraceEvent::State(s) if s.mode == Mode::Centralized)
+    });
+    assert!(rejoined && restarted > killed);
+    assert_valid_motion(&outcome, &[]);
+}
+
+#[test]
+fn killed_agent_the_others_finish_around_its_last_cell() {
+    let (outcome, _dir) = run_hard_4(vec![fault(FaultAction::KillAgent(2), 5)]);
+    let r = &outcome.report;
+    let dead = outcome.scenario.robots.iter().position(|rb| rb.id == 2).unwrap();
+    assert_eq!((r.agents, r.arrived), (4, 3), "report: {r:?}");
+    assert!(!r.success, "a robot that never arrives is not a success");
+    assert_valid_motion(&outcome, &[dead]);
+    // The dead robot stays where it was killed until the end of the run.
+    let path = &outcome.executed.paths[dead];
+    let last = *path.last().unwrap();
+    assert_ne!(last, outcome.scenario.robots[dead].goal);
+    assert!(path[path.len() / 2..].iter().all(|p| *p == last));
+    assert_eq!(outcome.ended, Ended::AllArrived);
+}
