@@ -38,6 +38,25 @@ impl Default for SearchLimits {
     }
 }
 
+/// Soft costs of moves: how many other robots' cells or moves a move runs into. The search
+/// only uses them to choose among equally short paths.
+pub(crate) trait SoftCost {
+    /// Conflicts of moving `from -> to` between `t` and `t + 1`.
+    fn hits(&self, t: Time, from: CellId, to: CellId) -> u32;
+    /// From this tick on the soft costs no longer change with time.
+    fn static_from(&self) -> Time;
+}
+
+impl SoftCost for ReservationTable {
+    fn hits(&self, t: Time, from: CellId, to: CellId) -> u32 {
+        ReservationTable::hits(self, t, from, to)
+    }
+
+    fn static_from(&self) -> Time {
+        ReservationTable::static_from(self)
+    }
+}
+
 /// What the search is asked to end in.
 #[derive(Clone, Copy, Debug)]
 pub(crate) enum Objective {
@@ -55,7 +74,7 @@ pub(crate) struct SearchInput<'a> {
     pub start_time: Time,
     pub hard: &'a ReservationTable,
     /// Soft reservations (other robots' current paths in CBS): only counted, for tie-breaking.
-    pub soft: Option<&'a ReservationTable>,
+    pub soft: Option<&'a dyn SoftCost>,
     pub objective: Objective,
     pub limits: SearchLimits,
 }
@@ -143,7 +162,7 @@ pub(crate) fn goal_search_input<'a>(
     goal: Pos,
     start_time: Time,
     hard: &'a ReservationTable,
-    soft: Option<&'a ReservationTable>,
+    soft: Option<&'a dyn SoftCost>,
     limits: &SearchLimits,
 ) -> Option<SearchInput<'a>> {
     if !grid.is_free(start) || !grid.is_free(goal) {

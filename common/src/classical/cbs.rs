@@ -8,9 +8,12 @@
 //! constraints as hard reservations (a vertex constraint on the goal after arrival forces a
 //! later final arrival) and the other robots' paths as soft ones, so among optimal paths it picks
 //! the one with the fewest conflicts. Costs are lacam3's: the tick after which a robot stays at
-//! its goal for good. Node and time limits make it give up cleanly, saying why.
+//! its goal for good. A child that costs no more than its parent but has fewer conflicts is
+//! taken as the parent's new paths instead of splitting (the bypass of Boyarski et al.): its
+//! path obeys the parent's constraints too, so optimality is kept. Node and time limits make it
+//! give up cleanly, saying why.
 
-use crate::classical::astar::{SearchLimits, goal_search_input, search};
+use crate::classical::astar::{SearchLimits, SoftCost, goal_search_input, search};
 use crate::classical::reservation::ReservationTable;
 use crate::classical::{Time, pad_paths};
 use crate::distance::DistanceCache;
@@ -246,10 +249,14 @@ impl<'a> Cbs<'a> {
                 return CbsResult::GaveUp { reason: GiveUpReason::TimeLimit, nodes: expanded };
             }
             expanded += 1;
-            for constraint in conflict.split() {
-                if let Some(child) = self.child(id, constraint) {
-                    self.insert(child);
-                }
+            let mut children: Vec<Node> =
+                conflict.split().into_iter().filter_map(|c| self.child(id, c)).collect();
+            if let Some(bypass) = children.iter().position(|c| self.is_bypass(id, c)) {
+                self.adopt(id, children.swap_remove(bypass));
+                continue;
+            }
+            for child in children {
+                self.insert(child);
             }
         }
         CbsResult::Infeasible { robot: None, nodes: expanded }
@@ -278,6 +285,22 @@ impl<'a> Cbs<'a> {
         let soc = paths.iter().zip(self.goals).map(|(p, &g)| cost(p, self.grid.index(g))).sum();
         let (first_conflict, conflicts) = self.scanner.scan(&paths);
         Node { parent, constraint, paths, soc, conflicts, first_conflict }
+    }
+
+    /// A child as cheap as its parent but with fewer conflicts: its new path also obeys the
+    /// parent's constraints at the same cost, so the parent can take it instead of splitting.
+    fn is_bypass(&self, parent: usize, child: &Node) -> bool {
+        let p = &self.nodes[parent];
+        child.soc == p.soc && child.conflicts < p.conflicts
+    }
+
+    /// Bypass: the parent keeps its constraints, takes the child's paths and is queued again.
+    fn adopt(&mut self, parent: usize, child: Node) {
+        let node = &mut self.nodes[parent];
+        node.paths = child.paths;
+        node.conflicts = child.conflicts;
+        node.first_conflict = child.first_conflict;
+        self.open.push(Reverse((node.soc, node.conflicts, parent)));
     }
 
     fn insert(&mut self, node: Node) {
@@ -315,13 +338,7 @@ impl<'a> Cbs<'a> {
                 Constraint::Move { from, to, t, .. } => hard.forbid_move_id(t, from, to),
             }
         }
-        let mut soft = ReservationTable::new(grid);
-        for (r, path) in others.iter().enumerate() {
-            if r != robot {
-                let cells: Vec<Pos> = path.iter().map(|&c| grid.pos(c)).collect();
-                soft.add_parked_path(0, &cells);
-            }
-        }
+        let soft = PathOccupancy::new(grid.cell_count(), others, robot);
         let dist = self.distances.to_goal(grid, self.goals[robot]);
         let (start, goal) = (self.starts[robot], self.goals[robot]);
         let input = goal_search_input(grid, &dist, start, goal, t0, &hard, Some(&soft), &self.limits.search)?;
@@ -352,6 +369,47 @@ impl<'a> Cbs<'a> {
 /// lacam3 cost of a path of cell ids.
 fn cost(path: &[CellId], goal: CellId) -> u64 {
     path.iter().rposition(|&c| c != goal).map_or(0, |i| i as u64 + 1)
+}
+
+/// The other robots' paths as a dense (tick, cell) -> robot table: CBS's conflict-avoidance
+/// table. Robots stay on their last cell after their path ends, so the last layer holds for
+/// every later tick. Dense layers make building it per low-level search cheap (no hashing).
+struct PathOccupancy {
+    cells: usize,
+    /// `layers[t * cells + c]`: one robot (index + 1) on `c` at `t`, 0 when none.
+    layers: Vec<u32>,
+    horizon: usize,
+}
+
+impl PathOccupancy {
+    fn new(cells: usize, paths: &[Path], skip: usize) -> Self {
+        let horizon = paths.iter().map(|p| p.len()).max().unwrap_or(1).max(1);
+        let mut layers = vec![0u32; horizon * cells];
+        for (r, path) in paths.iter().enumerate().filter(|(r, _)| *r != skip) {
+            for t in 0..horizon {
+                layers[t * cells + path[t.min(path.len() - 1)]] = r as u32 + 1;
+            }
+        }
+        PathOccupancy { cells, layers, horizon }
+    }
+
+    fn at(&self, t: Time, c: CellId) -> u32 {
+        let t = (t as usize).min(self.horizon - 1);
+        self.layers[t * self.cells + c]
+    }
+}
+
+impl SoftCost for PathOccupancy {
+    fn hits(&self, t: Time, from: CellId, to: CellId) -> u32 {
+        let vertex = (self.at(t + 1, to) != 0) as u32;
+        let mover = self.at(t, to);
+        let swap = (from != to && mover != 0 && self.at(t + 1, from) == mover) as u32;
+        vertex + swap
+    }
+
+    fn static_from(&self) -> Time {
+        self.horizon as Time
+    }
 }
 
 /// Finds conflicts between paths, reusing one occupancy buffer.
