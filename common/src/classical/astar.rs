@@ -126,7 +126,8 @@ pub fn space_time_astar(
 /// BFS distance from the last cell to the goal (`dist_to_goal` is the table to the goal).
 ///
 /// Returns exactly `horizon + 1` cells (`path[0] == start`), or `None` when every path of that
-/// length hits a reservation (or the expansion limit is reached).
+/// length hits a reservation (or the expansion limit is reached). The window's end takes the
+/// place of `limits.max_time`; only `limits.max_expansions` is read.
 pub fn space_time_astar_window(
     grid: &Grid,
     dist_to_goal: &DistanceTable,

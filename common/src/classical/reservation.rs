@@ -22,6 +22,7 @@ const NEVER: Time = Time::MAX;
 #[derive(Clone, Debug)]
 pub struct ReservationTable {
     width: u32,
+    height: u32,
     vertices: HashSet<(Time, CellId)>,
     /// Forbidden moves `(t, from, to)`: moving `from -> to` between `t` and `t + 1` would swap
     /// with (or, for constraints, is explicitly banned for) the planned robot.
@@ -41,6 +42,7 @@ impl ReservationTable {
         let cells = grid.cell_count();
         ReservationTable {
             width: grid.width(),
+            height: grid.height(),
             vertices: HashSet::new(),
             forbidden_moves: HashSet::new(),
             parked_from: vec![NEVER; cells],
@@ -50,8 +52,10 @@ impl ReservationTable {
         }
     }
 
-    fn id(&self, p: Pos) -> CellId {
-        p.y as usize * self.width as usize + p.x as usize
+    /// Dense index of `p`, `None` outside the map: no robot can stand there, so reserving such a
+    /// cell is a no-op (positions may come from the network; they never panic here).
+    fn id(&self, p: Pos) -> Option<CellId> {
+        (p.x < self.width && p.y < self.height).then(|| p.y as usize * self.width as usize + p.x as usize)
     }
 
     fn touch(&mut self, t: Time) {
@@ -60,8 +64,9 @@ impl ReservationTable {
 
     /// Reserve `cell` at tick `t`.
     pub fn reserve_vertex(&mut self, t: Time, cell: Pos) {
-        let c = self.id(cell);
-        self.reserve_vertex_id(t, c);
+        if let Some(c) = self.id(cell) {
+            self.reserve_vertex_id(t, c);
+        }
     }
 
     pub(crate) fn reserve_vertex_id(&mut self, t: Time, c: CellId) {
@@ -72,8 +77,9 @@ impl ReservationTable {
 
     /// Another robot moves `from -> to` between `t` and `t + 1`: forbid the swap `to -> from`.
     pub fn reserve_move(&mut self, t: Time, from: Pos, to: Pos) {
-        if from != to {
-            let (a, b) = (self.id(from), self.id(to));
+        if let (Some(a), Some(b)) = (self.id(from), self.id(to))
+            && a != b
+        {
             self.forbid_move_id(t, b, a);
         }
     }
@@ -81,8 +87,9 @@ impl ReservationTable {
     /// Forbid the planned robot itself to move `from -> to` between `t` and `t + 1` (a CBS edge
     /// constraint).
     pub fn forbid_move(&mut self, t: Time, from: Pos, to: Pos) {
-        let (a, b) = (self.id(from), self.id(to));
-        self.forbid_move_id(t, a, b);
+        if let (Some(a), Some(b)) = (self.id(from), self.id(to)) {
+            self.forbid_move_id(t, a, b);
+        }
     }
 
     pub(crate) fn forbid_move_id(&mut self, t: Time, from: CellId, to: CellId) {
@@ -92,8 +99,9 @@ impl ReservationTable {
 
     /// A robot parks on `cell` from tick `t` on, for good.
     pub fn park(&mut self, cell: Pos, t: Time) {
-        let c = self.id(cell);
-        self.park_id(c, t);
+        if let Some(c) = self.id(cell) {
+            self.park_id(c, t);
+        }
     }
 
     pub(crate) fn park_id(&mut self, c: CellId, t: Time) {
@@ -103,8 +111,9 @@ impl ReservationTable {
 
     /// Block `cell` at every tick.
     pub fn block(&mut self, cell: Pos) {
-        let c = self.id(cell);
-        self.blocked[c] = true;
+        if let Some(c) = self.id(cell) {
+            self.blocked[c] = true;
+        }
     }
 
     /// Reserve a path that starts at tick `start_time` (cells and moves), without parking at its
@@ -205,5 +214,17 @@ mod tests {
         assert!(!table.is_vertex_free(77, 3));
         assert_eq!(table.earliest_stay(3), None);
         assert!(!table.is_empty());
+    }
+
+    #[test]
+    fn cells_outside_the_map_are_ignored() {
+        let g = Grid::open(2, 2);
+        let mut table = ReservationTable::new(&g);
+        table.block(Pos::new(2, 0));
+        table.park(Pos::new(0, 9), 0);
+        table.add_parked_path(0, &[Pos::new(5, 5), Pos::new(1, 1)]);
+        assert!(table.is_vertex_free(0, 2), "(2,0) must not wrap onto (0,1)");
+        assert!(!table.is_vertex_free(1, 3));
+        assert_eq!((0..4).filter(|&c| table.is_vertex_free(0, c)).count(), 4);
     }
 }
