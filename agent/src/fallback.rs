@@ -31,7 +31,7 @@ pub fn obstacles(peers: &[PeerView], tick: u64) -> SpaceTimeObstacles {
     for peer in peers {
         match &peer.intent {
             Some(intent) if intent.end_tick() >= tick => {
-                let rest = intent.from_tick(tick);
+                let rest = intent.rest_from(tick);
                 let offset = u32::try_from(rest.start_tick - tick).unwrap_or(u32::MAX);
                 for t in 0..offset {
                     obs.add_cell(t, peer.pos);

@@ -330,7 +330,7 @@ impl Agent {
         let mut plans: Vec<&Track> = self.plans.iter().map(|(_, t)| t).collect();
         plans.sort_by_key(|t| t.start_tick);
         let first = plans.iter().position(|t| t.cell_at(tick) == Some(self.pos) && t.end_tick() > tick)?;
-        let mut rest = plans[first].from_tick(tick);
+        let mut rest = plans[first].rest_from(tick);
         for next in &plans[first + 1..] {
             if next.start_tick == rest.end_tick() && next.path.first() == rest.path.last() {
                 rest.path.extend(next.path.iter().skip(1));

@@ -31,7 +31,7 @@ impl Track {
     }
 
     /// The part from `tick` on (empty when the track has ended).
-    pub fn from_tick(&self, tick: u64) -> Track {
+    pub fn rest_from(&self, tick: u64) -> Track {
         let skip = usize::try_from(tick.saturating_sub(self.start_tick)).unwrap_or(usize::MAX);
         Track { start_tick: tick.max(self.start_tick), path: self.path.iter().skip(skip).copied().collect() }
     }
@@ -73,7 +73,7 @@ mod tests {
         assert_eq!(a.step(5, Pos::new(0, 0)), None, "the move into the start is not this track's");
         assert_eq!(a.step(8, Pos::new(2, 0)), None);
         assert_eq!(a.end_tick(), 7);
-        assert_eq!(a.from_tick(6), t(6, &[(1, 0), (2, 0)]));
+        assert_eq!(a.rest_from(6), t(6, &[(1, 0), (2, 0)]));
     }
 
     #[test]

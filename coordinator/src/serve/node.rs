@@ -221,12 +221,13 @@ impl Coordinator {
         if let Phase::Gathering { since } = self.phase {
             self.check_ready(now, since);
         }
-        if self.phase == Phase::Running && planning.is_none() {
-            if let Some(job) = self.due_window(now) {
-                self.planning_since = Some(Instant::now());
-                let planner = self.planner.clone();
-                *planning = Some(tokio::spawn(async move { planner.plan(job).await }));
-            }
+        if self.phase == Phase::Running
+            && planning.is_none()
+            && let Some(job) = self.due_window(now)
+        {
+            self.planning_since = Some(Instant::now());
+            let planner = self.planner.clone();
+            *planning = Some(tokio::spawn(async move { planner.plan(job).await }));
         }
     }
 
