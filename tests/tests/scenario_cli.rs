@@ -1,0 +1,116 @@
+//! The `qfleet-scenario` command line: a scenario file with `[run]` and `[[faults]]` end to end
+//! (report JSON keys, solution file, trace), and clear errors for bad input.
+
+use qfleet_common::checker;
+use qfleet_common::scenario::Scenario;
+use qfleet_common::solution::Solution;
+use qfleet_tests::process::Binaries;
+use qfleet_tests::trace::read_trace;
+use std::path::PathBuf;
+use std::process::Command;
+
+fn workspace() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn scenario_cmd() -> Command {
+    // The runner finds the coordinator and agent next to itself; make sure they are fresh.
+    Binaries::locate_once().expect("fleet binaries");
+    Command::new(env!("CARGO_BIN_EXE_qfleet-scenario"))
+}
+
+#[test]
+fn a_scenario_file_with_a_kill_fault_runs_end_to_end() {
+    let dir = tempfile::tempdir().unwrap();
+    let (report, solution, trace) =
+        (dir.path().join("report.json"), dir.path().join("run.solution"), dir.path().join("trace.jsonl"));
+    let scenario = workspace().join("scenarios/10x10-hard-4-kill.toml");
+    let out = scenario_cmd()
+        .arg("run")
+        .arg(&scenario)
+        .args(["--quiet", "--tick-ms", "100", "--max-ticks", "150"])
+        .arg("--report")
+        .arg(&report)
+        .arg("--solution-out")
+        .arg(&solution)
+        .arg("--trace")
+        .arg(&trace)
+        .arg("--work-dir")
+        .arg(dir.path().join("run"))
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "exit {:?}\n{stdout}\n{stderr}", out.status);
+    assert!(stdout.contains("detection max"), "no final table:\n{stdout}");
+
+    let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let mut keys: Vec<&str> = json.as_object().unwrap().keys().map(String::as_str).collect();
+    keys.sort();
+    assert_eq!(
+        keys,
+        ["agents", "arrived", "conflicts", "fallback", "makespan", "messages", "soc", "soc_lb", "stalls", "success", "windows"]
+    );
+    assert_eq!(json["success"], true);
+    assert_eq!(json["fallback"]["agents_switched"], 4);
+    assert!(json["fallback"]["detection_ms_max"].as_f64().is_some());
+    for key in ["centralized", "fallback"] {
+        assert!(json["conflicts"]["by_mode"][key]["vertex"].is_u64());
+    }
+    for key in ["planned", "missed_deadline", "repaired", "plan_ms_p50", "plan_ms_p99"] {
+        assert!(json["windows"].get(key).is_some(), "windows.{key} missing");
+    }
+
+    // The executed run is a valid solution of the scenario.
+    let sc = Scenario::load(&scenario).unwrap();
+    let sol = Solution::load(&solution).unwrap();
+    let check = checker::check(&sc.grid, &sc.starts(), &sc.goals(), &sol.paths);
+    assert!(check.feasible, "{}", check.summary(5));
+
+    // The trace has the fault and states from every robot.
+    let lines = read_trace(&trace).unwrap();
+    assert!(lines.iter().any(|l| matches!(&l.event, qfleet_tests::trace::TraceEvent::Fault { action, tick: 4 } if action == "kill-coordinator")));
+    for r in &sc.robots {
+        assert!(lines.iter().any(|l| matches!(&l.event, qfleet_tests::trace::TraceEvent::State(s) if s.robot == r.id)));
+    }
+}
+
+#[test]
+fn unknown_fault_actions_are_named_and_nothing_starts() {
+    let scenario = workspace().join("scenarios/paper/10x10-hard-4.toml");
+    let out = Command::new(env!("CARGO_BIN_EXE_qfleet-scenario"))
+        .arg("run")
+        .arg(&scenario)
+        .args(["--fault", "kill-coordinatr@3"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("--fault") && stderr.contains("kill-coordinatr"), "{stderr}");
+}
+
+#[test]
+fn a_bad_fault_in_a_scenario_file_names_the_field() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(workspace().join("scenarios/paper/5x5-easy-1.toml")).unwrap();
+    let path = dir.path().join("bad.toml");
+    std::fs::write(&path, format!("{text}\n[[faults]]\naction = \"kill-agent\"\ntick = 2\n")).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_qfleet-scenario")).arg("run").arg(&path).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("bad.toml") && stderr.contains("needs a robot id"), "{stderr}");
+}
+
+#[test]
+fn a_fault_naming_an_unknown_robot_is_an_error() {
+    let scenario = workspace().join("scenarios/paper/10x10-hard-4.toml");
+    let out = Command::new(env!("CARGO_BIN_EXE_qfleet-scenario"))
+        .arg("run")
+        .arg(&scenario)
+        .args(["--fault", "kill-agent:42@3"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("robot 42"), "{stderr}");
+}
