@@ -22,15 +22,17 @@ fn cells(g: &Grid, path: &[(u32, u32)]) -> Vec<CellId> {
 }
 
 fn encode(g: &Grid, starts: [(u32, u32); 2], goals: [(u32, u32); 2], window: usize) -> EncodedWindow {
-    let tables: Vec<DistanceTable> = goals.iter().map(|&(x, y)| DistanceTable::from_target(g, g.index(Pos::new(x, y)))).collect();
+    let tables: Vec<DistanceTable> =
+        goals.iter().map(|&(x, y)| DistanceTable::from_target(g, g.index(Pos::new(x, y)))).collect();
     let domains: Vec<_> = (0..2)
         .map(|r| {
             let s = g.index(Pos::new(starts[r].0, starts[r].1));
             robot_domain(g, &tables[r], s, DomainLimits { window, slack: 4 }, |_, _| false)
         })
         .collect();
-    let robots: Vec<EncodeRobot> =
-        (0..2).map(|r| EncodeRobot { domain: &domains[r], to_goal: &tables[r], history: &[], off_goal_cost: 0.0 }).collect();
+    let robots: Vec<EncodeRobot> = (0..2)
+        .map(|r| EncodeRobot { domain: &domains[r], to_goal: &tables[r], history: &[], off_goal_cost: 0.0 })
+        .collect();
     encode_window(g, &robots, &Penalties::qfleet(), &|_, _, _| false, None)
 }
 
@@ -45,7 +47,8 @@ fn two_robots_pass_each_other_using_the_pocket() {
         let cfg = PlannerConfig { seed, ..PlannerConfig::default() };
         let plan = plan_scenario(&g, &robots, &cfg).expect("plans");
         assert!(plan.solved, "seed {seed}");
-        let report = check(&g, &[robots[0].start, robots[1].start], &[robots[0].goal, robots[1].goal], &plan.paths);
+        let report =
+            check(&g, &[robots[0].start, robots[1].start], &[robots[0].goal, robots[1].goal], &plan.paths);
         assert!(report.feasible, "seed {seed}: {}", report.summary(5));
         let used_pocket = plan.paths.iter().any(|p| p.contains(&Pos::new(3, 1)));
         assert!(used_pocket, "passing needs the pocket");
@@ -69,8 +72,14 @@ fn swap_at_a_later_step_costs_more_than_stepping_aside() {
     let g = corridor();
     let e = encode(&g, [(1, 0), (4, 0)], [(6, 0), (0, 0)], 4);
     assert!(e.aux_vars > 0, "later swaps need auxiliary move variables");
-    let swap = [cells(&g, &[(1, 0), (2, 0), (3, 0), (4, 0), (5, 0)]), cells(&g, &[(4, 0), (3, 0), (2, 0), (1, 0), (0, 0)])];
-    let legal = [cells(&g, &[(1, 0), (2, 0), (3, 0), (4, 0), (5, 0)]), cells(&g, &[(4, 0), (3, 0), (3, 1), (3, 1), (3, 0)])];
+    let swap = [
+        cells(&g, &[(1, 0), (2, 0), (3, 0), (4, 0), (5, 0)]),
+        cells(&g, &[(4, 0), (3, 0), (2, 0), (1, 0), (0, 0)]),
+    ];
+    let legal = [
+        cells(&g, &[(1, 0), (2, 0), (3, 0), (4, 0), (5, 0)]),
+        cells(&g, &[(4, 0), (3, 0), (3, 1), (3, 1), (3, 0)]),
+    ];
     let (xs, xl) = (e.state_of(&swap).expect("swap in domain"), e.state_of(&legal).expect("legal in domain"));
     let (es, el) = (e.qubo.energy(&xs), e.qubo.energy(&xl));
     assert!(es > el, "swap {es} must cost more than legal {el}");

@@ -16,7 +16,13 @@ fn exported_window_loads_back_with_identical_energies() {
         WindowRobot { id: 3, pos: Pos::new(0, 9), goal: Pos::new(9, 0) },
         WindowRobot { id: 4, pos: Pos::new(9, 9), goal: Pos::new(0, 0) },
     ];
-    let req = WindowRequest { grid: &grid, distances: &distances, robots: &robots, static_obstacles: &[], window_index: 0 };
+    let req = WindowRequest {
+        grid: &grid,
+        distances: &distances,
+        robots: &robots,
+        static_obstacles: &[],
+        window_index: 0,
+    };
     let ctx = WindowContext { keep_encodings: true, ..WindowContext::default() };
     let cfg = PlannerConfig { window: 6, commit: 3, focus: false, ..PlannerConfig::default() };
     let plan = plan_window_with(&req, &ctx, &cfg).expect("window plans");

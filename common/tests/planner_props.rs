@@ -7,7 +7,9 @@ use proptest::prelude::*;
 use qfleet_common::checker::{check, check_window};
 use qfleet_common::distance::{DistanceCache, DistanceTable, UNREACHABLE};
 use qfleet_common::mapf::{DomainLimits, EncodeRobot, Penalties, decode_paths, encode_window, robot_domain};
-use qfleet_common::planner::{PlannerConfig, ScenarioRobot, WindowRequest, WindowRobot, plan_scenario, plan_window};
+use qfleet_common::planner::{
+    PlannerConfig, ScenarioRobot, WindowRequest, WindowRobot, plan_scenario, plan_window,
+};
 use qfleet_common::solver::{ExactSolver, SolveOptions, Solver};
 use qfleet_common::{CellId, Grid, Pos};
 
@@ -19,30 +21,40 @@ struct Instance {
     goals: Vec<Pos>,
 }
 
-fn instance(size: std::ops::RangeInclusive<u32>, density: std::ops::Range<f64>, robots: std::ops::RangeInclusive<usize>) -> impl Strategy<Value = Option<Instance>> {
-    (size.clone(), size, density, robots).prop_flat_map(|(w, h, d, n)| {
-        let cells = (w * h) as usize;
-        (Just((w, h, n)), prop::collection::vec(prop::bool::weighted(d), cells), prop::collection::vec(any::<u32>(), 2 * n))
-    })
-    .prop_map(|((w, h, n), blocked, picks)| {
-        let grid = Grid::from_free(w, h, blocked.iter().map(|b| !b).collect());
-        let free: Vec<CellId> = (0..grid.cell_count()).filter(|&c| grid.is_free_id(c)).collect();
-        let (mut starts, mut goals) = (Vec::new(), Vec::new());
-        for k in 0..n {
-            let s_opts: Vec<CellId> = free.iter().copied().filter(|c| !starts.contains(&grid.pos(*c))).collect();
-            let s = *s_opts.get(picks[2 * k] as usize % s_opts.len().max(1))?;
-            let table = DistanceTable::from_target(&grid, s);
-            let g_opts: Vec<CellId> = free
-                .iter()
-                .copied()
-                .filter(|c| table.get(*c) != UNREACHABLE && !goals.contains(&grid.pos(*c)))
-                .collect();
-            let g = *g_opts.get(picks[2 * k + 1] as usize % g_opts.len().max(1))?;
-            starts.push(grid.pos(s));
-            goals.push(grid.pos(g));
-        }
-        Some(Instance { grid, starts, goals })
-    })
+fn instance(
+    size: std::ops::RangeInclusive<u32>,
+    density: std::ops::Range<f64>,
+    robots: std::ops::RangeInclusive<usize>,
+) -> impl Strategy<Value = Option<Instance>> {
+    (size.clone(), size, density, robots)
+        .prop_flat_map(|(w, h, d, n)| {
+            let cells = (w * h) as usize;
+            (
+                Just((w, h, n)),
+                prop::collection::vec(prop::bool::weighted(d), cells),
+                prop::collection::vec(any::<u32>(), 2 * n),
+            )
+        })
+        .prop_map(|((w, h, n), blocked, picks)| {
+            let grid = Grid::from_free(w, h, blocked.iter().map(|b| !b).collect());
+            let free: Vec<CellId> = (0..grid.cell_count()).filter(|&c| grid.is_free_id(c)).collect();
+            let (mut starts, mut goals) = (Vec::new(), Vec::new());
+            for k in 0..n {
+                let s_opts: Vec<CellId> =
+                    free.iter().copied().filter(|c| !starts.contains(&grid.pos(*c))).collect();
+                let s = *s_opts.get(picks[2 * k] as usize % s_opts.len().max(1))?;
+                let table = DistanceTable::from_target(&grid, s);
+                let g_opts: Vec<CellId> = free
+                    .iter()
+                    .copied()
+                    .filter(|c| table.get(*c) != UNREACHABLE && !goals.contains(&grid.pos(*c)))
+                    .collect();
+                let g = *g_opts.get(picks[2 * k + 1] as usize % g_opts.len().max(1))?;
+                starts.push(grid.pos(s));
+                goals.push(grid.pos(g));
+            }
+            Some(Instance { grid, starts, goals })
+        })
 }
 
 proptest! {

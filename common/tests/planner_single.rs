@@ -26,7 +26,8 @@ fn crossing_robot_and_static_cell_are_avoided() {
     let cfg = PlannerConfig { window: 8, ..PlannerConfig::default() };
     for seed in 0..4 {
         let cfg = PlannerConfig { seed, ..cfg.clone() };
-        let path = plan_single(&grid, &distances, Pos::new(0, 3), Pos::new(7, 3), &obstacles, &cfg).expect("a path");
+        let path =
+            plan_single(&grid, &distances, Pos::new(0, 3), Pos::new(7, 3), &obstacles, &cfg).expect("a path");
         assert_clear(&grid, &path, &obstacles, Pos::new(0, 3), 8);
         assert!(!path.contains(&Pos::new(5, 3)));
         let end = *path.last().expect("non-empty");
@@ -46,7 +47,8 @@ fn robot_steps_aside_when_a_peer_comes_through_its_cell() {
     let peer = [Pos::new(4, 0), Pos::new(3, 0), Pos::new(2, 0), Pos::new(1, 0), Pos::new(0, 0)];
     obstacles.add_path(0, &peer);
     let cfg = PlannerConfig { window: 6, ..PlannerConfig::default() };
-    let path = plan_single(&grid, &distances, Pos::new(2, 0), Pos::new(2, 0), &obstacles, &cfg).expect("a path");
+    let path =
+        plan_single(&grid, &distances, Pos::new(2, 0), Pos::new(2, 0), &obstacles, &cfg).expect("a path");
     assert_clear(&grid, &path, &obstacles, Pos::new(2, 0), 6);
     assert!(path.contains(&Pos::new(2, 1)), "steps into the pocket");
     assert_eq!(*path.last().expect("non-empty"), Pos::new(2, 0), "and returns to its goal");

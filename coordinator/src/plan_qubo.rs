@@ -53,9 +53,13 @@ pub struct QuboArgs {
     /// Penalty set: qfleet (derived weights, sum of costs) or paper (the paper's weights).
     #[arg(long, value_enum)]
     pub penalties: Option<PenaltiesArg>,
-    /// Do not start the solver from the classical window plan.
+    /// Do not start the solver from the classical window plan (implies --no-focus).
     #[arg(long)]
     pub no_warm_start: bool,
+    /// Put every robot into the QUBO, also those whose classical window path is already as
+    /// short as it can be.
+    #[arg(long)]
+    pub no_focus: bool,
     /// Write every window's QUBO components as dimod COO plus a JSON variable map here.
     #[arg(long, value_name = "DIR")]
     pub export_qubo: Option<PathBuf>,
@@ -110,6 +114,7 @@ pub fn config(
         cfg.time_budget = Some(Duration::from_millis(ms));
     }
     cfg.warm_start = !args.no_warm_start;
+    cfg.focus = cfg.warm_start && !args.no_focus;
     if cfg.window == 0 {
         return Err("--window must be at least 1".into());
     }
@@ -175,6 +180,8 @@ pub fn solve(args: &QuboArgs, cfg: &PlannerConfig, scenario: &Scenario) -> Solve
         ("solver_improved", json!(s.solver_improved)),
         ("variables_full", json!(s.variables_full)),
         ("variables_kept", json!(s.variables_kept)),
+        ("variables_in_qubo", json!(s.variables_in_qubo)),
+        ("robots_fixed", json!(s.robots_fixed)),
         ("variables_aux", json!(s.variables_aux)),
         ("reduction_pct", json!((s.reduction_pct() * 1000.0).round() / 1000.0)),
         ("qubo_terms", json!(s.qubo_terms)),

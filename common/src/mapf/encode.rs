@@ -159,7 +159,10 @@ pub fn encode_window(
     window
 }
 
-fn position_variables(robots: &[EncodeRobot]) -> (Vec<VarInfo>, Vec<Vec<Vec<(CellId, usize)>>>) {
+/// `index[r][t]`: the `(cell, var)` pairs of robot `r` at step `t`.
+type VarIndex = Vec<Vec<Vec<(CellId, usize)>>>;
+
+fn position_variables(robots: &[EncodeRobot]) -> (Vec<VarInfo>, VarIndex) {
     let mut vars = Vec::new();
     let mut index = Vec::with_capacity(robots.len());
     for (r, robot) in robots.iter().enumerate() {

@@ -52,16 +52,19 @@ pub struct PlannerConfig {
     pub livelock_windows: usize,
     /// Upper bound on windows in a whole-scenario run.
     pub max_windows: usize,
-    /// Start the solver from the classical window plan (and the previous plan), and keep the
-    /// classical cells inside the pruned domains.
+    /// Start the solver from the classical window plan and keep its cells inside the pruned
+    /// domains (the previous window's plan, shifted, is always a warm start when it fits).
     pub warm_start: bool,
+    /// Fix robots whose classical window path already meets their own lower bound, and put only
+    /// the others into the QUBO (needs `warm_start`).
+    pub focus: bool,
 }
 
 impl Default for PlannerConfig {
     fn default() -> Self {
         PlannerConfig {
-            window: 6,
-            commit: 3,
+            window: 8,
+            commit: 2,
             slack: 2,
             reads: 4,
             sweeps: 200,
@@ -74,6 +77,7 @@ impl Default for PlannerConfig {
             livelock_windows: 4,
             max_windows: 10_000,
             warm_start: true,
+            focus: true,
         }
     }
 }

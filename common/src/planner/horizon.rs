@@ -42,6 +42,9 @@ pub struct PlanStats {
     pub components: usize,
     pub variables_full: usize,
     pub variables_kept: usize,
+    pub variables_in_qubo: usize,
+    /// Robot-windows fixed to a classical path already at their own lower bound.
+    pub robots_fixed: usize,
     pub variables_aux: usize,
     pub qubo_terms: usize,
     pub solver_ms: f64,
@@ -204,6 +207,8 @@ fn window_paths(
     stats.components += s.components;
     stats.variables_full += s.variables_full;
     stats.variables_kept += s.variables_kept;
+    stats.variables_in_qubo += s.variables_in_qubo;
+    stats.robots_fixed += s.robots_fixed;
     stats.variables_aux += s.variables_aux;
     stats.qubo_terms += s.qubo_terms;
     stats.solver_ms += s.solver_ms;

@@ -28,8 +28,12 @@ pub struct WindowRequest<'a> {
 pub struct WindowStats {
     /// The paper's count: grid cells x window steps x robots.
     pub variables_full: usize,
-    /// Position variables kept after pruning.
+    /// Position variables kept by the pruning rule (all robots, before any fixing).
     pub variables_kept: usize,
+    /// Position variables that went into QUBOs (robots not fixed to their classical path).
+    pub variables_in_qubo: usize,
+    /// Robots fixed to a classical path that already costs their own lower bound.
+    pub robots_fixed: usize,
     /// Auxiliary swap-product variables added on top of the kept ones.
     pub variables_aux: usize,
     /// Linear plus quadratic terms over all components.

@@ -44,6 +44,10 @@ pub struct ComponentInput<'a> {
     pub penalties: Penalties,
     pub seed: u64,
     pub keep_encoding: bool,
+    /// Moves the component's robots may not make (swaps with fixed robots).
+    pub forbidden: &'a (dyn Fn(usize, CellId, CellId) -> bool + Sync),
+    /// `(step, cell)` taken by fixed robots.
+    pub fixed_cells: &'a std::collections::HashSet<(usize, CellId)>,
 }
 
 /// Encode and solve one component.
@@ -52,9 +56,13 @@ pub fn solve_component(
     cfg: &PlannerConfig,
     deadline: Option<Instant>,
 ) -> ComponentResult {
-    let no_forbidden = |_: usize, _: CellId, _: CellId| false;
-    let warm_for_weight = input.warm.first().map(Vec::as_slice);
-    let encoded = encode_window(input.grid, input.robots, &input.penalties, &no_forbidden, warm_for_weight);
+    // only a valid warm start may bound the hard weight
+    let warm_for_weight = input
+        .warm
+        .iter()
+        .find(|w| paths_valid(input.grid, w, input.static_obstacles) && clear_of_fixed(input, w))
+        .map(Vec::as_slice);
+    let encoded = encode_window(input.grid, input.robots, &input.penalties, input.forbidden, warm_for_weight);
     let warm_states: Vec<Vec<u8>> = input.warm.iter().filter_map(|w| encoded.state_of(w)).collect();
     let started = Instant::now();
     let (solver, samples) = run_solver(&encoded, &warm_states, input.seed, cfg, deadline);
@@ -68,7 +76,7 @@ pub fn solve_component(
         if fallback.is_none() {
             fallback = Some(paths.clone());
         }
-        if !paths_valid(input.grid, &paths, input.static_obstacles) {
+        if !paths_valid(input.grid, &paths, input.static_obstacles) || !clear_of_fixed(input, &paths) {
             continue;
         }
         let Some(x) = encoded.state_of(&paths) else { continue };
@@ -136,6 +144,14 @@ fn run_solver(
             (name, Vec::new())
         }
     }
+}
+
+/// True when no path enters a cell or makes a move that a fixed robot's path rules out.
+fn clear_of_fixed(input: &ComponentInput, paths: &[Vec<CellId>]) -> bool {
+    paths.iter().all(|p| {
+        p.iter().enumerate().skip(1).all(|(t, &c)| !input.fixed_cells.contains(&(t, c)))
+            && p.windows(2).enumerate().all(|(t, m)| !(input.forbidden)(t, m[0], m[1]))
+    })
 }
 
 /// True when cell paths are a valid window (no jumps, obstacles, vertex or swap conflicts).

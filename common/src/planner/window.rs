@@ -84,6 +84,17 @@ pub fn plan_window_with(
     };
     let blocked: HashSet<CellId> =
         req.static_obstacles.iter().filter(|p| grid.in_bounds(**p)).map(|&p| grid.index(p)).collect();
+    let fixed = fixed_robots(req, &tables, &classical, &off_goal, cfg);
+    stats.robots_fixed = fixed.iter().filter(|f| **f).count();
+    let fixed_cells: HashSet<(usize, CellId)> = (0..n)
+        .filter(|&r| fixed[r])
+        .flat_map(|r| classical[r].iter().enumerate().skip(1).map(|(t, &c)| (t, c)).collect::<Vec<_>>())
+        .collect();
+    let fixed_moves: HashSet<(usize, CellId, CellId)> = (0..n)
+        .filter(|&r| fixed[r])
+        .flat_map(|r| classical[r].windows(2).enumerate().map(|(t, m)| (t, m[0], m[1])).collect::<Vec<_>>())
+        .collect();
+    let forbidden = |t: usize, a: CellId, b: CellId| a != b && fixed_moves.contains(&(t, b, a));
     let mut slack = cfg.slack;
     let mut encodings = Vec::new();
     let attempts = cfg.max_tries.max(1) + 1; // the last attempt runs with a widened slack
@@ -98,20 +109,29 @@ pub fn plan_window_with(
         if attempt > 0 {
             stats.retries += 1;
         }
-        let domains: Vec<RobotDomain> = (0..n)
-            .map(|r| {
-                let limits = DomainLimits { window: w, slack };
-                let mut d = robot_domain(grid, &tables[r], starts[r], limits, |_, c| blocked.contains(&c));
+        let limits = DomainLimits { window: w, slack };
+        if attempt == 0 {
+            stats.variables_kept = (0..n)
+                .map(|r| {
+                    robot_domain(grid, &tables[r], starts[r], limits, |_, c| blocked.contains(&c))
+                        .variable_count()
+                })
+                .sum();
+        }
+        let free: Vec<usize> = (0..n).filter(|&r| !fixed[r]).collect();
+        let domains: Vec<RobotDomain> = free
+            .iter()
+            .map(|&r| {
+                let taken = |t: usize, c: CellId| blocked.contains(&c) || fixed_cells.contains(&(t, c));
+                let mut d = robot_domain(grid, &tables[r], starts[r], limits, taken);
                 if cfg.warm_start {
                     include_path(&mut d, &classical[r]);
                 }
                 d
             })
             .collect();
-        if attempt == 0 {
-            stats.variables_kept = domains.iter().map(RobotDomain::variable_count).sum();
-        }
-        let groups = components(&domains, grid.cell_count());
+        stats.variables_in_qubo = domains.iter().map(RobotDomain::variable_count).sum();
+        let groups: Vec<Vec<usize>> = components(&domains, grid.cell_count());
         stats.components = groups.len();
         let penalties = base.strengthened(2f64.powi(attempt as i32));
         let seed = mix(cfg.seed, req.window_index, attempt as u64);
@@ -120,20 +140,22 @@ pub fn plan_window_with(
             .map(|group| {
                 let robots: Vec<EncodeRobot> = group
                     .iter()
-                    .map(|&r| EncodeRobot {
-                        domain: &domains[r],
+                    .map(|&k| (k, free[k]))
+                    .map(|(k, r)| EncodeRobot {
+                        domain: &domains[k],
                         to_goal: &tables[r],
                         history: &history[r],
                         off_goal_cost: off_goal[r],
                     })
                     .collect();
+                let group: Vec<usize> = group.iter().map(|&k| free[k]).collect();
                 let group_starts: Vec<CellId> = group.iter().map(|&r| starts[r]).collect();
                 let mut warm = Vec::new();
                 if cfg.warm_start {
                     warm.push(group.iter().map(|&r| classical[r].clone()).collect());
-                    if let Some(prev) = &previous {
-                        warm.push(group.iter().map(|&r| prev[r].clone()).collect());
-                    }
+                }
+                if let Some(prev) = &previous {
+                    warm.push(group.iter().map(|&r| prev[r].clone()).collect());
                 }
                 let input = ComponentInput {
                     grid,
@@ -144,11 +166,13 @@ pub fn plan_window_with(
                     penalties,
                     seed: mix(seed, group[0] as u64, req.robots[group[0]].id as u64),
                     keep_encoding: ctx.keep_encodings,
+                    forbidden: &forbidden,
+                    fixed_cells: &fixed_cells,
                 };
                 solve_component(&input, cfg, deadline)
             })
             .collect();
-        paths = vec![Vec::new(); n];
+        paths = (0..n).map(|r| if fixed[r] { classical[r].clone() } else { Vec::new() }).collect();
         if attempt == 0 {
             stats.variables_aux = results.iter().map(|r| r.aux_vars).sum();
             stats.qubo_terms = results.iter().map(|r| r.terms).sum();
@@ -157,11 +181,12 @@ pub fn plan_window_with(
         stats.solver_improved += results.iter().filter(|r| r.solver_won).count();
         encodings.clear();
         for (group, result) in groups.iter().zip(results) {
+            let group: Vec<usize> = group.iter().map(|&k| free[k]).collect();
             for (k, &r) in group.iter().enumerate() {
                 paths[r] = result.paths.get(k).cloned().unwrap_or_else(|| vec![starts[r]; w + 1]);
             }
             if let Some(enc) = result.encoded {
-                encodings.push((group.clone(), enc));
+                encodings.push((group, enc));
             }
         }
         valid = window_report_ok(grid, &to_pos(req, &paths), req.static_obstacles);
@@ -187,6 +212,41 @@ pub fn plan_window_with(
     stats.total_ms = started.elapsed().as_secs_f64() * 1e3;
     let plan = checked(req, cfg, WindowPlan { paths: pos_paths, stats })?;
     Ok(DetailedWindowPlan { plan, encodings })
+}
+
+/// Robots whose classical window path already costs their own lower bound (the best they could
+/// do alone) are fixed to it; only the others go into the QUBO, around the fixed ones. This is
+/// the planner's variable-fixing pre-processing; the classical plan stays a candidate, so the
+/// result is never worse than it.
+fn fixed_robots(
+    req: &WindowRequest,
+    tables: &[Arc<DistanceTable>],
+    classical: &[Vec<CellId>],
+    off_goal: &[f64],
+    cfg: &PlannerConfig,
+) -> Vec<bool> {
+    if !cfg.warm_start || !cfg.focus {
+        return vec![false; req.robots.len()];
+    }
+    (0..req.robots.len())
+        .map(|r| {
+            let goal = tables[r].target();
+            let path = &classical[r];
+            let start_dist = tables[r].get(path[0]) as usize;
+            let w = path.len() - 1;
+            let cost: f64 =
+                path.iter().skip(1).map(|&c| if c == goal { 0.0 } else { 1.0 + off_goal[r] }).sum::<f64>()
+                    + f64::from(tables[r].get(path[w]));
+            let lower = if start_dist == 0 {
+                0
+            } else if start_dist <= w {
+                start_dist - 1
+            } else {
+                start_dist
+            };
+            cost <= lower as f64 + 1e-9
+        })
+        .collect()
 }
 
 /// The previous plan shifted by the committed steps, padded by waiting, as cells per robot;
