@@ -195,8 +195,40 @@ fn endpoint_violations(r: usize, path: &[Pos], start: Option<&Pos>, goal: Option
     }
 }
 
-/// Marker in the occupancy arrays: no robot.
+/// Marker in the occupancy lists: no robot.
 const NOBODY: u32 = u32::MAX;
+
+/// Which robots stand on each cell at one timestep: per cell the first robot, per robot the
+/// next one on the same cell (a linked list, so crowded cells lose nobody).
+struct Occupancy {
+    head: Vec<u32>,
+    next: Vec<u32>,
+}
+
+impl Occupancy {
+    fn new(cells: usize, robots: usize) -> Self {
+        Occupancy { head: vec![NOBODY; cells], next: vec![NOBODY; robots] }
+    }
+
+    /// Put robot `r` on cell `c`; true when the cell already held exactly one robot.
+    fn insert(&mut self, c: usize, r: usize) -> bool {
+        let first = self.head[c];
+        let was_single = first != NOBODY && self.next[first as usize] == NOBODY;
+        self.next[r] = first;
+        self.head[c] = r as u32;
+        was_single
+    }
+
+    fn robots_on(&self, c: usize) -> impl Iterator<Item = usize> + '_ {
+        let first = Some(self.head[c]).filter(|&r| r != NOBODY);
+        std::iter::successors(first, |&r| Some(self.next[r as usize]).filter(|&n| n != NOBODY))
+            .map(|r| r as usize)
+    }
+
+    fn clear(&mut self, c: usize) {
+        self.head[c] = NOBODY;
+    }
+}
 
 /// Map, obstacle and jump violations per robot, and vertex and swap conflicts between robots.
 fn motion_and_conflicts(grid: &Grid, paths: &[Vec<Pos>], static_obstacles: &[Pos], found: &mut Found) {
@@ -206,9 +238,8 @@ fn motion_and_conflicts(grid: &Grid, paths: &[Vec<Pos>], static_obstacles: &[Pos
     }
     let live: Vec<usize> = (0..paths.len()).filter(|&r| !paths[r].is_empty()).collect();
     let timesteps = paths.iter().map(Vec::len).max().unwrap_or(0);
-    // Occupancy of the previous and the current timestep: robot index per cell.
-    let mut prev = vec![NOBODY; grid.cell_count()];
-    let mut cur = vec![NOBODY; grid.cell_count()];
+    let mut prev = Occupancy::new(grid.cell_count(), paths.len());
+    let mut cur = Occupancy::new(grid.cell_count(), paths.len());
     for t in 0..timesteps {
         for &r in &live {
             cell_violations(grid, &blocked_static, paths, r, t, found);
@@ -216,20 +247,14 @@ fn motion_and_conflicts(grid: &Grid, paths: &[Vec<Pos>], static_obstacles: &[Pos
         occupy(grid, paths, &live, t, &mut cur, found);
         if t > 0 {
             swaps(grid, paths, &live, t, &prev, found);
-        }
-        // Clear the previous step's marks, then roll the arrays.
-        for &r in &live {
-            if t > 0 {
-                clear(grid, &mut prev, at_time(&paths[r], t - 1));
+            for &r in &live {
+                let p = at_time(&paths[r], t - 1);
+                if grid.in_bounds(p) {
+                    prev.clear(grid.index(p));
+                }
             }
         }
         std::mem::swap(&mut prev, &mut cur);
-    }
-}
-
-fn clear(grid: &Grid, occupancy: &mut [u32], p: Pos) {
-    if grid.in_bounds(p) {
-        occupancy[grid.index(p)] = NOBODY;
     }
 }
 
@@ -267,23 +292,17 @@ fn cell_violations(
 }
 
 /// Mark every robot's cell at time `t`; report each cell taken by two or more robots once.
-fn occupy(grid: &Grid, paths: &[Vec<Pos>], live: &[usize], t: usize, cur: &mut [u32], found: &mut Found) {
-    let mut clashes: Vec<(Pos, Vec<usize>)> = Vec::new();
+fn occupy(grid: &Grid, paths: &[Vec<Pos>], live: &[usize], t: usize, cur: &mut Occupancy, found: &mut Found) {
+    let mut crowded: Vec<Pos> = Vec::new();
     for &r in live {
         let p = at_time(&paths[r], t);
-        if !grid.in_bounds(p) {
-            continue;
-        }
-        let c = grid.index(p);
-        if cur[c] == NOBODY {
-            cur[c] = r as u32;
-        } else if let Some((_, robots)) = clashes.iter_mut().find(|(q, _)| *q == p) {
-            robots.push(r);
-        } else {
-            clashes.push((p, vec![cur[c] as usize, r]));
+        if grid.in_bounds(p) && cur.insert(grid.index(p), r) {
+            crowded.push(p);
         }
     }
-    for (p, robots) in clashes {
+    for p in crowded {
+        let mut robots: Vec<usize> = cur.robots_on(grid.index(p)).collect();
+        robots.sort_unstable();
         let names: Vec<String> = robots.iter().map(usize::to_string).collect();
         let message = format!("robots {} are all on {p} at time {t}", names.join(", "));
         found.push(ViolationKind::Vertex, robots, Some(t), vec![p], message);
@@ -291,20 +310,19 @@ fn occupy(grid: &Grid, paths: &[Vec<Pos>], live: &[usize], t: usize, cur: &mut [
 }
 
 /// Report robots that exchange cells between `t-1` and `t`. `prev` holds time `t-1`.
-fn swaps(grid: &Grid, paths: &[Vec<Pos>], live: &[usize], t: usize, prev: &[u32], found: &mut Found) {
+fn swaps(grid: &Grid, paths: &[Vec<Pos>], live: &[usize], t: usize, prev: &Occupancy, found: &mut Found) {
     for &r in live {
         let (from, to) = (at_time(&paths[r], t - 1), at_time(&paths[r], t));
         if from == to || !grid.in_bounds(to) {
             continue;
         }
-        let other = prev[grid.index(to)];
-        if other == NOBODY || other as usize <= r {
-            continue; // each pair once: the lower index reports it
-        }
-        let o = other as usize;
-        if at_time(&paths[o], t) == from {
-            let message = format!("robots {r} and {o} swap {from} and {to} between times {} and {t}", t - 1);
-            found.push(ViolationKind::Swap, vec![r, o], Some(t), vec![from, to], message);
+        // Each pair once: the lower index reports it.
+        for o in prev.robots_on(grid.index(to)).filter(|&o| o > r) {
+            if at_time(&paths[o], t) == from {
+                let message =
+                    format!("robots {r} and {o} swap {from} and {to} between times {} and {t}", t - 1);
+                found.push(ViolationKind::Swap, vec![r, o], Some(t), vec![from, to], message);
+            }
         }
     }
 }

@@ -157,3 +157,72 @@ fn many_robots_are_checked_quickly_and_correctly() {
     assert_eq!(report.counts.jump, 2);
     assert_eq!(report.violations.len(), 4);
 }
+
+mod against_a_pairwise_checker {
+    //! The fast checker finds exactly the conflicts a plain pairwise comparison finds, on random
+    //! plans crowded enough to have many of them.
+    use super::*;
+    use proptest::prelude::*;
+    use std::collections::BTreeSet;
+
+    fn at(path: &[Pos], t: usize) -> Pos {
+        path[t.min(path.len() - 1)]
+    }
+
+    /// (time, cell, robots) of a crowded cell.
+    type VertexSet = BTreeSet<(usize, Pos, Vec<usize>)>;
+    /// (time, a, b) of a swapping pair.
+    type SwapSet = BTreeSet<(usize, usize, usize)>;
+
+    /// Every crowded cell and every swapping pair, by comparing all pairs.
+    fn naive(paths: &[Vec<Pos>]) -> (VertexSet, SwapSet) {
+        let t_max = paths.iter().map(Vec::len).max().unwrap_or(0);
+        let (mut vertex, mut swap) = (BTreeSet::new(), BTreeSet::new());
+        for t in 0..t_max {
+            for i in 0..paths.len() {
+                let on: Vec<usize> =
+                    (0..paths.len()).filter(|&j| at(&paths[j], t) == at(&paths[i], t)).collect();
+                if on.len() > 1 {
+                    vertex.insert((t, at(&paths[i], t), on));
+                }
+                for j in i + 1..paths.len() {
+                    let (a0, a1, b0, b1) = (
+                        at(&paths[i], t.saturating_sub(1)),
+                        at(&paths[i], t),
+                        at(&paths[j], t.saturating_sub(1)),
+                        at(&paths[j], t),
+                    );
+                    if t > 0 && a0 != a1 && a0 == b1 && a1 == b0 {
+                        swap.insert((t, i, j));
+                    }
+                }
+            }
+        }
+        (vertex, swap)
+    }
+
+    fn plan() -> impl Strategy<Value = Vec<Vec<Pos>>> {
+        let step = (0u32..4, 0u32..3).prop_map(|(x, y)| Pos::new(x, y));
+        prop::collection::vec(prop::collection::vec(step, 1..7), 1..8)
+    }
+
+    proptest! {
+        #[test]
+        fn same_vertex_and_swap_conflicts(paths in plan()) {
+            let report = check_window(&Grid::open(4, 3), &paths);
+            let (vertex, swap) = naive(&paths);
+            let got_vertex: VertexSet = report.violations.iter()
+                .filter(|v| v.kind == ViolationKind::Vertex)
+                .map(|v| (v.time.unwrap(), v.cells[0], v.robots.clone()))
+                .collect();
+            let got_swap: SwapSet = report.violations.iter()
+                .filter(|v| v.kind == ViolationKind::Swap)
+                .map(|v| (v.time.unwrap(), v.robots[0], v.robots[1]))
+                .collect();
+            prop_assert_eq!(report.counts.vertex, vertex.len());
+            prop_assert_eq!(report.counts.swap, swap.len());
+            prop_assert_eq!(got_vertex, vertex);
+            prop_assert_eq!(got_swap, swap);
+        }
+    }
+}
