@@ -24,7 +24,15 @@ pub use request::{PlanError, WindowPlan, WindowRequest, WindowRobot, WindowStats
 pub use single::plan_single;
 pub use window::{DetailedWindowPlan, WindowContext, plan_window, plan_window_with};
 
-/// The QAOA solver for tiny components (falls back to annealing where QAOA is unavailable).
-pub(crate) fn qaoa_solver() -> Box<dyn crate::solver::Solver> {
-    Box::new(crate::solver::SimulatedAnnealing::default())
+/// The solver for a component of `n` variables: simulated QAOA for tiny ones when chosen, exact
+/// enumeration up to the exact limit, simulated annealing above.
+pub(crate) fn solver_for(n: usize, cfg: &PlannerConfig) -> Box<dyn crate::solver::Solver> {
+    let exact_limit = cfg.exact_limit.min(30);
+    if cfg.annealer == Annealer::Qaoa && n <= solve::QAOA_LIMIT {
+        Box::new(crate::solver::Qaoa::default())
+    } else if n <= exact_limit {
+        Box::new(crate::solver::ExactSolver { limit: exact_limit })
+    } else {
+        Box::new(crate::solver::SimulatedAnnealing::default())
+    }
 }

@@ -7,12 +7,11 @@
 use super::config::PlannerConfig;
 use super::obstacles::SpaceTimeObstacles;
 use super::request::PlanError;
-use super::solve::QAOA_LIMIT;
 use crate::classical::{SearchLimits, Time, space_time_astar_window};
 use crate::distance::{DistanceCache, UNREACHABLE};
 use crate::grid::{CellId, Grid, Pos};
 use crate::mapf::{DomainLimits, EncodeRobot, Penalties, decode_paths, encode_window, robot_domain};
-use crate::solver::{ExactSolver, SimulatedAnnealing, SolveOptions, Solver};
+use crate::solver::SolveOptions;
 
 /// Plan `cfg.window` steps for one robot from `pos` towards `goal`, clear of `obstacles`;
 /// `path[0] == pos` and the path has `cfg.window + 1` cells.
@@ -68,13 +67,7 @@ pub fn plan_single(
                 &forbidden,
                 (!warm_paths.is_empty()).then_some(&warm_paths[..]),
             );
-            let solver: Box<dyn Solver> = if encoded.qubo.num_vars() <= cfg.exact_limit.min(30) {
-                Box::new(ExactSolver { limit: cfg.exact_limit.min(30) })
-            } else if cfg.annealer == super::Annealer::Qaoa && encoded.qubo.num_vars() <= QAOA_LIMIT {
-                super::qaoa_solver()
-            } else {
-                Box::new(SimulatedAnnealing::default())
-            };
+            let solver = super::solver_for(encoded.qubo.num_vars(), cfg);
             let options = SolveOptions {
                 seed: cfg.seed,
                 reads: cfg.reads.max(1),

@@ -5,11 +5,11 @@
 //! Every sample and every warm start is decoded and checked; the valid candidate of lowest QUBO
 //! energy wins, so the result is never worse (in window cost) than the warm start.
 
-use super::config::{Annealer, PlannerConfig};
+use super::config::PlannerConfig;
 use crate::checker::check_window_with_static;
 use crate::grid::{CellId, Grid, Pos};
 use crate::mapf::{EncodeRobot, EncodedWindow, Penalties, decode_paths, encode_window};
-use crate::solver::{ExactSolver, SimulatedAnnealing, SolveOptions, Solver};
+use crate::solver::SolveOptions;
 use std::time::{Duration, Instant};
 
 /// Largest component simulated QAOA is asked to solve.
@@ -128,14 +128,7 @@ fn run_solver(
         time_budget,
         threads: None,
     };
-    let solver: Box<dyn Solver> = if n <= cfg.exact_limit.min(30) {
-        Box::new(ExactSolver { limit: cfg.exact_limit.min(30) })
-    } else {
-        match cfg.annealer {
-            Annealer::Qaoa if n <= QAOA_LIMIT => super::qaoa_solver(),
-            _ => Box::new(SimulatedAnnealing::default()),
-        }
-    };
+    let solver = super::solver_for(n, cfg);
     let name = solver.name();
     match solver.solve(&encoded.qubo, &options) {
         Ok(samples) => (name, samples.into_iter().map(|s| s.state).collect()),
