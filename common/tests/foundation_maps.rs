@@ -172,8 +172,11 @@ fn map_file_and_scen_rows_in_a_scenario_file() {
     // A relative map path is read next to the scenario file, not the working directory.
     std::fs::copy(shared_mapf().join("empty-8-8.map"), dir.path().join("e.map")).unwrap();
     let path = dir.path().join("e.toml");
-    std::fs::write(&path, "[map]\nfile = \"e.map\"\n[[robots]]\nid = 0\nstart = [0, 0]\ngoal = [7, 7]\nstart_time = 3\n")
-        .unwrap();
+    std::fs::write(
+        &path,
+        "[map]\nfile = \"e.map\"\n[[robots]]\nid = 0\nstart = [0, 0]\ngoal = [7, 7]\nstart_time = 3\n",
+    )
+    .unwrap();
     let s = Scenario::load(&path).unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(s.robots[0].start_time, 3);
     assert_eq!(s.name, "e");
