@@ -129,3 +129,18 @@ fn paper_10x10_hard_with_two_late_robots() {
     assert_eq!(violations(&grid, &starts, &goals, &pp.paths), Vec::<String>::new());
     assert!(pp.soc >= solution.soc);
 }
+
+#[test]
+fn an_exhausted_time_budget_is_reported() {
+    // The pocket corridor needs at least one split; with no time at all CBS must stop at once
+    // and say so, instead of returning a conflicting plan.
+    let grid = Grid::from_free(5, 2, vec![true, true, true, true, true, false, false, true, false, false]);
+    let starts = [Pos::new(0, 0), Pos::new(4, 0)];
+    let goals = [Pos::new(4, 0), Pos::new(0, 0)];
+    let limits = CbsLimits { time_limit: Some(std::time::Duration::ZERO), ..CbsLimits::default() };
+    let result = cbs(&grid, &DistanceCache::new(), &starts, &goals, &limits);
+    assert_eq!(result, CbsResult::GaveUp { reason: GiveUpReason::TimeLimit, nodes: 0 });
+    let limits = CbsLimits { max_nodes: 0, time_limit: None, ..CbsLimits::default() };
+    let result = cbs(&grid, &DistanceCache::new(), &starts, &goals, &limits);
+    assert_eq!(result, CbsResult::GaveUp { reason: GiveUpReason::NodeLimit, nodes: 0 });
+}

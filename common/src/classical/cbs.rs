@@ -8,7 +8,7 @@
 //! constraints as hard reservations (a vertex constraint on the goal after arrival forces a
 //! later final arrival) and the other robots' paths as soft ones, so among optimal paths it picks
 //! the one with the fewest conflicts. Costs are lacam3's: the tick after which a robot stays at
-//! its goal for good. A child that costs no more than its parent but has fewer conflicts is
+//! its goal for good. A child that costs the same as its parent but has fewer conflicts is
 //! taken as the parent's new paths instead of splitting (the bypass of Boyarski et al.): its
 //! path obeys the parent's constraints too, so optimality is kept. Node and time limits make it
 //! give up cleanly, saying why.
