@@ -36,6 +36,15 @@ struct Instance {
     grid: Grid,
     /// Starts and goals from a scenario, when one was given.
     robots: Option<(Vec<Pos>, Vec<Pos>)>,
+    /// Robot ids in list order (violations name list indices), when a scenario was given.
+    ids: Option<Vec<u32>>,
+}
+
+impl Instance {
+    fn from_scenario(s: Scenario) -> Instance {
+        let ids = s.robots.iter().map(|r| r.id).collect();
+        Instance { robots: Some((s.starts(), s.goals())), ids: Some(ids), grid: s.grid }
+    }
 }
 
 pub fn run(args: ValidateArgs) -> ExitCode {
@@ -55,7 +64,11 @@ pub fn run(args: ValidateArgs) -> ExitCode {
         report.counts.agent_count += report.violations.len() - before;
         report.feasible = report.violations.is_empty();
     }
-    match serde_json::to_string(&report) {
+    let mut json = serde_json::to_value(&report).unwrap_or_default();
+    if let (Some(obj), Some(ids)) = (json.as_object_mut(), &instance.ids) {
+        obj.insert("robot_ids".into(), serde_json::json!(ids));
+    }
+    match serde_json::to_string(&json) {
         Ok(json) => println!("{json}"),
         Err(e) => {
             eprintln!("error: cannot serialise the report: {e}");
@@ -74,15 +87,11 @@ fn load(args: &ValidateArgs) -> Result<(Instance, Solution), InputError> {
 fn load_instance(input: &Path, scen: Option<&Path>, agents: Option<usize>) -> Result<Instance, InputError> {
     let is_toml = input.extension().is_some_and(|e| e == "toml");
     if is_toml {
-        let s = Scenario::load(input)?;
-        return Ok(Instance { robots: Some((s.starts(), s.goals())), grid: s.grid });
+        return Ok(Instance::from_scenario(Scenario::load(input)?));
     }
     match (scen, agents) {
-        (Some(scen), Some(n)) => {
-            let s = Scenario::from_movingai(input, scen, n)?;
-            Ok(Instance { robots: Some((s.starts(), s.goals())), grid: s.grid })
-        }
-        _ => Ok(Instance { grid: mapfile::load_map(input)?, robots: None }),
+        (Some(scen), Some(n)) => Ok(Instance::from_scenario(Scenario::from_movingai(input, scen, n)?)),
+        _ => Ok(Instance { grid: mapfile::load_map(input)?, robots: None, ids: None }),
     }
 }
 

@@ -67,6 +67,7 @@ fn plan_cbs_on_paper_scenario_then_validate_exits_0() {
     let report = json_line(&out);
     assert_eq!(report["feasible"], true);
     assert_eq!(report["metrics"]["soc"], 72);
+    assert_eq!(report["robot_ids"], serde_json::json!([1, 2, 3, 4]));
 }
 
 #[test]
