@@ -49,13 +49,12 @@ fn sweep_kernel(c: &mut Criterion) {
         })
     });
     group.throughput(Throughput::Elements((VARIABLES * SWEEPS * LANES) as u64));
-    group.bench_function("lanes_four_reads", |b| {
+    group.bench_function("lanes", |b| {
         let mut read = 0;
         b.iter(|| {
             read += 1;
             let mut rngs: [_; LANES] = std::array::from_fn(|l| read_rng(read, l as u64));
-            let [r0, r1, r2, r3] = &mut rngs;
-            let mut state = kernel.lane_state([start.as_slice(); LANES], [r0, r1, r2, r3]);
+            let mut state = kernel.lane_state([start.as_slice(); LANES], rngs.each_mut());
             for &beta in &schedule {
                 kernel.sweep_lanes(&mut state, beta);
             }

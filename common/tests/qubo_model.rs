@@ -60,7 +60,7 @@ proptest! {
 fn random_real_qubo(n: usize, seed: u64) -> Qubo {
     use rand::{Rng, SeedableRng};
     let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(seed);
-    let mut value = |rng: &mut rand_xoshiro::Xoshiro256PlusPlus| {
+    let value = |rng: &mut rand_xoshiro::Xoshiro256PlusPlus| {
         rng.random_range(-1.0..1.0) * 10f64.powi(rng.random_range(-12..12))
     };
     let mut b = QuboBuilder::new(n);

@@ -99,8 +99,7 @@ fn anneal_batch(
             }
         })
         .collect();
-    let [r0, r1, r2, r3] = &mut rngs;
-    let mut state = kernel.lane_state(std::array::from_fn(|l| starts[l].as_slice()), [r0, r1, r2, r3]);
+    let mut state = kernel.lane_state(std::array::from_fn(|l| starts[l].as_slice()), rngs.each_mut());
     let mut finished = true;
     for &beta in schedule {
         if deadline.is_some_and(|d| Instant::now() >= d) {
@@ -131,11 +130,12 @@ fn random_state(n: usize, rng: &mut Xoshiro256PlusPlus) -> Vec<u8> {
     x
 }
 
-/// `sweeps` inverse temperatures from `hot` to `cold`, evenly spaced on a log scale.
+/// `sweeps` inverse temperatures from `hot` to `cold`, evenly spaced on a log scale; a single
+/// sweep runs at `cold`, as dwave-samplers does.
 pub fn geometric_schedule(hot: f64, cold: f64, sweeps: usize) -> Vec<f64> {
     match sweeps {
         0 => Vec::new(),
-        1 => vec![hot],
+        1 => vec![cold],
         _ => {
             let ratio = (cold / hot).ln() / (sweeps - 1) as f64;
             (0..sweeps).map(|k| hot * (ratio * k as f64).exp()).collect()

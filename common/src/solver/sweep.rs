@@ -352,10 +352,9 @@ mod tests {
     fn lane_fields_stay_exact_and_lanes_differ() {
         let q = chain();
         let kernel = SweepKernel::new(&q);
-        let mut rngs: Vec<_> = (0..LANES as u64).map(|k| read_rng(3, k)).collect();
-        let [a, b, c, d] = &mut rngs[..] else { unreachable!() };
+        let mut rngs: [_; LANES] = std::array::from_fn(|k| read_rng(3, k as u64));
         let zero = [0u8; 5];
-        let mut st = kernel.lane_state([&zero; LANES], [a, b, c, d]);
+        let mut st = kernel.lane_state([&zero; LANES], rngs.each_mut());
         let mut flips = 0;
         for _ in 0..40 {
             flips += kernel.sweep_lanes(&mut st, 0.3);
@@ -373,9 +372,8 @@ mod tests {
 
     #[test]
     fn lane_uniforms_are_in_range_and_independent() {
-        let mut rngs: Vec<_> = (0..LANES as u64).map(|k| read_rng(1, k)).collect();
-        let [a, b, c, d] = &mut rngs[..] else { unreachable!() };
-        let mut rng = LaneRng::new([a, b, c, d]);
+        let mut rngs: [_; LANES] = std::array::from_fn(|k| read_rng(1, k as u64));
+        let mut rng = LaneRng::new(rngs.each_mut());
         let mut mean = [0.0; LANES];
         for _ in 0..10_000 {
             let u = rng.uniform();
