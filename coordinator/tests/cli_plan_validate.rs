@@ -189,3 +189,33 @@ fn help_is_there_for_plan_and_validate() {
         assert!(text.contains("Usage"), "{text}");
     }
 }
+
+#[test]
+fn plan_that_gives_up_exits_1_and_writes_an_unsolved_file() {
+    let dir = TempDir::new().unwrap();
+    let sol = dir.path().join("c.txt");
+    let (map, scen) = (shared("random-32-32-10.map"), shared("random-32-32-10-random-1.scen"));
+    let out = run(&[
+        "plan",
+        "--map",
+        s(&map),
+        "--scen",
+        s(&scen),
+        "--agents",
+        "100",
+        "--solver",
+        "cbs",
+        "--time-limit-ms",
+        "1",
+        "--out",
+        s(&sol),
+    ]);
+    assert_eq!(code(&out), 1, "{}", stderr(&out));
+    let line = json_line(&out);
+    assert_eq!(line["solved"], false);
+    assert!(line["reason"].as_str().unwrap().contains("gave up"), "{line}");
+    let text = std::fs::read_to_string(&sol).unwrap();
+    assert!(text.contains("solved=0\n") && text.ends_with("solution=\n"), "{text}");
+    // An unsolved file is readable, and not feasible.
+    assert_eq!(code(&run(&["validate", s(&map), s(&sol)])), 1);
+}
