@@ -50,6 +50,9 @@ pub struct QuboArgs {
     /// Annealing sweeps per read.
     #[arg(long, value_name = "S")]
     pub sweeps: Option<usize>,
+    /// Windows without progress of the summed goal distance before escalating.
+    #[arg(long, value_name = "N")]
+    pub livelock_windows: Option<usize>,
     /// Penalty set: qfleet (derived weights, sum of costs) or paper (the paper's weights).
     #[arg(long, value_enum)]
     pub penalties: Option<PenaltiesArg>,
@@ -93,6 +96,9 @@ pub fn config(
     }
     if let Some(s) = args.sweeps {
         cfg.sweeps = s;
+    }
+    if let Some(n) = args.livelock_windows {
+        cfg.livelock_windows = n.max(1);
     }
     if let Some(a) = args.annealer {
         cfg.annealer = match a {
@@ -176,6 +182,7 @@ pub fn solve(args: &QuboArgs, cfg: &PlannerConfig, scenario: &Scenario) -> Solve
         ("repairs", json!(s.repairs)),
         ("escalations", json!(s.escalations)),
         ("classical_windows", json!(s.classical_windows)),
+        ("guided_windows", json!(s.guided_windows)),
         ("components", json!(s.components)),
         ("solver_improved", json!(s.solver_improved)),
         ("variables_full", json!(s.variables_full)),

@@ -3,9 +3,10 @@
 //! Robots join the encoding at their `start_time` on the global clock; until then they wait on
 //! their start cell (as in the solution format), which is a static obstacle for everyone else.
 //! Commits are cut short so a robot always joins at a window boundary. When the summed distance
-//! to the goals has not fallen for `livelock_windows` windows, the planner escalates: first a
-//! doubled window with more slack, then classical windows, and finally a full prioritised plan
-//! to the goals; progress resets the escalation.
+//! to the goals has not fallen for `livelock_windows` windows, the planner escalates: first it
+//! commits two windows' worth of a full prioritised plan from the current cells (the classical
+//! plan for that window, with foresight beyond it), then doubled QUBO windows with more slack,
+//! then classical windows; progress resets the escalation.
 
 use super::config::PlannerConfig;
 use super::request::{PlanError, WindowRequest, WindowRobot};
@@ -36,6 +37,8 @@ pub struct PlanStats {
     pub repairs: usize,
     pub escalations: usize,
     pub classical_windows: usize,
+    /// Escalated windows that committed a segment of a full prioritised plan.
+    pub guided_windows: usize,
     /// Components where a QUBO sample beat the warm starts.
     pub solver_improved: usize,
     /// Components solved in total.
@@ -80,10 +83,11 @@ pub fn plan_scenario(
     plan_scenario_with(grid, robots, cfg, false, &mut |_, _, _| {})
 }
 
-/// Escalation levels after livelock.
-const LEVEL_WIDE: usize = 1;
-const LEVEL_CLASSICAL: usize = 2;
-const LEVEL_FULL_PLAN: usize = 3;
+/// Escalation levels after livelock: a segment of a full prioritised plan from the current cells
+/// (two windows long), then doubled QUBO windows with more slack, then classical windows.
+const LEVEL_GUIDED: usize = 1;
+const LEVEL_WIDE: usize = 2;
+const LEVEL_CLASSICAL: usize = 3;
 
 /// [`plan_scenario`], calling `on_window(window_index, robots, plan)` after every window
 /// (with the encoded QUBOs when `keep_encodings`).
@@ -121,11 +125,6 @@ pub fn plan_scenario_with(
             .map(|&r| WindowRobot { id: robots[r].id, pos: pos[r], goal: robots[r].goal })
             .collect();
         let mut wcfg = cfg.clone();
-        if level >= LEVEL_WIDE {
-            wcfg.window = cfg.window * 2;
-            wcfg.commit = cfg.commit.min(wcfg.window);
-            wcfg.slack = cfg.slack + 2;
-        }
         let req = WindowRequest {
             grid,
             distances: &distances,
@@ -133,18 +132,28 @@ pub fn plan_scenario_with(
             static_obstacles: &waiting,
             window_index,
         };
+        let guided = (level == LEVEL_GUIDED && waiting.is_empty() && !window_robots.is_empty())
+            .then(|| full_plan(grid, &distances, &window_robots))
+            .flatten();
+        let guided_now = guided.is_some();
+        if level == LEVEL_GUIDED && !guided_now {
+            level = LEVEL_WIDE;
+        }
+        if level >= LEVEL_WIDE {
+            wcfg.window = cfg.window * 2;
+            wcfg.commit = cfg.commit.min(wcfg.window);
+            wcfg.slack = cfg.slack + 2;
+        }
         let step_paths: Vec<Vec<Pos>> = if window_robots.is_empty() {
             Vec::new()
-        } else if level >= LEVEL_FULL_PLAN && waiting.is_empty() {
-            match full_plan(grid, &distances, &window_robots) {
-                Some(full) => full,
-                None => window_paths(&req, &ctx, &wcfg, true, &mut stats, on_window)?,
-            }
+        } else if let Some(full) = guided {
+            stats.guided_windows += 1;
+            full
         } else {
             window_paths(&req, &ctx, &wcfg, level >= LEVEL_CLASSICAL, &mut stats, on_window)?
         };
         let horizon = step_paths.first().map_or(1, |p| p.len() - 1).max(1);
-        let mut commit = if level >= LEVEL_FULL_PLAN { horizon } else { wcfg.commit.min(horizon) };
+        let mut commit = if guided_now { horizon.min(2 * cfg.window) } else { wcfg.commit.min(horizon) };
         if let Some(s) = next_start {
             commit = commit.min((s - tau) as usize).max(1);
         }
@@ -172,7 +181,7 @@ pub fn plan_scenario_with(
         } else {
             stalled += 1;
             if stalled >= cfg.livelock_windows.max(1) {
-                level = (level + 1).min(LEVEL_FULL_PLAN);
+                level = (level + 1).min(LEVEL_CLASSICAL);
                 stats.escalations += 1;
                 stalled = 0;
             }
