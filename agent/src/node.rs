@@ -46,6 +46,8 @@ struct Peer {
     pos: Pos,
     mode: Mode,
     intent: Option<Track>,
+    /// False once its liveliness token is gone: it stays where it stopped.
+    alive: bool,
 }
 
 pub struct Agent {
@@ -54,6 +56,8 @@ pub struct Agent {
     settings: Settings,
     grid: Arc<Grid>,
     distances: DistanceCache,
+    /// The map with stopped peers walled in (and its distances), for the last set of them.
+    walled: Option<(Vec<Pos>, Grid, DistanceCache)>,
     cfg: PlannerConfig,
     pos: Pos,
     clock: Option<Clock>,
@@ -94,6 +98,7 @@ impl Agent {
             settings,
             grid,
             distances: DistanceCache::new(),
+            walled: None,
             cfg,
             clock_from_origin: clock.is_some(),
             clock,
@@ -361,11 +366,45 @@ impl Agent {
         }
     }
 
+    /// The map to plan on: stopped peers become walls so the distances guide round them,
+    /// unless that cuts the robot off from its goal.
+    fn refresh_walls(&mut self) {
+        let mut dead: Vec<Pos> =
+            self.peers.values().filter(|p| !p.alive && p.pos != self.pos).map(|p| p.pos).collect();
+        dead.sort();
+        dead.dedup();
+        if dead.is_empty() {
+            self.walled = None;
+        } else if self.walled.as_ref().is_none_or(|(walls, _, _)| *walls != dead) {
+            let mut grid = (*self.grid).clone();
+            for &p in &dead {
+                if grid.in_bounds(p) {
+                    grid.set_free(p, false);
+                }
+            }
+            self.walled = Some((dead, grid, DistanceCache::new()));
+        }
+    }
+
+    fn planning_map(&self) -> (&Grid, &DistanceCache) {
+        let (pos, goal) = (self.pos, self.settings.goal);
+        match &self.walled {
+            Some((_, grid, distances))
+                if grid.is_free(goal)
+                    && distances.to_goal(grid, goal).distance(grid.index(pos)).is_some() =>
+            {
+                (grid, distances)
+            }
+            _ => (&self.grid, &self.distances),
+        }
+    }
+
     async fn replan(&mut self, tick: u64) {
         self.window = None;
         let peers = self.peer_views();
-        match plan_intent(&self.grid, &self.distances, self.pos, self.settings.goal, &peers, tick, &self.cfg)
-        {
+        self.refresh_walls();
+        let (grid, distances) = self.planning_map();
+        match plan_intent(grid, distances, self.pos, self.settings.goal, &peers, tick, &self.cfg) {
             Ok(track) => {
                 self.stats.local_plans += 1;
                 self.intent = Some((track, false));
@@ -418,6 +457,7 @@ impl Agent {
                     pos: from_wire_pos(s.pos),
                     mode: s.mode,
                     intent: None,
+                    alive: true,
                 });
                 peer.pos = from_wire_pos(s.pos);
                 peer.mode = s.mode;
@@ -427,8 +467,11 @@ impl Agent {
             }
             Event::PeerIntent(i) => self.on_peer_intent(i).await,
             Event::PeerToken(id, alive) => {
-                if !alive && let Some(peer) = self.peers.get_mut(&id) {
-                    peer.intent = None;
+                if let Some(peer) = self.peers.get_mut(&id) {
+                    peer.alive = alive;
+                    if !alive {
+                        peer.intent = None;
+                    }
                 }
             }
             Event::Dropped { key, reason } => {
@@ -505,6 +548,7 @@ impl Agent {
             pos: theirs.path.first().copied().unwrap_or(Pos::new(0, 0)),
             mode: Mode::Fallback,
             intent: None,
+            alive: true,
         });
         peer.mode = Mode::Fallback;
         peer.intent = Some(theirs.clone());

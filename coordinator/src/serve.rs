@@ -188,6 +188,7 @@ fn serve(args: ServeArgs) -> Result<(), String> {
         distances: Arc::new(DistanceCache::new()),
         cfg,
         kind: args.planner,
+        walled: Arc::default(),
     };
     let settings = node::Settings {
         tick: Duration::from_millis(tick_ms),

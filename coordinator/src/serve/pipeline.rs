@@ -11,7 +11,7 @@ use qfleet_common::grid::{Grid, Pos};
 use qfleet_common::planner::{
     PlanError, PlannerConfig, WindowPlan, WindowRequest, WindowRobot, plan_window, plan_window_classical,
 };
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 /// Which planner plans the windows.
@@ -56,6 +56,15 @@ pub struct WindowPlanner {
     pub distances: Arc<DistanceCache>,
     pub cfg: PlannerConfig,
     pub kind: PlannerKind,
+    /// The map with stopped robots walled in, and its distances, for the last set of them.
+    pub walled: Arc<Mutex<Option<WalledMap>>>,
+}
+
+/// The grid with some cells turned into walls, and BFS distances on it.
+pub struct WalledMap {
+    walls: Vec<Pos>,
+    grid: Arc<Grid>,
+    distances: Arc<DistanceCache>,
 }
 
 /// Time kept back from the QUBO budget for the classical fallback and publishing.
@@ -108,13 +117,46 @@ impl WindowPlanner {
         out
     }
 
+    /// The map the window is planned on: stopped robots become walls, so the distances that
+    /// guide the planner route round them instead of waiting behind them, unless walling them
+    /// in would cut some robot off from its goal (then they stay plain static obstacles).
+    fn map_for(&self, job: &WindowJob) -> (Arc<Grid>, Arc<DistanceCache>) {
+        if job.statics.is_empty() {
+            return (self.grid.clone(), self.distances.clone());
+        }
+        let mut cached = self.walled.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        let walled = match cached.as_ref() {
+            Some(w) if w.walls == job.statics => (w.grid.clone(), w.distances.clone()),
+            _ => {
+                let mut grid = (*self.grid).clone();
+                for &p in &job.statics {
+                    if grid.in_bounds(p) {
+                        grid.set_free(p, false);
+                    }
+                }
+                let (grid, distances) = (Arc::new(grid), Arc::new(DistanceCache::new()));
+                *cached = Some(WalledMap {
+                    walls: job.statics.clone(),
+                    grid: grid.clone(),
+                    distances: distances.clone(),
+                });
+                (grid, distances)
+            }
+        };
+        let (grid, distances) = &walled;
+        let reachable = job.robots.iter().all(|r| {
+            grid.is_free(r.goal) && distances.to_goal(grid, r.goal).distance(grid.index(r.pos)).is_some()
+        });
+        if reachable { walled } else { (self.grid.clone(), self.distances.clone()) }
+    }
+
     async fn solve(
         &self,
         job: &WindowJob,
         classical: bool,
         budget: Option<Duration>,
     ) -> Result<WindowPlan, String> {
-        let (grid, distances) = (self.grid.clone(), self.distances.clone());
+        let (grid, distances) = self.map_for(job);
         let mut cfg = self.cfg.clone();
         cfg.time_budget = budget;
         let (robots, statics, window) = (job.robots.clone(), job.statics.clone(), job.window);
