@@ -68,11 +68,10 @@ fn cases() -> Vec<Case> {
         .collect()
 }
 
-fn run_pp(case: &Case) -> qfleet_common::classical::PlanResult {
+fn run_pp(case: &Case, order: PriorityOrder) -> qfleet_common::classical::PlanResult {
     let s = &case.scenario;
     let distances = DistanceCache::new();
     let limits = SearchLimits::default();
-    let order = PriorityOrder::LongestFirst;
     prioritized_with_start_times(
         &s.grid,
         &distances,
@@ -95,7 +94,15 @@ fn run_cbs(case: &Case, time_limit: Option<Duration>) -> CbsResult {
 fn summarise(case: &Case) -> bool {
     let s = &case.scenario;
     let (starts, goals) = (s.starts(), s.goals());
-    let pp = run_pp(case);
+    let pp = run_pp(case, PriorityOrder::LongestFirst);
+    let pp_input = run_pp(case, PriorityOrder::Input);
+    let input_report = checker::check(&s.grid, &starts, &goals, &pp_input.paths);
+    assert!(
+        !pp_input.solved || input_report.feasible,
+        "{}: PP plan rejected: {}",
+        case.name,
+        input_report.summary(5)
+    );
     let pp_report = checker::check(&s.grid, &starts, &goals, &pp.paths);
     let lb = pp_report.metrics.as_ref().map_or(0, |m| m.soc_lb);
     let started = Instant::now();
@@ -111,12 +118,16 @@ fn summarise(case: &Case) -> bool {
     };
     assert!(!pp.solved || pp_report.feasible, "{}: PP plan rejected: {}", case.name, pp_report.summary(5));
     eprintln!(
-        "SUMMARY {} agents={} soc_lb={lb} pp_solved={} pp_soc={} pp_ratio={:.3} {cbs_text}",
+        "SUMMARY {} agents={} soc_lb={lb} pp_solved={} pp_soc={} pp_ratio={:.3} pp_input_solved={} \
+         pp_input_soc={} pp_input_ratio={:.3} {cbs_text}",
         case.name,
         starts.len(),
         pp.solved,
         pp.soc,
         pp.soc as f64 / lb.max(1) as f64,
+        pp_input.solved,
+        pp_input.soc,
+        pp_input.soc as f64 / lb.max(1) as f64,
     );
     matches!(cbs, CbsResult::Solved(_))
 }
@@ -127,7 +138,12 @@ fn classical(c: &mut Criterion) {
     let mut group = c.benchmark_group("classical");
     group.sample_size(10).warm_up_time(Duration::from_millis(300)).measurement_time(Duration::from_secs(1));
     for (case, &solvable) in cases.iter().zip(&cbs_solves) {
-        group.bench_function(format!("pp/{}", case.name), |b| b.iter(|| black_box(run_pp(case))));
+        group.bench_function(format!("pp/{}", case.name), |b| {
+            b.iter(|| black_box(run_pp(case, PriorityOrder::LongestFirst)))
+        });
+        group.bench_function(format!("pp_input/{}", case.name), |b| {
+            b.iter(|| black_box(run_pp(case, PriorityOrder::Input)))
+        });
         if solvable {
             group.bench_function(format!("cbs/{}", case.name), |b| b.iter(|| black_box(run_cbs(case, None))));
         }

@@ -47,16 +47,6 @@ pub(crate) trait SoftCost {
     fn static_from(&self) -> Time;
 }
 
-impl SoftCost for ReservationTable {
-    fn hits(&self, t: Time, from: CellId, to: CellId) -> u32 {
-        ReservationTable::hits(self, t, from, to)
-    }
-
-    fn static_from(&self) -> Time {
-        ReservationTable::static_from(self)
-    }
-}
-
 /// What the search is asked to end in.
 #[derive(Clone, Copy, Debug)]
 pub(crate) enum Objective {

@@ -7,11 +7,11 @@
 //! Among equally short paths, each robot takes the one crossing the fewest goals of robots
 //! still to be planned, which spares those robots long waits for a free goal.
 
-use crate::classical::astar::{SearchLimits, goal_search_input, search};
+use crate::classical::astar::{SearchLimits, SoftCost, goal_search_input, search};
 use crate::classical::reservation::ReservationTable;
 use crate::classical::{Time, pad_paths, sum_of_costs};
 use crate::distance::DistanceCache;
-use crate::grid::{Grid, Pos};
+use crate::grid::{CellId, Grid, Pos};
 
 /// Which robot is planned first.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -77,10 +77,11 @@ pub fn prioritized_with_start_times(
     }
     let mut paths = vec![Vec::new(); n];
     let mut expansions = 0u64;
-    for (rank, &r) in order.iter().enumerate() {
+    let mut later_goals = LaterGoals::new(grid, &goals[..n]);
+    for &r in &order {
         let dist = distances.to_goal(grid, goals[r]);
         let t0 = start_time(r);
-        let later_goals = goals_of(grid, order[rank + 1..].iter().map(|&q| goals[q]));
+        later_goals.remove(grid, goals[r]);
         let found =
             goal_search_input(grid, &dist, starts[r], goals[r], t0, &table, Some(&later_goals), limits)
                 .map(|input| search(&input));
@@ -107,15 +108,39 @@ pub fn prioritized_with_start_times(
     PlanResult { paths, solved: true, failed_robot: None, order, soc, makespan, expansions }
 }
 
-/// The goals of robots planned later, as soft reservations: among its shortest paths a robot
-/// prefers the ones that keep off them, so fewer later robots must wait for it to pass their
-/// goal before they can settle there.
-fn goals_of(grid: &Grid, goals: impl Iterator<Item = Pos>) -> ReservationTable {
-    let mut soft = ReservationTable::new(grid);
-    for goal in goals.filter(|&g| grid.is_free(g)) {
-        soft.park(goal, 0);
+/// The goals of robots not planned yet, as soft costs: among its shortest paths a robot prefers
+/// the ones that keep off them, so fewer later robots must wait for it to pass their goal
+/// before they can settle there. A count per cell, lowered as each robot's turn comes.
+struct LaterGoals {
+    count: Vec<u32>,
+}
+
+impl LaterGoals {
+    fn new(grid: &Grid, goals: &[Pos]) -> Self {
+        let mut count = vec![0; grid.cell_count()];
+        for &g in goals.iter().filter(|&&g| grid.is_free(g)) {
+            count[grid.index(g)] += 1;
+        }
+        LaterGoals { count }
     }
-    soft
+
+    /// `goal`'s robot is being planned now: it no longer counts as later.
+    fn remove(&mut self, grid: &Grid, goal: Pos) {
+        if grid.is_free(goal) {
+            let c = &mut self.count[grid.index(goal)];
+            *c = c.saturating_sub(1);
+        }
+    }
+}
+
+impl SoftCost for LaterGoals {
+    fn hits(&self, _t: Time, _from: CellId, to: CellId) -> u32 {
+        self.count[to]
+    }
+
+    fn static_from(&self) -> Time {
+        0
+    }
 }
 
 /// A robot that starts at tick `t0` holds its start cell for everyone else up to and including

@@ -168,17 +168,6 @@ impl ReservationTable {
             && self.parked_from.iter().all(|&t| t == NEVER)
             && !self.blocked.iter().any(|&b| b)
     }
-
-    /// How many of the three per-step reservations a move `from -> to` between `t` and `t + 1`
-    /// hits: the target vertex, the swap, and a parked or blocked target. Used as a soft
-    /// conflict count by CBS's low level.
-    pub(crate) fn hits(&self, t: Time, from: CellId, to: CellId) -> u32 {
-        let t1 = t + 1;
-        let vertex =
-            (self.blocked[to] || t1 >= self.parked_from[to] || self.vertices.contains(&(t1, to))) as u32;
-        let swap = (from != to && self.forbidden_moves.contains(&(t, from, to))) as u32;
-        vertex + swap
-    }
 }
 
 #[cfg(test)]
