@@ -199,3 +199,13 @@ fn spy_plot_is_written() {
     let cells = qfleet_common::qubo::spy::spy_document(&big).to_string().matches("<rect").count();
     assert!(cells > 1 && cells <= 800 * 800 + 1);
 }
+
+#[test]
+fn empty_and_offset_only_models_round_trip() {
+    let mut b = QuboBuilder::new(0);
+    b.add_offset(-3.25);
+    let q = b.build();
+    let back = coo::parse(&coo::to_string(&q), "empty.coo").unwrap();
+    assert_eq!((back.num_vars(), back.offset()), (0, -3.25));
+    assert_eq!(back.energy(&[]), -3.25);
+}

@@ -75,9 +75,8 @@ pub fn parse(text: &str, file: &str) -> Result<Qubo, CooError> {
                         ));
                     }
                     declared = Some(n);
-                    builder.add_linear(n.saturating_sub(1), 0.0);
-                    if n == 0 {
-                        builder = QuboBuilder::new(0);
+                    if n > 0 {
+                        builder.add_linear(n - 1, 0.0);
                     }
                 }
                 Header::Offset(c) => builder.add_offset(c),
