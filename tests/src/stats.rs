@@ -33,7 +33,7 @@ pub struct AgentStats {
 /// `"messages"`) as a non-negative integer.
 fn number(value: &Value, names: &[&str]) -> u64 {
     let lookup = |v: &Value| names.iter().find_map(|n| v.get(*n).and_then(Value::as_u64));
-    lookup(value).or_else(|| value.as_object().and_then(|o| o.values().find_map(|v| lookup(v)))).unwrap_or(0)
+    lookup(value).or_else(|| value.as_object().and_then(|o| o.values().find_map(&lookup))).unwrap_or(0)
 }
 
 fn numbers(value: &Value, names: &[&str]) -> Vec<f64> {

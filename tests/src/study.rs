@@ -424,6 +424,6 @@ mod tests {
         let svg = plot(&runs).to_string();
         assert!(svg.starts_with("<svg"));
         assert!(svg.contains("success rate") && svg.contains("kill@5"));
-        assert!(svg.matches("<rect").count() >= 1 + 4 * 2);
+        assert!(svg.matches("<rect").count() > 4 * 2);
     }
 }

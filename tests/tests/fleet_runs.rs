@@ -174,8 +174,6 @@ fn killed_agent_the_others_finish_around_its_last_cell() {
 }
 
 #[test]
-#[ignore = "known defect: the coordinator's distance heuristic ignores dead robots, so a robot \
-            behind one in the one-cell-wide left corridor waits instead of going round the ring"]
 fn killed_agent_in_a_corridor_the_others_go_round_the_ring() {
     // Robot 2 dies at tick 5 in the left corridor robot 4 needs; the way round is ~30 steps.
     assert_others_finish_around_dead_agent(2, 5);

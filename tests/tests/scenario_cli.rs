@@ -49,7 +49,19 @@ fn a_scenario_file_with_a_kill_fault_runs_end_to_end() {
     keys.sort();
     assert_eq!(
         keys,
-        ["agents", "arrived", "conflicts", "fallback", "makespan", "messages", "soc", "soc_lb", "stalls", "success", "windows"]
+        [
+            "agents",
+            "arrived",
+            "conflicts",
+            "fallback",
+            "makespan",
+            "messages",
+            "soc",
+            "soc_lb",
+            "stalls",
+            "success",
+            "windows"
+        ]
     );
     assert_eq!(json["success"], true);
     assert_eq!(json["fallback"]["agents_switched"], 4);
@@ -71,7 +83,11 @@ fn a_scenario_file_with_a_kill_fault_runs_end_to_end() {
     let lines = read_trace(&trace).unwrap();
     assert!(lines.iter().any(|l| matches!(&l.event, qfleet_tests::trace::TraceEvent::Fault { action, tick: 4 } if action == "kill-coordinator")));
     for r in &sc.robots {
-        assert!(lines.iter().any(|l| matches!(&l.event, qfleet_tests::trace::TraceEvent::State(s) if s.robot == r.id)));
+        assert!(
+            lines
+                .iter()
+                .any(|l| matches!(&l.event, qfleet_tests::trace::TraceEvent::State(s) if s.robot == r.id))
+        );
     }
 }
 
