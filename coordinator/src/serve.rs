@@ -183,13 +183,13 @@ fn serve(args: ServeArgs) -> Result<(), String> {
         .build()
         .map_err(|e| format!("cannot start the async runtime: {e}"))?;
     let grid = Arc::new(scenario.grid.clone());
-    let planner = WindowPlanner {
-        grid: grid.clone(),
-        distances: Arc::new(DistanceCache::new()),
-        cfg,
-        kind: args.planner,
-        walled: Arc::default(),
-    };
+    // BFS tables for every known goal now, so the first window does not pay for them.
+    let distances = Arc::new(DistanceCache::new());
+    for robot in &scenario.robots {
+        distances.to_goal(&grid, robot.goal);
+    }
+    let planner =
+        WindowPlanner { grid: grid.clone(), distances, cfg, kind: args.planner, walled: Arc::default() };
     let settings = node::Settings {
         tick: Duration::from_millis(tick_ms),
         lead: Duration::from_millis(lead_ms),
