@@ -88,6 +88,8 @@ pub enum InputError {
     OutOfBounds { at: Location, robot: u32, what: &'static str, pos: Pos, width: u32, height: u32 },
     #[error("{at}: robot {robot}: {what} {pos} is on an obstacle")]
     OnObstacle { at: Location, robot: u32, what: &'static str, pos: Pos },
+    #[error("{at}: robot {robot}: start_time {start_time} is later than the limit of {limit} ticks")]
+    StartTooLate { at: Location, robot: u32, start_time: u64, limit: u64 },
     #[error("{at}: robot id {robot} is used twice; give every robot its own id")]
     DuplicateId { at: Location, robot: u32 },
     #[error("{at}: robots {other} and {robot} both {what} at {pos}; every robot needs its own {what} cell")]
@@ -121,6 +123,7 @@ impl InputError {
             | InputError::MapSection { at, .. }
             | InputError::OutOfBounds { at, .. }
             | InputError::OnObstacle { at, .. }
+            | InputError::StartTooLate { at, .. }
             | InputError::DuplicateId { at, .. }
             | InputError::DuplicateCell { at, .. }
             | InputError::Unreachable { at, .. }

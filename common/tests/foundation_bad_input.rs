@@ -91,6 +91,15 @@ fn start_or_goal_on_an_obstacle() {
 }
 
 #[test]
+fn start_time_beyond_the_limit() {
+    let (err, msg) = scenario_err(&with_rows(
+        "[[robots]]\nid = 4\nstart = [0, 0]\ngoal = [2, 0]\nstart_time = 1000000000000\n",
+    ));
+    assert!(matches!(err, InputError::StartTooLate { robot: 4, .. }), "{msg}");
+    assert!(msg.contains("start_time"), "message must name the field: {msg}");
+}
+
+#[test]
 fn two_robots_with_one_start_or_one_goal_or_one_id() {
     let second = |id: u32, start: &str, goal: &str| {
         with_rows(&format!("{ROBOTS_OK}[[robots]]\nid = {id}\nstart = {start}\ngoal = {goal}\n"))

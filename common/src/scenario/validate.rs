@@ -7,6 +7,10 @@ use crate::grid::{Grid, Pos};
 use crate::scenario::RobotSpec;
 use std::collections::HashMap;
 
+/// Latest accepted `start_time`: planners keep one cell per tick from tick 0, so a start time
+/// is memory and work, and a typo like `1e12` must be an error, not an allocation failure.
+pub const MAX_START_TIME: u64 = 100_000;
+
 /// Check a robot list against its grid. `origin` names the whole input (for "no robots"),
 /// `locate(i, field)` the field (`id`, `start`, `goal`) of robot `i` (0-based list position).
 pub fn robots(
@@ -24,6 +28,14 @@ pub fn robots(
     for (i, robot) in robots.iter().enumerate() {
         if ids.insert(robot.id, i).is_some() {
             return Err(InputError::DuplicateId { at: locate(i, "id"), robot: robot.id });
+        }
+        if robot.start_time > MAX_START_TIME {
+            return Err(InputError::StartTooLate {
+                at: locate(i, "start_time"),
+                robot: robot.id,
+                start_time: robot.start_time,
+                limit: MAX_START_TIME,
+            });
         }
         cell(grid, robot.id, "start", robot.start, locate(i, "start"))?;
         cell(grid, robot.id, "goal", robot.goal, locate(i, "goal"))?;
