@@ -25,14 +25,19 @@ pub use single::plan_single;
 pub use window::{DetailedWindowPlan, WindowContext, plan_window, plan_window_with};
 
 /// The solver for a component of `n` variables: simulated QAOA for tiny ones when chosen, exact
-/// enumeration up to the exact limit, simulated annealing above.
-pub(crate) fn solver_for(n: usize, cfg: &PlannerConfig) -> Box<dyn crate::solver::Solver> {
+/// enumeration up to the exact limit, simulated annealing above. `beta_range` overrides the
+/// annealer's temperatures (warm starts use a range scaled to the hard weight).
+pub(crate) fn solver_for(
+    n: usize,
+    cfg: &PlannerConfig,
+    beta_range: Option<(f64, f64)>,
+) -> Box<dyn crate::solver::Solver> {
     let exact_limit = cfg.exact_limit.min(30);
     if cfg.annealer == Annealer::Qaoa && n <= solve::QAOA_LIMIT {
         Box::new(crate::solver::Qaoa::default())
     } else if n <= exact_limit {
         Box::new(crate::solver::ExactSolver { limit: exact_limit })
     } else {
-        Box::new(crate::solver::SimulatedAnnealing::default())
+        Box::new(crate::solver::SimulatedAnnealing { beta_range })
     }
 }

@@ -67,7 +67,7 @@ pub fn plan_single(
                 &forbidden,
                 (!warm_paths.is_empty()).then_some(&warm_paths[..]),
             );
-            let solver = super::solver_for(encoded.qubo.num_vars(), cfg);
+            let solver = super::solver_for(encoded.qubo.num_vars(), cfg, None);
             let options = SolveOptions {
                 seed: cfg.seed,
                 reads: cfg.reads.max(1),

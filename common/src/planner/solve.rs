@@ -69,8 +69,9 @@ pub fn solve_component(
     let solver_ms = started.elapsed().as_secs_f64() * 1e3;
     let mut best: Option<(f64, Vec<Vec<CellId>>, bool)> = None;
     let mut fallback: Option<Vec<Vec<CellId>>> = None;
+    // warm starts first: a solver sample only wins with a strictly lower energy
     let candidates =
-        samples.iter().map(|s| (s.as_slice(), true)).chain(warm_states.iter().map(|s| (s.as_slice(), false)));
+        warm_states.iter().map(|s| (s.as_slice(), false)).chain(samples.iter().map(|s| (s.as_slice(), true)));
     for (state, from_solver) in candidates {
         let paths = decode_paths(&encoded, input.grid, input.starts, state);
         if fallback.is_none() {
@@ -128,7 +129,7 @@ fn run_solver(
         time_budget,
         threads: None,
     };
-    let solver = super::solver_for(n, cfg);
+    let solver = super::solver_for(n, cfg, None);
     let name = solver.name();
     match solver.solve(&encoded.qubo, &options) {
         Ok(samples) => (name, samples.into_iter().map(|s| s.state).collect()),
