@@ -106,6 +106,7 @@ impl Qaoa {
         let var = mean_of(&energies, |e| (e - mean) * (e - mean));
         let spread = if var > 0.0 && max > min { var.sqrt() } else { 1.0 };
         let scaled: Vec<f64> = energies.par_iter().map(|e| (e - min) / spread).collect();
+        drop(energies); // 2^n values no longer needed: free them before the simulation
         let p = self.layers;
         let mut sim = Simulator::new(model.num_vars());
         let weights: Vec<f64> = scaled.par_iter().map(|e| (-self.gibbs_eta * e).exp()).collect();
