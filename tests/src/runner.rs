@@ -190,7 +190,8 @@ struct Fleet {
     settings: Settings,
     binaries: Binaries,
     work_dir: PathBuf,
-    robots: Vec<(u32, Pos)>,
+    /// `(id, start, start_time)` in scenario order.
+    robots: Vec<(u32, Pos, u64)>,
     goals: BTreeMap<u32, Pos>,
     coordinator_endpoint: String,
     runner_endpoint: String,
@@ -227,7 +228,7 @@ impl Fleet {
             settings,
             binaries,
             work_dir: work_dir.to_path_buf(),
-            robots: scenario.robots.iter().map(|r| (r.id, r.start)).collect(),
+            robots: scenario.robots.iter().map(|r| (r.id, r.start, r.start_time)).collect(),
             goals: scenario.robots.iter().map(|r| (r.id, r.goal)).collect(),
             coordinator_endpoint,
             runner_endpoint,
@@ -248,6 +249,12 @@ impl Fleet {
         at.saturating_duration_since(self.start).as_secs_f64() * 1000.0
     }
 
+    /// Robots the coordinator must see before tick 0: the live ones that appear at tick 0
+    /// (a robot with a later `start_time` only publishes once it appears).
+    fn expected_at_start(&self) -> usize {
+        self.robots.iter().filter(|r| r.2 == 0 && !self.dead.contains(&r.0)).count()
+    }
+
     fn start_coordinator(&mut self) -> Result<(), String> {
         let n = self.coordinators.len();
         let stats = self.work_dir.join(format!("coordinator-{n}.stats.json"));
@@ -263,7 +270,7 @@ impl Fleet {
             "--seed".into(),
             self.settings.seed.to_string(),
             "--expect".into(),
-            (self.robots.len() - self.dead.len()).to_string(),
+            self.expected_at_start().to_string(),
             "--epoch".into(),
             unix_ms().to_string(),
             "--stats-out".into(),
@@ -360,7 +367,7 @@ impl Fleet {
             self.start_coordinator()?;
         }
         self.write_map_file()?;
-        for (id, _) in self.robots.clone() {
+        for (id, _, _) in self.robots.clone() {
             self.start_agent(id, None)?;
         }
         let startup_deadline = Instant::now() + STARTUP_TIMEOUT;
