@@ -440,7 +440,9 @@ impl Agent {
                 if self.epoch.is_some_and(|e| hb.epoch < e) {
                     return;
                 }
-                self.new_epoch(hb.epoch);
+                if self.new_epoch(hb.epoch) && self.in_fallback {
+                    self.publish_intent().await;
+                }
                 self.last_heartbeat = Some(at);
                 let origin = Clock::origin_from(at, hb.tick, self.settings.tick);
                 match &mut self.clock {
@@ -451,6 +453,10 @@ impl Agent {
             }
             Event::Coordinator(alive) => {
                 self.coordinator_token = Some(alive);
+                if alive && self.in_fallback {
+                    // A (new) coordinator predicts robots in fallback from their intents.
+                    self.publish_intent().await;
+                }
             }
             Event::PeerState(s) => {
                 let peer = self.peers.entry(s.robot).or_insert(Peer {
@@ -482,14 +488,17 @@ impl Agent {
     }
 
     /// A newer epoch: plans of older ones no longer count.
-    fn new_epoch(&mut self, epoch: u64) {
+    /// True when `epoch` is newer than any seen so far.
+    fn new_epoch(&mut self, epoch: u64) -> bool {
         if self.epoch.is_none_or(|e| epoch > e) {
             if self.epoch.is_some() {
                 tracing::info!(epoch, "new coordinator epoch");
             }
             self.epoch = Some(epoch);
             self.plans.clear();
+            return true;
         }
+        false
     }
 
     fn on_plan(&mut self, msg: PlanMsg) {
@@ -506,7 +515,7 @@ impl Agent {
             tracing::warn!(window = msg.window, "dropped a plan that is not a legal path");
             return;
         }
-        self.new_epoch(msg.epoch);
+        let _ = self.new_epoch(msg.epoch);
         let track = Track { start_tick: msg.start_tick, path };
         if !self.in_fallback {
             self.plans.retain(|(w, _)| *w != msg.window);

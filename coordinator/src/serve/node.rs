@@ -47,6 +47,9 @@ enum Phase {
     /// Waiting for the fleet (fresh start), or collecting states after a restart or freeze.
     Gathering {
         since: Instant,
+        /// How long to gather at least once the clock runs: a tick, so the states queued during
+        /// a freeze are replaced by fresh ones and the agents' intents are in.
+        min_wait: Duration,
     },
     Running,
 }
@@ -99,6 +102,7 @@ impl Coordinator {
         settings: Settings,
     ) -> Self {
         let epoch = settings.epoch;
+        let settings_tick = settings.tick;
         Coordinator {
             session,
             keys,
@@ -109,7 +113,7 @@ impl Coordinator {
             epoch,
             clock: None,
             adopted_origin: None,
-            phase: Phase::Gathering { since: Instant::now() },
+            phase: Phase::Gathering { since: Instant::now(), min_wait: settings_tick },
             next: None,
             planning_since: None,
             last_heartbeat: None,
@@ -218,8 +222,8 @@ impl Coordinator {
     async fn step(&mut self, planning: &mut Option<JoinHandle<Outcome>>) {
         let now = Instant::now();
         self.heartbeat(now, planning).await;
-        if let Phase::Gathering { since } = self.phase {
-            self.check_ready(now, since);
+        if let Phase::Gathering { since, min_wait } = self.phase {
+            self.check_ready(now, since, min_wait);
         }
         if self.phase == Phase::Running
             && planning.is_none()
@@ -276,17 +280,17 @@ impl Coordinator {
         }
         self.fleet.forget_plans();
         self.next = None;
-        self.phase = Phase::Gathering { since: now };
+        self.phase = Phase::Gathering { since: now, min_wait: self.settings.tick };
     }
 
     /// Decide whether the fleet is ready; fix the clock and the first window when it is.
-    fn check_ready(&mut self, now: Instant, since: Instant) {
+    fn check_ready(&mut self, now: Instant, since: Instant, min_wait: Duration) {
         let active = self.fleet.active(now).count();
         let tick = self.settings.tick;
         if let Some(clock) = self.clock.or_else(|| self.adopted_origin.map(|o| Clock::new(o, tick))) {
-            // Restart or resync: the clock runs already; gather for at least one tick.
+            // Restart or resync: the clock runs already.
             let waited = now.saturating_duration_since(since);
-            let enough = active >= self.settings.expect.max(1) && waited >= tick;
+            let enough = active >= self.settings.expect.max(1) && waited >= min_wait;
             if !(enough || (active > 0 && waited >= tick * 4)) {
                 return;
             }
