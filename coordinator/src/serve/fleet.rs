@@ -41,6 +41,8 @@ pub struct Robot {
     pub last_seen: Instant,
     /// Latest intent published in fallback: `(start_tick, path)`.
     pub intent: Option<(u64, Vec<Pos>)>,
+    /// When the latest intent arrived.
+    pub intent_seen: Option<Instant>,
     /// The last plans sent to it in this epoch, oldest first.
     pub plans: VecDeque<SentPlan>,
 }
@@ -137,6 +139,7 @@ impl Fleet {
             token: None,
             last_seen: now,
             intent: None,
+            intent_seen: None,
             plans: VecDeque::new(),
         });
         if msg.tick >= robot.tick || joined {
@@ -164,6 +167,7 @@ impl Fleet {
         }
         if let Some(robot) = self.robots.get_mut(&msg.robot) {
             robot.intent = Some((msg.start_tick, path));
+            robot.intent_seen = Some(Instant::now());
         }
         Ok(())
     }

@@ -22,7 +22,7 @@ use super::stats::Stats;
 use qfleet_common::grid::Pos;
 use qfleet_common::planner::WindowRobot;
 use qfleet_common::scenario::RobotSpec;
-use qfleet_common::wire::{Encoding, HeartbeatMsg, PlanMsg, WIRE_VERSION, to_wire_pos};
+use qfleet_common::wire::{Encoding, HeartbeatMsg, Mode, PlanMsg, WIRE_VERSION, to_wire_pos};
 use qfleet_net::FleetKeys;
 use qfleet_net::payload::put;
 use std::collections::HashSet;
@@ -290,7 +290,12 @@ impl Coordinator {
         if let Some(clock) = self.clock.or_else(|| self.adopted_origin.map(|o| Clock::new(o, tick))) {
             // Restart or resync: the clock runs already.
             let waited = now.saturating_duration_since(since);
-            let enough = active >= self.settings.expect.max(1) && waited >= min_wait;
+            // Robots in fallback are predicted from their intents, which they re-publish when
+            // they see us: wait for those too, so the first windows start where they will be.
+            let intents_in = self.fleet.active(now).all(|r| {
+                r.mode != Mode::Fallback || r.pos == r.goal || r.intent_seen.is_some_and(|t| t >= since)
+            });
+            let enough = active >= self.settings.expect.max(1) && waited >= min_wait && intents_in;
             if !(enough || (active > 0 && waited >= tick * 4)) {
                 return;
             }
