@@ -468,8 +468,11 @@ impl Fleet {
         }
     }
 
-    /// Applies one fault and returns its trace line (stamped when the signal was sent).
+    /// Applies one fault and returns its trace line (stamped just before the signal is sent).
     fn apply(&mut self, fault: &FaultSection, live: &LiveView) -> Result<TraceLine, String> {
+        // Stamped before the signal: reaping a killed process takes a moment, and an agent may
+        // already have reacted (and been recorded) by the time `kill` returns.
+        let at = Instant::now();
         tracing::info!("tick {:?}: {fault}", live.tick);
         match fault.action {
             FaultAction::KillCoordinator => self.signal_coordinator(Signal::SIGKILL),
@@ -499,7 +502,7 @@ impl Fleet {
             FaultAction::NoCoordinator => {}
         }
         Ok(TraceLine {
-            t_ms: self.ms_since_start(Instant::now()),
+            t_ms: self.ms_since_start(at),
             event: TraceEvent::Fault { action: fault.action.to_string(), tick: fault.tick },
         })
     }
