@@ -46,6 +46,21 @@ impl RobotDomain {
     pub fn contains(&self, t: usize, c: CellId) -> bool {
         self.layers.get(t).is_some_and(|l| l.binary_search(&c).is_ok())
     }
+
+    /// The robot's greedy window path inside the domain, ignoring every other robot: each step
+    /// moves to the kept neighbour closest to the goal (waiting wins ties, then the lower cell).
+    /// A cheap, solver-free initial state for the annealer; it may collide with other robots.
+    pub fn greedy_path(&self, grid: &Grid, to_goal: &DistanceTable) -> Option<Vec<CellId>> {
+        let mut path = vec![self.start];
+        for layer in self.layers.iter().skip(1) {
+            let here = *path.last()?;
+            let rank = |n: CellId| (to_goal.get(n), n != here, n);
+            let next =
+                grid.moves(here).filter(|n| layer.binary_search(n).is_ok()).min_by_key(|&n| rank(n))?;
+            path.push(next);
+        }
+        Some(path)
+    }
 }
 
 /// Compute a robot's domain; `blocked(t, c)` removes cells taken at step `t >= 1`.
@@ -94,6 +109,19 @@ fn drop_dead_ends(grid: &Grid, layers: &mut [Vec<CellId>]) {
 mod tests {
     use super::*;
     use crate::grid::Pos;
+
+    #[test]
+    fn greedy_path_walks_to_the_goal_and_waits_there() {
+        let g = Grid::open(6, 6);
+        let goal = g.index(Pos::new(2, 0));
+        let table = DistanceTable::from_target(&g, goal);
+        let start = g.index(Pos::new(0, 0));
+        let d = robot_domain(&g, &table, start, DomainLimits { window: 4, slack: 1 }, |_, _| false);
+        let path = d.greedy_path(&g, &table).unwrap_or_default();
+        let cells: Vec<Pos> = path.iter().map(|&c| g.pos(c)).collect();
+        assert_eq!(cells, [(0, 0), (1, 0), (2, 0), (2, 0), (2, 0)].map(|(x, y)| Pos::new(x, y)));
+        assert!(path.iter().enumerate().all(|(t, &c)| d.contains(t, c)));
+    }
 
     #[test]
     fn open_grid_keeps_the_shortest_path_band_and_waits() {

@@ -2,7 +2,8 @@
 //!
 //! The pipeline per window:
 //! 1. the classical window plan (prioritised space-time A*) is computed as warm start; its cells
-//!    are added to the robots' pruned domains, so a valid state always exists in the encoding,
+//!    are added to the robots' pruned domains, so a valid state always exists in the encoding
+//!    (with `warm_start` off, each robot's greedy path inside its domain is the start state),
 //! 2. robots are split into independent components (see [`super::decompose`]), each encoded as
 //!    its own QUBO and solved in parallel; results are merged in component order, so they do not
 //!    depend on the thread count,
@@ -156,6 +157,15 @@ pub fn plan_window_with(
                 }
                 if let Some(prev) = &previous {
                     warm.push(group.iter().map(|&r| prev[r].clone()).collect());
+                }
+                // without the classical plan, each robot's greedy path (others ignored) is a
+                // cheap start state for the reads and, when it is valid, a candidate
+                if !cfg.warm_start {
+                    let greedy: Option<Vec<Vec<CellId>>> = group
+                        .iter()
+                        .map(|&r| domains[free.iter().position(|&f| f == r)?].greedy_path(grid, &tables[r]))
+                        .collect();
+                    warm.extend(greedy);
                 }
                 let input = ComponentInput {
                     grid,
