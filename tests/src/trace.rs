@@ -95,6 +95,7 @@ pub struct Executed {
 
 /// Rebuilds the per-tick trajectories from the states in the trace. For a tick with several
 /// states of one robot (a mode change is published at once), the last one received wins; a
+/// state older than the robot's newest one is ignored (a restarted agent's pre-clock states); a
 /// tick without a state repeats the previous cell (counted in `gaps`), and before its first
 /// state a robot is at its start.
 pub fn rebuild(trace: &[TraceLine], robots: &[TrackedRobot]) -> Executed {
@@ -104,7 +105,11 @@ pub fn rebuild(trace: &[TraceLine], robots: &[TrackedRobot]) -> Executed {
         if let TraceEvent::State(state) = &line.event
             && let Some(&r) = index.get(&state.robot)
         {
-            seen[r].insert(state.tick, (from_wire_pos(state.pos), state.mode));
+            // A restarted agent reports tick 0 until it has the clock: never go back in time.
+            let newest = seen[r].keys().next_back().copied().unwrap_or(0);
+            if state.tick >= newest {
+                seen[r].insert(state.tick, (from_wire_pos(state.pos), state.mode));
+            }
         }
     }
     let last_tick = seen.iter().filter_map(|s| s.keys().next_back().copied()).max().unwrap_or(0);
@@ -195,6 +200,7 @@ pub(crate) mod tests {
             // a mode change re-published for the same tick: the last one wins
             state(3.3, 5, 3, [1, 0], Mode::Arrived),
             state(3.4, 99, 9, [1, 1], Mode::Arrived), // unknown robot: ignored
+            state(3.5, 7, 0, [2, 2], Mode::Centralized), // restarted agent before the clock: ignored
         ];
         let run = rebuild(&trace, &robots);
         assert_eq!(run.last_tick, 4);

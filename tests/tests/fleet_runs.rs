@@ -178,3 +178,26 @@ fn killed_agent_in_a_corridor_the_others_go_round_the_ring() {
     // Robot 2 dies at tick 5 in the left corridor robot 4 needs; the way round is ~30 steps.
     assert_others_finish_around_dead_agent(2, 5);
 }
+
+#[test]
+fn without_a_coordinator_agents_plan_locally_and_arrive() {
+    let (outcome, _dir) = run_hard_4(vec![fault(FaultAction::NoCoordinator, 0)]);
+    let r = &outcome.report;
+    assert_eq!((r.agents, r.arrived), (4, 4), "report: {r:?}");
+    assert_eq!(r.windows.planned, 0, "no coordinator ran, so nothing was planned centrally");
+    assert!(outcome.trace.iter().all(|l| !matches!(l.event, TraceEvent::Plan(_) | TraceEvent::Heartbeat(_))));
+    assert!(
+        outcome.trace.iter().any(|l| matches!(l.event, TraceEvent::Intent(_))),
+        "agents published no intent"
+    );
+    assert_valid_motion(&outcome, &[]);
+}
+
+#[test]
+fn a_restarted_agent_resumes_from_its_last_cell_and_arrives() {
+    let (outcome, _dir) =
+        run_hard_4(vec![fault(FaultAction::KillAgent(1), 6), fault(FaultAction::RestartAgent(1), 10)]);
+    let r = &outcome.report;
+    assert_eq!((r.agents, r.arrived), (4, 4), "report: {r:?}, run dir {}", outcome.work_dir.display());
+    assert_valid_motion(&outcome, &[]);
+}
