@@ -295,7 +295,9 @@ impl Coordinator {
             let intents_in = self.fleet.active(now).all(|r| {
                 r.mode != Mode::Fallback || r.pos == r.goal || r.intent_seen.is_some_and(|t| t >= since)
             });
-            let enough = active >= self.settings.expect.max(1) && waited >= min_wait && intents_in;
+            let enough = active >= self.settings.expect.max(1)
+                && waited >= min_wait
+                && (intents_in || waited >= tick * 2);
             if !(enough || (active > 0 && waited >= tick * 4)) {
                 return;
             }
