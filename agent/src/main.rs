@@ -5,7 +5,6 @@
 //! global tick), [`track`] (timed paths), [`fallback`] (local planning among peers), [`io`]
 //! (Zenoh subscriptions and the map query), [`node`] (the event loop), [`stats`] (`--stats-out`).
 
-mod clock;
 mod fallback;
 mod io;
 mod node;
@@ -147,31 +146,9 @@ fn planner_config(source: &RobotSource, seed: Option<u64>) -> PlannerConfig {
     cfg
 }
 
-async fn shutdown_signal() {
-    let ctrl_c = tokio::signal::ctrl_c();
-    match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-        Ok(mut term) => {
-            tokio::select! {
-                _ = ctrl_c => {}
-                _ = term.recv() => {}
-            }
-        }
-        Err(e) => {
-            tracing::warn!("cannot listen for SIGTERM: {e}");
-            let _ = ctrl_c.await;
-        }
-    }
-}
-
 fn main() -> ExitCode {
     let args = Args::parse();
-    let _ = tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| "info,zenoh=warn".into()),
-        )
-        .try_init();
+    qfleet_net::process::init_logging();
     match run(args) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
@@ -221,7 +198,7 @@ fn run(args: Args) -> Result<(), String> {
         };
         tracing::info!(robot = args.robot, start = %source.start, goal = %source.goal, tick_ms, encoding = %args.encoding, "agent up");
         let mut agent = node::Agent::new(session.clone(), keys, settings, Arc::new(grid), cfg);
-        agent.run(rx, shutdown_signal()).await;
+        agent.run(rx, qfleet_net::process::shutdown_signal()).await;
         drop(subs);
         let _ = session.close().await;
         Ok::<_, String>(agent.stats)

@@ -8,7 +8,6 @@
 //! A plan from the coordinator (same or newer epoch) that starts where the robot will be is
 //! taken at its start tick, which ends the fallback.
 
-use crate::clock::Clock;
 use crate::fallback::{PeerView, must_yield, plan_intent};
 use crate::io::Event;
 use crate::stats::Stats;
@@ -20,6 +19,7 @@ use qfleet_common::wire::{
     Encoding, IntentMsg, Mode, PlanMsg, StateMsg, WIRE_VERSION, from_wire_pos, to_wire_pos,
 };
 use qfleet_net::FleetKeys;
+use qfleet_net::clock::Clock;
 use qfleet_net::payload::put;
 use std::collections::BTreeMap;
 use std::sync::Arc;

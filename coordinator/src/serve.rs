@@ -5,7 +5,6 @@
 //! window against a deadline), [`io`] (Zenoh subscriptions and the map queryable), [`node`]
 //! (the event loop) and [`stats`] (what `--stats-out` records).
 
-mod clock;
 mod fleet;
 mod io;
 mod node;
@@ -128,38 +127,8 @@ fn unix_ms() -> u64 {
         .unwrap_or(0)
 }
 
-/// Resolves on SIGINT or SIGTERM.
-async fn shutdown_signal() {
-    let ctrl_c = tokio::signal::ctrl_c();
-    #[cfg(unix)]
-    {
-        let mut term = match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-            Ok(s) => s,
-            Err(e) => {
-                tracing::warn!("cannot listen for SIGTERM: {e}");
-                let _ = ctrl_c.await;
-                return;
-            }
-        };
-        tokio::select! {
-            _ = ctrl_c => {}
-            _ = term.recv() => {}
-        }
-    }
-    #[cfg(not(unix))]
-    {
-        let _ = ctrl_c.await;
-    }
-}
-
 pub fn run(args: ServeArgs) -> ExitCode {
-    let _ = tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| "info,zenoh=warn".into()),
-        )
-        .try_init();
+    qfleet_net::process::init_logging();
     match serve(args) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
@@ -209,7 +178,7 @@ fn serve(args: ServeArgs) -> Result<(), String> {
             "coordinator up: {}", scenario.name
         );
         let mut coordinator = node::Coordinator::new(session.clone(), keys, planner, fleet, settings);
-        coordinator.run(rx, shutdown_signal()).await;
+        coordinator.run(rx, qfleet_net::process::shutdown_signal()).await;
         drop(subs);
         let _ = session.close().await;
         Ok::<_, String>(coordinator.stats)

@@ -4,11 +4,14 @@
 //! JSON5 file for `zenohd` deployments), [`keys`] names every key expression of a fleet, and
 //! [`payload`] puts wire messages on samples and takes them off again, choosing bincode or JSON
 //! from the sample's encoding. The message types and codec themselves live in
-//! `qfleet_common::wire`; nothing here plans or simulates.
+//! `qfleet_common::wire`; nothing here plans or simulates. [`clock`] is the fleet's tick clock and [`process`]
+//! the log set-up and shutdown signal every binary uses.
 
+pub mod clock;
 pub mod config;
 pub mod keys;
 pub mod payload;
+pub mod process;
 
 pub use config::{NetError, Role, ZenohArgs};
 pub use keys::FleetKeys;

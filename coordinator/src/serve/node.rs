@@ -14,7 +14,6 @@
 //! from their states, and one that wakes up from a freeze starts a new epoch; either way it
 //! gathers states for a few ticks and resumes at a window boundary just ahead.
 
-use super::clock::Clock;
 use super::fleet::{Fleet, Rejected, SentPlan};
 use super::io::Event;
 use super::pipeline::{Outcome, WindowJob, WindowPlanner};
@@ -24,6 +23,7 @@ use qfleet_common::planner::WindowRobot;
 use qfleet_common::scenario::RobotSpec;
 use qfleet_common::wire::{Encoding, HeartbeatMsg, Mode, PlanMsg, WIRE_VERSION, to_wire_pos};
 use qfleet_net::FleetKeys;
+use qfleet_net::clock::Clock;
 use qfleet_net::payload::put;
 use std::collections::HashSet;
 use std::time::{Duration, Instant};
@@ -241,7 +241,7 @@ impl Coordinator {
         if now < clock.start_of(0) {
             return;
         }
-        let tick = clock.tick_at(now);
+        let tick = clock.tick_at_or_zero(now);
         if self.last_heartbeat.is_some_and(|h| tick <= h) {
             return;
         }
@@ -302,10 +302,10 @@ impl Coordinator {
                 return;
             }
             if self.clock.is_none() {
-                tracing::info!(tick = clock.tick_at(now), "adopting the running fleet's clock");
+                tracing::info!(tick = clock.tick_at_or_zero(now), "adopting the running fleet's clock");
                 self.clock = Some(clock);
             }
-            let start = clock.tick_at(now) + 2 + self.lead_ticks();
+            let start = clock.tick_at_or_zero(now) + 2 + self.lead_ticks();
             self.start_running(start, active);
         } else if active >= self.settings.expect.max(1) {
             // Fresh start: tick 0 begins once the first window has had time to be planned.
@@ -329,7 +329,7 @@ impl Coordinator {
         let deadline = clock.start_of(next.start_tick).checked_sub(self.settings.lead)?;
         if now >= deadline {
             // Too late for this start: move to a boundary just ahead.
-            let start_tick = clock.tick_at(now) + 2 + self.lead_ticks();
+            let start_tick = clock.tick_at_or_zero(now) + 2 + self.lead_ticks();
             tracing::warn!(window = next.index, start_tick, "window start passed before planning; moved on");
             self.next = Some(NextWindow { start_tick, ..next });
             return None;
@@ -404,7 +404,7 @@ impl Coordinator {
             self.stats.failed_windows += 1;
             self.next = Some(NextWindow {
                 index: job.window,
-                start_tick: clock.tick_at(Instant::now()) + 2 + self.lead_ticks(),
+                start_tick: clock.tick_at_or_zero(Instant::now()) + 2 + self.lead_ticks(),
             });
             return;
         }

@@ -1,7 +1,9 @@
-//! The agent's view of the global clock: tick `t` starts at `origin + t * tick`.
+//! The fleet's global clock: tick `t` starts at `origin + t * tick`.
 //!
-//! The origin comes from the coordinator's heartbeats (the earliest origin they imply, which is
-//! the least delayed one) or, without a coordinator, from `--clock-origin-ms` on the wall clock.
+//! The coordinator fixes the origin when the fleet is ready, or adopts the agents' running clock
+//! after a restart (estimated from their states). Agents take it from the coordinator's
+//! heartbeats (the earliest origin they imply, which is the least delayed one) or, without a
+//! coordinator, from `--clock-origin-ms` on the wall clock.
 
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
@@ -50,6 +52,11 @@ impl Clock {
         Some((elapsed.as_nanos() / self.tick.as_nanos().max(1)) as u64)
     }
 
+    /// The tick running at `now`, counting the time before tick 0 as tick 0.
+    pub fn tick_at_or_zero(&self, now: Instant) -> u64 {
+        self.tick_at(now).unwrap_or(0)
+    }
+
     /// The instant tick `tick` begins.
     pub fn start_of(&self, tick: u64) -> Instant {
         self.origin + self.tick.saturating_mul(u32::try_from(tick).unwrap_or(u32::MAX))
@@ -59,6 +66,17 @@ impl Clock {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn ticks_and_instants_agree() {
+        let t0 = Instant::now();
+        let c = Clock::new(t0, Duration::from_millis(100));
+        assert_eq!(c.tick_at_or_zero(t0), 0);
+        assert_eq!(c.tick_at_or_zero(t0 + Duration::from_millis(250)), 2);
+        assert_eq!(c.start_of(3), t0 + Duration::from_millis(300));
+        let seen = t0 + Duration::from_millis(1000);
+        assert_eq!(Clock::origin_from(seen, 10, Duration::from_millis(100)), t0);
+    }
 
     #[test]
     fn heartbeats_keep_the_least_delayed_origin() {
