@@ -8,6 +8,7 @@
 use crate::stats::{AgentStats, CoordinatorStats};
 use crate::trace::{Executed, TraceEvent, TraceLine};
 use qfleet_common::Pos;
+use qfleet_common::checker::{Violation, ViolationKind};
 use qfleet_common::scenario::run::FaultAction;
 use qfleet_common::wire::Mode;
 use serde::{Deserialize, Serialize};
@@ -77,26 +78,6 @@ pub struct MessagesReport {
     pub malformed_dropped: u64,
 }
 
-/// The kinds of violation the checker reports.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub enum ViolationKind {
-    WrongStart,
-    GoalNotReached,
-    OutOfMap,
-    Obstacle,
-    Jump,
-    Vertex,
-    Swap,
-}
-
-/// One violation: its kind, the robots (scenario indices) and the tick.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct Violation {
-    pub kind: ViolationKind,
-    pub robots: Vec<usize>,
-    pub time: usize,
-}
-
 /// The checker's verdict on the executed trajectories.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct Verdict {
@@ -148,11 +129,10 @@ fn conflicts(violations: &[Violation], executed: &Executed) -> Conflicts {
     let mode_at = |r: usize, t: usize| executed.modes.get(r).and_then(|m| m.get(t)).copied();
     let mut out = Conflicts::default();
     for v in violations {
+        let time = v.time.unwrap_or(0);
         let in_fallback = v.robots.iter().any(|&r| {
-            mode_at(r, v.time) == Some(Mode::Fallback)
-                || (v.kind == ViolationKind::Swap
-                    && v.time > 0
-                    && mode_at(r, v.time - 1) == Some(Mode::Fallback))
+            mode_at(r, time) == Some(Mode::Fallback)
+                || (v.kind == ViolationKind::Swap && time > 0 && mode_at(r, time - 1) == Some(Mode::Fallback))
         });
         let bucket = if in_fallback { &mut out.by_mode.fallback } else { &mut out.by_mode.centralized };
         match v.kind {
@@ -387,6 +367,10 @@ mod tests {
         assert_eq!(report.fallback.ticks_in_fallback, 4);
     }
 
+    fn violation(kind: ViolationKind, robots: Vec<usize>, time: usize) -> Violation {
+        Violation { kind, robots, time: Some(time), cells: Vec::new(), message: String::new() }
+    }
+
     #[test]
     fn conflicts_are_split_by_mode_and_fail_the_run() {
         let trace = kill_and_restart_trace();
@@ -394,10 +378,10 @@ mod tests {
             [TrackedRobot { id: 0, start: Pos::new(0, 0) }, TrackedRobot { id: 1, start: Pos::new(2, 0) }];
         let executed = rebuild(&trace, &robots);
         let violations = vec![
-            Violation { kind: ViolationKind::Vertex, robots: vec![0, 1], time: 0 },
-            Violation { kind: ViolationKind::Swap, robots: vec![0, 1], time: 2 },
-            Violation { kind: ViolationKind::Vertex, robots: vec![0, 1], time: 2 },
-            Violation { kind: ViolationKind::Jump, robots: vec![1], time: 2 },
+            violation(ViolationKind::Vertex, vec![0, 1], 0),
+            violation(ViolationKind::Swap, vec![0, 1], 2),
+            violation(ViolationKind::Vertex, vec![0, 1], 2),
+            violation(ViolationKind::Jump, vec![1], 2),
         ];
         let report = compute(&ReportInputs {
             trace: &trace,

@@ -9,7 +9,7 @@ use crate::faults::FaultSchedule;
 use crate::process::{Binaries, ChildGuard, ProcessError, free_port};
 use crate::progress::{Progress, Snapshot};
 use crate::recorder::{Received, Recorder, session_config};
-use crate::report::{self, Report, ReportInputs, Verdict, Violation, ViolationKind};
+use crate::report::{self, Report, ReportInputs, Verdict};
 use crate::stats::{AgentStats, CoordinatorStats, read_json};
 use crate::trace::{Executed, TraceEvent, TraceLine, TraceWriter, TrackedRobot, rebuild};
 use nix::sys::signal::Signal;
@@ -658,24 +658,7 @@ fn finish(
 
 /// The checker's report in the report module's terms.
 fn verdict(check: &CheckReport) -> Verdict {
-    use checker::ViolationKind as K;
-    let violations = check
-        .violations
-        .iter()
-        .map(|v| Violation {
-            kind: match v.kind {
-                K::AgentCount | K::WrongStart => ViolationKind::WrongStart,
-                K::GoalNotReached => ViolationKind::GoalNotReached,
-                K::OutOfMap => ViolationKind::OutOfMap,
-                K::Obstacle => ViolationKind::Obstacle,
-                K::Jump => ViolationKind::Jump,
-                K::Vertex => ViolationKind::Vertex,
-                K::Swap => ViolationKind::Swap,
-            },
-            robots: v.robots.clone(),
-            time: v.time.unwrap_or(0),
-        })
-        .collect();
+    let violations = check.violations.clone();
     let m = check.metrics.unwrap_or_default();
     Verdict { violations, soc: m.soc as usize, makespan: m.makespan as usize, soc_lb: m.soc_lb as usize }
 }
