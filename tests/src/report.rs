@@ -150,6 +150,22 @@ fn conflicts(violations: &[Violation], executed: &Executed) -> Conflicts {
     out
 }
 
+/// For each fault that `selects`, and each robot in mode `from` just before it, the time of the
+/// robot's first `to` state after the fault.
+fn reactions<'a>(
+    faults: &'a [(f64, FaultAction)],
+    timeline: &'a BTreeMap<u32, Vec<(f64, Mode)>>,
+    from: Mode,
+    to: Mode,
+    selects: impl Fn(&FaultAction) -> bool + 'a,
+) -> impl Iterator<Item = f64> + 'a {
+    faults.iter().filter(move |(_, a)| selects(a)).flat_map(move |&(t_f, _)| {
+        timeline.values().filter_map(move |states| {
+            (mode_before(states, t_f) == Some(from)).then(|| first_after(states, t_f, to)).flatten()
+        })
+    })
+}
+
 /// The states of each robot in order of receipt: `(t_ms, mode)`.
 fn state_timeline(trace: &[TraceLine]) -> BTreeMap<u32, Vec<(f64, Mode)>> {
     let mut timeline: BTreeMap<u32, Vec<(f64, Mode)>> = BTreeMap::new();
@@ -192,24 +208,12 @@ fn max_latency(values: impl Iterator<Item = f64>) -> Option<f64> {
 fn fallback(trace: &[TraceLine], executed: &Executed, goals: &[Pos]) -> FallbackReport {
     let timeline = state_timeline(trace);
     let faults = applied_faults(trace);
-    let detections = faults
-        .iter()
-        .filter(|(_, a)| matches!(a, FaultAction::KillCoordinator | FaultAction::FreezeCoordinator))
-        .flat_map(|&(t_f, _)| {
-            timeline.values().filter_map(move |states| match mode_before(states, t_f) {
-                Some(Mode::Centralized) => first_after(states, t_f, Mode::Fallback),
-                _ => None,
-            })
-        });
-    let rejoins = faults
-        .iter()
-        .filter(|(_, a)| matches!(a, FaultAction::RestartCoordinator | FaultAction::ResumeCoordinator))
-        .flat_map(|&(t_r, _)| {
-            timeline.values().filter_map(move |states| match mode_before(states, t_r) {
-                Some(Mode::Fallback) => first_after(states, t_r, Mode::Centralized),
-                _ => None,
-            })
-        });
+    let detections = reactions(&faults, &timeline, Mode::Centralized, Mode::Fallback, |a| {
+        matches!(a, FaultAction::KillCoordinator | FaultAction::FreezeCoordinator)
+    });
+    let rejoins = reactions(&faults, &timeline, Mode::Fallback, Mode::Centralized, |a| {
+        matches!(a, FaultAction::RestartCoordinator | FaultAction::ResumeCoordinator)
+    });
     FallbackReport {
         agents_switched: timeline
             .values()

@@ -39,30 +39,25 @@ pub fn robots(
         }
         cell(grid, robot.id, "start", robot.start, locate(i, "start"))?;
         cell(grid, robot.id, "goal", robot.goal, locate(i, "goal"))?;
-        if let Some(&other) = starts.get(&robot.start) {
-            let at = locate(i, "start");
-            return Err(InputError::DuplicateCell {
-                at,
-                robot: robot.id,
-                other,
-                what: "start",
-                pos: robot.start,
-            });
-        }
-        starts.insert(robot.start, robot.id);
-        if let Some(&other) = goals.get(&robot.goal) {
-            let at = locate(i, "goal");
-            return Err(InputError::DuplicateCell {
-                at,
-                robot: robot.id,
-                other,
-                what: "goal",
-                pos: robot.goal,
-            });
-        }
-        goals.insert(robot.goal, robot.id);
+        claim(&mut starts, robot, "start", robot.start, locate(i, "start"))?;
+        claim(&mut goals, robot, "goal", robot.goal, locate(i, "goal"))?;
     }
     reachable(grid, robots, locate)
+}
+
+/// Take `pos` as this robot's `what` cell, or report the robot that already has it.
+fn claim(
+    taken: &mut HashMap<Pos, u32>,
+    robot: &RobotSpec,
+    what: &'static str,
+    pos: Pos,
+    at: Location,
+) -> Result<(), InputError> {
+    if let Some(&other) = taken.get(&pos) {
+        return Err(InputError::DuplicateCell { at, robot: robot.id, other, what, pos });
+    }
+    taken.insert(pos, robot.id);
+    Ok(())
 }
 
 /// One start or goal cell: inside the map and free.
