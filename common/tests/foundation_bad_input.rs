@@ -129,7 +129,7 @@ fn zero_robots() {
     let (err, msg) = scenario_err(&with_rows(""));
     assert!(matches!(err, InputError::NoRobots { .. }), "{msg}");
     assert!(msg.contains("(robots)"), "{msg}");
-    let dir = shared();
+    let dir = mapf_data();
     let err = Scenario::from_movingai(
         &dir.join("random-32-32-10.map"),
         &dir.join("random-32-32-10-random-1.scen"),
@@ -193,8 +193,8 @@ fn map_section_needs_exactly_one_source() {
     assert!(msg.contains(&dir.path().display().to_string()), "{msg}");
 }
 
-fn shared() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/mapf")
+fn mapf_data() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../data/mapf")
 }
 
 #[test]
@@ -202,7 +202,7 @@ fn scen_row_naming_another_map_size() {
     let dir = TempDir::new().unwrap();
     let scen =
         write(&dir, "x.scen", "version 1\n0\tm.map\t8\t8\t0\t0\t1\t1\t2\n0\tm.map\t32\t32\t0\t0\t1\t1\t2\n");
-    let map = shared().join("empty-8-8.map");
+    let map = mapf_data().join("empty-8-8.map");
     let err = Scenario::from_movingai(&map, &scen, 2).unwrap_err();
     assert!(matches!(err, InputError::ScenMapSize { found_width: 32, map_width: 8, .. }), "{err}");
     assert!(err.to_string().contains("x.scen:3:"), "{err}");
@@ -213,7 +213,7 @@ fn scen_row_naming_another_map_size() {
 #[test]
 fn malformed_scen_rows_and_too_few_agents() {
     let dir = TempDir::new().unwrap();
-    let map = shared().join("empty-8-8.map");
+    let map = mapf_data().join("empty-8-8.map");
     let scen = write(&dir, "y.scen", "version 1\n0\tm.map\t8\t8\t0\tz\t1\t1\t2\n");
     let err = Scenario::from_movingai(&map, &scen, 1).unwrap_err();
     assert!(err.to_string().contains("y.scen:2: bad .scen file: field 6 (start_y)"), "{err}");

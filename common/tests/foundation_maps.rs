@@ -1,4 +1,4 @@
-//! Every MovingAI map and scenario in `../shared/mapf/` parses, and the paper scenarios load
+//! Every MovingAI map and scenario in `data/mapf/` parses, and the paper scenarios load
 //! with the cells the paper lists.
 
 use qfleet_common::mapfile::load_map;
@@ -11,8 +11,8 @@ fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
-fn shared_mapf() -> PathBuf {
-    root().join("../shared/mapf")
+fn mapf_data() -> PathBuf {
+    root().join("../data/mapf")
 }
 
 fn files_with(ext: &str, dir: &PathBuf) -> Vec<PathBuf> {
@@ -26,8 +26,8 @@ fn files_with(ext: &str, dir: &PathBuf) -> Vec<PathBuf> {
 }
 
 #[test]
-fn every_shared_map_parses_with_its_header_size() {
-    let maps = files_with("map", &shared_mapf());
+fn every_data_map_parses_with_its_header_size() {
+    let maps = files_with("map", &mapf_data());
     assert!(maps.len() >= 5, "expected the MovingAI maps, found {maps:?}");
     for path in maps {
         let grid = load_map(&path).unwrap_or_else(|e| panic!("{e}"));
@@ -41,8 +41,8 @@ fn every_shared_map_parses_with_its_header_size() {
 }
 
 #[test]
-fn every_shared_scen_parses_and_builds_scenarios() {
-    let dir = shared_mapf();
+fn every_data_scen_parses_and_builds_scenarios() {
+    let dir = mapf_data();
     let scens = files_with("scen", &dir);
     assert!(scens.len() >= 3, "expected the MovingAI scenarios, found {scens:?}");
     for scen in scens {
@@ -69,7 +69,7 @@ fn every_shared_scen_parses_and_builds_scenarios() {
 
 #[test]
 fn random_32_first_row_matches_the_file() {
-    let dir = shared_mapf();
+    let dir = mapf_data();
     let s = Scenario::from_movingai(
         &dir.join("random-32-32-10.map"),
         &dir.join("random-32-32-10-random-1.scen"),
@@ -154,8 +154,8 @@ fn every_paper_scenario_loads() {
 #[test]
 fn map_file_and_scen_rows_in_a_scenario_file() {
     let dir = tempfile::TempDir::new().unwrap();
-    let map = shared_mapf().join("random-32-32-10.map");
-    let scen = shared_mapf().join("random-32-32-10-random-1.scen");
+    let map = mapf_data().join("random-32-32-10.map");
+    let scen = mapf_data().join("random-32-32-10-random-1.scen");
     let text = format!(
         "name = \"r16\"\n[map]\nfile = {:?}\nscen = {:?}\nagents = 16\n[planner]\nsolver = \"pp\"\nwindow = 6\n",
         map.display().to_string(),
@@ -170,7 +170,7 @@ fn map_file_and_scen_rows_in_a_scenario_file() {
     assert_eq!(s.map_label(), "random-32-32-10.map");
     assert_eq!((s.planner.solver.as_deref(), s.planner.window), (Some("pp"), Some(6)));
     // A relative map path is read next to the scenario file, not the working directory.
-    std::fs::copy(shared_mapf().join("empty-8-8.map"), dir.path().join("e.map")).unwrap();
+    std::fs::copy(mapf_data().join("empty-8-8.map"), dir.path().join("e.map")).unwrap();
     let path = dir.path().join("e.toml");
     std::fs::write(
         &path,

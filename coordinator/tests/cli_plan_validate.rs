@@ -10,8 +10,8 @@ fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
-fn shared(name: &str) -> PathBuf {
-    root().join("../shared/mapf").join(name)
+fn mapf_data(name: &str) -> PathBuf {
+    root().join("../data/mapf").join(name)
 }
 
 fn paper(name: &str) -> PathBuf {
@@ -74,7 +74,7 @@ fn plan_cbs_on_paper_scenario_then_validate_exits_0() {
 fn plan_pp_from_movingai_then_validate_with_map_and_with_scen() {
     let dir = TempDir::new().unwrap();
     let sol = dir.path().join("r.txt");
-    let (map, scen) = (shared("random-32-32-10.map"), shared("random-32-32-10-random-1.scen"));
+    let (map, scen) = (mapf_data("random-32-32-10.map"), mapf_data("random-32-32-10-random-1.scen"));
     let out = run(&[
         "plan",
         "--map",
@@ -112,7 +112,7 @@ fn validate_exits_1_on_an_infeasible_plan_and_lists_violations() {
          solution=\n0:(0,0),(1,0),\n1:(1,0),(0,0),\n2:(1,0),(3,0),\n",
     )
     .unwrap();
-    let out = run(&["validate", s(&shared("empty-8-8.map")), s(&sol)]);
+    let out = run(&["validate", s(&mapf_data("empty-8-8.map")), s(&sol)]);
     assert_eq!(code(&out), 1, "{}", stderr(&out));
     let report = json_line(&out);
     assert_eq!(report["feasible"], false);
@@ -128,12 +128,12 @@ fn validate_exits_1_on_an_infeasible_plan_and_lists_violations() {
 fn validate_exits_2_when_input_cannot_be_read() {
     let dir = TempDir::new().unwrap();
     let missing = dir.path().join("missing.txt");
-    let out = run(&["validate", s(&shared("empty-8-8.map")), s(&missing)]);
+    let out = run(&["validate", s(&mapf_data("empty-8-8.map")), s(&missing)]);
     assert_eq!(code(&out), 2);
     assert!(stderr(&out).contains("missing.txt: cannot read"), "{}", stderr(&out));
     let garbage = dir.path().join("garbage.txt");
     std::fs::write(&garbage, "agents=1\nstarts=(0,0),\ngoals=(1,0),\nsolution=\n0:(0,0)(\n").unwrap();
-    let out = run(&["validate", s(&shared("empty-8-8.map")), s(&garbage)]);
+    let out = run(&["validate", s(&mapf_data("empty-8-8.map")), s(&garbage)]);
     assert_eq!(code(&out), 2);
     assert!(stderr(&out).contains("garbage.txt:5:"), "{}", stderr(&out));
     assert_no_panic(&out);
@@ -172,11 +172,11 @@ fn bad_movingai_input_exits_2() {
     let dir = TempDir::new().unwrap();
     let scen = dir.path().join("other.scen");
     std::fs::write(&scen, "version 1\n0\tx.map\t16\t16\t0\t0\t1\t1\t2\n").unwrap();
-    let out = run(&["plan", "--map", s(&shared("empty-8-8.map")), "--scen", s(&scen), "--agents", "1"]);
+    let out = run(&["plan", "--map", s(&mapf_data("empty-8-8.map")), "--scen", s(&scen), "--agents", "1"]);
     assert_eq!(code(&out), 2);
     assert!(stderr(&out).contains("other.scen:2:") && stderr(&out).contains("16x16"), "{}", stderr(&out));
     assert_no_panic(&out);
-    let out = run(&["plan", "--map", s(&shared("empty-8-8.map"))]);
+    let out = run(&["plan", "--map", s(&mapf_data("empty-8-8.map"))]);
     assert_eq!(code(&out), 2, "missing --scen/--agents is a usage error");
 }
 
@@ -194,7 +194,7 @@ fn help_is_there_for_plan_and_validate() {
 fn plan_that_gives_up_exits_1_and_writes_an_unsolved_file() {
     let dir = TempDir::new().unwrap();
     let sol = dir.path().join("c.txt");
-    let (map, scen) = (shared("random-32-32-10.map"), shared("random-32-32-10-random-1.scen"));
+    let (map, scen) = (mapf_data("random-32-32-10.map"), mapf_data("random-32-32-10-random-1.scen"));
     let out = run(&[
         "plan",
         "--map",

@@ -64,9 +64,9 @@ pub fn four_robots_10() -> (Vec<Pos>, Vec<Pos>) {
     (rc(&[(0, 0), (9, 0), (0, 9), (9, 9)]), rc(&[(9, 9), (0, 9), (9, 0), (0, 0)]))
 }
 
-/// The shared MovingAI folder, next to the workspace root.
-pub fn shared_mapf(file: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join("..").join("shared").join("mapf").join(file)
+/// The repo's MovingAI folder, `data/mapf/`.
+pub fn mapf_data(file: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join("data").join("mapf").join(file)
 }
 
 /// Every violation the checker finds in a plan, as messages (empty when valid).
@@ -84,10 +84,10 @@ pub fn soc_lower_bound(grid: &Grid, starts: &[Pos], goals: &[Pos]) -> u64 {
     metrics(grid, starts, goals, &[]).soc_lb
 }
 
-/// A MovingAI map and the first `n` usable rows of one of its scenarios, from the shared folder.
+/// A MovingAI map and the first `n` usable rows of one of its scenarios, from `data/mapf/`.
 pub fn movingai(map: &str, scen: &str, n: usize) -> (Grid, Vec<Pos>, Vec<Pos>) {
     let scenario =
-        Scenario::from_movingai(&shared_mapf(map), &shared_mapf(scen), n).unwrap_or_else(|e| panic!("{e}"));
+        Scenario::from_movingai(&mapf_data(map), &mapf_data(scen), n).unwrap_or_else(|e| panic!("{e}"));
     let (starts, goals) = (scenario.starts(), scenario.goals());
     (scenario.grid, starts, goals)
 }
