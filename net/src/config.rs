@@ -41,6 +41,11 @@ pub struct ZenohArgs {
     /// A Zenoh JSON5 configuration file used instead of the embedded default.
     #[arg(long = "zenoh-config", value_name = "FILE")]
     pub zenoh_config: Option<PathBuf>,
+    /// Secured mode: this member's credentials folder (fleet CA, own certificate and key, fleet
+    /// access-control policy). Every link is then mutual TLS and every message is checked
+    /// against the sender's certificate.
+    #[arg(long = "secure", value_name = "DIR")]
+    pub secure: Option<PathBuf>,
 }
 
 /// Why a Zenoh session could not be configured or opened.
@@ -52,6 +57,8 @@ pub enum NetError {
     Setting { key: String, value: String, reason: String },
     #[error("cannot open the Zenoh session: {0}")]
     Open(String),
+    #[error(transparent)]
+    Secure(#[from] crate::secure::SecureError),
 }
 
 fn set(config: &mut zenoh::Config, key: &str, value: &str) -> Result<(), NetError> {
@@ -69,18 +76,34 @@ fn json_list(items: &[String]) -> String {
 
 /// Build the session configuration for `role` from the flags.
 pub fn build_config(args: &ZenohArgs, role: Role) -> Result<zenoh::Config, NetError> {
+    let mut config = unsecured_config(args, role)?;
+    if let Some(dir) = &args.secure {
+        crate::secure::apply(&mut config, dir)?;
+    }
+    Ok(config)
+}
+
+fn unsecured_config(args: &ZenohArgs, role: Role) -> Result<zenoh::Config, NetError> {
+    let tls = |endpoints: &[String]| -> Vec<String> {
+        if args.secure.is_some() {
+            endpoints.iter().map(|e| crate::secure::tls_endpoint(e)).collect()
+        } else {
+            endpoints.to_vec()
+        }
+    };
     if let Some(path) = &args.zenoh_config {
         let mut config = zenoh::Config::from_file(path)
             .map_err(|e| NetError::ConfigFile { path: path.display().to_string(), reason: e.to_string() })?;
         if !args.listen.is_empty() {
-            set(&mut config, "listen/endpoints", &json_list(&args.listen))?;
+            set(&mut config, "listen/endpoints", &json_list(&tls(&args.listen)))?;
         }
         if !args.connect.is_empty() {
-            set(&mut config, "connect/endpoints", &json_list(&args.connect))?;
+            set(&mut config, "connect/endpoints", &json_list(&tls(&args.connect)))?;
         }
         return Ok(config);
     }
     let (listen, connect) = default_endpoints(args, role);
+    let (listen, connect) = (tls(&listen), tls(&connect));
     let mut config = zenoh::Config::default();
     set(&mut config, "mode", "\"peer\"")?;
     set(&mut config, "listen/endpoints", &json_list(&listen))?;

@@ -5,13 +5,17 @@
 //! [`payload`] puts wire messages on samples and takes them off again, choosing bincode or JSON
 //! from the sample's encoding. The message types and codec themselves live in
 //! `qfleet_common::wire`; nothing here plans or simulates. [`clock`] is the fleet's tick clock and [`process`]
-//! the log set-up and shutdown signal every binary uses.
+//! the log set-up and shutdown signal every binary uses. [`credentials`] creates a fleet's
+//! certificates and policy, and [`secure`] turns a session into a secured fleet member (mutual TLS,
+//! access control).
 
 pub mod clock;
 pub mod config;
+pub mod credentials;
 pub mod keys;
 pub mod payload;
 pub mod process;
+pub mod secure;
 
 pub use config::{NetError, Role, ZenohArgs};
 pub use keys::FleetKeys;

@@ -4,7 +4,8 @@
 //! [`runner`] drives one run from [`process`] (children and their guards), [`faults`] (the
 //! schedule), [`recorder`] (the Zenoh trace subscription) and [`trace`] (JSONL and executed
 //! trajectories); [`report`] and [`stats`] turn it into numbers, [`study`] into tables and
-//! plots, and [`progress`] shows it live.
+//! plots, and [`progress`] shows it live. [`stranger`] is the `forge` fault's uncredentialed
+//! session.
 
 pub mod faults;
 pub mod process;
@@ -13,5 +14,6 @@ pub mod recorder;
 pub mod report;
 pub mod runner;
 pub mod stats;
+pub mod stranger;
 pub mod study;
 pub mod trace;

@@ -8,6 +8,7 @@ use crate::trace::TraceEvent;
 use qfleet_common::wire::{self, Encoding, HeartbeatMsg, IntentMsg, PlanMsg, StateMsg, WireMessage};
 use qfleet_net::config::build_config;
 use qfleet_net::{Role, ZenohArgs};
+use std::path::Path;
 use std::sync::mpsc::Sender;
 use std::time::Instant;
 use zenoh::Wait;
@@ -24,11 +25,13 @@ pub struct Recorder {
 /// The Zenoh configuration of the runner's session: the fleet's embedded default for an
 /// observer, listening on `listen` and connecting to `connect` (retried, so it follows
 /// coordinator restarts).
-pub fn session_config(listen: &str, connect: &str) -> Result<zenoh::Config, String> {
+/// `secure` is the observer's credentials folder of a secured run.
+pub fn session_config(listen: &str, connect: &str, secure: Option<&Path>) -> Result<zenoh::Config, String> {
     let args = ZenohArgs {
         listen: vec![listen.to_string()],
         connect: vec![connect.to_string()],
         zenoh_config: None,
+        secure: secure.map(Path::to_path_buf),
     };
     build_config(&args, Role::Observer).map_err(|e| e.to_string())
 }
@@ -122,6 +125,6 @@ mod tests {
 
     #[test]
     fn session_config_is_accepted_by_zenoh() {
-        session_config("tcp/127.0.0.1:0", "tcp/127.0.0.1:7447").unwrap();
+        session_config("tcp/127.0.0.1:0", "tcp/127.0.0.1:7447", None).unwrap();
     }
 }

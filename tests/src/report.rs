@@ -29,6 +29,12 @@ pub struct Report {
     pub windows: WindowsReport,
     pub messages: MessagesReport,
     pub stalls: u64,
+    /// The run's members authenticated each other over mutual TLS under the access policy.
+    #[serde(default)]
+    pub secure: bool,
+    /// What the `forge` fault's stranger sent and read, when that fault was injected.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stranger: Option<crate::stranger::StrangerReport>,
 }
 
 /// Vertex and swap conflicts in the executed run, split by the mode the robots were in.
@@ -120,6 +126,8 @@ pub fn compute(inputs: &ReportInputs) -> Report {
                 + inputs.agents.iter().map(|a| a.malformed_dropped).sum::<u64>(),
         },
         stalls: inputs.agents.iter().map(|a| a.stalls).sum(),
+        secure: false,
+        stranger: None,
     }
 }
 
@@ -311,6 +319,16 @@ impl Report {
             ),
             ("stalls", self.stalls.to_string()),
         ];
+        let mut rows = rows.to_vec();
+        if self.secure {
+            rows.push(("secured", "mutual TLS + access control".to_string()));
+        }
+        if let Some(s) = &self.stranger {
+            rows.push((
+                "stranger",
+                format!("{} forged sent, {} read, {} links", s.forged_sent, s.messages_read, s.peers_linked),
+            ));
+        }
         let width = rows.iter().map(|r| r.0.len()).max().unwrap_or(0);
         rows.iter().map(|(k, v)| format!("{k:<width$}  {v}\n")).collect()
     }

@@ -11,6 +11,7 @@ use crate::progress::{Progress, Snapshot};
 use crate::recorder::{Received, Recorder, session_config};
 use crate::report::{self, Report, ReportInputs, Verdict};
 use crate::stats::{AgentStats, CoordinatorStats, read_json};
+use crate::stranger::Stranger;
 use crate::trace::{Executed, TraceEvent, TraceLine, TraceWriter, TrackedRobot, rebuild};
 use nix::sys::signal::Signal;
 use qfleet_common::Pos;
@@ -20,6 +21,7 @@ use qfleet_common::scenario::Scenario;
 use qfleet_common::scenario::run::{FaultAction, FaultSection};
 use qfleet_common::solution::Solution;
 use qfleet_common::wire::{Mode, StateMsg};
+use qfleet_net::secure::{FleetPolicy, Member};
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -82,6 +84,9 @@ pub struct RunOptions {
     pub progress: bool,
     /// Binaries to run (default: next to the current executable, built if missing).
     pub binaries: Option<Binaries>,
+    /// Secured mode: credentials are created in the run directory and every member runs over
+    /// mutual TLS with the fleet's access-control policy.
+    pub secure: bool,
 }
 
 /// Default tick length when neither the flags nor the scenario give one.
@@ -118,6 +123,16 @@ impl Settings {
             seed: opts.seed.or(run.seed).unwrap_or(1),
         }
     }
+}
+
+/// Credentials for every member of this run's fleet, in `work_dir/credentials`.
+fn create_credentials(scenario: &Scenario, settings: &Settings, work_dir: &Path) -> Result<PathBuf, String> {
+    let dir = work_dir.join("credentials");
+    let policy =
+        FleetPolicy { fleet: settings.fleet.clone(), robots: scenario.robots.iter().map(|r| r.id).collect() };
+    qfleet_net::credentials::create(&dir, &policy, &qfleet_net::credentials::default_names())
+        .map_err(|e| e.to_string())?;
+    Ok(dir)
 }
 
 /// A fleet name no other run on this machine uses.
@@ -175,7 +190,10 @@ pub fn run(source: &Source, opts: &RunOptions) -> Result<RunOutcome, String> {
         Some(b) => b.clone(),
         None => Binaries::locate(false).map_err(|e| e.to_string())?,
     };
-    let mut fleet = Fleet::new(source.clone(), &scenario, settings.clone(), binaries, &work_dir)?;
+    let credentials =
+        if opts.secure { Some(create_credentials(&scenario, &settings, &work_dir)?) } else { None };
+    let mut fleet =
+        Fleet::new(source.clone(), &scenario, settings.clone(), binaries, &work_dir, credentials)?;
     let progress = Progress::new(&scenario.name, settings.max_ticks, opts.progress);
     let looped = fleet.drive(schedule, &progress);
     progress.finish();
@@ -207,6 +225,10 @@ struct Fleet {
     start: Instant,
     events: Receiver<Received>,
     recorder: Option<Recorder>,
+    /// The credentials folder of a secured run (one sub-folder per member).
+    credentials: Option<PathBuf>,
+    /// The `forge` fault's session, once that fault was applied.
+    stranger: Option<Stranger>,
 }
 
 impl Fleet {
@@ -216,12 +238,14 @@ impl Fleet {
         settings: Settings,
         binaries: Binaries,
         work_dir: &Path,
+        credentials: Option<PathBuf>,
     ) -> Result<Self, String> {
         let port = |_| free_port().map_err(|e: ProcessError| e.to_string());
         let coordinator_endpoint = format!("tcp/127.0.0.1:{}", port(0)?);
         let runner_endpoint = format!("tcp/127.0.0.1:{}", port(1)?);
         let (tx, rx) = mpsc::channel();
-        let config = session_config(&runner_endpoint, &coordinator_endpoint)?;
+        let observer = credentials.as_ref().map(|dir| dir.join(Member::Observer.common_name()));
+        let config = session_config(&runner_endpoint, &coordinator_endpoint, observer.as_deref())?;
         let recorder = Recorder::start(config, &settings.fleet, tx)?;
         Ok(Fleet {
             source,
@@ -242,7 +266,17 @@ impl Fleet {
             start: Instant::now(),
             events: rx,
             recorder: Some(recorder),
+            credentials,
+            stranger: None,
         })
+    }
+
+    /// `--secure DIR` for `member` in a secured run; nothing otherwise.
+    fn secure_args(&self, member: &Member) -> Vec<String> {
+        match &self.credentials {
+            Some(dir) => vec!["--secure".into(), dir.join(member.common_name()).display().to_string()],
+            None => Vec::new(),
+        }
     }
 
     fn ms_since_start(&self, at: Instant) -> f64 {
@@ -276,6 +310,7 @@ impl Fleet {
             "--stats-out".into(),
             stats.display().to_string(),
         ]);
+        args.extend(self.secure_args(&Member::Coordinator));
         if let Some(lead) = self.settings.lead_ms {
             args.extend(["--lead-ms".into(), lead.to_string()]);
         }
@@ -326,6 +361,7 @@ impl Fleet {
             "--stats-out".into(),
             stats.display().to_string(),
         ]);
+        args.extend(self.secure_args(&Member::Robot(id)));
         if let Some(silence) = self.settings.silence_ms {
             args.extend(["--silence-ms".into(), silence.to_string()]);
         }
@@ -392,6 +428,10 @@ impl Fleet {
                     writer.write(&line).map_err(|e| e.to_string())?;
                     live.last_fault = Some(fault.to_string());
                     trace.push(line);
+                }
+                if let Some(stranger) = &mut self.stranger {
+                    let cells = live.latest.iter().map(|(&id, s)| (id, s.pos)).collect();
+                    stranger.forge(tick, &cells);
                 }
                 let live_ids: Vec<u32> =
                     self.goals.keys().filter(|id| !self.dead.contains(id)).copied().collect();
@@ -500,6 +540,12 @@ impl Fleet {
                 self.start_agent(id, at)?;
             }
             FaultAction::NoCoordinator => {}
+            FaultAction::Forge => {
+                if self.stranger.is_none() {
+                    let endpoints = [self.coordinator_endpoint.clone(), self.runner_endpoint.clone()];
+                    self.stranger = Some(Stranger::join(&endpoints, &self.settings.fleet)?);
+                }
+            }
         }
         Ok(TraceLine {
             t_ms: self.ms_since_start(at),
@@ -630,7 +676,7 @@ fn finish(
         .collect();
     let agents: Vec<AgentStats> =
         fleet.agent_stats.iter().filter_map(|p| read_json(p)).map(|v| AgentStats::from_json(&v)).collect();
-    let report = report::compute(&ReportInputs {
+    let mut report = report::compute(&ReportInputs {
         trace: &trace,
         executed: &executed,
         goals: &goals,
@@ -638,6 +684,8 @@ fn finish(
         coordinators: &coordinators,
         agents: &agents,
     });
+    report.secure = fleet.credentials.is_some();
+    report.stranger = fleet.stranger.as_ref().map(Stranger::report);
     let mut solution =
         Solution::new(&scenario.map_label(), "qfleet-fleet", starts, goals, executed.paths.clone());
     solution.solved = report.success;

@@ -54,13 +54,16 @@ pub enum FaultAction {
     KillAgent(u32),
     /// Start a killed agent again from its last published cell.
     RestartAgent(u32),
+    /// A stranger (no credentials, no liveliness token) joins and, from this tick on, publishes
+    /// forged heartbeats, plans and states every tick and reads what it can.
+    Forge,
     /// Never start a coordinator: agents plan locally from a shared clock origin.
     NoCoordinator,
 }
 
 /// The accepted spellings, for error messages and `--help`.
 pub const FAULT_ACTIONS: &str = "kill-coordinator, freeze-coordinator, resume-coordinator, \
-     restart-coordinator, kill-agent:ID, restart-agent:ID, no-coordinator";
+     restart-coordinator, kill-agent:ID, restart-agent:ID, no-coordinator, forge";
 
 /// Why a fault action or an `ACTION@TICK` string could not be parsed.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
@@ -92,6 +95,7 @@ impl FromStr for FaultAction {
             "resume-coordinator" => Some(FaultAction::ResumeCoordinator),
             "restart-coordinator" => Some(FaultAction::RestartCoordinator),
             "no-coordinator" => Some(FaultAction::NoCoordinator),
+            "forge" => Some(FaultAction::Forge),
             _ => None,
         };
         if let Some(action) = simple {
@@ -120,6 +124,7 @@ impl fmt::Display for FaultAction {
             FaultAction::KillAgent(id) => write!(f, "kill-agent:{id}"),
             FaultAction::RestartAgent(id) => write!(f, "restart-agent:{id}"),
             FaultAction::NoCoordinator => f.write_str("no-coordinator"),
+            FaultAction::Forge => f.write_str("forge"),
         }
     }
 }
@@ -178,6 +183,7 @@ mod tests {
             FaultAction::KillAgent(3),
             FaultAction::RestartAgent(12),
             FaultAction::NoCoordinator,
+            FaultAction::Forge,
         ];
         for action in all {
             assert_eq!(action.to_string().parse::<FaultAction>(), Ok(action));

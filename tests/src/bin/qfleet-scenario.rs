@@ -25,6 +25,25 @@ enum Command {
     Run(RunArgs),
     /// Run scenarios x modes x seeds and write a Markdown table, a CSV and an SVG plot.
     Study(StudyArgs),
+    /// Create a secured fleet's credentials: a CA, one folder per member, the access policy.
+    Credentials(CredentialsArgs),
+}
+
+#[derive(Args)]
+struct CredentialsArgs {
+    /// Fleet name the access policy is written for.
+    #[arg(long)]
+    fleet: String,
+    /// Robot ids: a comma-separated list of ids and inclusive ranges, e.g. 0-9,12.
+    #[arg(long)]
+    robots: String,
+    /// Output folder (ca/, coordinator/, robot-{id}/, observer/).
+    #[arg(long)]
+    out: PathBuf,
+    /// Subject alternative name of every member certificate (repeatable; default: localhost,
+    /// 127.0.0.1 and ::1). Give the host names or addresses the members are reached at.
+    #[arg(long = "name", value_name = "HOST")]
+    names: Vec<String>,
 }
 
 #[derive(Args)]
@@ -92,6 +111,10 @@ struct RunArgs {
     /// No live progress bar.
     #[arg(long)]
     quiet: bool,
+    /// Secured mode: create credentials for this run, and run every member over mutual TLS
+    /// with the fleet's access-control policy.
+    #[arg(long)]
+    secure: bool,
 }
 
 #[derive(Args)]
@@ -126,6 +149,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Run(args) => run(args),
         Command::Study(args) => study_cmd(args),
+        Command::Credentials(args) => credentials_cmd(args),
     };
     match result {
         Ok(code) => code,
@@ -195,6 +219,7 @@ fn run(args: RunArgs) -> Result<ExitCode, String> {
         fleet: args.fleet_name,
         work_dir: args.work_dir,
         progress: !args.quiet,
+        secure: args.secure,
         ..options(args.fleet)
     };
     let outcome = runner::run(&source, &opts)?;
@@ -229,4 +254,40 @@ fn study_cmd(args: StudyArgs) -> Result<ExitCode, String> {
     let summary = study::run(&opts)?;
     print!("{summary}");
     Ok(ExitCode::SUCCESS)
+}
+
+fn credentials_cmd(args: CredentialsArgs) -> Result<ExitCode, String> {
+    let robots = parse_robot_ids(&args.robots).map_err(|e| format!("--robots: {e}"))?;
+    let names = if args.names.is_empty() { qfleet_net::credentials::default_names() } else { args.names };
+    let policy = qfleet_net::secure::FleetPolicy { fleet: args.fleet, robots };
+    let members = qfleet_net::credentials::create(&args.out, &policy, &names).map_err(|e| e.to_string())?;
+    for (member, dir) in &members {
+        println!("{:<14} {}", member.common_name(), dir.display());
+    }
+    println!("fleet CA key    {} (keep it off the robots)", args.out.join("ca").join("ca.key").display());
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `0-9,12` -> 0..=9 and 12, sorted, without repeats.
+fn parse_robot_ids(text: &str) -> Result<Vec<u32>, String> {
+    let mut ids = std::collections::BTreeSet::new();
+    for part in text.split(',').map(str::trim).filter(|p| !p.is_empty()) {
+        let number = |s: &str| s.trim().parse::<u32>().map_err(|_| format!("{s:?} is not a robot id"));
+        match part.split_once('-') {
+            Some((a, b)) => {
+                let (a, b) = (number(a)?, number(b)?);
+                if a > b || b - a >= 100_000 {
+                    return Err(format!("bad range {part:?}"));
+                }
+                ids.extend(a..=b);
+            }
+            None => {
+                ids.insert(number(part)?);
+            }
+        }
+    }
+    if ids.is_empty() {
+        return Err("no robot ids given".into());
+    }
+    Ok(ids.into_iter().collect())
 }
