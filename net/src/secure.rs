@@ -80,8 +80,8 @@ impl FleetPolicy {
         let prefix = keys.prefix();
         let everything = format!("{prefix}/**");
         let mut rules = vec![
-            rule("read", "allow", &READ_MESSAGES, &[everything.clone()], "ingress"),
-            rule("send", "allow", &ALL_MESSAGES, &[everything.clone()], "egress"),
+            rule("read", "allow", &READ_MESSAGES, std::slice::from_ref(&everything), "ingress"),
+            rule("send", "allow", &ALL_MESSAGES, std::slice::from_ref(&everything), "egress"),
             rule(
                 "coordinator-writes",
                 "allow",
@@ -89,7 +89,13 @@ impl FleetPolicy {
                 &[format!("{prefix}/coordinator/**"), format!("{prefix}/**/plan")],
                 "ingress",
             ),
-            rule("coordinator-serves", "allow", &["declare_queryable"], &[everything.clone()], "ingress"),
+            rule(
+                "coordinator-serves",
+                "allow",
+                &["declare_queryable"],
+                std::slice::from_ref(&everything),
+                "ingress",
+            ),
             rule(
                 "robots-never-plan",
                 "deny",
