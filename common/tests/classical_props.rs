@@ -9,8 +9,8 @@ use proptest::prelude::*;
 use proptest::strategy::ValueTree;
 use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
 use qfleet_common::classical::{
-    CbsLimits, CbsResult, PriorityOrder, ReservationTable, SearchLimits, Time, cbs, prioritized,
-    space_time_astar, space_time_astar_window,
+    CbsLimits, CbsResult, LacamLimits, LacamResult, PriorityOrder, ReservationTable, SearchLimits, Time, cbs,
+    lacam, prioritized, space_time_astar, space_time_astar_window,
 };
 use qfleet_common::distance::{DistanceCache, DistanceTable, UNREACHABLE};
 use qfleet_common::{CellId, Grid, Pos};
@@ -289,4 +289,42 @@ fn brute_force_knows_the_pocket_answer() {
         goals: vec![Pos::new(2, 0), Pos::new(0, 0)],
     };
     assert_eq!(brute_force_soc(&corridor), None);
+}
+
+/// LaCAM against exhaustive search on the same kind of tiny maps: it solves exactly the
+/// solvable instances (it is complete and reports exhausted search spaces), every plan is valid,
+/// and no plan beats the optimum. CBS, where it answers, agrees on the optimum.
+#[test]
+fn lacam_is_complete_on_tiny_maps() {
+    let mut runner =
+        TestRunner::new_with_rng(Config::default(), TestRng::deterministic_rng(RngAlgorithm::ChaCha));
+    let strategy = instance(4, 4, 3);
+    let limits = LacamLimits { time_limit: None, max_nodes: None, seed: 3, swap: true };
+    let cbs_limits = CbsLimits { max_nodes: 5_000, time_limit: None, ..CbsLimits::default() };
+    let (mut solvable, mut unsolvable, mut optimal) = (0, 0, 0);
+    for _ in 0..200 {
+        let Some(inst) = strategy.new_tree(&mut runner).expect("instance").current() else { continue };
+        let expected = brute_force_soc(&inst);
+        let result = lacam(&inst.grid, &DistanceCache::new(), &inst.starts, &inst.goals, &limits);
+        match (&result, expected) {
+            (LacamResult::Solved(sol), Some(best)) => {
+                solvable += 1;
+                assert_eq!(
+                    violations(&inst.grid, &inst.starts, &inst.goals, &sol.paths),
+                    Vec::<String>::new()
+                );
+                assert!(sol.soc >= best, "LaCAM beat the optimum on {inst:?}");
+                optimal += usize::from(sol.soc == best);
+                if let CbsResult::Solved(c) =
+                    cbs(&inst.grid, &DistanceCache::new(), &inst.starts, &inst.goals, &cbs_limits)
+                {
+                    assert!(c.soc <= sol.soc);
+                }
+            }
+            (LacamResult::Unsolvable { .. }, None) => unsolvable += 1,
+            (other, expected) => panic!("LaCAM {other:?} but the optimum is {expected:?} on {inst:?}"),
+        }
+    }
+    assert!(solvable >= 100 && unsolvable >= 1, "too few cases: {solvable} solvable, {unsolvable} not");
+    assert!(optimal >= solvable / 2, "LaCAM optimal on only {optimal} of {solvable}");
 }
