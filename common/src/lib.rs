@@ -12,6 +12,7 @@ pub mod classical;
 pub mod distance;
 pub mod error;
 pub mod grid;
+pub mod lns;
 pub mod mapf;
 pub mod mapfile;
 pub mod planner;

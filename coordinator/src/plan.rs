@@ -18,7 +18,7 @@ use std::time::{Duration, Instant};
 
 /// Which planner plans the scenario.
 ///
-/// To add a solver (e.g. the QUBO planner): add a variant here, its flags as a struct
+/// To add a solver: add a variant here, its flags as a struct
 /// flattened into [`PlanArgs`] (`#[command(flatten)] pub qubo: crate::plan_qubo::QuboArgs`),
 /// and a match arm in [`solve`] returning a [`SolverOutcome`].
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -27,8 +27,15 @@ pub enum SolverKind {
     Pp,
     /// Conflict-based search (optimal sum of costs, small instances).
     Cbs,
-    /// The windowed QUBO planner (flags --annealer, --window, --commit, ...).
+    /// LaCAM: complete search over configurations with PIBT (first solution; refinement only
+    /// with --refine).
+    Lacam,
+    /// LaCAM's first solution refined by large-neighbourhood search whose groups are re-planned
+    /// as path-selection QUBOs, until --time-limit-ms (default 3000; --refine changes the
+    /// re-planner, --annealer qaoa uses simulated QAOA for tiny QUBOs).
     Qubo,
+    /// The receding-horizon windowed QUBO planner (flags --window, --commit, --export-qubo, ...).
+    Window,
 }
 
 impl SolverKind {
@@ -36,7 +43,9 @@ impl SolverKind {
         match self {
             SolverKind::Pp => "pp",
             SolverKind::Cbs => "cbs",
+            SolverKind::Lacam => "lacam",
             SolverKind::Qubo => "qubo",
+            SolverKind::Window => "window",
         }
     }
 }
@@ -48,6 +57,17 @@ pub enum OrderKind {
     Input,
     /// Longest BFS distance first.
     Longest,
+}
+
+/// How the anytime planner refines its first solution.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RefineKind {
+    /// Large-neighbourhood search, groups re-planned by a path-selection QUBO.
+    Qubo,
+    /// Large-neighbourhood search, groups re-planned by prioritised planning.
+    Pp,
+    /// Keep the first solution.
+    None,
 }
 
 #[derive(clap::Args, Debug)]
@@ -66,9 +86,15 @@ pub struct PlanArgs {
     /// Write the solution file here.
     #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,
-    /// Give up after this many milliseconds of planning (CBS: default 60000).
+    /// Planning budget in milliseconds. CBS and the windowed planner give up after it (CBS:
+    /// default 60000); for lacam and qubo it is the whole plan's anytime budget: the first
+    /// solution as soon as it is found, refinement until the budget (qubo: default 3000; lacam
+    /// without --refine: the limit of the search, default 60000).
     #[arg(long, value_name = "MS")]
     pub time_limit_ms: Option<u64>,
+    /// Refinement after LaCAM's first solution (lacam: default none; qubo: default qubo).
+    #[arg(long, value_enum)]
+    pub refine: Option<RefineKind>,
     #[command(flatten)]
     pub qubo: crate::plan_qubo::QuboArgs,
 }
@@ -101,7 +127,8 @@ pub fn run(args: PlanArgs) -> ExitCode {
     };
     let seed = args.seed.or(scenario.planner.seed).unwrap_or(0);
     let qubo_cfg = match solver {
-        SolverKind::Qubo => match crate::plan_qubo::config(&args.qubo, seed, &scenario, args.time_limit_ms) {
+        SolverKind::Window => match crate::plan_qubo::config(&args.qubo, seed, &scenario, args.time_limit_ms)
+        {
             Ok(cfg) => Some(cfg),
             Err(message) => {
                 eprintln!("error: {message}");
@@ -128,8 +155,10 @@ fn resolve_solver(args: &PlanArgs, scenario: &Scenario) -> Result<SolverKind, St
         None | Some("pp") => Ok(SolverKind::Pp),
         Some("cbs") => Ok(SolverKind::Cbs),
         Some("qubo") => Ok(SolverKind::Qubo),
+        Some("lacam") => Ok(SolverKind::Lacam),
+        Some("window") => Ok(SolverKind::Window),
         Some(other) => Err(format!(
-            "{} ([planner] solver): unknown solver {other:?} for `plan`; use pp, cbs or qubo, or pass --solver",
+            "{} ([planner] solver): unknown solver {other:?} for `plan`; use pp, cbs, lacam, qubo or window, or pass --solver",
             scenario.source.display()
         )),
     }
@@ -168,7 +197,8 @@ fn solve(solver: SolverKind, args: &PlanArgs, scenario: &Scenario) -> SolverOutc
                 extra,
             }
         }
-        SolverKind::Qubo => unreachable_qubo(),
+        SolverKind::Lacam | SolverKind::Qubo => crate::plan_qubo::solve_anytime(solver, args, scenario),
+        SolverKind::Window => unreachable_qubo(),
         SolverKind::Cbs => {
             let limit = args.time_limit_ms.map_or(Duration::from_secs(60), Duration::from_millis);
             let limits = CbsLimits { time_limit: Some(limit), ..CbsLimits::default() };
@@ -179,12 +209,12 @@ fn solve(solver: SolverKind, args: &PlanArgs, scenario: &Scenario) -> SolverOutc
     }
 }
 
-/// `run` sends `--solver qubo` to [`crate::plan_qubo::solve`] before [`solve`] is reached.
+/// `run` sends `--solver window` to [`crate::plan_qubo::solve`] before [`solve`] is reached.
 fn unreachable_qubo() -> SolverOutcome {
     SolverOutcome {
         paths: Vec::new(),
         solved: false,
-        reason: Some("the QUBO planner is run through plan_qubo".into()),
+        reason: Some("the windowed planner is run through plan_qubo".into()),
         extra: Map::new(),
     }
 }

@@ -1,13 +1,18 @@
-//! `qfleet-coordinator plan --solver qubo`: the windowed QUBO planner on a whole scenario,
-//! with its flags, the per-window QUBO export and the SVG drawing of the plan.
+//! The QUBO planners of `qfleet-coordinator plan`: `--solver qubo` / `--solver lacam` (LaCAM's
+//! first solution refined by QUBO large-neighbourhood search until the budget) and
+//! `--solver window` (the receding-horizon windowed planner with its per-window QUBO export),
+//! their flags and the SVG drawing of the plan.
 
-use crate::plan::SolverOutcome;
+use crate::plan::{PlanArgs, RefineKind, SolverKind, SolverOutcome};
 use qfleet_common::grid::Grid;
+use qfleet_common::lns::path_select::SelectSolver;
+use qfleet_common::lns::{LnsConfig, Refiner};
 use qfleet_common::mapf::encode::VarKind;
 use qfleet_common::planner::{
     Annealer, DetailedWindowPlan, PenaltyPreset, PlannerConfig, ScenarioRobot, WindowRobot,
     plan_scenario_with,
 };
+use qfleet_common::planner::{AnytimeConfig, plan_anytime};
 use qfleet_common::qubo::coo;
 use qfleet_common::scenario::Scenario;
 use serde_json::{Map, Value, json};
@@ -29,7 +34,8 @@ pub enum PenaltiesArg {
     Paper,
 }
 
-/// Flags of the QUBO planner (used with `--solver qubo`).
+/// Flags of the QUBO planners (`--solver qubo`: --annealer, --reads, --sweeps, --svg; the rest
+/// are for `--solver window`).
 #[derive(clap::Args, Debug, Default)]
 pub struct QuboArgs {
     /// QUBO solver for components too large for exact enumeration.
@@ -213,6 +219,63 @@ pub fn solve(args: &QuboArgs, cfg: &PlannerConfig, scenario: &Scenario) -> Solve
         reason,
         extra,
     }
+}
+
+/// `--solver lacam` and `--solver qubo`: LaCAM, then refinement until the budget.
+pub fn solve_anytime(solver: SolverKind, args: &PlanArgs, scenario: &Scenario) -> SolverOutcome {
+    let seed = args.seed.or(scenario.planner.seed).unwrap_or(0);
+    let refine =
+        args.refine.unwrap_or(if solver == SolverKind::Qubo { RefineKind::Qubo } else { RefineKind::None });
+    let refiner = match refine {
+        RefineKind::Qubo => Refiner::Qubo,
+        RefineKind::Pp => Refiner::Pp,
+        RefineKind::None => Refiner::None,
+    };
+    let default_ms = if refiner == Refiner::None { 60_000 } else { 3_000 };
+    let budget = args.time_limit_ms.or(scenario.planner.time_limit_ms).unwrap_or(default_ms);
+    let mut lns = LnsConfig { refiner, seed, ..LnsConfig::default() };
+    if args.qubo.annealer == Some(AnnealerArg::Qaoa) {
+        lns.solver = SelectSolver::Qaoa;
+    }
+    if let Some(r) = args.qubo.reads {
+        lns.reads = r.max(1);
+    }
+    if let Some(s) = args.qubo.sweeps {
+        lns.sweeps = s.max(1);
+    }
+    let cfg = AnytimeConfig { time_limit: Duration::from_millis(budget), seed, lns, swap: true };
+    let start_times: Vec<u32> =
+        scenario.robots.iter().map(|r| u32::try_from(r.start_time).unwrap_or(u32::MAX)).collect();
+    let plan = plan_anytime(&scenario.grid, &scenario.starts(), &scenario.goals(), &start_times, &cfg);
+    if plan.solved
+        && let Some(svg) = &args.qubo.svg
+    {
+        let labels: Vec<String> = scenario.robots.iter().map(|r| format!("robot {}", r.id)).collect();
+        if let Err(e) = qfleet_common::render::save_paths(svg, &scenario.grid, &plan.paths, &labels) {
+            return failed(format!("cannot write {}: {e}", svg.display()));
+        }
+    }
+    let s = &plan.stats;
+    let round = |x: f64| (x * 1000.0).round() / 1000.0;
+    let mut extra = Map::new();
+    for (k, v) in [
+        ("refine", json!(refiner.name())),
+        ("time_limit_ms", json!(budget)),
+        ("first_solution_ms", json!(round(plan.first_solution_ms))),
+        ("soc_first", json!(plan.soc_first)),
+        ("lacam_nodes", json!(plan.lacam_nodes)),
+        ("lns_iterations", json!(s.iterations)),
+        ("lns_accepted", json!(s.accepted)),
+        ("qubo_improved_soc", json!(s.qubo_improved_soc)),
+        ("qubo_beyond_pp_soc", json!(s.qubo_beyond_pp_soc)),
+        ("qubo_beat_pp", json!(s.qubo_beat_pp)),
+        ("qubo_vars_max", json!(s.qubo_vars_max)),
+        ("qubo_solves_exact_sa_qaoa", json!(s.qubo_solves)),
+        ("pp_improved_soc", json!(s.pp_improved_soc)),
+    ] {
+        extra.insert(k.into(), v);
+    }
+    SolverOutcome { paths: plan.paths, solved: plan.solved, reason: plan.reason, extra }
 }
 
 fn failed(reason: String) -> SolverOutcome {

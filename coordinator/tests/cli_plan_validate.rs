@@ -11,7 +11,7 @@ fn root() -> PathBuf {
 }
 
 fn mapf_data(name: &str) -> PathBuf {
-    root().join("../data/mapf").join(name)
+    root().join("data/mapf").join(name)
 }
 
 fn paper(name: &str) -> PathBuf {
@@ -218,4 +218,70 @@ fn plan_that_gives_up_exits_1_and_writes_an_unsolved_file() {
     assert!(text.contains("solved=0\n") && text.ends_with("solution=\n"), "{text}");
     // An unsolved file is readable, and not feasible.
     assert_eq!(code(&run(&["validate", s(&map), s(&sol)])), 1);
+}
+
+#[test]
+fn lacam_solves_the_tiny_hard_maps_and_validate_agrees() {
+    let dir = TempDir::new().unwrap();
+    for (name, agents) in [("tunnel", "3"), ("corners", "4"), ("tree", "3")] {
+        let sol = dir.path().join(format!("{name}.txt"));
+        let (map, scen) = (mapf_data(&format!("{name}.map")), mapf_data(&format!("{name}-random-1.scen")));
+        let out = run(&[
+            "plan",
+            "--map",
+            s(&map),
+            "--scen",
+            s(&scen),
+            "--agents",
+            agents,
+            "--solver",
+            "lacam",
+            "--seed",
+            "1",
+            "--out",
+            s(&sol),
+        ]);
+        assert_eq!(code(&out), 0, "{name}: {}", stderr(&out));
+        let line = json_line(&out);
+        assert_eq!(line["solved"], true, "{name}: {line}");
+        assert_eq!(line["soc"], line["soc_first"], "{name}: no refinement by default");
+        assert_eq!(code(&run(&["validate", s(&map), s(&sol)])), 0, "{name}");
+    }
+}
+
+#[test]
+fn qubo_reaches_the_paper_optimum_and_reports_its_work() {
+    for (name, optimum) in [("10x10-hard-4.toml", 72), ("5x5-hard-2.toml", 16)] {
+        let out =
+            run(&["plan", s(&paper(name)), "--solver", "qubo", "--seed", "1", "--time-limit-ms", "2000"]);
+        assert_eq!(code(&out), 0, "{name}: {}", stderr(&out));
+        let line = json_line(&out);
+        assert_eq!(line["soc"], optimum, "{name}: {line}");
+        for key in ["first_solution_ms", "soc_first", "lns_iterations", "lns_accepted", "qubo_improved_soc"] {
+            assert!(line.get(key).is_some(), "{name}: missing {key} in {line}");
+        }
+        let (first, improved) =
+            (line["soc_first"].as_u64().unwrap(), line["qubo_improved_soc"].as_u64().unwrap());
+        assert_eq!(first - improved, optimum, "{name}: the QUBO moves account for the whole gain: {line}");
+    }
+}
+
+#[test]
+fn lacam_reports_an_unsolvable_instance_and_exits_1() {
+    let dir = TempDir::new().unwrap();
+    let swap = dir.path().join("swap.toml");
+    std::fs::write(
+        &swap,
+        "name = \"swap\"\n[map]\nrows = [\"....\"]\n[[robots]]\nid = 1\nstart = [0, 0]\ngoal = [3, 0]\n\
+         [[robots]]\nid = 2\nstart = [3, 0]\ngoal = [0, 0]\n",
+    )
+    .unwrap();
+    for solver in ["lacam", "qubo"] {
+        let out = run(&["plan", s(&swap), "--solver", solver]);
+        assert_eq!(code(&out), 1, "{solver}: {}", stderr(&out));
+        let line = json_line(&out);
+        assert_eq!(line["solved"], false);
+        assert!(line["reason"].as_str().unwrap().contains("unsolvable"), "{solver}: {line}");
+        assert_no_panic(&out);
+    }
 }

@@ -176,9 +176,9 @@ pub fn lacam_with_start_times(
             next[r as usize] = c;
         }
         let node = &search.nodes[top];
-        for r in 0..n {
-            if search.pinned[r] > node.depth {
-                next[r] = node.config[r];
+        for ((slot, &t0), &here) in next.iter_mut().zip(search.pinned).zip(node.config.iter()) {
+            if t0 > node.depth {
+                *slot = here;
             }
         }
         let from = search.nodes[top].config.clone();

@@ -54,6 +54,11 @@ impl Adjacency {
         &self.neighbours[c as usize][..self.degree[c as usize] as usize]
     }
 
+    /// Number of cells of the grid (free or not).
+    pub fn cells(&self) -> usize {
+        self.degree.len()
+    }
+
     pub fn degree(&self, c: u32) -> usize {
         self.degree[c as usize] as usize
     }

@@ -3,8 +3,10 @@
 //! Public entry points (the contract other crates code against):
 //! [`plan_window`] (one window for many robots, QUBO), [`plan_window_classical`] (the same window
 //! planned with prioritised space-time A*), [`plan_single`] (one robot among known space-time
-//! obstacles) and [`plan_scenario`] (receding horizon over a whole scenario).
+//! obstacles), [`plan_scenario`] (receding horizon over a whole scenario) and [`plan_anytime`]
+//! (LaCAM's first solution refined by QUBO large-neighbourhood search).
 
+pub mod anytime;
 pub mod classical_window;
 pub mod config;
 pub mod decompose;
@@ -16,6 +18,7 @@ pub mod single;
 pub mod solve;
 pub mod window;
 
+pub use anytime::{AnytimeConfig, AnytimePlan, plan_anytime};
 pub use classical_window::plan_window_classical;
 pub use config::{Annealer, PenaltyPreset, PlannerConfig};
 pub use horizon::{PlanStats, ScenarioPlan, ScenarioRobot, plan_scenario, plan_scenario_with};

@@ -1,0 +1,125 @@
+//! The path table of large-neighbourhood search: who stands where at which tick, with paths
+//! that can be taken out and put back as neighbourhoods are re-planned.
+//!
+//! A path is a list of cells from tick 0 that ends when its robot arrives at its goal for good;
+//! from then on the robot is *parked* there. Per cell the table keeps the occupant of each tick
+//! up to the last visit, plus the parked robot. Size: the sum of the path lengths plus one entry
+//! per cell.
+
+use crate::classical::pibt::NONE;
+
+/// Space-time occupancy of a set of paths.
+#[derive(Clone, Debug)]
+pub struct PathTable {
+    occupant: Vec<Vec<u32>>,
+    /// Per cell: the robot parked there and the tick it parks from (`NONE` when nobody).
+    parked: Vec<(u32, u32)>,
+}
+
+impl PathTable {
+    pub fn new(cells: usize) -> Self {
+        PathTable { occupant: vec![Vec::new(); cells], parked: vec![(NONE, NONE); cells] }
+    }
+
+    /// Record `robot` on `path`; `park` keeps it on its last cell for good.
+    pub fn add(&mut self, robot: u32, path: &[u32], park: bool) {
+        for (t, &c) in path.iter().enumerate() {
+            let cell = &mut self.occupant[c as usize];
+            if cell.len() <= t {
+                cell.resize(t + 1, NONE);
+            }
+            cell[t] = robot;
+        }
+        if park && let Some(&last) = path.last() {
+            self.parked[last as usize] = (robot, path.len() as u32 - 1);
+        }
+    }
+
+    /// Take `robot`'s `path` out again.
+    pub fn remove(&mut self, robot: u32, path: &[u32]) {
+        for (t, &c) in path.iter().enumerate() {
+            let cell = &mut self.occupant[c as usize];
+            if cell.get(t) == Some(&robot) {
+                cell[t] = NONE;
+            }
+            while cell.last() == Some(&NONE) {
+                cell.pop();
+            }
+        }
+        if let Some(&last) = path.last()
+            && self.parked[last as usize].0 == robot
+        {
+            self.parked[last as usize] = (NONE, NONE);
+        }
+    }
+
+    /// The robot on `cell` at tick `t`, or `NONE`.
+    pub fn at(&self, cell: u32, t: u32) -> u32 {
+        let c = cell as usize;
+        if let Some(&r) = self.occupant[c].get(t as usize)
+            && r != NONE
+        {
+            return r;
+        }
+        let (r, from) = self.parked[c];
+        if r != NONE && t >= from { r } else { NONE }
+    }
+
+    /// Moving `from -> to` between `t` and `t + 1` collides with a recorded robot.
+    pub fn blocked(&self, from: u32, to: u32, t: u32) -> bool {
+        let there = self.at(to, t + 1);
+        if there != NONE {
+            return true;
+        }
+        if from == to {
+            return false;
+        }
+        let other = self.at(to, t);
+        other != NONE && self.at(from, t + 1) == other
+    }
+
+    /// A robot arriving on `cell` at tick `t` can stay there for good: nobody visits later.
+    pub fn free_from(&self, cell: u32, t: u32) -> bool {
+        self.occupant[cell as usize].len() <= t as usize && self.parked[cell as usize].0 == NONE
+    }
+
+    /// The first tick from which nobody else stands on `cell` any more (`u32::MAX`: someone is
+    /// parked there).
+    pub fn goal_free_from(&self, cell: u32) -> u32 {
+        if self.parked[cell as usize].0 != NONE {
+            u32::MAX
+        } else {
+            self.occupant[cell as usize].len() as u32
+        }
+    }
+
+    /// Ticks up to which anything is recorded (after that only parked robots remain).
+    pub fn horizon(&self) -> usize {
+        self.occupant.iter().map(Vec::len).max().unwrap_or(0)
+    }
+
+    /// Robots that stand on `cell` at some tick, in tick order, parked one last.
+    pub fn visitors(&self, cell: u32) -> impl Iterator<Item = u32> + '_ {
+        let c = cell as usize;
+        self.occupant[c].iter().copied().chain(std::iter::once(self.parked[c].0)).filter(|&r| r != NONE)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn add_remove_and_parking() {
+        let mut t = PathTable::new(4);
+        t.add(0, &[0, 1, 2], true);
+        assert_eq!(t.at(1, 1), 0);
+        assert_eq!(t.at(2, 9), 0, "parked");
+        assert!(t.blocked(2, 1, 0), "swap with robot 0 moving 1 -> 2");
+        assert!(!t.free_from(1, 1));
+        assert!(t.free_from(1, 2));
+        t.remove(0, &[0, 1, 2]);
+        assert_eq!(t.at(2, 9), NONE);
+        assert_eq!(t.horizon(), 0);
+    }
+}
