@@ -136,10 +136,27 @@ impl InputError {
     }
 }
 
+/// Largest input file read (256 MiB): far above any map, scenario, solution or QUBO qfleet
+/// handles, and a bound on what a path such as `/dev/zero` can make a loader allocate.
+pub const MAX_INPUT_FILE_BYTES: u64 = 256 << 20;
+
 /// Read a whole text file, reporting a missing or unreadable file with its path.
 pub fn read_text(path: &Path) -> Result<String, InputError> {
-    std::fs::read_to_string(path)
-        .map_err(|source| InputError::Io { at: Location::file(display(path)), source })
+    read_limited(path).map_err(|source| InputError::Io { at: Location::file(display(path)), source })
+}
+
+/// Read a whole UTF-8 file of at most [`MAX_INPUT_FILE_BYTES`]; a longer one (or an endless
+/// device) is an `InvalidData` error after reading one byte past the limit.
+pub fn read_limited(path: &Path) -> std::io::Result<String> {
+    use std::io::Read;
+    let mut text = String::new();
+    std::fs::File::open(path)?.take(MAX_INPUT_FILE_BYTES + 1).read_to_string(&mut text)?;
+    if text.len() as u64 > MAX_INPUT_FILE_BYTES {
+        let message =
+            format!("the file is larger than the {} MiB limit for input files", MAX_INPUT_FILE_BYTES >> 20);
+        return Err(std::io::Error::new(std::io::ErrorKind::InvalidData, message));
+    }
+    Ok(text)
 }
 
 /// A path as it appears in messages.

@@ -19,9 +19,11 @@ impl Pos {
         Pos { x, y }
     }
 
-    /// Manhattan (4-connected, obstacle-free) distance.
+    /// Manhattan (4-connected, obstacle-free) distance, saturating at `u32::MAX` (positions
+    /// from a file or the network may be anywhere in `u32`; a wrapped sum would call a jump
+    /// across the whole range a single step).
     pub fn manhattan(self, other: Pos) -> u32 {
-        self.x.abs_diff(other.x) + self.y.abs_diff(other.y)
+        self.x.abs_diff(other.x).saturating_add(self.y.abs_diff(other.y))
     }
 
     /// True when `other` is this cell or one of its four neighbours: a legal single step.
@@ -140,6 +142,14 @@ impl Grid {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn distances_across_the_whole_range_saturate_instead_of_wrapping() {
+        let far = Pos::new(u32::MAX, 2);
+        assert_eq!(Pos::new(0, 0).manhattan(far), u32::MAX);
+        assert!(!Pos::new(0, 0).is_step_to(far));
+        assert!(!Pos::new(0, 1).is_step_to(Pos::new(u32::MAX, 0)));
+    }
 
     #[test]
     fn index_and_pos_round_trip() {

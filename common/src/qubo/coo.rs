@@ -10,9 +10,11 @@ use super::{Qubo, QuboBuilder};
 use std::fmt::Write as _;
 use std::path::Path;
 
-/// Indices at or above this are refused when the file declares no `# variables=` count, so a
-/// typo cannot make us allocate gigabytes.
-pub const MAX_VARIABLES: usize = 1 << 26;
+/// Most variables a file may declare or index (4,194,304). A model costs about 16 bytes per
+/// variable before any term (the linear vector and the CSR row index), so a 20-byte header such
+/// as `# variables=N` or one line `N N 1` can make the reader allocate at most about 64 MiB; the
+/// QUBOs qfleet builds or reads have thousands of variables.
+pub const MAX_VARIABLES: usize = 1 << 22;
 
 /// A COO file that could not be read, naming the file and, for content errors, the line.
 #[derive(Debug, thiserror::Error)]
@@ -50,7 +52,8 @@ pub fn write(path: &Path, model: &Qubo) -> Result<(), CooError> {
 /// Read a COO file.
 pub fn read(path: &Path) -> Result<Qubo, CooError> {
     let file = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|source| CooError::Io { file: file.clone(), source })?;
+    let text =
+        crate::error::read_limited(path).map_err(|source| CooError::Io { file: file.clone(), source })?;
     parse(&text, &file)
 }
 

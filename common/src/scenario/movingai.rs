@@ -76,12 +76,24 @@ fn parse_row(text: &str, at: Location) -> Result<ScenRow, InputError> {
 pub fn robots_from_scen(grid: &Grid, scen_path: &Path, n: usize) -> Result<Vec<RobotSpec>, InputError> {
     let file = display(scen_path);
     let rows = parse_scen(&read_text(scen_path)?, &file)?;
+    robots_from_rows(grid, &rows, n, &file)
+}
+
+/// The first `n` usable of these `.scen` rows (read from `file`) as robots with ids 0 to n-1,
+/// validated.
+pub fn robots_from_rows(
+    grid: &Grid,
+    rows: &[ScenRow],
+    n: usize,
+    file: &str,
+) -> Result<Vec<RobotSpec>, InputError> {
     if n == 0 {
         return Err(InputError::NoRobots { at: Location::file(file) });
     }
-    let mut taken: Vec<&ScenRow> = Vec::with_capacity(n);
+    // `n` comes from the scenario file: size by the rows there are, never by the request.
+    let mut taken: Vec<&ScenRow> = Vec::with_capacity(n.min(rows.len()));
     let (mut starts, mut goals) = (HashSet::new(), HashSet::new());
-    for row in &rows {
+    for row in rows {
         if taken.len() == n {
             break;
         }
@@ -115,9 +127,8 @@ pub fn robots_from_scen(grid: &Grid, scen_path: &Path, n: usize) -> Result<Vec<R
         .enumerate()
         .map(|(i, row)| RobotSpec { id: i as u32, start: row.start, goal: row.goal, start_time: 0 })
         .collect();
-    let locate =
-        |i: usize, field: &str| Location::line(file.clone(), taken[i].line).with_field(field.to_string());
-    validate::robots(grid, &robots, &Location::file(file.clone()), &locate)?;
+    let locate = |i: usize, field: &str| Location::line(file, taken[i].line).with_field(field.to_string());
+    validate::robots(grid, &robots, &Location::file(file), &locate)?;
     Ok(robots)
 }
 
