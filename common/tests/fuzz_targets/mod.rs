@@ -113,12 +113,15 @@ pub fn execute(target: &Target, input: &[u8]) -> (Verdict, meter::Usage) {
 /// other non-letter (so positions, values and quoted input do not make new kinds).
 fn kind_of(reason: &str) -> String {
     let mut unquoted = String::new();
-    let mut quoted = false;
+    let (mut quote, mut escaped): (Option<char>, bool) = (None, false);
     for ch in reason.chars() {
-        match ch {
-            '"' | '`' => quoted = !quoted,
-            c if !quoted => unquoted.push(c),
-            _ => {}
+        match (quote, ch) {
+            _ if escaped => escaped = false,
+            (Some('"'), '\\') => escaped = true,
+            (Some(q), c) if c == q => quote = None,
+            (Some(_), _) => {}
+            (None, '"' | '`') => quote = Some(ch),
+            (None, c) => unquoted.push(c),
         }
     }
     let words: Vec<&str> = unquoted
