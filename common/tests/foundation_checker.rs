@@ -116,6 +116,18 @@ fn rotation_of_three_is_legal_but_cycle_of_two_is_a_swap() {
     let g = Grid::open(2, 2);
     let rotate = vec![vec![p(0, 0), p(1, 0)], vec![p(1, 0), p(1, 1)], vec![p(1, 1), p(0, 1)]];
     assert!(check_window(&g, &rotate).feasible);
+    // All four cells rotating at once is a cycle of four: legal too.
+    let rotate4 =
+        vec![vec![p(0, 0), p(1, 0)], vec![p(1, 0), p(1, 1)], vec![p(1, 1), p(0, 1)], vec![p(0, 1), p(0, 0)]];
+    assert!(check_window(&g, &rotate4).feasible, "{:?}", check_window(&g, &rotate4).violations);
+    // Two robots on the same block trading cells is a cycle of two: one swap, at time 1.
+    let trade = vec![vec![p(0, 0), p(1, 0)], vec![p(1, 0), p(0, 0)]];
+    let report = check_window(&g, &trade);
+    assert_eq!(kinds(&report), vec![ViolationKind::Swap]);
+    assert_eq!((report.violations[0].robots.clone(), report.violations[0].time), (vec![0, 1], Some(1)));
+    // The cycle of two inside a rotation: the third robot does not hide the swap.
+    let mixed = vec![vec![p(0, 0), p(1, 0)], vec![p(1, 0), p(0, 0)], vec![p(1, 1), p(0, 1)]];
+    assert_eq!(kinds(&check_window(&g, &mixed)), vec![ViolationKind::Swap]);
 }
 
 #[test]

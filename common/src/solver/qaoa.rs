@@ -349,4 +349,68 @@ mod tests {
         let total: f64 = sim.probabilities().iter().sum();
         assert!((total - 1.0).abs() < 1e-12);
     }
+
+    /// One qubit, energies (0, 1), one layer from |+>: after `exp(-i beta X) exp(-i gamma E)`
+    /// the probability of |1> is (1 + sin(2 beta) sin(gamma)) / 2.
+    #[test]
+    fn one_qubit_layer_matches_the_closed_form() {
+        for (gamma, beta) in [(0.3, 0.2), (1.1, -0.7), (2.5, 0.4), (-0.9, 1.3)] {
+            let mut sim = Simulator::new(1);
+            sim.evolve(&[0.0, 1.0], &[gamma], &[beta]);
+            let p1 = sim.probabilities()[1];
+            let expected = (1.0 + (2.0 * beta).sin() * f64::sin(gamma)) / 2.0;
+            assert!((p1 - expected).abs() < 1e-12, "gamma {gamma} beta {beta}: {p1} vs {expected}");
+        }
+    }
+
+    type C = (f64, f64);
+    fn mul(a: C, b: C) -> C {
+        (a.0 * b.0 - a.1 * b.1, a.0 * b.1 + a.1 * b.0)
+    }
+
+    /// The dense 2^n x 2^n mixer `exp(-i beta X)` on every qubit, as a Kronecker product.
+    fn dense_mixer(n: usize, beta: f64) -> Vec<Vec<C>> {
+        let single = [[(beta.cos(), 0.0), (0.0, -beta.sin())], [(0.0, -beta.sin()), (beta.cos(), 0.0)]];
+        let dim = 1 << n;
+        let mut m = vec![vec![(0.0, 0.0); dim]; dim];
+        for (row, m_row) in m.iter_mut().enumerate() {
+            for (col, entry) in m_row.iter_mut().enumerate() {
+                *entry = (0..n).fold((1.0, 0.0), |acc, q| mul(acc, single[row >> q & 1][col >> q & 1]));
+            }
+        }
+        m
+    }
+
+    /// Three qubits, two layers, against a reference that multiplies dense matrices.
+    #[test]
+    fn three_qubits_match_a_dense_matrix_reference() {
+        let energies: [f64; 8] = [0.0, 2.0, -1.0, 0.5, 3.0, -2.5, 1.5, 0.25];
+        let (gammas, betas): ([f64; 2], [f64; 2]) = ([0.7, 1.3], [0.4, -0.2]);
+        let mut state: Vec<C> = vec![((1.0f64 / 8.0).sqrt(), 0.0); 8];
+        for (&gamma, &beta) in gammas.iter().zip(&betas) {
+            for (a, &e) in state.iter_mut().zip(&energies) {
+                *a = mul(*a, ((gamma * e).cos(), -(gamma * e).sin()));
+            }
+            let m = dense_mixer(3, beta);
+            state = (0..8)
+                .map(|r| {
+                    (0..8).fold((0.0, 0.0), |acc, c| {
+                        let t = mul(m[r][c], state[c]);
+                        (acc.0 + t.0, acc.1 + t.1)
+                    })
+                })
+                .collect();
+        }
+        let mut sim = Simulator::new(3);
+        sim.evolve(&energies, &gammas, &betas);
+        let probs = sim.probabilities();
+        let mut spread = 0.0f64;
+        for (z, a) in state.iter().enumerate() {
+            let expected = a.0 * a.0 + a.1 * a.1;
+            assert!((probs[z] - expected).abs() < 1e-12, "state {z}: {} vs {expected}", probs[z]);
+            spread = spread.max((expected - 1.0 / 8.0).abs());
+        }
+        // The reference itself moved away from uniform, so the comparison says something.
+        assert!(spread > 0.01);
+    }
 }
