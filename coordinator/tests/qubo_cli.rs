@@ -9,7 +9,8 @@ fn qubo(args: &[&str]) -> Output {
 }
 
 fn write_model(dir: &Path) -> String {
-    // x0 - 2 x1 + 3 x0 x1 + 0.5 x1 x2 - x2, offset 1: ground state 010 with energy -1
+    // 1 + x0 - 2 x1 + 3 x0 x1 + 0.5 x1 x2 - x2 (offset 1): the ground state is x = 011
+    // (x0 = 0, x1 = 1, x2 = 1) with energy -1.5; see `energies_of_every_sample_match_the_model`.
     let path = dir.join("m.coo");
     std::fs::write(&path, "# vartype=BINARY\n# offset=1\n0 0 1\n1 1 -2\n0 1 3\n1 2 0.5\n2 2 -1\n").unwrap();
     path.display().to_string()
@@ -29,10 +30,39 @@ fn solve_prints_one_json_line_for_each_solver() {
         assert_eq!(line["variables"], 3);
         assert_eq!(line["terms"], 5);
         assert_eq!(line["best_energy"], -1.5, "{solver}: {line}");
+        assert_eq!(line["best_sample"], "011", "{solver}: {line}");
         assert!(line["mean_energy"].as_f64().unwrap() >= -1.5);
         assert!(line["seconds"].as_f64().unwrap() >= 0.0);
         assert_eq!(line["ns_per_update"].is_number(), solver == "sa");
     }
+}
+
+/// Every sample's energy, worked out by hand from the model in `write_model`.
+const ENERGIES: [(&str, f64); 8] = [
+    ("000", 1.0),
+    ("100", 2.0),
+    ("010", -1.0),
+    ("110", 3.0),
+    ("001", 0.0),
+    ("101", 1.0),
+    ("011", -1.5),
+    ("111", 2.5),
+];
+
+#[test]
+fn energies_of_every_sample_match_the_model() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = write_model(dir.path());
+    for (sample, energy) in ENERGIES {
+        let out = qubo(&["energy", &file, sample]);
+        assert!(out.status.success(), "{sample}: {}", String::from_utf8_lossy(&out.stderr));
+        let got: f64 = String::from_utf8(out.stdout).unwrap().trim().parse().unwrap();
+        assert_eq!(got, energy, "sample {sample}");
+    }
+    // The ground state the solve test expects is the unique minimum.
+    let lowest: Vec<&str> = ENERGIES.iter().filter(|(_, e)| *e == -1.5).map(|(s, _)| *s).collect();
+    assert_eq!(lowest, vec!["011"]);
+    assert!(ENERGIES.iter().all(|(_, e)| *e >= -1.5));
 }
 
 #[test]

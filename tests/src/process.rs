@@ -7,11 +7,12 @@
 
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
+use std::collections::BTreeSet;
 use std::fs::File;
 use std::net::TcpListener;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
-use std::sync::Mutex;
+use std::sync::{Mutex, PoisonError};
 use std::time::{Duration, Instant};
 
 /// Name of the coordinator executable.
@@ -134,10 +135,20 @@ pub fn workspace_root() -> Result<PathBuf, ProcessError> {
     dir.parent().and_then(Path::parent).map(Path::to_path_buf).ok_or(ProcessError::NoTargetDir(dir))
 }
 
-/// A free TCP port on 127.0.0.1, found by binding port 0 and releasing it.
+/// A free TCP port on 127.0.0.1, found by binding port 0 and releasing it; never one this
+/// process was handed before, so endpoints asked for one after another cannot collide.
 pub fn free_port() -> Result<u16, ProcessError> {
-    let listener = TcpListener::bind("127.0.0.1:0").map_err(ProcessError::NoPort)?;
-    listener.local_addr().map(|a| a.port()).map_err(ProcessError::NoPort)
+    static HANDED_OUT: Mutex<BTreeSet<u16>> = Mutex::new(BTreeSet::new());
+    for _ in 0..64 {
+        let listener = TcpListener::bind("127.0.0.1:0").map_err(ProcessError::NoPort)?;
+        let port = listener.local_addr().map(|a| a.port()).map_err(ProcessError::NoPort)?;
+        if HANDED_OUT.lock().unwrap_or_else(PoisonError::into_inner).insert(port) {
+            return Ok(port);
+        }
+    }
+    let exhausted =
+        std::io::Error::new(std::io::ErrorKind::AddrInUse, "64 tries gave only ports already handed out");
+    Err(ProcessError::NoPort(exhausted))
 }
 
 /// A spawned child process that is killed and reaped when dropped.
@@ -291,7 +302,9 @@ mod tests {
 
     #[test]
     fn free_ports_are_distinct_and_nonzero() {
-        let a = free_port().unwrap();
-        assert_ne!(a, 0);
+        let ports: Vec<u16> = (0..50).map(|_| free_port().unwrap()).collect();
+        assert!(ports.iter().all(|&p| p != 0), "{ports:?}");
+        let distinct: BTreeSet<u16> = ports.iter().copied().collect();
+        assert_eq!(distinct.len(), ports.len(), "a port was handed out twice: {ports:?}");
     }
 }

@@ -71,8 +71,20 @@ mod tests {
         s.in_fallback = 2;
         s.last_fault = Some("kill-coordinator@3".into());
         assert_eq!(s.line(), "arrived 1/4, 2 in fallback, last fault kill-coordinator@3");
+    }
+
+    #[test]
+    fn the_bar_follows_the_snapshot_and_stays_hidden_when_disabled() {
+        let s = Snapshot { tick: 7, arrived: 2, agents: 4, in_fallback: 1, last_fault: None };
         let p = Progress::new("t", 10, false);
+        assert!(p.bar.is_hidden(), "a disabled bar must not draw");
+        assert_eq!(p.bar.length(), Some(10));
+        assert_eq!(p.bar.prefix(), "t");
         p.update(&s);
+        assert_eq!(p.bar.position(), 7);
+        assert_eq!(p.bar.message(), s.line());
+        assert!(!p.bar.is_finished());
         p.finish();
+        assert!(p.bar.is_finished());
     }
 }

@@ -121,7 +121,16 @@ mod tests {
     }
 
     #[test]
-    fn session_config_is_accepted_by_zenoh() {
-        session_config("tcp/127.0.0.1:0", "tcp/127.0.0.1:7447").unwrap();
+    fn session_config_listens_and_connects_where_told_and_retries() {
+        let config = session_config("tcp/127.0.0.1:17001", "tcp/127.0.0.1:17002").unwrap();
+        let listen = config.get_json("listen/endpoints").unwrap();
+        let connect = config.get_json("connect/endpoints").unwrap();
+        assert!(listen.contains("tcp/127.0.0.1:17001") && !listen.contains("17002"), "{listen}");
+        assert!(connect.contains("tcp/127.0.0.1:17002") && !connect.contains("17001"), "{connect}");
+        assert_eq!(config.get_json("mode").unwrap(), "\"peer\"");
+        // Connecting is retried, so the recorder follows a coordinator that restarts.
+        let retry = config.get_json("connect/retry").unwrap();
+        assert!(retry.contains("period_max_ms"), "{retry}");
+        assert!(session_config("not an endpoint", "tcp/127.0.0.1:17002").is_err());
     }
 }
