@@ -12,7 +12,7 @@ fn root() -> PathBuf {
 }
 
 fn mapf_data() -> PathBuf {
-    root().join("data/mapf")
+    root().join("../data/mapf")
 }
 
 fn files_with(ext: &str, dir: &PathBuf) -> Vec<PathBuf> {
