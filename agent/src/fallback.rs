@@ -90,7 +90,22 @@ mod tests {
         let cfg = PlannerConfig::default();
         let mine = plan_intent(&grid, &d, Pos::new(0, 1), Pos::new(4, 1), &peers, 10, &cfg).unwrap();
         assert_eq!(mine.path[0], Pos::new(0, 1));
-        let obs = obstacles(&peers, 10);
-        assert!(obs.path_is_clear(&mine.path));
+        assert_eq!(mine.start_tick, 10);
+        // Checked with the plan checker, not with the obstacle code that made it: both robots
+        // from tick 10 on, the peer waiting at its intent's end as obstacles say it does.
+        let theirs: Vec<Pos> = peers[0].intent.as_ref().unwrap().path.clone();
+        let len = mine.path.len().max(theirs.len());
+        let pad = |p: &[Pos]| -> Vec<Pos> {
+            let mut p = p.to_vec();
+            let last = *p.last().unwrap();
+            p.resize(len, last);
+            p
+        };
+        let report = qfleet_common::checker::check_window(&grid, &[pad(&mine.path), pad(&theirs)]);
+        assert!(report.feasible, "{}", report.summary(5));
+        // And the checker does see the conflict of the naive straight path.
+        let straight: Vec<Pos> = (0..5).map(|x| Pos::new(x, 1)).collect();
+        let naive = qfleet_common::checker::check_window(&grid, &[pad(&straight), pad(&theirs)]);
+        assert!(!naive.feasible);
     }
 }

@@ -1,34 +1,25 @@
 //! The agent's Zenoh side: subscriptions turned into events, its liveliness token, the map query.
 //!
-//! Callbacks only decode and forward; the event loop decides. Payloads that fail to decode
-//! become [`Event::Dropped`] so they are counted.
+//! Callbacks only decode, stamp the arrival time and forward [`Input`]s; the machine decides.
+//! Payloads that fail to decode become [`Input::Dropped`] so they are counted. The sender's
+//! session id is not reported by this Zenoh build (it needs Zenoh's unstable `source_info`), so
+//! `source` is `None` and trust rests on the liveliness tokens the messages name.
 
+use crate::machine::Input;
 use qfleet_common::error::Location;
 use qfleet_common::grid::Grid;
 use qfleet_common::mapfile::grid_from_rows;
 use qfleet_common::wire::{HeartbeatMsg, IntentMsg, MapMsg, PlanMsg, StateMsg, WireMessage};
 use qfleet_net::FleetKeys;
+use qfleet_net::clock::Timebase;
 use qfleet_net::payload::decode_sample;
 use std::time::{Duration, Instant};
 use tokio::sync::mpsc::UnboundedSender;
 use zenoh::Session;
 use zenoh::sample::{Sample, SampleKind};
 
-#[derive(Debug)]
-pub enum Event {
-    Plan(PlanMsg),
-    Heartbeat(HeartbeatMsg, Instant),
-    /// The coordinator's liveliness token appeared (true) or vanished (false).
-    Coordinator(bool),
-    PeerState(StateMsg),
-    PeerIntent(IntentMsg),
-    /// A peer's liveliness token appeared or vanished.
-    PeerToken(u32, bool),
-    Dropped {
-        key: String,
-        reason: String,
-    },
-}
+/// An input for the machine, stamped with the time it arrived.
+pub type Event = (Duration, Input);
 
 /// Declared entities; dropping this undeclares them.
 pub struct Subscriptions {
@@ -38,28 +29,25 @@ pub struct Subscriptions {
 
 fn forward<T: WireMessage>(
     tx: &UnboundedSender<Event>,
+    time: &Timebase,
     sample: &Sample,
     keys: &FleetKeys,
-    me: u32,
-    wrap: impl Fn(T) -> Event,
+    wrap: impl Fn(T) -> Input,
     robot_of: impl Fn(&T) -> Option<u32>,
 ) {
+    let at = time.now();
     let key = sample.key_expr().as_str();
-    let event = match decode_sample::<T>(sample) {
-        Ok((msg, _)) => {
-            let in_key = keys.robot_id(key);
-            match robot_of(&msg) {
-                Some(id) if in_key != Some(id) => Event::Dropped {
-                    key: key.to_string(),
-                    reason: format!("robot id {id} does not match the key"),
-                },
-                Some(id) if id == me => return,
-                _ => wrap(msg),
-            }
-        }
-        Err(e) => Event::Dropped { key: key.to_string(), reason: e.to_string() },
+    let input = match decode_sample::<T>(sample) {
+        Ok((msg, _)) => match robot_of(&msg) {
+            Some(id) if keys.robot_id(key) != Some(id) => Input::Dropped {
+                key: key.to_string(),
+                reason: format!("robot id {id} does not match the key"),
+            },
+            _ => wrap(msg),
+        },
+        Err(e) => Input::Dropped { key: key.to_string(), reason: e.to_string() },
     };
-    let _ = tx.send(event);
+    let _ = tx.send((at, input));
 }
 
 /// Subscribe to the agent's plan, the coordinator and the peers; declare its liveliness token.
@@ -67,6 +55,7 @@ pub async fn declare(
     session: &Session,
     keys: &FleetKeys,
     me: u32,
+    time: Timebase,
     tx: UnboundedSender<Event>,
 ) -> zenoh::Result<Subscriptions> {
     let mut subs = Vec::new();
@@ -75,8 +64,14 @@ pub async fn declare(
         session
             .declare_subscriber(keys.plan(me))
             .callback(move |s: Sample| {
-                // Our own plan: `me` is passed as "someone else" so it is not filtered out.
-                forward::<PlanMsg>(&t, &s, &k, u32::MAX, Event::Plan, |m| Some(m.robot))
+                forward::<PlanMsg>(
+                    &t,
+                    &time,
+                    &s,
+                    &k,
+                    |msg| Input::Plan { msg, source: None },
+                    |m| Some(m.robot),
+                )
             })
             .await?,
     );
@@ -85,8 +80,14 @@ pub async fn declare(
         session
             .declare_subscriber(keys.heartbeat())
             .callback(move |s: Sample| {
-                let at = Instant::now();
-                forward::<HeartbeatMsg>(&t, &s, &k, me, |m| Event::Heartbeat(m, at), |_| None)
+                forward::<HeartbeatMsg>(
+                    &t,
+                    &time,
+                    &s,
+                    &k,
+                    |msg| Input::Heartbeat { msg, source: None },
+                    |_| None,
+                )
             })
             .await?,
     );
@@ -95,7 +96,14 @@ pub async fn declare(
         session
             .declare_subscriber(keys.all_states())
             .callback(move |s: Sample| {
-                forward::<StateMsg>(&t, &s, &k, me, Event::PeerState, |m| Some(m.robot))
+                forward::<StateMsg>(
+                    &t,
+                    &time,
+                    &s,
+                    &k,
+                    |msg| Input::PeerState { msg, source: None },
+                    |m| Some(m.robot),
+                )
             })
             .await?,
     );
@@ -104,18 +112,28 @@ pub async fn declare(
         session
             .declare_subscriber(keys.all_intents())
             .callback(move |s: Sample| {
-                forward::<IntentMsg>(&t, &s, &k, me, Event::PeerIntent, |m| Some(m.robot))
+                forward::<IntentMsg>(
+                    &t,
+                    &time,
+                    &s,
+                    &k,
+                    |msg| Input::PeerIntent { msg, source: None },
+                    |m| Some(m.robot),
+                )
             })
             .await?,
     );
-    let t = tx.clone();
+    let (t, k) = (tx.clone(), keys.clone());
     subs.push(
         session
             .liveliness()
-            .declare_subscriber(keys.coordinator_alive())
+            .declare_subscriber(keys.all_coordinators_alive())
             .history(true)
             .callback(move |s: Sample| {
-                let _ = t.send(Event::Coordinator(s.kind() == SampleKind::Put));
+                if let Some(zid) = k.coordinator_zid(s.key_expr().as_str()) {
+                    let alive = s.kind() == SampleKind::Put;
+                    let _ = t.send((time.now(), Input::CoordinatorToken { zid: zid.to_string(), alive }));
+                }
             })
             .await?,
     );
@@ -126,15 +144,17 @@ pub async fn declare(
             .declare_subscriber(keys.all_robots_alive())
             .history(true)
             .callback(move |s: Sample| {
-                if let Some(id) = k.robot_id(s.key_expr().as_str())
-                    && id != me
+                if let Some((robot, zid)) = k.robot_token(s.key_expr().as_str())
+                    && robot != me
                 {
-                    let _ = t.send(Event::PeerToken(id, s.kind() == SampleKind::Put));
+                    let alive = s.kind() == SampleKind::Put;
+                    let _ = t.send((time.now(), Input::PeerToken { robot, zid: zid.to_string(), alive }));
                 }
             })
             .await?,
     );
-    let token = session.liveliness().declare_token(keys.robot_alive(me)).await?;
+    let zid = session.zid().to_string();
+    let token = session.liveliness().declare_token(keys.robot_alive(me, &zid)).await?;
     Ok(Subscriptions { _subs: subs, _token: token })
 }
 

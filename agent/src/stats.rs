@@ -1,15 +1,24 @@
-//! Counters the agent writes to `--stats-out` when it stops.
+//! Counters the agent keeps and writes to `--stats-out` when it stops: the one schema the
+//! scenario runner reads them with.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::path::Path;
 
-#[derive(Clone, Debug, Default, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default)]
 pub struct Stats {
     pub robot: u32,
     /// Ticks processed.
     pub ticks: u64,
-    /// Ticks the robot waited off its goal because nothing told it where to go.
+    /// Ticks the robot waited off its goal because nothing told it where to go (or it was late).
     pub stalls: u64,
+    /// Ticks the process did not execute in time (a loaded machine): the robot waited instead
+    /// of catching up.
+    pub late_ticks: u64,
+    /// Moves not made because a peer might take the cell at that tick.
+    pub blocked_moves: u64,
+    /// Ticks the robot stood still because it heard nobody (cut off from the fleet).
+    pub isolated_ticks: u64,
     /// Ticks spent in fallback.
     pub ticks_in_fallback: u64,
     /// Times the agent switched to fallback.
@@ -25,6 +34,12 @@ pub struct Stats {
     pub messages_sent: u64,
     /// Incoming payloads dropped: malformed, oversized, wrong version or for another robot.
     pub messages_dropped: u64,
+    /// Heartbeats, plans, states and intents that named no live liveliness token.
+    pub untrusted_dropped: u64,
+    /// Heartbeats whose epoch was older than the current one or too far in the future.
+    pub epochs_refused: u64,
+    /// Heartbeats that would have moved the tick clock by more than the bound.
+    pub clock_jumps_refused: u64,
     pub arrived: bool,
     pub final_tick: Option<u64>,
     pub final_pos: Option<[u32; 2]>,
@@ -34,5 +49,12 @@ impl Stats {
     pub fn write(&self, path: &Path) -> Result<(), String> {
         let text = serde_json::to_string_pretty(self).map_err(|e| e.to_string())?;
         std::fs::write(path, text + "\n").map_err(|e| format!("cannot write {}: {e}", path.display()))
+    }
+
+    /// Read a stats file written by [`Stats::write`]; missing keys are zero.
+    pub fn read(path: &Path) -> Result<Self, String> {
+        let text =
+            std::fs::read_to_string(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+        serde_json::from_str(&text).map_err(|e| format!("{}: not an agent stats file: {e}", path.display()))
     }
 }

@@ -1,14 +1,9 @@
-//! `qfleet-coordinator`: offline planning, validation and QUBO tools, and the fleet coordinator.
+//! `qfleet-coordinator`: offline planning, validation and QUBO tools, and the fleet coordinator
+//! (see the `qfleet_coordinator` library).
 
 use clap::{Parser, Subcommand};
+use qfleet_coordinator::{plan, qubo, serve, validate};
 use std::process::ExitCode;
-
-mod plan;
-mod plan_qubo;
-mod qubo;
-mod serve;
-mod source;
-mod validate;
 
 #[derive(Parser)]
 #[command(

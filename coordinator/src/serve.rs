@@ -1,15 +1,17 @@
 //! `qfleet-coordinator serve`: the fleet coordinator over Zenoh.
 //!
 //! This file owns the command line and start-up; the coordinator itself is split by concern:
-//! [`clock`] (global ticks), [`fleet`] (membership and prediction), [`pipeline`] (planning a
-//! window against a deadline), [`io`] (Zenoh subscriptions and the map queryable), [`node`]
-//! (the event loop) and [`stats`] (what `--stats-out` records).
+//! [`machine`] (every decision, as a pure state machine), [`fleet`] (membership and
+//! prediction), [`pipeline`] (planning a window against a deadline), [`io`] (Zenoh
+//! subscriptions and the map queryable), [`node`] (the driver that feeds the machine) and
+//! [`stats`] (what `--stats-out` records).
 
-mod fleet;
-mod io;
-mod node;
-mod pipeline;
-mod stats;
+pub mod fleet;
+pub mod io;
+pub mod machine;
+pub mod node;
+pub mod pipeline;
+pub mod stats;
 
 use pipeline::{PlannerKind, WindowPlanner};
 use qfleet_common::distance::DistanceCache;
@@ -157,14 +159,14 @@ fn serve(args: ServeArgs) -> Result<(), String> {
     for robot in &scenario.robots {
         distances.to_goal(&grid, robot.goal);
     }
-    let planner =
-        WindowPlanner { grid: grid.clone(), distances, cfg, kind: args.planner, walled: Arc::default() };
-    let settings = node::Settings {
-        tick: Duration::from_millis(tick_ms),
-        lead: Duration::from_millis(lead_ms),
-        expect,
-        epoch: args.epoch.unwrap_or_else(unix_ms),
-        scenario_robots: scenario.robots.clone(),
+    let time = qfleet_net::clock::Timebase::new();
+    let planner = WindowPlanner {
+        grid: grid.clone(),
+        distances: distances.clone(),
+        cfg: cfg.clone(),
+        kind: args.planner,
+        walled: Arc::default(),
+        time,
     };
     let stale = Duration::from_millis(tick_ms * 10).max(Duration::from_secs(1));
     let fleet = fleet::Fleet::new(scenario.robots.iter().map(|r| r.id), stale);
@@ -172,16 +174,28 @@ fn serve(args: ServeArgs) -> Result<(), String> {
     let stats = runtime.block_on(async {
         let session = qfleet_net::config::open(&args.zenoh, Role::Coordinator).await.map_err(|e| e.to_string())?;
         let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
-        let subs = io::declare(&session, &keys, &grid, tx).await.map_err(|e| format!("cannot declare: {e}"))?;
+        let subs =
+            io::declare(&session, &keys, &grid, time, tx).await.map_err(|e| format!("cannot declare: {e}"))?;
+        let settings = machine::Settings {
+            tick: Duration::from_millis(tick_ms),
+            lead: Duration::from_millis(lead_ms),
+            expect,
+            epoch: args.epoch.unwrap_or_else(unix_ms),
+            commit: cfg.commit,
+            window: cfg.window,
+            scenario_robots: scenario.robots.clone(),
+            zid: session.zid().to_string(),
+        };
         tracing::info!(
             fleet = %args.fleet, robots = scenario.robots.len(), expect, tick_ms, lead_ms, planner = ?args.planner,
-            "coordinator up: {}", scenario.name
+            zid = %settings.zid, "coordinator up: {}", scenario.name
         );
-        let mut coordinator = node::Coordinator::new(session.clone(), keys, planner, fleet, settings);
-        coordinator.run(rx, qfleet_net::process::shutdown_signal()).await;
+        let mut coordinator = machine::Coordinator::new(time.now(), grid.clone(), distances, fleet, settings);
+        let driver = node::Driver { session: session.clone(), keys, planner, time };
+        driver.run(&mut coordinator, rx, qfleet_net::process::shutdown_signal()).await;
         drop(subs);
         let _ = session.close().await;
-        Ok::<_, String>(coordinator.stats)
+        Ok::<_, String>(coordinator.stats().clone())
     })?;
     tracing::info!(windows = stats.windows_planned, missed = stats.missed_deadlines, "coordinator stopped");
     if let Some(path) = &args.stats_out {

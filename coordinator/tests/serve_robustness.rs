@@ -117,14 +117,24 @@ async fn bad_payloads_are_dropped_and_a_json_state_gets_a_json_plan() {
         goal: [4, 4],
         mode: Mode::Centralized,
         plan_window: None,
+        agent: String::new(),
+        intent_start: None,
     };
     put_raw(&session, &keys.state(42), wire::encode(&stranger, Encoding::Json), Encoding::Json).await;
     tokio::time::sleep(Duration::from_millis(300)).await;
     assert!(coordinator.child.try_wait().expect("wait").is_none(), "the coordinator died on bad input");
 
-    // A plain JSON state, as a client with only a Zenoh library would send it.
-    let state =
+    // A state that names no live token of robot 1 is not taken.
+    let untrusted =
         r#"{"v":1,"robot":1,"tick":0,"pos":[0,0],"goal":[4,4],"mode":"centralized","plan_window":null}"#;
+    put_raw(&session, &state_key, untrusted.as_bytes().to_vec(), Encoding::Json).await;
+    // A plain JSON state, as a client with only a Zenoh library would send it: it holds the
+    // robot's liveliness token and names its session id.
+    let zid = session.zid().to_string();
+    let _token = session.liveliness().declare_token(keys.robot_alive(1, &zid)).await.expect("token");
+    let state = format!(
+        r#"{{"v":1,"robot":1,"tick":0,"pos":[0,0],"goal":[4,4],"mode":"centralized","plan_window":null,"agent":"{zid}"}}"#
+    );
     let until = Instant::now() + Duration::from_secs(30);
     let (plan, enc) = loop {
         assert!(Instant::now() < until, "no plan for the JSON robot within 30 s");
@@ -144,6 +154,7 @@ async fn bad_payloads_are_dropped_and_a_json_state_gets_a_json_plan() {
     assert!(stats["malformed_dropped"].as_u64().unwrap_or(0) >= 4, "{stats}");
     assert!(stats["unknown_robot_ids"].as_u64().unwrap_or(0) >= 1, "{stats}");
     assert!(stats["windows_planned"].as_u64().unwrap_or(0) >= 1, "{stats}");
+    assert!(stats["untrusted_dropped"].as_u64().unwrap_or(0) >= 1, "{stats}");
     let _ = session.close().await;
 }
 

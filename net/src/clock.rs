@@ -1,65 +1,89 @@
 //! The fleet's global clock: tick `t` starts at `origin + t * tick`.
 //!
-//! The coordinator fixes the origin when the fleet is ready, or adopts the agents' running clock
-//! after a restart (estimated from their states). Agents take it from the coordinator's
-//! heartbeats (the earliest origin they imply, which is the least delayed one) or, without a
-//! coordinator, from `--clock-origin-ms` on the wall clock.
+//! Times are [`Duration`]s since the unix epoch as the process sees it (a monotonic clock
+//! anchored once to the wall clock, see [`Timebase`]), so the same arithmetic serves the Zenoh
+//! drivers and the deterministic simulator. The coordinator fixes the origin when the fleet is
+//! ready, or adopts the agents' running clock after a restart (estimated from their states).
+//! Agents take it from the coordinator's heartbeats or, without a coordinator, from
+//! `--clock-origin-ms`.
 
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-#[derive(Copy, Clone, Debug)]
+#[derive(Copy, Clone, Debug, PartialEq, Eq)]
 pub struct Clock {
-    origin: Instant,
+    origin: Duration,
     tick: Duration,
 }
 
 impl Clock {
-    pub fn new(origin: Instant, tick: Duration) -> Self {
+    pub fn new(origin: Duration, tick: Duration) -> Self {
         Clock { origin, tick }
     }
 
-    /// The clock whose tick 0 began at `unix_ms` on the wall clock.
+    /// The clock whose tick 0 began at `unix_ms`.
     pub fn from_unix_origin(unix_ms: u64, tick: Duration) -> Self {
-        let now_unix =
-            SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_millis() as u64).unwrap_or(0);
-        let now = Instant::now();
-        let origin = if unix_ms <= now_unix {
-            now.checked_sub(Duration::from_millis(now_unix - unix_ms)).unwrap_or(now)
-        } else {
-            now + Duration::from_millis(unix_ms - now_unix)
-        };
-        Clock { origin, tick }
+        Clock { origin: Duration::from_millis(unix_ms), tick }
     }
 
     /// The origin implied by "tick `tick` was announced at `seen`".
-    pub fn origin_from(seen: Instant, tick: u64, tick_len: Duration) -> Instant {
+    pub fn origin_from(seen: Duration, tick: u64, tick_len: Duration) -> Duration {
         let back = tick_len.saturating_mul(u32::try_from(tick).unwrap_or(u32::MAX));
-        seen.checked_sub(back).unwrap_or(seen)
+        seen.saturating_sub(back)
     }
 
-    /// Take a heartbeat: keep the earlier origin unless they disagree by more than a tick
-    /// (then the coordinator's clock was reset and its new one wins).
-    pub fn observe(&mut self, origin: Instant) {
-        let gap = if origin > self.origin { origin - self.origin } else { self.origin - origin };
-        if gap > self.tick || origin < self.origin {
-            self.origin = origin;
-        }
+    pub fn origin(&self) -> Duration {
+        self.origin
+    }
+
+    pub fn tick_len(&self) -> Duration {
+        self.tick
     }
 
     /// The tick running at `now`, or `None` before tick 0.
-    pub fn tick_at(&self, now: Instant) -> Option<u64> {
-        let elapsed = now.checked_duration_since(self.origin)?;
+    pub fn tick_at(&self, now: Duration) -> Option<u64> {
+        let elapsed = now.checked_sub(self.origin)?;
         Some((elapsed.as_nanos() / self.tick.as_nanos().max(1)) as u64)
     }
 
     /// The tick running at `now`, counting the time before tick 0 as tick 0.
-    pub fn tick_at_or_zero(&self, now: Instant) -> u64 {
+    pub fn tick_at_or_zero(&self, now: Duration) -> u64 {
         self.tick_at(now).unwrap_or(0)
     }
 
-    /// The instant tick `tick` begins.
-    pub fn start_of(&self, tick: u64) -> Instant {
+    /// The time tick `tick` begins.
+    pub fn start_of(&self, tick: u64) -> Duration {
         self.origin + self.tick.saturating_mul(u32::try_from(tick).unwrap_or(u32::MAX))
+    }
+}
+
+/// A monotonic clock read as time since the unix epoch: anchored to the wall clock once, then
+/// advanced by [`Instant`], so it never jumps when the wall clock is set.
+#[derive(Copy, Clone, Debug)]
+pub struct Timebase {
+    anchor: Instant,
+    anchor_unix: Duration,
+}
+
+impl Timebase {
+    pub fn new() -> Self {
+        let anchor_unix = SystemTime::now().duration_since(UNIX_EPOCH).unwrap_or_default();
+        Timebase { anchor: Instant::now(), anchor_unix }
+    }
+
+    /// Now, as time since the unix epoch.
+    pub fn now(&self) -> Duration {
+        self.anchor_unix + self.anchor.elapsed()
+    }
+
+    /// The [`Instant`] at which [`Timebase::now`] reads `at` (now, if `at` is past).
+    pub fn instant(&self, at: Duration) -> Instant {
+        self.anchor + at.saturating_sub(self.anchor_unix)
+    }
+}
+
+impl Default for Timebase {
+    fn default() -> Self {
+        Self::new()
     }
 }
 
@@ -68,10 +92,11 @@ mod tests {
     use super::*;
 
     #[test]
-    fn ticks_and_instants_agree() {
-        let t0 = Instant::now();
+    fn ticks_and_times_agree() {
+        let t0 = Duration::from_secs(1_000);
         let c = Clock::new(t0, Duration::from_millis(100));
         assert_eq!(c.tick_at_or_zero(t0), 0);
+        assert_eq!(c.tick_at(t0 - Duration::from_millis(1)), None);
         assert_eq!(c.tick_at_or_zero(t0 + Duration::from_millis(250)), 2);
         assert_eq!(c.start_of(3), t0 + Duration::from_millis(300));
         let seen = t0 + Duration::from_millis(1000);
@@ -79,25 +104,12 @@ mod tests {
     }
 
     #[test]
-    fn heartbeats_keep_the_least_delayed_origin() {
-        let t0 = Instant::now();
-        let tick = Duration::from_millis(100);
-        let mut c = Clock::new(t0 + Duration::from_millis(5), tick);
-        c.observe(t0 + Duration::from_millis(2));
-        assert_eq!(c.start_of(0), t0 + Duration::from_millis(2));
-        c.observe(t0 + Duration::from_millis(9));
-        assert_eq!(c.start_of(0), t0 + Duration::from_millis(2), "a later estimate is a delayed one");
-        c.observe(t0 + Duration::from_millis(900));
-        assert_eq!(c.start_of(0), t0 + Duration::from_millis(900), "a reset clock wins");
-        assert_eq!(c.tick_at(t0), None);
-    }
-
-    #[test]
-    fn a_unix_origin_in_the_future_is_not_started() {
-        let now_ms = SystemTime::now().duration_since(UNIX_EPOCH).unwrap().as_millis() as u64;
-        let c = Clock::from_unix_origin(now_ms + 10_000, Duration::from_millis(100));
-        assert_eq!(c.tick_at(Instant::now()), None);
-        let c = Clock::from_unix_origin(now_ms - 1_000, Duration::from_millis(100));
-        assert!(matches!(c.tick_at(Instant::now()), Some(9..=11)));
+    fn the_timebase_is_monotonic_and_maps_back() {
+        let tb = Timebase::new();
+        let a = tb.now();
+        let b = tb.now();
+        assert!(b >= a);
+        let later = a + Duration::from_millis(50);
+        assert!(tb.instant(later) >= tb.instant(a));
     }
 }

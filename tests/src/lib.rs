@@ -4,7 +4,8 @@
 //! [`runner`] drives one run from [`process`] (children and their guards), [`faults`] (the
 //! schedule), [`recorder`] (the Zenoh trace subscription) and [`trace`] (JSONL and executed
 //! trajectories); [`report`] and [`stats`] turn it into numbers, [`study`] into tables and
-//! plots, and [`progress`] shows it live.
+//! plots, and [`progress`] shows it live. [`sim`] is the deterministic simulation of the
+//! protocol's state machines, without processes or Zenoh.
 
 pub mod faults;
 pub mod process;
@@ -12,6 +13,7 @@ pub mod progress;
 pub mod recorder;
 pub mod report;
 pub mod runner;
+pub mod sim;
 pub mod stats;
 pub mod study;
 pub mod trace;

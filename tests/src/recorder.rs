@@ -104,6 +104,8 @@ mod tests {
             goal: [3, 3],
             mode: Mode::Fallback,
             plan_window: None,
+            agent: String::new(),
+            intent_start: None,
         };
         for enc in [Encoding::Bincode, Encoding::Json] {
             let bytes = wire::encode(&state, enc);
@@ -112,7 +114,7 @@ mod tests {
         let got = decode("robot/1/state", "qfleet/f/robot/1/state", b"\xff\x00", Encoding::Bincode);
         assert!(matches!(got, Some(TraceEvent::Malformed { key, .. }) if key == "qfleet/f/robot/1/state"));
         assert_eq!(decode("robot/1/alive", "k", b"", Encoding::Bincode), None);
-        let hb = HeartbeatMsg { v: WIRE_VERSION, tick: 3, epoch: 1, robots: 4 };
+        let hb = HeartbeatMsg { v: WIRE_VERSION, tick: 3, epoch: 1, robots: 4, coordinator: String::new() };
         let bytes = wire::encode(&hb, Encoding::Bincode);
         assert_eq!(
             decode("coordinator/heartbeat", "k", &bytes, Encoding::Bincode),

@@ -1,10 +1,12 @@
 //! The statistics files the coordinator and the agents write on exit (`--stats-out`), read
 //! into the few numbers the report needs.
 //!
-//! The files belong to the binaries; this module reads them leniently (a missing number is
-//! zero, a few spellings are accepted) so a process killed before it could flush, or a new key,
-//! does not lose the rest of the report.
+//! The files belong to the binaries, and so do their schemas: this module reads them with the
+//! binaries' own types ([`CoordinatorSchema`], [`AgentSchema`]), whose missing keys are zero, so
+//! a process killed before it could flush does not lose the rest of the report.
 
+pub use qfleet_agent::stats::Stats as AgentSchema;
+pub use qfleet_coordinator::stats::Stats as CoordinatorSchema;
 use serde_json::Value;
 use std::path::Path;
 
@@ -29,21 +31,6 @@ pub struct AgentStats {
     pub ticks_in_fallback: u64,
 }
 
-/// The first of `names` present in `value` (also looked up one level down, e.g. under
-/// `"messages"`) as a non-negative integer.
-fn number(value: &Value, names: &[&str]) -> u64 {
-    let lookup = |v: &Value| names.iter().find_map(|n| v.get(*n).and_then(Value::as_u64));
-    lookup(value).or_else(|| value.as_object().and_then(|o| o.values().find_map(&lookup))).unwrap_or(0)
-}
-
-fn numbers(value: &Value, names: &[&str]) -> Vec<f64> {
-    names
-        .iter()
-        .find_map(|n| value.get(*n).and_then(Value::as_array))
-        .map(|a| a.iter().filter_map(Value::as_f64).collect())
-        .unwrap_or_default()
-}
-
 /// Reads a stats file; `None` (with a warning) when it is missing or not JSON.
 pub fn read_json(path: &Path) -> Option<Value> {
     let text = match std::fs::read_to_string(path) {
@@ -63,25 +50,36 @@ pub fn read_json(path: &Path) -> Option<Value> {
 }
 
 impl CoordinatorStats {
+    /// The numbers the report needs, read with the coordinator's own schema (missing keys are
+    /// zero, so a process killed before it flushed loses nothing else).
     pub fn from_json(v: &Value) -> Self {
+        let s: CoordinatorSchema = serde_json::from_value(v.clone()).unwrap_or_else(|err| {
+            tracing::warn!("coordinator statistics do not match their schema: {err}");
+            CoordinatorSchema::default()
+        });
         CoordinatorStats {
-            windows_planned: number(v, &["windows_planned", "planned", "windows"]),
-            missed_deadline: number(v, &["missed_deadline", "missed_deadlines", "deadline_misses"]),
-            repaired: number(v, &["repaired", "repairs", "windows_repaired"]),
-            plan_ms: numbers(v, &["plan_ms", "plan_latency_ms", "window_plan_ms"]),
-            messages_sent: number(v, &["messages_sent", "sent"]),
-            malformed_dropped: number(v, &["malformed_dropped", "malformed"]),
+            windows_planned: s.windows_planned,
+            missed_deadline: s.missed_deadlines,
+            repaired: s.repairs,
+            plan_ms: s.plan_ms,
+            messages_sent: s.messages_sent,
+            malformed_dropped: s.malformed_dropped,
         }
     }
 }
 
 impl AgentStats {
+    /// The numbers the report needs, read with the agent's own schema.
     pub fn from_json(v: &Value) -> Self {
+        let s: AgentSchema = serde_json::from_value(v.clone()).unwrap_or_else(|err| {
+            tracing::warn!("agent statistics do not match their schema: {err}");
+            AgentSchema::default()
+        });
         AgentStats {
-            stalls: number(v, &["stalls"]),
-            messages_sent: number(v, &["messages_sent", "sent"]),
-            malformed_dropped: number(v, &["malformed_dropped", "messages_dropped", "malformed"]),
-            ticks_in_fallback: number(v, &["ticks_in_fallback"]),
+            stalls: s.stalls,
+            messages_sent: s.messages_sent,
+            malformed_dropped: s.messages_dropped,
+            ticks_in_fallback: s.ticks_in_fallback,
         }
     }
 }
@@ -92,9 +90,17 @@ mod tests {
     use serde_json::json;
 
     #[test]
-    fn coordinator_stats_read_flat_and_nested_keys() {
-        let v = json!({"windows_planned": 4, "missed_deadline": 1, "repairs": 2,
-                       "plan_ms": [1.5, 2.0], "messages": {"sent": 9, "malformed_dropped": 3}});
+    fn coordinator_stats_read_with_the_coordinators_schema() {
+        let written = CoordinatorSchema {
+            windows_planned: 4,
+            missed_deadlines: 1,
+            repairs: 2,
+            plan_ms: vec![1.5, 2.0],
+            messages_sent: 9,
+            malformed_dropped: 3,
+            ..Default::default()
+        };
+        let v = serde_json::to_value(&written).unwrap();
         let s = CoordinatorStats::from_json(&v);
         assert_eq!(s.windows_planned, 4);
         assert_eq!(s.missed_deadline, 1);

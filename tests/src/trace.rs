@@ -152,6 +152,8 @@ pub(crate) mod tests {
                 goal: [9, 9],
                 mode,
                 plan_window: None,
+                agent: String::new(),
+                intent_start: None,
             }),
         }
     }
@@ -163,7 +165,13 @@ pub(crate) mod tests {
             TraceLine { t_ms: 2.0, event: TraceEvent::Fault { action: "kill-coordinator".into(), tick: 3 } },
             TraceLine {
                 t_ms: 2.5,
-                event: TraceEvent::Heartbeat(HeartbeatMsg { v: 1, tick: 4, epoch: 7, robots: 2 }),
+                event: TraceEvent::Heartbeat(HeartbeatMsg {
+                    v: 1,
+                    tick: 4,
+                    epoch: 7,
+                    robots: 2,
+                    coordinator: String::new(),
+                }),
             },
             TraceLine {
                 t_ms: 3.0,

@@ -54,6 +54,18 @@ fn assert_valid_motion(outcome: &RunOutcome, allowed_unfinished: &[usize]) {
     }
 }
 
+fn plans_after(outcome: &RunOutcome, t_ms: f64) -> Vec<qfleet_common::wire::PlanMsg> {
+    outcome
+        .trace
+        .iter()
+        .filter(|l| l.t_ms > t_ms)
+        .filter_map(|l| match &l.event {
+            TraceEvent::Plan(p) => Some(p.clone()),
+            _ => None,
+        })
+        .collect()
+}
+
 fn plan_epochs_after(outcome: &RunOutcome, t_ms: f64) -> Vec<u64> {
     let mut epochs: Vec<u64> = outcome
         .trace
@@ -108,9 +120,12 @@ fn killed_coordinator_every_agent_falls_back_and_arrives() {
     assert!(r.fallback.ticks_in_fallback > 0);
     assert_valid_motion(&outcome, &[]);
     assert!(r.success);
-    // Nothing plans after the kill: no plan is published once the coordinator is gone.
+    // Nothing plans after the kill: any plan recorded after it was already in flight, for a
+    // window that starts within a few ticks of the kill (no wall-clock margin involved).
     let killed = fault_time(&outcome, FaultAction::KillCoordinator);
-    assert!(plan_epochs_after(&outcome, killed + 50.0).is_empty());
+    let late: Vec<u64> =
+        plans_after(&outcome, killed).iter().map(|p| p.start_tick).filter(|&s| s > 4 + 8).collect();
+    assert!(late.is_empty(), "windows planned after the kill start at ticks {late:?}");
 }
 
 #[test]
@@ -135,13 +150,21 @@ fn restarted_coordinator_agents_rejoin_and_plans_resume() {
     assert!(r.fallback.rejoin_ms_max.is_some(), "no agent rejoined: {r:?}");
     let restarted = fault_time(&outcome, FaultAction::RestartCoordinator);
     let killed = fault_time(&outcome, FaultAction::KillCoordinator);
-    let before = plan_epochs_after(&outcome, 0.0);
-    let after = plan_epochs_after(&outcome, restarted);
+    let first_epoch = *plan_epochs_after(&outcome, 0.0).first().expect("the first coordinator planned");
+    // Plans of the second coordinator: those recorded after the restart that are not stragglers
+    // of the first epoch; each must be newer, and there must be some.
+    let after: Vec<u64> =
+        plan_epochs_after(&outcome, restarted).into_iter().filter(|&e| e != first_epoch).collect();
     assert!(!after.is_empty(), "the new coordinator published no plan");
     assert!(
-        after.iter().all(|e| before.first() != Some(e)),
-        "plans after the restart must carry a new epoch"
+        after.iter().all(|&e| e > first_epoch),
+        "plans after the restart carry epochs {after:?}, not newer than {first_epoch}"
     );
+    // Agents followed the new epoch: some robot moved while executing one of its windows.
+    let followed = outcome.trace.iter().any(|l| {
+        l.t_ms > restarted && matches!(&l.event, TraceEvent::State(s) if s.mode == Mode::Centralized && s.plan_window.is_some())
+    });
+    assert!(followed, "no robot executed a window of the new coordinator");
     // Centralised operation resumes: some robot reports `centralized` after the restart.
     let rejoined = outcome.trace.iter().any(|l| {
         l.t_ms > restarted && matches!(&l.event, TraceEvent::State(s) if s.mode == Mode::Centralized)
@@ -159,11 +182,31 @@ fn assert_others_finish_around_dead_agent(id: u32, tick: u64) {
     assert_eq!((r.agents, r.arrived), (4, 3), "report: {r:?}, run dir {}", outcome.work_dir.display());
     assert!(!r.success, "a robot that never arrives is not a success");
     assert_valid_motion(&outcome, &[dead]);
-    // The dead robot stays where it was killed until the end of the run.
-    let path = &outcome.executed.paths[dead];
-    let last = *path.last().unwrap();
-    assert_ne!(last, outcome.scenario.robots[dead].goal);
-    assert!(path[tick as usize + 2..].iter().all(|p| *p == last));
+    // The dead robot stays where it was killed: from what robots reported (not the executed
+    // trajectories, which fill gaps with the last cell), it sent no state from another cell
+    // after the kill, and no other robot ever reported standing on its last cell afterwards.
+    let killed = fault_time(&outcome, FaultAction::KillAgent(id));
+    let states = |after: f64| {
+        outcome.trace.iter().filter(move |l| l.t_ms > after).filter_map(|l| match &l.event {
+            TraceEvent::State(s) => Some(s.clone()),
+            _ => None,
+        })
+    };
+    let last = outcome
+        .trace
+        .iter()
+        .filter(|l| l.t_ms <= killed)
+        .filter_map(|l| match &l.event {
+            TraceEvent::State(s) if s.robot == id => Some(s.pos),
+            _ => None,
+        })
+        .next_back()
+        .expect("the robot reported before it was killed");
+    assert_ne!(qfleet_common::wire::from_wire_pos(last), outcome.scenario.robots[dead].goal);
+    assert!(states(killed).filter(|s| s.robot == id).all(|s| s.pos == last), "the dead robot moved");
+    let trespass: Vec<u32> =
+        states(killed).filter(|s| s.robot != id && s.pos == last).map(|s| s.robot).collect();
+    assert!(trespass.is_empty(), "robots {trespass:?} reported standing on the dead robot's cell");
     assert_eq!(outcome.ended, Ended::AllArrived);
 }
 

@@ -129,6 +129,8 @@ mod tests {
             goal: [7, 9],
             mode: Mode::Centralized,
             plan_window: Some(5),
+            agent: "a1".into(),
+            intent_start: None,
         }
     }
 
@@ -140,13 +142,20 @@ mod tests {
             epoch: 1_700_000_000_000,
             start_tick: 40,
             path: vec![[1, 2], [1, 3]],
+            coordinator: "c1".into(),
         }
     }
 
     #[test]
     fn every_message_round_trips_in_both_encodings() {
-        let intent = IntentMsg { v: 1, robot: 2, start_tick: 9, path: vec![[0, 0], [0, 1], [1, 1]] };
-        let hb = HeartbeatMsg { v: 1, tick: 7, epoch: 99, robots: 4 };
+        let intent = IntentMsg {
+            v: 1,
+            robot: 2,
+            start_tick: 9,
+            path: vec![[0, 0], [0, 1], [1, 1]],
+            agent: "a2".into(),
+        };
+        let hb = HeartbeatMsg { v: 1, tick: 7, epoch: 99, robots: 4, coordinator: "c1".into() };
         let map = MapMsg { v: 1, width: 2, height: 1, rows: vec![".@".into()] };
         for enc in [Encoding::Bincode, Encoding::Json] {
             assert_eq!(decode::<StateMsg>(&encode(&state(), enc), enc), Ok(state()));
@@ -162,7 +171,7 @@ mod tests {
         let json = String::from_utf8(encode(&state(), Encoding::Json)).unwrap();
         assert_eq!(
             json,
-            r#"{"v":1,"robot":3,"tick":42,"pos":[1,2],"goal":[7,9],"mode":"centralized","plan_window":5}"#
+            r#"{"v":1,"robot":3,"tick":42,"pos":[1,2],"goal":[7,9],"mode":"centralized","plan_window":5,"agent":"a1","intent_start":null}"#
         );
         let mut s = state();
         s.plan_window = None;
@@ -172,12 +181,12 @@ mod tests {
         let json = String::from_utf8(encode(&plan(), Encoding::Json)).unwrap();
         assert_eq!(
             json,
-            r#"{"v":1,"robot":3,"window":5,"epoch":1700000000000,"start_tick":40,"path":[[1,2],[1,3]]}"#
+            r#"{"v":1,"robot":3,"window":5,"epoch":1700000000000,"coordinator":"c1","start_tick":40,"path":[[1,2],[1,3]]}"#
         );
-        let hb = HeartbeatMsg { v: 1, tick: 7, epoch: 99, robots: 4 };
+        let hb = HeartbeatMsg { v: 1, tick: 7, epoch: 99, robots: 4, coordinator: "c1".into() };
         assert_eq!(
             String::from_utf8(encode(&hb, Encoding::Json)).unwrap(),
-            r#"{"v":1,"tick":7,"epoch":99,"robots":4}"#
+            r#"{"v":1,"tick":7,"epoch":99,"robots":4,"coordinator":"c1"}"#
         );
     }
 

@@ -42,6 +42,13 @@ pub struct StateMsg {
     pub mode: Mode,
     /// The coordinator window the robot is executing, if any.
     pub plan_window: Option<u64>,
+    /// The Zenoh session id of the agent, as in its liveliness token `robot/{id}/alive/{zid}`;
+    /// a state that names no live token of its robot is dropped.
+    #[serde(default)]
+    pub agent: String,
+    /// In fallback: the `start_tick` of the intent the robot follows (`None`: none, it waits).
+    #[serde(default)]
+    pub intent_start: Option<u64>,
 }
 
 /// `robot/{id}/plan`: one committed window for one robot, from the coordinator.
@@ -52,6 +59,9 @@ pub struct PlanMsg {
     pub window: u64,
     /// The coordinator's epoch; agents ignore plans from an older epoch.
     pub epoch: u64,
+    /// The coordinator's Zenoh session id, as in its token `coordinator/alive/{zid}`.
+    #[serde(default)]
+    pub coordinator: String,
     /// The tick at which the robot is at `path[0]`; `path[i]` is its cell at `start_tick + i`.
     pub start_tick: u64,
     pub path: Vec<[u32; 2]>,
@@ -65,6 +75,9 @@ pub struct IntentMsg {
     /// The tick at which the robot is at `path[0]`.
     pub start_tick: u64,
     pub path: Vec<[u32; 2]>,
+    /// The agent's Zenoh session id, as in its liveliness token.
+    #[serde(default)]
+    pub agent: String,
 }
 
 /// `coordinator/heartbeat`: the coordinator's clock, published every tick.
@@ -75,6 +88,10 @@ pub struct HeartbeatMsg {
     pub epoch: u64,
     /// How many robots the coordinator currently plans for.
     pub robots: u32,
+    /// The coordinator's Zenoh session id, as in its token `coordinator/alive/{zid}`; agents
+    /// take a clock or an epoch only from a heartbeat naming a live token.
+    #[serde(default)]
+    pub coordinator: String,
 }
 
 /// The reply of the `map` queryable: the grid as MovingAI rows (`.` free, `@` blocked).

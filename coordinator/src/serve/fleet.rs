@@ -1,14 +1,16 @@
 //! Fleet membership: which robots exist, where they are, whether they are alive, what they run.
 //!
 //! Built only from what agents publish (states, intents, liveliness tokens), so a restarted
-//! coordinator rebuilds it from scratch. It also predicts where each robot will be at a future
-//! tick, which is what the next window is planned from.
+//! coordinator rebuilds it from scratch. A state or intent counts only when it names a live
+//! liveliness token of its robot (`robot/{id}/alive/{zid}`), which ties it to the agent that
+//! holds the token. It also predicts where each robot will be at a future tick, which is what
+//! the next window is planned from. Times are [`Duration`]s on the machine's clock.
 
 use qfleet_common::distance::DistanceCache;
 use qfleet_common::grid::{Grid, Pos};
 use qfleet_common::wire::{Encoding, IntentMsg, Mode, StateMsg, from_wire_pos};
-use std::collections::{BTreeMap, HashSet, VecDeque};
-use std::time::{Duration, Instant};
+use std::collections::{BTreeMap, BTreeSet, HashSet, VecDeque};
+use std::time::Duration;
 
 /// A window plan published to one robot.
 #[derive(Clone, Debug)]
@@ -36,13 +38,11 @@ pub struct Robot {
     pub mode: Mode,
     /// The encoding its states come in, used for everything sent to it.
     pub encoding: Encoding,
-    /// Liveliness token: `None` until one is seen.
-    pub token: Option<bool>,
-    pub last_seen: Instant,
+    pub last_seen: Duration,
     /// Latest intent published in fallback: `(start_tick, path)`.
     pub intent: Option<(u64, Vec<Pos>)>,
     /// When the latest intent arrived.
-    pub intent_seen: Option<Instant>,
+    pub intent_seen: Option<Duration>,
     /// The last plans sent to it in this epoch, oldest first.
     pub plans: VecDeque<SentPlan>,
 }
@@ -87,6 +87,8 @@ pub enum Rejected {
     UnknownRobot(u32),
     /// The message is well-formed but makes no sense on this map.
     Inconsistent(String),
+    /// The message names no live liveliness token of its robot.
+    Untrusted(u32),
 }
 
 /// All robots the coordinator knows, by id.
@@ -94,13 +96,20 @@ pub struct Fleet {
     robots: BTreeMap<u32, Robot>,
     /// Ids allowed to join (the scenario's robots).
     allowed: HashSet<u32>,
+    /// Live liveliness tokens' session ids, by robot.
+    tokens: BTreeMap<u32, BTreeSet<String>>,
     /// A robot with no state for this long counts as stopped.
     stale_after: Duration,
 }
 
 impl Fleet {
     pub fn new(allowed: impl IntoIterator<Item = u32>, stale_after: Duration) -> Self {
-        Fleet { robots: BTreeMap::new(), allowed: allowed.into_iter().collect(), stale_after }
+        Fleet {
+            robots: BTreeMap::new(),
+            allowed: allowed.into_iter().collect(),
+            tokens: BTreeMap::new(),
+            stale_after,
+        }
     }
 
     /// Take a robot's state; a new robot joins the fleet.
@@ -108,12 +117,15 @@ impl Fleet {
         &mut self,
         msg: &StateMsg,
         encoding: Encoding,
-        now: Instant,
+        now: Duration,
         grid: &Grid,
         distances: &DistanceCache,
     ) -> Result<bool, Rejected> {
         if !self.allowed.contains(&msg.robot) {
             return Err(Rejected::UnknownRobot(msg.robot));
+        }
+        if !self.holds_token(msg.robot, &msg.agent) {
+            return Err(Rejected::Untrusted(msg.robot));
         }
         let (pos, goal) = (from_wire_pos(msg.pos), from_wire_pos(msg.goal));
         if !grid.is_free(pos) || !grid.is_free(goal) {
@@ -136,7 +148,6 @@ impl Fleet {
             tick: msg.tick,
             mode: msg.mode,
             encoding,
-            token: None,
             last_seen: now,
             intent: None,
             intent_seen: None,
@@ -154,9 +165,12 @@ impl Fleet {
     }
 
     /// Take a robot's fallback intent.
-    pub fn observe_intent(&mut self, msg: &IntentMsg, grid: &Grid) -> Result<(), Rejected> {
+    pub fn observe_intent(&mut self, msg: &IntentMsg, grid: &Grid, now: Duration) -> Result<(), Rejected> {
         if !self.allowed.contains(&msg.robot) {
             return Err(Rejected::UnknownRobot(msg.robot));
+        }
+        if !self.holds_token(msg.robot, &msg.agent) {
+            return Err(Rejected::Untrusted(msg.robot));
         }
         let path: Vec<Pos> = msg.path.iter().copied().map(from_wire_pos).collect();
         if path.is_empty()
@@ -167,25 +181,34 @@ impl Fleet {
         }
         if let Some(robot) = self.robots.get_mut(&msg.robot) {
             robot.intent = Some((msg.start_tick, path));
-            robot.intent_seen = Some(Instant::now());
+            robot.intent_seen = Some(now);
         }
         Ok(())
     }
 
-    /// A robot's liveliness token appeared or went away.
-    pub fn set_token(&mut self, id: u32, alive: bool) -> Result<(), Rejected> {
+    /// A robot's liveliness token (of session `zid`) appeared or went away.
+    pub fn set_token(&mut self, id: u32, zid: &str, alive: bool) -> Result<(), Rejected> {
         if !self.allowed.contains(&id) {
             return Err(Rejected::UnknownRobot(id));
         }
-        if let Some(robot) = self.robots.get_mut(&id) {
-            robot.token = Some(alive);
+        let tokens = self.tokens.entry(id).or_default();
+        if alive {
+            tokens.insert(zid.to_string());
+        } else {
+            tokens.remove(zid);
         }
         Ok(())
     }
 
-    /// True when the robot's agent is running: its token is up (or not seen yet) and it talks.
-    pub fn is_active(&self, robot: &Robot, now: Instant) -> bool {
-        robot.token != Some(false) && now.saturating_duration_since(robot.last_seen) <= self.stale_after
+    /// True when `zid` holds a live token of robot `id`.
+    pub fn holds_token(&self, id: u32, zid: &str) -> bool {
+        !zid.is_empty() && self.tokens.get(&id).is_some_and(|t| t.contains(zid))
+    }
+
+    /// True when the robot's agent is running: a token of it is up and it talks.
+    pub fn is_active(&self, robot: &Robot, now: Duration) -> bool {
+        self.tokens.get(&robot.id).is_some_and(|t| !t.is_empty())
+            && now.saturating_sub(robot.last_seen) <= self.stale_after
     }
 
     pub fn get(&self, id: u32) -> Option<&Robot> {
@@ -193,12 +216,12 @@ impl Fleet {
     }
 
     /// Active robots, by id.
-    pub fn active(&self, now: Instant) -> impl Iterator<Item = &Robot> {
+    pub fn active(&self, now: Duration) -> impl Iterator<Item = &Robot> {
         self.robots.values().filter(move |r| self.is_active(r, now))
     }
 
     /// Robots whose agent died or went silent: obstacles at their last cell.
-    pub fn stopped(&self, now: Instant) -> impl Iterator<Item = &Robot> {
+    pub fn stopped(&self, now: Duration) -> impl Iterator<Item = &Robot> {
         self.robots.values().filter(move |r| !self.is_active(r, now))
     }
 
@@ -234,6 +257,8 @@ mod tests {
             goal: [3, 3],
             mode,
             plan_window: None,
+            agent: "z".into(),
+            intent_start: None,
         }
     }
 
@@ -242,7 +267,8 @@ mod tests {
         let grid = Grid::open(4, 4);
         let d = DistanceCache::new();
         let mut f = Fleet::new([0, 1], Duration::from_secs(1));
-        let now = Instant::now();
+        f.set_token(0, "z", true).unwrap();
+        let now = Duration::from_secs(100);
         let bad =
             f.observe_state(&state(7, 0, Pos::new(0, 0), Mode::Centralized), Encoding::Json, now, &grid, &d);
         assert_eq!(bad, Err(Rejected::UnknownRobot(7)));
@@ -261,7 +287,8 @@ mod tests {
         let grid = Grid::open(4, 4);
         let d = DistanceCache::new();
         let mut f = Fleet::new([0], Duration::from_secs(1));
-        let now = Instant::now();
+        f.set_token(0, "z", true).unwrap();
+        let now = Duration::from_secs(100);
         f.observe_state(&state(0, 5, Pos::new(0, 0), Mode::Centralized), Encoding::Bincode, now, &grid, &d)
             .unwrap();
         assert_eq!(f.get(0).unwrap().predicted(8), Pos::new(0, 0), "no plan: waits");
@@ -276,10 +303,30 @@ mod tests {
         // Fallback with an intent.
         f.observe_state(&state(0, 7, Pos::new(0, 1), Mode::Fallback), Encoding::Bincode, now, &grid, &d)
             .unwrap();
-        let intent = IntentMsg { v: 1, robot: 0, start_tick: 7, path: vec![[0, 1], [0, 2], [1, 2]] };
-        f.observe_intent(&intent, &grid).unwrap();
+        let intent = IntentMsg {
+            v: 1,
+            robot: 0,
+            start_tick: 7,
+            path: vec![[0, 1], [0, 2], [1, 2]],
+            agent: "z".into(),
+        };
+        f.observe_intent(&intent, &grid, now).unwrap();
         assert_eq!(f.get(0).unwrap().predicted(8), Pos::new(0, 2));
         assert_eq!(f.get(0).unwrap().predicted(20), Pos::new(1, 2));
+    }
+
+    #[test]
+    fn a_state_without_its_robots_token_is_untrusted() {
+        let grid = Grid::open(4, 4);
+        let d = DistanceCache::new();
+        let mut f = Fleet::new([0], Duration::from_secs(1));
+        let now = Duration::from_secs(100);
+        let s = state(0, 0, Pos::new(0, 0), Mode::Centralized);
+        assert_eq!(f.observe_state(&s, Encoding::Json, now, &grid, &d), Err(Rejected::Untrusted(0)));
+        f.set_token(0, "other", true).unwrap();
+        assert_eq!(f.observe_state(&s, Encoding::Json, now, &grid, &d), Err(Rejected::Untrusted(0)));
+        f.set_token(0, "z", true).unwrap();
+        assert_eq!(f.observe_state(&s, Encoding::Json, now, &grid, &d), Ok(true));
     }
 
     #[test]
@@ -287,14 +334,15 @@ mod tests {
         let grid = Grid::open(4, 4);
         let d = DistanceCache::new();
         let mut f = Fleet::new([0], Duration::from_secs(1));
-        let now = Instant::now();
+        f.set_token(0, "z", true).unwrap();
+        let now = Duration::from_secs(100);
         f.observe_state(&state(0, 0, Pos::new(0, 0), Mode::Centralized), Encoding::Bincode, now, &grid, &d)
             .unwrap();
         assert_eq!(f.active(now).count(), 1);
-        f.set_token(0, false).unwrap();
+        f.set_token(0, "z", false).unwrap();
         assert_eq!(f.active(now).count(), 0);
         assert_eq!(f.stopped(now).count(), 1);
-        f.set_token(0, true).unwrap();
+        f.set_token(0, "z", true).unwrap();
         assert_eq!(f.active(now).count(), 1);
     }
 }

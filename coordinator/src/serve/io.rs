@@ -1,39 +1,25 @@
 //! The coordinator's Zenoh side: subscriptions turned into events, the map queryable, and
 //! publishing in each robot's encoding.
 //!
-//! Subscriber callbacks only decode and forward; every decision is taken by the event loop.
-//! A payload that fails to decode becomes a [`Event::Dropped`] so it is counted there.
+//! Subscriber callbacks only decode, stamp the arrival time and forward machine [`Input`]s;
+//! every decision is taken by the machine. A payload that fails to decode becomes an
+//! [`Input::Dropped`] so it is counted there. The sender's session id is not reported by this
+//! Zenoh build (it needs Zenoh's unstable `source_info`), so `source` is `None` and trust rests
+//! on the liveliness tokens the messages name.
 
+use super::machine::Input;
 use qfleet_common::grid::Grid;
 use qfleet_common::wire::{self, Encoding, IntentMsg, MapMsg, StateMsg, WIRE_VERSION, WireMessage};
 use qfleet_net::FleetKeys;
+use qfleet_net::clock::Timebase;
 use qfleet_net::payload::{decode_sample, wire_encoding, zenoh_encoding};
-use std::time::Instant;
+use std::time::Duration;
 use tokio::sync::mpsc::UnboundedSender;
 use zenoh::Session;
 use zenoh::sample::{Sample, SampleKind};
 
-/// Something the network told the coordinator.
-#[derive(Debug)]
-pub enum Event {
-    State {
-        msg: StateMsg,
-        encoding: Encoding,
-        at: Instant,
-    },
-    Intent {
-        msg: IntentMsg,
-    },
-    Token {
-        robot: u32,
-        alive: bool,
-    },
-    /// A payload that could not be used, with the reason for the log.
-    Dropped {
-        key: String,
-        reason: String,
-    },
-}
+/// An input for the machine, stamped with the time it arrived.
+pub type Event = (Duration, Input);
 
 /// Declared entities; dropping this undeclares them.
 pub struct Subscriptions {
@@ -63,6 +49,7 @@ pub async fn declare(
     session: &Session,
     keys: &FleetKeys,
     grid: &Grid,
+    time: Timebase,
     events: UnboundedSender<Event>,
 ) -> zenoh::Result<Subscriptions> {
     let tx = events.clone();
@@ -70,11 +57,11 @@ pub async fn declare(
     let states = session
         .declare_subscriber(keys.all_states())
         .callback(move |sample: Sample| {
-            let event = match robot_message::<StateMsg>(&k, &sample, |m| m.robot) {
-                Ok((msg, encoding)) => Event::State { msg, encoding, at: Instant::now() },
-                Err(reason) => Event::Dropped { key: sample.key_expr().to_string(), reason },
+            let input = match robot_message::<StateMsg>(&k, &sample, |m| m.robot) {
+                Ok((msg, encoding)) => Input::State { msg, encoding, source: None },
+                Err(reason) => Input::Dropped { key: sample.key_expr().to_string(), reason },
             };
-            let _ = tx.send(event);
+            let _ = tx.send((time.now(), input));
         })
         .await?;
     let tx = events.clone();
@@ -82,11 +69,11 @@ pub async fn declare(
     let intents = session
         .declare_subscriber(keys.all_intents())
         .callback(move |sample: Sample| {
-            let event = match robot_message::<IntentMsg>(&k, &sample, |m| m.robot) {
-                Ok((msg, _)) => Event::Intent { msg },
-                Err(reason) => Event::Dropped { key: sample.key_expr().to_string(), reason },
+            let input = match robot_message::<IntentMsg>(&k, &sample, |m| m.robot) {
+                Ok((msg, _)) => Input::Intent { msg, source: None },
+                Err(reason) => Input::Dropped { key: sample.key_expr().to_string(), reason },
             };
-            let _ = tx.send(event);
+            let _ = tx.send((time.now(), input));
         })
         .await?;
     let tx = events;
@@ -96,12 +83,14 @@ pub async fn declare(
         .declare_subscriber(keys.all_robots_alive())
         .history(true)
         .callback(move |sample: Sample| {
-            if let Some(robot) = k.robot_id(sample.key_expr().as_str()) {
-                let _ = tx.send(Event::Token { robot, alive: sample.kind() == SampleKind::Put });
+            if let Some((robot, zid)) = k.robot_token(sample.key_expr().as_str()) {
+                let alive = sample.kind() == SampleKind::Put;
+                let _ = tx.send((time.now(), Input::Token { robot, zid: zid.to_string(), alive }));
             }
         })
         .await?;
-    let alive = session.liveliness().declare_token(keys.coordinator_alive()).await?;
+    let zid = session.zid().to_string();
+    let alive = session.liveliness().declare_token(keys.coordinator_alive(&zid)).await?;
     let map = serve_map(session, keys, grid).await?;
     Ok(Subscriptions { _states: states, _intents: intents, _tokens: tokens, _alive: alive, _map: map })
 }

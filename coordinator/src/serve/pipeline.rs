@@ -3,7 +3,9 @@
 //! The QUBO planner runs on a blocking thread with a time budget taken from the time left
 //! before the window must be published. If it misses the deadline or fails, the same window is
 //! planned classically (counted). Whatever comes back is checked once more before it may be
-//! published: right length, right first cells, and the window checker.
+//! published: right length, right first cells, and the window checker. [`WindowPlanner::plan`]
+//! is the async form the Zenoh driver uses; [`WindowPlanner::plan_blocking`] plans in the
+//! calling thread with no time budget (deterministic; the simulator uses it).
 
 use qfleet_common::checker::check_window_with_static;
 use qfleet_common::distance::DistanceCache;
@@ -11,8 +13,9 @@ use qfleet_common::grid::{Grid, Pos};
 use qfleet_common::planner::{
     PlanError, PlannerConfig, WindowPlan, WindowRequest, WindowRobot, plan_window, plan_window_classical,
 };
+use qfleet_net::clock::Timebase;
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// Which planner plans the windows.
 #[derive(Copy, Clone, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -32,12 +35,12 @@ pub struct WindowJob {
     pub robots: Vec<WindowRobot>,
     /// Cells of stopped robots.
     pub statics: Vec<Pos>,
-    /// When the plan must be ready.
-    pub deadline: Instant,
+    /// When the plan must be ready (machine time, see [`Timebase`]).
+    pub deadline: Duration,
 }
 
 /// What came of a window.
-#[derive(Debug)]
+#[derive(Clone, Debug)]
 pub struct Outcome {
     pub job: WindowJob,
     /// Validated paths, one per robot of the job (`None` when nothing valid was found).
@@ -49,6 +52,20 @@ pub struct Outcome {
     pub error: Option<String>,
 }
 
+impl Outcome {
+    fn new(job: WindowJob) -> Self {
+        Outcome {
+            job,
+            paths: None,
+            missed_deadline: false,
+            classical: false,
+            repairs: 0,
+            invalid_rejected: false,
+            error: None,
+        }
+    }
+}
+
 /// The planners and what they share across windows.
 #[derive(Clone)]
 pub struct WindowPlanner {
@@ -58,6 +75,8 @@ pub struct WindowPlanner {
     pub kind: PlannerKind,
     /// The map with stopped robots walled in, and its distances, for the last set of them.
     pub walled: Arc<Mutex<Option<WalledMap>>>,
+    /// The clock deadlines are read on.
+    pub time: Timebase,
 }
 
 /// The grid with some cells turned into walls, and BFS distances on it.
@@ -73,18 +92,10 @@ const RESERVE: Duration = Duration::from_millis(3);
 impl WindowPlanner {
     /// Plan `job`: QUBO with a deadline, classical if that fails, then the final check.
     pub async fn plan(&self, job: WindowJob) -> Outcome {
-        let mut out = Outcome {
-            job,
-            paths: None,
-            missed_deadline: false,
-            classical: false,
-            repairs: 0,
-            invalid_rejected: false,
-            error: None,
-        };
+        let mut out = Outcome::new(job);
         let mut result = None;
         if self.kind == PlannerKind::Qubo {
-            let budget = out.job.deadline.saturating_duration_since(Instant::now()).saturating_sub(RESERVE);
+            let budget = out.job.deadline.saturating_sub(self.time.now()).saturating_sub(RESERVE);
             if budget.is_zero() {
                 out.missed_deadline = true;
             } else {
@@ -104,6 +115,31 @@ impl WindowPlanner {
                 Err(e) => out.error = Some(format!("classical window {}: {e}", out.job.window)),
             }
         }
+        self.finish(out, result)
+    }
+
+    /// Plan `job` in this thread with no time budget: the chosen planner, classical if the
+    /// QUBO fails, then the final check.
+    pub fn plan_blocking(&self, job: WindowJob) -> Outcome {
+        let mut out = Outcome::new(job);
+        let mut result = None;
+        if self.kind == PlannerKind::Qubo {
+            match self.solve_here(&out.job, false, None) {
+                Ok(plan) => result = Some(plan),
+                Err(e) => out.error = Some(format!("QUBO window {}: {e}", out.job.window)),
+            }
+        }
+        if result.is_none() {
+            out.classical = true;
+            match self.solve_here(&out.job, true, None) {
+                Ok(plan) => result = Some(plan),
+                Err(e) => out.error = Some(format!("classical window {}: {e}", out.job.window)),
+            }
+        }
+        self.finish(out, result)
+    }
+
+    fn finish(&self, mut out: Outcome, result: Option<WindowPlan>) -> Outcome {
         if let Some(plan) = result {
             out.repairs = plan.stats.repairs as u64;
             match self.check(&out.job, &plan.paths) {
@@ -148,6 +184,26 @@ impl WindowPlanner {
             grid.is_free(r.goal) && distances.to_goal(grid, r.goal).distance(grid.index(r.pos)).is_some()
         });
         if reachable { walled } else { (self.grid.clone(), self.distances.clone()) }
+    }
+
+    fn solve_here(
+        &self,
+        job: &WindowJob,
+        classical: bool,
+        budget: Option<Duration>,
+    ) -> Result<WindowPlan, String> {
+        let (grid, distances) = self.map_for(job);
+        let mut cfg = self.cfg.clone();
+        cfg.time_budget = budget;
+        let req = WindowRequest {
+            grid: &grid,
+            distances: &distances,
+            robots: &job.robots,
+            static_obstacles: &job.statics,
+            window_index: job.window,
+        };
+        let plan = if classical { plan_window_classical(&req, &cfg) } else { plan_window(&req, &cfg) };
+        plan.map_err(|e| e.to_string())
     }
 
     async fn solve(

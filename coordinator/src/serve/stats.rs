@@ -1,10 +1,12 @@
-//! Counters the coordinator keeps and writes to `--stats-out` when it stops.
+//! Counters the coordinator keeps and writes to `--stats-out` when it stops: the one schema the
+//! scenario runner reads them with.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 /// Everything counted during a serve run.
-#[derive(Clone, Debug, Default, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
 pub struct Stats {
     /// Windows published.
     pub windows_planned: u64,
@@ -26,6 +28,8 @@ pub struct Stats {
     pub malformed_dropped: u64,
     /// Incoming messages about robot ids that are not part of the fleet.
     pub unknown_robot_ids: u64,
+    /// States and intents that named no live liveliness token of their robot.
+    pub untrusted_dropped: u64,
     /// Epochs started (1 + resynchronisations after a freeze).
     pub epochs: u64,
     /// Robots ever seen.
@@ -37,5 +41,13 @@ impl Stats {
     pub fn write(&self, path: &Path) -> Result<(), String> {
         let text = serde_json::to_string_pretty(self).map_err(|e| e.to_string())?;
         std::fs::write(path, text + "\n").map_err(|e| format!("cannot write {}: {e}", path.display()))
+    }
+
+    /// Read a stats file written by [`Stats::write`]; missing keys are zero.
+    pub fn read(path: &Path) -> Result<Self, String> {
+        let text =
+            std::fs::read_to_string(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+        serde_json::from_str(&text)
+            .map_err(|e| format!("{}: not a coordinator stats file: {e}", path.display()))
     }
 }

@@ -25,6 +25,21 @@ enum Command {
     Run(RunArgs),
     /// Run scenarios x modes x seeds and write a Markdown table, a CSV and an SVG plot.
     Study(StudyArgs),
+    /// Deterministic simulation of the fleet protocol over many seeds (no processes, no Zenoh).
+    Simulate(SimulateArgs),
+}
+
+#[derive(Args)]
+struct SimulateArgs {
+    /// Number of seeds to run.
+    #[arg(long, default_value_t = 1000)]
+    seeds: u64,
+    /// First seed.
+    #[arg(long, default_value_t = 0)]
+    first: u64,
+    /// Threads (the result does not depend on it; default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
 }
 
 #[derive(Args)]
@@ -126,6 +141,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Run(args) => run(args),
         Command::Study(args) => study_cmd(args),
+        Command::Simulate(args) => simulate_cmd(args),
     };
     match result {
         Ok(code) => code,
@@ -229,4 +245,46 @@ fn study_cmd(args: StudyArgs) -> Result<ExitCode, String> {
     let summary = study::run(&opts)?;
     print!("{summary}");
     Ok(ExitCode::SUCCESS)
+}
+
+/// Simulate seeds on a few threads; every failing seed is printed with its violations, and the
+/// last line is the JSON summary.
+fn simulate_cmd(args: SimulateArgs) -> Result<ExitCode, String> {
+    use qfleet_tests::sim;
+    let threads =
+        args.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
+    let next = std::sync::atomic::AtomicU64::new(args.first);
+    let end = args.first.saturating_add(args.seeds);
+    let results = std::sync::Mutex::new(Vec::new());
+    std::thread::scope(|scope| {
+        for _ in 0..threads {
+            scope.spawn(|| {
+                loop {
+                    let seed = next.fetch_add(1, Ordering::Relaxed);
+                    if seed >= end || INTERRUPTED.load(Ordering::Relaxed) {
+                        break;
+                    }
+                    let outcome = sim::run_seed(seed);
+                    results.lock().unwrap_or_else(|p| p.into_inner()).push(outcome);
+                }
+            });
+        }
+    });
+    let mut outcomes = results.into_inner().unwrap_or_else(|p| p.into_inner());
+    outcomes.sort_by_key(|o| o.seed);
+    let mut summary = sim::Summary::default();
+    for o in outcomes {
+        if !o.ok() {
+            eprintln!(
+                "seed {} ({} robots) failed; replay with `qfleet-scenario simulate --first {} --seeds 1`:",
+                o.seed, o.robots, o.seed
+            );
+            for v in o.violations.iter().take(5) {
+                eprintln!("  tick {}: {}: {}", v.tick, v.kind, v.message);
+            }
+        }
+        summary.add(o);
+    }
+    println!("{}", summary.json());
+    Ok(if summary.violations == 0 { ExitCode::SUCCESS } else { ExitCode::from(1) })
 }

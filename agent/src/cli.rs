@@ -1,0 +1,212 @@
+//! The `qfleet-agent` command line: reads the robot, opens the Zenoh session and runs the
+//! machine under its driver.
+
+use crate::{driver, io, machine};
+use clap::Parser;
+use qfleet_common::grid::{Grid, Pos};
+use qfleet_common::mapfile::load_map;
+use qfleet_common::planner::PlannerConfig;
+use qfleet_common::scenario::Scenario;
+use qfleet_common::wire::Encoding;
+use qfleet_net::{FleetKeys, Role, ZenohArgs};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::time::Duration;
+
+/// The agent's command line.
+#[derive(Parser, Debug)]
+#[command(name = "qfleet-agent", version, about = "qfleet agent: one simulated robot of a fleet over Zenoh")]
+pub struct Args {
+    /// Scenario file (TOML) holding this robot. Alternatively --map/--scen/--agents, or --start/--goal.
+    scenario: Option<PathBuf>,
+    /// MovingAI map file (with --scen and --agents).
+    #[arg(long, requires_all = ["scen", "agents"], conflicts_with = "scenario")]
+    map: Option<PathBuf>,
+    /// MovingAI scenario file.
+    #[arg(long)]
+    scen: Option<PathBuf>,
+    /// Number of agents taken from the .scen file.
+    #[arg(long)]
+    agents: Option<usize>,
+    /// Start cell `x,y` (with --goal; the map comes from --map-file or the coordinator).
+    #[arg(long, value_parser = parse_pos, requires = "goal", conflicts_with_all = ["scenario", "map"])]
+    start: Option<Pos>,
+    /// Goal cell `x,y`.
+    #[arg(long, value_parser = parse_pos, requires = "start")]
+    goal: Option<Pos>,
+    /// MovingAI map file for --start/--goal (else the map is fetched from the coordinator).
+    #[arg(long, requires = "start")]
+    map_file: Option<PathBuf>,
+    /// This robot's id.
+    #[arg(long)]
+    robot: u32,
+    /// Fleet name: key expressions live under qfleet/{fleet}/.
+    #[arg(long, default_value = "default")]
+    fleet: String,
+    #[command(flatten)]
+    zenoh: ZenohArgs,
+    /// Tick length in milliseconds (default: the scenario's [run] tick_ms, else 100).
+    #[arg(long)]
+    tick_ms: Option<u64>,
+    /// Coordinator silence before falling back, in milliseconds (default: three ticks).
+    #[arg(long)]
+    silence_ms: Option<u64>,
+    /// Seed of the local planner.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Payload encoding of what this agent publishes.
+    #[arg(long, default_value = "bincode")]
+    encoding: Encoding,
+    /// Wall-clock time (unix ms) of tick 0, for runs without a coordinator.
+    #[arg(long)]
+    clock_origin_ms: Option<u64>,
+    /// Write counters as JSON here when stopping.
+    #[arg(long)]
+    stats_out: Option<PathBuf>,
+}
+
+fn parse_pos(s: &str) -> Result<Pos, String> {
+    let (x, y) = s.split_once(',').ok_or_else(|| format!("`{s}` is not a cell `x,y`"))?;
+    let x = x.trim().parse::<u32>().map_err(|e| format!("`{s}`: bad x: {e}"))?;
+    let y = y.trim().parse::<u32>().map_err(|e| format!("`{s}`: bad y: {e}"))?;
+    Ok(Pos::new(x, y))
+}
+
+/// Where the robot starts and must go, on which map (if known locally).
+struct RobotSource {
+    grid: Option<Grid>,
+    start: Pos,
+    goal: Pos,
+    start_time: u64,
+    scenario: Option<Scenario>,
+}
+
+fn robot_source(args: &Args) -> Result<RobotSource, String> {
+    let scenario = match (&args.scenario, &args.map, &args.scen, args.agents) {
+        (Some(path), ..) => Some(Scenario::load(path).map_err(|e| e.to_string())?),
+        (None, Some(map), Some(scen), Some(n)) => {
+            Some(Scenario::from_movingai(map, scen, n).map_err(|e| e.to_string())?)
+        }
+        _ => None,
+    };
+    if let Some(sc) = scenario {
+        let spec = sc
+            .robot(args.robot)
+            .ok_or_else(|| format!("robot {} is not in scenario {}", args.robot, sc.source.display()))?
+            .clone();
+        return Ok(RobotSource {
+            grid: Some(sc.grid.clone()),
+            start: spec.start,
+            goal: spec.goal,
+            start_time: spec.start_time,
+            scenario: Some(sc),
+        });
+    }
+    let (Some(start), Some(goal)) = (args.start, args.goal) else {
+        return Err("give a scenario file, --map/--scen/--agents, or --start and --goal".into());
+    };
+    let grid = match &args.map_file {
+        Some(path) => Some(load_map(path).map_err(|e| e.to_string())?),
+        None => None,
+    };
+    Ok(RobotSource { grid, start, goal, start_time: 0, scenario: None })
+}
+
+fn check_cells(grid: &Grid, start: Pos, goal: Pos) -> Result<(), String> {
+    for (what, p) in [("start", start), ("goal", goal)] {
+        if !grid.is_free(p) {
+            return Err(format!("{what} {p} is outside the map or blocked"));
+        }
+    }
+    Ok(())
+}
+
+fn planner_config(source: &RobotSource, seed: Option<u64>) -> PlannerConfig {
+    let mut cfg = PlannerConfig::default();
+    if let Some(sc) = &source.scenario {
+        let p = &sc.planner;
+        cfg.window = p.window.unwrap_or(cfg.window);
+        cfg.slack = p.slack.unwrap_or(cfg.slack);
+        cfg.reads = p.reads.unwrap_or(cfg.reads);
+        cfg.sweeps = p.sweeps.unwrap_or(cfg.sweeps);
+        cfg.seed = p.seed.unwrap_or(cfg.seed);
+    }
+    if let Some(s) = seed {
+        cfg.seed = s;
+    }
+    cfg
+}
+
+/// Parse the command line and run the agent.
+pub fn main() -> ExitCode {
+    let args = Args::parse();
+    qfleet_net::process::init_logging();
+    match run(args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("qfleet-agent: {e}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn run(args: Args) -> Result<(), String> {
+    let source = robot_source(&args)?;
+    let tick_ms =
+        args.tick_ms.or_else(|| source.scenario.as_ref().and_then(|s| s.run.tick_ms)).unwrap_or(100);
+    if tick_ms == 0 {
+        return Err("--tick-ms must be at least 1".into());
+    }
+    let cfg = planner_config(&source, args.seed);
+    if let Some(grid) = &source.grid {
+        check_cells(grid, source.start, source.goal)?;
+    }
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| format!("cannot start the async runtime: {e}"))?;
+    let keys = FleetKeys::new(&args.fleet);
+    let time = qfleet_net::clock::Timebase::new();
+    let stats = runtime.block_on(async {
+        let session = qfleet_net::config::open(&args.zenoh, Role::Agent).await.map_err(|e| e.to_string())?;
+        let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
+        let subs =
+            io::declare(&session, &keys, args.robot, time, tx).await.map_err(|e| format!("cannot declare: {e}"))?;
+        let grid = match source.grid {
+            Some(g) => g,
+            None => {
+                let g = io::fetch_map(&session, &keys, Duration::from_secs(30)).await?;
+                check_cells(&g, source.start, source.goal)?;
+                g
+            }
+        };
+        let settings = machine::Settings {
+            id: args.robot,
+            start: source.start,
+            goal: source.goal,
+            start_time: source.start_time,
+            tick: Duration::from_millis(tick_ms),
+            silence: Duration::from_millis(args.silence_ms.unwrap_or(3 * tick_ms)),
+            clock_origin_ms: args.clock_origin_ms,
+            zid: session.zid().to_string(),
+        };
+        tracing::info!(robot = args.robot, start = %source.start, goal = %source.goal, tick_ms, encoding = %args.encoding, zid = %settings.zid, "agent up");
+        let mut agent = machine::Agent::new(settings, Arc::new(grid), cfg);
+        let driver = driver::Driver { session: session.clone(), keys, encoding: args.encoding, time };
+        driver.run(&mut agent, rx, qfleet_net::process::shutdown_signal()).await;
+        drop(subs);
+        let _ = session.close().await;
+        Ok::<_, String>(agent.stats())
+    })?;
+    tracing::info!(
+        stalls = stats.stalls,
+        late = stats.late_ticks,
+        fallback_ticks = stats.ticks_in_fallback,
+        "agent stopped"
+    );
+    if let Some(path) = &args.stats_out {
+        stats.write(path)?;
+    }
+    Ok(())
+}

@@ -1,0 +1,69 @@
+//! The agent's Zenoh and tokio side: feeds the [`Agent`] machine with what arrives and with
+//! wake-ups, and carries out what it returns (publishing, logging).
+
+use crate::io::Event;
+use crate::machine::{Agent, Input, Level, Output};
+use qfleet_common::wire::Encoding;
+use qfleet_net::FleetKeys;
+use qfleet_net::clock::Timebase;
+use qfleet_net::payload::put;
+use tokio::sync::mpsc::UnboundedReceiver;
+use zenoh::Session;
+
+/// Publishes what the machine says, in this agent's encoding.
+pub struct Driver {
+    pub session: Session,
+    pub keys: FleetKeys,
+    pub encoding: Encoding,
+    pub time: Timebase,
+}
+
+impl Driver {
+    /// Run `agent` until `shutdown` resolves.
+    pub async fn run(
+        &self,
+        agent: &mut Agent,
+        mut events: UnboundedReceiver<Event>,
+        shutdown: impl std::future::Future<Output = ()>,
+    ) {
+        tokio::pin!(shutdown);
+        loop {
+            let wake = self.time.instant(agent.next_wake(self.time.now()));
+            let (at, input) = tokio::select! {
+                biased;
+                _ = &mut shutdown => break,
+                event = events.recv() => match event {
+                    Some(event) => event,
+                    None => break,
+                },
+                _ = tokio::time::sleep_until(wake.into()) => (self.time.now(), Input::Wake),
+            };
+            // The machine sees time move forward only, even when an event was stamped earlier.
+            let now = at.max(self.time.now());
+            for output in agent.step(now, input) {
+                self.carry_out(agent.settings().id, output).await;
+            }
+        }
+    }
+
+    async fn carry_out(&self, id: u32, output: Output) {
+        match output {
+            Output::State(msg) => {
+                if let Err(e) = put(&self.session, &self.keys.state(id), &msg, self.encoding).await {
+                    tracing::warn!("state not sent: {e}");
+                }
+            }
+            Output::Intent(msg) => {
+                if let Err(e) = put(&self.session, &self.keys.intent(id), &msg, self.encoding).await {
+                    tracing::warn!("intent not sent: {e}");
+                }
+            }
+            Output::Moved { .. } => {}
+            Output::Log { level, message } => match level {
+                Level::Debug => tracing::debug!("{message}"),
+                Level::Info => tracing::info!("{message}"),
+                Level::Warn => tracing::warn!("{message}"),
+            },
+        }
+    }
+}

@@ -1,0 +1,17 @@
+//! qfleet-agent: one simulated robot of the fleet.
+//!
+//! The robot moves one cell per tick along the coordinator's window plans over Zenoh, and plans
+//! locally with the single-robot QUBO when the coordinator falls silent. Every decision lives in
+//! the pure state machine [`machine`] (which the deterministic simulator also drives); [`track`]
+//! (timed paths) and [`fallback`] (local planning among peers) are its parts, [`stats`] the
+//! counters it keeps (the schema of `--stats-out`). The Zenoh side is [`io`] (subscriptions,
+//! liveliness token, map query) and [`driver`] (the event loop that feeds the machine);
+//! [`cli`] is the command line.
+
+pub mod cli;
+pub mod driver;
+pub mod fallback;
+pub mod io;
+pub mod machine;
+pub mod stats;
+pub mod track;

@@ -1,0 +1,988 @@
+//! The agent's decisions as a pure state machine: [`Agent::step`] takes the time and one
+//! [`Input`] (a decoded message with its sender, a liveliness change, a wake-up) and returns
+//! the [`Output`]s (messages to publish, the robot's moves, log lines). No Zenoh, no tokio and
+//! no clock reads: the Zenoh driver ([`crate::driver`]) and the deterministic simulator feed it.
+//!
+//! Times are [`Duration`]s since the unix epoch (see [`qfleet_net::clock::Timebase`]).
+//!
+//! Rules it keeps, whatever the timing of its inputs:
+//! - **One cell per executed tick.** At each tick it executes, the robot moves at most one cell
+//!   along what it follows, and only if it was on it at the tick before; a robot that missed
+//!   ticks (a loaded machine) waits, counts `late_ticks`, and its next state tells the
+//!   coordinator where it really is, so the coordinator re-plans from there.
+//! - **Fallback never races for a cell.** In fallback the robot enters a cell only when no peer
+//!   could be in it at that tick: every peer's latest state is fresh (of the tick before) and, if
+//!   the peer might move, the robot holds the very intent that state names; with stale or
+//!   missing information about a peer within reach it stays. In centralised mode the same check
+//!   is made except that centralised peers are trusted to go where the plan sends them: a robot
+//!   still never enters a cell a peer stood on at the tick before (it might not leave it, e.g.
+//!   when a plan was lost), so a late or lost message costs a wait, not a collision.
+//! - **Cut off, it stops.** With no word from any peer or coordinator for [`ISOLATION_TICKS`]
+//!   ticks (a partition) the robot stays where it is; peers whose token vanishes are avoided
+//!   within the few cells they could have reached before noticing the same.
+//! - **Silence needs two signals.** The coordinator counts as silent when its heartbeats have
+//!   stopped for `silence` and its liveliness token is gone, or when heartbeats have stopped for
+//!   `silence` plus a bounded grace while the token stays (a frozen process). A loaded machine that
+//!   delays heartbeats a little therefore causes no fallback.
+//! - **Trust.** A heartbeat or plan counts only when it names a coordinator whose liveliness
+//!   token `coordinator/alive/{zid}` is up (and, where the transport reports the sender's session
+//!   id, it is that one). A new epoch must be newer than the last and not further than
+//!   [`EPOCH_AHEAD`] in the future of the agent's own clock; a heartbeat never moves the running
+//!   tick clock by more than [`MAX_CLOCK_STEP_TICKS`] ticks. Peers' states and intents count
+//!   only when they name a live token of that robot.
+
+use crate::fallback::{PeerView, must_yield, plan_intent};
+use crate::stats::Stats;
+use crate::track::Track;
+use qfleet_common::distance::DistanceCache;
+use qfleet_common::grid::{Grid, Pos};
+use qfleet_common::planner::PlannerConfig;
+use qfleet_common::wire::{
+    HeartbeatMsg, IntentMsg, Mode, PlanMsg, StateMsg, WIRE_VERSION, from_wire_pos, to_wire_pos,
+};
+use qfleet_net::clock::Clock;
+use std::collections::{BTreeMap, BTreeSet};
+use std::sync::Arc;
+use std::time::Duration;
+
+/// How far ahead of the agent's own clock a new epoch may be (epochs default to unix ms).
+pub const EPOCH_AHEAD: Duration = Duration::from_secs(60);
+/// The most a heartbeat may move the running tick clock, in ticks.
+pub const MAX_CLOCK_STEP_TICKS: u32 = 2;
+/// Upper bound of the extra silence tolerated while the coordinator's token stays up.
+pub const MAX_GRACE: Duration = Duration::from_secs(2);
+/// Ticks without a word from any peer or coordinator after which a robot counts itself cut off
+/// and stops moving: its peers may by then take it for stopped where they saw it last.
+pub const ISOLATION_TICKS: u64 = 2;
+
+/// Fixed settings of one agent.
+#[derive(Clone, Debug)]
+pub struct Settings {
+    pub id: u32,
+    pub start: Pos,
+    pub goal: Pos,
+    /// The robot appears (publishes states) from this tick on.
+    pub start_time: u64,
+    pub tick: Duration,
+    /// Heartbeat silence that, with the coordinator's token gone, means the coordinator is gone.
+    pub silence: Duration,
+    /// Wall-clock time (unix ms) of tick 0, for runs without a coordinator.
+    pub clock_origin_ms: Option<u64>,
+    /// This agent's Zenoh session id, named in its states and intents.
+    pub zid: String,
+}
+
+impl Settings {
+    /// The extra silence tolerated while the coordinator's token is still up: `silence`, at
+    /// most [`MAX_GRACE`].
+    pub fn grace(&self) -> Duration {
+        self.silence.min(MAX_GRACE)
+    }
+}
+
+/// Something the agent learns.
+#[derive(Clone, Debug)]
+pub enum Input {
+    /// Nothing arrived; time passed (the driver wakes the machine at [`Agent::next_wake`]).
+    Wake,
+    /// A plan on this robot's plan key; `source` is the sender's session id when known.
+    Plan {
+        msg: PlanMsg,
+        source: Option<String>,
+    },
+    Heartbeat {
+        msg: HeartbeatMsg,
+        source: Option<String>,
+    },
+    /// A coordinator's liveliness token appeared or vanished.
+    CoordinatorToken {
+        zid: String,
+        alive: bool,
+    },
+    PeerState {
+        msg: StateMsg,
+        source: Option<String>,
+    },
+    PeerIntent {
+        msg: IntentMsg,
+        source: Option<String>,
+    },
+    /// A peer's liveliness token appeared or vanished.
+    PeerToken {
+        robot: u32,
+        zid: String,
+        alive: bool,
+    },
+    /// A payload that could not be decoded (counted).
+    Dropped {
+        key: String,
+        reason: String,
+    },
+}
+
+/// Log levels of [`Output::Log`].
+#[derive(Copy, Clone, Debug, PartialEq, Eq)]
+pub enum Level {
+    Debug,
+    Info,
+    Warn,
+}
+
+/// Something the agent does.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Output {
+    /// Publish this robot's state.
+    State(StateMsg),
+    /// Publish this robot's fallback intent.
+    Intent(IntentMsg),
+    /// The robot moved (or waited, `from == to`) at `tick`; `epoch` is the epoch of the
+    /// coordinator plan it moved by (`None`: its own intent, or it waited).
+    Moved {
+        tick: u64,
+        from: Pos,
+        to: Pos,
+        epoch: Option<u64>,
+    },
+    Log {
+        level: Level,
+        message: String,
+    },
+}
+
+/// What the agent knows about a peer.
+#[derive(Clone, Debug)]
+struct Peer {
+    pos: Pos,
+    /// Tick of the latest state (`None`: known from an intent only).
+    tick: Option<u64>,
+    mode: Mode,
+    /// The intent its latest state names.
+    intent_start: Option<u64>,
+    intent: Option<Track>,
+    /// Its live liveliness tokens' session ids.
+    tokens: BTreeSet<String>,
+    /// False once every token of it is gone: it stays where it stopped.
+    alive: bool,
+}
+
+impl Peer {
+    fn new(pos: Pos) -> Self {
+        Peer {
+            pos,
+            tick: None,
+            mode: Mode::Centralized,
+            intent_start: None,
+            intent: None,
+            tokens: BTreeSet::new(),
+            alive: true,
+        }
+    }
+}
+
+pub struct Agent {
+    settings: Settings,
+    grid: Arc<Grid>,
+    distances: DistanceCache,
+    /// The map with stopped peers walled in (and its distances), for the last set of them.
+    walled: Option<(Vec<Pos>, Grid, DistanceCache)>,
+    cfg: PlannerConfig,
+    pos: Pos,
+    clock: Option<Clock>,
+    /// The origin the clock was anchored at (first heartbeat of an epoch, or the command line).
+    anchor: Option<Duration>,
+    /// The clock came from `--clock-origin-ms`, not from a coordinator.
+    clock_from_origin: bool,
+    last_tick: Option<u64>,
+    in_fallback: bool,
+    published_mode: Option<Mode>,
+    epoch: Option<u64>,
+    /// The coordinator the accepted epoch belongs to.
+    coordinator: Option<String>,
+    /// Live coordinator tokens, by session id.
+    coordinator_tokens: BTreeSet<String>,
+    /// Plans of the current epoch: `(window, track)`, oldest first.
+    plans: Vec<(u64, Track)>,
+    window: Option<u64>,
+    /// Epoch of the plan the robot last moved by.
+    followed_epoch: Option<u64>,
+    /// The intent followed in fallback, and whether it is the committed rest of a window.
+    intent: Option<(Track, bool)>,
+    /// Start tick of the last intent made: every new intent starts later, so a start tick
+    /// names one intent.
+    last_intent_start: Option<u64>,
+    /// A coordinator plan waiting for its start tick to end the fallback: `(window, epoch, track)`.
+    pending: Option<(u64, u64, Track)>,
+    peers: BTreeMap<u32, Peer>,
+    last_heartbeat: Option<Duration>,
+    /// When a trusted message from anyone last arrived.
+    last_heard: Option<Duration>,
+    /// The robot is cut off (see [`ISOLATION_TICKS`]) as of the last wake-up.
+    isolated: bool,
+    /// When the machine took its first input.
+    started: Option<Duration>,
+    last_idle_state: Option<Duration>,
+    stats: Stats,
+    out: Vec<Output>,
+}
+
+impl Agent {
+    pub fn new(settings: Settings, grid: Arc<Grid>, cfg: PlannerConfig) -> Self {
+        let clock = settings.clock_origin_ms.map(|ms| Clock::from_unix_origin(ms, settings.tick));
+        let stats = Stats { robot: settings.id, ..Stats::default() };
+        Agent {
+            pos: settings.start,
+            settings,
+            grid,
+            distances: DistanceCache::new(),
+            walled: None,
+            cfg,
+            clock_from_origin: clock.is_some(),
+            anchor: clock.map(|c| c.origin()),
+            clock,
+            last_tick: None,
+            in_fallback: false,
+            published_mode: None,
+            epoch: None,
+            coordinator: None,
+            coordinator_tokens: BTreeSet::new(),
+            plans: Vec::new(),
+            window: None,
+            followed_epoch: None,
+            intent: None,
+            last_intent_start: None,
+            pending: None,
+            peers: BTreeMap::new(),
+            last_heartbeat: None,
+            last_heard: None,
+            isolated: false,
+            started: None,
+            last_idle_state: None,
+            stats,
+            out: Vec::new(),
+        }
+    }
+
+    /// The robot's cell.
+    pub fn pos(&self) -> Pos {
+        self.pos
+    }
+
+    /// The last tick the robot executed.
+    pub fn last_tick(&self) -> Option<u64> {
+        self.last_tick
+    }
+
+    pub fn in_fallback(&self) -> bool {
+        self.in_fallback
+    }
+
+    /// The newest coordinator epoch accepted.
+    pub fn epoch(&self) -> Option<u64> {
+        self.epoch
+    }
+
+    /// The epoch of the plan the robot last moved by.
+    pub fn followed_epoch(&self) -> Option<u64> {
+        self.followed_epoch
+    }
+
+    pub fn settings(&self) -> &Settings {
+        &self.settings
+    }
+
+    /// The counters so far (final position and arrival filled in).
+    pub fn stats(&self) -> Stats {
+        let mut s = self.stats.clone();
+        s.final_tick = self.last_tick;
+        s.final_pos = Some(to_wire_pos(self.pos));
+        s.arrived = self.pos == self.settings.goal;
+        s
+    }
+
+    fn log(&mut self, level: Level, message: String) {
+        self.out.push(Output::Log { level, message });
+    }
+
+    /// When the machine wants to be woken next, at the latest (it may be woken earlier).
+    pub fn next_wake(&self, now: Duration) -> Duration {
+        let mut wake = now + self.settings.tick / 4;
+        if let Some(clock) = &self.clock {
+            let next_tick = self.last_tick.map_or(0, |t| t + 1);
+            wake = wake.min(clock.start_of(next_tick).max(now));
+        }
+        if !self.in_fallback
+            && let Some(hb) = self.last_heartbeat
+        {
+            wake = wake.min((hb + self.settings.silence).max(now));
+        }
+        wake
+    }
+
+    /// Take one input at `now`; return what to do.
+    pub fn step(&mut self, now: Duration, input: Input) -> Vec<Output> {
+        self.on_input(now, input);
+        self.advance(now);
+        std::mem::take(&mut self.out)
+    }
+
+    fn token_up(&self) -> bool {
+        self.coordinator.as_ref().is_some_and(|z| self.coordinator_tokens.contains(z))
+    }
+
+    fn coordinator_silent(&self, now: Duration) -> bool {
+        match (self.last_heartbeat, &self.clock) {
+            (Some(hb), _) => {
+                let quiet = now.saturating_sub(hb);
+                quiet > self.settings.silence
+                    && (!self.token_up() || quiet > self.settings.silence + self.settings.grace())
+            }
+            (None, Some(clock)) if self.clock_from_origin => {
+                now.saturating_sub(clock.start_of(0)) > self.settings.silence && clock.tick_at(now).is_some()
+            }
+            _ => false,
+        }
+    }
+
+    fn advance(&mut self, now: Duration) {
+        let limit = self.settings.tick * ISOLATION_TICKS as u32;
+        let started = *self.started.get_or_insert(now);
+        // Not a word from anyone since it started (a restarted agent that has not yet heard
+        // where its peers are): it waits, unless it has been alone for long (a fleet of one).
+        let unheard = self.last_heard.is_none()
+            && now.saturating_sub(started) <= self.settings.silence + self.settings.tick * 2;
+        self.isolated = unheard
+            || (!self.peers.is_empty()
+                && self.last_heard.is_some_and(|t| now.saturating_sub(t) > limit + self.settings.tick / 2));
+        if !self.in_fallback && self.coordinator_silent(now) {
+            self.enter_fallback();
+        }
+        let Some(tick) = self.clock.and_then(|c| c.tick_at(now)) else {
+            self.idle_state(now);
+            return;
+        };
+        if self.last_tick.is_none_or(|t| tick > t) {
+            self.on_tick(tick);
+        }
+    }
+
+    /// Before the clock runs: announce the robot once a tick so the coordinator can see it.
+    fn idle_state(&mut self, now: Duration) {
+        if self.settings.start_time > 0 {
+            return;
+        }
+        if self.last_idle_state.is_some_and(|t| now.saturating_sub(t) < self.settings.tick) {
+            return;
+        }
+        self.last_idle_state = Some(now);
+        self.publish_state(0);
+    }
+
+    fn mode(&self) -> Mode {
+        if self.in_fallback {
+            Mode::Fallback
+        } else if self.pos == self.settings.goal {
+            Mode::Arrived
+        } else {
+            Mode::Centralized
+        }
+    }
+
+    fn publish_state(&mut self, tick: u64) {
+        let mode = self.mode();
+        let intent_start = match (&self.intent, self.in_fallback) {
+            (Some((t, _)), true) if t.cell_at(tick) == Some(self.pos) => Some(t.start_tick),
+            _ => None,
+        };
+        let msg = StateMsg {
+            v: WIRE_VERSION,
+            robot: self.settings.id,
+            tick,
+            pos: to_wire_pos(self.pos),
+            goal: to_wire_pos(self.settings.goal),
+            mode,
+            plan_window: self.window,
+            agent: self.settings.zid.clone(),
+            intent_start,
+        };
+        self.published_mode = Some(mode);
+        self.stats.messages_sent += 1;
+        self.out.push(Output::State(msg));
+    }
+
+    /// Publish the state again at once when the mode changed within a tick.
+    fn publish_mode_change(&mut self) {
+        if self.published_mode != Some(self.mode()) && self.appeared() {
+            self.publish_state(self.last_tick.unwrap_or(0));
+        }
+    }
+
+    fn appeared(&self) -> bool {
+        self.settings.start_time == 0 || self.last_tick.is_some_and(|t| t >= self.settings.start_time)
+    }
+
+    fn publish_intent(&mut self) {
+        let Some((track, _)) = &self.intent else { return };
+        let msg = IntentMsg {
+            v: WIRE_VERSION,
+            robot: self.settings.id,
+            start_tick: track.start_tick,
+            path: track.path.iter().copied().map(to_wire_pos).collect(),
+            agent: self.settings.zid.clone(),
+        };
+        self.stats.messages_sent += 1;
+        self.out.push(Output::Intent(msg));
+    }
+
+    /// One tick: at most one step, count, keep the fallback intent going, publish.
+    fn on_tick(&mut self, tick: u64) {
+        if let Some(last) = self.last_tick
+            && tick > last + 1
+            && self.appeared()
+        {
+            // The machine was late: those ticks are lost, the robot does not catch up.
+            self.stats.late_ticks += tick - last - 1;
+            self.log(
+                Level::Warn,
+                format!("late: ticks {}..{} were not executed; waiting", last + 1, tick - 1),
+            );
+        }
+        let late = self.last_tick.is_some_and(|last| tick > last + 1);
+        self.last_tick = Some(tick);
+        let from = self.pos;
+        let covered = if late { false } else { self.take_step(tick) };
+        if late && self.in_fallback {
+            self.take_pending(tick);
+        }
+        if !self.appeared() {
+            return;
+        }
+        let epoch = if self.pos != from && !self.in_fallback { self.followed_epoch } else { None };
+        self.out.push(Output::Moved { tick, from, to: self.pos, epoch });
+        self.stats.ticks += 1;
+        if !covered && self.pos != self.settings.goal && tick > self.settings.start_time {
+            self.stats.stalls += 1;
+        }
+        if self.in_fallback {
+            self.stats.ticks_in_fallback += 1;
+            self.keep_intent(tick);
+            self.rejoin_at_goal(tick);
+        }
+        self.publish_state(tick);
+    }
+
+    /// The cells `peer` may occupy at `tick` as far as this agent can tell; `None` when it
+    /// cannot tell (stale or missing information): then any cell within `reach` may be taken.
+    fn peer_may_be_at(&self, peer: &Peer, tick: u64, cell: Pos, fallback: bool) -> bool {
+        if !peer.alive && !fallback {
+            // Following the coordinator, which plans round a stopped robot's last cell.
+            return peer.pos == cell;
+        }
+        let Some(seen) = peer.tick else {
+            // Never heard where it is (known from its token or an intent only): it may be
+            // anywhere, unless it is gone.
+            return peer.alive;
+        };
+        if seen >= tick {
+            return peer.pos == cell;
+        }
+        let mut reach = tick - seen;
+        if !peer.alive {
+            // Stopped, or cut off: then it moved at most until it noticed, near where it was seen.
+            reach = reach.min(ISOLATION_TICKS + 1);
+            return peer.pos.manhattan(cell) as u64 <= reach;
+        }
+        if peer.pos.manhattan(cell) as u64 > reach {
+            return false;
+        }
+        if reach > 1 {
+            return true; // stale
+        }
+        if peer.pos == cell {
+            return true;
+        }
+        match peer.mode {
+            Mode::Fallback => {
+                // It moves only along the intent its state names, if we hold that intent.
+                match (peer.intent_start, &peer.intent) {
+                    (None, _) => false,
+                    (Some(s), Some(i)) if i.start_tick == s => i.step(tick, peer.pos) == Some(cell),
+                    _ => true,
+                }
+            }
+            // Following the coordinator itself, a robot trusts the plan about where its
+            // centralised peers go; only that they might stay where they are is checked.
+            Mode::Arrived | Mode::Centralized => fallback,
+        }
+    }
+
+    /// May the robot enter `cell` at `tick`? `all_peers` (in fallback): no peer may be there;
+    /// else (following the coordinator) no peer may still stand there or be there by its own
+    /// fallback intent or being stopped: a robot never follows another into a cell it might not
+    /// have left.
+    fn clear_to_enter(&self, cell: Pos, tick: u64, all_peers: bool) -> bool {
+        self.peers.values().all(|p| !self.peer_may_be_at(p, tick, cell, all_peers))
+    }
+
+    /// Move for `tick` along whatever the robot follows; true when something covered the move.
+    fn take_step(&mut self, tick: u64) -> bool {
+        if self.isolated {
+            self.stats.isolated_ticks += 1;
+            return self.in_fallback && self.take_pending(tick);
+        }
+        if !self.in_fallback {
+            let next = self
+                .plans
+                .iter()
+                .rev()
+                .find_map(|(w, t)| t.step(tick, self.pos).map(|c| (*w, c)))
+                .map(|(w, c)| (w, c));
+            let Some((window, cell)) = next else { return false };
+            if cell != self.pos && !self.clear_to_enter(cell, tick, false) {
+                self.stats.blocked_moves += 1;
+                self.log(
+                    Level::Debug,
+                    format!("tick {tick}: {cell} may be taken by a peer in fallback; waiting"),
+                );
+                return false;
+            }
+            self.pos = cell;
+            self.window = Some(window);
+            self.followed_epoch = self.epoch;
+            return true;
+        }
+        let mut covered = false;
+        if let Some((track, _)) = &self.intent
+            && let Some(cell) = track.step(tick, self.pos)
+        {
+            if cell == self.pos || self.clear_to_enter(cell, tick, true) {
+                self.pos = cell;
+                covered = true;
+            } else {
+                self.stats.blocked_moves += 1;
+                self.log(Level::Debug, format!("tick {tick}: {cell} may be taken by a peer; waiting"));
+            }
+        }
+        covered | self.take_pending(tick)
+    }
+
+    /// A pending coordinator plan that starts now, where the robot is, ends the fallback.
+    fn take_pending(&mut self, tick: u64) -> bool {
+        let Some((window, epoch, plan)) = self.pending.clone() else { return false };
+        if plan.start_tick == tick && plan.path.first() == Some(&self.pos) && self.epoch == Some(epoch) {
+            self.log(
+                Level::Info,
+                format!("tick {tick}: coordinator plan {window} taken: back to centralized"),
+            );
+            self.in_fallback = false;
+            self.plans = vec![(window, plan)];
+            self.window = Some(window);
+            self.followed_epoch = Some(epoch);
+            self.intent = None;
+            self.pending = None;
+            self.stats.rejoins += 1;
+            return true;
+        }
+        if plan.start_tick <= tick || self.epoch != Some(epoch) {
+            self.pending = None;
+            self.stats.plans_ignored += 1;
+        }
+        false
+    }
+
+    /// The coordinator went silent: report fallback, publish the committed rest as intent.
+    fn enter_fallback(&mut self) {
+        self.in_fallback = true;
+        self.stats.fallback_entries += 1;
+        let tick = self.last_tick.unwrap_or(0);
+        self.log(Level::Warn, format!("tick {tick}: coordinator silent: fallback"));
+        self.intent = self.committed_rest(tick).map(|t| (t, true));
+        if let Some((t, _)) = &mut self.intent {
+            if self.last_intent_start.is_some_and(|s| s >= t.start_tick) {
+                // A start tick names one intent: this one starts a tick later, where it stands.
+                let start = t.start_tick + 1;
+                *t = t.rest_from(start);
+            }
+            self.last_intent_start = Some(t.start_tick);
+            if t.path.len() < 2 {
+                self.intent = None;
+            }
+        }
+        self.plans.clear();
+        self.pending = None;
+        if self.intent.is_none()
+            && self.last_tick.is_some()
+            && self.appeared()
+            && self.pos != self.settings.goal
+        {
+            // Nothing committed is left: plan at once, so the next tick is not a stall.
+            self.replan(tick);
+        }
+        self.publish_mode_change();
+        self.publish_intent();
+    }
+
+    /// The rest of the coordinator's plans from `tick`, chained, if the robot is on them.
+    fn committed_rest(&self, tick: u64) -> Option<Track> {
+        let mut plans: Vec<&Track> = self.plans.iter().map(|(_, t)| t).collect();
+        plans.sort_by_key(|t| t.start_tick);
+        let first = plans.iter().position(|t| t.cell_at(tick) == Some(self.pos) && t.end_tick() > tick)?;
+        let mut rest = plans[first].rest_from(tick);
+        for next in &plans[first + 1..] {
+            if next.start_tick == rest.end_tick() && next.path.first() == rest.path.last() {
+                rest.path.extend(next.path.iter().skip(1));
+            }
+        }
+        (rest.path.len() > 1).then_some(rest)
+    }
+
+    fn peer_views(&self) -> Vec<PeerView> {
+        self.peers
+            .values()
+            .map(|p| PeerView { pos: p.pos, intent: p.intent.clone().filter(|_| p.mode == Mode::Fallback) })
+            .collect()
+    }
+
+    /// In fallback: plan a new local intent when the current one has run out or the robot is
+    /// off it (it waited).
+    fn keep_intent(&mut self, tick: u64) {
+        if self.pending.is_some() {
+            return;
+        }
+        let running = self.intent.as_ref().is_some_and(|(t, _)| {
+            t.end_tick() > tick && (t.start_tick > tick || t.cell_at(tick) == Some(self.pos))
+        });
+        if running {
+            return;
+        }
+        self.intent = None;
+        if self.pos != self.settings.goal {
+            self.replan(tick);
+        }
+    }
+
+    /// The map to plan on: stopped peers become walls so the distances guide round them,
+    /// unless that cuts the robot off from its goal.
+    fn refresh_walls(&mut self) {
+        let mut dead: Vec<Pos> =
+            self.peers.values().filter(|p| !p.alive && p.pos != self.pos).map(|p| p.pos).collect();
+        dead.sort();
+        dead.dedup();
+        if dead.is_empty() {
+            self.walled = None;
+        } else if self.walled.as_ref().is_none_or(|(walls, _, _)| *walls != dead) {
+            let mut grid = (*self.grid).clone();
+            for &p in &dead {
+                if grid.in_bounds(p) {
+                    grid.set_free(p, false);
+                }
+            }
+            self.walled = Some((dead, grid, DistanceCache::new()));
+        }
+    }
+
+    fn planning_map(&self) -> (&Grid, &DistanceCache) {
+        let (pos, goal) = (self.pos, self.settings.goal);
+        match &self.walled {
+            Some((_, grid, distances))
+                if grid.is_free(goal)
+                    && distances.to_goal(grid, goal).distance(grid.index(pos)).is_some() =>
+            {
+                (grid, distances)
+            }
+            _ => (&self.grid, &self.distances),
+        }
+    }
+
+    fn replan(&mut self, tick: u64) {
+        self.window = None;
+        // A start tick names one intent: a second plan within a tick starts a tick later.
+        let tick = tick.max(self.last_intent_start.map_or(0, |s| s + 1));
+        let peers = self.peer_views();
+        self.refresh_walls();
+        let (grid, distances) = self.planning_map();
+        match plan_intent(grid, distances, self.pos, self.settings.goal, &peers, tick, &self.cfg) {
+            Ok(track) => {
+                self.stats.local_plans += 1;
+                self.last_intent_start = Some(track.start_tick);
+                self.intent = Some((track, false));
+                self.publish_intent();
+            }
+            Err(e) => {
+                self.stats.local_plan_failures += 1;
+                self.intent = None;
+                self.log(Level::Debug, format!("tick {tick}: no local plan, waiting: {e}"));
+            }
+        }
+    }
+
+    /// In fallback at the goal with nothing left to do while the coordinator talks again: the
+    /// coordinator does not plan for robots that are all home, so switch back by ourselves.
+    fn rejoin_at_goal(&mut self, tick: u64) {
+        let idle = self.intent.as_ref().is_none_or(|(t, _)| t.end_tick() <= tick);
+        let talking = self.heartbeat_fresh() && self.token_up();
+        if self.pos == self.settings.goal && idle && self.pending.is_none() && talking {
+            self.in_fallback = false;
+            self.intent = None;
+            self.stats.rejoins += 1;
+            self.log(Level::Info, format!("tick {tick}: at goal and the coordinator is back: centralized"));
+        }
+    }
+
+    /// A heartbeat came within the last two ticks (as of the last wake-up).
+    fn heartbeat_fresh(&self) -> bool {
+        match (self.last_heartbeat, self.clock, self.last_tick) {
+            (Some(hb), Some(clock), Some(t)) => clock.start_of(t) <= hb + self.settings.tick * 2,
+            _ => false,
+        }
+    }
+
+    /// A heartbeat or plan names a coordinator this agent can tie to a live token.
+    fn trusted(&self, named: &str, source: Option<&str>) -> bool {
+        !named.is_empty() && self.coordinator_tokens.contains(named) && source.is_none_or(|s| s == named)
+    }
+
+    /// An epoch from a trusted coordinator: true when it may be taken (not older than the
+    /// current one, not absurdly far in the future).
+    fn epoch_acceptable(&self, now: Duration, epoch: u64) -> bool {
+        let limit = (now + EPOCH_AHEAD).as_millis() as u64;
+        match self.epoch {
+            Some(e) if epoch < e => false,
+            Some(e) if epoch == e => true,
+            _ => epoch <= limit,
+        }
+    }
+
+    fn on_input(&mut self, now: Duration, input: Input) {
+        match input {
+            Input::Wake => {}
+            Input::Plan { msg, source } => self.on_plan(now, msg, source),
+            Input::Heartbeat { msg, source } => self.on_heartbeat(now, msg, source),
+            Input::CoordinatorToken { zid, alive } => {
+                if alive {
+                    self.coordinator_tokens.insert(zid);
+                    if self.in_fallback {
+                        // A (new) coordinator predicts robots in fallback from their intents.
+                        self.publish_intent();
+                    }
+                } else {
+                    self.coordinator_tokens.remove(&zid);
+                }
+            }
+            Input::PeerState { msg, source } => self.on_peer_state(now, msg, source),
+            Input::PeerIntent { msg, source } => self.on_peer_intent(msg, source),
+            Input::PeerToken { robot, zid, alive } => {
+                if robot == self.settings.id {
+                    return;
+                }
+                let peer = self.peers.entry(robot).or_insert_with(|| Peer::new(Pos::new(0, 0)));
+                if alive {
+                    peer.tokens.insert(zid);
+                } else {
+                    peer.tokens.remove(&zid);
+                }
+                peer.alive = !peer.tokens.is_empty();
+                if !peer.alive {
+                    peer.intent = None;
+                }
+            }
+            Input::Dropped { key, reason } => {
+                self.stats.messages_dropped += 1;
+                self.log(Level::Warn, format!("dropped a message on {key}: {reason}"));
+            }
+        }
+    }
+
+    fn on_heartbeat(&mut self, now: Duration, hb: HeartbeatMsg, source: Option<String>) {
+        if !self.trusted(&hb.coordinator, source.as_deref()) {
+            self.stats.untrusted_dropped += 1;
+            self.log(Level::Debug, "heartbeat from a coordinator without a live token: ignored".into());
+            return;
+        }
+        if !self.epoch_acceptable(now, hb.epoch) {
+            self.stats.epochs_refused += 1;
+            self.log(Level::Warn, format!("heartbeat epoch {} refused (current {:?})", hb.epoch, self.epoch));
+            return;
+        }
+        let origin = Clock::origin_from(now, hb.tick, self.settings.tick);
+        let new_epoch = self.epoch != Some(hb.epoch);
+        if !self.observe_clock(origin, new_epoch) {
+            self.stats.clock_jumps_refused += 1;
+            self.log(
+                Level::Warn,
+                format!("heartbeat tick {} would move the clock too far: ignored", hb.tick),
+            );
+            return;
+        }
+        if new_epoch {
+            self.take_epoch(hb.epoch, &hb.coordinator);
+            if self.in_fallback {
+                self.publish_intent();
+            }
+        }
+        self.last_heartbeat = Some(now);
+        self.last_heard = Some(now);
+        self.clock_from_origin = false;
+    }
+
+    /// Take the clock a heartbeat implies, within bounds; false when it would jump too far.
+    fn observe_clock(&mut self, origin: Duration, new_epoch: bool) -> bool {
+        let tick = self.settings.tick;
+        let bound = tick * MAX_CLOCK_STEP_TICKS;
+        let (Some(clock), Some(anchor)) = (self.clock, self.anchor) else {
+            self.clock = Some(Clock::new(origin, tick));
+            self.anchor = Some(origin);
+            return true;
+        };
+        let current = clock.origin();
+        let gap = if origin > current { origin - current } else { current - origin };
+        if gap > bound {
+            return false;
+        }
+        if new_epoch {
+            // A new coordinator: its clock, within the bound, becomes the reference.
+            self.clock = Some(Clock::new(origin, tick));
+            self.anchor = Some(origin);
+        } else if origin < current && anchor.saturating_sub(origin) <= bound {
+            // The least delayed heartbeat is the best estimate, as long as it stays near the anchor.
+            self.clock = Some(Clock::new(origin, tick));
+        }
+        true
+    }
+
+    /// A newer epoch: plans of older ones no longer count.
+    fn take_epoch(&mut self, epoch: u64, coordinator: &str) {
+        if self.epoch.is_some() {
+            self.log(Level::Info, format!("new coordinator epoch {epoch} from {coordinator}"));
+        }
+        self.epoch = Some(epoch);
+        self.coordinator = Some(coordinator.to_string());
+        self.plans.clear();
+        if self.pending.as_ref().is_some_and(|(_, e, _)| *e != epoch) {
+            self.pending = None;
+        }
+    }
+
+    fn on_plan(&mut self, now: Duration, msg: PlanMsg, source: Option<String>) {
+        if !self.trusted(&msg.coordinator, source.as_deref()) {
+            self.stats.untrusted_dropped += 1;
+            return;
+        }
+        if !self.epoch_acceptable(now, msg.epoch) {
+            self.stats.plans_ignored += 1;
+            return;
+        }
+        let path: Vec<Pos> = msg.path.iter().copied().map(from_wire_pos).collect();
+        let legal = !path.is_empty()
+            && path.iter().all(|p| self.grid.is_free(*p))
+            && path.windows(2).all(|w| w[0].is_step_to(w[1]));
+        if !legal || msg.robot != self.settings.id {
+            self.stats.messages_dropped += 1;
+            self.log(Level::Warn, format!("dropped plan {}: not a legal path for this robot", msg.window));
+            return;
+        }
+        if self.epoch != Some(msg.epoch) {
+            // A plan may overtake the first heartbeat of its epoch; it starts the epoch, but the
+            // clock still only comes from heartbeats.
+            self.take_epoch(msg.epoch, &msg.coordinator);
+        }
+        let track = Track { start_tick: msg.start_tick, path };
+        if !self.in_fallback {
+            self.plans.retain(|(w, _)| *w != msg.window);
+            self.plans.push((msg.window, track));
+            if self.plans.len() > 3 {
+                self.plans.remove(0);
+            }
+            return;
+        }
+        // In fallback: a plan is taken only if it starts where the robot will be.
+        let now_tick = self.last_tick.unwrap_or(0);
+        let expected = self.expected_cell(track.start_tick);
+        if track.start_tick > now_tick && track.path.first() == Some(&expected) {
+            self.pending = Some((msg.window, msg.epoch, track));
+        } else {
+            self.stats.plans_ignored += 1;
+            self.log(Level::Debug, format!("plan {} does not start where the robot will be", msg.window));
+        }
+    }
+
+    /// Where the robot will be at `tick` following its intent (waiting at its end).
+    fn expected_cell(&self, tick: u64) -> Pos {
+        match &self.intent {
+            Some((t, _)) if t.cell_at(self.last_tick.unwrap_or(0)) == Some(self.pos) => t
+                .cell_at(tick)
+                .or_else(|| t.path.last().copied().filter(|_| tick > t.end_tick()))
+                .unwrap_or(self.pos),
+            _ => self.pos,
+        }
+    }
+
+    /// A peer message names a live token of its robot (and its sender, where known).
+    fn peer_trusted(&self, robot: u32, named: &str, source: Option<&str>) -> bool {
+        !named.is_empty()
+            && self.peers.get(&robot).is_some_and(|p| p.tokens.contains(named))
+            && source.is_none_or(|s| s == named)
+    }
+
+    fn on_peer_state(&mut self, now: Duration, s: StateMsg, source: Option<String>) {
+        if s.robot == self.settings.id {
+            return;
+        }
+        if !self.peer_trusted(s.robot, &s.agent, source.as_deref()) {
+            self.stats.untrusted_dropped += 1;
+            return;
+        }
+        self.last_heard = Some(now);
+        let Some(peer) = self.peers.get_mut(&s.robot) else { return };
+        if peer.tick.is_some_and(|t| s.tick < t) {
+            return; // reordered: an older state
+        }
+        peer.pos = from_wire_pos(s.pos);
+        peer.tick = Some(s.tick);
+        peer.mode = s.mode;
+        peer.intent_start = s.intent_start;
+        if s.mode != Mode::Fallback {
+            peer.intent = None;
+        }
+    }
+
+    fn on_peer_intent(&mut self, msg: IntentMsg, source: Option<String>) {
+        if msg.robot == self.settings.id {
+            return;
+        }
+        if !self.peer_trusted(msg.robot, &msg.agent, source.as_deref()) {
+            self.stats.untrusted_dropped += 1;
+            return;
+        }
+        let theirs =
+            Track { start_tick: msg.start_tick, path: msg.path.iter().copied().map(from_wire_pos).collect() };
+        if theirs.path.is_empty() {
+            self.stats.messages_dropped += 1;
+            return;
+        }
+        let Some(peer) = self.peers.get_mut(&msg.robot) else { return };
+        if peer.intent.as_ref().is_some_and(|i| i.start_tick > theirs.start_tick) {
+            return; // reordered: an older intent
+        }
+        if peer.tick.is_none() {
+            peer.pos = theirs.path[0];
+        }
+        peer.mode = Mode::Fallback;
+        peer.intent = Some(theirs.clone());
+        let Some(tick) = self.last_tick else { return };
+        if !self.in_fallback || self.pending.is_some() {
+            return;
+        }
+        if let Some((mine, committed)) = &self.intent
+            && !committed
+            && mine.conflicts_with(&theirs, tick)
+            && must_yield(mine, self.settings.id, &theirs, msg.robot)
+        {
+            self.log(
+                Level::Debug,
+                format!("tick {tick}: intent conflicts with robot {}'s: re-planning", msg.robot),
+            );
+            // The state of `tick` is out and names the old intent: the new one starts next tick.
+            self.replan(tick + 1);
+        }
+    }
+}

@@ -1,0 +1,871 @@
+//! Deterministic simulation of a whole fleet (the method of FoundationDB's simulator and
+//! TigerBeetle's VOPR): one coordinator machine and N agent machines on a simulated clock and
+//! network, all randomness drawn from one seed.
+//!
+//! The network delays, loses, duplicates and reorders messages; the fault schedule partitions
+//! single robots, kills, freezes and restarts the coordinator, and crashes (and restarts)
+//! agents. After the run, every tick is checked against the invariants of [`check`]; once the
+//! faults are over every robot must reach its goal. The same seed replays the same run exactly.
+
+pub mod check;
+
+use check::{History, Violation};
+use qfleet_agent::machine::{self as agent, Agent};
+use qfleet_common::distance::DistanceCache;
+use qfleet_common::grid::{Grid, Pos};
+use qfleet_common::planner::PlannerConfig;
+use qfleet_common::scenario::RobotSpec;
+use qfleet_common::wire::Encoding;
+use qfleet_coordinator::machine::{self as coord, Coordinator};
+use qfleet_coordinator::serve::fleet::Fleet;
+use qfleet_coordinator::serve::pipeline::{PlannerKind, WindowPlanner};
+use rand::{Rng, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
+use std::cmp::Reverse;
+use std::collections::{BTreeMap, BinaryHeap, VecDeque};
+use std::sync::Arc;
+use std::time::Duration;
+
+/// Simulated time starts here (a plausible unix time, so epochs look like the real ones).
+const T0: Duration = Duration::from_millis(1_700_000_000_000);
+const TICK: Duration = Duration::from_millis(100);
+/// Ticks after the last fault within which every robot must have arrived.
+const SETTLE_TICKS: u64 = 400;
+
+/// The kinds of fault the simulator injects, as counted in [`SimOutcome::faults`].
+pub const FAULT_KINDS: [&str; 10] = [
+    "delay",
+    "loss",
+    "duplicate",
+    "reorder",
+    "partition",
+    "kill-coordinator",
+    "freeze-coordinator",
+    "restart-coordinator",
+    "crash-agent",
+    "slow-planner",
+];
+
+/// What one seed did.
+#[derive(Clone, Debug, Default)]
+pub struct SimOutcome {
+    pub seed: u64,
+    pub robots: usize,
+    /// Ticks simulated (the last tick any robot executed).
+    pub ticks: u64,
+    pub violations: Vec<Violation>,
+    /// Faults injected, by kind.
+    pub faults: BTreeMap<&'static str, u64>,
+    pub arrived: bool,
+}
+
+impl SimOutcome {
+    pub fn ok(&self) -> bool {
+        self.violations.is_empty()
+    }
+}
+
+#[derive(Copy, Clone, Debug, PartialEq, Eq, PartialOrd, Ord)]
+enum Node {
+    Coordinator,
+    Agent(usize),
+}
+
+#[derive(Clone, Debug)]
+enum Payload {
+    Agent(agent::Input),
+    Coordinator(coord::Input),
+}
+
+#[derive(Clone, Debug)]
+enum FaultAction {
+    KillCoordinator,
+    RestartCoordinator,
+    FreezeCoordinator,
+    ResumeCoordinator,
+    CrashAgent(usize),
+    RestartAgent(usize),
+    Partition(usize),
+    Heal(usize),
+}
+
+#[derive(Clone, Debug)]
+enum Event {
+    Deliver {
+        to: Node,
+        payload: Payload,
+    },
+    Wake(Node),
+    /// A planned window comes back to coordinator incarnation `incarnation`.
+    Planned {
+        incarnation: u32,
+        outcome: Box<qfleet_coordinator::serve::pipeline::Outcome>,
+    },
+    Fault(FaultAction),
+}
+
+struct Scheduled {
+    at: Duration,
+    seq: u64,
+    event: Event,
+}
+
+impl PartialEq for Scheduled {
+    fn eq(&self, other: &Self) -> bool {
+        (self.at, self.seq) == (other.at, other.seq)
+    }
+}
+impl Eq for Scheduled {}
+impl PartialOrd for Scheduled {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
+}
+impl Ord for Scheduled {
+    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
+        (self.at, self.seq).cmp(&(other.at, other.seq))
+    }
+}
+
+/// The network's behaviour for one seed.
+#[derive(Clone, Debug)]
+struct NetModel {
+    base_ms: u64,
+    jitter_ms: u64,
+    loss: f64,
+    duplicate: f64,
+}
+
+struct CoordinatorSlot {
+    machine: Option<Coordinator>,
+    zid: String,
+    incarnation: u32,
+    frozen: bool,
+    backlog: VecDeque<Payload>,
+    wake_at: Option<Duration>,
+}
+
+struct AgentSlot {
+    machine: Option<Agent>,
+    zid: String,
+    incarnation: u32,
+    wake_at: Option<Duration>,
+}
+
+/// One simulated fleet.
+pub struct World {
+    rng: Xoshiro256PlusPlus,
+    now: Duration,
+    seq: u64,
+    queue: BinaryHeap<Reverse<Scheduled>>,
+    net: NetModel,
+    grid: Arc<Grid>,
+    distances: Arc<DistanceCache>,
+    robots: Vec<RobotSpec>,
+    planner: WindowPlanner,
+    agent_cfg: PlannerConfig,
+    coordinator: CoordinatorSlot,
+    agents: Vec<AgentSlot>,
+    partitioned: Vec<bool>,
+    /// When the token losses of a robot's latest partition arrive (its heal is announced later).
+    token_loss_at: Vec<Duration>,
+    history: History,
+    faults: BTreeMap<&'static str, u64>,
+    /// The fleet clock's origin, as the first heartbeat told it (for restarted agents).
+    fleet_origin: Option<Duration>,
+    last_fault_tick: u64,
+    planner_delay_max_ms: u64,
+    /// Print every input and output (`QFLEET_SIM_TRACE=1`), to study a failing seed.
+    trace: bool,
+}
+
+fn ms(v: u64) -> Duration {
+    Duration::from_millis(v)
+}
+
+/// A random map with `n` robots whose goals are reachable.
+fn random_fleet(rng: &mut Xoshiro256PlusPlus) -> (Grid, Vec<RobotSpec>) {
+    loop {
+        let (w, h) = (rng.random_range(5..=8u32), rng.random_range(5..=8u32));
+        let mut grid = Grid::open(w, h);
+        let walls = rng.random_range(0..=(w * h / 8));
+        for _ in 0..walls {
+            let p = Pos::new(rng.random_range(0..w), rng.random_range(0..h));
+            grid.set_free(p, false);
+        }
+        let free: Vec<Pos> =
+            (0..h).flat_map(|y| (0..w).map(move |x| Pos::new(x, y))).filter(|p| grid.is_free(*p)).collect();
+        let n = rng.random_range(2..=5usize);
+        if free.len() < 2 * n + 4 {
+            continue;
+        }
+        let mut cells = free.clone();
+        for i in (1..cells.len()).rev() {
+            cells.swap(i, rng.random_range(0..=i));
+        }
+        let d = DistanceCache::new();
+        let robots: Vec<RobotSpec> = (0..n)
+            .map(|i| RobotSpec { id: i as u32, start: cells[i], goal: cells[n + i], start_time: 0 })
+            .collect();
+        let connected =
+            robots.iter().all(|r| d.to_goal(&grid, r.goal).distance(grid.index(r.start)).is_some());
+        if connected {
+            return (grid, robots);
+        }
+    }
+}
+
+impl World {
+    /// The fleet, network and fault schedule of `seed`.
+    pub fn new(seed: u64) -> Self {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+        let (grid, robots) = random_fleet(&mut rng);
+        let grid = Arc::new(grid);
+        let distances = Arc::new(DistanceCache::new());
+        let net = NetModel {
+            base_ms: rng.random_range(1..=10),
+            jitter_ms: if rng.random_bool(0.5) { rng.random_range(0..=60) } else { 0 },
+            loss: if rng.random_bool(0.4) { rng.random_range(0.0..0.08) } else { 0.0 },
+            duplicate: if rng.random_bool(0.3) { rng.random_range(0.0..0.1) } else { 0.0 },
+        };
+        let cfg = PlannerConfig { window: 6, commit: 2, reads: 1, sweeps: 20, ..PlannerConfig::default() };
+        let planner = WindowPlanner {
+            grid: grid.clone(),
+            distances: distances.clone(),
+            cfg: cfg.clone(),
+            kind: PlannerKind::Classical,
+            walled: Arc::default(),
+            time: qfleet_net::clock::Timebase::new(),
+        };
+        let n = robots.len();
+        let starts: Vec<Pos> = robots.iter().map(|r| r.start).collect();
+        let mut world = World {
+            planner_delay_max_ms: if rng.random_bool(0.2) { 150 } else { 30 },
+            rng,
+            now: T0,
+            seq: 0,
+            queue: BinaryHeap::new(),
+            net,
+            grid,
+            distances,
+            robots,
+            planner,
+            agent_cfg: PlannerConfig { window: 6, reads: 1, sweeps: 20, ..PlannerConfig::default() },
+            coordinator: CoordinatorSlot {
+                machine: None,
+                zid: String::new(),
+                incarnation: 0,
+                frozen: false,
+                backlog: VecDeque::new(),
+                wake_at: None,
+            },
+            agents: (0..n)
+                .map(|_| AgentSlot { machine: None, zid: String::new(), incarnation: 0, wake_at: None })
+                .collect(),
+            partitioned: vec![false; n],
+            token_loss_at: vec![T0; n],
+            history: History::new(&starts),
+            faults: BTreeMap::new(),
+            fleet_origin: None,
+            last_fault_tick: 0,
+            trace: std::env::var_os("QFLEET_SIM_TRACE").is_some(),
+        };
+        if world.net.jitter_ms > 0 {
+            world.count("delay");
+            world.count("reorder");
+        }
+        if world.net.loss > 0.0 {
+            world.count("loss");
+        }
+        if world.net.duplicate > 0.0 {
+            world.count("duplicate");
+        }
+        if world.planner_delay_max_ms > 100 {
+            world.count("slow-planner");
+        }
+        world.schedule_faults();
+        world
+    }
+
+    fn count(&mut self, kind: &'static str) {
+        *self.faults.entry(kind).or_default() += 1;
+    }
+
+    fn push(&mut self, at: Duration, event: Event) {
+        self.seq += 1;
+        self.queue.push(Reverse(Scheduled { at, seq: self.seq, event }));
+    }
+
+    /// The time tick `tick` starts, as planned (the fleet starts about half a second in).
+    fn tick_time(&self, tick: u64) -> Duration {
+        T0 + ms(500) + TICK * tick as u32
+    }
+
+    fn schedule_faults(&mut self) {
+        let n = self.robots.len();
+        let faults = self.rng.random_range(0..=3);
+        let mut coordinator_down = false;
+        let mut last = 0;
+        for _ in 0..faults {
+            let at = self.rng.random_range(2..40u64);
+            let dur = self.rng.random_range(2..15u64);
+            let kind = self.rng.random_range(0..5);
+            let (a, b) = (self.tick_time(at) + ms(self.rng.random_range(0..100)), self.tick_time(at + dur));
+            match kind {
+                0 if !coordinator_down => {
+                    coordinator_down = true;
+                    self.push(a, Event::Fault(FaultAction::KillCoordinator));
+                    self.push(b, Event::Fault(FaultAction::RestartCoordinator));
+                }
+                1 if !coordinator_down => {
+                    coordinator_down = true;
+                    self.push(a, Event::Fault(FaultAction::FreezeCoordinator));
+                    self.push(b, Event::Fault(FaultAction::ResumeCoordinator));
+                }
+                2 => {
+                    let r = self.rng.random_range(0..n);
+                    self.push(a, Event::Fault(FaultAction::CrashAgent(r)));
+                    self.push(b, Event::Fault(FaultAction::RestartAgent(r)));
+                }
+                _ => {
+                    let r = self.rng.random_range(0..n);
+                    self.push(a, Event::Fault(FaultAction::Partition(r)));
+                    self.push(b, Event::Fault(FaultAction::Heal(r)));
+                }
+            }
+            last = last.max(at + dur);
+        }
+        self.last_fault_tick = last;
+    }
+
+    /// Send `payload` from `from` to `to` over the simulated network.
+    fn send(&mut self, from: Node, to: Node, payload: Payload) {
+        let cut = |n: Node, p: &[bool]| matches!(n, Node::Agent(i) if p[i]);
+        if cut(from, &self.partitioned) || cut(to, &self.partitioned) {
+            return;
+        }
+        if self.net.loss > 0.0 && self.rng.random_bool(self.net.loss) {
+            return;
+        }
+        let copies = if self.net.duplicate > 0.0 && self.rng.random_bool(self.net.duplicate) { 2 } else { 1 };
+        for _ in 0..copies {
+            let delay = self.net.base_ms
+                + if self.net.jitter_ms > 0 { self.rng.random_range(0..=self.net.jitter_ms) } else { 0 };
+            let at = self.now + ms(delay);
+            self.push(at, Event::Deliver { to, payload: payload.clone() });
+        }
+    }
+
+    /// A liveliness change, delivered reliably (Zenoh's liveliness is not lossy) after a delay.
+    fn token(&mut self, to: Node, payload: Payload) {
+        let delay = self.net.base_ms + self.rng.random_range(0..=40);
+        let at = self.now + ms(delay);
+        self.push(at, Event::Deliver { to, payload });
+    }
+
+    fn start_coordinator(&mut self) {
+        self.coordinator.incarnation += 1;
+        self.coordinator.zid = format!("c{}", self.coordinator.incarnation);
+        let settings = coord::Settings {
+            tick: TICK,
+            lead: TICK / 5,
+            expect: self.robots.len(),
+            epoch: self.now.as_millis() as u64,
+            commit: self.planner.cfg.commit,
+            window: self.planner.cfg.window,
+            scenario_robots: self.robots.clone(),
+            zid: self.coordinator.zid.clone(),
+        };
+        let fleet = Fleet::new(self.robots.iter().map(|r| r.id), (TICK * 10).max(Duration::from_secs(1)));
+        self.coordinator.machine =
+            Some(Coordinator::new(self.now, self.grid.clone(), self.distances.clone(), fleet, settings));
+        self.coordinator.frozen = false;
+        self.coordinator.backlog.clear();
+        // Its token reaches the agents; the agents' tokens reach it (liveliness history).
+        let zid = self.coordinator.zid.clone();
+        for i in 0..self.agents.len() {
+            if self.agents[i].machine.is_some() && !self.partitioned[i] {
+                self.token(
+                    Node::Agent(i),
+                    Payload::Agent(agent::Input::CoordinatorToken { zid: zid.clone(), alive: true }),
+                );
+                let azid = self.agents[i].zid.clone();
+                self.token(
+                    Node::Coordinator,
+                    Payload::Coordinator(coord::Input::Token { robot: i as u32, zid: azid, alive: true }),
+                );
+            }
+        }
+        self.step_node(Node::Coordinator, None);
+    }
+
+    fn start_agent(&mut self, i: usize, at: Pos) {
+        let slot = &mut self.agents[i];
+        slot.incarnation += 1;
+        slot.zid = format!("a{i}.{}", slot.incarnation);
+        let spec = &self.robots[i];
+        let settings = agent::Settings {
+            id: spec.id,
+            start: at,
+            goal: spec.goal,
+            start_time: 0,
+            tick: TICK,
+            silence: TICK * 3,
+            clock_origin_ms: if slot.incarnation > 1 {
+                self.fleet_origin.map(|o| o.as_millis() as u64)
+            } else {
+                None
+            },
+            zid: slot.zid.clone(),
+        };
+        slot.machine = Some(Agent::new(settings, self.grid.clone(), self.agent_cfg.clone()));
+        let zid = slot.zid.clone();
+        // Announce its token; learn the live ones.
+        for j in 0..self.agents.len() {
+            if j != i && self.agents[j].machine.is_some() && !self.partitioned[j] {
+                self.token(
+                    Node::Agent(j),
+                    Payload::Agent(agent::Input::PeerToken {
+                        robot: i as u32,
+                        zid: zid.clone(),
+                        alive: true,
+                    }),
+                );
+                let pz = self.agents[j].zid.clone();
+                self.token(
+                    Node::Agent(i),
+                    Payload::Agent(agent::Input::PeerToken { robot: j as u32, zid: pz, alive: true }),
+                );
+            }
+        }
+        if self.coordinator.machine.is_some() {
+            self.token(
+                Node::Coordinator,
+                Payload::Coordinator(coord::Input::Token { robot: i as u32, zid, alive: true }),
+            );
+            let cz = self.coordinator.zid.clone();
+            self.token(
+                Node::Agent(i),
+                Payload::Agent(agent::Input::CoordinatorToken { zid: cz, alive: true }),
+            );
+        }
+        self.step_node(Node::Agent(i), None);
+    }
+
+    /// Tokens of agent `i` vanish for everyone (crash: at once) or everyone's for it too
+    /// (partition: when the link's lease runs out, 3 to 10 ticks later).
+    fn tokens_lost(&mut self, i: usize, both_ways: bool) {
+        let saved = self.now;
+        if both_ways {
+            self.now += ms(self.rng.random_range(300..=1000));
+            self.token_loss_at[i] = self.now + ms(self.net.base_ms + 41);
+        }
+        let zid = self.agents[i].zid.clone();
+        for j in 0..self.agents.len() {
+            if j != i && self.agents[j].machine.is_some() {
+                self.token(
+                    Node::Agent(j),
+                    Payload::Agent(agent::Input::PeerToken {
+                        robot: i as u32,
+                        zid: zid.clone(),
+                        alive: false,
+                    }),
+                );
+                if both_ways {
+                    let pz = self.agents[j].zid.clone();
+                    self.token(
+                        Node::Agent(i),
+                        Payload::Agent(agent::Input::PeerToken { robot: j as u32, zid: pz, alive: false }),
+                    );
+                }
+            }
+        }
+        if self.coordinator.machine.is_some() {
+            self.token(
+                Node::Coordinator,
+                Payload::Coordinator(coord::Input::Token { robot: i as u32, zid, alive: false }),
+            );
+            if both_ways {
+                let cz = self.coordinator.zid.clone();
+                self.token(
+                    Node::Agent(i),
+                    Payload::Agent(agent::Input::CoordinatorToken { zid: cz, alive: false }),
+                );
+            }
+        }
+        self.now = saved;
+    }
+
+    fn apply_fault(&mut self, action: FaultAction) {
+        match action {
+            FaultAction::KillCoordinator => {
+                self.count("kill-coordinator");
+                self.coordinator.machine = None;
+                self.coordinator.wake_at = None;
+                let zid = self.coordinator.zid.clone();
+                for i in 0..self.agents.len() {
+                    if self.agents[i].machine.is_some() {
+                        self.token(
+                            Node::Agent(i),
+                            Payload::Agent(agent::Input::CoordinatorToken { zid: zid.clone(), alive: false }),
+                        );
+                    }
+                }
+            }
+            FaultAction::RestartCoordinator => {
+                self.count("restart-coordinator");
+                self.start_coordinator();
+            }
+            FaultAction::FreezeCoordinator => {
+                self.count("freeze-coordinator");
+                self.coordinator.frozen = true;
+            }
+            FaultAction::ResumeCoordinator => {
+                self.coordinator.frozen = false;
+                while let Some(p) = self.coordinator.backlog.pop_front() {
+                    if self.coordinator.machine.is_none() {
+                        break;
+                    }
+                    self.step_node(Node::Coordinator, Some(p));
+                }
+                self.step_node(Node::Coordinator, None);
+            }
+            FaultAction::CrashAgent(i) => {
+                if self.agents[i].machine.is_some() {
+                    self.count("crash-agent");
+                    self.agents[i].machine = None;
+                    self.agents[i].wake_at = None;
+                    self.tokens_lost(i, false);
+                }
+            }
+            FaultAction::RestartAgent(i) => {
+                if self.agents[i].machine.is_none() {
+                    let at = self.history.cell(i);
+                    self.start_agent(i, at);
+                }
+            }
+            FaultAction::Partition(i) => {
+                if !self.partitioned[i] && self.agents[i].machine.is_some() {
+                    self.count("partition");
+                    self.tokens_lost(i, true);
+                    self.partitioned[i] = true;
+                }
+            }
+            FaultAction::Heal(i) => {
+                if self.partitioned[i] {
+                    self.partitioned[i] = false;
+                    let saved = self.now;
+                    self.now = self.now.max(self.token_loss_at[i]);
+                    if self.agents[i].machine.is_some() {
+                        let zid = self.agents[i].zid.clone();
+                        for j in 0..self.agents.len() {
+                            if j != i && self.agents[j].machine.is_some() && !self.partitioned[j] {
+                                self.token(
+                                    Node::Agent(j),
+                                    Payload::Agent(agent::Input::PeerToken {
+                                        robot: i as u32,
+                                        zid: zid.clone(),
+                                        alive: true,
+                                    }),
+                                );
+                                let pz = self.agents[j].zid.clone();
+                                self.token(
+                                    Node::Agent(i),
+                                    Payload::Agent(agent::Input::PeerToken {
+                                        robot: j as u32,
+                                        zid: pz,
+                                        alive: true,
+                                    }),
+                                );
+                            }
+                        }
+                        if self.coordinator.machine.is_some() {
+                            self.token(
+                                Node::Coordinator,
+                                Payload::Coordinator(coord::Input::Token {
+                                    robot: i as u32,
+                                    zid,
+                                    alive: true,
+                                }),
+                            );
+                            let cz = self.coordinator.zid.clone();
+                            self.token(
+                                Node::Agent(i),
+                                Payload::Agent(agent::Input::CoordinatorToken { zid: cz, alive: true }),
+                            );
+                        }
+                    }
+                    self.now = saved;
+                }
+            }
+        }
+    }
+
+    /// Step one node with `payload` (or a wake-up) and carry out its outputs.
+    fn step_node(&mut self, node: Node, payload: Option<Payload>) {
+        match node {
+            Node::Coordinator => {
+                if self.coordinator.frozen {
+                    if let Some(p) = payload {
+                        self.coordinator.backlog.push_back(p);
+                    }
+                    return;
+                }
+                let input = match payload {
+                    Some(Payload::Coordinator(i)) => i,
+                    Some(Payload::Agent(_)) => return,
+                    None => coord::Input::Wake,
+                };
+                let now = self.now;
+                let Some(m) = self.coordinator.machine.as_mut() else { return };
+                let outputs = m.step(now, input);
+                let wake = m.next_wake(now);
+                if self.trace {
+                    for o in &outputs {
+                        if !matches!(o, coord::Output::Plan(_)) {
+                            eprintln!("{:>6} c -> {o:?}", (now - T0).as_millis());
+                        }
+                    }
+                }
+                self.schedule_wake(Node::Coordinator, wake);
+                for o in outputs {
+                    self.coordinator_output(o);
+                }
+            }
+            Node::Agent(i) => {
+                let input = match payload {
+                    Some(Payload::Agent(a)) => a,
+                    Some(Payload::Coordinator(_)) => return,
+                    None => agent::Input::Wake,
+                };
+                let now = self.now;
+                let Some(m) = self.agents[i].machine.as_mut() else { return };
+                if self.trace {
+                    eprintln!("{:>6} a{i} <- {input:?}", (now - T0).as_millis());
+                }
+                let outputs = m.step(now, input);
+                let wake = m.next_wake(now);
+                let epoch = m.epoch();
+                if self.trace {
+                    for o in &outputs {
+                        eprintln!("{:>6} a{i} -> {o:?}", (now - T0).as_millis());
+                    }
+                }
+                self.schedule_wake(Node::Agent(i), wake);
+                for o in outputs {
+                    self.agent_output(i, o);
+                }
+                self.history.accepted(i, epoch);
+            }
+        }
+    }
+
+    fn schedule_wake(&mut self, node: Node, at: Duration) {
+        let at = at.max(self.now + Duration::from_micros(100));
+        let slot = match node {
+            Node::Coordinator => &mut self.coordinator.wake_at,
+            Node::Agent(i) => &mut self.agents[i].wake_at,
+        };
+        if slot.is_none_or(|w| at < w || w <= self.now) {
+            *slot = Some(at);
+            self.push(at, Event::Wake(node));
+        }
+    }
+
+    fn coordinator_output(&mut self, output: coord::Output) {
+        match output {
+            coord::Output::Heartbeat { msg, .. } => {
+                if self.fleet_origin.is_none() {
+                    self.fleet_origin = Some(self.now.saturating_sub(TICK * msg.tick as u32));
+                }
+                for i in 0..self.agents.len() {
+                    let input = agent::Input::Heartbeat { msg: msg.clone(), source: None };
+                    self.send(Node::Coordinator, Node::Agent(i), Payload::Agent(input));
+                }
+            }
+            coord::Output::Send { msg, .. } => {
+                let to = Node::Agent(msg.robot as usize);
+                self.send(Node::Coordinator, to, Payload::Agent(agent::Input::Plan { msg, source: None }));
+            }
+            coord::Output::Plan(job) => {
+                let outcome = self.planner.plan_blocking(job);
+                let delay = self.rng.random_range(1..=self.planner_delay_max_ms);
+                let incarnation = self.coordinator.incarnation;
+                self.push(self.now + ms(delay), Event::Planned { incarnation, outcome: Box::new(outcome) });
+            }
+            coord::Output::CancelPlanning | coord::Output::Log { .. } => {}
+        }
+    }
+
+    fn agent_output(&mut self, i: usize, output: agent::Output) {
+        match output {
+            agent::Output::State(msg) => {
+                let to_coord =
+                    coord::Input::State { msg: msg.clone(), encoding: Encoding::Bincode, source: None };
+                self.send(Node::Agent(i), Node::Coordinator, Payload::Coordinator(to_coord));
+                for j in 0..self.agents.len() {
+                    if j != i {
+                        let input = agent::Input::PeerState { msg: msg.clone(), source: None };
+                        self.send(Node::Agent(i), Node::Agent(j), Payload::Agent(input));
+                    }
+                }
+            }
+            agent::Output::Intent(msg) => {
+                let to_coord = coord::Input::Intent { msg: msg.clone(), source: None };
+                self.send(Node::Agent(i), Node::Coordinator, Payload::Coordinator(to_coord));
+                for j in 0..self.agents.len() {
+                    if j != i {
+                        let input = agent::Input::PeerIntent { msg: msg.clone(), source: None };
+                        self.send(Node::Agent(i), Node::Agent(j), Payload::Agent(input));
+                    }
+                }
+            }
+            agent::Output::Moved { tick, from, to, epoch } => self.history.moved(i, tick, from, to, epoch),
+            agent::Output::Log { .. } => {}
+        }
+    }
+
+    fn all_arrived(&self) -> bool {
+        (0..self.robots.len()).all(|i| self.history.cell(i) == self.robots[i].goal)
+    }
+
+    /// Run to the end: all robots home after the faults, or the tick limit.
+    pub fn run(mut self, seed: u64) -> SimOutcome {
+        self.start_coordinator();
+        for i in 0..self.robots.len() {
+            let start = self.robots[i].start;
+            self.start_agent(i, start);
+        }
+        let limit = self.tick_time(self.last_fault_tick + SETTLE_TICKS);
+        let faults_over = self.tick_time(self.last_fault_tick + 1);
+        while let Some(Reverse(next)) = self.queue.pop() {
+            if next.at > limit {
+                break;
+            }
+            self.now = next.at;
+            match next.event {
+                Event::Deliver { to, payload } => {
+                    let alive = match to {
+                        Node::Coordinator => self.coordinator.machine.is_some(),
+                        Node::Agent(i) => {
+                            self.agents[i].machine.is_some() && !self.partitioned[i]
+                                || self.is_token(&payload)
+                        }
+                    };
+                    if alive {
+                        self.step_node(to, Some(payload));
+                    }
+                }
+                Event::Wake(node) => {
+                    let slot = match node {
+                        Node::Coordinator => &mut self.coordinator.wake_at,
+                        Node::Agent(i) => &mut self.agents[i].wake_at,
+                    };
+                    if *slot == Some(self.now) {
+                        *slot = None;
+                        self.step_node(node, None);
+                    }
+                }
+                Event::Planned { incarnation, outcome } => {
+                    if incarnation == self.coordinator.incarnation && self.coordinator.machine.is_some() {
+                        self.step_node(
+                            Node::Coordinator,
+                            Some(Payload::Coordinator(coord::Input::Planned(outcome))),
+                        );
+                    }
+                }
+                Event::Fault(action) => {
+                    if self.trace {
+                        eprintln!("{:>6} fault {action:?}", (self.now - T0).as_millis());
+                    }
+                    self.apply_fault(action)
+                }
+            }
+            if self.now > faults_over && self.all_arrived() {
+                break;
+            }
+        }
+        let ticks = self.history.last_tick();
+        self.history.check_ticks(0, ticks);
+        let arrived = self.all_arrived();
+        if !arrived {
+            let missing: Vec<usize> =
+                (0..self.robots.len()).filter(|&i| self.history.cell(i) != self.robots[i].goal).collect();
+            self.history.violations.push(Violation {
+                tick: ticks,
+                kind: "not-arrived",
+                message: format!(
+                    "robots {missing:?} not at their goals {SETTLE_TICKS} ticks after the last fault"
+                ),
+            });
+        }
+        SimOutcome {
+            seed,
+            robots: self.robots.len(),
+            ticks,
+            violations: self.history.violations,
+            faults: self.faults,
+            arrived,
+        }
+    }
+
+    fn is_token(&self, p: &Payload) -> bool {
+        matches!(p, Payload::Agent(agent::Input::PeerToken { .. } | agent::Input::CoordinatorToken { .. }))
+    }
+}
+
+/// Simulate `seed`.
+pub fn run_seed(seed: u64) -> SimOutcome {
+    World::new(seed).run(seed)
+}
+
+/// Totals over many seeds.
+#[derive(Clone, Debug, Default)]
+pub struct Summary {
+    pub seeds: u64,
+    pub ticks: u64,
+    pub violations: u64,
+    pub faults: BTreeMap<&'static str, u64>,
+    pub failing: Vec<SimOutcome>,
+}
+
+impl Summary {
+    pub fn add(&mut self, o: SimOutcome) {
+        self.seeds += 1;
+        self.ticks += o.ticks;
+        self.violations += o.violations.len() as u64;
+        for (k, v) in &o.faults {
+            *self.faults.entry(k).or_default() += v;
+        }
+        if !o.ok() {
+            self.failing.push(o);
+        }
+    }
+
+    /// The one-line JSON summary `qfleet-scenario simulate` ends with.
+    pub fn json(&self) -> serde_json::Value {
+        let faults: serde_json::Map<String, serde_json::Value> = FAULT_KINDS
+            .iter()
+            .map(|k| (k.to_string(), self.faults.get(k).copied().unwrap_or(0).into()))
+            .collect();
+        let mut v = serde_json::json!({
+            "seeds": self.seeds,
+            "ticks": self.ticks,
+            "violations": self.violations,
+            "faults": faults,
+        });
+        if let Some(first) = self.failing.iter().map(|o| o.seed).min() {
+            v["first_failing_seed"] = first.into();
+        }
+        v
+    }
+}
+
+/// Run seeds `first..first + count`.
+pub fn run_seeds(first: u64, count: u64) -> Summary {
+    let mut summary = Summary::default();
+    for seed in first..first + count {
+        summary.add(run_seed(seed));
+    }
+    summary
+}

@@ -1,0 +1,144 @@
+//! The simulator's invariants, checked on what the robots did (their `Moved` outputs), tick by
+//! tick: no two robots in one cell, no swap, no move of more than one cell, and no move by a
+//! plan of an epoch older than one the robot had accepted.
+
+use qfleet_common::grid::Pos;
+use std::collections::BTreeMap;
+
+/// One broken invariant.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Violation {
+    pub tick: u64,
+    pub kind: &'static str,
+    pub message: String,
+}
+
+/// What every robot did, tick by tick.
+#[derive(Clone, Debug, Default)]
+pub struct History {
+    /// Per robot: its cell after each tick it executed.
+    cells: Vec<BTreeMap<u64, Pos>>,
+    starts: Vec<Pos>,
+    /// Per robot: the cell it is in now (the physical truth).
+    now: Vec<Pos>,
+    /// Per robot: the newest epoch it had accepted.
+    accepted: Vec<Option<u64>>,
+    pub violations: Vec<Violation>,
+}
+
+impl History {
+    pub fn new(starts: &[Pos]) -> Self {
+        History {
+            cells: vec![BTreeMap::new(); starts.len()],
+            starts: starts.to_vec(),
+            now: starts.to_vec(),
+            accepted: vec![None; starts.len()],
+            violations: Vec::new(),
+        }
+    }
+
+    /// Where robot `r` physically is.
+    pub fn cell(&self, r: usize) -> Pos {
+        self.now[r]
+    }
+
+    /// Robot `r` executed `tick`, from `from` to `to`, by a plan of `epoch` (if any).
+    pub fn moved(&mut self, r: usize, tick: u64, from: Pos, to: Pos, epoch: Option<u64>) {
+        if from != self.now[r] {
+            self.violations.push(Violation {
+                tick,
+                kind: "teleport",
+                message: format!("robot {r} moved from {from} but stood on {}", self.now[r]),
+            });
+        }
+        if from.manhattan(to) > 1 {
+            self.violations.push(Violation {
+                tick,
+                kind: "jump",
+                message: format!("robot {r} moved {from} -> {to} in one tick"),
+            });
+        }
+        if let (Some(e), Some(a)) = (epoch, self.accepted[r])
+            && e < a
+        {
+            self.violations.push(Violation {
+                tick,
+                kind: "old-epoch",
+                message: format!("robot {r} moved by a plan of epoch {e} after accepting {a}"),
+            });
+        }
+        self.now[r] = to;
+        self.cells[r].insert(tick, to);
+    }
+
+    /// Robot `r` has accepted `epoch` (its machine's newest).
+    pub fn accepted(&mut self, r: usize, epoch: Option<u64>) {
+        if epoch > self.accepted[r] {
+            self.accepted[r] = epoch;
+        }
+    }
+
+    /// Robot `r`'s cell at `tick`: the last one it recorded at or before `tick`.
+    fn at(&self, r: usize, tick: u64) -> Pos {
+        self.cells[r].range(..=tick).next_back().map_or(self.starts[r], |(_, p)| *p)
+    }
+
+    /// The last tick any robot executed.
+    pub fn last_tick(&self) -> u64 {
+        self.cells.iter().filter_map(|c| c.keys().next_back().copied()).max().unwrap_or(0)
+    }
+
+    /// Check ticks `from..=to` for vertex and swap conflicts.
+    pub fn check_ticks(&mut self, from: u64, to: u64) {
+        let n = self.cells.len();
+        for tick in from..=to {
+            let cells: Vec<Pos> = (0..n).map(|r| self.at(r, tick)).collect();
+            let before: Vec<Pos> = (0..n).map(|r| self.at(r, tick.saturating_sub(1))).collect();
+            for a in 0..n {
+                for b in a + 1..n {
+                    if cells[a] == cells[b] {
+                        self.violations.push(Violation {
+                            tick,
+                            kind: "vertex",
+                            message: format!("robots {a} and {b} both on {}", cells[a]),
+                        });
+                    }
+                    if tick > 0 && before[a] != cells[a] && before[a] == cells[b] && before[b] == cells[a] {
+                        self.violations.push(Violation {
+                            tick,
+                            kind: "swap",
+                            message: format!("robots {a} and {b} swapped {} <-> {}", cells[a], cells[b]),
+                        });
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn each_invariant_is_caught() {
+        let p = |x, y| Pos::new(x, y);
+        let mut h = History::new(&[p(0, 0), p(2, 0)]);
+        h.moved(0, 1, p(0, 0), p(1, 0), None);
+        h.moved(1, 1, p(2, 0), p(1, 0), None);
+        h.check_ticks(0, 1);
+        assert_eq!(h.violations.iter().map(|v| v.kind).collect::<Vec<_>>(), ["vertex"]);
+        let mut h = History::new(&[p(0, 0), p(1, 0)]);
+        h.moved(0, 1, p(0, 0), p(1, 0), None);
+        h.moved(1, 1, p(1, 0), p(0, 0), None);
+        h.check_ticks(0, 1);
+        assert_eq!(h.violations.iter().map(|v| v.kind).collect::<Vec<_>>(), ["swap"]);
+        let mut h = History::new(&[p(0, 0)]);
+        h.accepted(0, Some(5));
+        h.moved(0, 1, p(0, 0), p(2, 0), Some(4));
+        assert_eq!(h.violations.iter().map(|v| v.kind).collect::<Vec<_>>(), ["jump", "old-epoch"]);
+        let mut h = History::new(&[p(0, 0)]);
+        h.moved(0, 1, p(3, 3), p(3, 3), None);
+        assert_eq!(h.violations[0].kind, "teleport");
+    }
+}
