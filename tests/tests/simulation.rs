@@ -15,8 +15,8 @@ const OPEN_SAFETY: [u64; 4] = [49, 269, 580, 715];
 /// Seeds of `0..1000` where some robot is not home 400 ticks after the last fault: open bugs
 /// (livelock or deadlock in fallback, or a robot left waiting after a partition).
 const OPEN_LIVENESS: [u64; 31] = [
-    10, 21, 30, 100, 184, 194, 205, 232, 265, 298, 337, 351, 423, 435, 470, 509, 532, 555, 573, 582, 680, 711,
-    754, 766, 821, 833, 850, 913, 929, 979, 985,
+    10, 21, 30, 100, 184, 194, 205, 232, 265, 298, 337, 351, 423, 435, 470, 509, 532, 555, 573, 582, 680,
+    711, 754, 766, 821, 833, 850, 913, 929, 979, 985,
 ];
 /// Seeds that once failed and were fixed: each a regression test.
 const FIXED: [u64; 3] = [
@@ -34,16 +34,22 @@ fn a_thousand_seeds_keep_every_invariant_but_the_listed_open_ones() {
         let listed = if safety { OPEN_SAFETY.contains(&o.seed) } else { OPEN_LIVENESS.contains(&o.seed) };
         if !listed {
             let first = &o.violations[0];
-            unexpected.push(format!("seed {}: tick {}: {}: {}", o.seed, first.tick, first.kind, first.message));
+            unexpected
+                .push(format!("seed {}: tick {}: {}: {}", o.seed, first.tick, first.kind, first.message));
         }
     }
     assert!(unexpected.is_empty(), "new failing seeds:\n{}", unexpected.join("\n"));
     let failing: Vec<u64> = summary.failing.iter().map(|o| o.seed).collect();
-    let fixed: Vec<u64> = OPEN_SAFETY.iter().chain(&OPEN_LIVENESS).copied().filter(|s| !failing.contains(s)).collect();
+    let fixed: Vec<u64> =
+        OPEN_SAFETY.iter().chain(&OPEN_LIVENESS).copied().filter(|s| !failing.contains(s)).collect();
     assert!(fixed.is_empty(), "seeds {fixed:?} pass now: take them off the open lists");
     // Every fault kind was injected somewhere.
     for kind in sim::FAULT_KINDS {
-        assert!(summary.faults.get(kind).copied().unwrap_or(0) > 0, "no {kind} injected: {:?}", summary.faults);
+        assert!(
+            summary.faults.get(kind).copied().unwrap_or(0) > 0,
+            "no {kind} injected: {:?}",
+            summary.faults
+        );
     }
 }
 
