@@ -530,12 +530,7 @@ impl Agent {
             return self.in_fallback && self.take_pending(tick);
         }
         if !self.in_fallback {
-            let next = self
-                .plans
-                .iter()
-                .rev()
-                .find_map(|(w, t)| t.step(tick, self.pos).map(|c| (*w, c)))
-                .map(|(w, c)| (w, c));
+            let next = self.plans.iter().rev().find_map(|(w, t)| t.step(tick, self.pos).map(|c| (*w, c)));
             let Some((window, cell)) = next else { return false };
             if cell != self.pos && !self.clear_to_enter(cell, tick, false) {
                 self.stats.blocked_moves += 1;
@@ -834,7 +829,7 @@ impl Agent {
             return true;
         };
         let current = clock.origin();
-        let gap = if origin > current { origin - current } else { current - origin };
+        let gap = origin.abs_diff(current);
         if gap > bound {
             return false;
         }

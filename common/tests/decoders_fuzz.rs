@@ -97,6 +97,8 @@ fn arb_state() -> impl Strategy<Value = qfleet_common::wire::StateMsg> {
             goal,
             mode: [Mode::Centralized, Mode::Fallback, Mode::Arrived][mode],
             plan_window,
+            agent: String::new(),
+            intent_start: None,
         })
 }
 
@@ -108,6 +110,7 @@ fn arb_plan() -> impl Strategy<Value = qfleet_common::wire::PlanMsg> {
             robot,
             window,
             epoch,
+            coordinator: String::new(),
             start_tick,
             path,
         })

@@ -209,6 +209,8 @@ fn wire_generate(r: &mut Xoshiro256PlusPlus, enc: Encoding) -> Vec<u8> {
                 goal: [pick_u32(r), pick_u32(r)],
                 mode,
                 plan_window,
+                agent: String::new(),
+                intent_start: None,
             };
             wire::encode(&msg, enc)
         }
@@ -218,17 +220,30 @@ fn wire_generate(r: &mut Xoshiro256PlusPlus, enc: Encoding) -> Vec<u8> {
                 robot: pick_u32(r),
                 window: pick_u64(r),
                 epoch: pick_u64(r),
+                coordinator: String::new(),
                 start_tick: pick_u64(r),
                 path: path(r),
             };
             wire::encode(&msg, enc)
         }
         2 => wire::encode(
-            &IntentMsg { v: version(r), robot: pick_u32(r), start_tick: pick_u64(r), path: path(r) },
+            &IntentMsg {
+                v: version(r),
+                robot: pick_u32(r),
+                start_tick: pick_u64(r),
+                path: path(r),
+                agent: String::new(),
+            },
             enc,
         ),
         3 => wire::encode(
-            &HeartbeatMsg { v: version(r), tick: pick_u64(r), epoch: pick_u64(r), robots: pick_u32(r) },
+            &HeartbeatMsg {
+                v: version(r),
+                tick: pick_u64(r),
+                epoch: pick_u64(r),
+                robots: pick_u32(r),
+                coordinator: String::new(),
+            },
             enc,
         ),
         _ => {
@@ -256,17 +271,20 @@ fn wire_seeds(enc: Encoding) -> Vec<Vec<u8>> {
         goal: [7, 9],
         mode: Mode::Centralized,
         plan_window: Some(5),
+        agent: "a1".into(),
+        intent_start: None,
     };
     let plan = PlanMsg {
         v: WIRE_VERSION,
         robot: 3,
         window: 5,
         epoch: 1_700_000_000_000,
+        coordinator: "c1".into(),
         start_tick: 40,
         path: path.clone(),
     };
-    let intent = IntentMsg { v: WIRE_VERSION, robot: 2, start_tick: 9, path };
-    let hb = HeartbeatMsg { v: WIRE_VERSION, tick: 7, epoch: 99, robots: 4 };
+    let intent = IntentMsg { v: WIRE_VERSION, robot: 2, start_tick: 9, path, agent: "a2".into() };
+    let hb = HeartbeatMsg { v: WIRE_VERSION, tick: 7, epoch: 99, robots: 4, coordinator: "c1".into() };
     let map = MapMsg { v: WIRE_VERSION, width, height: rows.len() as u32, rows };
     vec![
         [vec![0], wire::encode(&state, enc)].concat(),
