@@ -72,8 +72,15 @@ impl Stranger {
             return;
         }
         self.last_tick = Some(tick);
-        let heartbeat =
-            HeartbeatMsg { v: WIRE_VERSION, tick: FORGED_TICK + tick, epoch: FORGED_EPOCH, robots: 0 };
+        // It names its own session: it holds no coordinator or robot token for it.
+        let me = self.session.zid().to_string();
+        let heartbeat = HeartbeatMsg {
+            v: WIRE_VERSION,
+            tick: FORGED_TICK + tick,
+            epoch: FORGED_EPOCH,
+            robots: 0,
+            coordinator: me.clone(),
+        };
         self.put(&self.keys.heartbeat(), &heartbeat);
         let robots: Vec<(u32, [u32; 2])> = cells.iter().map(|(&id, &pos)| (id, pos)).collect();
         for (i, &(id, pos)) in robots.iter().enumerate() {
@@ -85,6 +92,7 @@ impl Stranger {
                 epoch: FORGED_EPOCH,
                 start_tick: tick + 1,
                 path: vec![pos, target, target],
+                coordinator: me.clone(),
             };
             self.put(&self.keys.plan(id), &plan);
             let state = StateMsg {
@@ -95,6 +103,8 @@ impl Stranger {
                 goal: target,
                 mode: Mode::Centralized,
                 plan_window: None,
+                agent: me.clone(),
+                intent_start: None,
             };
             self.put(&self.keys.state(id), &state);
         }

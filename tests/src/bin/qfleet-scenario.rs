@@ -306,6 +306,7 @@ fn parse_robot_ids(text: &str) -> Result<Vec<u32>, String> {
         return Err("no robot ids given".into());
     }
     Ok(ids.into_iter().collect())
+}
 
 /// Simulate seeds on a few threads; every failing seed is printed with its violations, and the
 /// last line is the JSON summary.
