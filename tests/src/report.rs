@@ -479,6 +479,7 @@ mod tests {
             "windows",
             "messages",
             "stalls",
+            "secure",
         ];
         expected.sort();
         let mut keys = keys;
