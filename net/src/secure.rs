@@ -172,16 +172,19 @@ pub enum SecureError {
 /// Turn `config` into a secured member's configuration from its folder: TLS endpoints only, the
 /// member's certificate and key, the fleet CA, mutual authentication and the fleet's policy.
 pub fn apply(config: &mut zenoh::Config, member_dir: &Path) -> Result<(), SecureError> {
+    let missing = |path: &Path, e: std::io::Error| SecureError::Missing {
+        path: path.display().to_string(),
+        reason: e.to_string(),
+    };
     let file = |name: &str| -> Result<PathBuf, SecureError> {
         let path = member_dir.join(name);
-        std::fs::metadata(&path)
-            .map_err(|e| SecureError::Missing { path: path.display().to_string(), reason: e.to_string() })?;
+        std::fs::metadata(&path).map_err(|e| missing(&path, e))?;
         Ok(path)
     };
     let (ca, cert, key) = (file(CA_FILE)?, file(CERT_FILE)?, file(KEY_FILE)?);
-    let acl_path = file(ACL_FILE)?;
-    let acl = std::fs::read_to_string(&acl_path)
-        .map_err(|e| SecureError::Missing { path: acl_path.display().to_string(), reason: e.to_string() })?;
+    // The policy is read once, straight away: Zenoh takes it as a value, not a path.
+    let acl_path = member_dir.join(ACL_FILE);
+    let acl = std::fs::read_to_string(&acl_path).map_err(|e| missing(&acl_path, e))?;
     let path_value = |p: &Path| format!("{:?}", p.display().to_string());
     let settings = [
         ("transport/link/tls/root_ca_certificate", path_value(&ca)),
