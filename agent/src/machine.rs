@@ -18,8 +18,14 @@
 //!   still never enters a cell a peer stood on at the tick before (it might not leave it, e.g.
 //!   when a plan was lost), so a late or lost message costs a wait, not a collision.
 //! - **Cut off, it stops.** With no word from any peer or coordinator for [`ISOLATION_TICKS`]
-//!   ticks (a partition) the robot stays where it is; peers whose token vanishes are avoided
-//!   within the few cells they could have reached before noticing the same.
+//!   ticks (a partition) the robot stays where it is; a peer whose token vanishes is avoided, in
+//!   either mode, within the cells it could have reached from where it was last seen until its
+//!   token was gone (its last states may have been lost: the coordinator alone cannot vouch for
+//!   where it stopped).
+//! - **Back from fallback.** While the coordinator talks again, a robot in fallback holds where
+//!   it stands (an intent that stays, published) so the coordinator's next window starts where
+//!   the robot is, and takes that window; in fallback the intent followed is re-published every
+//!   tick, so one lost message does not leave peers and coordinator predicting an old one.
 //! - **Silence needs two signals.** The coordinator counts as silent when its heartbeats have
 //!   stopped for `silence` and its liveliness token is gone, or when heartbeats have stopped for
 //!   `silence` plus a bounded grace while the token stays (a frozen process). A loaded machine that
@@ -163,6 +169,11 @@ struct Peer {
     tokens: BTreeSet<String>,
     /// False once every token of it is gone: it stays where it stopped.
     alive: bool,
+    /// The tick (of this agent's clock, plus one for the peers' clock offsets) at which this
+    /// agent learnt that every token of it was gone: it had stopped moving by then (a crashed
+    /// agent at once, a cut-off one after [`ISOLATION_TICKS`], well within a liveliness lease).
+    /// `None` while alive, or when the loss came before this agent's clock ran.
+    lost_tick: Option<u64>,
 }
 
 impl Peer {
@@ -175,6 +186,7 @@ impl Peer {
             intent: None,
             tokens: BTreeSet::new(),
             alive: true,
+            lost_tick: None,
         }
     }
 }
@@ -433,6 +445,19 @@ impl Agent {
         self.out.push(Output::Intent(msg));
     }
 
+    /// In fallback: publish the intent the robot follows once a tick unless it just went out,
+    /// so a lost intent message costs peers and coordinator a tick, not the whole intent.
+    fn republish_intent(&mut self, tick: u64) {
+        let current = self
+            .intent
+            .as_ref()
+            .is_some_and(|(t, _)| t.start_tick > tick || t.cell_at(tick) == Some(self.pos));
+        let sent = self.out.iter().any(|o| matches!(o, Output::Intent(_)));
+        if current && !sent {
+            self.publish_intent();
+        }
+    }
+
     /// One tick: at most one step, count, keep the fallback intent going, publish.
     fn on_tick(&mut self, tick: u64) {
         if let Some(last) = self.last_tick
@@ -464,8 +489,13 @@ impl Agent {
         }
         if self.in_fallback {
             self.stats.ticks_in_fallback += 1;
-            self.keep_intent(tick);
+            if self.coordinator_talking() {
+                self.hold(tick);
+            } else {
+                self.keep_intent(tick);
+            }
             self.rejoin_at_goal(tick);
+            self.republish_intent(tick);
         }
         self.publish_state(tick);
     }
@@ -473,10 +503,6 @@ impl Agent {
     /// The cells `peer` may occupy at `tick` as far as this agent can tell; `None` when it
     /// cannot tell (stale or missing information): then any cell within `reach` may be taken.
     fn peer_may_be_at(&self, peer: &Peer, tick: u64, cell: Pos, fallback: bool) -> bool {
-        if !peer.alive && !fallback {
-            // Following the coordinator, which plans round a stopped robot's last cell.
-            return peer.pos == cell;
-        }
         let Some(seen) = peer.tick else {
             // Never heard where it is (known from its token or an intent only): it may be
             // anywhere, unless it is gone.
@@ -487,8 +513,14 @@ impl Agent {
         }
         let mut reach = tick - seen;
         if !peer.alive {
-            // Stopped, or cut off: then it moved at most until it noticed, near where it was seen.
-            reach = reach.min(ISOLATION_TICKS + 1);
+            // Stopped (crashed) or cut off: it moved at most until its tokens were gone, by
+            // whatever it followed, from where it was seen last. Its last states may have been
+            // lost, so that can be several cells even for a robot that followed the coordinator:
+            // the coordinator plans round the cells it sent it to, but only the robot's own
+            // record of where it was seen bounds where it can be.
+            if let Some(lost) = peer.lost_tick {
+                reach = reach.min(lost.saturating_sub(seen));
+            }
             return peer.pos.manhattan(cell) as u64 <= reach;
         }
         if peer.pos.manhattan(cell) as u64 > reach {
@@ -515,12 +547,12 @@ impl Agent {
         }
     }
 
-    /// May the robot enter `cell` at `tick`? `all_peers` (in fallback): no peer may be there;
-    /// else (following the coordinator) no peer may still stand there or be there by its own
-    /// fallback intent or being stopped: a robot never follows another into a cell it might not
-    /// have left.
-    fn clear_to_enter(&self, cell: Pos, tick: u64, all_peers: bool) -> bool {
-        self.peers.values().all(|p| !self.peer_may_be_at(p, tick, cell, all_peers))
+    /// A peer that may be in `cell` at `tick`, which keeps the robot out of it. `all_peers` (in
+    /// fallback): any peer that may be there; else (following the coordinator) a peer that may
+    /// still stand there, or be there by its own fallback intent or after it stopped: a robot
+    /// never follows another into a cell it might not have left.
+    fn blocker(&self, cell: Pos, tick: u64, all_peers: bool) -> Option<u32> {
+        self.peers.iter().find(|(_, p)| self.peer_may_be_at(p, tick, cell, all_peers)).map(|(id, _)| *id)
     }
 
     /// Move for `tick` along whatever the robot follows; true when something covered the move.
@@ -532,12 +564,11 @@ impl Agent {
         if !self.in_fallback {
             let next = self.plans.iter().rev().find_map(|(w, t)| t.step(tick, self.pos).map(|c| (*w, c)));
             let Some((window, cell)) = next else { return false };
-            if cell != self.pos && !self.clear_to_enter(cell, tick, false) {
+            if cell != self.pos
+                && let Some(peer) = self.blocker(cell, tick, false)
+            {
                 self.stats.blocked_moves += 1;
-                self.log(
-                    Level::Debug,
-                    format!("tick {tick}: {cell} may be taken by a peer in fallback; waiting"),
-                );
+                self.log(Level::Debug, format!("tick {tick}: robot {peer} may be on {cell}; waiting"));
                 return false;
             }
             self.pos = cell;
@@ -549,12 +580,15 @@ impl Agent {
         if let Some((track, _)) = &self.intent
             && let Some(cell) = track.step(tick, self.pos)
         {
-            if cell == self.pos || self.clear_to_enter(cell, tick, true) {
-                self.pos = cell;
-                covered = true;
-            } else {
-                self.stats.blocked_moves += 1;
-                self.log(Level::Debug, format!("tick {tick}: {cell} may be taken by a peer; waiting"));
+            match self.blocker(cell, tick, true).filter(|_| cell != self.pos) {
+                None => {
+                    self.pos = cell;
+                    covered = true;
+                }
+                Some(peer) => {
+                    self.stats.blocked_moves += 1;
+                    self.log(Level::Debug, format!("tick {tick}: robot {peer} may be on {cell}; waiting"));
+                }
             }
         }
         covered | self.take_pending(tick)
@@ -655,6 +689,32 @@ impl Agent {
         }
     }
 
+    /// Heartbeats of the coordinator the robot trusts come again (fresh, its token up).
+    fn coordinator_talking(&self) -> bool {
+        self.heartbeat_fresh() && self.token_up()
+    }
+
+    /// True when the intent keeps the robot where it is.
+    fn holding(&self) -> bool {
+        self.intent.as_ref().is_some_and(|(t, _)| t.path.iter().all(|c| *c == self.pos))
+    }
+
+    /// In fallback while the coordinator talks again: stop where it stands and say so, so the
+    /// coordinator predicts the robot on its cell and the next window starts there, where the
+    /// robot takes it. (Going on by its own intent, a robot held up by a peer is never where
+    /// the coordinator predicted it, and never takes a plan.)
+    fn hold(&mut self, tick: u64) {
+        if self.pending.is_some() || self.holding() {
+            return;
+        }
+        self.window = None;
+        let start = tick.max(self.last_intent_start.map_or(0, |s| s + 1));
+        self.last_intent_start = Some(start);
+        self.intent = Some((Track { start_tick: start, path: vec![self.pos, self.pos] }, false));
+        self.log(Level::Debug, format!("tick {tick}: the coordinator is back: holding on {}", self.pos));
+        self.publish_intent();
+    }
+
     /// The map to plan on: stopped peers become walls so the distances guide round them,
     /// unless that cuts the robot off from its goal.
     fn refresh_walls(&mut self) {
@@ -713,8 +773,8 @@ impl Agent {
     /// In fallback at the goal with nothing left to do while the coordinator talks again: the
     /// coordinator does not plan for robots that are all home, so switch back by ourselves.
     fn rejoin_at_goal(&mut self, tick: u64) {
-        let idle = self.intent.as_ref().is_none_or(|(t, _)| t.end_tick() <= tick);
-        let talking = self.heartbeat_fresh() && self.token_up();
+        let idle = self.holding() || self.intent.as_ref().is_none_or(|(t, _)| t.end_tick() <= tick);
+        let talking = self.coordinator_talking();
         if self.pos == self.settings.goal && idle && self.pending.is_none() && talking {
             self.in_fallback = false;
             self.intent = None;
@@ -769,15 +829,22 @@ impl Agent {
                 if robot == self.settings.id {
                     return;
                 }
+                let now_tick = self.clock.and_then(|c| c.tick_at(now)).or(self.last_tick);
                 let peer = self.peers.entry(robot).or_insert_with(|| Peer::new(Pos::new(0, 0)));
                 if alive {
                     peer.tokens.insert(zid);
                 } else {
                     peer.tokens.remove(&zid);
                 }
+                let was_alive = peer.alive;
                 peer.alive = !peer.tokens.is_empty();
                 if !peer.alive {
                     peer.intent = None;
+                    if was_alive {
+                        peer.lost_tick = now_tick.map(|t| t + 1);
+                    }
+                } else {
+                    peer.lost_tick = None;
                 }
             }
             Input::Dropped { key, reason } => {
@@ -964,7 +1031,7 @@ impl Agent {
         peer.mode = Mode::Fallback;
         peer.intent = Some(theirs.clone());
         let Some(tick) = self.last_tick else { return };
-        if !self.in_fallback || self.pending.is_some() {
+        if !self.in_fallback || self.pending.is_some() || self.holding() {
             return;
         }
         if let Some((mine, committed)) = &self.intent

@@ -731,6 +731,9 @@ impl World {
 
     /// Run to the end: all robots home after the faults, or the tick limit.
     pub fn run(mut self, seed: u64) -> SimOutcome {
+        if self.trace {
+            self.print_map();
+        }
         self.start_coordinator();
         for i in 0..self.robots.len() {
             let start = self.robots[i].start;
@@ -806,6 +809,27 @@ impl World {
             violations: self.history.violations,
             faults: self.faults,
             arrived,
+        }
+    }
+
+    /// The map, with each robot's start (its id) and goal (a letter), for a trace.
+    fn print_map(&self) {
+        for y in 0..self.grid.height() {
+            let row: String = (0..self.grid.width())
+                .map(|x| {
+                    let p = Pos::new(x, y);
+                    if let Some(r) = self.robots.iter().find(|r| r.start == p) {
+                        char::from_digit(r.id % 10, 10).unwrap_or('?')
+                    } else if let Some(r) = self.robots.iter().find(|r| r.goal == p) {
+                        char::from(b'a' + (r.id % 26) as u8)
+                    } else if self.grid.is_free(p) {
+                        '.'
+                    } else {
+                        '#'
+                    }
+                })
+                .collect();
+            eprintln!("map {row}");
         }
     }
 

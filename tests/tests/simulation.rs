@@ -3,46 +3,47 @@
 //! coordinator kill, freeze and restart, agent crashes), checked against every invariant, and
 //! the same seed must replay the same run.
 //!
-//! Not every seed passes yet. The seeds below are the open findings of the simulator, each
-//! replayable with `qfleet-scenario simulate --first SEED --seeds 1` (`QFLEET_SIM_TRACE=1`
-//! prints every input and output): the test fails on any other failing seed, so a regression
-//! is caught, and on a listed seed that starts to pass, so the list only shrinks.
+//! Every seed of the CI set must keep every invariant, and every robot must be home within
+//! the settle time after the last fault. A failing seed replays with
+//! `qfleet-scenario simulate --first SEED --seeds 1` (`QFLEET_SIM_TRACE=1` prints the map and
+//! every input and output).
 
 use qfleet_tests::sim;
 
-/// Seeds of `0..1000` that break a safety invariant (two robots on one cell): open bugs.
-const OPEN_SAFETY: [u64; 4] = [49, 269, 580, 715];
-/// Seeds of `0..1000` where some robot is not home 400 ticks after the last fault: open bugs
-/// (livelock or deadlock in fallback, or a robot left waiting after a partition).
-const OPEN_LIVENESS: [u64; 31] = [
-    10, 21, 30, 100, 184, 194, 205, 232, 265, 298, 337, 351, 423, 435, 470, 509, 532, 555, 573, 582, 680,
-    711, 754, 766, 821, 833, 850, 913, 929, 979, 985,
-];
 /// Seeds that once failed and were fixed: each a regression test.
-const FIXED: [u64; 3] = [
+const FIXED: [u64; 38] = [
     8,  // vertex conflict at tick 3: a robot followed a peer into a cell it did not leave
     29, // the same at tick 2, with 2 robots
     69, // a restarted agent moved before it had heard where its peers were
+    // A robot cut off by a partition moved on after its last state got out; coordinator and
+    // peers took it for standing where it was last seen and sent another robot into its cell.
+    49, 269, 580, 715, // Liveness, same cause: a stopped robot's possible cells are now kept free.
+    337, 582, 979,
+    // A robot in fallback held up by a peer was never where the coordinator predicted it (by its
+    // intent), so it never took a plan once the coordinator was back: it now holds and rejoins.
+    10, 30, 184, 232, 298, 351, 509, 532, 680, 711, 766, 833, 913,
+    // The coordinator sent a robot in right behind another, which an agent refuses (the one in
+    // front may not move): a stall every window, a livelock. Windows now wait those robots a tick.
+    194, 265, 423, 555, 754, 850,
+    // The window planner locked robots that must pass each other in a corridor (seed 21: with no
+    // fault at all). A stalled fleet now follows a whole LaCAM plan.
+    21, 100, 205, 435, 470, 573, 821, 929, 985,
 ];
 
 #[test]
-fn a_thousand_seeds_keep_every_invariant_but_the_listed_open_ones() {
+fn a_thousand_seeds_keep_every_invariant() {
     let summary = sim::run_seeds(0, 1000);
-    let mut unexpected = Vec::new();
-    for o in &summary.failing {
-        let safety = o.violations.iter().any(|v| v.kind != "not-arrived");
-        let listed = if safety { OPEN_SAFETY.contains(&o.seed) } else { OPEN_LIVENESS.contains(&o.seed) };
-        if !listed {
+    let failing: Vec<String> = summary
+        .failing
+        .iter()
+        .map(|o| {
             let first = &o.violations[0];
-            unexpected
-                .push(format!("seed {}: tick {}: {}: {}", o.seed, first.tick, first.kind, first.message));
-        }
-    }
-    assert!(unexpected.is_empty(), "new failing seeds:\n{}", unexpected.join("\n"));
-    let failing: Vec<u64> = summary.failing.iter().map(|o| o.seed).collect();
-    let fixed: Vec<u64> =
-        OPEN_SAFETY.iter().chain(&OPEN_LIVENESS).copied().filter(|s| !failing.contains(s)).collect();
-    assert!(fixed.is_empty(), "seeds {fixed:?} pass now: take them off the open lists");
+            format!("seed {}: tick {}: {}: {}", o.seed, first.tick, first.kind, first.message)
+        })
+        .collect();
+    assert!(failing.is_empty(), "{} failing seeds:\n{}", failing.len(), failing.join("\n"));
+    assert_eq!(summary.violations, 0);
+    assert_eq!(summary.seeds, 1000);
     // Every fault kind was injected somewhere.
     for kind in sim::FAULT_KINDS {
         assert!(

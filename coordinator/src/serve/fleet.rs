@@ -43,6 +43,8 @@ pub struct Robot {
     pub intent: Option<(u64, Vec<Pos>)>,
     /// When the latest intent arrived.
     pub intent_seen: Option<Duration>,
+    /// The start tick of the intent its latest state says it follows (`None`: none, it waits).
+    pub intent_start: Option<u64>,
     /// The last plans sent to it in this epoch, oldest first.
     pub plans: VecDeque<SentPlan>,
 }
@@ -51,6 +53,34 @@ impl Robot {
     /// The cell the robot should be in at `tick` according to the plans sent to it.
     fn planned_cell(&self, tick: u64) -> Option<Pos> {
         self.plans.iter().rev().find_map(|p| p.cell_at(tick))
+    }
+
+    /// The intent starting at `start` is the one the robot follows: its latest state names it,
+    /// or it was made after that state. (An intent that was lost leaves an older one here,
+    /// which the robot no longer follows.)
+    fn follows_intent(&self, start: u64) -> bool {
+        self.intent_start == Some(start) || start > self.tick
+    }
+
+    /// Every cell the robot may be on from its latest state on, if it moves by nothing but what
+    /// it was sent or announced (a stopped robot may have moved after its last state arrived,
+    /// until it noticed it was cut off): its cell, the cells of the plans sent to it and of its
+    /// fallback intent from the tick of its latest state on.
+    pub fn possible_cells(&self) -> Vec<Pos> {
+        let mut cells = vec![self.pos];
+        for plan in &self.plans {
+            let skip = usize::try_from(self.tick.saturating_sub(plan.start_tick)).unwrap_or(usize::MAX);
+            cells.extend(plan.path.iter().skip(skip));
+        }
+        if self.mode == Mode::Fallback
+            && let Some((start, path)) = &self.intent
+        {
+            let skip = usize::try_from(self.tick.saturating_sub(*start)).unwrap_or(usize::MAX);
+            cells.extend(path.iter().skip(skip));
+        }
+        cells.sort();
+        cells.dedup();
+        cells
     }
 
     /// Where the robot will be at `tick` (>= its latest state's tick).
@@ -70,6 +100,7 @@ impl Robot {
         if self.mode == Mode::Fallback
             && let Some((start, path)) = &self.intent
             && *start <= tick
+            && self.follows_intent(*start)
         {
             let i = usize::try_from(tick - start).unwrap_or(usize::MAX).min(path.len().saturating_sub(1));
             if let Some(p) = path.get(i) {
@@ -151,6 +182,7 @@ impl Fleet {
             last_seen: now,
             intent: None,
             intent_seen: None,
+            intent_start: msg.intent_start,
             plans: VecDeque::new(),
         });
         if msg.tick >= robot.tick || joined {
@@ -158,6 +190,7 @@ impl Fleet {
             robot.goal = goal;
             robot.tick = msg.tick;
             robot.mode = msg.mode;
+            robot.intent_start = msg.intent_start;
         }
         robot.encoding = encoding;
         robot.last_seen = now;
@@ -225,11 +258,12 @@ impl Fleet {
         self.robots.values().filter(move |r| !self.is_active(r, now))
     }
 
-    /// Remember the plan sent to a robot (the last two are kept, enough to check it is on track).
+    /// Remember the plan sent to a robot (the last three are kept, as many as an agent keeps:
+    /// enough to check it is on track and to know where it may have gone when it stops).
     pub fn record_plan(&mut self, id: u32, plan: SentPlan) {
         if let Some(robot) = self.robots.get_mut(&id) {
             robot.plans.push_back(plan);
-            while robot.plans.len() > 2 {
+            while robot.plans.len() > 3 {
                 robot.plans.pop_front();
             }
         }
@@ -300,9 +334,9 @@ mod tests {
         f.observe_state(&state(0, 6, Pos::new(0, 0), Mode::Centralized), Encoding::Bincode, now, &grid, &d)
             .unwrap();
         assert_eq!(f.get(0).unwrap().predicted(7), Pos::new(0, 0));
-        // Fallback with an intent.
-        f.observe_state(&state(0, 7, Pos::new(0, 1), Mode::Fallback), Encoding::Bincode, now, &grid, &d)
-            .unwrap();
+        // Fallback with an intent (the state names it).
+        let following = StateMsg { intent_start: Some(7), ..state(0, 7, Pos::new(0, 1), Mode::Fallback) };
+        f.observe_state(&following, Encoding::Bincode, now, &grid, &d).unwrap();
         let intent = IntentMsg {
             v: 1,
             robot: 0,
@@ -313,6 +347,27 @@ mod tests {
         f.observe_intent(&intent, &grid, now).unwrap();
         assert_eq!(f.get(0).unwrap().predicted(8), Pos::new(0, 2));
         assert_eq!(f.get(0).unwrap().predicted(20), Pos::new(1, 2));
+        // A later state that names no intent (it waits, or the intent it follows was lost):
+        // the old intent no longer predicts it.
+        f.observe_state(&state(0, 8, Pos::new(0, 1), Mode::Fallback), Encoding::Bincode, now, &grid, &d)
+            .unwrap();
+        assert_eq!(f.get(0).unwrap().predicted(9), Pos::new(0, 1));
+    }
+
+    #[test]
+    fn a_stopped_robot_may_be_anywhere_on_what_it_was_sent() {
+        let grid = Grid::open(4, 4);
+        let d = DistanceCache::new();
+        let mut f = Fleet::new([0], Duration::from_secs(1));
+        f.set_token(0, "z", true).unwrap();
+        let now = Duration::from_secs(100);
+        f.observe_state(&state(0, 5, Pos::new(0, 0), Mode::Centralized), Encoding::Bincode, now, &grid, &d)
+            .unwrap();
+        let path = vec![Pos::new(0, 0), Pos::new(1, 0), Pos::new(2, 0)];
+        f.record_plan(0, SentPlan { start_tick: 4, path: vec![Pos::new(0, 1), Pos::new(0, 0)] });
+        f.record_plan(0, SentPlan { start_tick: 5, path });
+        let cells = f.get(0).unwrap().possible_cells();
+        assert_eq!(cells, [Pos::new(0, 0), Pos::new(1, 0), Pos::new(2, 0)], "not the cell before its state");
     }
 
     #[test]

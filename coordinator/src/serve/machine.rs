@@ -10,6 +10,13 @@
 //! predicted cell at `s`, and must be published `lead` before tick `s` begins. Its first
 //! `commit` steps are sent; window `k + 1` starts at `s + commit`.
 //!
+//! Every window is sent as the robots can carry it out ([`follow_steps`]): an agent never
+//! enters a cell another robot stood on at the tick before, so a robot planned in right behind
+//! another waits a tick. When the windows make no progress for [`STALL_WINDOWS`] (the window
+//! planner sees a few ticks ahead and can lock robots in a corridor), the fleet follows a whole
+//! LaCAM plan, window by window, while the robots keep to it. Stopped robots are kept free of
+//! on every cell they may have reached by what they were sent.
+//!
 //! Recovery is stateless: a coordinator that starts while agents are running adopts their clock
 //! from their states, and one that wakes up from a freeze starts a new epoch; either way it
 //! gathers states for a few ticks and resumes at a window boundary just ahead. Heartbeats and
@@ -18,6 +25,8 @@
 use super::fleet::{Fleet, Rejected, SentPlan};
 use super::pipeline::{Outcome, WindowJob};
 use super::stats::Stats;
+use qfleet_common::checker::{check, check_window_with_static};
+use qfleet_common::classical::{LacamLimits, LacamResult, lacam};
 use qfleet_common::distance::DistanceCache;
 use qfleet_common::grid::{Grid, Pos};
 use qfleet_common::planner::WindowRobot;
@@ -143,7 +152,42 @@ pub struct Coordinator {
     planning: Option<(u64, Duration)>,
     last_heartbeat: Option<u64>,
     warned_unknown: HashSet<u32>,
+    /// Progress of the windows: the robots planned, the least summed distance to their goals
+    /// seen, and how many windows since it last fell.
+    progress: Option<(Vec<u32>, u64, u32)>,
+    /// A whole plan being carried out because the window planner stalled.
+    route: Option<Route>,
     out: Vec<Output>,
+}
+
+/// Windows without progress (the summed distance to the goals not falling) after which the
+/// windows come from a whole plan of a complete solver: the windowed planner sees only a few
+/// ticks ahead and can lock robots that must pass each other in a corridor.
+pub const STALL_WINDOWS: u32 = 4;
+/// The search budget of that whole plan (LaCAM nodes; a node budget, not a time limit, so the
+/// same inputs give the same plan).
+pub const ROUTE_NODES: usize = 50_000;
+
+/// A whole plan (LaCAM, complete) carried out window by window while the robots keep to it.
+#[derive(Clone, Debug)]
+struct Route {
+    ids: Vec<u32>,
+    statics: Vec<Pos>,
+    /// `paths[r][t]`, all of one length.
+    paths: Vec<Vec<Pos>>,
+    /// How far along its path each robot is at `tick`.
+    at: Vec<usize>,
+    tick: u64,
+}
+
+impl Route {
+    fn cells(&self) -> Vec<Pos> {
+        self.paths.iter().zip(&self.at).filter_map(|(p, &i)| p.get(i).copied()).collect()
+    }
+
+    fn done(&self) -> bool {
+        self.paths.iter().zip(&self.at).all(|(p, &i)| i + 1 >= p.len())
+    }
 }
 
 impl Coordinator {
@@ -170,6 +214,8 @@ impl Coordinator {
             planning: None,
             last_heartbeat: None,
             warned_unknown: HashSet::new(),
+            progress: None,
+            route: None,
             out: Vec::new(),
         }
     }
@@ -297,8 +343,12 @@ impl Coordinator {
             && self.planning.is_none()
             && let Some(job) = self.due_window(now)
         {
-            self.planning = Some((job.window, now));
-            self.out.push(Output::Plan(job));
+            if let Some(paths) = self.route_window(&job) {
+                self.publish(&job, paths);
+            } else {
+                self.planning = Some((job.window, now));
+                self.out.push(Output::Plan(job));
+            }
         }
     }
 
@@ -350,6 +400,8 @@ impl Coordinator {
             self.out.push(Output::CancelPlanning);
         }
         self.fleet.forget_plans();
+        self.progress = None;
+        self.route = None;
         self.next = None;
         self.phase = Phase::Gathering { since: now, min_wait: self.settings.tick };
     }
@@ -453,8 +505,10 @@ impl Coordinator {
                 format!("robot {id}: two robots predicted on {pos}; left out of this window"),
             );
         }
+        // A stopped robot may have moved on after its last state (which was lost, or it was cut
+        // off): every cell it may be on is kept free of the others.
         let mut statics: Vec<Pos> =
-            self.fleet.stopped(now).map(|r| r.pos).filter(|p| !taken.contains(p)).collect();
+            self.fleet.stopped(now).flat_map(|r| r.possible_cells()).filter(|p| !taken.contains(p)).collect();
         let horizon = s + self.settings.window as u64;
         for spec in &self.settings.scenario_robots {
             if spec.start_time > 0
@@ -500,8 +554,136 @@ impl Coordinator {
             return;
         }
         let commit = self.settings.commit.max(1);
-        for (robot, path) in job.robots.iter().zip(paths) {
-            let sent: Vec<Pos> = path.iter().take(commit + 1).copied().collect();
+        let steps = paths.iter().map(|p| p.len().saturating_sub(1)).min().unwrap_or(commit).clamp(1, commit);
+        if let Some(since) = since {
+            self.stats.plan_ms.push(now.saturating_sub(since).as_secs_f64() * 1000.0);
+        }
+        let job = outcome.job.clone();
+        let executable =
+            if self.stalled(&job) && self.start_route(&job) { self.route_window(&job) } else { None };
+        let executable = executable.unwrap_or_else(|| without_following(paths, steps));
+        self.publish(&job, executable);
+    }
+
+    /// Count a window's progress; true when the windows have stalled (see [`STALL_WINDOWS`]).
+    fn stalled(&mut self, job: &WindowJob) -> bool {
+        let ids: Vec<u32> = job.robots.iter().map(|r| r.id).collect();
+        let total: u64 = job
+            .robots
+            .iter()
+            .map(|r| {
+                let d = self.distances.to_goal(&self.grid, r.goal).distance(self.grid.index(r.pos));
+                u64::from(d.unwrap_or(0))
+            })
+            .sum();
+        let stale = match &mut self.progress {
+            Some((known, best, stale)) if *known == ids => {
+                if total < *best {
+                    *best = total;
+                    *stale = 0;
+                } else {
+                    *stale += 1;
+                }
+                *stale
+            }
+            _ => {
+                self.progress = Some((ids, total, 0));
+                0
+            }
+        };
+        stale >= STALL_WINDOWS && self.route.is_none()
+    }
+
+    /// Plan the whole way home from the window's start with LaCAM (stopped robots as walls).
+    fn start_route(&mut self, job: &WindowJob) -> bool {
+        let mut grid = (*self.grid).clone();
+        for &p in &job.statics {
+            if grid.in_bounds(p) {
+                grid.set_free(p, false);
+            }
+        }
+        let starts: Vec<Pos> = job.robots.iter().map(|r| r.pos).collect();
+        let goals: Vec<Pos> = job.robots.iter().map(|r| r.goal).collect();
+        let limits = LacamLimits { time_limit: None, max_nodes: Some(ROUTE_NODES), seed: 0, swap: true };
+        let solved = match lacam(&grid, &DistanceCache::new(), &starts, &goals, &limits) {
+            LacamResult::Solved(s) if check(&grid, &starts, &goals, &s.paths).feasible => s,
+            other => {
+                let why = match other {
+                    LacamResult::Solved(_) => "its plan failed the checker".to_string(),
+                    LacamResult::Unsolvable { reason, .. } => reason,
+                    LacamResult::GaveUp { nodes } => format!("no plan within {nodes} nodes"),
+                };
+                self.log(
+                    Level::Warn,
+                    format!("window {}: windows stalled, no whole plan: {why}", job.window),
+                );
+                if let Some((_, _, stale)) = &mut self.progress {
+                    *stale = 0;
+                }
+                return false;
+            }
+        };
+        self.log(
+            Level::Info,
+            format!(
+                "window {}: windows stalled for {STALL_WINDOWS}: following a whole plan (makespan {})",
+                job.window, solved.makespan
+            ),
+        );
+        self.route = Some(Route {
+            ids: job.robots.iter().map(|r| r.id).collect(),
+            statics: job.statics.clone(),
+            at: vec![0; solved.paths.len()],
+            paths: solved.paths,
+            tick: job.start_tick,
+        });
+        true
+    }
+
+    /// The next window from the whole plan, while the robots keep to it: the same robots, on
+    /// the plan's cells at the window's start, the same stopped robots. Else it is dropped.
+    fn route_window(&mut self, job: &WindowJob) -> Option<Vec<Vec<Pos>>> {
+        let route = self.route.as_mut()?;
+        let cells: Vec<Pos> = job.robots.iter().map(|r| r.pos).collect();
+        let ids: Vec<u32> = job.robots.iter().map(|r| r.id).collect();
+        if route.tick != job.start_tick
+            || route.ids != ids
+            || route.cells() != cells
+            || route.statics != job.statics
+        {
+            self.route = None;
+            self.log(
+                Level::Info,
+                format!("window {}: the robots left the whole plan; windows again", job.window),
+            );
+            if let Some((_, _, stale)) = &mut self.progress {
+                *stale = 0;
+            }
+            return None;
+        }
+        let steps = self.settings.commit.max(1);
+        let before = route.at.clone();
+        let paths = follow_steps(&route.paths, &mut route.at, steps);
+        route.tick += steps as u64;
+        if route.at == before || route.done() {
+            // Done, or stuck (a rotation no robot may start): back to windows afterwards.
+            self.route = None;
+        }
+        Some(paths)
+    }
+
+    /// Check the window's executable paths and send them.
+    fn publish(&mut self, job: &WindowJob, executable: Vec<Vec<Pos>>) {
+        let report = check_window_with_static(&self.grid, &executable, &job.statics);
+        if !report.feasible || executable.len() != job.robots.len() {
+            // Cannot happen (see `follow_steps`); never publish what was not checked.
+            self.log(Level::Warn, format!("window {} unexecutable: {}", job.window, report.summary(3)));
+            self.stats.failed_windows += 1;
+            self.next = Some(NextWindow { index: job.window, start_tick: job.start_tick + 1 });
+            return;
+        }
+        let steps = executable.iter().map(|p| p.len().saturating_sub(1)).min().unwrap_or(1).max(1);
+        for (robot, sent) in job.robots.iter().zip(executable) {
             let encoding = self.fleet.get(robot.id).map_or(Encoding::Bincode, |r| r.encoding);
             let msg = PlanMsg {
                 v: WIRE_VERSION,
@@ -516,10 +698,6 @@ impl Coordinator {
             self.out.push(Output::Send { msg, encoding });
             self.fleet.record_plan(robot.id, SentPlan { start_tick: job.start_tick, path: sent });
         }
-        let steps = paths.iter().map(|p| p.len().saturating_sub(1)).min().unwrap_or(commit).clamp(1, commit);
-        if let Some(since) = since {
-            self.stats.plan_ms.push(now.saturating_sub(since).as_secs_f64() * 1000.0);
-        }
         self.stats.windows_planned += 1;
         self.log(
             Level::Debug,
@@ -531,5 +709,79 @@ impl Coordinator {
             ),
         );
         self.next = Some(NextWindow { index: job.window + 1, start_tick: job.start_tick + steps as u64 });
+    }
+}
+
+/// The first `steps` moves of a window's `paths` as the robots can carry them out (see
+/// [`follow_steps`]). Every path is `steps + 1` cells.
+pub fn without_following(paths: &[Vec<Pos>], steps: usize) -> Vec<Vec<Pos>> {
+    follow_steps(paths, &mut vec![0; paths.len()], steps)
+}
+
+/// `steps` ticks of robots going along `paths` from `at` (each robot's index on its path,
+/// advanced), as robots that follow the coordinator can carry them out: such a robot never
+/// enters a cell another robot stood on at the tick before (that robot may not leave it: its
+/// plan may be lost or late), so a robot a plan sends in right behind another waits a tick,
+/// as do the robots behind it. A robot goes on along its path when its next cell was empty at
+/// the tick before and no robot less far along (then lower in the list) enters it at the same
+/// tick; else it stays. So nobody ever enters a cell anyone stood on at the tick before: no
+/// vertex conflict, no swap, no following, and only cells of the given (checked) paths. Less
+/// far along goes first because, the paths being conflict-free, a robot waits only for robots
+/// at most as far along as itself: only a rotation (robots entering each other's cells all at
+/// once) can stop them all. Every returned path is `steps + 1` cells.
+pub fn follow_steps(paths: &[Vec<Pos>], at: &mut [usize], steps: usize) -> Vec<Vec<Pos>> {
+    let mut out: Vec<Vec<Pos>> =
+        paths.iter().zip(at.iter()).map(|(p, &i)| p.get(i).copied().into_iter().collect()).collect();
+    let mut order: Vec<usize> = (0..paths.len()).collect();
+    for _ in 0..steps {
+        let here: Vec<Option<Pos>> = out.iter().map(|o| o.last().copied()).collect();
+        let occupied: HashSet<Pos> = here.iter().flatten().copied().collect();
+        let mut entered = HashSet::new();
+        order.sort_by_key(|&r| (at[r], r));
+        for &r in &order {
+            let Some(cur) = here[r] else { continue };
+            let next = paths[r].get(at[r] + 1).copied();
+            let goes = next.is_some_and(|c| c == cur || (!occupied.contains(&c) && entered.insert(c)));
+            if goes {
+                at[r] += 1;
+            }
+            out[r].push(if goes { next.unwrap_or(cur) } else { cur });
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_robot_sent_in_behind_another_waits_a_tick() {
+        let p = |x, y| Pos::new(x, y);
+        // A train: robot 1 follows robot 0 along a row, robot 2 crosses into a free cell.
+        let paths = vec![
+            vec![p(2, 0), p(3, 0), p(4, 0)],
+            vec![p(1, 0), p(2, 0), p(3, 0)],
+            vec![p(0, 2), p(1, 2), p(2, 2)],
+        ];
+        let done = without_following(&paths, 2);
+        assert_eq!(done[0], paths[0]);
+        assert_eq!(done[1], [p(1, 0), p(1, 0), p(2, 0)], "waits, then enters the cell left a tick ago");
+        assert_eq!(done[2], paths[2]);
+        let grid = Grid::open(5, 3);
+        assert!(qfleet_common::checker::check_window(&grid, &done).feasible);
+        // A rotation of four cannot start: nobody may enter an occupied cell.
+        let cycle = vec![
+            vec![p(0, 0), p(1, 0)],
+            vec![p(1, 0), p(1, 1)],
+            vec![p(1, 1), p(0, 1)],
+            vec![p(0, 1), p(0, 0)],
+        ];
+        let still = without_following(&cycle, 1);
+        assert!(still.iter().zip(&cycle).all(|(d, c)| d == &[c[0], c[0]]));
+        // Two robots sent into one free cell at once: the first in the list enters it.
+        let clash = vec![vec![p(0, 0), p(1, 0)], vec![p(2, 0), p(1, 0)]];
+        let one = without_following(&clash, 1);
+        assert_eq!(one, [vec![p(0, 0), p(1, 0)], vec![p(2, 0), p(2, 0)]]);
     }
 }
