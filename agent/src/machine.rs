@@ -18,10 +18,10 @@
 //!   still never enters a cell a peer stood on at the tick before (it might not leave it, e.g.
 //!   when a plan was lost), so a late or lost message costs a wait, not a collision.
 //! - **Cut off, it stops.** With no word from any peer or coordinator for [`ISOLATION_TICKS`]
-//!   ticks (a partition) the robot stays where it is; a peer whose token vanishes is avoided, in
-//!   either mode, within the cells it could have reached from where it was last seen until its
-//!   token was gone (its last states may have been lost: the coordinator alone cannot vouch for
-//!   where it stopped).
+//!   ticks (a partition) the robot stays where it is; in fallback a peer whose token vanishes
+//!   is avoided within the cells it could have reached from where it was last seen until its
+//!   token was gone; following the coordinator, the robot trusts it to plan round every cell
+//!   a stopped robot may have reached by the plans it was sent.
 //! - **Back from fallback.** While the coordinator talks again, a robot in fallback holds where
 //!   it stands (an intent that stays, published) so the coordinator's next window starts where
 //!   the robot is, and takes that window; in fallback the intent followed is re-published every
@@ -503,6 +503,11 @@ impl Agent {
     /// The cells `peer` may occupy at `tick` as far as this agent can tell; `None` when it
     /// cannot tell (stale or missing information): then any cell within `reach` may be taken.
     fn peer_may_be_at(&self, peer: &Peer, tick: u64, cell: Pos, fallback: bool) -> bool {
+        if !peer.alive && !fallback {
+            // Following the coordinator, which plans round every cell a stopped robot may have
+            // reached by what it was sent (it knows those plans; this agent does not).
+            return peer.pos == cell;
+        }
         let Some(seen) = peer.tick else {
             // Never heard where it is (known from its token or an intent only): it may be
             // anywhere, unless it is gone.
@@ -514,10 +519,8 @@ impl Agent {
         let mut reach = tick - seen;
         if !peer.alive {
             // Stopped (crashed) or cut off: it moved at most until its tokens were gone, by
-            // whatever it followed, from where it was seen last. Its last states may have been
-            // lost, so that can be several cells even for a robot that followed the coordinator:
-            // the coordinator plans round the cells it sent it to, but only the robot's own
-            // record of where it was seen bounds where it can be.
+            // whatever it followed, from where it was seen last (its last states may have been
+            // lost: that can be more than ISOLATION_TICKS + 1 cells).
             if let Some(lost) = peer.lost_tick {
                 reach = reach.min(lost.saturating_sub(seen));
             }

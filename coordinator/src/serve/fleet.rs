@@ -45,6 +45,8 @@ pub struct Robot {
     pub intent_seen: Option<Duration>,
     /// The start tick of the intent its latest state says it follows (`None`: none, it waits).
     pub intent_start: Option<u64>,
+    /// The coordinator's tick (plus one) when its last token went; `None` while one is up.
+    pub lost_tick: Option<u64>,
     /// The last plans sent to it in this epoch, oldest first.
     pub plans: VecDeque<SentPlan>,
 }
@@ -66,17 +68,23 @@ impl Robot {
     /// it was sent or announced (a stopped robot may have moved after its last state arrived,
     /// until it noticed it was cut off): its cell, the cells of the plans sent to it and of its
     /// fallback intent from the tick of its latest state on.
+    /// Up to `lost_tick`, the tick its last token went (it had stopped by then), when known.
     pub fn possible_cells(&self) -> Vec<Pos> {
         let mut cells = vec![self.pos];
+        let until = self.lost_tick.unwrap_or(u64::MAX);
+        let span = |start: u64, path: &[Pos]| -> Vec<Pos> {
+            (0..path.len() as u64)
+                .filter(|i| (self.tick..=until).contains(&(start + i)))
+                .filter_map(|i| path.get(i as usize).copied())
+                .collect()
+        };
         for plan in &self.plans {
-            let skip = usize::try_from(self.tick.saturating_sub(plan.start_tick)).unwrap_or(usize::MAX);
-            cells.extend(plan.path.iter().skip(skip));
+            cells.extend(span(plan.start_tick, &plan.path));
         }
         if self.mode == Mode::Fallback
             && let Some((start, path)) = &self.intent
         {
-            let skip = usize::try_from(self.tick.saturating_sub(*start)).unwrap_or(usize::MAX);
-            cells.extend(path.iter().skip(skip));
+            cells.extend(span(*start, path));
         }
         cells.sort();
         cells.dedup();
@@ -183,6 +191,7 @@ impl Fleet {
             intent: None,
             intent_seen: None,
             intent_start: msg.intent_start,
+            lost_tick: None,
             plans: VecDeque::new(),
         });
         if msg.tick >= robot.tick || joined {
@@ -231,6 +240,19 @@ impl Fleet {
             tokens.remove(zid);
         }
         Ok(())
+    }
+
+    /// The robot's last token went at `tick` (or one came back: `None`), see
+    /// [`Robot::possible_cells`].
+    pub fn set_lost_tick(&mut self, id: u32, tick: Option<u64>) {
+        let gone = self.tokens.get(&id).is_none_or(|t| t.is_empty());
+        if let Some(robot) = self.robots.get_mut(&id) {
+            if !gone {
+                robot.lost_tick = None;
+            } else if robot.lost_tick.is_none() {
+                robot.lost_tick = tick;
+            }
+        }
     }
 
     /// True when `zid` holds a live token of robot `id`.
@@ -368,6 +390,13 @@ mod tests {
         f.record_plan(0, SentPlan { start_tick: 5, path });
         let cells = f.get(0).unwrap().possible_cells();
         assert_eq!(cells, [Pos::new(0, 0), Pos::new(1, 0), Pos::new(2, 0)], "not the cell before its state");
+        // Its token went at tick 6: by then it had stopped, at most one cell on.
+        f.set_token(0, "z", false).unwrap();
+        f.set_lost_tick(0, Some(6));
+        assert_eq!(f.get(0).unwrap().possible_cells(), [Pos::new(0, 0), Pos::new(1, 0)]);
+        f.set_token(0, "z", true).unwrap();
+        f.set_lost_tick(0, Some(9));
+        assert_eq!(f.get(0).unwrap().lost_tick, None);
     }
 
     #[test]

@@ -303,7 +303,10 @@ impl Coordinator {
                         format!("robot {robot}'s agent is gone: an obstacle at its last cell"),
                     );
                 }
-                self.fleet.set_token(robot, &zid, alive).err()
+                let rejected = self.fleet.set_token(robot, &zid, alive).err();
+                let tick = self.clock.and_then(|c| c.tick_at(now)).map(|t| t + 1);
+                self.fleet.set_lost_tick(robot, tick);
+                rejected
             }
             Input::Dropped { key, reason } => {
                 self.stats.malformed_dropped += 1;
