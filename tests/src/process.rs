@@ -1,5 +1,6 @@
-//! Process management: finding (and if needed building) the fleet binaries, spawning them with
-//! their logs in the run directory, signalling them, and never leaking one.
+//! Process management: finding the fleet binaries of the same build (and rebuilding them, visibly,
+//! when they are older than their sources), spawning them with their logs in the run directory,
+//! signalling them, and never leaking one.
 //!
 //! Every child lives in a [`ChildGuard`]; dropping the guard kills the process (SIGCONT first,
 //! so a frozen one dies too) and reaps it, so an error, a panic or an early return in the
@@ -12,7 +13,7 @@ use std::net::TcpListener;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::Mutex;
-use std::time::{Duration, Instant};
+use std::time::{Duration, Instant, SystemTime};
 
 /// Name of the coordinator executable.
 pub const COORDINATOR_BIN: &str = "qfleet-coordinator";
@@ -26,7 +27,9 @@ pub enum ProcessError {
     NoTargetDir(PathBuf),
     #[error("`{command}` failed ({status}); the fleet binaries could not be built")]
     BuildFailed { command: String, status: String },
-    #[error("binary {0} not found after building")]
+    #[error(
+        "fleet binary {0} not found; build it with `cargo build --workspace` (same profile as this program)"
+    )]
     Missing(PathBuf),
     #[error("cannot spawn {program}: {source}")]
     Spawn { program: String, source: std::io::Error },
@@ -56,23 +59,41 @@ pub fn profile_dir() -> Result<PathBuf, ProcessError> {
     Ok(dir.to_path_buf())
 }
 
+/// The workspace the runner was built from, if its sources are still there (an installed or
+/// copied runner has none, and then never builds).
+pub fn workspace_root() -> Option<PathBuf> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent()?.to_path_buf();
+    root.join("Cargo.toml").is_file().then_some(root)
+}
+
+/// The workspace members whose sources go into each fleet binary.
+const COORDINATOR_CRATES: &[&str] = &["common", "net", "coordinator"];
+const AGENT_CRATES: &[&str] = &["common", "net", "agent"];
+
+/// Written into `target/<profile>` after a successful build: a build after which cargo found
+/// nothing to relink still counts as fresh.
+const BUILD_STAMP: &str = ".qfleet-fleet-binaries.stamp";
+
 impl Binaries {
-    /// The binaries next to the current executable, if both exist.
+    /// The binaries in the same `target/<profile>` directory as the current executable (so
+    /// the binaries of the same cargo invocation, profile and target directory).
     pub fn beside_current_exe() -> Result<Self, ProcessError> {
         let dir = profile_dir()?;
         Ok(Binaries { coordinator: dir.join(COORDINATOR_BIN), agent: dir.join(AGENT_BIN) })
     }
 
-    fn exist(&self) -> bool {
-        self.coordinator.is_file() && self.agent.is_file()
-    }
-
-    /// The binaries next to the current executable, building them with cargo when missing
-    /// (or always, with `rebuild`, so a test never runs stale binaries).
-    pub fn locate(rebuild: bool) -> Result<Self, ProcessError> {
+    /// The binaries beside the current executable, built first with a visible `cargo build`
+    /// (same target directory and profile) when one is missing or older than its sources.
+    /// Without the workspace sources (an installed runner) nothing is built.
+    pub fn locate() -> Result<Self, ProcessError> {
         let found = Self::beside_current_exe()?;
-        if rebuild || !found.exist() {
-            build_fleet_binaries(&profile_dir()?)?;
+        let dir = profile_dir()?;
+        if let Some(root) = workspace_root() {
+            let reason = staleness(&found.coordinator, COORDINATOR_CRATES, &root, &dir)
+                .or_else(|| staleness(&found.agent, AGENT_CRATES, &root, &dir));
+            if let Some(reason) = reason {
+                build_fleet_binaries(&dir, &root, &reason)?;
+            }
         }
         for path in [&found.coordinator, &found.agent] {
             if !path.is_file() {
@@ -82,28 +103,66 @@ impl Binaries {
         Ok(found)
     }
 
-    /// Like [`Binaries::locate`] with `rebuild`, but builds at most once per process: tests run
+    /// Like [`Binaries::locate`], but checks (and builds) at most once per process: tests run
     /// in parallel and must not start several cargo builds.
     pub fn locate_once() -> Result<Self, ProcessError> {
-        static BUILT: Mutex<bool> = Mutex::new(false);
-        let mut built = BUILT.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
-        let bins = Self::locate(!*built)?;
-        *built = true;
+        static FOUND: Mutex<Option<Binaries>> = Mutex::new(None);
+        let mut found = FOUND.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        if let Some(bins) = found.as_ref() {
+            return Ok(bins.clone());
+        }
+        let bins = Self::locate()?;
+        *found = Some(bins.clone());
         Ok(bins)
     }
 }
 
+/// Why `binary` needs a build (missing, or a source of `crates` newer than it and than the
+/// last build stamp), or `None` when it is fresh.
+fn staleness(binary: &Path, crates: &[&str], root: &Path, profile_dir: &Path) -> Option<String> {
+    let Some(built) = modified(binary) else {
+        return Some(format!("{} does not exist yet", binary.display()));
+    };
+    let built = modified(&profile_dir.join(BUILD_STAMP)).map_or(built, |stamp| stamp.max(built));
+    let mut sources = vec![root.join("Cargo.toml"), root.join("Cargo.lock")];
+    for name in crates {
+        let dir = root.join(name);
+        sources.push(dir.join("Cargo.toml"));
+        sources.push(dir.join("build.rs"));
+        collect_files(&dir.join("src"), &mut sources);
+    }
+    let newer = sources.iter().find(|path| modified(path).is_some_and(|t| t > built))?;
+    let shown = newer.strip_prefix(root).unwrap_or(newer);
+    Some(format!("{} changed since {} was built", shown.display(), binary.display()))
+}
+
+fn modified(path: &Path) -> Option<SystemTime> {
+    std::fs::metadata(path).and_then(|m| m.modified()).ok()
+}
+
+fn collect_files(dir: &Path, out: &mut Vec<PathBuf>) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for entry in entries.flatten() {
+        let path = entry.path();
+        if path.is_dir() {
+            collect_files(&path, out);
+        } else {
+            out.push(path);
+        }
+    }
+}
+
 /// Runs `cargo build -p qfleet-coordinator -p qfleet-agent` into the given `target/<profile>`
-/// directory, with the matching profile.
-fn build_fleet_binaries(profile_dir: &Path) -> Result<(), ProcessError> {
+/// directory with the matching profile, saying why, and with cargo's own progress on stderr.
+fn build_fleet_binaries(profile_dir: &Path, root: &Path, reason: &str) -> Result<(), ProcessError> {
     let target_dir =
         profile_dir.parent().ok_or_else(|| ProcessError::NoTargetDir(profile_dir.to_path_buf()))?;
     let profile = profile_dir.file_name().and_then(|n| n.to_str()).unwrap_or("debug");
     let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
     let mut cmd = Command::new(&cargo);
-    cmd.args(["build", "--quiet", "-p", "qfleet-coordinator", "-p", "qfleet-agent"])
-        .arg("--target-dir")
-        .arg(target_dir);
+    cmd.args(["build", "-p", "qfleet-coordinator", "-p", "qfleet-agent"]);
     match profile {
         "debug" => {}
         "release" => {
@@ -113,25 +172,23 @@ fn build_fleet_binaries(profile_dir: &Path) -> Result<(), ProcessError> {
             cmd.args(["--profile", other]);
         }
     }
-    if let Ok(root) = workspace_root() {
-        cmd.current_dir(root);
-    }
-    let command = format!("{cmd:?}");
-    tracing::info!("building the fleet binaries: {command}");
+    cmd.arg("--target-dir").arg(target_dir).current_dir(root).stdin(Stdio::null());
+    let shown = format!(
+        "{} {}",
+        Path::new(&cargo).file_name().map_or_else(|| cargo.to_string_lossy(), |n| n.to_string_lossy()),
+        cmd.get_args().map(|a| a.to_string_lossy()).collect::<Vec<_>>().join(" ")
+    );
+    eprintln!("qfleet: {reason}; building the fleet binaries: {shown}");
     let status = cmd
         .status()
         .map_err(|source| ProcessError::Spawn { program: cargo.to_string_lossy().into(), source })?;
-    if status.success() {
-        Ok(())
-    } else {
-        Err(ProcessError::BuildFailed { command, status: status.to_string() })
+    if !status.success() {
+        return Err(ProcessError::BuildFailed { command: shown, status: status.to_string() });
     }
-}
-
-/// The workspace root: the parent of the `target` directory the executable runs from.
-pub fn workspace_root() -> Result<PathBuf, ProcessError> {
-    let dir = profile_dir()?;
-    dir.parent().and_then(Path::parent).map(Path::to_path_buf).ok_or(ProcessError::NoTargetDir(dir))
+    if let Err(err) = std::fs::write(profile_dir.join(BUILD_STAMP), reason) {
+        tracing::debug!("cannot write the build stamp: {err}");
+    }
+    Ok(())
 }
 
 /// A free TCP port on 127.0.0.1, found by binding port 0 and releasing it.
