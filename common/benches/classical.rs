@@ -53,8 +53,8 @@ fn cases() -> Vec<Case> {
             (name.to_string(), scenario)
         })
         .collect();
-    let map = root.join("../data/mapf/random-32-32-10.map");
-    let scen = root.join("../data/mapf/random-32-32-10-random-1.scen");
+    let map = root.join("data/mapf/random-32-32-10.map");
+    let scen = root.join("data/mapf/random-32-32-10-random-1.scen");
     for n in [25, 50, 100] {
         let scenario = Scenario::from_movingai(&map, &scen, n).unwrap_or_else(|e| panic!("{e}"));
         scenarios.push((format!("random-32-32-10-{n}"), scenario));

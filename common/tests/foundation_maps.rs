@@ -12,7 +12,7 @@ fn root() -> PathBuf {
 }
 
 fn mapf_data() -> PathBuf {
-    root().join("../data/mapf")
+    root().join("data/mapf")
 }
 
 fn files_with(ext: &str, dir: &PathBuf) -> Vec<PathBuf> {
@@ -61,8 +61,9 @@ fn every_data_scen_parses_and_builds_scenarios() {
         assert_eq!(all.robots.len(), rows.len());
         let first = &all.robots[0];
         assert_eq!((first.start, first.goal, first.id), (rows[0].start, rows[0].goal, 0));
-        let ten = Scenario::from_movingai(&map, &scen, 10).unwrap();
-        assert_eq!(ten.robots[..], all.robots[..10]);
+        let few = rows.len().min(10);
+        let ten = Scenario::from_movingai(&map, &scen, few).unwrap();
+        assert_eq!(ten.robots[..], all.robots[..few]);
         assert_eq!(ten.map_label(), map.file_name().unwrap().to_string_lossy());
     }
 }
@@ -168,7 +169,7 @@ fn map_file_and_scen_rows_in_a_scenario_file() {
     assert_eq!(s.robots, direct.robots);
     assert_eq!(s.grid, direct.grid);
     assert_eq!(s.map_label(), "random-32-32-10.map");
-    assert_eq!((s.planner.solver.as_deref(), s.planner.window), (Some("pp"), Some(6)));
+    assert_eq!((s.planner.solver, s.planner.window), (Some(qfleet_common::scenario::MapfSolver::Pp), Some(6)));
     // A relative map path is read next to the scenario file, not the working directory.
     std::fs::copy(mapf_data().join("empty-8-8.map"), dir.path().join("e.map")).unwrap();
     let path = dir.path().join("e.toml");

@@ -11,7 +11,7 @@ fn root() -> PathBuf {
 }
 
 fn mapf_data(name: &str) -> PathBuf {
-    root().join("../data/mapf").join(name)
+    root().join("data/mapf").join(name)
 }
 
 fn paper(name: &str) -> PathBuf {
