@@ -108,6 +108,8 @@ pub enum InputError {
     TooFewAgents { at: Location, requested: usize, available: usize },
     #[error("{at}: bad solution file: {message}")]
     Solution { at: Location, message: String },
+    #[error("{at}: {message}")]
+    Setting { at: Location, message: String },
 }
 
 impl InputError {
@@ -131,7 +133,8 @@ impl InputError {
             | InputError::Scen { at, .. }
             | InputError::ScenMapSize { at, .. }
             | InputError::TooFewAgents { at, .. }
-            | InputError::Solution { at, .. } => at,
+            | InputError::Solution { at, .. }
+            | InputError::Setting { at, .. } => at,
         }
     }
 }

@@ -11,6 +11,7 @@ pub mod checker;
 pub mod classical;
 pub mod distance;
 pub mod error;
+pub mod fleet;
 pub mod grid;
 pub mod mapf;
 pub mod mapfile;

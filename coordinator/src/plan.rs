@@ -9,7 +9,7 @@ use qfleet_common::Pos;
 use qfleet_common::checker::{self, CheckReport};
 use qfleet_common::classical::{self, CbsLimits, CbsResult, PriorityOrder, SearchLimits};
 use qfleet_common::distance::DistanceCache;
-use qfleet_common::scenario::Scenario;
+use qfleet_common::scenario::{MapfSolver, Scenario};
 use qfleet_common::solution::Solution;
 use serde_json::{Map, Value, json};
 use std::path::PathBuf;
@@ -124,15 +124,11 @@ fn resolve_solver(args: &PlanArgs, scenario: &Scenario) -> Result<SolverKind, St
     if let Some(s) = args.solver {
         return Ok(s);
     }
-    match scenario.planner.solver.as_deref() {
-        None | Some("pp") => Ok(SolverKind::Pp),
-        Some("cbs") => Ok(SolverKind::Cbs),
-        Some("qubo") => Ok(SolverKind::Qubo),
-        Some(other) => Err(format!(
-            "{} ([planner] solver): unknown solver {other:?} for `plan`; use pp, cbs or qubo, or pass --solver",
-            scenario.source.display()
-        )),
-    }
+    Ok(match scenario.planner.solver {
+        None | Some(MapfSolver::Pp) => SolverKind::Pp,
+        Some(MapfSolver::Cbs) => SolverKind::Cbs,
+        Some(MapfSolver::Qubo) => SolverKind::Qubo,
+    })
 }
 
 /// Run the chosen planner on the scenario.

@@ -4,6 +4,7 @@
 use crate::plan::SolverOutcome;
 use qfleet_common::grid::Grid;
 use qfleet_common::mapf::encode::VarKind;
+use qfleet_common::planner::config::PlannerOverrides;
 use qfleet_common::planner::{
     Annealer, DetailedWindowPlan, PenaltyPreset, PlannerConfig, ScenarioRobot, WindowRobot,
     plan_scenario_with,
@@ -71,69 +72,36 @@ pub struct QuboArgs {
     pub svg: Option<PathBuf>,
 }
 
-/// The planner settings: defaults, then the scenario's `[planner]`, then the flags.
+/// The planner settings: defaults, then the scenario's `[planner]`, then the flags
+/// (resolved by `PlannerConfig::resolve`, the same as `serve` and the agent).
 pub fn config(
     args: &QuboArgs,
     seed: u64,
     scenario: &Scenario,
     time_limit_ms: Option<u64>,
 ) -> Result<PlannerConfig, String> {
-    let mut cfg = PlannerConfig::default();
-    cfg.apply_section(&scenario.planner).map_err(|e| format!("{}: {e}", scenario.source.display()))?;
-    cfg.seed = seed;
-    if let Some(w) = args.window {
-        cfg.window = w;
-        cfg.commit = cfg.commit.min(w).max(1);
-    }
-    if let Some(e) = args.commit {
-        cfg.commit = e;
-    }
-    if let Some(k) = args.slack {
-        cfg.slack = k;
-    }
-    if let Some(r) = args.reads {
-        cfg.reads = r;
-    }
-    if let Some(s) = args.sweeps {
-        cfg.sweeps = s;
-    }
-    if let Some(n) = args.livelock_windows {
-        cfg.livelock_windows = n.max(1);
-    }
-    if let Some(a) = args.annealer {
-        cfg.annealer = match a {
+    let overrides = PlannerOverrides {
+        window: args.window,
+        commit: args.commit,
+        slack: args.slack,
+        reads: args.reads,
+        sweeps: args.sweeps,
+        seed: Some(seed),
+        annealer: args.annealer.map(|a| match a {
             AnnealerArg::Sa => Annealer::Sa,
             AnnealerArg::Exact => Annealer::Exact,
             AnnealerArg::Qaoa => Annealer::Qaoa,
-        };
-        if a == AnnealerArg::Exact {
-            cfg.exact_limit = 24;
-        }
-    }
-    if let Some(p) = args.penalties {
-        cfg.penalties = match p {
+        }),
+        penalties: args.penalties.map(|p| match p {
             PenaltiesArg::Qfleet => PenaltyPreset::Qfleet,
             PenaltiesArg::Paper => PenaltyPreset::Paper,
-        };
-    }
-    if let Some(ms) = time_limit_ms {
-        cfg.time_budget = Some(Duration::from_millis(ms));
-    }
-    cfg.warm_start = !args.no_warm_start;
-    cfg.focus = cfg.warm_start && !args.no_focus;
-    if cfg.window == 0 {
-        return Err("--window must be at least 1".into());
-    }
-    if cfg.commit == 0 || cfg.commit > cfg.window {
-        return Err(format!(
-            "--commit must be between 1 and the window ({}), got {}",
-            cfg.window, cfg.commit
-        ));
-    }
-    if cfg.reads == 0 || cfg.sweeps == 0 {
-        return Err("--reads and --sweeps must be at least 1".into());
-    }
-    Ok(cfg)
+        }),
+        time_limit_ms,
+        livelock_windows: args.livelock_windows,
+        warm_start: Some(!args.no_warm_start),
+        focus: Some(!args.no_focus),
+    };
+    PlannerConfig::resolve(&scenario.planner, &overrides).map_err(|e| e.to_string())
 }
 
 /// Plan the scenario with the QUBO planner.

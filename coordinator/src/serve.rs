@@ -13,7 +13,8 @@ mod stats;
 
 use pipeline::{PlannerKind, WindowPlanner};
 use qfleet_common::distance::DistanceCache;
-use qfleet_common::planner::{Annealer, PenaltyPreset, PlannerConfig};
+use qfleet_common::planner::PlannerConfig;
+use qfleet_common::planner::config::PlannerOverrides;
 use qfleet_common::scenario::{PlannerSection, Scenario};
 use qfleet_net::{FleetKeys, Role, ZenohArgs};
 use std::path::PathBuf;
@@ -73,51 +74,11 @@ fn load_scenario(args: &ServeArgs) -> Result<Scenario, String> {
     }
 }
 
-/// The planner settings: defaults, then the scenario's [planner] section, then flags.
+/// The planner settings: defaults, then the scenario's [planner] section, then flags
+/// (`PlannerConfig::resolve`, the same as `plan`).
 pub fn planner_config(section: &PlannerSection, seed: Option<u64>) -> Result<PlannerConfig, String> {
-    let mut cfg = PlannerConfig::default();
-    if let Some(w) = section.window {
-        cfg.window = w;
-    }
-    if let Some(e) = section.commit {
-        cfg.commit = e;
-    }
-    if let Some(k) = section.slack {
-        cfg.slack = k;
-    }
-    if let Some(r) = section.reads {
-        cfg.reads = r;
-    }
-    if let Some(s) = section.sweeps {
-        cfg.sweeps = s;
-    }
-    if let Some(s) = seed.or(section.seed) {
-        cfg.seed = s;
-    }
-    if let Some(p) = &section.penalties {
-        cfg.penalties = match p.as_str() {
-            "qfleet" => PenaltyPreset::Qfleet,
-            "paper" => PenaltyPreset::Paper,
-            other => return Err(format!("[planner] penalties: unknown preset `{other}` (qfleet or paper)")),
-        };
-    }
-    if let Some(a) = &section.annealer {
-        cfg.annealer = match a.as_str() {
-            "sa" => Annealer::Sa,
-            "exact" => Annealer::Exact,
-            "qaoa" => Annealer::Qaoa,
-            other => {
-                return Err(format!("[planner] annealer: unknown annealer `{other}` (sa, exact or qaoa)"));
-            }
-        };
-    }
-    if cfg.commit == 0 || cfg.commit > cfg.window {
-        return Err(format!(
-            "[planner] commit must be between 1 and window ({}), got {}",
-            cfg.window, cfg.commit
-        ));
-    }
-    Ok(cfg)
+    PlannerConfig::resolve(section, &PlannerOverrides { seed, ..PlannerOverrides::default() })
+        .map_err(|e| e.to_string())
 }
 
 fn unix_ms() -> u64 {

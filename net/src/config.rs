@@ -15,16 +15,21 @@ use std::path::PathBuf;
 /// Which process a session is for; it picks the default endpoints.
 #[derive(Copy, Clone, Debug, PartialEq, Eq)]
 pub enum Role {
-    /// Listens on `tcp/127.0.0.1:7447` unless told otherwise.
+    /// Listens on [`DEFAULT_COORDINATOR_ENDPOINT`] unless told otherwise.
     Coordinator,
-    /// Connects to `tcp/127.0.0.1:7447` and listens on an ephemeral loopback port.
+    /// Connects to [`DEFAULT_COORDINATOR_ENDPOINT`] and listens on an ephemeral loopback port.
     Agent,
     /// A recorder or test client: like an agent.
     Observer,
 }
 
-/// The default coordinator endpoint.
-pub const DEFAULT_COORDINATOR_ENDPOINT: &str = "tcp/127.0.0.1:7447";
+/// The coordinator's default TCP port. Not 7447 (the port of `zenohd` and of the ROS 2
+/// `rmw_zenoh` router, so a qfleet fleet on a ROS 2 machine would collide with it), nor 7446
+/// (Zenoh multicast scouting) or 8000 (the Zenoh REST plugin).
+pub const DEFAULT_PORT: u16 = 7481;
+
+/// The default coordinator endpoint: loopback, [`DEFAULT_PORT`].
+pub const DEFAULT_COORDINATOR_ENDPOINT: &str = "tcp/127.0.0.1:7481";
 
 /// Link lease of the embedded default, in milliseconds.
 pub const DEFAULT_LEASE_MS: u64 = 500;
@@ -32,10 +37,10 @@ pub const DEFAULT_LEASE_MS: u64 = 500;
 /// Command-line flags every qfleet process accepts for its Zenoh session.
 #[derive(clap::Args, Clone, Debug, Default)]
 pub struct ZenohArgs {
-    /// Endpoint to listen on (repeatable), e.g. tcp/127.0.0.1:7447.
+    /// Endpoint to listen on (repeatable), e.g. tcp/127.0.0.1:7481.
     #[arg(long = "listen", value_name = "ENDPOINT")]
     pub listen: Vec<String>,
-    /// Endpoint to connect to (repeatable), e.g. tcp/127.0.0.1:7447.
+    /// Endpoint to connect to (repeatable), e.g. tcp/127.0.0.1:7481.
     #[arg(long = "connect", value_name = "ENDPOINT")]
     pub connect: Vec<String>,
     /// A Zenoh JSON5 configuration file used instead of the embedded default.
@@ -118,6 +123,12 @@ pub async fn open(args: &ZenohArgs, role: Role) -> Result<zenoh::Session, NetErr
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_default_endpoint_uses_the_default_port_and_not_zenohd_s() {
+        assert!(DEFAULT_COORDINATOR_ENDPOINT.ends_with(&format!(":{DEFAULT_PORT}")));
+        assert_ne!(DEFAULT_PORT, 7447);
+    }
 
     #[test]
     fn embedded_defaults_build() {

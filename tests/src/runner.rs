@@ -15,8 +15,10 @@ use crate::trace::{Executed, TraceEvent, TraceLine, TraceWriter, TrackedRobot, r
 use nix::sys::signal::Signal;
 use qfleet_common::Pos;
 use qfleet_common::checker::{self, CheckReport};
+use qfleet_common::fleet::FleetName;
 use qfleet_common::mapfile::to_movingai;
-use qfleet_common::scenario::Scenario;
+use qfleet_common::planner::config::{PlannerConfig, PlannerOverrides};
+use qfleet_common::scenario::{FleetPlanner, Scenario};
 use qfleet_common::scenario::run::{FaultAction, FaultSection};
 use qfleet_common::solution::Solution;
 use qfleet_common::wire::{Mode, StateMsg};
@@ -29,40 +31,8 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 /// Set by the interrupt handler of the binary: the run stops, and the guards kill everything.
 pub static INTERRUPTED: AtomicBool = AtomicBool::new(false);
 
-/// Where the robots come from.
-#[derive(Clone, Debug, PartialEq)]
-pub enum Source {
-    /// A TOML scenario file.
-    Toml(PathBuf),
-    /// A MovingAI map and the first `agents` rows of a `.scen` file.
-    MovingAi { map: PathBuf, scen: PathBuf, agents: usize },
-}
-
-impl Source {
-    fn load(&self) -> Result<Scenario, String> {
-        match self {
-            Source::Toml(path) => Scenario::load(path).map_err(|e| e.to_string()),
-            Source::MovingAi { map, scen, agents } => {
-                Scenario::from_movingai(map, scen, *agents).map_err(|e| e.to_string())
-            }
-        }
-    }
-
-    /// The arguments that tell a coordinator or agent which scenario to load.
-    fn args(&self) -> Vec<String> {
-        match self {
-            Source::Toml(path) => vec![path.display().to_string()],
-            Source::MovingAi { map, scen, agents } => vec![
-                "--map".into(),
-                map.display().to_string(),
-                "--scen".into(),
-                scen.display().to_string(),
-                "--agents".into(),
-                agents.to_string(),
-            ],
-        }
-    }
-}
+/// Where the robots come from: the scenario source every qfleet binary uses.
+pub use qfleet_common::scenario::ScenarioSource as Source;
 
 /// What to run; `None` fields fall back to the scenario's `[run]` section, then to defaults.
 #[derive(Clone, Debug, Default)]
@@ -71,7 +41,7 @@ pub struct RunOptions {
     pub max_ticks: Option<u64>,
     pub silence_ms: Option<u64>,
     pub lead_ms: Option<u64>,
-    pub planner: Option<String>,
+    pub planner: Option<FleetPlanner>,
     pub seed: Option<u64>,
     pub fleet: Option<String>,
     /// Replaces the scenario's `[[faults]]` when given.
@@ -101,7 +71,7 @@ pub struct Settings {
     pub max_ticks: u64,
     pub silence_ms: Option<u64>,
     pub lead_ms: Option<u64>,
-    pub planner: Option<String>,
+    pub planner: Option<FleetPlanner>,
     pub seed: u64,
 }
 
@@ -109,12 +79,16 @@ impl Settings {
     fn resolve(opts: &RunOptions, scenario: &Scenario) -> Self {
         let run = &scenario.run;
         Settings {
-            fleet: opts.fleet.clone().or_else(|| run.fleet.clone()).unwrap_or_else(unique_fleet_name),
+            fleet: opts
+                .fleet
+                .clone()
+                .or_else(|| run.fleet.as_ref().map(|f| f.to_string()))
+                .unwrap_or_else(unique_fleet_name),
             tick_ms: opts.tick_ms.or(run.tick_ms).unwrap_or(DEFAULT_TICK_MS).max(1),
             max_ticks: opts.max_ticks.or(run.max_ticks).unwrap_or(DEFAULT_MAX_TICKS),
             silence_ms: opts.silence_ms.or(run.silence_ms),
             lead_ms: opts.lead_ms.or(run.lead_ms),
-            planner: opts.planner.clone().or_else(|| run.planner.clone()),
+            planner: opts.planner.or(run.planner),
             seed: opts.seed.or(run.seed).unwrap_or(1),
         }
     }
@@ -157,8 +131,11 @@ pub enum Ended {
 /// Runs one scenario. Errors are set-up failures (bad scenario, a binary that cannot start or
 /// dies on its own); a fleet that does not finish is a report with `success: false`.
 pub fn run(source: &Source, opts: &RunOptions) -> Result<RunOutcome, String> {
-    let scenario = source.load()?;
+    let scenario = source.load().map_err(|e| e.to_string())?;
+    // The coordinator and agents resolve the same settings; a bad value fails here, with its line.
+    PlannerConfig::resolve(&scenario.planner, &PlannerOverrides::default()).map_err(|e| e.to_string())?;
     let settings = Settings::resolve(opts, &scenario);
+    FleetName::new(settings.fleet.as_str()).map_err(|e| e.to_string())?;
     let faults = opts.faults.clone().unwrap_or_else(|| scenario.faults.clone());
     let schedule = FaultSchedule::new(&faults);
     for id in schedule.robots() {
@@ -173,7 +150,7 @@ pub fn run(source: &Source, opts: &RunOptions) -> Result<RunOutcome, String> {
     std::fs::create_dir_all(&work_dir).map_err(|e| format!("{}: {e}", work_dir.display()))?;
     let binaries = match &opts.binaries {
         Some(b) => b.clone(),
-        None => Binaries::locate(false).map_err(|e| e.to_string())?,
+        None => Binaries::locate().map_err(|e| e.to_string())?,
     };
     let mut fleet = Fleet::new(source.clone(), &scenario, settings.clone(), binaries, &work_dir)?;
     let progress = Progress::new(&scenario.name, settings.max_ticks, opts.progress);
@@ -259,7 +236,7 @@ impl Fleet {
         let n = self.coordinators.len();
         let stats = self.work_dir.join(format!("coordinator-{n}.stats.json"));
         let mut args = vec!["serve".to_string()];
-        args.extend(self.source.args());
+        args.extend(self.source.to_args());
         args.extend([
             "--fleet".into(),
             self.settings.fleet.clone(),
@@ -280,7 +257,7 @@ impl Fleet {
             args.extend(["--lead-ms".into(), lead.to_string()]);
         }
         if let Some(planner) = &self.settings.planner {
-            args.extend(["--planner".into(), planner.clone()]);
+            args.extend(["--planner".into(), planner.to_string()]);
         }
         let log = self.work_dir.join(format!("coordinator-{n}.log"));
         let child = ChildGuard::spawn(&format!("coordinator-{n}"), &self.binaries.coordinator, &args, &log)
@@ -297,7 +274,7 @@ impl Fleet {
         *run += 1;
         let stats = self.work_dir.join(format!("agent-{id}{suffix}.stats.json"));
         let mut args = match resume_at {
-            None => self.source.args(),
+            None => self.source.to_args(),
             Some(pos) => {
                 let goal = self.goals.get(&id).copied().unwrap_or(pos);
                 vec![
@@ -436,7 +413,7 @@ impl Fleet {
     }
 
     fn write_map_file(&self) -> Result<(), String> {
-        let scenario = self.source.load()?;
+        let scenario = self.source.load().map_err(|e| e.to_string())?;
         let path = self.work_dir.join("map.map");
         std::fs::write(&path, to_movingai(&scenario.grid)).map_err(|e| format!("{}: {e}", path.display()))
     }

@@ -1,30 +1,12 @@
-//! Planner settings: window length, commit length, pruning slack, solver effort and penalty set.
+//! Planner settings: window length, commit length, pruning slack, solver effort and penalty set,
+//! and [`PlannerConfig::resolve`], the one place they are combined from defaults, a scenario's
+//! `[planner]` section and command-line flags.
 
+use crate::error::{InputError, Location};
+use crate::scenario::PlannerSection;
 use std::time::Duration;
 
-/// Which QUBO solver handles components too large for exact enumeration.
-#[derive(Copy, Clone, Debug, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Annealer {
-    /// Simulated annealing (default).
-    #[default]
-    Sa,
-    /// Exact enumeration for every component that fits; annealing above the limit.
-    Exact,
-    /// Simulated QAOA for tiny components; annealing above its qubit limit.
-    Qaoa,
-}
-
-/// Which objective and penalty weights encode a window.
-#[derive(Copy, Clone, Debug, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum PenaltyPreset {
-    /// Sum of costs plus exact cost-to-go, hard weights derived from the soft terms.
-    #[default]
-    Qfleet,
-    /// The paper's hand-tuned weight set and soft terms.
-    Paper,
-}
+pub use crate::scenario::choices::{Annealer, PenaltyPreset};
 
 /// Everything a window solve may be told.
 #[derive(Clone, Debug)]
@@ -82,53 +64,156 @@ impl Default for PlannerConfig {
     }
 }
 
+/// Planner settings given on the command line; every `Some` wins over the scenario's
+/// `[planner]` key of the same name. `flags` name the options in messages (`--commit`).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct PlannerOverrides {
+    pub window: Option<usize>,
+    pub commit: Option<usize>,
+    pub slack: Option<usize>,
+    pub reads: Option<usize>,
+    pub sweeps: Option<usize>,
+    pub seed: Option<u64>,
+    pub annealer: Option<Annealer>,
+    pub penalties: Option<PenaltyPreset>,
+    pub time_limit_ms: Option<u64>,
+    pub livelock_windows: Option<usize>,
+    /// `Some(false)`: do not start the solver from the classical window plan (implies no focus).
+    pub warm_start: Option<bool>,
+    /// `Some(false)`: put every robot into the QUBO.
+    pub focus: Option<bool>,
+}
+
+/// Exact enumeration limit (variables per component) when `annealer = exact` is asked for.
+pub const EXACT_ANNEALER_LIMIT: usize = 24;
+
+/// Where a setting came from, for the message of a bad value.
+fn origin(section: &PlannerSection, from_flag: bool, key: &'static str) -> Location {
+    if from_flag {
+        Location::file("command line").with_field(format!("--{}", key.replace('_', "-")))
+    } else {
+        section.location(key)
+    }
+}
+
 impl PlannerConfig {
-    /// Apply a scenario's `[planner]` section (only the keys it sets). Errors name the key.
-    pub fn apply_section(&mut self, s: &crate::scenario::PlannerSection) -> Result<(), String> {
-        if let Some(v) = s.window {
-            self.window = v;
+    /// The planner settings of a command: the defaults, then the scenario's `[planner]` keys,
+    /// then the command-line `overrides`, checked together. This is the one place planner
+    /// settings are resolved; every binary calls it. A bad value names the flag, or the file,
+    /// line and key of the scenario.
+    ///
+    /// `commit` not given anywhere is the default clamped to the window; given, it must lie in
+    /// `1..=window`.
+    pub fn resolve(section: &PlannerSection, overrides: &PlannerOverrides) -> Result<Self, InputError> {
+        let mut cfg = PlannerConfig::default();
+        let pick = |flag: Option<usize>, key: Option<usize>, default: usize| flag.or(key).unwrap_or(default);
+        cfg.window = pick(overrides.window, section.window, cfg.window);
+        cfg.slack = pick(overrides.slack, section.slack, cfg.slack);
+        cfg.reads = pick(overrides.reads, section.reads, cfg.reads);
+        cfg.sweeps = pick(overrides.sweeps, section.sweeps, cfg.sweeps);
+        cfg.seed = overrides.seed.or(section.seed).unwrap_or(cfg.seed);
+        cfg.annealer = overrides.annealer.or(section.annealer).unwrap_or(cfg.annealer);
+        cfg.penalties = overrides.penalties.or(section.penalties).unwrap_or(cfg.penalties);
+        if let Some(ms) = overrides.time_limit_ms.or(section.time_limit_ms) {
+            cfg.time_budget = Some(Duration::from_millis(ms));
         }
-        if let Some(v) = s.commit {
-            self.commit = v;
-        } else if s.window.is_some() {
-            self.commit = self.commit.min(self.window).max(1);
+        if let Some(n) = overrides.livelock_windows {
+            cfg.livelock_windows = n.max(1);
         }
-        if let Some(v) = s.slack {
-            self.slack = v;
+        if cfg.annealer == Annealer::Exact {
+            cfg.exact_limit = EXACT_ANNEALER_LIMIT;
         }
-        if let Some(v) = s.reads {
-            self.reads = v;
+        cfg.warm_start = overrides.warm_start.unwrap_or(cfg.warm_start);
+        cfg.focus = cfg.warm_start && overrides.focus.unwrap_or(cfg.focus);
+
+        let bad = |key: &'static str, from_flag: bool, message: String| InputError::Setting {
+            at: origin(section, from_flag, key),
+            message,
+        };
+        let window_flag = overrides.window.is_some();
+        if cfg.window == 0 {
+            return Err(bad("window", window_flag, "window must be at least 1 step".into()));
         }
-        if let Some(v) = s.sweeps {
-            self.sweeps = v;
+        for (key, flag, value) in
+            [("reads", overrides.reads, cfg.reads), ("sweeps", overrides.sweeps, cfg.sweeps)]
+        {
+            if value == 0 {
+                return Err(bad(key, flag.is_some(), format!("{key} must be at least 1")));
+            }
         }
-        if let Some(v) = s.seed {
-            self.seed = v;
+        cfg.commit = match overrides.commit.or(section.commit) {
+            None => cfg.commit.min(cfg.window).max(1),
+            Some(commit) if (1..=cfg.window).contains(&commit) => commit,
+            Some(commit) => {
+                let from = if window_flag { "--window" } else if section.window.is_some() { "window" } else { "the default window" };
+                return Err(bad(
+                    "commit",
+                    overrides.commit.is_some(),
+                    format!("commit = {commit} must lie between 1 and the window ({}, from {from})", cfg.window),
+                ));
+            }
+        };
+        Ok(cfg)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scenario::Scenario;
+    use std::path::Path;
+
+    fn section(planner: &str) -> PlannerSection {
+        let text = format!(
+            "[map]\nrows = [\"...\"]\n[[robots]]\nid = 1\nstart = [0, 0]\ngoal = [2, 0]\n[planner]\n{planner}\n"
+        );
+        match Scenario::parse(&text, Path::new("s.toml")) {
+            Ok(s) => s.planner,
+            Err(e) => panic!("{e}"),
         }
-        if let Some(v) = s.time_limit_ms {
-            self.time_budget = Some(Duration::from_millis(v));
-        }
-        if let Some(p) = s.penalties.as_deref() {
-            self.penalties = match p {
-                "qfleet" => PenaltyPreset::Qfleet,
-                "paper" => PenaltyPreset::Paper,
-                other => {
-                    return Err(format!("[planner] penalties: unknown set {other:?}, use qfleet or paper"));
-                }
-            };
-        }
-        if let Some(a) = s.annealer.as_deref() {
-            self.annealer = match a {
-                "sa" => Annealer::Sa,
-                "exact" => Annealer::Exact,
-                "qaoa" => Annealer::Qaoa,
-                other => {
-                    return Err(format!(
-                        "[planner] annealer: unknown solver {other:?}, use sa, exact or qaoa"
-                    ));
-                }
-            };
-        }
-        Ok(())
+    }
+
+    #[test]
+    fn defaults_then_section_then_flags() {
+        let none = PlannerConfig::resolve(&PlannerSection::default(), &PlannerOverrides::default()).unwrap();
+        assert_eq!((none.window, none.commit, none.reads, none.sweeps), (8, 2, 4, 200));
+        let s = section("window = 4\nreads = 7\nannealer = \"exact\"\ntime_limit_ms = 50");
+        let cfg = PlannerConfig::resolve(&s, &PlannerOverrides { reads: Some(9), ..Default::default() }).unwrap();
+        assert_eq!((cfg.window, cfg.reads, cfg.annealer), (4, 9, Annealer::Exact));
+        assert_eq!(cfg.exact_limit, EXACT_ANNEALER_LIMIT);
+        assert_eq!(cfg.time_budget, Some(Duration::from_millis(50)));
+    }
+
+    #[test]
+    fn an_unset_commit_is_clamped_to_a_short_window() {
+        let cfg = PlannerConfig::resolve(&section("window = 1"), &PlannerOverrides::default()).unwrap();
+        assert_eq!((cfg.window, cfg.commit), (1, 1));
+        let flags = PlannerOverrides { window: Some(1), ..Default::default() };
+        assert_eq!(PlannerConfig::resolve(&PlannerSection::default(), &flags).unwrap().commit, 1);
+    }
+
+    #[test]
+    fn a_bad_commit_in_the_file_names_its_line() {
+        let err = PlannerConfig::resolve(&section("window = 4\ncommit = 9"), &PlannerOverrides::default())
+            .unwrap_err()
+            .to_string();
+        assert!(err.starts_with("s.toml:9 (planner.commit): commit = 9"), "{err}");
+    }
+
+    #[test]
+    fn a_bad_flag_names_the_flag() {
+        let flags = PlannerOverrides { commit: Some(0), ..Default::default() };
+        let err = PlannerConfig::resolve(&PlannerSection::default(), &flags).unwrap_err().to_string();
+        assert!(err.starts_with("command line (--commit)"), "{err}");
+        let flags = PlannerOverrides { sweeps: Some(0), ..Default::default() };
+        let err = PlannerConfig::resolve(&PlannerSection::default(), &flags).unwrap_err().to_string();
+        assert!(err.contains("--sweeps"), "{err}");
+    }
+
+    #[test]
+    fn focus_needs_warm_start() {
+        let flags = PlannerOverrides { warm_start: Some(false), ..Default::default() };
+        let cfg = PlannerConfig::resolve(&PlannerSection::default(), &flags).unwrap();
+        assert!(!cfg.warm_start && !cfg.focus);
     }
 }

@@ -15,7 +15,10 @@
 //! [[faults]]                         # optional, see run::FaultSection
 //! ```
 
-use super::{MapSource, PlannerSection, RobotSpec, Scenario, movingai, run, validate};
+use super::{
+    Annealer, MapSource, MapfSolver, PenaltyPreset, PlannerSection, RobotSpec, Scenario, movingai, run,
+    validate,
+};
 use crate::error::{InputError, Location, display, line_of_offset, read_text};
 use crate::grid::{Grid, Pos};
 use crate::mapfile;
@@ -31,7 +34,7 @@ struct ScenarioFile {
     #[serde(default)]
     robots: Vec<RobotEntry>,
     #[serde(default)]
-    planner: PlannerSection,
+    planner: PlannerTable,
     #[serde(default)]
     run: run::RunSection,
     #[serde(default)]
@@ -47,6 +50,22 @@ struct MapTable {
     rows: Option<Vec<Spanned<String>>>,
     scen: Option<Spanned<String>>,
     agents: Option<Spanned<usize>>,
+}
+
+/// `[planner]` as written, every value with its span; see [`PlannerSection`].
+#[derive(Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PlannerTable {
+    solver: Option<Spanned<MapfSolver>>,
+    window: Option<Spanned<usize>>,
+    commit: Option<Spanned<usize>>,
+    slack: Option<Spanned<usize>>,
+    reads: Option<Spanned<usize>>,
+    sweeps: Option<Spanned<usize>>,
+    seed: Option<Spanned<u64>>,
+    penalties: Option<Spanned<PenaltyPreset>>,
+    annealer: Option<Spanned<Annealer>>,
+    time_limit_ms: Option<Spanned<u64>>,
 }
 
 #[derive(Deserialize)]
@@ -116,11 +135,29 @@ pub fn parse(text: &str, path: &Path) -> Result<Scenario, InputError> {
         grid,
         map,
         robots,
-        planner: raw.planner,
+        planner: planner_section(raw.planner, &|span, key| at(span, format!("planner.{key}"))),
         run: raw.run,
         faults: raw.faults,
         source: path.to_path_buf(),
     })
+}
+
+/// The `[planner]` values, and the line each was set on.
+fn planner_section(
+    table: PlannerTable,
+    at: &dyn Fn(std::ops::Range<usize>, &'static str) -> Location,
+) -> PlannerSection {
+    let mut lines = std::collections::BTreeMap::new();
+    macro_rules! keys {
+        ($($key:ident),+) => {{
+            $(let $key = table.$key.map(|value| {
+                lines.insert(stringify!($key), at(value.span(), stringify!($key)));
+                value.into_inner()
+            });)+
+            PlannerSection { $($key,)+ lines }
+        }};
+    }
+    keys!(solver, window, commit, slack, reads, sweeps, seed, penalties, annealer, time_limit_ms)
 }
 
 fn robot_spec(entry: &RobotEntry) -> RobotSpec {
@@ -175,4 +212,55 @@ fn toml_error(file: &str, text: &str, err: &toml::de::Error) -> InputError {
         at = Location::line(file, line).with_column(span.start.saturating_sub(line_start) + 1);
     }
     InputError::Toml { at, message: err.message().trim().to_string() }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse_planner(planner: &str) -> Result<Scenario, InputError> {
+        let text = format!(
+            "[map]\nrows = [\"...\"]\n[[robots]]\nid = 1\nstart = [0, 0]\ngoal = [2, 0]\n[planner]\n{planner}\n"
+        );
+        parse(&text, Path::new("s.toml"))
+    }
+
+    #[test]
+    fn bad_choices_name_the_file_line_and_the_accepted_values() {
+        for (line, expected) in [
+            ("annealer = \"annealing\"", "`sa`, `exact`"),
+            ("penalties = \"strong\"", "`qfleet` or `paper`"),
+            ("solver = \"lp\"", "`pp`, `cbs`"),
+        ] {
+            let err = parse_planner(line).unwrap_err().to_string();
+            assert!(err.starts_with("s.toml:8:"), "{err}");
+            assert!(err.contains(expected), "{err}");
+        }
+        let err = parse(
+            "[map]\nrows = [\"..\"]\n[[robots]]\nid = 1\nstart = [0, 0]\ngoal = [1, 0]\n[run]\nplanner = \"quantum\"\n",
+            Path::new("r.toml"),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(err.starts_with("r.toml:8:") && err.contains("`classical`"), "{err}");
+    }
+
+    #[test]
+    fn planner_keys_remember_their_lines() {
+        let s = parse_planner("window = 4\nannealer = \"qaoa\"").unwrap();
+        assert_eq!(s.planner.annealer, Some(Annealer::Qaoa));
+        assert_eq!(s.planner.location("window").to_string(), "s.toml:8 (planner.window)");
+        assert_eq!(s.planner.location("annealer").line, Some(9));
+    }
+
+    #[test]
+    fn a_bad_fleet_name_is_a_line_located_error() {
+        let err = parse(
+            "[map]\nrows = [\"..\"]\n[[robots]]\nid = 1\nstart = [0, 0]\ngoal = [1, 0]\n[run]\nfleet = \"a/*\"\n",
+            Path::new("f.toml"),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(err.starts_with("f.toml:8:") && err.contains("may not contain"), "{err}");
+    }
 }

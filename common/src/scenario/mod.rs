@@ -7,14 +7,22 @@
 //! file, line or field of the problem. The TOML format is parsed in [`file`], `.scen` rows in
 //! [`movingai`], and the checks live in [`validate`].
 
+pub mod choices;
 pub mod file;
 pub mod movingai;
 pub mod run;
+pub mod source;
 pub mod validate;
+
+pub use choices::{Annealer, FleetPlanner, MapfSolver, PenaltyPreset};
+#[cfg(feature = "cli")]
+pub use source::ScenarioArgs;
+pub use source::ScenarioSource;
 
 use crate::error::{InputError, Location};
 use crate::grid::{Grid, Pos};
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 /// One robot of a scenario.
@@ -28,12 +36,13 @@ pub struct RobotSpec {
 }
 
 /// `[planner]`: planner settings as plain data, every key optional (defaults are the planner's).
-/// Command-line flags override them.
+/// Command-line flags override them; `PlannerConfig::resolve` in the planner is the one place
+/// that combines the two and checks the result.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PlannerSection {
-    /// `pp`, `cbs` or `qubo`.
-    pub solver: Option<String>,
+    /// The MAPF solver of `plan`.
+    pub solver: Option<MapfSolver>,
     /// Window length W in steps.
     pub window: Option<usize>,
     /// Steps E committed from each window (E <= W).
@@ -45,12 +54,26 @@ pub struct PlannerSection {
     /// Annealing sweeps per read.
     pub sweeps: Option<usize>,
     pub seed: Option<u64>,
-    /// Penalty set: `qfleet` or `paper`.
-    pub penalties: Option<String>,
-    /// `sa`, `exact` or `qaoa`.
-    pub annealer: Option<String>,
+    /// Penalty set.
+    pub penalties: Option<PenaltyPreset>,
+    /// QUBO solver for components above the exact limit.
+    pub annealer: Option<Annealer>,
     /// Planning time budget per window, in milliseconds.
     pub time_limit_ms: Option<u64>,
+    /// Where each key that was set came from (file, line, field), for messages; empty for
+    /// sections built in code.
+    #[serde(skip)]
+    pub lines: BTreeMap<&'static str, Location>,
+}
+
+impl PlannerSection {
+    /// Where `key` was set, or the section of an unknown file when it was not read from one.
+    pub fn location(&self, key: &'static str) -> Location {
+        self.lines
+            .get(key)
+            .cloned()
+            .unwrap_or_else(|| Location::file("[planner]").with_field(format!("planner.{key}")))
+    }
 }
 
 /// Where a scenario's map came from.

@@ -13,7 +13,7 @@ use std::str::FromStr;
 #[serde(deny_unknown_fields)]
 pub struct RunSection {
     /// Zenoh fleet name: every key expression lives under `qfleet/{fleet}/`.
-    pub fleet: Option<String>,
+    pub fleet: Option<crate::fleet::FleetName>,
     /// Length of one tick of the global clock, in milliseconds.
     pub tick_ms: Option<u64>,
     /// Stop the run after this many ticks even if robots have not arrived.
@@ -23,7 +23,7 @@ pub struct RunSection {
     /// The coordinator publishes each window this long before it starts.
     pub lead_ms: Option<u64>,
     /// Coordinator planner: `qubo` or `classical`.
-    pub planner: Option<String>,
+    pub planner: Option<super::FleetPlanner>,
     /// Seed handed to the coordinator and (offset by robot id) to the agents.
     pub seed: Option<u64>,
 }

@@ -1,10 +1,15 @@
 //! `qfleet-scenario`: run scripted multi-process fleet scenarios and studies.
 
+use clap::builder::{PossibleValuesParser, TypedValueParser};
 use clap::{Args, Parser, Subcommand};
+use qfleet_common::fleet::FleetName;
 use qfleet_common::scenario::run::{FAULT_ACTIONS, FaultSection};
-use qfleet_tests::runner::{self, INTERRUPTED, RunOptions, Source};
+use qfleet_common::scenario::{FleetPlanner, ScenarioArgs};
+use qfleet_tests::runner::{self, INTERRUPTED, RunOptions};
 use qfleet_tests::study::{self, StudyOptions};
-use std::path::PathBuf;
+use qfleet_common::render::{RunDrawing, save_run};
+use qfleet_common::wire::Mode;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::atomic::Ordering;
 
@@ -28,22 +33,6 @@ enum Command {
 }
 
 #[derive(Args)]
-struct SourceArgs {
-    /// Scenario file (TOML). Alternatively --map, --scen and --agents.
-    #[arg(required_unless_present = "map", conflicts_with = "map")]
-    scenario: Option<PathBuf>,
-    /// MovingAI map file.
-    #[arg(long, requires_all = ["scen", "agents"])]
-    map: Option<PathBuf>,
-    /// MovingAI scenario file.
-    #[arg(long)]
-    scen: Option<PathBuf>,
-    /// Number of agents taken from the .scen file.
-    #[arg(long)]
-    agents: Option<usize>,
-}
-
-#[derive(Args)]
 struct FleetArgs {
     /// Tick length in milliseconds (default: the scenario's [run] tick_ms, else 100).
     #[arg(long)]
@@ -57,9 +46,9 @@ struct FleetArgs {
     /// Coordinator's plan lead time in ms.
     #[arg(long)]
     lead_ms: Option<u64>,
-    /// Coordinator planner: qubo or classical.
-    #[arg(long)]
-    planner: Option<String>,
+    /// Coordinator planner.
+    #[arg(long, value_parser = PossibleValuesParser::new(FleetPlanner::NAMES).try_map(|s| s.parse::<FleetPlanner>()))]
+    planner: Option<FleetPlanner>,
     /// Seed for the coordinator and agents.
     #[arg(long)]
     seed: Option<u64>,
@@ -68,15 +57,15 @@ struct FleetArgs {
 #[derive(Args)]
 struct RunArgs {
     #[command(flatten)]
-    source: SourceArgs,
+    source: ScenarioArgs,
     #[command(flatten)]
     fleet: FleetArgs,
     /// ACTION@TICK, repeatable; replaces the scenario's [[faults]].
     #[arg(long = "fault", value_name = "ACTION@TICK", long_help = format!("ACTION@TICK, repeatable; replaces the scenario's [[faults]]. Actions: {FAULT_ACTIONS}"))]
     faults: Vec<String>,
-    /// Name of the Zenoh fleet (default: unique per run).
+    /// Name of the Zenoh fleet (default: unique per run); no * $ / # ? or spaces.
     #[arg(long)]
-    fleet_name: Option<String>,
+    fleet_name: Option<FleetName>,
     /// Write the report as JSON here.
     #[arg(long)]
     report: Option<PathBuf>,
@@ -86,6 +75,10 @@ struct RunArgs {
     /// Copy the JSONL trace here.
     #[arg(long)]
     trace: Option<PathBuf>,
+    /// Draw the executed run here as an animated SVG: the map, every robot's path and its
+    /// fallback periods (in magenta), robots moving tick by tick.
+    #[arg(long, value_name = "FILE")]
+    svg: Option<PathBuf>,
     /// Directory for logs, statistics and the trace (default: a new one in the temp dir).
     #[arg(long)]
     work_dir: Option<PathBuf>,
@@ -161,14 +154,6 @@ fn install_interrupt_handler() {
     });
 }
 
-fn source(args: SourceArgs) -> Result<Source, String> {
-    match (args.scenario, args.map, args.scen, args.agents) {
-        (Some(path), ..) => Ok(Source::Toml(path)),
-        (None, Some(map), Some(scen), Some(agents)) => Ok(Source::MovingAi { map, scen, agents }),
-        _ => Err("give a scenario file or --map, --scen and --agents".into()),
-    }
-}
-
 fn options(fleet: FleetArgs) -> RunOptions {
     RunOptions {
         tick_ms: fleet.tick_ms,
@@ -182,7 +167,7 @@ fn options(fleet: FleetArgs) -> RunOptions {
 }
 
 fn run(args: RunArgs) -> Result<ExitCode, String> {
-    let source = source(args.source)?;
+    let source = args.source.source().map_err(|e| e.to_string())?;
     let faults = if args.faults.is_empty() {
         None
     } else {
@@ -192,12 +177,17 @@ fn run(args: RunArgs) -> Result<ExitCode, String> {
     };
     let opts = RunOptions {
         faults,
-        fleet: args.fleet_name,
+        fleet: args.fleet_name.map(String::from),
         work_dir: args.work_dir,
         progress: !args.quiet,
         ..options(args.fleet)
     };
     let outcome = runner::run(&source, &opts)?;
+    let faults_label = if args.faults.is_empty() {
+        outcome.scenario.faults.iter().map(|f| format!("{}@{}", f.action, f.tick)).collect::<Vec<_>>().join(" ")
+    } else {
+        args.faults.join(" ")
+    };
     print!("{}", outcome.report.table());
     println!("run directory   {}", outcome.work_dir.display());
     if let Some(path) = &args.report {
@@ -211,10 +201,34 @@ fn run(args: RunArgs) -> Result<ExitCode, String> {
         std::fs::copy(outcome.work_dir.join("trace.jsonl"), path)
             .map_err(|e| format!("{}: {e}", path.display()))?;
     }
+    if let Some(path) = &args.svg {
+        draw_run(path, &outcome, &faults_label)?;
+    }
     if !outcome.check.feasible {
         eprintln!("executed run has violations:\n{}", outcome.check.summary(10));
     }
     Ok(if outcome.report.success { ExitCode::SUCCESS } else { ExitCode::from(1) })
+}
+
+/// The executed run as an animated SVG (a quarter second per tick).
+fn draw_run(path: &Path, outcome: &runner::RunOutcome, faults: &str) -> Result<(), String> {
+    let fallback: Vec<Vec<bool>> = outcome
+        .executed
+        .modes
+        .iter()
+        .map(|modes| modes.iter().map(|m| *m == Mode::Fallback).collect())
+        .collect();
+    let labels: Vec<String> = outcome.scenario.robots.iter().map(|r| format!("robot {}", r.id)).collect();
+    let faults = if faults.is_empty() { "no faults".to_string() } else { format!("faults: {faults}") };
+    let drawing = RunDrawing {
+        grid: &outcome.scenario.grid,
+        paths: &outcome.executed.paths,
+        fallback: &fallback,
+        labels: &labels,
+        seconds_per_tick: 0.25,
+        title: format!("{}: {} robots, {faults}", outcome.scenario.name, labels.len()),
+    };
+    save_run(path, &drawing).map_err(|e| format!("{}: {e}", path.display()))
 }
 
 fn study_cmd(args: StudyArgs) -> Result<ExitCode, String> {

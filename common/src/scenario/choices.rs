@@ -1,0 +1,130 @@
+//! The named choices a scenario file or a command-line flag can make: the MAPF solver of `plan`,
+//! the fleet coordinator's planner, the QUBO annealer and the penalty set.
+//!
+//! Each is a serde enum (so a bad value in a scenario file is a TOML error with its file, line
+//! and column) and parses from the same lowercase names on the command line ([`FromStr`]), with
+//! the accepted names in the error.
+
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::str::FromStr;
+
+/// Generates `NAMES`, `name()`, `Display` and `FromStr` from one table of spellings.
+macro_rules! choice {
+    ($ty:ident, $what:literal, { $($variant:ident => $name:literal),+ $(,)? }) => {
+        impl $ty {
+            /// Every accepted name, in the order `--help` lists them.
+            pub const NAMES: &'static [&'static str] = &[$($name),+];
+
+            /// The name used in files, flags and reports.
+            pub fn name(self) -> &'static str {
+                match self {
+                    $($ty::$variant => $name),+
+                }
+            }
+        }
+
+        impl fmt::Display for $ty {
+            fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                f.write_str(self.name())
+            }
+        }
+
+        impl FromStr for $ty {
+            type Err = String;
+
+            fn from_str(s: &str) -> Result<Self, String> {
+                match s {
+                    $($name => Ok($ty::$variant),)+
+                    other => Err(format!(
+                        concat!("unknown ", $what, " `{}`; use one of: {}"),
+                        other,
+                        Self::NAMES.join(", ")
+                    )),
+                }
+            }
+        }
+    };
+}
+
+/// The whole-scenario MAPF solver of `qfleet-coordinator plan` (`[planner] solver`).
+#[derive(Copy, Clone, Debug, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MapfSolver {
+    /// Prioritised planning with space-time A* (fast, incomplete).
+    #[default]
+    Pp,
+    /// Conflict-based search (optimal sum of costs, small instances).
+    Cbs,
+    /// The windowed QUBO planner.
+    Qubo,
+}
+choice!(MapfSolver, "solver", { Pp => "pp", Cbs => "cbs", Qubo => "qubo" });
+
+/// What the fleet coordinator plans its windows with (`[run] planner`).
+#[derive(Copy, Clone, Debug, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FleetPlanner {
+    /// The windowed QUBO planner, with the classical window plan as fallback.
+    #[default]
+    Qubo,
+    /// The classical window planner only.
+    Classical,
+}
+choice!(FleetPlanner, "fleet planner", { Qubo => "qubo", Classical => "classical" });
+
+/// Which QUBO solver handles components too large for exact enumeration (`[planner] annealer`).
+#[derive(Copy, Clone, Debug, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Annealer {
+    /// Simulated annealing (default).
+    #[default]
+    Sa,
+    /// Exact enumeration for every component that fits; annealing above the limit.
+    Exact,
+    /// Simulated QAOA for tiny components; annealing above its qubit limit.
+    Qaoa,
+}
+choice!(Annealer, "annealer", { Sa => "sa", Exact => "exact", Qaoa => "qaoa" });
+
+/// Which objective and penalty weights encode a window (`[planner] penalties`).
+#[derive(Copy, Clone, Debug, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PenaltyPreset {
+    /// Sum of costs plus exact cost-to-go, hard weights derived from the soft terms.
+    #[default]
+    Qfleet,
+    /// The paper's hand-tuned weight set and soft terms.
+    Paper,
+}
+choice!(PenaltyPreset, "penalty set", { Qfleet => "qfleet", Paper => "paper" });
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_round_trip_through_from_str_and_serde() {
+        for name in Annealer::NAMES {
+            let a: Annealer = name.parse().unwrap();
+            assert_eq!(a.name(), *name);
+            assert_eq!(serde_json::to_string(&a).unwrap(), format!("\"{name}\""));
+        }
+        for name in MapfSolver::NAMES {
+            assert_eq!(name.parse::<MapfSolver>().unwrap().to_string(), *name);
+        }
+        for name in FleetPlanner::NAMES {
+            assert_eq!(name.parse::<FleetPlanner>().unwrap().to_string(), *name);
+        }
+        for name in PenaltyPreset::NAMES {
+            assert_eq!(name.parse::<PenaltyPreset>().unwrap().to_string(), *name);
+        }
+    }
+
+    #[test]
+    fn unknown_names_list_the_accepted_ones() {
+        let err = "annealing".parse::<Annealer>().unwrap_err();
+        assert_eq!(err, "unknown annealer `annealing`; use one of: sa, exact, qaoa");
+        assert!("Classical".parse::<FleetPlanner>().is_err());
+    }
+}
