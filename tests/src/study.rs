@@ -245,8 +245,66 @@ pub fn csv(runs: &[StudyRun]) -> String {
 
 const COLOURS: [&str; 6] = ["#4c72b0", "#dd8452", "#55a868", "#c44e52", "#8172b3", "#937860"];
 
-/// Four panels of grouped bars (one group per scenario, one bar per mode): success rate,
-/// SOC over its lower bound, conflicts, robot-ticks in fallback.
+/// One measure of the plot: its title, its y-axis label, how to read it off a cell, and whether
+/// its axis starts at zero (a ratio such as SOC / lower bound does not: 1.0 is its floor).
+struct Measure {
+    title: &'static str,
+    axis: &'static str,
+    value: fn(&Cell) -> Option<f64>,
+    from_zero: bool,
+}
+
+const MEASURES: [Measure; 4] = [
+    Measure {
+        title: "Success rate",
+        axis: "runs with every robot at its goal",
+        value: |c| (c.runs > 0).then(|| c.successes as f64 / c.runs as f64),
+        from_zero: true,
+    },
+    Measure {
+        title: "Solution quality",
+        axis: "sum of costs / lower bound",
+        value: |c| (c.soc_lb > 0 && c.runs > c.errors).then(|| c.soc_mean / c.soc_lb as f64),
+        from_zero: false,
+    },
+    Measure {
+        title: "Conflicts in the executed run",
+        axis: "vertex + swap conflicts (all seeds)",
+        value: |c| (c.runs > c.errors).then(|| (c.conflicts_centralized + c.conflicts_fallback) as f64),
+        from_zero: true,
+    },
+    Measure {
+        title: "Time in fallback",
+        axis: "robot-ticks in fallback (mean)",
+        value: |c| (c.runs > c.errors).then_some(c.fallback_ticks_mean),
+        from_zero: true,
+    },
+];
+
+/// Axis ticks: a round step giving about `n` intervals over `[lo, hi]`, and the first and last
+/// tick enclosing the range.
+fn axis_ticks(lo: f64, hi: f64, n: usize) -> (f64, f64, f64) {
+    let span = (hi - lo).max(1e-9);
+    let raw = span / n.max(1) as f64;
+    let power = 10f64.powf(raw.log10().floor());
+    let step = [1.0, 2.0, 2.5, 5.0, 10.0].iter().map(|m| m * power).find(|s| *s >= raw).unwrap_or(10.0 * power);
+    ((lo / step + 1e-9).floor() * step, (hi / step - 1e-9).ceil() * step, step)
+}
+
+/// `v` with as many decimals as `step` needs (0.25 -> 2, 0.2 -> 1, 5 -> 0).
+fn tick_label(v: f64, step: f64) -> String {
+    let digits = (0..4usize)
+        .find(|&d| {
+            let scaled = step * 10f64.powi(d as i32);
+            (scaled - scaled.round()).abs() < 1e-6
+        })
+        .unwrap_or(4);
+    format!("{v:.digits$}")
+}
+
+/// One panel per measure, stacked: grouped bars (one group per scenario, one bar per mode,
+/// the value written above each bar), a y axis with ticks and gridlines, the scenario names
+/// under their groups and the mode legend on top.
 pub fn plot(runs: &[StudyRun]) -> Document {
     let cells = aggregate(runs);
     let mut scenarios: Vec<String> = Vec::new();
@@ -259,94 +317,177 @@ pub fn plot(runs: &[StudyRun]) -> Document {
             modes.push(c.mode.clone());
         }
     }
-    type Metric = fn(&Cell) -> f64;
-    let panels: [(&str, Metric); 4] = [
-        ("success rate", |c| if c.runs == 0 { 0.0 } else { c.successes as f64 / c.runs as f64 }),
-        ("SOC / lower bound", |c| if c.soc_lb == 0 { 0.0 } else { c.soc_mean / c.soc_lb as f64 }),
-        ("conflicts (vertex + swap)", |c| (c.conflicts_centralized + c.conflicts_fallback) as f64),
-        ("robot-ticks in fallback (mean)", |c| c.fallback_ticks_mean),
-    ];
-    let (panel_w, panel_h, margin) = (420.0, 260.0, 40.0);
-    let width = 2.0 * panel_w + 3.0 * margin;
-    let legend_h = 30.0;
-    let height = 2.0 * panel_h + 3.0 * margin + legend_h;
+    let bar_w = 26.0;
+    let group_w = bar_w * modes.len().max(1) as f64 + 30.0;
+    let (left, right) = (78.0, 20.0);
+    let width = (left + right + group_w * scenarios.len().max(1) as f64).max(560.0);
+    let legend_h = 20.0 + 18.0 * modes.len().div_ceil(3) as f64;
+    let panel_h = 230.0;
+    let height = legend_h + panel_h * MEASURES.len() as f64;
     let mut doc = Document::new()
         .set("viewBox", (0, 0, width, height))
         .set("width", width)
         .set("height", height)
         .set("font-family", "sans-serif")
-        .set("font-size", 11);
+        .set("font-size", 12);
     doc = doc.add(Rectangle::new().set("width", width).set("height", height).set("fill", "white"));
-    for (i, (title, metric)) in panels.iter().enumerate() {
-        let x0 = margin + (i % 2) as f64 * (panel_w + margin);
-        let y0 = legend_h + margin + (i / 2) as f64 * (panel_h + margin);
-        doc = doc.add(panel(title, *metric, &cells, &scenarios, &modes, (x0, y0, panel_w, panel_h)));
-    }
     for (m, mode) in modes.iter().enumerate() {
-        let x = margin + m as f64 * 150.0;
+        let (x, y) = (left + (m % 3) as f64 * 170.0, 8.0 + (m / 3) as f64 * 18.0);
         doc = doc
             .add(
                 Rectangle::new()
                     .set("x", x)
-                    .set("y", 10)
+                    .set("y", y)
                     .set("width", 12)
                     .set("height", 12)
                     .set("fill", COLOURS[m % COLOURS.len()]),
             )
-            .add(Text::new(mode.as_str()).set("x", x + 16.0).set("y", 20));
+            .add(Text::new(format!("mode {mode}")).set("x", x + 17.0).set("y", y + 11.0));
+    }
+    let layout = Layout { left, width: width - left - right, group_w, bar_w };
+    for (i, measure) in MEASURES.iter().enumerate() {
+        let y0 = legend_h + i as f64 * panel_h;
+        doc = doc.add(panel(measure, &cells, &scenarios, &modes, &layout, y0, panel_h));
     }
     doc
 }
 
+struct Layout {
+    left: f64,
+    width: f64,
+    group_w: f64,
+    bar_w: f64,
+}
+
 fn panel(
-    title: &str,
-    metric: fn(&Cell) -> f64,
+    measure: &Measure,
     cells: &[Cell],
     scenarios: &[String],
     modes: &[String],
-    (x0, y0, w, h): (f64, f64, f64, f64),
+    l: &Layout,
+    y0: f64,
+    h: f64,
 ) -> Group {
-    let plot_h = h - 50.0;
-    let max = cells.iter().map(metric).fold(0.0_f64, f64::max).max(1e-9);
-    let group_w = w / scenarios.len().max(1) as f64;
-    let bar_w = (group_w * 0.8) / modes.len().max(1) as f64;
-    let base_y = y0 + 20.0 + plot_h;
-    let mut g = Group::new()
-        .add(Text::new(title).set("x", x0).set("y", y0 + 10.0).set("font-weight", "bold"))
+    let (top, plot_h) = (y0 + 34.0, h - 34.0 - 40.0);
+    let base_y = top + plot_h;
+    let values: Vec<f64> = cells.iter().filter_map(measure.value).collect();
+    let max = values.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let min = values.iter().copied().fold(f64::INFINITY, f64::min);
+    let mut g = Group::new().add(
+        Text::new(measure.title).set("x", l.left).set("y", y0 + 22.0).set("font-weight", "bold").set("font-size", 14),
+    );
+    let (lo, hi, step) = if values.is_empty() {
+        (0.0, 1.0, 0.25)
+    } else if measure.from_zero {
+        axis_ticks(0.0, max.max(if max <= 0.0 { 1.0 } else { max }), 5)
+    } else {
+        let pad = ((max - min) * 0.15).max(0.02);
+        axis_ticks((min - pad).max(0.0), max + pad, 5)
+    };
+    let y_of = |v: f64| base_y - plot_h * ((v - lo) / (hi - lo).max(1e-12)).clamp(0.0, 1.0);
+    let mut tick = lo;
+    while tick <= hi + step * 1e-6 {
+        let y = y_of(tick);
+        g = g
+            .add(
+                Line::new()
+                    .set("x1", l.left)
+                    .set("x2", l.left + l.width)
+                    .set("y1", y)
+                    .set("y2", y)
+                    .set("stroke", "#e0e0e0"),
+            )
+            .add(Line::new().set("x1", l.left - 4.0).set("x2", l.left).set("y1", y).set("y2", y).set("stroke", "black"))
+            .add(
+                Text::new(tick_label(tick, step))
+                    .set("x", l.left - 7.0)
+                    .set("y", y + 4.0)
+                    .set("text-anchor", "end")
+                    .set("font-size", 11),
+            );
+        tick += step;
+    }
+    let axis_x = 16.0;
+    let axis_y = top + plot_h / 2.0;
+    g = g
         .add(
-            Text::new(format!("max {max:.2}")).set("x", x0 + w).set("y", y0 + 10.0).set("text-anchor", "end"),
+            Text::new(measure.axis)
+                .set("x", axis_x)
+                .set("y", axis_y)
+                .set("text-anchor", "middle")
+                .set("font-size", 10)
+                .set("transform", format!("rotate(-90 {axis_x} {axis_y})")),
         )
+        .add(Line::new().set("x1", l.left).set("x2", l.left).set("y1", top).set("y2", base_y).set("stroke", "black"))
         .add(
             Line::new()
-                .set("x1", x0)
+                .set("x1", l.left)
+                .set("x2", l.left + l.width)
                 .set("y1", base_y)
-                .set("x2", x0 + w)
                 .set("y2", base_y)
                 .set("stroke", "black"),
         );
+    if !measure.from_zero && lo > 0.0 {
+        g = g.add(
+            Text::new(format!("axis starts at {}", tick_label(lo, step)))
+                .set("x", l.left + l.width)
+                .set("y", y0 + 22.0)
+                .set("text-anchor", "end")
+                .set("font-size", 10)
+                .set("fill", "#555555"),
+        );
+    }
+    if values.iter().all(|v| *v == 0.0) && !values.is_empty() {
+        g = g.add(
+            Text::new("0 in every run")
+                .set("x", l.left + l.width / 2.0)
+                .set("y", top + plot_h / 2.0)
+                .set("text-anchor", "middle")
+                .set("fill", "#555555"),
+        );
+    }
     for (s, scenario) in scenarios.iter().enumerate() {
-        let gx = x0 + s as f64 * group_w + group_w * 0.1;
+        let gx = l.left + s as f64 * l.group_w + 15.0;
         for (m, mode) in modes.iter().enumerate() {
             let Some(cell) = cells.iter().find(|c| &c.scenario == scenario && &c.mode == mode) else {
                 continue;
             };
-            let value = metric(cell);
-            let bar_h = plot_h * value / max;
-            g = g.add(
-                Rectangle::new()
-                    .set("x", gx + m as f64 * bar_w)
-                    .set("y", base_y - bar_h)
-                    .set("width", bar_w * 0.9)
-                    .set("height", bar_h)
-                    .set("fill", COLOURS[m % COLOURS.len()]),
-            );
+            let x = gx + m as f64 * l.bar_w;
+            let Some(value) = (measure.value)(cell) else {
+                g = g.add(
+                    Text::new("n/a")
+                        .set("x", x + l.bar_w * 0.45)
+                        .set("y", base_y - 4.0)
+                        .set("text-anchor", "middle")
+                        .set("font-size", 9),
+                );
+                continue;
+            };
+            let y = y_of(value);
+            g = g
+                .add(
+                    Rectangle::new()
+                        .set("x", x)
+                        .set("y", y)
+                        .set("width", l.bar_w * 0.9)
+                        .set("height", (base_y - y).max(0.0))
+                        .set("fill", COLOURS[m % COLOURS.len()])
+                        .add(svg::node::element::Title::new(format!("{scenario}, {mode}: {value:.3}"))),
+                )
+                .add(
+                    Text::new(tick_label(value, step / 10.0))
+                        .set("x", x + l.bar_w * 0.45)
+                        .set("y", y - 3.0)
+                        .set("text-anchor", "middle")
+                        .set("font-size", 9),
+                );
         }
         g = g.add(
             Text::new(scenario.as_str())
-                .set("x", gx + group_w * 0.4)
-                .set("y", base_y + 14.0)
+                .set("x", gx + l.bar_w * modes.len() as f64 / 2.0)
+                .set("y", base_y + 16.0)
                 .set("text-anchor", "middle")
-                .set("font-size", 9),
+                .set("font-size", 11),
         );
     }
     g
@@ -425,5 +566,18 @@ mod tests {
         assert!(svg.starts_with("<svg"));
         assert!(svg.contains("success rate") && svg.contains("kill@5"));
         assert!(svg.matches("<rect").count() > 4 * 2);
+        // The SOC ratio (1.1 and 1.5 here) gets an axis that does not start at zero.
+        assert!(svg.contains("axis starts at 1"), "{svg}");
+    }
+
+    #[test]
+    fn axis_ticks_are_round_and_enclose_the_range() {
+        assert_eq!(axis_ticks(0.0, 1.0, 5), (0.0, 1.0, 0.2));
+        let (lo, hi, step) = axis_ticks(1.02, 1.43, 5);
+        assert_eq!(step, 0.1);
+        assert!((lo - 1.0).abs() < 1e-9 && (hi - 1.5).abs() < 1e-9, "{lo} {hi}");
+        assert_eq!(tick_label(1.25, 0.05), "1.25");
+        assert_eq!(tick_label(3.0, 1.0), "3");
+        assert_eq!(tick_label(0.4, 0.2), "0.4");
     }
 }

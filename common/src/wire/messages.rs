@@ -19,7 +19,7 @@ pub trait WireMessage: Serialize + DeserializeOwned {
 }
 
 /// What a robot is doing, as reported in its state.
-#[derive(Copy, Clone, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Copy, Clone, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum Mode {
     /// Following the coordinator's window plans.
@@ -31,7 +31,7 @@ pub enum Mode {
 }
 
 /// `robot/{id}/state`: published by each agent every tick and at once on a mode change.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct StateMsg {
     pub v: u32,
     pub robot: u32,
@@ -45,7 +45,7 @@ pub struct StateMsg {
 }
 
 /// `robot/{id}/plan`: one committed window for one robot, from the coordinator.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct PlanMsg {
     pub v: u32,
     pub robot: u32,
@@ -58,7 +58,7 @@ pub struct PlanMsg {
 }
 
 /// `robot/{id}/intent`: the path an agent in fallback will follow, for its peers to avoid.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct IntentMsg {
     pub v: u32,
     pub robot: u32,
@@ -68,7 +68,7 @@ pub struct IntentMsg {
 }
 
 /// `coordinator/heartbeat`: the coordinator's clock, published every tick.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct HeartbeatMsg {
     pub v: u32,
     pub tick: u64,
@@ -78,7 +78,7 @@ pub struct HeartbeatMsg {
 }
 
 /// The reply of the `map` queryable: the grid as MovingAI rows (`.` free, `@` blocked).
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct MapMsg {
     pub v: u32,
     pub width: u32,

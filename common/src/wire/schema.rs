@@ -1,0 +1,38 @@
+//! The JSON Schema of every wire message, derived from the Rust types with `schemars`, so the
+//! files in the repo's `schemas/` folder (for clients in other languages) cannot drift from
+//! what the fleet sends: a test regenerates them and compares.
+
+use super::messages::{HeartbeatMsg, IntentMsg, MapMsg, PlanMsg, StateMsg, WireMessage};
+use serde_json::Value;
+
+/// `(file name, schema)` for every message, e.g. `("state.schema.json", {...})`.
+pub fn all() -> Vec<(String, Value)> {
+    vec![
+        of::<StateMsg>("robot/{id}/state"),
+        of::<PlanMsg>("robot/{id}/plan"),
+        of::<IntentMsg>("robot/{id}/intent"),
+        of::<HeartbeatMsg>("coordinator/heartbeat"),
+        of::<MapMsg>("map (queryable reply)"),
+    ]
+}
+
+fn of<T: WireMessage + schemars::JsonSchema>(key: &str) -> (String, Value) {
+    let mut schema = schemars::schema_for!(T).to_value();
+    if let Value::Object(map) = &mut schema {
+        map.insert(
+            "$comment".into(),
+            Value::String(format!(
+                "qfleet wire message `{}` on key expression qfleet/{{fleet}}/{key}, sent as JSON when tagged application/json. Generated from the Rust type; do not edit.",
+                T::KIND
+            )),
+        );
+    }
+    (format!("{}.schema.json", T::KIND), schema)
+}
+
+/// A schema as it is written to its file: pretty JSON with a final newline.
+pub fn to_file_text(schema: &Value) -> String {
+    let mut text = serde_json::to_string_pretty(schema).unwrap_or_default();
+    text.push('\n');
+    text
+}
