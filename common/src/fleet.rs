@@ -102,7 +102,9 @@ mod tests {
     #[test]
     fn wildcards_levels_and_empty_names_are_refused() {
         assert_eq!(FleetName::new(""), Err(FleetNameError::Empty));
-        for (name, ch) in [("a*", '*'), ("**", '*'), ("$*x", '$'), ("a/b", '/'), ("a#", '#'), ("a?b", '?'), ("a b", ' ')] {
+        for (name, ch) in
+            [("a*", '*'), ("**", '*'), ("$*x", '$'), ("a/b", '/'), ("a#", '#'), ("a?b", '?'), ("a b", ' ')]
+        {
             let err = FleetName::new(name).unwrap_err();
             assert_eq!(err, FleetNameError::Forbidden { name: name.into(), ch }, "{name}");
             assert!(err.to_string().contains(name));

@@ -21,6 +21,7 @@ pub mod render;
 pub mod scenario;
 pub mod solution;
 pub mod solver;
+pub mod stats;
 pub mod wire;
 
 pub use grid::{CellId, Grid, Pos};

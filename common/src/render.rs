@@ -186,7 +186,14 @@ pub fn run_document(d: &RunDrawing) -> Document {
         let (sx, sy) = centre(first);
         let (gx, gy) = centre(last);
         map = map
-            .add(Circle::new().set("cx", sx).set("cy", sy).set("r", CELL * 0.32).set("fill", "none").set("stroke", colour(r)))
+            .add(
+                Circle::new()
+                    .set("cx", sx)
+                    .set("cy", sy)
+                    .set("r", CELL * 0.32)
+                    .set("fill", "none")
+                    .set("stroke", colour(r)),
+            )
             .add(
                 Rectangle::new()
                     .set("x", gx - CELL * 0.2)
@@ -240,7 +247,12 @@ fn timeline(d: &RunDrawing, ticks: usize, dur: &str, width: f64, y: f64) -> Grou
     let tick_x = |t: f64| x0 + (x1 - x0) * t / (ticks.max(2) - 1) as f64;
     let any_fallback = |t: usize| d.fallback.iter().any(|f| f.get(t).copied().unwrap_or(false));
     let mut g = Group::new().add(
-        Rectangle::new().set("x", x0).set("y", y).set("width", x1 - x0).set("height", 10).set("fill", "#dddddd"),
+        Rectangle::new()
+            .set("x", x0)
+            .set("y", y)
+            .set("width", x1 - x0)
+            .set("height", 10)
+            .set("fill", "#dddddd"),
     );
     let mut t = 0;
     while t < ticks {
@@ -268,7 +280,14 @@ fn timeline(d: &RunDrawing, ticks: usize, dur: &str, width: f64, y: f64) -> Grou
     while label < ticks {
         let x = tick_x(label as f64);
         g = g
-            .add(Line::new().set("x1", x).set("x2", x).set("y1", y + 10.0).set("y2", y + 14.0).set("stroke", "#000000"))
+            .add(
+                Line::new()
+                    .set("x1", x)
+                    .set("x2", x)
+                    .set("y1", y + 10.0)
+                    .set("y2", y + 14.0)
+                    .set("stroke", "#000000"),
+            )
             .add(Text::new(label.to_string()).set("x", x).set("y", y + 24.0).set("text-anchor", "middle"));
         label += step;
     }

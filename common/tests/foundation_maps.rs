@@ -169,7 +169,10 @@ fn map_file_and_scen_rows_in_a_scenario_file() {
     assert_eq!(s.robots, direct.robots);
     assert_eq!(s.grid, direct.grid);
     assert_eq!(s.map_label(), "random-32-32-10.map");
-    assert_eq!((s.planner.solver, s.planner.window), (Some(qfleet_common::scenario::MapfSolver::Pp), Some(6)));
+    assert_eq!(
+        (s.planner.solver, s.planner.window),
+        (Some(qfleet_common::scenario::MapfSolver::Pp), Some(6))
+    );
     // A relative map path is read next to the scenario file, not the working directory.
     std::fs::copy(mapf_data().join("empty-8-8.map"), dir.path().join("e.map")).unwrap();
     let path = dir.path().join("e.toml");

@@ -69,6 +69,10 @@ pub struct PlanArgs {
     /// Give up after this many milliseconds of planning (CBS: default 60000).
     #[arg(long, value_name = "MS")]
     pub time_limit_ms: Option<u64>,
+    /// Draw the checked plan as an animated SVG: the map, every robot's path, robots moving
+    /// tick by tick (any solver).
+    #[arg(long, value_name = "FILE")]
+    pub svg: Option<PathBuf>,
     #[command(flatten)]
     pub qubo: crate::plan_qubo::QuboArgs,
 }
@@ -234,6 +238,27 @@ fn finish(
     solution.comp_time_ms = planning_ms.round();
     solution.seed = Some(seed);
     let metrics = solution.metrics(&scenario.grid);
+    if let (Some(path), true) = (&args.svg, valid) {
+        let labels: Vec<String> = scenario.robots.iter().map(|r| format!("robot {}", r.id)).collect();
+        let drawing = qfleet_common::render::RunDrawing {
+            grid: &scenario.grid,
+            paths: &solution.paths,
+            fallback: &[],
+            labels: &labels,
+            seconds_per_tick: 0.25,
+            title: format!(
+                "{}: {} plan, {} robots, SoC {}",
+                scenario.name,
+                solver.name(),
+                labels.len(),
+                metrics.soc
+            ),
+        };
+        if let Err(e) = qfleet_common::render::save_run(path, &drawing) {
+            eprintln!("error: cannot write {}: {e}", path.display());
+            return ExitCode::from(2);
+        }
+    }
     let mut line = json!({
         "scenario": scenario.name,
         "solver": solver.name(),

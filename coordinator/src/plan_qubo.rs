@@ -13,7 +13,6 @@ use qfleet_common::qubo::coo;
 use qfleet_common::scenario::Scenario;
 use serde_json::{Map, Value, json};
 use std::path::{Path, PathBuf};
-use std::time::Duration;
 
 /// Solver used for components above the exact limit.
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -67,9 +66,6 @@ pub struct QuboArgs {
     /// Write every window's QUBO components as dimod COO plus a JSON variable map here.
     #[arg(long, value_name = "DIR")]
     pub export_qubo: Option<PathBuf>,
-    /// Draw the map and the planned paths as SVG.
-    #[arg(long, value_name = "FILE")]
-    pub svg: Option<PathBuf>,
 }
 
 /// The planner settings: defaults, then the scenario's `[planner]`, then the flags
@@ -134,12 +130,6 @@ pub fn solve(args: &QuboArgs, cfg: &PlannerConfig, scenario: &Scenario) -> Solve
         Ok(p) => p,
         Err(e) => return failed(e.to_string()),
     };
-    if let Some(svg) = &args.svg {
-        let labels: Vec<String> = scenario.robots.iter().map(|r| format!("robot {}", r.id)).collect();
-        if let Err(e) = qfleet_common::render::save_paths(svg, &scenario.grid, &plan.paths, &labels) {
-            return failed(format!("cannot write {}: {e}", svg.display()));
-        }
-    }
     let s = &plan.stats;
     let mut extra = Map::new();
     let window_ms = percentiles(&s.window_ms);

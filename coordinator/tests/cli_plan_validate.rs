@@ -219,3 +219,37 @@ fn plan_that_gives_up_exits_1_and_writes_an_unsolved_file() {
     // An unsolved file is readable, and not feasible.
     assert_eq!(code(&run(&["validate", s(&map), s(&sol)])), 1);
 }
+
+#[test]
+fn bad_planner_settings_name_the_scenario_file_and_line() {
+    let dir = TempDir::new().unwrap();
+    let text = std::fs::read_to_string(paper("5x5-easy-1.toml")).unwrap();
+    let text = format!("{}\n", text.trim_end());
+    let line = text.lines().count() + 2;
+    for (extra, what) in [
+        ("[planner]\nannealer = \"annealing\"\n", "`sa`"),
+        ("[planner]\nsolver = \"lp\"\n", "`cbs`"),
+        ("[planner]\ncommit = 0\n", "commit = 0"),
+    ] {
+        let path = dir.path().join("bad.toml");
+        std::fs::write(&path, format!("{text}{extra}")).unwrap();
+        let out = run(&["plan", s(&path), "--solver", "qubo"]);
+        assert_no_panic(&out);
+        assert_eq!(code(&out), 2, "{extra}: {}", stderr(&out));
+        let err = stderr(&out);
+        assert!(err.contains(&format!("bad.toml:{line}")) && err.contains(what), "{extra}: {err}");
+    }
+}
+
+#[test]
+fn plan_svg_draws_the_checked_plan_animated_for_any_solver() {
+    let dir = TempDir::new().unwrap();
+    for solver in ["pp", "cbs"] {
+        let svg = dir.path().join(format!("{solver}.svg"));
+        let out = run(&["plan", s(&paper("10x10-hard-4.toml")), "--solver", solver, "--svg", s(&svg)]);
+        assert_eq!(code(&out), 0, "{}", stderr(&out));
+        let text = std::fs::read_to_string(&svg).unwrap();
+        // Four robots, each with animated cx, cy and fill.
+        assert_eq!(text.matches("attributeName=\"cx\"").count(), 4, "{solver}");
+    }
+}

@@ -13,6 +13,14 @@ pub struct Clock {
     tick: Duration,
 }
 
+/// Wall-clock time in milliseconds since the Unix epoch (0 if the clock is before it): epochs,
+/// shared clock origins and trace stamps.
+pub fn unix_ms_now() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| u64::try_from(d.as_millis()).unwrap_or(u64::MAX))
+}
+
 impl Clock {
     pub fn new(origin: Instant, tick: Duration) -> Self {
         Clock { origin, tick }
@@ -20,8 +28,7 @@ impl Clock {
 
     /// The clock whose tick 0 began at `unix_ms` on the wall clock.
     pub fn from_unix_origin(unix_ms: u64, tick: Duration) -> Self {
-        let now_unix =
-            SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_millis() as u64).unwrap_or(0);
+        let now_unix = unix_ms_now();
         let now = Instant::now();
         let origin = if unix_ms <= now_unix {
             now.checked_sub(Duration::from_millis(now_unix - unix_ms)).unwrap_or(now)

@@ -31,6 +31,13 @@ pub const DEFAULT_PORT: u16 = 7481;
 /// The default coordinator endpoint: loopback, [`DEFAULT_PORT`].
 pub const DEFAULT_COORDINATOR_ENDPOINT: &str = "tcp/127.0.0.1:7481";
 
+/// A TCP port on 127.0.0.1 that is free right now (bound to port 0 and released), for the
+/// ephemeral endpoints of tests and scenario runs.
+pub fn free_loopback_port() -> std::io::Result<u16> {
+    let listener = std::net::TcpListener::bind("127.0.0.1:0")?;
+    Ok(listener.local_addr()?.port())
+}
+
 /// Link lease of the embedded default, in milliseconds.
 pub const DEFAULT_LEASE_MS: u64 = 500;
 

@@ -9,7 +9,6 @@
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 use std::fs::File;
-use std::net::TcpListener;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::Mutex;
@@ -193,8 +192,7 @@ fn build_fleet_binaries(profile_dir: &Path, root: &Path, reason: &str) -> Result
 
 /// A free TCP port on 127.0.0.1, found by binding port 0 and releasing it.
 pub fn free_port() -> Result<u16, ProcessError> {
-    let listener = TcpListener::bind("127.0.0.1:0").map_err(ProcessError::NoPort)?;
-    listener.local_addr().map(|a| a.port()).map_err(ProcessError::NoPort)
+    qfleet_net::config::free_loopback_port().map_err(ProcessError::NoPort)
 }
 
 /// A spawned child process that is killed and reaped when dropped.

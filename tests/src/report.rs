@@ -10,6 +10,7 @@ use crate::trace::{Executed, TraceEvent, TraceLine};
 use qfleet_common::Pos;
 use qfleet_common::checker::{Violation, ViolationKind};
 use qfleet_common::scenario::run::FaultAction;
+pub use qfleet_common::stats::percentile;
 use qfleet_common::wire::Mode;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -238,17 +239,6 @@ fn ticks_in_fallback(executed: &Executed, goals: &[Pos]) -> usize {
             modes[..settled.min(modes.len())].iter().filter(|m| **m == Mode::Fallback).count()
         })
         .sum()
-}
-
-/// Nearest-rank percentile of an unsorted sample.
-pub fn percentile(values: &[f64], p: f64) -> Option<f64> {
-    if values.is_empty() {
-        return None;
-    }
-    let mut sorted = values.to_vec();
-    sorted.sort_by(f64::total_cmp);
-    let rank = ((p / 100.0) * sorted.len() as f64).ceil() as usize;
-    Some(sorted[rank.clamp(1, sorted.len()) - 1])
 }
 
 /// Window statistics summed over every coordinator of the run (restarts add one).

@@ -18,15 +18,16 @@ use qfleet_common::checker::{self, CheckReport};
 use qfleet_common::fleet::FleetName;
 use qfleet_common::mapfile::to_movingai;
 use qfleet_common::planner::config::{PlannerConfig, PlannerOverrides};
-use qfleet_common::scenario::{FleetPlanner, Scenario};
 use qfleet_common::scenario::run::{FaultAction, FaultSection};
+use qfleet_common::scenario::{FleetPlanner, Scenario};
 use qfleet_common::solution::Solution;
 use qfleet_common::wire::{Mode, StateMsg};
+use qfleet_net::clock::unix_ms_now as unix_ms;
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{self, Receiver};
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 
 /// Set by the interrupt handler of the binary: the run stops, and the guards kill everything.
 pub static INTERRUPTED: AtomicBool = AtomicBool::new(false);
@@ -98,10 +99,6 @@ impl Settings {
 fn unique_fleet_name() -> String {
     static COUNTER: AtomicU64 = AtomicU64::new(0);
     format!("run-{}-{}", std::process::id(), COUNTER.fetch_add(1, Ordering::Relaxed))
-}
-
-fn unix_ms() -> u64 {
-    SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_millis() as u64)
 }
 
 /// Everything a finished run produced.

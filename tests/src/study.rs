@@ -181,66 +181,83 @@ pub fn markdown(runs: &[StudyRun]) -> String {
     out
 }
 
-/// One CSV row per run.
+/// One row of `results.csv`: a run, or (with `error`) a run that could not be made.
+#[derive(Default, serde::Serialize)]
+struct CsvRow<'a> {
+    scenario: &'a str,
+    mode: &'a str,
+    seed: u64,
+    error: Option<&'a str>,
+    success: Option<bool>,
+    agents: Option<usize>,
+    arrived: Option<usize>,
+    makespan: Option<usize>,
+    soc: Option<usize>,
+    soc_lb: Option<usize>,
+    vertex: Option<usize>,
+    swap: Option<usize>,
+    centralized_vertex: Option<usize>,
+    centralized_swap: Option<usize>,
+    fallback_vertex: Option<usize>,
+    fallback_swap: Option<usize>,
+    agents_switched: Option<usize>,
+    detection_ms_max: Option<f64>,
+    rejoin_ms_max: Option<f64>,
+    ticks_in_fallback: Option<usize>,
+    windows_planned: Option<u64>,
+    missed_deadline: Option<u64>,
+    repaired: Option<u64>,
+    plan_ms_p50: Option<f64>,
+    plan_ms_p99: Option<f64>,
+    messages_sent: Option<u64>,
+    malformed_dropped: Option<u64>,
+    stalls: Option<u64>,
+}
+
+/// One CSV row per run (written with the `csv` crate: quoting and empty fields are its job).
 pub fn csv(runs: &[StudyRun]) -> String {
-    let mut out = String::from(
-        "scenario,mode,seed,error,success,agents,arrived,makespan,soc,soc_lb,vertex,swap,\
-         centralized_vertex,centralized_swap,fallback_vertex,fallback_swap,agents_switched,\
-         detection_ms_max,rejoin_ms_max,ticks_in_fallback,windows_planned,missed_deadline,repaired,\
-         plan_ms_p50,plan_ms_p99,messages_sent,malformed_dropped,stalls\n",
-    );
-    let opt = |v: Option<f64>| v.map_or_else(String::new, |v| format!("{v:.3}"));
+    let mut out = ::csv::Writer::from_writer(Vec::new());
+    let round = |v: Option<f64>| v.map(|v| (v * 1000.0).round() / 1000.0);
     for run in runs {
-        let quoted = |s: &str| format!("\"{}\"", s.replace('"', "\"\""));
-        match &run.result {
-            Err(err) => {
-                let _ = writeln!(
-                    out,
-                    "{},{},{},{}{}",
-                    run.scenario,
-                    run.mode,
-                    run.seed,
-                    quoted(err),
-                    ",".repeat(24)
-                );
-            }
+        let base = CsvRow { scenario: &run.scenario, mode: &run.mode, seed: run.seed, ..CsvRow::default() };
+        let row = match &run.result {
+            Err(err) => CsvRow { error: Some(err), ..base },
             Ok(r) => {
                 let c = &r.conflicts;
-                let _ = writeln!(
-                    out,
-                    "{},{},{},,{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
-                    run.scenario,
-                    run.mode,
-                    run.seed,
-                    r.success,
-                    r.agents,
-                    r.arrived,
-                    r.makespan,
-                    r.soc,
-                    r.soc_lb,
-                    c.vertex,
-                    c.swap,
-                    c.by_mode.centralized.vertex,
-                    c.by_mode.centralized.swap,
-                    c.by_mode.fallback.vertex,
-                    c.by_mode.fallback.swap,
-                    r.fallback.agents_switched,
-                    opt(r.fallback.detection_ms_max),
-                    opt(r.fallback.rejoin_ms_max),
-                    r.fallback.ticks_in_fallback,
-                    r.windows.planned,
-                    r.windows.missed_deadline,
-                    r.windows.repaired,
-                    opt(r.windows.plan_ms_p50),
-                    opt(r.windows.plan_ms_p99),
-                    r.messages.sent,
-                    r.messages.malformed_dropped,
-                    r.stalls
-                );
+                CsvRow {
+                    success: Some(r.success),
+                    agents: Some(r.agents),
+                    arrived: Some(r.arrived),
+                    makespan: Some(r.makespan),
+                    soc: Some(r.soc),
+                    soc_lb: Some(r.soc_lb),
+                    vertex: Some(c.vertex),
+                    swap: Some(c.swap),
+                    centralized_vertex: Some(c.by_mode.centralized.vertex),
+                    centralized_swap: Some(c.by_mode.centralized.swap),
+                    fallback_vertex: Some(c.by_mode.fallback.vertex),
+                    fallback_swap: Some(c.by_mode.fallback.swap),
+                    agents_switched: Some(r.fallback.agents_switched),
+                    detection_ms_max: round(r.fallback.detection_ms_max),
+                    rejoin_ms_max: round(r.fallback.rejoin_ms_max),
+                    ticks_in_fallback: Some(r.fallback.ticks_in_fallback),
+                    windows_planned: Some(r.windows.planned),
+                    missed_deadline: Some(r.windows.missed_deadline),
+                    repaired: Some(r.windows.repaired),
+                    plan_ms_p50: round(r.windows.plan_ms_p50),
+                    plan_ms_p99: round(r.windows.plan_ms_p99),
+                    messages_sent: Some(r.messages.sent),
+                    malformed_dropped: Some(r.messages.malformed_dropped),
+                    stalls: Some(r.stalls),
+                    ..base
+                }
             }
+        };
+        if let Err(err) = out.serialize(&row) {
+            tracing::warn!("study CSV: row {} {} {} not written: {err}", run.scenario, run.mode, run.seed);
         }
     }
-    out
+    out.into_inner().map(|bytes| String::from_utf8_lossy(&bytes).into_owned()).unwrap_or_default()
 }
 
 const COLOURS: [&str; 6] = ["#4c72b0", "#dd8452", "#55a868", "#c44e52", "#8172b3", "#937860"];
@@ -287,7 +304,8 @@ fn axis_ticks(lo: f64, hi: f64, n: usize) -> (f64, f64, f64) {
     let span = (hi - lo).max(1e-9);
     let raw = span / n.max(1) as f64;
     let power = 10f64.powf(raw.log10().floor());
-    let step = [1.0, 2.0, 2.5, 5.0, 10.0].iter().map(|m| m * power).find(|s| *s >= raw).unwrap_or(10.0 * power);
+    let step =
+        [1.0, 2.0, 2.5, 5.0, 10.0].iter().map(|m| m * power).find(|s| *s >= raw).unwrap_or(10.0 * power);
     ((lo / step + 1e-9).floor() * step, (hi / step - 1e-9).ceil() * step, step)
 }
 
@@ -374,7 +392,11 @@ fn panel(
     let max = values.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     let min = values.iter().copied().fold(f64::INFINITY, f64::min);
     let mut g = Group::new().add(
-        Text::new(measure.title).set("x", l.left).set("y", y0 + 22.0).set("font-weight", "bold").set("font-size", 14),
+        Text::new(measure.title)
+            .set("x", l.left)
+            .set("y", y0 + 22.0)
+            .set("font-weight", "bold")
+            .set("font-size", 14),
     );
     let (lo, hi, step) = if values.is_empty() {
         (0.0, 1.0, 0.25)
@@ -397,7 +419,14 @@ fn panel(
                     .set("y2", y)
                     .set("stroke", "#e0e0e0"),
             )
-            .add(Line::new().set("x1", l.left - 4.0).set("x2", l.left).set("y1", y).set("y2", y).set("stroke", "black"))
+            .add(
+                Line::new()
+                    .set("x1", l.left - 4.0)
+                    .set("x2", l.left)
+                    .set("y1", y)
+                    .set("y2", y)
+                    .set("stroke", "black"),
+            )
             .add(
                 Text::new(tick_label(tick, step))
                     .set("x", l.left - 7.0)
@@ -418,7 +447,14 @@ fn panel(
                 .set("font-size", 10)
                 .set("transform", format!("rotate(-90 {axis_x} {axis_y})")),
         )
-        .add(Line::new().set("x1", l.left).set("x2", l.left).set("y1", top).set("y2", base_y).set("stroke", "black"))
+        .add(
+            Line::new()
+                .set("x1", l.left)
+                .set("x2", l.left)
+                .set("y1", top)
+                .set("y2", base_y)
+                .set("stroke", "black"),
+        )
         .add(
             Line::new()
                 .set("x1", l.left)
@@ -556,15 +592,18 @@ mod tests {
         let md = markdown(&runs);
         assert_eq!(md.lines().count(), 2 + 2);
         assert!(md.contains("| s | kill@5 | 0/2 (1 errors) |"), "{md}");
-        let csv = csv(&runs);
-        let header_fields = csv.lines().next().unwrap().split(',').count();
-        assert_eq!(csv.lines().count(), 5);
-        for line in csv.lines().skip(1).filter(|l| !l.contains('"')) {
-            assert_eq!(line.split(',').count(), header_fields, "{line}");
-        }
+        let text = csv(&runs);
+        let mut reader = ::csv::Reader::from_reader(text.as_bytes());
+        let header = reader.headers().unwrap().clone();
+        assert_eq!(&header[0], "scenario");
+        let rows: Vec<::csv::StringRecord> = reader.records().map(Result::unwrap).collect();
+        assert_eq!(rows.len(), 4);
+        assert!(rows.iter().all(|r| r.len() == header.len()));
+        let error_col = header.iter().position(|h| h == "error").unwrap();
+        assert_eq!(&rows[3][error_col], "coordinator exited");
         let svg = plot(&runs).to_string();
         assert!(svg.starts_with("<svg"));
-        assert!(svg.contains("success rate") && svg.contains("kill@5"));
+        assert!(svg.contains("Success rate") && svg.contains("kill@5"));
         assert!(svg.matches("<rect").count() > 4 * 2);
         // The SOC ratio (1.1 and 1.5 here) gets an axis that does not start at zero.
         assert!(svg.contains("axis starts at 1"), "{svg}");

@@ -130,3 +130,51 @@ fn a_fault_naming_an_unknown_robot_is_an_error() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("robot 42"), "{stderr}");
 }
+
+/// A scenario that is the 5x5 easy one plus `extra`, as `bad.toml` in `dir`; returns its path and
+/// the 1-based line of the first line of `extra`.
+fn with_extra(dir: &std::path::Path, extra: &str) -> (PathBuf, usize) {
+    let text = std::fs::read_to_string(workspace().join("scenarios/paper/5x5-easy-1.toml")).unwrap();
+    let path = dir.join("bad.toml");
+    let text = format!("{}\n", text.trim_end());
+    let line = text.lines().count() + 1;
+    std::fs::write(&path, format!("{text}{extra}")).unwrap();
+    (path, line)
+}
+
+#[test]
+fn bad_settings_in_a_scenario_file_name_the_file_and_line_before_anything_starts() {
+    let dir = tempfile::tempdir().unwrap();
+    for (extra, offset, what) in [
+        ("[planner]\nannealer = \"annealing\"\n", 1, "`sa`"),
+        ("[planner]\nwindow = 4\ncommit = 9\n", 2, "commit = 9"),
+        ("[run]\nplanner = \"quantum\"\n", 1, "`classical`"),
+        ("[run]\nfleet = \"a/*\"\n", 1, "may not contain"),
+    ] {
+        let (path, line) = with_extra(dir.path(), extra);
+        let out = Command::new(env!("CARGO_BIN_EXE_qfleet-scenario")).arg("run").arg(&path).output().unwrap();
+        assert_eq!(out.status.code(), Some(2), "{extra}");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        let at = format!("bad.toml:{}", line + offset);
+        assert!(
+            stderr.contains(&at) && stderr.contains(what),
+            "{extra}: expected {at} and {what} in {stderr}"
+        );
+    }
+}
+
+#[test]
+fn fleet_names_with_wildcards_are_refused_on_the_command_line() {
+    let scenario = workspace().join("scenarios/paper/5x5-easy-1.toml");
+    for name in ["a*", "a/b", "$x", ""] {
+        let out = Command::new(env!("CARGO_BIN_EXE_qfleet-scenario"))
+            .arg("run")
+            .arg(&scenario)
+            .args(["--fleet-name", name])
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(2), "{name}");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(stderr.contains("fleet name"), "{name}: {stderr}");
+    }
+}

@@ -145,11 +145,20 @@ impl PlannerConfig {
             None => cfg.commit.min(cfg.window).max(1),
             Some(commit) if (1..=cfg.window).contains(&commit) => commit,
             Some(commit) => {
-                let from = if window_flag { "--window" } else if section.window.is_some() { "window" } else { "the default window" };
+                let from = if window_flag {
+                    "--window"
+                } else if section.window.is_some() {
+                    "window"
+                } else {
+                    "the default window"
+                };
                 return Err(bad(
                     "commit",
                     overrides.commit.is_some(),
-                    format!("commit = {commit} must lie between 1 and the window ({}, from {from})", cfg.window),
+                    format!(
+                        "commit = {commit} must lie between 1 and the window ({}, from {from})",
+                        cfg.window
+                    ),
                 ));
             }
         };
@@ -178,7 +187,8 @@ mod tests {
         let none = PlannerConfig::resolve(&PlannerSection::default(), &PlannerOverrides::default()).unwrap();
         assert_eq!((none.window, none.commit, none.reads, none.sweeps), (8, 2, 4, 200));
         let s = section("window = 4\nreads = 7\nannealer = \"exact\"\ntime_limit_ms = 50");
-        let cfg = PlannerConfig::resolve(&s, &PlannerOverrides { reads: Some(9), ..Default::default() }).unwrap();
+        let cfg =
+            PlannerConfig::resolve(&s, &PlannerOverrides { reads: Some(9), ..Default::default() }).unwrap();
         assert_eq!((cfg.window, cfg.reads, cfg.annealer), (4, 9, Annealer::Exact));
         assert_eq!(cfg.exact_limit, EXACT_ANNEALER_LIMIT);
         assert_eq!(cfg.time_budget, Some(Duration::from_millis(50)));

@@ -99,8 +99,7 @@ mod tests {
 
     #[test]
     fn sources_round_trip_through_their_arguments() {
-        let movingai =
-            ScenarioSource::MovingAi { map: "a.map".into(), scen: "a.scen".into(), agents: 4 };
+        let movingai = ScenarioSource::MovingAi { map: "a.map".into(), scen: "a.scen".into(), agents: 4 };
         assert_eq!(movingai.to_args(), ["--map", "a.map", "--scen", "a.scen", "--agents", "4"]);
         let toml = ScenarioSource::from_parts(Some("x.toml".into()), None, None, None).unwrap();
         assert_eq!(toml.to_args(), ["x.toml"]);

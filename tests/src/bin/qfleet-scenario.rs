@@ -3,12 +3,12 @@
 use clap::builder::{PossibleValuesParser, TypedValueParser};
 use clap::{Args, Parser, Subcommand};
 use qfleet_common::fleet::FleetName;
+use qfleet_common::render::{RunDrawing, save_run};
 use qfleet_common::scenario::run::{FAULT_ACTIONS, FaultSection};
 use qfleet_common::scenario::{FleetPlanner, ScenarioArgs};
+use qfleet_common::wire::Mode;
 use qfleet_tests::runner::{self, INTERRUPTED, RunOptions};
 use qfleet_tests::study::{self, StudyOptions};
-use qfleet_common::render::{RunDrawing, save_run};
-use qfleet_common::wire::Mode;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::atomic::Ordering;
@@ -107,13 +107,7 @@ struct StudyArgs {
 }
 
 fn main() -> ExitCode {
-    tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn")),
-        )
-        .init();
+    qfleet_net::process::init_logging();
     install_interrupt_handler();
     let cli = Cli::parse();
     let result = match cli.command {
@@ -129,27 +123,14 @@ fn main() -> ExitCode {
     }
 }
 
-/// Ctrl-C and SIGTERM stop the run loop; the process guards then kill every child.
+/// Ctrl-C and SIGTERM (the shutdown signal every qfleet binary uses) stop the run loop; the
+/// process guards then kill every child.
 fn install_interrupt_handler() {
     std::thread::spawn(|| {
         let Ok(rt) = tokio::runtime::Builder::new_current_thread().enable_all().build() else {
             return;
         };
-        rt.block_on(async {
-            let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
-            let term = async {
-                match term.as_mut() {
-                    Some(t) => {
-                        t.recv().await;
-                    }
-                    None => std::future::pending::<()>().await,
-                }
-            };
-            tokio::select! {
-                _ = tokio::signal::ctrl_c() => {}
-                _ = term => {}
-            }
-        });
+        rt.block_on(qfleet_net::process::shutdown_signal());
         INTERRUPTED.store(true, Ordering::Relaxed);
     });
 }
@@ -184,7 +165,13 @@ fn run(args: RunArgs) -> Result<ExitCode, String> {
     };
     let outcome = runner::run(&source, &opts)?;
     let faults_label = if args.faults.is_empty() {
-        outcome.scenario.faults.iter().map(|f| format!("{}@{}", f.action, f.tick)).collect::<Vec<_>>().join(" ")
+        outcome
+            .scenario
+            .faults
+            .iter()
+            .map(|f| format!("{}@{}", f.action, f.tick))
+            .collect::<Vec<_>>()
+            .join(" ")
     } else {
         args.faults.join(" ")
     };
