@@ -233,7 +233,7 @@ fn bad_planner_settings_name_the_scenario_file_and_line() {
     ] {
         let path = dir.path().join("bad.toml");
         std::fs::write(&path, format!("{text}{extra}")).unwrap();
-        let out = run(&["plan", s(&path), "--solver", "qubo"]);
+        let out = run(&["plan", s(&path), "--solver", "window"]);
         assert_no_panic(&out);
         assert_eq!(code(&out), 2, "{extra}: {}", stderr(&out));
         let err = stderr(&out);
@@ -251,5 +251,71 @@ fn plan_svg_draws_the_checked_plan_animated_for_any_solver() {
         let text = std::fs::read_to_string(&svg).unwrap();
         // Four robots, each with animated cx, cy and fill.
         assert_eq!(text.matches("attributeName=\"cx\"").count(), 4, "{solver}");
+    }
+}
+
+#[test]
+fn lacam_solves_the_tiny_hard_maps_and_validate_agrees() {
+    let dir = TempDir::new().unwrap();
+    for (name, agents) in [("tunnel", "3"), ("corners", "4"), ("tree", "3")] {
+        let sol = dir.path().join(format!("{name}.txt"));
+        let (map, scen) = (mapf_data(&format!("{name}.map")), mapf_data(&format!("{name}-random-1.scen")));
+        let out = run(&[
+            "plan",
+            "--map",
+            s(&map),
+            "--scen",
+            s(&scen),
+            "--agents",
+            agents,
+            "--solver",
+            "lacam",
+            "--seed",
+            "1",
+            "--out",
+            s(&sol),
+        ]);
+        assert_eq!(code(&out), 0, "{name}: {}", stderr(&out));
+        let line = json_line(&out);
+        assert_eq!(line["solved"], true, "{name}: {line}");
+        assert_eq!(line["soc"], line["soc_first"], "{name}: no refinement by default");
+        assert_eq!(code(&run(&["validate", s(&map), s(&sol)])), 0, "{name}");
+    }
+}
+
+#[test]
+fn qubo_reaches_the_paper_optimum_and_reports_its_work() {
+    for (name, optimum) in [("10x10-hard-4.toml", 72), ("5x5-hard-2.toml", 16)] {
+        let out =
+            run(&["plan", s(&paper(name)), "--solver", "qubo", "--seed", "1", "--time-limit-ms", "2000"]);
+        assert_eq!(code(&out), 0, "{name}: {}", stderr(&out));
+        let line = json_line(&out);
+        assert_eq!(line["soc"], optimum, "{name}: {line}");
+        for key in ["first_solution_ms", "soc_first", "lns_iterations", "lns_accepted", "qubo_improved_soc"] {
+            assert!(line.get(key).is_some(), "{name}: missing {key} in {line}");
+        }
+        let (first, improved) =
+            (line["soc_first"].as_u64().unwrap(), line["qubo_improved_soc"].as_u64().unwrap());
+        assert_eq!(first - improved, optimum, "{name}: the QUBO moves account for the whole gain: {line}");
+    }
+}
+
+#[test]
+fn lacam_reports_an_unsolvable_instance_and_exits_1() {
+    let dir = TempDir::new().unwrap();
+    let swap = dir.path().join("swap.toml");
+    std::fs::write(
+        &swap,
+        "name = \"swap\"\n[map]\nrows = [\"....\"]\n[[robots]]\nid = 1\nstart = [0, 0]\ngoal = [3, 0]\n\
+         [[robots]]\nid = 2\nstart = [3, 0]\ngoal = [0, 0]\n",
+    )
+    .unwrap();
+    for solver in ["lacam", "qubo"] {
+        let out = run(&["plan", s(&swap), "--solver", solver]);
+        assert_eq!(code(&out), 1, "{solver}: {}", stderr(&out));
+        let line = json_line(&out);
+        assert_eq!(line["solved"], false);
+        assert!(line["reason"].as_str().unwrap().contains("unsolvable"), "{solver}: {line}");
+        assert_no_panic(&out);
     }
 }

@@ -56,10 +56,14 @@ pub enum MapfSolver {
     Pp,
     /// Conflict-based search (optimal sum of costs, small instances).
     Cbs,
-    /// The windowed QUBO planner.
+    /// LaCAM (fast, complete), optionally refined.
+    Lacam,
+    /// LaCAM's first solution refined by QUBO large-neighbourhood search.
     Qubo,
+    /// The windowed QUBO planner.
+    Window,
 }
-choice!(MapfSolver, "solver", { Pp => "pp", Cbs => "cbs", Qubo => "qubo" });
+choice!(MapfSolver, "solver", { Pp => "pp", Cbs => "cbs", Lacam => "lacam", Qubo => "qubo", Window => "window" });
 
 /// What the fleet coordinator plans its windows with (`[run] planner`).
 #[derive(Copy, Clone, Debug, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
