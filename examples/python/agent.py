@@ -4,7 +4,9 @@
 It joins a running fleet as robot ROBOT: it holds the robot's liveliness token, publishes its
 state as JSON once a tick, takes the coordinator's window plans (which come back as JSON because
 its states are JSON) and follows them one cell per tick, using the coordinator's heartbeat as
-its clock. It exits 0 once it has reported `arrived` at its goal for a few ticks, and 1 if it
+its clock. It trusts a heartbeat or plan only when it names the session id of a live
+coordinator liveliness token, and names its own session id in its token and states, as the
+fleet's trust rules require (README, "Trust and timing rules"). It exits 0 once it has reported `arrived` at its goal for a few ticks, and 1 if it
 has not arrived within --timeout-s.
 
 The message shapes are in the repository's schemas/ folder (JSON Schema, generated from the
@@ -52,6 +54,23 @@ class Robot:
         self.epoch = None
         self.plans = {}  # window -> plan message, for the newest epoch
         self.dropped = 0  # messages that were not valid JSON of our schema version
+        self.untrusted = 0  # messages from a session that holds no coordinator token
+        self.coordinators = set()  # session ids of the live coordinator tokens
+
+    def on_coordinator_token(self, sample):
+        zid = str(sample.key_expr).rsplit("/", 1)[-1]
+        with self.lock:
+            if sample.kind == zenoh.SampleKind.DELETE:
+                self.coordinators.discard(zid)
+            else:
+                self.coordinators.add(zid)
+
+    def _trusted(self, msg):
+        """Whether the message names a live coordinator (call with the lock held)."""
+        if msg.get("coordinator") in self.coordinators:
+            return True
+        self.untrusted += 1
+        return False
 
     def on_heartbeat(self, sample):
         if sample.encoding != zenoh.Encoding.APPLICATION_JSON:
@@ -60,6 +79,8 @@ class Robot:
         if msg is None:
             return
         with self.lock:
+            if not self._trusted(msg):
+                return
             self.tick = msg["tick"] if self.tick is None else max(self.tick, msg["tick"])
 
     def on_plan(self, sample):
@@ -67,6 +88,8 @@ class Robot:
         if msg is None:
             return
         with self.lock:
+            if not self._trusted(msg):
+                return
             if self.epoch is None or msg["epoch"] > self.epoch:
                 self.epoch, self.plans = msg["epoch"], {}
             if msg["epoch"] == self.epoch:
@@ -104,14 +127,17 @@ def main():
     pos, window = list(args.start), None
     with zenoh.open(conf) as session:
         state_key = f"{prefix}/robot/{args.robot}/state"
+        zid = str(session.info.zid())
+        session.liveliness().declare_subscriber(
+            f"{prefix}/coordinator/alive/*", robot.on_coordinator_token, history=True)
         session.declare_subscriber(f"{prefix}/coordinator/heartbeat", robot.on_heartbeat)
         session.declare_subscriber(f"{prefix}/robot/{args.robot}/plan", robot.on_plan)
-        session.liveliness().declare_token(f"{prefix}/robot/{args.robot}/alive")
+        session.liveliness().declare_token(f"{prefix}/robot/{args.robot}/alive/{zid}")
         publisher = session.declare_publisher(state_key, encoding=zenoh.Encoding.APPLICATION_JSON)
 
         def publish(tick, mode):
             state = {"v": WIRE_VERSION, "robot": args.robot, "tick": tick, "pos": pos,
-                     "goal": args.goal, "mode": mode, "plan_window": window}
+                     "goal": args.goal, "mode": mode, "plan_window": window, "agent": zid}
             publisher.put(json.dumps(state))
 
         deadline = time.monotonic() + args.timeout_s
@@ -137,7 +163,7 @@ def main():
             arrived_ticks = arrived_ticks + 1 if mode == "arrived" else 0
             if arrived_ticks >= 5:
                 print(f"robot {args.robot} arrived at {pos} by tick {tick} after {steps} moves "
-                      f"({robot.dropped} messages dropped)", flush=True)
+                      f"({robot.dropped} messages dropped, {robot.untrusted} untrusted)", flush=True)
                 return 0
         print(f"robot {args.robot} did not arrive within {args.timeout_s} s: at {pos}, "
               f"clock tick {robot.tick}, {len(robot.plans)} plans", file=sys.stderr, flush=True)

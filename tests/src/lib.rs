@@ -4,7 +4,9 @@
 //! [`runner`] drives one run from [`process`] (children and their guards), [`faults`] (the
 //! schedule), [`recorder`] (the Zenoh trace subscription) and [`trace`] (JSONL and executed
 //! trajectories); [`report`] and [`stats`] turn it into numbers, [`study`] into tables and
-//! plots, and [`progress`] shows it live.
+//! plots, and [`progress`] shows it live. [`sim`] is the deterministic simulation of the
+//! protocol's state machines, without processes or Zenoh. [`stranger`] is the `forge` fault's
+//! uncredentialed session.
 
 pub mod faults;
 pub mod process;
@@ -12,6 +14,8 @@ pub mod progress;
 pub mod recorder;
 pub mod report;
 pub mod runner;
+pub mod sim;
 pub mod stats;
+pub mod stranger;
 pub mod study;
 pub mod trace;

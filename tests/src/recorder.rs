@@ -8,6 +8,7 @@ use crate::trace::TraceEvent;
 use qfleet_common::wire::{self, Encoding, HeartbeatMsg, IntentMsg, PlanMsg, StateMsg, WireMessage};
 use qfleet_net::config::build_config;
 use qfleet_net::{Role, ZenohArgs};
+use std::path::Path;
 use std::sync::mpsc::Sender;
 use std::time::Instant;
 use zenoh::Wait;
@@ -24,11 +25,13 @@ pub struct Recorder {
 /// The Zenoh configuration of the runner's session: the fleet's embedded default for an
 /// observer, listening on `listen` and connecting to `connect` (retried, so it follows
 /// coordinator restarts).
-pub fn session_config(listen: &str, connect: &str) -> Result<zenoh::Config, String> {
+/// `secure` is the observer's credentials folder of a secured run.
+pub fn session_config(listen: &str, connect: &str, secure: Option<&Path>) -> Result<zenoh::Config, String> {
     let args = ZenohArgs {
         listen: vec![listen.to_string()],
         connect: vec![connect.to_string()],
         zenoh_config: None,
+        secure: secure.map(Path::to_path_buf),
     };
     build_config(&args, Role::Observer).map_err(|e| e.to_string())
 }
@@ -104,6 +107,8 @@ mod tests {
             goal: [3, 3],
             mode: Mode::Fallback,
             plan_window: None,
+            agent: String::new(),
+            intent_start: None,
         };
         for enc in [Encoding::Bincode, Encoding::Json] {
             let bytes = wire::encode(&state, enc);
@@ -112,7 +117,7 @@ mod tests {
         let got = decode("robot/1/state", "qfleet/f/robot/1/state", b"\xff\x00", Encoding::Bincode);
         assert!(matches!(got, Some(TraceEvent::Malformed { key, .. }) if key == "qfleet/f/robot/1/state"));
         assert_eq!(decode("robot/1/alive", "k", b"", Encoding::Bincode), None);
-        let hb = HeartbeatMsg { v: WIRE_VERSION, tick: 3, epoch: 1, robots: 4 };
+        let hb = HeartbeatMsg { v: WIRE_VERSION, tick: 3, epoch: 1, robots: 4, coordinator: String::new() };
         let bytes = wire::encode(&hb, Encoding::Bincode);
         assert_eq!(
             decode("coordinator/heartbeat", "k", &bytes, Encoding::Bincode),
@@ -122,7 +127,7 @@ mod tests {
 
     #[test]
     fn session_config_listens_and_connects_where_told_and_retries() {
-        let config = session_config("tcp/127.0.0.1:17001", "tcp/127.0.0.1:17002").unwrap();
+        let config = session_config("tcp/127.0.0.1:17001", "tcp/127.0.0.1:17002", None).unwrap();
         let listen = config.get_json("listen/endpoints").unwrap();
         let connect = config.get_json("connect/endpoints").unwrap();
         assert!(listen.contains("tcp/127.0.0.1:17001") && !listen.contains("17002"), "{listen}");
@@ -131,6 +136,6 @@ mod tests {
         // Connecting is retried, so the recorder follows a coordinator that restarts.
         let retry = config.get_json("connect/retry").unwrap();
         assert!(retry.contains("period_max_ms"), "{retry}");
-        assert!(session_config("not an endpoint", "tcp/127.0.0.1:17002").is_err());
+        assert!(session_config("not an endpoint", "tcp/127.0.0.1:17002", None).is_err());
     }
 }

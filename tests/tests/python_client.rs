@@ -24,7 +24,7 @@ fn python_missing() -> Option<String> {
 }
 
 #[test]
-#[ignore = "not yet seen passing on the shared build machine; run with --ignored (needs python3 + eclipse-zenoh)"]
+
 fn python_robots_join_a_fleet_and_follow_its_plans_to_their_goals() {
     if let Some(reason) = python_missing() {
         eprintln!("skipping the Python client test: {reason}");
