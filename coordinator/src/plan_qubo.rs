@@ -1,7 +1,7 @@
 //! The QUBO planners of `qfleet-coordinator plan`: `--solver qubo` / `--solver lacam` (LaCAM's
 //! first solution refined by QUBO large-neighbourhood search until the budget) and
 //! `--solver window` (the receding-horizon windowed planner with its per-window QUBO export),
-//! their flags and the SVG drawing of the plan.
+//! and their flags.
 
 use crate::plan::{PlanArgs, RefineKind, SolverKind, SolverOutcome};
 use qfleet_common::grid::Grid;
@@ -18,6 +18,7 @@ use qfleet_common::qubo::coo;
 use qfleet_common::scenario::Scenario;
 use serde_json::{Map, Value, json};
 use std::path::{Path, PathBuf};
+use std::time::Duration;
 
 /// Solver used for components above the exact limit.
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -34,7 +35,7 @@ pub enum PenaltiesArg {
     Paper,
 }
 
-/// Flags of the QUBO planners (`--solver qubo`: --annealer, --reads, --sweeps, --svg; the rest
+/// Flags of the QUBO planners (`--solver qubo`: --annealer, --reads, --sweeps; the rest
 /// are for `--solver window`).
 #[derive(clap::Args, Debug, Default)]
 pub struct QuboArgs {
@@ -205,14 +206,6 @@ pub fn solve_anytime(solver: SolverKind, args: &PlanArgs, scenario: &Scenario) -
     let start_times: Vec<u32> =
         scenario.robots.iter().map(|r| u32::try_from(r.start_time).unwrap_or(u32::MAX)).collect();
     let plan = plan_anytime(&scenario.grid, &scenario.starts(), &scenario.goals(), &start_times, &cfg);
-    if plan.solved
-        && let Some(svg) = &args.qubo.svg
-    {
-        let labels: Vec<String> = scenario.robots.iter().map(|r| format!("robot {}", r.id)).collect();
-        if let Err(e) = qfleet_common::render::save_paths(svg, &scenario.grid, &plan.paths, &labels) {
-            return failed(format!("cannot write {}: {e}", svg.display()));
-        }
-    }
     let s = &plan.stats;
     let round = |x: f64| (x * 1000.0).round() / 1000.0;
     let mut extra = Map::new();
