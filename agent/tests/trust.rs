@@ -8,7 +8,8 @@ use qfleet_common::wire::{Encoding, HeartbeatMsg, Mode, StateMsg, WIRE_VERSION};
 use qfleet_net::payload::{decode_sample, put, zenoh_encoding};
 use qfleet_net::{FleetKeys, Role, ZenohArgs};
 use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use qfleet_net::clock::unix_ms_now as unix_ms;
+use std::time::{Duration, Instant};
 
 struct Killed(Child);
 
@@ -22,10 +23,6 @@ impl Drop for Killed {
 fn free_port() -> u16 {
     let listener = std::net::TcpListener::bind("127.0.0.1:0").expect("bind an ephemeral port");
     listener.local_addr().expect("local address").port()
-}
-
-fn unix_ms() -> u64 {
-    SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_millis() as u64).unwrap_or(0)
 }
 
 #[tokio::test(flavor = "multi_thread")]

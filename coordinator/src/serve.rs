@@ -83,13 +83,6 @@ pub fn planner_config(section: &PlannerSection, seed: Option<u64>) -> Result<Pla
         .map_err(|e| e.to_string())
 }
 
-fn unix_ms() -> u64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_millis() as u64)
-        .unwrap_or(0)
-}
-
 pub fn run(args: ServeArgs) -> ExitCode {
     qfleet_net::process::init_logging();
     match serve(args) {
@@ -141,7 +134,7 @@ fn serve(args: ServeArgs) -> Result<(), String> {
             tick: Duration::from_millis(tick_ms),
             lead: Duration::from_millis(lead_ms),
             expect,
-            epoch: args.epoch.unwrap_or_else(unix_ms),
+            epoch: args.epoch.unwrap_or_else(qfleet_net::clock::unix_ms_now),
             commit: cfg.commit,
             window: cfg.window,
             scenario_robots: scenario.robots.clone(),

@@ -128,11 +128,15 @@ def main():
     with zenoh.open(conf) as session:
         state_key = f"{prefix}/robot/{args.robot}/state"
         zid = str(session.info.zid())
-        session.liveliness().declare_subscriber(
-            f"{prefix}/coordinator/alive/*", robot.on_coordinator_token, history=True)
-        session.declare_subscriber(f"{prefix}/coordinator/heartbeat", robot.on_heartbeat)
-        session.declare_subscriber(f"{prefix}/robot/{args.robot}/plan", robot.on_plan)
-        session.liveliness().declare_token(f"{prefix}/robot/{args.robot}/alive/{zid}")
+        # Keep every declared entity referenced: dropping one undeclares it (the token would
+        # vanish and the coordinator would take the robot for dead).
+        declared = [
+            session.liveliness().declare_subscriber(
+                f"{prefix}/coordinator/alive/*", robot.on_coordinator_token, history=True),
+            session.declare_subscriber(f"{prefix}/coordinator/heartbeat", robot.on_heartbeat),
+            session.declare_subscriber(f"{prefix}/robot/{args.robot}/plan", robot.on_plan),
+            session.liveliness().declare_token(f"{prefix}/robot/{args.robot}/alive/{zid}"),
+        ]
         publisher = session.declare_publisher(state_key, encoding=zenoh.Encoding.APPLICATION_JSON)
 
         def publish(tick, mode):
