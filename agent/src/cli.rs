@@ -3,10 +3,12 @@
 
 use crate::{driver, io, machine};
 use clap::Parser;
+use qfleet_common::fleet::FleetName;
 use qfleet_common::grid::{Grid, Pos};
 use qfleet_common::mapfile::load_map;
 use qfleet_common::planner::PlannerConfig;
-use qfleet_common::scenario::Scenario;
+use qfleet_common::planner::config::PlannerOverrides;
+use qfleet_common::scenario::{Scenario, ScenarioSource};
 use qfleet_common::wire::Encoding;
 use qfleet_net::{FleetKeys, Role, ZenohArgs};
 use std::path::PathBuf;
@@ -20,30 +22,28 @@ use std::time::Duration;
 pub struct Args {
     /// Scenario file (TOML) holding this robot. Alternatively --map/--scen/--agents, or --start/--goal.
     scenario: Option<PathBuf>,
-    /// MovingAI map file (with --scen and --agents).
-    #[arg(long, requires_all = ["scen", "agents"], conflicts_with = "scenario")]
+    /// MovingAI map file: with --scen and --agents the robots' source, with --start/--goal the
+    /// map (without it the map is fetched from the coordinator).
+    #[arg(long, alias = "map-file", conflicts_with = "scenario")]
     map: Option<PathBuf>,
-    /// MovingAI scenario file.
-    #[arg(long)]
+    /// MovingAI scenario file (with --map and --agents).
+    #[arg(long, requires_all = ["map", "agents"])]
     scen: Option<PathBuf>,
     /// Number of agents taken from the .scen file.
-    #[arg(long)]
+    #[arg(long, requires = "scen")]
     agents: Option<usize>,
-    /// Start cell `x,y` (with --goal; the map comes from --map-file or the coordinator).
-    #[arg(long, value_parser = parse_pos, requires = "goal", conflicts_with_all = ["scenario", "map"])]
+    /// Start cell `x,y` (with --goal; the map comes from --map or the coordinator).
+    #[arg(long, value_parser = parse_pos, requires = "goal", conflicts_with_all = ["scenario", "scen"])]
     start: Option<Pos>,
     /// Goal cell `x,y`.
     #[arg(long, value_parser = parse_pos, requires = "start")]
     goal: Option<Pos>,
-    /// MovingAI map file for --start/--goal (else the map is fetched from the coordinator).
-    #[arg(long, requires = "start")]
-    map_file: Option<PathBuf>,
     /// This robot's id.
     #[arg(long)]
     robot: u32,
     /// Fleet name: key expressions live under qfleet/{fleet}/.
     #[arg(long, default_value = "default")]
-    fleet: String,
+    fleet: FleetName,
     #[command(flatten)]
     zenoh: ZenohArgs,
     /// Tick length in milliseconds (default: the scenario's [run] tick_ms, else 100).
@@ -83,34 +83,28 @@ struct RobotSource {
 }
 
 fn robot_source(args: &Args) -> Result<RobotSource, String> {
-    let scenario = match (&args.scenario, &args.map, &args.scen, args.agents) {
-        (Some(path), ..) => Some(Scenario::load(path).map_err(|e| e.to_string())?),
-        (None, Some(map), Some(scen), Some(n)) => {
-            Some(Scenario::from_movingai(map, scen, n).map_err(|e| e.to_string())?)
-        }
-        _ => None,
-    };
-    if let Some(sc) = scenario {
-        let spec = sc
-            .robot(args.robot)
-            .ok_or_else(|| format!("robot {} is not in scenario {}", args.robot, sc.source.display()))?
-            .clone();
-        return Ok(RobotSource {
-            grid: Some(sc.grid.clone()),
-            start: spec.start,
-            goal: spec.goal,
-            start_time: spec.start_time,
-            scenario: Some(sc),
-        });
+    if let (Some(start), Some(goal)) = (args.start, args.goal) {
+        let grid = match &args.map {
+            Some(path) => Some(load_map(path).map_err(|e| e.to_string())?),
+            None => None,
+        };
+        return Ok(RobotSource { grid, start, goal, start_time: 0, scenario: None });
     }
-    let (Some(start), Some(goal)) = (args.start, args.goal) else {
-        return Err("give a scenario file, --map/--scen/--agents, or --start and --goal".into());
-    };
-    let grid = match &args.map_file {
-        Some(path) => Some(load_map(path).map_err(|e| e.to_string())?),
-        None => None,
-    };
-    Ok(RobotSource { grid, start, goal, start_time: 0, scenario: None })
+    let source =
+        ScenarioSource::from_parts(args.scenario.clone(), args.map.clone(), args.scen.clone(), args.agents)
+            .map_err(|e| format!("{e} (or --start and --goal)"))?;
+    let sc = source.load().map_err(|e| e.to_string())?;
+    let spec = sc
+        .robot(args.robot)
+        .ok_or_else(|| format!("robot {} is not in scenario {}", args.robot, sc.source.display()))?
+        .clone();
+    Ok(RobotSource {
+        grid: Some(sc.grid.clone()),
+        start: spec.start,
+        goal: spec.goal,
+        start_time: spec.start_time,
+        scenario: Some(sc),
+    })
 }
 
 fn check_cells(grid: &Grid, start: Pos, goal: Pos) -> Result<(), String> {
@@ -122,20 +116,12 @@ fn check_cells(grid: &Grid, start: Pos, goal: Pos) -> Result<(), String> {
     Ok(())
 }
 
-fn planner_config(source: &RobotSource, seed: Option<u64>) -> PlannerConfig {
-    let mut cfg = PlannerConfig::default();
-    if let Some(sc) = &source.scenario {
-        let p = &sc.planner;
-        cfg.window = p.window.unwrap_or(cfg.window);
-        cfg.slack = p.slack.unwrap_or(cfg.slack);
-        cfg.reads = p.reads.unwrap_or(cfg.reads);
-        cfg.sweeps = p.sweeps.unwrap_or(cfg.sweeps);
-        cfg.seed = p.seed.unwrap_or(cfg.seed);
-    }
-    if let Some(s) = seed {
-        cfg.seed = s;
-    }
-    cfg
+/// The local planner's settings: the same resolution as `plan` and `serve`
+/// (`PlannerConfig::resolve`), from the scenario's `[planner]` section when there is one.
+fn planner_config(source: &RobotSource, seed: Option<u64>) -> Result<PlannerConfig, String> {
+    let overrides = PlannerOverrides { seed, ..PlannerOverrides::default() };
+    let section = source.scenario.as_ref().map(|s| s.planner.clone()).unwrap_or_default();
+    PlannerConfig::resolve(&section, &overrides).map_err(|e| e.to_string())
 }
 
 /// Parse the command line and run the agent.
@@ -158,7 +144,7 @@ fn run(args: Args) -> Result<(), String> {
     if tick_ms == 0 {
         return Err("--tick-ms must be at least 1".into());
     }
-    let cfg = planner_config(&source, args.seed);
+    let cfg = planner_config(&source, args.seed)?;
     if let Some(grid) = &source.grid {
         check_cells(grid, source.start, source.goal)?;
     }

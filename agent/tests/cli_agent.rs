@@ -46,3 +46,33 @@ fn a_zero_tick_is_rejected() {
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("--tick-ms must be at least 1"), "{err}");
 }
+
+#[test]
+fn bad_planner_settings_name_the_scenario_file_and_line() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let text = std::fs::read_to_string(scenario("10x10-hard-4.toml")).expect("scenario");
+    let text = format!("{}\n", text.trim_end());
+    let line = text.lines().count() + 2;
+    for (extra, what) in [
+        ("[planner]\nannealer = \"annealing\"\n", "`sa`"),
+        ("[planner]\ncommit = 0\n", "commit"),
+        ("[planner]\nwindow = 0\n", "window"),
+    ] {
+        let path = dir.path().join("bad.toml");
+        std::fs::write(&path, format!("{text}{extra}")).expect("write");
+        let (code, err) = agent(&[path.to_str().expect("utf-8 path"), "--robot", "1"]);
+        assert_eq!(code, 2, "{extra}: {err}");
+        assert!(err.contains(&format!("bad.toml:{line}")) && err.contains(what), "{extra}: {err}");
+        assert!(!err.contains("panicked"), "{err}");
+    }
+}
+
+#[test]
+fn fleet_names_that_would_be_wildcards_are_refused() {
+    let path = scenario("10x10-hard-4.toml");
+    for name in ["a*", "x/y", "$", "a b", ""] {
+        let (code, err) = agent(&[&path, "--robot", "1", "--fleet", name]);
+        assert_eq!(code, 2, "--fleet {name:?}: {err}");
+        assert!(err.contains("--fleet"), "{err}");
+    }
+}

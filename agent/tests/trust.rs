@@ -5,10 +5,10 @@
 //! not fall back, and counts what it refused.
 
 use qfleet_common::wire::{Encoding, HeartbeatMsg, Mode, StateMsg, WIRE_VERSION};
+use qfleet_net::clock::unix_ms_now as unix_ms;
 use qfleet_net::payload::{decode_sample, put, zenoh_encoding};
 use qfleet_net::{FleetKeys, Role, ZenohArgs};
 use std::process::{Child, Command, Stdio};
-use qfleet_net::clock::unix_ms_now as unix_ms;
 use std::time::{Duration, Instant};
 
 struct Killed(Child);

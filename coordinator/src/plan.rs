@@ -9,6 +9,7 @@ use qfleet_common::Pos;
 use qfleet_common::checker::{self, CheckReport};
 use qfleet_common::classical::{self, CbsLimits, CbsResult, PriorityOrder, SearchLimits};
 use qfleet_common::distance::DistanceCache;
+use qfleet_common::planner::PlannerConfig;
 use qfleet_common::scenario::{MapfSolver, Scenario};
 use qfleet_common::solution::Solution;
 use serde_json::{Map, Value, json};
@@ -129,22 +130,20 @@ pub fn run(args: PlanArgs) -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    let seed = args.seed.or(scenario.planner.seed).unwrap_or(0);
-    let qubo_cfg = match solver {
-        SolverKind::Window => match crate::plan_qubo::config(&args.qubo, seed, &scenario, args.time_limit_ms)
-        {
-            Ok(cfg) => Some(cfg),
-            Err(message) => {
-                eprintln!("error: {message}");
-                return ExitCode::from(2);
-            }
-        },
-        _ => None,
+    // Every solver's settings come from the one resolution (a bad [planner] value fails any).
+    let cfg = match crate::plan_qubo::config(&args.qubo, args.seed, &scenario, args.time_limit_ms) {
+        Ok(cfg) => cfg,
+        Err(message) => {
+            eprintln!("error: {message}");
+            return ExitCode::from(2);
+        }
     };
+    let seed = cfg.seed;
+    let qubo_cfg = (solver == SolverKind::Window).then_some(&cfg);
     let started = Instant::now();
-    let outcome = match &qubo_cfg {
+    let outcome = match qubo_cfg {
         Some(cfg) => crate::plan_qubo::solve(&args.qubo, cfg, &scenario),
-        None => solve(solver, &args, &scenario),
+        None => solve(solver, &args, &cfg, &scenario),
     };
     let planning_ms = started.elapsed().as_secs_f64() * 1000.0;
     finish(&args, &scenario, solver, seed, outcome, planning_ms)
@@ -165,7 +164,7 @@ fn resolve_solver(args: &PlanArgs, scenario: &Scenario) -> Result<SolverKind, St
 }
 
 /// Run the chosen planner on the scenario.
-fn solve(solver: SolverKind, args: &PlanArgs, scenario: &Scenario) -> SolverOutcome {
+fn solve(solver: SolverKind, args: &PlanArgs, cfg: &PlannerConfig, scenario: &Scenario) -> SolverOutcome {
     let distances = DistanceCache::new();
     let (starts, goals) = (scenario.starts(), scenario.goals());
     let start_times: Vec<u32> =
@@ -197,10 +196,10 @@ fn solve(solver: SolverKind, args: &PlanArgs, scenario: &Scenario) -> SolverOutc
                 extra,
             }
         }
-        SolverKind::Lacam | SolverKind::Qubo => crate::plan_qubo::solve_anytime(solver, args, scenario),
+        SolverKind::Lacam | SolverKind::Qubo => crate::plan_qubo::solve_anytime(solver, args, cfg, scenario),
         SolverKind::Window => unreachable_qubo(),
         SolverKind::Cbs => {
-            let limit = args.time_limit_ms.map_or(Duration::from_secs(60), Duration::from_millis);
+            let limit = cfg.time_budget.unwrap_or(Duration::from_secs(60));
             let limits = CbsLimits { time_limit: Some(limit), ..CbsLimits::default() };
             let result =
                 classical::cbs_with_start_times(grid, &distances, &starts, &goals, &start_times, &limits);

@@ -79,7 +79,7 @@ pub struct QuboArgs {
 /// (resolved by `PlannerConfig::resolve`, the same as `serve` and the agent).
 pub fn config(
     args: &QuboArgs,
-    seed: u64,
+    seed: Option<u64>,
     scenario: &Scenario,
     time_limit_ms: Option<u64>,
 ) -> Result<PlannerConfig, String> {
@@ -89,7 +89,7 @@ pub fn config(
         slack: args.slack,
         reads: args.reads,
         sweeps: args.sweeps,
-        seed: Some(seed),
+        seed,
         annealer: args.annealer.map(|a| match a {
             AnnealerArg::Sa => Annealer::Sa,
             AnnealerArg::Exact => Annealer::Exact,
@@ -181,8 +181,13 @@ pub fn solve(args: &QuboArgs, cfg: &PlannerConfig, scenario: &Scenario) -> Solve
 }
 
 /// `--solver lacam` and `--solver qubo`: LaCAM, then refinement until the budget.
-pub fn solve_anytime(solver: SolverKind, args: &PlanArgs, scenario: &Scenario) -> SolverOutcome {
-    let seed = args.seed.or(scenario.planner.seed).unwrap_or(0);
+pub fn solve_anytime(
+    solver: SolverKind,
+    args: &PlanArgs,
+    cfg: &PlannerConfig,
+    scenario: &Scenario,
+) -> SolverOutcome {
+    let seed = cfg.seed;
     let refine =
         args.refine.unwrap_or(if solver == SolverKind::Qubo { RefineKind::Qubo } else { RefineKind::None });
     let refiner = match refine {
@@ -191,7 +196,7 @@ pub fn solve_anytime(solver: SolverKind, args: &PlanArgs, scenario: &Scenario) -
         RefineKind::None => Refiner::None,
     };
     let default_ms = if refiner == Refiner::None { 60_000 } else { 3_000 };
-    let budget = args.time_limit_ms.or(scenario.planner.time_limit_ms).unwrap_or(default_ms);
+    let budget = cfg.time_budget.map_or(default_ms, |d| u64::try_from(d.as_millis()).unwrap_or(u64::MAX));
     let mut lns = LnsConfig { refiner, seed, ..LnsConfig::default() };
     if args.qubo.annealer == Some(AnnealerArg::Qaoa) {
         lns.solver = SelectSolver::Qaoa;
@@ -202,10 +207,10 @@ pub fn solve_anytime(solver: SolverKind, args: &PlanArgs, scenario: &Scenario) -
     if let Some(s) = args.qubo.sweeps {
         lns.sweeps = s.max(1);
     }
-    let cfg = AnytimeConfig { time_limit: Duration::from_millis(budget), seed, lns, swap: true };
+    let anytime = AnytimeConfig { time_limit: Duration::from_millis(budget), seed, lns, swap: true };
     let start_times: Vec<u32> =
         scenario.robots.iter().map(|r| u32::try_from(r.start_time).unwrap_or(u32::MAX)).collect();
-    let plan = plan_anytime(&scenario.grid, &scenario.starts(), &scenario.goals(), &start_times, &cfg);
+    let plan = plan_anytime(&scenario.grid, &scenario.starts(), &scenario.goals(), &start_times, &anytime);
     let s = &plan.stats;
     let round = |x: f64| (x * 1000.0).round() / 1000.0;
     let mut extra = Map::new();

@@ -15,9 +15,10 @@ pub mod stats;
 
 use pipeline::{PlannerKind, WindowPlanner};
 use qfleet_common::distance::DistanceCache;
+use qfleet_common::fleet::FleetName;
 use qfleet_common::planner::PlannerConfig;
 use qfleet_common::planner::config::PlannerOverrides;
-use qfleet_common::scenario::{PlannerSection, Scenario};
+use qfleet_common::scenario::PlannerSection;
 use qfleet_net::{FleetKeys, Role, ZenohArgs};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -26,21 +27,11 @@ use std::time::Duration;
 
 #[derive(clap::Args, Debug)]
 pub struct ServeArgs {
-    /// Scenario file (TOML). Alternatively --map, --scen and --agents.
-    #[arg(required_unless_present = "map", conflicts_with = "map")]
-    pub scenario: Option<PathBuf>,
-    /// MovingAI map file.
-    #[arg(long, requires_all = ["scen", "agents"])]
-    pub map: Option<PathBuf>,
-    /// MovingAI scenario file.
-    #[arg(long)]
-    pub scen: Option<PathBuf>,
-    /// Number of agents taken from the .scen file.
-    #[arg(long)]
-    pub agents: Option<usize>,
+    #[command(flatten)]
+    pub source: crate::source::ScenarioSource,
     /// Fleet name: key expressions live under qfleet/{fleet}/.
     #[arg(long, default_value = "default")]
-    pub fleet: String,
+    pub fleet: FleetName,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
     /// Tick length in milliseconds (default: the scenario's [run] tick_ms, else 100).
@@ -66,16 +57,6 @@ pub struct ServeArgs {
     pub stats_out: Option<PathBuf>,
 }
 
-fn load_scenario(args: &ServeArgs) -> Result<Scenario, String> {
-    match (&args.scenario, &args.map, &args.scen, args.agents) {
-        (Some(path), _, _, _) => Scenario::load(path).map_err(|e| e.to_string()),
-        (None, Some(map), Some(scen), Some(n)) => {
-            Scenario::from_movingai(map, scen, n).map_err(|e| e.to_string())
-        }
-        _ => Err("give a scenario file, or --map, --scen and --agents".to_string()),
-    }
-}
-
 /// The planner settings: defaults, then the scenario's [planner] section, then flags
 /// (`PlannerConfig::resolve`, the same as `plan`).
 pub fn planner_config(section: &PlannerSection, seed: Option<u64>) -> Result<PlannerConfig, String> {
@@ -95,7 +76,7 @@ pub fn run(args: ServeArgs) -> ExitCode {
 }
 
 fn serve(args: ServeArgs) -> Result<(), String> {
-    let scenario = load_scenario(&args)?;
+    let scenario = args.source.load().map_err(|e| e.to_string())?;
     let cfg = planner_config(&scenario.planner, args.seed)?;
     let tick_ms = args.tick_ms.or(scenario.run.tick_ms).unwrap_or(100);
     if tick_ms == 0 {

@@ -233,11 +233,17 @@ fn bad_planner_settings_name_the_scenario_file_and_line() {
     ] {
         let path = dir.path().join("bad.toml");
         std::fs::write(&path, format!("{text}{extra}")).unwrap();
-        let out = run(&["plan", s(&path), "--solver", "window"]);
-        assert_no_panic(&out);
-        assert_eq!(code(&out), 2, "{extra}: {}", stderr(&out));
-        let err = stderr(&out);
-        assert!(err.contains(&format!("bad.toml:{line}")) && err.contains(what), "{extra}: {err}");
+        // `plan` and `serve` resolve the settings the same way, before anything starts.
+        for args in [vec!["plan", s(&path), "--solver", "window"], vec!["serve", s(&path)]] {
+            let out = run(&args);
+            assert_no_panic(&out);
+            assert_eq!(code(&out), 2, "{args:?} {extra}: {}", stderr(&out));
+            let err = stderr(&out);
+            assert!(
+                err.contains(&format!("bad.toml:{line}")) && err.contains(what),
+                "{args:?} {extra}: {err}"
+            );
+        }
     }
 }
 
