@@ -78,14 +78,14 @@ pub struct PlanArgs {
     /// Planner to use (default: the scenario's [planner] solver, else pp).
     #[arg(long, value_enum)]
     pub solver: Option<SolverKind>,
-    /// Robot order for --solver pp.
-    #[arg(long, value_enum, default_value = "input")]
-    pub order: OrderKind,
+    /// Robot order for --solver pp (default: input).
+    #[arg(long, value_enum)]
+    pub order: Option<OrderKind>,
     /// Random seed (default: the scenario's [planner] seed, else 0); recorded in the solution.
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Write the solution file here.
-    #[arg(long, value_name = "FILE")]
+    /// Write the solution file here (lacam3 format, as `run --solution-out`).
+    #[arg(long = "solution-out", alias = "out", value_name = "FILE")]
     pub out: Option<PathBuf>,
     /// Planning budget in milliseconds. CBS and the windowed planner give up after it (CBS:
     /// default 60000); for lacam and qubo it is the whole plan's anytime budget: the first
@@ -130,6 +130,10 @@ pub fn run(args: PlanArgs) -> ExitCode {
             return ExitCode::from(2);
         }
     };
+    if let Some(message) = inapplicable_flag(solver, &args) {
+        eprintln!("error: {message}");
+        return ExitCode::from(2);
+    }
     // Every solver's settings come from the one resolution (a bad [planner] value fails any).
     let cfg = match crate::plan_qubo::config(&args.qubo, args.seed, &scenario, args.time_limit_ms) {
         Ok(cfg) => cfg,
@@ -163,6 +167,47 @@ fn resolve_solver(args: &PlanArgs, scenario: &Scenario) -> Result<SolverKind, St
     })
 }
 
+/// A flag given that the chosen solver would ignore: an error, so a script never believes a
+/// setting took effect when it did not.
+fn inapplicable_flag(solver: SolverKind, args: &PlanArgs) -> Option<String> {
+    let q = &args.qubo;
+    let refines_by_qubo = match solver {
+        SolverKind::Qubo => args.refine.is_none_or(|r| r == RefineKind::Qubo),
+        SolverKind::Lacam => args.refine == Some(RefineKind::Qubo),
+        _ => false,
+    };
+    let window = solver == SolverKind::Window;
+    let given = [
+        ("--order", args.order.is_some(), solver == SolverKind::Pp, "pp"),
+        (
+            "--time-limit-ms",
+            args.time_limit_ms.is_some(),
+            solver != SolverKind::Pp,
+            "cbs, lacam, qubo and window",
+        ),
+        (
+            "--refine",
+            args.refine.is_some(),
+            matches!(solver, SolverKind::Lacam | SolverKind::Qubo),
+            "lacam and qubo",
+        ),
+        ("--annealer", q.annealer.is_some(), window || refines_by_qubo, "window, and qubo refinement"),
+        ("--reads", q.reads.is_some(), window || refines_by_qubo, "window, and qubo refinement"),
+        ("--sweeps", q.sweeps.is_some(), window || refines_by_qubo, "window, and qubo refinement"),
+        ("--window", q.window.is_some(), window, "window"),
+        ("--commit", q.commit.is_some(), window, "window"),
+        ("--slack", q.slack.is_some(), window, "window"),
+        ("--livelock-windows", q.livelock_windows.is_some(), window, "window"),
+        ("--penalties", q.penalties.is_some(), window, "window"),
+        ("--no-warm-start", q.no_warm_start, window, "window"),
+        ("--no-focus", q.no_focus, window, "window"),
+        ("--export-qubo", q.export_qubo.is_some(), window, "window"),
+    ];
+    given.iter().find(|(_, set, applies, _)| *set && !applies).map(|(flag, _, _, to)| {
+        format!("{flag} does nothing with --solver {}: it applies to {to}", solver.name())
+    })
+}
+
 /// Run the chosen planner on the scenario.
 fn solve(solver: SolverKind, args: &PlanArgs, cfg: &PlannerConfig, scenario: &Scenario) -> SolverOutcome {
     let distances = DistanceCache::new();
@@ -172,7 +217,7 @@ fn solve(solver: SolverKind, args: &PlanArgs, cfg: &PlannerConfig, scenario: &Sc
     let grid = &scenario.grid;
     match solver {
         SolverKind::Pp => {
-            let order = match args.order {
+            let order = match args.order.unwrap_or(OrderKind::Input) {
                 OrderKind::Input => PriorityOrder::Input,
                 OrderKind::Longest => PriorityOrder::LongestFirst,
             };

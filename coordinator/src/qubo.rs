@@ -35,7 +35,8 @@ pub enum SolverKind {
 #[derive(Args)]
 pub struct SolveArgs {
     file: PathBuf,
-    #[arg(long, value_enum, default_value = "sa")]
+    /// QUBO solver (the same word as `plan --annealer`).
+    #[arg(long = "annealer", alias = "solver", value_enum, default_value = "sa")]
     solver: SolverKind,
     #[arg(long, default_value_t = 100)]
     reads: usize,
@@ -63,7 +64,8 @@ pub struct RandomArgs {
     degree: usize,
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    #[arg(long)]
+    /// Write the QUBO here (dimod COO).
+    #[arg(long = "qubo-out", alias = "out", value_name = "FILE")]
     out: PathBuf,
 }
 

@@ -43,8 +43,8 @@ pub struct ServeArgs {
     /// Planner seed (default: the scenario's, else the planner's).
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Window planner.
-    #[arg(long, value_enum, default_value = "qubo")]
+    /// How the windows are planned (`[run] window_planner`).
+    #[arg(long = "window-planner", alias = "planner", value_enum, default_value = "qubo")]
     pub planner: PlannerKind,
     /// Robots that must be seen before tick 0 (default: the scenario's robots starting at 0).
     #[arg(long)]

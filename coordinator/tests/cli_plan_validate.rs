@@ -51,6 +51,7 @@ fn plan_cbs_on_paper_scenario_then_validate_exits_0() {
     let dir = TempDir::new().unwrap();
     let sol = dir.path().join("hard.txt");
     let scenario = paper("10x10-hard-4.toml");
+    // `--out` is the old spelling of `--solution-out`, kept as an alias.
     let out = run(&["plan", s(&scenario), "--solver", "cbs", "--out", s(&sol)]);
     assert_eq!(code(&out), 0, "{}", stderr(&out));
     let line = json_line(&out);
@@ -87,7 +88,7 @@ fn plan_pp_from_movingai_then_validate_with_map_and_with_scen() {
         "pp",
         "--order",
         "longest",
-        "--out",
+        "--solution-out",
         s(&sol),
     ]);
     assert_eq!(code(&out), 0, "{}", stderr(&out));
@@ -207,7 +208,7 @@ fn plan_that_gives_up_exits_1_and_writes_an_unsolved_file() {
         "cbs",
         "--time-limit-ms",
         "1",
-        "--out",
+        "--solution-out",
         s(&sol),
     ]);
     assert_eq!(code(&out), 1, "{}", stderr(&out));
@@ -278,7 +279,7 @@ fn lacam_solves_the_tiny_hard_maps_and_validate_agrees() {
             "lacam",
             "--seed",
             "1",
-            "--out",
+            "--solution-out",
             s(&sol),
         ]);
         assert_eq!(code(&out), 0, "{name}: {}", stderr(&out));
@@ -324,4 +325,29 @@ fn lacam_reports_an_unsolvable_instance_and_exits_1() {
         assert!(line["reason"].as_str().unwrap().contains("unsolvable"), "{solver}: {line}");
         assert_no_panic(&out);
     }
+}
+
+#[test]
+fn a_flag_the_chosen_solver_would_ignore_is_an_error() {
+    let scenario = paper("5x5-easy-1.toml");
+    for (solver, flag, value) in [
+        ("pp", "--window", Some("3")),
+        ("cbs", "--order", Some("longest")),
+        ("pp", "--time-limit-ms", Some("100")),
+        ("cbs", "--refine", Some("pp")),
+        ("lacam", "--annealer", Some("exact")),
+        ("qubo", "--export-qubo", Some("x")),
+        ("qubo", "--no-focus", None),
+    ] {
+        let mut args = vec!["plan", s(&scenario), "--solver", solver, flag];
+        args.extend(value);
+        let out = run(&args);
+        assert_no_panic(&out);
+        assert_eq!(code(&out), 2, "{args:?}: {}", stderr(&out));
+        let err = stderr(&out);
+        assert!(err.contains(&format!("{flag} does nothing with --solver {solver}")), "{err}");
+    }
+    // The same flags where they apply are accepted.
+    let out = run(&["plan", s(&scenario), "--solver", "lacam", "--refine", "qubo", "--annealer", "exact"]);
+    assert_eq!(code(&out), 0, "{}", stderr(&out));
 }

@@ -289,7 +289,7 @@ impl Fleet {
             args.extend(["--lead-ms".into(), lead.to_string()]);
         }
         if let Some(planner) = &self.settings.planner {
-            args.extend(["--planner".into(), planner.to_string()]);
+            args.extend(["--window-planner".into(), planner.to_string()]);
         }
         let log = self.work_dir.join(format!("coordinator-{n}.log"));
         let child = ChildGuard::spawn(&format!("coordinator-{n}"), &self.binaries.coordinator, &args, &log)

@@ -167,11 +167,12 @@ fn bad_settings_in_a_scenario_file_name_the_file_and_line_before_anything_starts
 #[test]
 fn fleet_names_with_wildcards_are_refused_on_the_command_line() {
     let scenario = workspace().join("scenarios/paper/5x5-easy-1.toml");
-    for name in ["a*", "a/b", "$x", ""] {
+    // `--fleet-name` is the old spelling of `--fleet`, kept as an alias.
+    for (flag, name) in [("--fleet", "a*"), ("--fleet", "a/b"), ("--fleet-name", "$x"), ("--fleet", "")] {
         let out = Command::new(env!("CARGO_BIN_EXE_qfleet-scenario"))
             .arg("run")
             .arg(&scenario)
-            .args(["--fleet-name", name])
+            .args([flag, name])
             .output()
             .unwrap();
         assert_eq!(out.status.code(), Some(2), "{name}");

@@ -22,7 +22,9 @@ pub struct RunSection {
     pub silence_ms: Option<u64>,
     /// The coordinator publishes each window this long before it starts.
     pub lead_ms: Option<u64>,
-    /// Coordinator planner: `qubo` or `classical`.
+    /// How the coordinator plans its windows (`window_planner`; `planner` is the old spelling):
+    /// `qubo` or `classical`.
+    #[serde(rename = "window_planner", alias = "planner")]
     pub planner: Option<super::FleetPlanner>,
     /// Seed handed to the coordinator and (offset by robot id) to the agents.
     pub seed: Option<u64>,

@@ -45,7 +45,7 @@ struct CredentialsArgs {
     #[arg(long)]
     robots: String,
     /// Output folder (ca/, coordinator/, robot-{id}/, observer/).
-    #[arg(long)]
+    #[arg(long = "out-dir", alias = "out", value_name = "DIR")]
     out: PathBuf,
     /// Subject alternative name of every member certificate (repeatable; default: localhost,
     /// 127.0.0.1 and ::1). Give the host names or addresses the members are reached at.
@@ -80,8 +80,9 @@ struct FleetArgs {
     /// Coordinator's plan lead time in ms.
     #[arg(long)]
     lead_ms: Option<u64>,
-    /// Coordinator planner.
-    #[arg(long, value_parser = PossibleValuesParser::new(FleetPlanner::NAMES).try_map(|s| s.parse::<FleetPlanner>()))]
+    /// How the coordinator plans its windows (`[run] window_planner`): qubo (the windowed QUBO
+    /// planner, classical on a missed deadline) or classical.
+    #[arg(long, alias = "planner", value_parser = PossibleValuesParser::new(FleetPlanner::NAMES).try_map(|s| s.parse::<FleetPlanner>()))]
     planner: Option<FleetPlanner>,
     /// Seed for the coordinator and agents.
     #[arg(long)]
@@ -98,7 +99,7 @@ struct RunArgs {
     #[arg(long = "fault", value_name = "ACTION@TICK", long_help = format!("ACTION@TICK, repeatable; replaces the scenario's [[faults]]. Actions: {FAULT_ACTIONS}"))]
     faults: Vec<String>,
     /// Name of the Zenoh fleet (default: unique per run); no * $ / # ? or spaces.
-    #[arg(long)]
+    #[arg(long = "fleet", alias = "fleet-name", value_name = "FLEET")]
     fleet_name: Option<FleetName>,
     /// Write the report as JSON here.
     #[arg(long)]
@@ -140,7 +141,7 @@ struct StudyArgs {
     #[command(flatten)]
     fleet: FleetArgs,
     /// Output directory for results.md, results.csv, results.svg and the run reports.
-    #[arg(long, default_value = "study-out")]
+    #[arg(long = "out-dir", alias = "out", value_name = "DIR", default_value = "study-out")]
     out: PathBuf,
 }
 
