@@ -22,7 +22,7 @@ enum Command {
     Plan(plan::PlanArgs),
     /// Check a solution file against a map or scenario.
     Validate(validate::ValidateArgs),
-    /// QUBO tools: solve, energy, spy.
+    /// QUBO tools: solve, energy, spy, random.
     #[command(subcommand)]
     Qubo(qubo::QuboCommand),
     /// Run the fleet coordinator over Zenoh.

@@ -183,29 +183,42 @@ fn assert_others_finish_around_dead_agent(id: u32, tick: u64) {
     assert!(!r.success, "a robot that never arrives is not a success");
     assert_valid_motion(&outcome, &[dead]);
     // The dead robot stays where it was killed: from what robots reported (not the executed
-    // trajectories, which fill gaps with the last cell), it sent no state from another cell
-    // after the kill, and no other robot ever reported standing on its last cell afterwards.
+    // trajectories, which fill gaps with the last cell), its last state is of about the kill's
+    // tick (a state sent just before SIGKILL may be recorded just after it on a loaded
+    // machine, so the runner's kill time does not separate before from after), and no other
+    // robot ever reported standing on that cell after it.
     let killed = fault_time(&outcome, FaultAction::KillAgent(id));
-    let states = |after: f64| {
-        outcome.trace.iter().filter(move |l| l.t_ms > after).filter_map(|l| match &l.event {
-            TraceEvent::State(s) => Some(s.clone()),
-            _ => None,
-        })
-    };
-    let last = outcome
+    let (final_ms, final_state) = outcome
         .trace
         .iter()
-        .filter(|l| l.t_ms <= killed)
         .filter_map(|l| match &l.event {
-            TraceEvent::State(s) if s.robot == id => Some(s.pos),
+            TraceEvent::State(s) if s.robot == id => Some((l.t_ms, s.clone())),
             _ => None,
         })
         .next_back()
         .expect("the robot reported before it was killed");
+    let before_kill = outcome
+        .trace
+        .iter()
+        .filter(|l| l.t_ms <= killed)
+        .filter_map(|l| match &l.event {
+            TraceEvent::State(s) if s.robot == id => Some(s.tick),
+            _ => None,
+        })
+        .max()
+        .expect("the robot reported before it was killed");
+    assert!(final_state.tick <= before_kill + 1, "the dead robot kept going: {final_state:?}");
+    let last = final_state.pos;
     assert_ne!(qfleet_common::wire::from_wire_pos(last), outcome.scenario.robots[dead].goal);
-    assert!(states(killed).filter(|s| s.robot == id).all(|s| s.pos == last), "the dead robot moved");
-    let trespass: Vec<u32> =
-        states(killed).filter(|s| s.robot != id && s.pos == last).map(|s| s.robot).collect();
+    let trespass: Vec<u32> = outcome
+        .trace
+        .iter()
+        .filter(|l| l.t_ms > final_ms)
+        .filter_map(|l| match &l.event {
+            TraceEvent::State(s) if s.robot != id && s.pos == last => Some(s.robot),
+            _ => None,
+        })
+        .collect();
     assert!(trespass.is_empty(), "robots {trespass:?} reported standing on the dead robot's cell");
     assert_eq!(outcome.ended, Ended::AllArrived);
 }

@@ -7,7 +7,7 @@
 //! - one-hot `2P (1 - sum_c x[r,t,c])^2` per robot and step,
 //! - adjacency `P x[r,t,a] (1 - sum_{b in moves(a)} x[r,t+1,b])` (sparse: only real moves are
 //!   coupled). Together with the doubled one-hot weight the sum of both is at least `P` on any
-//!   state that breaks one of them (see the README's "QUBO planner" section for the argument),
+//!   state that breaks one of them (see docs/qubo.md for the argument),
 //! - vertex `P x[r1,t,c] x[r2,t,c]`,
 //! - swap: for each pair of opposite moves `r1: a -> b`, `r2: b -> a` at the same step, a
 //!   Rosenberg penalty `P (3y + x1 x2 - 2 x1 y - 2 x2 y)` ties each move variable to its product,

@@ -82,7 +82,7 @@ struct FleetArgs {
     lead_ms: Option<u64>,
     /// How the coordinator plans its windows (`[run] window_planner`): qubo (the windowed QUBO
     /// planner, classical on a missed deadline) or classical.
-    #[arg(long, alias = "planner", value_parser = PossibleValuesParser::new(FleetPlanner::NAMES).try_map(|s| s.parse::<FleetPlanner>()))]
+    #[arg(long = "window-planner", alias = "planner", value_parser = PossibleValuesParser::new(FleetPlanner::NAMES).try_map(|s| s.parse::<FleetPlanner>()))]
     planner: Option<FleetPlanner>,
     /// Seed for the coordinator and agents.
     #[arg(long)]
