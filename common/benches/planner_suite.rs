@@ -142,14 +142,38 @@ struct AnytimeRun {
     beyond_pp: u64,
 }
 
+/// CPU time of this thread in ms (Linux schedstat; 0 elsewhere): a measure of work that other
+/// load on the machine disturbs less than wall-clock time.
+fn cpu_ms() -> f64 {
+    std::fs::read_to_string("/proc/thread-self/schedstat")
+        .ok()
+        .and_then(|s| s.split_whitespace().next().and_then(|v| v.parse::<f64>().ok()))
+        .map_or(0.0, |ns| ns / 1e6)
+}
+
 fn anytime(inst: &Instance, refiner: Refiner, seed: u64, budget: Duration) -> AnytimeRun {
+    // PLANNER_SUITE_ITERS=N: stop after N iterations instead of at the budget (for comparing
+    // variants by work on a loaded machine)
+    let max_iterations = std::env::var("PLANNER_SUITE_ITERS").ok().and_then(|v| v.parse().ok());
     let cfg = AnytimeConfig {
-        time_limit: budget,
+        time_limit: if max_iterations.is_some() { Duration::from_secs(600) } else { budget },
         seed,
-        lns: LnsConfig { refiner, ..LnsConfig::default() },
+        lns: LnsConfig { refiner, max_iterations, ..LnsConfig::default() },
         swap: true,
     };
+    let cpu = cpu_ms();
     let p = plan_anytime(&inst.grid, &inst.starts, &inst.goals, &[], &cfg);
+    if std::env::var_os("PLANNER_SUITE_STATS").is_some() {
+        eprintln!(
+            "{} {} {}: cpu {:.0} ms, soc/lb {:.3}, {:?}",
+            inst.map,
+            inst.n,
+            refiner.name(),
+            cpu_ms() - cpu,
+            p.stats.soc_final as f64 / lb(inst) as f64,
+            p.stats
+        );
+    }
     AnytimeRun {
         soc: p.solved.then(|| checked_soc(inst, &p.paths)),
         first_ms: p.first_solution_ms,
@@ -186,6 +210,10 @@ fn main() {
     let budget = Duration::from_millis(value("--budget-ms").unwrap_or(3000));
     let seed = value("--seed").unwrap_or(0);
     let quick = args.iter().any(|a| a == "--quick");
+    // `--only MAP` or `--only MAP:N`: run the matching instances only
+    // `--no-vanilla`: skip the vanilla LaCAM column (it spends the whole budget where it fails)
+    let no_vanilla = args.iter().any(|a| a == "--no-vanilla");
+    let only = args.iter().position(|a| a == "--only").and_then(|i| args.get(i + 1)).cloned();
     println!("budget {} ms, seed {seed}, rayon threads {}", budget.as_millis(), rayon::current_num_threads());
     println!();
     println!(
@@ -198,8 +226,15 @@ fn main() {
     let (mut solved, mut total) = (0, 0);
     let (mut qubo_wins, mut pp_wins, mut ties) = (0, 0, 0);
     for inst in suite(quick) {
+        if let Some(o) = &only {
+            let (m, n) = o.split_once(':').map_or((o.as_str(), None), |(m, n)| (m, n.parse::<usize>().ok()));
+            if inst.map != m || n.is_some_and(|n| n != inst.n) {
+                continue;
+            }
+        }
         let lb = lb(&inst);
-        let vanilla = first(&inst, false, seed, budget);
+        let vanilla =
+            if no_vanilla { FirstRun { ms: 0.0, soc: None } } else { first(&inst, false, seed, budget) };
         let lacam_run = first(&inst, true, seed, budget);
         let pp = anytime(&inst, Refiner::Pp, seed, budget);
         let qubo = anytime(&inst, Refiner::Qubo, seed, budget);

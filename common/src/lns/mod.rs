@@ -1,14 +1,19 @@
 //! Anytime refinement of a complete plan by large-neighbourhood search (MAPF-LNS, Li et al.
 //! 2021; MAPF-LNS2, 2022).
 //!
-//! Each iteration frees a small group of robots (chosen by [`neighbourhood`]), keeps everyone
-//! else as space-time obstacles ([`table`]), re-plans the group and keeps the result when the
-//! sum of costs drops. The group is re-planned by one of:
-//! - [`Refiner::Pp`]: prioritised planning in a random order with space-time A* ([`astar`]);
-//! - [`Refiner::Qubo`]: candidate paths per robot (its current path, its shortest path ignoring
-//!   the group, and the paths of several prioritised orders) and a path-selection QUBO
-//!   ([`path_select`]) that picks one per robot, solved by exact enumeration, simulated
-//!   annealing or simulated QAOA;
+//! Each iteration frees a small group of robots (rule and size chosen adaptively by
+//! [`neighbourhood`]), keeps everyone else as space-time obstacles ([`table`]), re-plans the
+//! group with space-time A* ([`astar`]) and keeps the result when the sum of costs drops. The
+//! group is re-planned by one of:
+//! - [`Refiner::Pp`]: prioritised planning in a random order; the iteration is lost when a robot
+//!   finds no path;
+//! - [`Refiner::Qubo`]: the same prioritised pass (a robot that finds no path keeps its old
+//!   one and the pass goes on), optionally more orders and each robot's shortest path ignoring
+//!   the group; every robot then has its old path and its re-planned ones as candidates, and a
+//!   path-selection QUBO ([`path_select`]) picks one per robot: the cheapest conflict-free
+//!   combination, solved by exact enumeration, simulated annealing or simulated QAOA. The
+//!   prioritised set and the old paths are both combinations the QUBO can pick, so its choice is
+//!   never worse than either, and it salvages passes that prioritised planning alone would drop;
 //! - [`Refiner::None`]: no refinement (the first solution is the plan).
 //!
 //! Deterministic for a seed: the only randomness is the seeded generator, and the time budget
@@ -23,6 +28,7 @@ use crate::classical::pibt::Adjacency;
 use crate::classical::{Time, path_cost};
 use crate::distance::{DistanceCache, DistanceTable};
 use crate::grid::{Grid, Pos};
+use astar::Searcher;
 use neighbourhood::{Adaptive, Context, RULES};
 use path_select::SelectSolver;
 use rand::SeedableRng;
@@ -59,9 +65,9 @@ impl Refiner {
 #[derive(Clone, Debug)]
 pub struct LnsConfig {
     pub refiner: Refiner,
-    /// Robots freed per iteration.
-    pub group_size: usize,
-    /// Prioritised orders whose paths become candidates of the QUBO.
+    /// Group sizes the adaptive choice draws from (robots freed per iteration).
+    pub group_sizes: Vec<usize>,
+    /// Prioritised orders whose paths become candidates of the QUBO (at least one).
     pub pp_orders: usize,
     /// Also give each robot its shortest path ignoring the rest of the group as a candidate.
     pub shortest_candidates: bool,
@@ -78,9 +84,9 @@ impl Default for LnsConfig {
     fn default() -> Self {
         LnsConfig {
             refiner: Refiner::Qubo,
-            group_size: 8,
+            group_sizes: vec![4, 8, 16],
             pp_orders: 1,
-            shortest_candidates: true,
+            shortest_candidates: false,
             seed: 0,
             solver: SelectSolver::Auto,
             reads: 16,
@@ -104,14 +110,21 @@ pub struct LnsStats {
     pub pp_improved_soc: u64,
     /// QUBO iterations whose choice beat every complete prioritised candidate set.
     pub qubo_beat_pp: u64,
-    /// The part of `qubo_improved_soc` beyond the best prioritised candidate set.
+    /// The part of `qubo_improved_soc` beyond the best complete prioritised candidate set.
     pub qubo_beyond_pp_soc: u64,
-    /// Largest selection QUBO (variables).
+    /// Largest selection QUBO (variables, after presolve).
     pub qubo_vars_max: u64,
     /// Selection QUBOs solved, by solver: exact, sa, qaoa.
     pub qubo_solves: [u64; 3],
+    /// QUBO iterations decided by presolve alone (no interacting candidates left).
+    pub qubo_presolved: u64,
     /// Accepted iterations per neighbourhood rule (random walk, intersection, random).
     pub accepted_by_rule: [u64; 3],
+    /// Space-time A* searches and the ones that found no path.
+    pub searches: u64,
+    pub searches_failed: u64,
+    /// Expansions over all searches.
+    pub expansions: u64,
 }
 
 /// The instance being refined.
@@ -133,23 +146,41 @@ struct State<'a> {
     paths: Vec<Vec<u32>>,
     table: PathTable,
     max_expansions: usize,
+    searcher: Searcher,
+    searches: u64,
+    searches_failed: u64,
+    expansions: u64,
     grid: &'a Grid,
 }
 
+/// A prioritised pass: per robot of the order, its new path or `None` when it found none.
+struct Pass {
+    paths: Vec<Option<Vec<u32>>>,
+}
+
+impl Pass {
+    fn complete(&self) -> bool {
+        self.paths.iter().all(Option::is_some)
+    }
+}
+
 impl State<'_> {
-    fn prefix(&self, r: usize) -> Option<Vec<u32>> {
-        let t0 = self.pinned[r] as usize;
-        (t0 > 0).then(|| vec![self.starts[r]; t0 + 1])
+    fn prefix_len(&self, r: usize) -> usize {
+        self.pinned[r] as usize
     }
 
     fn pin(&mut self, r: usize) {
-        if let Some(p) = self.prefix(r) {
+        let t0 = self.prefix_len(r);
+        if t0 > 0 {
+            let p = vec![self.starts[r]; t0 + 1];
             self.table.add(r as u32, &p, false);
         }
     }
 
     fn unpin(&mut self, r: usize) {
-        if let Some(p) = self.prefix(r) {
+        let t0 = self.prefix_len(r);
+        if t0 > 0 {
+            let p = vec![self.starts[r]; t0 + 1];
             self.table.remove(r as u32, &p);
         }
     }
@@ -158,7 +189,7 @@ impl State<'_> {
     fn shortest(&mut self, r: usize) -> Option<Vec<u32>> {
         self.unpin(r);
         let t0 = self.pinned[r];
-        let found = astar::plan(&astar::Query {
+        let found = self.searcher.plan_sipp(&astar::Query {
             table: &self.table,
             adj: &self.adj,
             dist: &self.dist[r],
@@ -168,40 +199,51 @@ impl State<'_> {
             max_expansions: self.max_expansions,
         });
         self.pin(r);
+        self.searches += 1;
+        self.expansions += self.searcher.expansions as u64;
+        self.searches_failed += u64::from(found.is_none());
         found.map(|tail| {
+            if t0 == 0 {
+                return tail;
+            }
             let mut full = vec![self.starts[r]; t0 as usize];
             full.extend(tail);
             full
         })
     }
 
-    /// Prioritised planning of `order`; the table is left as it was (group out, pins in).
-    fn plan_order(&mut self, order: &[usize]) -> Option<Vec<Vec<u32>>> {
-        let mut planned: Vec<(usize, Vec<u32>)> = Vec::new();
-        let mut ok = true;
+    /// Prioritised planning of `order` (robots of a group that is out of the table). With
+    /// `keep_going`, a robot that finds no path is put back on `fallback[r]` and the pass goes
+    /// on; without, the pass stops there. The table is left as it was (group out, pins in).
+    fn pass(&mut self, order: &[usize], keep_going: bool, fallback: &dyn Fn(usize) -> Vec<u32>) -> Pass {
+        let mut placed: Vec<(usize, Vec<u32>)> = Vec::with_capacity(order.len());
+        let mut out = Vec::with_capacity(order.len());
         for &r in order {
             match self.shortest(r) {
                 Some(p) => {
                     self.unpin(r);
                     self.table.add(r as u32, &p, true);
-                    planned.push((r, p));
+                    placed.push((r, p.clone()));
+                    out.push(Some(p));
                 }
                 None => {
-                    ok = false;
-                    break;
+                    out.push(None);
+                    if !keep_going {
+                        break;
+                    }
+                    let p = fallback(r);
+                    self.unpin(r);
+                    self.table.add(r as u32, &p, true);
+                    placed.push((r, p));
                 }
             }
         }
-        for (r, p) in &planned {
+        for (r, p) in &placed {
             self.table.remove(*r as u32, p);
             self.pin(*r);
         }
-        if !ok {
-            return None;
-        }
-        let mut by_robot: Vec<(usize, Vec<u32>)> = planned;
-        by_robot.sort_by_key(|(r, _)| order.iter().position(|x| x == r));
-        Some(by_robot.into_iter().map(|(_, p)| p).collect())
+        out.resize(order.len(), None);
+        Pass { paths: out }
     }
 
     fn take_out(&mut self, group: &[usize]) {
@@ -216,10 +258,11 @@ impl State<'_> {
     }
 
     fn put_in(&mut self, group: &[usize], new: Option<Vec<Vec<u32>>>) {
+        let mut new = new;
         for (i, &r) in group.iter().enumerate() {
             self.unpin(r);
-            if let Some(paths) = &new {
-                self.paths[r] = paths[i].clone();
+            if let Some(paths) = &mut new {
+                self.paths[r] = std::mem::take(&mut paths[i]);
             }
             let p = std::mem::take(&mut self.paths[r]);
             self.table.add(r as u32, &p, true);
@@ -255,6 +298,10 @@ pub fn refine(
         paths: Vec::with_capacity(n),
         table: PathTable::new(grid.cell_count()),
         max_expansions: 8 * grid.free_count() + 10_000,
+        searcher: Searcher::default(),
+        searches: 0,
+        searches_failed: 0,
+        expansions: 0,
         grid,
     };
     for (r, path) in paths.iter().enumerate() {
@@ -265,21 +312,26 @@ pub fn refine(
         state.paths.push(cells);
     }
     let lb: u64 = (0..n).map(|r| u64::from(state.dist[r].get(state.starts[r] as usize))).sum();
-    let mut stats = LnsStats { soc_first: state.soc(), ..LnsStats::default() };
+    let mut soc = state.soc();
+    let mut stats = LnsStats { soc_first: soc, ..LnsStats::default() };
     let junctions: Vec<u32> = (0..grid.cell_count() as u32)
         .filter(|&c| grid.is_free_id(c as usize) && state.adj.degree(c) >= 3)
         .collect();
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(cfg.seed ^ 0x6c6e_735f_7365_6564);
-    let mut adaptive = Adaptive::default();
+    let mut rules = Adaptive::new(RULES.len());
+    let sizes: Vec<usize> = if cfg.group_sizes.is_empty() { vec![8] } else { cfg.group_sizes.clone() };
+    let mut size_choice = Adaptive::new(sizes.len());
     let mut tabu = HashSet::new();
     while cfg.refiner != Refiner::None
         && n > 0
-        && state.soc() > lb
+        && soc > lb
         && Instant::now() < deadline
         && cfg.max_iterations.is_none_or(|m| stats.iterations < m as u64)
     {
         stats.iterations += 1;
-        let rule = adaptive.pick(&mut rng);
+        let rule = rules.pick(&mut rng);
+        let size_arm = size_choice.pick(&mut rng);
+        let size = sizes[size_arm].max(1);
         let group = {
             let ctx = Context {
                 adj: &state.adj,
@@ -288,21 +340,21 @@ pub fn refine(
                 dist: &state.dist,
                 junctions: &junctions,
             };
-            neighbourhood::select(RULES[rule], &ctx, cfg.group_size, &mut tabu, &mut rng)
+            neighbourhood::select(RULES[rule], &ctx, size, &mut tabu, &mut rng)
         };
         let old: Vec<Vec<u32>> = group.iter().map(|&r| state.paths[r].clone()).collect();
         let old_cost = group_cost(&old);
         state.take_out(&group);
         let new = match cfg.refiner {
             Refiner::Pp => {
-                let mut order = group.clone();
+                let mut order: Vec<usize> = (0..group.len()).collect();
                 order.shuffle(&mut rng);
-                state.plan_order(&order).map(|set| {
-                    // back to group order
+                let robots: Vec<usize> = order.iter().map(|&i| group[i]).collect();
+                let pass = state.pass(&robots, false, &|_| Vec::new());
+                pass.complete().then(|| {
                     let mut out = vec![Vec::new(); group.len()];
-                    for (k, &r) in order.iter().enumerate() {
-                        let i = group.iter().position(|&x| x == r).unwrap_or(0);
-                        out[i] = set[k].clone();
+                    for (k, p) in pass.paths.into_iter().enumerate() {
+                        out[order[k]] = p.unwrap_or_default();
                     }
                     out
                 })
@@ -310,10 +362,15 @@ pub fn refine(
             Refiner::Qubo => Some(qubo_step(&mut state, &group, &old, cfg, &mut rng, &mut stats)),
             Refiner::None => None,
         };
-        let improved = new.as_ref().is_some_and(|p| group_cost(p) < old_cost);
-        let gain = if improved { old_cost - new.as_ref().map_or(old_cost, |p| group_cost(p)) } else { 0 };
+        let new_cost = new.as_ref().map_or(old_cost, |p| group_cost(p));
+        let improved = new_cost < old_cost;
+        let gain = if improved { old_cost - new_cost } else { 0 };
         state.put_in(&group, if improved { new } else { None });
-        adaptive.update(rule, gain);
+        soc -= gain;
+        // a bigger group costs proportionally more: reward the gain per freed robot
+        let reward = gain as f64 / group.len().max(1) as f64;
+        rules.update(rule, reward);
+        size_choice.update(size_arm, reward);
         if improved {
             stats.accepted += 1;
             stats.accepted_by_rule[rule] += 1;
@@ -324,6 +381,9 @@ pub fn refine(
         }
     }
     stats.soc_final = state.soc();
+    stats.searches = state.searches;
+    stats.searches_failed = state.searches_failed;
+    stats.expansions = state.expansions;
     let mut out: Vec<Vec<Pos>> =
         state.paths.iter().map(|p| p.iter().map(|&c| state.grid.pos(c as usize)).collect()).collect();
     crate::classical::pad_paths(&mut out);
@@ -331,7 +391,8 @@ pub fn refine(
 }
 
 /// Candidates, selection QUBO, solve: the group's new paths in group order (never worse than
-/// `old`, which is always a candidate).
+/// `old`, which is always a candidate, nor than a complete prioritised pass, which is one
+/// selection of candidates).
 fn qubo_step(
     state: &mut State,
     group: &[usize],
@@ -346,6 +407,38 @@ fn qubo_step(
             candidates[i].push(p);
         }
     };
+    let mut best_pp = group_cost(old);
+    let index: Vec<(usize, usize)> = {
+        let mut v: Vec<(usize, usize)> = group.iter().enumerate().map(|(i, &r)| (r, i)).collect();
+        v.sort_unstable();
+        v
+    };
+    let old_of = |r: usize| -> Vec<u32> {
+        index.binary_search_by_key(&r, |&(x, _)| x).map_or_else(|_| Vec::new(), |k| old[index[k].1].clone())
+    };
+    // valid choices to start from: the old paths, and each complete prioritised pass
+    let mut starts: Vec<Vec<usize>> = vec![vec![0; group.len()]];
+    for _ in 0..cfg.pp_orders.max(1) {
+        let mut order: Vec<usize> = (0..group.len()).collect();
+        order.shuffle(rng);
+        let robots: Vec<usize> = order.iter().map(|&i| group[i]).collect();
+        let pass = state.pass(&robots, true, &old_of);
+        let complete = pass.complete();
+        if complete {
+            best_pp = best_pp.min(pass.paths.iter().flatten().map(|p| p.len() as u64 - 1).sum());
+        }
+        let mut choice = vec![0; group.len()];
+        for (k, p) in pass.paths.into_iter().enumerate() {
+            if let Some(p) = p {
+                let i = order[k];
+                add(&mut candidates, i, p.clone());
+                choice[i] = candidates[i].iter().position(|c| *c == p).unwrap_or(0);
+            }
+        }
+        if complete {
+            starts.push(choice);
+        }
+    }
     if cfg.shortest_candidates {
         for (i, &r) in group.iter().enumerate() {
             if let Some(p) = state.shortest(r) {
@@ -353,41 +446,98 @@ fn qubo_step(
             }
         }
     }
-    let mut best_pp = group_cost(old);
-    for _ in 0..cfg.pp_orders {
-        let mut order: Vec<usize> = (0..group.len()).collect();
-        order.shuffle(rng);
-        let robots: Vec<usize> = order.iter().map(|&i| group[i]).collect();
-        if let Some(set) = state.plan_order(&robots) {
-            best_pp = best_pp.min(group_cost(&set));
-            for (k, p) in set.into_iter().enumerate() {
-                add(&mut candidates, order[k], p);
-            }
-        }
+    let sel =
+        path_select::select(&candidates, &starts, cfg.solver, rand::Rng::random(rng), cfg.reads, cfg.sweeps);
+    stats.qubo_vars_max = stats.qubo_vars_max.max(sel.vars as u64);
+    match sel.solver {
+        Some("exact") => stats.qubo_solves[0] += 1,
+        Some("sa") => stats.qubo_solves[1] += 1,
+        Some(_) => stats.qubo_solves[2] += 1,
+        None => stats.qubo_presolved += 1,
     }
-    let enc = path_select::encode(&candidates);
-    stats.qubo_vars_max = stats.qubo_vars_max.max(enc.vars.len() as u64);
-    let current = vec![0; group.len()];
-    let (choice, solver) = path_select::solve(
-        &enc,
-        &candidates,
-        &current,
-        cfg.solver,
-        rand::Rng::random(rng),
-        cfg.reads,
-        cfg.sweeps,
-    );
-    let slot = match solver {
-        "exact" => 0,
-        "sa" => 1,
-        _ => 2,
-    };
-    stats.qubo_solves[slot] += 1;
-    let chosen: Vec<Vec<u32>> = choice.iter().enumerate().map(|(i, &k)| candidates[i][k].clone()).collect();
+    let chosen: Vec<Vec<u32>> =
+        sel.choice.iter().enumerate().map(|(i, &k)| std::mem::take(&mut candidates[i][k])).collect();
     let cost = group_cost(&chosen);
     if cost < best_pp {
         stats.qubo_beat_pp += 1;
         stats.qubo_beyond_pp_soc += best_pp - cost;
     }
     chosen
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::checker;
+    use crate::classical::{LacamLimits, LacamResult, lacam};
+    use rand::Rng;
+
+    /// A 16x16 map with 15% random obstacles and `n` robots with distinct starts and goals in
+    /// its largest connected part, and LaCAM's first plan for it.
+    fn instance(n: usize, seed: u64) -> (Grid, Vec<Pos>, Vec<Pos>, Vec<Vec<Pos>>) {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+        let free: Vec<bool> = (0..256).map(|_| rng.random::<f64>() >= 0.15).collect();
+        let grid = Grid::from_free(16, 16, free);
+        let biggest = (0..256)
+            .filter(|&c| grid.is_free_id(c))
+            .map(|c| DistanceTable::from_target(&grid, c))
+            .max_by_key(|t| (0..256).filter(|&x| t.distance(x).is_some()).count())
+            .map(|t| (0..256).filter(|&x| t.distance(x).is_some()).collect::<Vec<_>>())
+            .unwrap_or_default();
+        let mut a = biggest.clone();
+        let mut b = biggest;
+        a.shuffle(&mut rng);
+        b.shuffle(&mut rng);
+        let starts: Vec<Pos> = a[..n].iter().map(|&c| grid.pos(c)).collect();
+        let goals: Vec<Pos> = b[..n].iter().map(|&c| grid.pos(c)).collect();
+        let limits = LacamLimits { time_limit: None, max_nodes: Some(1_000_000), seed, swap: true };
+        let LacamResult::Solved(first) = lacam(&grid, &DistanceCache::new(), &starts, &goals, &limits) else {
+            panic!("LaCAM did not solve the test instance");
+        };
+        (grid, starts, goals, first.paths)
+    }
+
+    fn run(refiner: Refiner, seed: u64, iterations: usize) -> (Vec<Vec<Pos>>, LnsStats, u64) {
+        let (grid, starts, goals, first) = instance(60, seed);
+        let distances = DistanceCache::new();
+        let inst =
+            Instance { grid: &grid, distances: &distances, starts: &starts, goals: &goals, start_times: &[] };
+        let cfg = LnsConfig { refiner, seed, max_iterations: Some(iterations), ..LnsConfig::default() };
+        let far = Instant::now() + std::time::Duration::from_secs(3600);
+        let (paths, stats) = refine(&inst, &first, &cfg, far);
+        let report = checker::check(&grid, &starts, &goals, &paths);
+        assert!(report.feasible, "{}: {}", refiner.name(), report.summary(3));
+        let soc = report.metrics.map_or(u64::MAX, |m| m.soc);
+        (paths, stats, soc)
+    }
+
+    #[test]
+    fn refinement_is_valid_lowers_the_sum_of_costs_and_reports_it() {
+        for refiner in [Refiner::Pp, Refiner::Qubo] {
+            let (_, stats, soc) = run(refiner, 5, 300);
+            assert_eq!(stats.iterations, 300, "{}", refiner.name());
+            assert_eq!(soc, stats.soc_final, "{}: the checker's SoC is the reported one", refiner.name());
+            assert!(stats.soc_final < stats.soc_first, "{}: {stats:?}", refiner.name());
+            let gain = stats.soc_first - stats.soc_final;
+            match refiner {
+                Refiner::Qubo => {
+                    assert_eq!(stats.qubo_improved_soc, gain, "every gain came from a QUBO choice")
+                }
+                _ => assert_eq!(stats.pp_improved_soc, gain),
+            }
+        }
+        let (_, none, _) = run(Refiner::None, 5, 300);
+        assert_eq!((none.iterations, none.soc_final), (0, none.soc_first));
+    }
+
+    #[test]
+    fn same_seed_same_plan_whatever_the_thread_count() {
+        let pool =
+            |t: usize| rayon::ThreadPoolBuilder::new().num_threads(t).build().map_err(|e| e.to_string());
+        let one = pool(1).map(|p| p.install(|| run(Refiner::Qubo, 9, 150)));
+        let two = pool(2).map(|p| p.install(|| run(Refiner::Qubo, 9, 150)));
+        let (Ok(one), Ok(two)) = (one, two) else { panic!("no thread pool") };
+        assert_eq!(one.0, two.0);
+        assert_eq!(one.1, two.1);
+    }
 }

@@ -6,8 +6,9 @@
 //! - **intersection**: robots that pass through the cells around a random junction of the map;
 //! - **random**: robots drawn uniformly.
 //!
-//! The rule is drawn with probability proportional to its weight; a rule's weight follows the
-//! sum-of-costs gains it produced (exponential smoothing), as in adaptive LNS.
+//! The rule is drawn with probability proportional to its weight (and uniformly in a share of
+//! the draws, so that no rule is locked out by an unlucky start); a rule's weight follows the
+//! sum-of-costs gain per freed robot it produced (exponential smoothing), as in adaptive LNS.
 
 use super::table::PathTable;
 use crate::classical::pibt::{Adjacency, NONE};
@@ -28,22 +29,32 @@ pub enum Rule {
 
 pub const RULES: [Rule; 3] = [Rule::RandomWalk, Rule::Intersection, Rule::Random];
 
-/// Rule weights of adaptive LNS.
+/// Weights of an adaptive choice among a few arms (the rules, or the group sizes).
 #[derive(Clone, Debug)]
 pub struct Adaptive {
-    weights: [f64; 3],
+    weights: Vec<f64>,
     /// Smoothing factor of the weight update.
     pub reaction: f64,
+    /// Share of picks drawn uniformly, so that an arm that was unlucky early is tried again.
+    pub explore: f64,
 }
 
 impl Default for Adaptive {
     fn default() -> Self {
-        Adaptive { weights: [1.0; 3], reaction: 0.1 }
+        Adaptive::new(RULES.len())
     }
 }
 
 impl Adaptive {
+    /// `arms` equal weights.
+    pub fn new(arms: usize) -> Self {
+        Adaptive { weights: vec![1.0; arms.max(1)], reaction: 0.1, explore: 0.2 }
+    }
+
     pub fn pick(&self, rng: &mut Xoshiro256PlusPlus) -> usize {
+        if rng.random::<f64>() < self.explore {
+            return rng.random_range(0..self.weights.len());
+        }
         let total: f64 = self.weights.iter().sum();
         let mut x = rng.random::<f64>() * total;
         for (i, w) in self.weights.iter().enumerate() {
@@ -52,13 +63,17 @@ impl Adaptive {
             }
             x -= w;
         }
-        RULES.len() - 1
+        self.weights.len() - 1
     }
 
-    /// Record the gain (removed sum of costs, 0 when rejected) of rule `i`.
-    pub fn update(&mut self, i: usize, gain: u64) {
+    /// Record the reward (e.g. removed sum of costs, 0 when rejected) of arm `i`.
+    pub fn update(&mut self, i: usize, reward: f64) {
         let w = &mut self.weights[i];
-        *w = (self.reaction * gain as f64 + (1.0 - self.reaction) * *w).max(0.01);
+        *w = (self.reaction * reward + (1.0 - self.reaction) * *w).max(0.01);
+    }
+
+    pub fn weights(&self) -> &[f64] {
+        &self.weights
     }
 }
 
@@ -138,8 +153,9 @@ fn random_walk(
         let (mut cell, mut t) = (path[t0], t0 as u32);
         // walk while a shorter arrival than the current one is still possible
         while group.len() < size && (t as u64 + dist.get(cell as usize) as u64) < path.len() as u64 - 1 {
-            let moves: Vec<u32> = ctx.adj.of(cell).iter().copied().chain(std::iter::once(cell)).collect();
-            let next = moves[rng.random_range(0..moves.len())];
+            let around = ctx.adj.of(cell);
+            let k = rng.random_range(0..=around.len());
+            let next = if k < around.len() { around[k] } else { cell };
             t += 1;
             cell = next;
             let who = ctx.table.at(cell, t);

@@ -10,6 +10,11 @@
 //! `A` exceeds the largest possible cost saving, so every minimum is a valid, conflict-free
 //! choice, and its energy is the group's sum of costs minus a constant. All candidates avoid the
 //! robots outside the group, so the choice is a valid plan for everyone.
+//!
+//! [`select`] presolves before it builds the QUBO: a candidate that collides with the only
+//! candidate left to another robot can never be chosen and is dropped (repeatedly), and a robot
+//! whose remaining candidates collide with nobody else's takes its cheapest. The QUBO is built
+//! and solved over what is left: the robots whose choices interact.
 
 use crate::qubo::{Qubo, QuboBuilder};
 use crate::solver::{ExactSolver, Qaoa, SimulatedAnnealing, SolveOptions, Solver};
@@ -113,22 +118,22 @@ pub const EXACT_LIMIT: usize = 12;
 /// Largest model given to simulated QAOA.
 pub const QAOA_LIMIT: usize = 12;
 
-/// Solve the selection; `current` (a valid choice) is the warm start and the fallback. Returns
-/// the best valid choice found and the solver's name.
+/// Solve the selection; `starts` (valid choices, at least one) are the warm starts of the
+/// annealer and the fallback. Returns the best valid choice found and the solver's name.
 pub fn solve(
     enc: &Encoded,
     candidates: &[Vec<Vec<u32>>],
-    current: &[usize],
+    starts: &[Vec<usize>],
     which: SelectSolver,
     seed: u64,
     reads: usize,
     sweeps: usize,
 ) -> (Vec<usize>, &'static str) {
     let n = enc.vars.len();
-    let mut warm = vec![0u8; n];
-    for (i, &(r, k)) in enc.vars.iter().enumerate() {
-        warm[i] = u8::from(current[r] == k);
-    }
+    let warm: Vec<Vec<u8>> = starts
+        .iter()
+        .map(|choice| enc.vars.iter().map(|&(r, k)| u8::from(choice[r] == k)).collect())
+        .collect();
     let solver: Box<dyn Solver> = if which == SelectSolver::Qaoa && n <= QAOA_LIMIT {
         Box::new(Qaoa::default())
     } else if n <= EXACT_LIMIT {
@@ -140,13 +145,13 @@ pub fn solve(
         seed,
         reads,
         sweeps,
-        initial_states: if n > EXACT_LIMIT { vec![warm] } else { Vec::new() },
+        initial_states: if n > EXACT_LIMIT { warm } else { Vec::new() },
         time_budget: None,
         threads: None,
     };
     let total =
         |choice: &[usize]| -> usize { choice.iter().enumerate().map(|(r, &k)| candidates[r][k].len()).sum() };
-    let mut best = current.to_vec();
+    let mut best = starts.iter().min_by_key(|c| total(c)).cloned().unwrap_or_default();
     if let Ok(samples) = solver.solve(&enc.qubo, &options) {
         for s in &samples {
             if let Some(choice) = decode(enc, candidates, &s.state)
@@ -159,6 +164,121 @@ pub fn solve(
     (best, solver.name())
 }
 
+/// The outcome of [`select`].
+pub struct Selection {
+    /// Candidate index per robot: a conflict-free choice, never costlier than `current`.
+    pub choice: Vec<usize>,
+    /// Variables of the QUBO that was solved (0 when presolve decided everything).
+    pub vars: usize,
+    /// The solver that solved it, `None` when presolve decided everything.
+    pub solver: Option<&'static str>,
+}
+
+/// Choose one candidate per robot: presolve, then the selection QUBO over the interacting
+/// rest. `starts` are conflict-free choices (at least one; the first is the current plan):
+/// the annealer's warm starts, and the fallback.
+pub fn select(
+    candidates: &[Vec<Vec<u32>>],
+    starts: &[Vec<usize>],
+    which: SelectSolver,
+    seed: u64,
+    reads: usize,
+    sweeps: usize,
+) -> Selection {
+    let robots = candidates.len();
+    // flat candidate list and the conflict pairs between robots
+    let mut flat: Vec<(usize, usize)> = Vec::new();
+    for (r, cands) in candidates.iter().enumerate() {
+        for k in 0..cands.len() {
+            flat.push((r, k));
+        }
+    }
+    let m = flat.len();
+    let mut clash = vec![Vec::<usize>::new(); m];
+    for i in 0..m {
+        for j in i + 1..m {
+            let ((r, k), (s, l)) = (flat[i], flat[j]);
+            if r != s && conflict(&candidates[r][k], &candidates[s][l]) {
+                clash[i].push(j);
+                clash[j].push(i);
+            }
+        }
+    }
+    let first: Vec<usize> = {
+        let mut v = vec![0; robots + 1];
+        for &(r, _) in &flat {
+            v[r + 1] += 1;
+        }
+        for r in 0..robots {
+            v[r + 1] += v[r];
+        }
+        v
+    };
+    let mut alive = vec![true; m];
+    let live = |alive: &[bool], r: usize| (first[r]..first[r + 1]).filter(|&i| alive[i]).count();
+    // drop candidates that collide with a robot's only remaining candidate
+    let mut changed = true;
+    while changed {
+        changed = false;
+        for r in 0..robots {
+            if live(&alive, r) != 1 {
+                continue;
+            }
+            let Some(only) = (first[r]..first[r + 1]).find(|&i| alive[i]) else { continue };
+            for &j in &clash[only] {
+                let s = flat[j].0;
+                // never empty a robot: its current candidate is always compatible
+                if alive[j] && live(&alive, s) > 1 {
+                    alive[j] = false;
+                    changed = true;
+                }
+            }
+        }
+    }
+    let mut choice = vec![usize::MAX; robots];
+    let mut core: Vec<usize> = Vec::new();
+    for r in 0..robots {
+        let ids: Vec<usize> = (first[r]..first[r + 1]).filter(|&i| alive[i]).collect();
+        let interacts = ids.iter().any(|&i| clash[i].iter().any(|&j| alive[j]));
+        if interacts {
+            core.push(r);
+        } else if let Some(&best) = ids.iter().min_by_key(|&&i| candidates[r][flat[i].1].len()) {
+            choice[r] = flat[best].1;
+        } else {
+            choice[r] = starts.first().map_or(0, |c| c[r]);
+        }
+    }
+    if core.is_empty() {
+        return Selection { choice, vars: 0, solver: None };
+    }
+    // the QUBO over the core: its robots' live candidates
+    let sub: Vec<Vec<Vec<u32>>> = core
+        .iter()
+        .map(|&r| {
+            (first[r]..first[r + 1]).filter(|&i| alive[i]).map(|i| candidates[r][flat[i].1].clone()).collect()
+        })
+        .collect();
+    let map: Vec<Vec<usize>> = core
+        .iter()
+        .map(|&r| (first[r]..first[r + 1]).filter(|&i| alive[i]).map(|i| flat[i].1).collect())
+        .collect();
+    let sub_starts: Vec<Vec<usize>> = starts
+        .iter()
+        .map(|start| {
+            core.iter()
+                .enumerate()
+                .map(|(q, &r)| map[q].iter().position(|&k| k == start[r]).unwrap_or(0))
+                .collect()
+        })
+        .collect();
+    let enc = encode(&sub);
+    let (sub_choice, name) = solve(&enc, &sub, &sub_starts, which, seed, reads, sweeps);
+    for (q, &r) in core.iter().enumerate() {
+        choice[r] = map[q][sub_choice[q]];
+    }
+    Selection { choice, vars: enc.vars.len(), solver: Some(name) }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -169,7 +289,7 @@ mod tests {
         // through cell 5 at tick 1. The QUBO must give robot 0 its longer path.
         let candidates = vec![vec![vec![4, 5, 6], vec![4, 7, 8, 6]], vec![vec![1, 5, 2]]];
         let enc = encode(&candidates);
-        let (choice, _) = solve(&enc, &candidates, &[1, 0], SelectSolver::Auto, 1, 8, 100);
+        let (choice, _) = solve(&enc, &candidates, &[vec![1, 0]], SelectSolver::Auto, 1, 8, 100);
         assert_eq!(choice, vec![1, 0]);
         assert!(conflict(&candidates[0][0], &candidates[1][0]));
         assert!(!conflict(&candidates[0][1], &candidates[1][0]));
@@ -177,5 +297,31 @@ mod tests {
         assert!(conflict(&[1, 2], &[2, 1]));
         // passing a parked robot
         assert!(conflict(&[3], &[1, 3, 2]));
+    }
+
+    #[test]
+    fn select_combines_two_sets_better_than_either() {
+        // Three robots, old paths (candidate 0) and a re-planned set (candidate 1). Taking the
+        // new path of robots 0 and 2 and the old one of robot 1 is cheapest; the new path of
+        // robot 1 collides with robot 2's new path, so the all-new set is not even valid.
+        let candidates = vec![
+            vec![vec![0, 0, 0, 1], vec![0, 1]],
+            vec![vec![10, 11, 14, 12], vec![10, 13, 12]],
+            vec![vec![20, 20, 20, 13], vec![20, 13]],
+        ];
+        let sel = select(&candidates, &[vec![0, 0, 0]], SelectSolver::Auto, 3, 8, 100);
+        assert_eq!(sel.choice, vec![1, 0, 1]);
+        // robot 0 interacts with nobody: presolve decides it, the QUBO sees robots 1 and 2 only
+        assert_eq!(sel.vars, 4);
+        assert_eq!(sel.solver, Some("exact"));
+    }
+
+    #[test]
+    fn select_never_leaves_the_current_choice_for_a_costlier_one() {
+        let candidates = vec![vec![vec![1, 2, 3]], vec![vec![5, 2, 6], vec![5, 7, 8, 9, 6]]];
+        // robot 1's first candidate collides with robot 0's only one: presolve drops it
+        let sel = select(&candidates, &[vec![0, 1]], SelectSolver::Auto, 1, 8, 100);
+        assert_eq!(sel.choice, vec![0, 1]);
+        assert_eq!(sel.solver, None, "decided by presolve");
     }
 }

@@ -14,21 +14,51 @@ pub struct PathTable {
     occupant: Vec<Vec<u32>>,
     /// Per cell: the robot parked there and the tick it parks from (`NONE` when nobody).
     parked: Vec<(u32, u32)>,
+    /// `lengths[l]`: cells whose record is `l` ticks long (`l >= 1`).
+    lengths: Vec<u32>,
+    /// The longest record.
+    longest: usize,
 }
 
 impl PathTable {
     pub fn new(cells: usize) -> Self {
-        PathTable { occupant: vec![Vec::new(); cells], parked: vec![(NONE, NONE); cells] }
+        PathTable {
+            occupant: vec![Vec::new(); cells],
+            parked: vec![(NONE, NONE); cells],
+            lengths: Vec::new(),
+            longest: 0,
+        }
+    }
+
+    fn count(&mut self, from: usize, to: usize) {
+        if from == to {
+            return;
+        }
+        if to > 0 {
+            if self.lengths.len() <= to {
+                self.lengths.resize(to + 1, 0);
+            }
+            self.lengths[to] += 1;
+            self.longest = self.longest.max(to);
+        }
+        if from > 0 {
+            self.lengths[from] -= 1;
+            while self.longest > 0 && self.lengths[self.longest] == 0 {
+                self.longest -= 1;
+            }
+        }
     }
 
     /// Record `robot` on `path`; `park` keeps it on its last cell for good.
     pub fn add(&mut self, robot: u32, path: &[u32], park: bool) {
         for (t, &c) in path.iter().enumerate() {
             let cell = &mut self.occupant[c as usize];
-            if cell.len() <= t {
+            let before = cell.len();
+            if before <= t {
                 cell.resize(t + 1, NONE);
             }
             cell[t] = robot;
+            self.count(before, before.max(t + 1));
         }
         if park && let Some(&last) = path.last() {
             self.parked[last as usize] = (robot, path.len() as u32 - 1);
@@ -39,12 +69,15 @@ impl PathTable {
     pub fn remove(&mut self, robot: u32, path: &[u32]) {
         for (t, &c) in path.iter().enumerate() {
             let cell = &mut self.occupant[c as usize];
+            let before = cell.len();
             if cell.get(t) == Some(&robot) {
                 cell[t] = NONE;
             }
             while cell.last() == Some(&NONE) {
                 cell.pop();
             }
+            let after = cell.len();
+            self.count(before, after);
         }
         if let Some(&last) = path.last()
             && self.parked[last as usize].0 == robot
@@ -93,9 +126,24 @@ impl PathTable {
         }
     }
 
+    /// `cell` is free at tick `t`: the last tick `e >= t` up to which it stays free
+    /// (`u32::MAX`: free for good). `t` must be a free tick of `cell`.
+    pub fn safe_end(&self, cell: u32, t: u32) -> u32 {
+        let c = cell as usize;
+        let rec = &self.occupant[c];
+        let from = t as usize + 1;
+        if from < rec.len()
+            && let Some(k) = rec[from..].iter().position(|&r| r != NONE)
+        {
+            return (from + k) as u32 - 1;
+        }
+        let (r, park) = self.parked[c];
+        if r != NONE && park > t { park - 1 } else { u32::MAX }
+    }
+
     /// Ticks up to which anything is recorded (after that only parked robots remain).
     pub fn horizon(&self) -> usize {
-        self.occupant.iter().map(Vec::len).max().unwrap_or(0)
+        self.longest
     }
 
     /// Robots that stand on `cell` at some tick, in tick order, parked one last.
@@ -118,6 +166,14 @@ mod tests {
         assert!(t.blocked(2, 1, 0), "swap with robot 0 moving 1 -> 2");
         assert!(!t.free_from(1, 1));
         assert!(t.free_from(1, 2));
+        assert_eq!(t.horizon(), 3, "cell 2 is recorded up to tick 2");
+        assert_eq!(t.safe_end(2, 0), 1, "robot 0 parks on cell 2 at tick 2");
+        assert_eq!(t.safe_end(1, 2), u32::MAX);
+        assert_eq!(t.safe_end(1, 0), 0);
+        t.add(1, &[3, 3, 3, 3, 1], false);
+        assert_eq!(t.horizon(), 5);
+        t.remove(1, &[3, 3, 3, 3, 1]);
+        assert_eq!(t.horizon(), 3);
         t.remove(0, &[0, 1, 2]);
         assert_eq!(t.at(2, 9), NONE);
         assert_eq!(t.horizon(), 0);
