@@ -183,6 +183,37 @@ fn anytime(inst: &Instance, refiner: Refiner, seed: u64, budget: Duration) -> An
     }
 }
 
+/// The median of a list of `Option`s, `None` counting as worse than any value (so the median
+/// is `None` when at least half the runs failed).
+fn median_opt<T: Copy + PartialOrd>(mut v: Vec<Option<T>>) -> Option<T> {
+    v.sort_by(|a, b| match (a, b) {
+        (Some(x), Some(y)) => x.partial_cmp(y).unwrap_or(std::cmp::Ordering::Equal),
+        (Some(_), None) => std::cmp::Ordering::Less,
+        (None, Some(_)) => std::cmp::Ordering::Greater,
+        (None, None) => std::cmp::Ordering::Equal,
+    });
+    v.get(v.len() / 2).copied().flatten()
+}
+
+fn median_first(runs: Vec<FirstRun>) -> FirstRun {
+    FirstRun {
+        ms: median(runs.iter().map(|r| r.ms).collect()),
+        soc: median_opt(runs.iter().map(|r| r.soc).collect()),
+    }
+}
+
+fn median_anytime(runs: Vec<AnytimeRun>) -> AnytimeRun {
+    let med =
+        |f: &dyn Fn(&AnytimeRun) -> u64| median_opt(runs.iter().map(|r| Some(f(r))).collect()).unwrap_or(0);
+    AnytimeRun {
+        soc: median_opt(runs.iter().map(|r| r.soc).collect()),
+        first_ms: median(runs.iter().map(|r| r.first_ms).collect()),
+        iterations: med(&|r| r.iterations),
+        qubo_gain: med(&|r| r.qubo_gain),
+        beyond_pp: med(&|r| r.beyond_pp),
+    }
+}
+
 fn ratio(soc: Option<u64>, lb: u64) -> String {
     soc.map_or("-".into(), |s| format!("{:.3}", s as f64 / lb as f64))
 }
@@ -209,6 +240,8 @@ fn main() {
     };
     let budget = Duration::from_millis(value("--budget-ms").unwrap_or(3000));
     let seed = value("--seed").unwrap_or(0);
+    // `--seeds K`: run every instance with seeds `seed .. seed + K` and print medians
+    let seeds = value("--seeds").unwrap_or(1).max(1);
     let quick = args.iter().any(|a| a == "--quick");
     // `--only MAP` or `--only MAP:N`: run the matching instances only
     // `--no-vanilla`: skip the vanilla LaCAM column (it spends the whole budget where it fails)
@@ -217,13 +250,14 @@ fn main() {
     println!("budget {} ms, seed {seed}, rayon threads {}", budget.as_millis(), rayon::current_num_threads());
     println!();
     println!(
-        "| map | N | LB | vanilla: ms, SoC/LB | lacam (= none): ms, SoC/LB | pp | qubo | qubo first ms | pp / qubo iters | QUBO gain (beyond PP) | LaCAM3 3 s / vanilla |"
+        "| map | N | LB | vanilla: ms, SoC/LB | lacam (= none): ms, SoC/LB | pp | qubo | qubo first ms | pp / qubo iters | QUBO gain (beyond PP) | LaCAM3 3 s / vanilla | qubo SoC ÷ LaCAM3 3 s | qubo SoC ÷ our vanilla |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     let (mut r_none, mut r_pp, mut r_qubo, mut r_ref, mut r_qubo_ref) =
         (vec![], vec![], vec![], vec![], vec![]);
     let (mut first_ms, mut vanilla_ms, mut qubo_first_ms) = (vec![], vec![], vec![]);
     let (mut solved, mut total) = (0, 0);
+    let mut vs_ref: Vec<f64> = Vec::new();
     let (mut qubo_wins, mut pp_wins, mut ties) = (0, 0, 0);
     for inst in suite(quick) {
         if let Some(o) = &only {
@@ -233,11 +267,19 @@ fn main() {
             }
         }
         let lb = lb(&inst);
-        let vanilla =
-            if no_vanilla { FirstRun { ms: 0.0, soc: None } } else { first(&inst, false, seed, budget) };
-        let lacam_run = first(&inst, true, seed, budget);
-        let pp = anytime(&inst, Refiner::Pp, seed, budget);
-        let qubo = anytime(&inst, Refiner::Qubo, seed, budget);
+        let seed_list: Vec<u64> = (seed..seed + seeds).collect();
+        let vanilla = median_first(
+            seed_list
+                .iter()
+                .map(|&s| {
+                    if no_vanilla { FirstRun { ms: 0.0, soc: None } } else { first(&inst, false, s, budget) }
+                })
+                .collect(),
+        );
+        let lacam_run = median_first(seed_list.iter().map(|&s| first(&inst, true, s, budget)).collect());
+        let pp = median_anytime(seed_list.iter().map(|&s| anytime(&inst, Refiner::Pp, s, budget)).collect());
+        let qubo =
+            median_anytime(seed_list.iter().map(|&s| anytime(&inst, Refiner::Qubo, s, budget)).collect());
         total += 1;
         solved += usize::from(qubo.soc.is_some());
         let reference = REFERENCE.iter().find(|r| r.0 == inst.map && r.1 == inst.n);
@@ -255,6 +297,7 @@ fn main() {
         if let (Some(r), Some(q)) = (reference, qubo.soc) {
             r_ref.push(r.2 as f64 / lb as f64);
             r_qubo_ref.push(q as f64 / lb as f64);
+            vs_ref.push(q as f64 / r.2 as f64);
         }
         if lacam_run.soc.is_some() {
             first_ms.push(lacam_run.ms);
@@ -267,7 +310,7 @@ fn main() {
             format!("{} / {}", ratio(Some(r.2), lb), r.3.map_or("not solved".into(), |v| ratio(Some(v), lb)))
         });
         println!(
-            "| {} | {} | {lb} | {} | {:.1}, {} | {} | {} | {:.1} | {} / {} | {} ({}) | {refcell} |",
+            "| {} | {} | {lb} | {} | {:.1}, {} | {} | {} | {:.1} | {} / {} | {} ({}) | {refcell} | {} | {} |",
             inst.map,
             inst.n,
             if vanilla.soc.is_some() {
@@ -284,6 +327,14 @@ fn main() {
             qubo.iterations,
             qubo.qubo_gain,
             qubo.beyond_pp,
+            match (qubo.soc, reference) {
+                (Some(q), Some(r)) => format!("{:.3}", q as f64 / r.2 as f64),
+                _ => String::new(),
+            },
+            match (qubo.soc, vanilla.soc) {
+                (Some(q), Some(v)) => format!("{:.3}", q as f64 / v as f64),
+                _ => "-".into(),
+            },
         );
     }
     println!();
@@ -299,6 +350,12 @@ fn main() {
         r_ref.len(),
         geomean(&r_ref),
         geomean(&r_qubo_ref)
+    );
+    println!(
+        "qubo SoC within 5% of LaCAM3's on {} of {}; largest ratio {:.3}",
+        vs_ref.iter().filter(|&&x| x <= 1.05).count(),
+        vs_ref.len(),
+        vs_ref.iter().copied().fold(0.0, f64::max)
     );
     println!(
         "median first-solution ms: lacam {:.1}, vanilla {:.1} (solved {} of {total}), qubo's first {:.1}",
