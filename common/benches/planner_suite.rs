@@ -142,13 +142,20 @@ struct AnytimeRun {
     beyond_pp: u64,
 }
 
-/// CPU time of this thread in ms (Linux schedstat; 0 elsewhere): a measure of work that other
-/// load on the machine disturbs less than wall-clock time.
+/// CPU time of this process in ms, all threads (Linux `/proc/self/stat`, 10 ms ticks; 0
+/// elsewhere): a measure of work that other load on the machine disturbs less than wall-clock
+/// time.
 fn cpu_ms() -> f64 {
-    std::fs::read_to_string("/proc/thread-self/schedstat")
+    std::fs::read_to_string("/proc/self/stat")
         .ok()
-        .and_then(|s| s.split_whitespace().next().and_then(|v| v.parse::<f64>().ok()))
-        .map_or(0.0, |ns| ns / 1e6)
+        .and_then(|s| {
+            let after = s.rsplit_once(')')?.1;
+            let f: Vec<&str> = after.split_whitespace().collect();
+            // fields 14 and 15 of the file (utime, stime) are 12 and 13 after the name
+            let ticks = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+            Some(ticks * 10.0)
+        })
+        .unwrap_or(0.0)
 }
 
 fn anytime(inst: &Instance, refiner: Refiner, seed: u64, budget: Duration) -> AnytimeRun {
