@@ -66,7 +66,7 @@ proptest! {
         let robots: Vec<ScenarioRobot> = (0..inst.starts.len())
             .map(|r| ScenarioRobot { id: r as u32, start: inst.starts[r], goal: inst.goals[r], start_time: (r % 3) as u64 })
             .collect();
-        let cfg = PlannerConfig { max_windows: 150, ..PlannerConfig::default() };
+        let cfg = PlannerConfig::default();
         let plan = plan_scenario(&inst.grid, &robots, &cfg).map_err(|e| TestCaseError::fail(e.to_string()))?;
         if plan.solved {
             let report = check(&inst.grid, &inst.starts, &inst.goals, &plan.paths);

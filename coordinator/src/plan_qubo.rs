@@ -56,7 +56,8 @@ pub struct QuboArgs {
     /// Annealing sweeps per read.
     #[arg(long, value_name = "S")]
     pub sweeps: Option<usize>,
-    /// Windows without progress of the summed goal distance before escalating.
+    /// Windows without progress of the summed goal distance before windows are handed to the
+    /// backbone (LaCAM's plan, followed until the sum falls again).
     #[arg(long, value_name = "N")]
     pub livelock_windows: Option<usize>,
     /// Penalty set: qfleet (derived weights, sum of costs) or paper (the paper's weights).
@@ -188,7 +189,11 @@ pub fn solve(args: &QuboArgs, cfg: &PlannerConfig, scenario: &Scenario) -> Solve
         ("repairs", json!(s.repairs)),
         ("escalations", json!(s.escalations)),
         ("classical_windows", json!(s.classical_windows)),
-        ("guided_windows", json!(s.guided_windows)),
+        ("qubo_windows", json!(s.qubo_windows)),
+        ("backbone_windows", json!(s.backbone_windows)),
+        ("forced_backbone_windows", json!(s.forced_backbone_windows)),
+        ("lacam_runs", json!(s.lacam_runs)),
+        ("pibt_windows", json!(s.pibt_windows)),
         ("components", json!(s.components)),
         ("solver_improved", json!(s.solver_improved)),
         ("variables_full", json!(s.variables_full)),
@@ -211,8 +216,7 @@ pub fn solve(args: &QuboArgs, cfg: &PlannerConfig, scenario: &Scenario) -> Solve
     if args.export_qubo.is_some() {
         extra.insert("exported_qubos".into(), json!(exported));
     }
-    let reason = (!plan.solved)
-        .then(|| format!("not every robot reached its goal within {} windows", cfg.max_windows));
+    let reason = (!plan.solved).then(|| plan.reason.clone().unwrap_or_else(|| "not solved".into()));
     SolverOutcome {
         paths: if plan.solved { plan.paths } else { Vec::new() },
         solved: plan.solved,

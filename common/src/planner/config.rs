@@ -48,14 +48,15 @@ pub struct PlannerConfig {
     pub max_tries: usize,
     /// Components with at most this many variables are solved exactly.
     pub exact_limit: usize,
-    /// Windows without progress of the summed goal distance before escalating.
+    /// Windows without progress of the summed goal distance before windows are handed to the
+    /// backbone (LaCAM's plan, followed until the sum falls again).
     pub livelock_windows: usize,
-    /// Upper bound on windows in a whole-scenario run.
-    pub max_windows: usize,
-    /// Start the solver from the classical window plan and keep its cells inside the pruned
+    /// Budget of one LaCAM search of the backbone (also bounded by `time_budget`).
+    pub backbone_time_limit: Duration,
+    /// Start the solver from the backbone's window steps and keep their cells inside the pruned
     /// domains (the previous window's plan, shifted, is always a warm start when it fits).
     pub warm_start: bool,
-    /// Fix robots whose classical window path already meets their own lower bound, and put only
+    /// Fix robots whose backbone window path already meets their own lower bound, and put only
     /// the others into the QUBO (needs `warm_start`).
     pub focus: bool,
 }
@@ -75,7 +76,7 @@ impl Default for PlannerConfig {
             max_tries: 3,
             exact_limit: 20,
             livelock_windows: 4,
-            max_windows: 10_000,
+            backbone_time_limit: Duration::from_secs(30),
             warm_start: true,
             focus: true,
         }

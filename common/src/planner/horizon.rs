@@ -2,17 +2,15 @@
 //!
 //! Robots join the encoding at their `start_time` on the global clock; until then they wait on
 //! their start cell (as in the solution format), which is a static obstacle for everyone else.
-//! Commits are cut short so a robot always joins at a window boundary. When the summed distance
-//! to the goals has not fallen for `livelock_windows` windows, the planner escalates: first it
-//! commits two windows' worth of a full prioritised plan from the current cells (the classical
-//! plan for that window, with foresight beyond it), then doubled QUBO windows with more slack,
-//! then classical windows; progress resets the escalation.
+//! Commits are cut short so a robot always joins at a window boundary. Every window commits
+//! either the QUBO's window or the backbone's steps along a complete LaCAM plan (see
+//! [`super::window`]); livelock is detected and broken by the backbone (see
+//! [`super::backbone`]), so the run ends with every robot on its goal, or with LaCAM's report
+//! that no plan exists (or none was found within its budget) once every robot has started.
 
 use super::config::PlannerConfig;
 use super::request::{PlanError, WindowRequest, WindowRobot};
 use super::window::{DetailedWindowPlan, WindowContext, plan_window_with};
-use crate::checker::check_window;
-use crate::classical::{PriorityOrder, SearchLimits, prioritized};
 use crate::distance::DistanceCache;
 use crate::grid::{Grid, Pos};
 use std::collections::HashMap;
@@ -35,10 +33,20 @@ pub struct PlanStats {
     pub retries: usize,
     pub widenings: usize,
     pub repairs: usize,
+    /// Livelocks detected (each hands windows to the backbone until the goal distance falls).
     pub escalations: usize,
+    /// Windows that fell back to the prioritised window plan (the backbone's steps were invalid).
     pub classical_windows: usize,
-    /// Escalated windows that committed a segment of a full prioritised plan.
-    pub guided_windows: usize,
+    /// Windows where the QUBO's window was strictly cheaper than the backbone's and committed.
+    pub qubo_windows: usize,
+    /// Windows that committed the backbone's steps.
+    pub backbone_windows: usize,
+    /// Of those, windows the livelock detector handed to the backbone (no QUBO run).
+    pub forced_backbone_windows: usize,
+    /// LaCAM searches (windows whose robots were not on the kept plan).
+    pub lacam_runs: usize,
+    /// Windows whose backbone steps came from PIBT because LaCAM found no plan.
+    pub pibt_windows: usize,
     /// Components where a QUBO sample beat the warm starts.
     pub solver_improved: usize,
     /// Components solved in total.
@@ -71,6 +79,8 @@ impl PlanStats {
 pub struct ScenarioPlan {
     pub paths: Vec<Vec<Pos>>,
     pub solved: bool,
+    /// Why not, when not solved (LaCAM's report from the configuration where the run stopped).
+    pub reason: Option<String>,
     pub stats: PlanStats,
 }
 
@@ -82,12 +92,6 @@ pub fn plan_scenario(
 ) -> Result<ScenarioPlan, PlanError> {
     plan_scenario_with(grid, robots, cfg, false, &mut |_, _, _| {})
 }
-
-/// Escalation levels after livelock: a segment of a full prioritised plan from the current cells
-/// (two windows long), then doubled QUBO windows with more slack, then classical windows.
-const LEVEL_GUIDED: usize = 1;
-const LEVEL_WIDE: usize = 2;
-const LEVEL_CLASSICAL: usize = 3;
 
 /// [`plan_scenario`], calling `on_window(window_index, robots, plan)` after every window
 /// (with the encoded QUBOs when `keep_encodings`).
@@ -104,11 +108,9 @@ pub fn plan_scenario_with(
     let mut ctx = WindowContext { keep_encodings, ..WindowContext::default() };
     let mut stats = PlanStats::default();
     let mut tau: u64 = 0;
-    let mut best_remaining = u64::MAX;
-    let mut stalled = 0;
-    let mut level = 0;
     let mut solved = false;
-    for window_index in 0..cfg.max_windows as u64 {
+    let mut reason = None;
+    for window_index in 0u64.. {
         let pos: Vec<Pos> = paths.iter().map(|p| *p.last().unwrap_or(&Pos::new(0, 0))).collect();
         let all_started = robots.iter().all(|r| r.start_time <= tau);
         if all_started && robots.iter().zip(&pos).all(|(r, p)| r.goal == *p) {
@@ -124,7 +126,6 @@ pub fn plan_scenario_with(
             .iter()
             .map(|&r| WindowRobot { id: robots[r].id, pos: pos[r], goal: robots[r].goal })
             .collect();
-        let mut wcfg = cfg.clone();
         let req = WindowRequest {
             grid,
             distances: &distances,
@@ -132,28 +133,21 @@ pub fn plan_scenario_with(
             static_obstacles: &waiting,
             window_index,
         };
-        let guided = (level == LEVEL_GUIDED && waiting.is_empty() && !window_robots.is_empty())
-            .then(|| full_plan(grid, &distances, &window_robots))
-            .flatten();
-        let guided_now = guided.is_some();
-        if level == LEVEL_GUIDED && !guided_now {
-            level = LEVEL_WIDE;
-        }
-        if level >= LEVEL_WIDE {
-            wcfg.window = cfg.window * 2;
-            wcfg.commit = cfg.commit.min(wcfg.window);
-            wcfg.slack = cfg.slack + 2;
-        }
         let step_paths: Vec<Vec<Pos>> = if window_robots.is_empty() {
             Vec::new()
-        } else if let Some(full) = guided {
-            stats.guided_windows += 1;
-            full
         } else {
-            window_paths(&req, &ctx, &wcfg, level >= LEVEL_CLASSICAL, &mut stats, on_window)?
+            let (step_paths, failure) = window_paths(&req, &ctx, cfg, &mut stats, on_window)?;
+            // with every robot started there are no static obstacles: LaCAM's verdict is final
+            if let Some(why) = failure
+                && waiting.is_empty()
+            {
+                reason = Some(why);
+                break;
+            }
+            step_paths
         };
         let horizon = step_paths.first().map_or(1, |p| p.len() - 1).max(1);
-        let mut commit = if guided_now { horizon.min(2 * cfg.window) } else { wcfg.commit.min(horizon) };
+        let mut commit = cfg.commit.min(horizon);
         if let Some(s) = next_start {
             commit = commit.min((s - tau) as usize).max(1);
         }
@@ -167,51 +161,34 @@ pub fn plan_scenario_with(
         remember(&mut ctx, grid, &window_robots, &step_paths, commit);
         tau += commit as u64;
         stats.windows += 1;
-        let remaining: u64 = robots
-            .iter()
-            .zip(&paths)
-            .map(|(r, p)| {
-                u64::from(distances.to_goal(grid, r.goal).get(grid.index(*p.last().unwrap_or(&r.start))))
-            })
-            .sum();
-        if remaining < best_remaining {
-            best_remaining = remaining;
-            stalled = 0;
-            level = 0;
-        } else {
-            stalled += 1;
-            if stalled >= cfg.livelock_windows.max(1) {
-                level = (level + 1).min(LEVEL_CLASSICAL);
-                stats.escalations += 1;
-                stalled = 0;
-            }
-        }
     }
+    let backbone = ctx.backbone.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+    stats.escalations = backbone.livelock_breaks();
+    stats.lacam_runs = backbone.lacam_runs;
+    drop(backbone);
     crate::classical::pad_paths(&mut paths);
     stats.planning_ms = started.elapsed().as_secs_f64() * 1e3;
-    Ok(ScenarioPlan { paths, solved, stats })
+    Ok(ScenarioPlan { paths, solved, reason, stats })
 }
 
-/// One window, QUBO or classical, with its statistics folded into `stats`.
+/// One window, with its statistics folded into `stats`; also LaCAM's failure, if it had one.
 fn window_paths(
     req: &WindowRequest,
     ctx: &WindowContext,
     cfg: &PlannerConfig,
-    classical: bool,
     stats: &mut PlanStats,
     on_window: &mut dyn FnMut(u64, &[WindowRobot], &DetailedWindowPlan),
-) -> Result<Vec<Vec<Pos>>, PlanError> {
-    let detailed = if classical {
-        let plan = super::plan_window_classical(req, cfg)?;
-        DetailedWindowPlan { plan, encodings: Vec::new() }
-    } else {
-        plan_window_with(req, ctx, cfg)?
-    };
+) -> Result<(Vec<Vec<Pos>>, Option<String>), PlanError> {
+    let detailed = plan_window_with(req, ctx, cfg)?;
     let s = &detailed.plan.stats;
     stats.retries += s.retries;
     stats.widenings += s.widenings;
     stats.repairs += s.repairs;
     stats.classical_windows += usize::from(s.classical);
+    stats.qubo_windows += usize::from(s.qubo_won);
+    stats.backbone_windows += usize::from(s.backbone_committed);
+    stats.forced_backbone_windows += usize::from(s.forced_backbone);
+    stats.pibt_windows += usize::from(s.pibt_backbone);
     stats.solver_improved += s.solver_improved;
     stats.components += s.components;
     stats.variables_full += s.variables_full;
@@ -223,17 +200,8 @@ fn window_paths(
     stats.solver_ms += s.solver_ms;
     stats.window_ms.push(s.total_ms);
     on_window(req.window_index, req.robots, &detailed);
-    Ok(detailed.plan.paths)
-}
-
-/// A full prioritised plan from the current cells to the goals (the last escalation step).
-fn full_plan(grid: &Grid, distances: &DistanceCache, robots: &[WindowRobot]) -> Option<Vec<Vec<Pos>>> {
-    let starts: Vec<Pos> = robots.iter().map(|r| r.pos).collect();
-    let goals: Vec<Pos> = robots.iter().map(|r| r.goal).collect();
-    let result =
-        prioritized(grid, distances, &starts, &goals, PriorityOrder::LongestFirst, &SearchLimits::default());
-    (result.solved && check_window(grid, &result.paths).feasible && result.paths.iter().all(|p| p.len() >= 2))
-        .then_some(result.paths)
+    let failure = s.backbone_failure.clone();
+    Ok((detailed.plan.paths, failure))
 }
 
 /// A robot parked on its goal since tick `a` pays `(tau - a) / 2` extra per step off the goal:

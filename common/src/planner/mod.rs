@@ -1,12 +1,15 @@
 //! The windowed multi-robot QUBO planner: decomposition, solving, decode and repair, receding horizon.
 //!
 //! Public entry points (the contract other crates code against):
-//! [`plan_window`] (one window for many robots, QUBO), [`plan_window_classical`] (the same window
-//! planned with prioritised space-time A*), [`plan_single`] (one robot among known space-time
+//! [`plan_window`] / [`plan_window_with`] (one window for many robots: the QUBO against the
+//! backbone's steps along a complete LaCAM plan), [`plan_window_backbone`] (the backbone's steps
+//! alone, the fallback), [`plan_window_classical`] (the same window planned with prioritised
+//! space-time A*), [`plan_single`] (one robot among known space-time
 //! obstacles), [`plan_scenario`] (receding horizon over a whole scenario) and [`plan_anytime`]
 //! (LaCAM's first solution refined by QUBO large-neighbourhood search).
 
 pub mod anytime;
+pub mod backbone;
 pub mod classical_window;
 pub mod config;
 pub mod decompose;
@@ -19,13 +22,14 @@ pub mod solve;
 pub mod window;
 
 pub use anytime::{AnytimeConfig, AnytimePlan, plan_anytime};
+pub use backbone::{Backbone, BackboneSource};
 pub use classical_window::plan_window_classical;
 pub use config::{Annealer, PenaltyPreset, PlannerConfig};
 pub use horizon::{PlanStats, ScenarioPlan, ScenarioRobot, plan_scenario, plan_scenario_with};
 pub use obstacles::SpaceTimeObstacles;
 pub use request::{PlanError, WindowPlan, WindowRequest, WindowRobot, WindowStats};
 pub use single::plan_single;
-pub use window::{DetailedWindowPlan, WindowContext, plan_window, plan_window_with};
+pub use window::{DetailedWindowPlan, WindowContext, plan_window, plan_window_backbone, plan_window_with};
 
 /// The solver for a component of `n` variables: simulated QAOA for tiny ones when chosen, exact
 /// enumeration up to the exact limit, simulated annealing above. `beta_range` overrides the

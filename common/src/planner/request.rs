@@ -48,8 +48,27 @@ pub struct WindowStats {
     pub repairs: usize,
     /// Components where a solver sample beat the warm starts (strictly lower energy).
     pub solver_improved: usize,
-    /// The window was planned classically instead of by the QUBO.
+    /// The window was planned classically (prioritised window plan) instead of by the QUBO or
+    /// the backbone.
     pub classical: bool,
+    /// The QUBO's window was valid, strictly cheaper than the backbone's steps by the window
+    /// cost, and committed.
+    pub qubo_won: bool,
+    /// The backbone's steps were committed (the QUBO's window was not strictly cheaper, or was
+    /// not run).
+    pub backbone_committed: bool,
+    /// The livelock detector handed this window to the backbone; the QUBO was not run.
+    pub forced_backbone: bool,
+    /// A new LaCAM search ran for this window (the robots were not on the kept plan).
+    pub lacam_run: bool,
+    /// LaCAM found no plan; the backbone steps are PIBT's.
+    pub pibt_backbone: bool,
+    /// Why LaCAM found no plan, when it did not.
+    pub backbone_failure: Option<String>,
+    /// Window cost (see [`crate::planner::window`]) of the backbone's steps and of the
+    /// committed window.
+    pub backbone_cost: f64,
+    pub committed_cost: f64,
     /// Wall time spent inside QUBO solvers.
     pub solver_ms: f64,
     /// Wall time of the whole window.

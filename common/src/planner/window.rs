@@ -1,29 +1,41 @@
-//! One planning window for many robots: prune, decompose, solve, decode, validate, repair.
+//! One planning window for many robots: backbone steps, prune, decompose, solve, decode,
+//! validate, repair, and the choice between the QUBO's window and the backbone's.
 //!
 //! The pipeline per window:
-//! 1. the classical window plan (prioritised space-time A*) is computed as warm start; its cells
-//!    are added to the robots' pruned domains, so a valid state always exists in the encoding
-//!    (with `warm_start` off, each robot's greedy path inside its domain is the start state),
-//! 2. robots are split into independent components (see [`super::decompose`]), each encoded as
-//!    its own QUBO and solved in parallel; results are merged in component order, so they do not
-//!    depend on the thread count,
-//! 3. the merged window is checked; on failure it is re-solved with another seed and stronger
-//!    penalties, then with a wider slack, then the offending robots are repaired with space-time
-//!    A*, and as a last resort the classical window is used. No invalid window is returned.
+//! 1. the backbone (see [`super::backbone`]) gives the window's next W steps along a complete
+//!    LaCAM plan; when the livelock detector has handed the window to the backbone, those steps
+//!    are the plan and the QUBO is skipped,
+//! 2. otherwise the backbone steps are the warm start: their cells are added to the robots'
+//!    pruned domains, so a valid state always exists in the encoding (with `warm_start` off,
+//!    each robot's greedy path inside its domain is the start state), and robots whose backbone
+//!    path already meets their own lower bound are fixed to it,
+//! 3. the others are split into independent components (see [`super::decompose`]), each encoded
+//!    as its own QUBO and solved in parallel; results are merged in component order, so they do
+//!    not depend on the thread count,
+//! 4. the merged window is checked; on failure it is re-solved with another seed and stronger
+//!    penalties, then with a wider slack, then the offending robots are repaired with
+//!    space-time A*,
+//! 5. commit rule: the QUBO's window is committed only when it is valid and strictly cheaper
+//!    than the backbone's by the window cost (per robot: the steps of the window it spends off
+//!    its goal, each weighted by its parking cost, plus its goal distance at the window's end;
+//!    summed over robots, which is what the QUBO's objective measures); otherwise, on ties too,
+//!    the backbone's steps are committed, so the robots keep following the complete plan.
+//!    No invalid window is returned.
 
+use super::backbone::{Backbone, BackboneSource, BackboneWindow};
 use super::classical_window::classical_paths;
 use super::config::{PenaltyPreset, PlannerConfig};
 use super::decompose::components;
 use super::repair::repair_offenders;
 use super::request::{PlanError, WindowPlan, WindowRequest, WindowStats};
-use super::solve::{ComponentInput, ComponentResult, solve_component, window_report_ok};
+use super::solve::{ComponentInput, ComponentResult, paths_valid, solve_component, window_report_ok};
 use crate::checker::check_window_with_static;
 use crate::distance::{DistanceTable, UNREACHABLE};
 use crate::grid::{CellId, Pos};
 use crate::mapf::{DomainLimits, EncodeRobot, EncodedWindow, Penalties, RobotDomain, robot_domain};
 use rayon::prelude::*;
 use std::collections::{HashMap, HashSet};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 /// Extra knowledge the receding horizon passes between windows.
@@ -38,6 +50,8 @@ pub struct WindowContext {
     pub off_goal_cost: HashMap<u32, f64>,
     /// Keep every component's encoded QUBO in the result (for `--export-qubo`).
     pub keep_encodings: bool,
+    /// The backbone's kept plan and livelock detector, shared by the windows of one run.
+    pub backbone: Arc<Mutex<Backbone>>,
 }
 
 /// A window plan together with the QUBOs it was solved from (when asked for).
@@ -53,7 +67,8 @@ pub fn plan_window(req: &WindowRequest, cfg: &PlannerConfig) -> Result<WindowPla
     plan_window_with(req, &WindowContext::default(), cfg).map(|d| d.plan)
 }
 
-/// [`plan_window`] with history, a previous plan to warm-start from, and optional encodings.
+/// [`plan_window`] with history, a previous plan to warm-start from, the backbone kept across
+/// windows, and optional encodings.
 pub fn plan_window_with(
     req: &WindowRequest,
     ctx: &WindowContext,
@@ -62,44 +77,61 @@ pub fn plan_window_with(
     let started = Instant::now();
     validate_request(req)?;
     check_config(cfg)?;
+    let deadline = cfg.time_budget.map(|b| started + b);
+    let backbone = backbone_window(req, ctx, cfg, deadline, true);
+    let mut stats = backbone_stats(&backbone);
+    if backbone.forced {
+        return commit_backbone(req, ctx, cfg, backbone, stats, started);
+    }
     let w = cfg.window;
     let n = req.robots.len();
     let grid = req.grid;
     let tables: Vec<Arc<DistanceTable>> =
         req.robots.iter().map(|r| req.distances.to_goal(grid, r.goal)).collect();
     let starts: Vec<CellId> = req.robots.iter().map(|r| grid.index(r.pos)).collect();
-    let classical: Vec<Vec<CellId>> =
-        classical_paths(req, w).iter().map(|p| p.iter().map(|&c| grid.index(c)).collect()).collect();
+    let (backbone_cells, classical_used) = valid_backbone_cells(req, &backbone, w);
+    stats.classical = classical_used;
+    // the prioritised window plan is a second warm start; the cheaper of the two is the
+    // reference robots are fixed to (the backbone on ties)
+    let prioritised: Vec<Vec<CellId>> = if cfg.warm_start {
+        classical_paths(req, w).iter().map(|p| p.iter().map(|&c| grid.index(c)).collect()).collect()
+    } else {
+        Vec::new()
+    };
     let previous = previous_paths(req, ctx, w);
     let history: Vec<Vec<CellId>> =
         req.robots.iter().map(|r| ctx.history.get(&r.id).cloned().unwrap_or_default()).collect();
-    let off_goal: Vec<f64> = req
-        .robots
-        .iter()
-        .map(|r| if r.pos == r.goal { ctx.off_goal_cost.get(&r.id).copied().unwrap_or(0.0) } else { 0.0 })
-        .collect();
-    let mut stats = WindowStats { variables_full: grid.cell_count() * w * n, ..WindowStats::default() };
+    let off_goal = off_goal_costs(req, ctx);
+    stats.variables_full = grid.cell_count() * w * n;
     let base = match cfg.penalties {
         PenaltyPreset::Qfleet => Penalties::qfleet(),
         PenaltyPreset::Paper => Penalties::paper(),
     };
     let blocked: HashSet<CellId> =
         req.static_obstacles.iter().filter(|p| grid.in_bounds(**p)).map(|&p| grid.index(p)).collect();
-    let fixed = fixed_robots(req, &tables, &classical, &off_goal, cfg);
+    let reference: &[Vec<CellId>] = if !prioritised.is_empty()
+        && window_cost(&prioritised, &tables, &off_goal)
+            < window_cost(&backbone_cells, &tables, &off_goal) - 1e-9
+        && paths_valid(grid, &prioritised, req.static_obstacles)
+    {
+        &prioritised
+    } else {
+        &backbone_cells
+    };
+    let fixed = fixed_robots(req, &tables, reference, &off_goal, cfg);
     stats.robots_fixed = fixed.iter().filter(|f| **f).count();
     let fixed_cells: HashSet<(usize, CellId)> = (0..n)
         .filter(|&r| fixed[r])
-        .flat_map(|r| classical[r].iter().enumerate().skip(1).map(|(t, &c)| (t, c)).collect::<Vec<_>>())
+        .flat_map(|r| reference[r].iter().enumerate().skip(1).map(|(t, &c)| (t, c)).collect::<Vec<_>>())
         .collect();
     let fixed_moves: HashSet<(usize, CellId, CellId)> = (0..n)
         .filter(|&r| fixed[r])
-        .flat_map(|r| classical[r].windows(2).enumerate().map(|(t, m)| (t, m[0], m[1])).collect::<Vec<_>>())
+        .flat_map(|r| reference[r].windows(2).enumerate().map(|(t, m)| (t, m[0], m[1])).collect::<Vec<_>>())
         .collect();
     let forbidden = |t: usize, a: CellId, b: CellId| a != b && fixed_moves.contains(&(t, b, a));
     let mut slack = cfg.slack;
     let mut encodings = Vec::new();
     let attempts = cfg.max_tries.max(1) + 1; // the last attempt runs with a widened slack
-    let deadline = cfg.time_budget.map(|b| started + b);
     let mut paths: Vec<Vec<CellId>> = Vec::new();
     let mut valid = false;
     for attempt in 0..attempts {
@@ -126,7 +158,8 @@ pub fn plan_window_with(
                 let taken = |t: usize, c: CellId| blocked.contains(&c) || fixed_cells.contains(&(t, c));
                 let mut d = robot_domain(grid, &tables[r], starts[r], limits, taken);
                 if cfg.warm_start {
-                    include_path(&mut d, &classical[r]);
+                    include_path(&mut d, &backbone_cells[r]);
+                    include_path(&mut d, &prioritised[r]);
                 }
                 d
             })
@@ -153,12 +186,18 @@ pub fn plan_window_with(
                 let group_starts: Vec<CellId> = group.iter().map(|&r| starts[r]).collect();
                 let mut warm = Vec::new();
                 if cfg.warm_start {
-                    warm.push(group.iter().map(|&r| classical[r].clone()).collect());
+                    warm.push(group.iter().map(|&r| reference[r].clone()).collect());
+                    let other = if std::ptr::eq(reference, &backbone_cells[..]) {
+                        &prioritised
+                    } else {
+                        &backbone_cells
+                    };
+                    warm.push(group.iter().map(|&r| other[r].clone()).collect());
                 }
                 if let Some(prev) = &previous {
                     warm.push(group.iter().map(|&r| prev[r].clone()).collect());
                 }
-                // without the classical plan, each robot's greedy path (others ignored) is a
+                // without the backbone's steps, each robot's greedy path (others ignored) is a
                 // cheap start state for the reads and, when it is valid, a candidate
                 if !cfg.warm_start {
                     let greedy: Option<Vec<Vec<CellId>>> = group
@@ -182,7 +221,7 @@ pub fn plan_window_with(
                 solve_component(&input, cfg, deadline)
             })
             .collect();
-        paths = (0..n).map(|r| if fixed[r] { classical[r].clone() } else { Vec::new() }).collect();
+        paths = (0..n).map(|r| if fixed[r] { reference[r].clone() } else { Vec::new() }).collect();
         if attempt == 0 {
             stats.variables_aux = results.iter().map(|r| r.aux_vars).sum();
             stats.qubo_terms = results.iter().map(|r| r.terms).sum();
@@ -204,34 +243,148 @@ pub fn plan_window_with(
             break;
         }
     }
-    let mut pos_paths = to_pos(req, &paths);
+    let mut qubo_paths = Some(to_pos(req, &paths));
     if !valid {
+        let pos_paths = to_pos(req, &paths);
         let report = check_window_with_static(grid, &pos_paths, req.static_obstacles);
         let offenders: Vec<usize> = report.violations.iter().flat_map(|v| v.robots.iter().copied()).collect();
-        match repair_offenders(req, &pos_paths, &offenders, w) {
-            Some((repaired, count)) => {
-                pos_paths = repaired;
-                stats.repairs += count;
-            }
-            None => {
-                pos_paths = classical.iter().map(|p| p.iter().map(|&c| grid.pos(c)).collect()).collect();
-                stats.classical = true;
-            }
+        qubo_paths = repair_offenders(req, &pos_paths, &offenders, w).map(|(repaired, count)| {
+            stats.repairs += count;
+            repaired
+        });
+    }
+    let backbone_cost = window_cost(&backbone_cells, &tables, &off_goal);
+    stats.backbone_cost = backbone_cost;
+    stats.committed_cost = backbone_cost;
+    let mut committed: Vec<Vec<Pos>> = to_pos(req, &backbone_cells);
+    if let Some(q) = qubo_paths
+        && q != committed
+    {
+        let cells: Vec<Vec<CellId>> = q.iter().map(|p| p.iter().map(|&c| grid.index(c)).collect()).collect();
+        let cost = window_cost(&cells, &tables, &off_goal);
+        if cost < backbone_cost - 1e-9 {
+            stats.qubo_won = true;
+            stats.backbone_committed = false;
+            stats.committed_cost = cost;
+            committed = q;
         }
     }
     stats.total_ms = started.elapsed().as_secs_f64() * 1e3;
-    let plan = checked(req, cfg, WindowPlan { paths: pos_paths, stats })?;
+    let plan = checked(req, cfg, WindowPlan { paths: committed, stats })?;
     Ok(DetailedWindowPlan { plan, encodings })
 }
 
-/// Robots whose classical window path already costs their own lower bound (the best they could
+/// Plan one window with the backbone's steps only (no QUBO): the coordinator's fallback when
+/// the QUBO misses its deadline or fails. Uses and updates the kept plan of `ctx` without
+/// feeding the livelock detector again for a window it has already seen. Validated.
+pub fn plan_window_backbone(
+    req: &WindowRequest,
+    ctx: &WindowContext,
+    cfg: &PlannerConfig,
+) -> Result<WindowPlan, PlanError> {
+    let started = Instant::now();
+    validate_request(req)?;
+    check_config(cfg)?;
+    let deadline = cfg.time_budget.map(|b| started + b);
+    let backbone = backbone_window(req, ctx, cfg, deadline, false);
+    let stats = backbone_stats(&backbone);
+    commit_backbone(req, ctx, cfg, backbone, stats, started).map(|d| d.plan)
+}
+
+/// The backbone's steps for this window from the context's kept state (the livelock detector
+/// is fed when `observe`).
+fn backbone_window(
+    req: &WindowRequest,
+    ctx: &WindowContext,
+    cfg: &PlannerConfig,
+    deadline: Option<Instant>,
+    observe: bool,
+) -> BackboneWindow {
+    let mut state = ctx.backbone.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+    if observe {
+        state.observe(req, cfg.livelock_windows);
+    }
+    state.window(req, cfg.window, cfg, deadline)
+}
+
+fn backbone_stats(b: &BackboneWindow) -> WindowStats {
+    WindowStats {
+        backbone_committed: true,
+        forced_backbone: b.forced,
+        lacam_run: b.source != BackboneSource::Cached,
+        pibt_backbone: b.source == BackboneSource::Pibt,
+        backbone_failure: b.failure.as_ref().map(ToString::to_string),
+        ..WindowStats::default()
+    }
+}
+
+/// Commit the backbone's steps (the prioritised window plan if they are not valid, which a
+/// correct backbone never gives).
+fn commit_backbone(
+    req: &WindowRequest,
+    ctx: &WindowContext,
+    cfg: &PlannerConfig,
+    backbone: BackboneWindow,
+    mut stats: WindowStats,
+    started: Instant,
+) -> Result<DetailedWindowPlan, PlanError> {
+    let (cells, classical) = valid_backbone_cells(req, &backbone, cfg.window);
+    stats.classical = classical;
+    let tables: Vec<Arc<DistanceTable>> =
+        req.robots.iter().map(|r| req.distances.to_goal(req.grid, r.goal)).collect();
+    stats.backbone_cost = window_cost(&cells, &tables, &off_goal_costs(req, ctx));
+    stats.committed_cost = stats.backbone_cost;
+    stats.total_ms = started.elapsed().as_secs_f64() * 1e3;
+    let plan = checked(req, cfg, WindowPlan { paths: to_pos(req, &cells), stats })?;
+    Ok(DetailedWindowPlan { plan, encodings: Vec::new() })
+}
+
+/// Extra cost per step off the goal of robots parked on their goals (0 for the others).
+fn off_goal_costs(req: &WindowRequest, ctx: &WindowContext) -> Vec<f64> {
+    req.robots
+        .iter()
+        .map(|r| if r.pos == r.goal { ctx.off_goal_cost.get(&r.id).copied().unwrap_or(0.0) } else { 0.0 })
+        .collect()
+}
+
+/// The backbone's window as cells when it is a valid window of the right shape, else the
+/// prioritised window plan (`true`).
+fn valid_backbone_cells(req: &WindowRequest, b: &BackboneWindow, w: usize) -> (Vec<Vec<CellId>>, bool) {
+    let shaped = b.paths.len() == req.robots.len()
+        && b.paths.iter().zip(req.robots).all(|(p, r)| p.len() == w + 1 && p[0] == r.pos);
+    let paths = if shaped && window_report_ok(req.grid, &b.paths, req.static_obstacles) {
+        (b.paths.clone(), false)
+    } else {
+        tracing::warn!("window {}: backbone steps rejected, using the prioritised window", req.window_index);
+        (classical_paths(req, w), true)
+    };
+    (paths.0.iter().map(|p| p.iter().map(|&c| req.grid.index(c)).collect()).collect(), paths.1)
+}
+
+/// The window cost of the commit rule, summed over robots: the steps after the first cell
+/// spent off the goal (each `1 + off_goal[r]`), plus the goal distance of the last cell.
+pub(crate) fn window_cost(paths: &[Vec<CellId>], tables: &[Arc<DistanceTable>], off_goal: &[f64]) -> f64 {
+    paths
+        .iter()
+        .enumerate()
+        .map(|(r, path)| {
+            let goal = tables[r].target();
+            let extra = off_goal.get(r).copied().unwrap_or(0.0);
+            let steps: f64 = path.iter().skip(1).map(|&c| if c == goal { 0.0 } else { 1.0 + extra }).sum();
+            let end = path.last().map_or(0, |&c| tables[r].get(c));
+            steps + if end == UNREACHABLE { 0.0 } else { f64::from(end) }
+        })
+        .sum()
+}
+
+/// Robots whose backbone window path already costs their own lower bound (the best they could
 /// do alone) are fixed to it; only the others go into the QUBO, around the fixed ones. This is
-/// the planner's variable-fixing pre-processing; the classical plan stays a candidate, so the
-/// result is never worse than it.
+/// the planner's variable-fixing pre-processing; the backbone's steps stay a candidate, so the
+/// result is never worse than them.
 fn fixed_robots(
     req: &WindowRequest,
     tables: &[Arc<DistanceTable>],
-    classical: &[Vec<CellId>],
+    backbone: &[Vec<CellId>],
     off_goal: &[f64],
     cfg: &PlannerConfig,
 ) -> Vec<bool> {
@@ -241,7 +394,7 @@ fn fixed_robots(
     (0..req.robots.len())
         .map(|r| {
             let goal = tables[r].target();
-            let path = &classical[r];
+            let path = &backbone[r];
             let start_dist = tables[r].get(path[0]) as usize;
             let w = path.len() - 1;
             let cost: f64 =

@@ -1,17 +1,21 @@
-//! Planning one window off the event loop, against a deadline, with the classical safety net.
+//! Planning one window off the event loop, against a deadline, with the backbone as safety net.
 //!
 //! The QUBO planner runs on a blocking thread with a time budget taken from the time left
-//! before the window must be published. If it misses the deadline or fails, the same window is
-//! planned classically (counted). Whatever comes back is checked once more before it may be
-//! published: right length, right first cells, and the window checker. [`WindowPlanner::plan`]
-//! is the async form the Zenoh driver uses; [`WindowPlanner::plan_blocking`] plans in the
-//! calling thread with no time budget (deterministic; the simulator uses it).
+//! before the window must be published. Every window first takes the backbone's next steps
+//! along a complete LaCAM plan (kept across windows, with the livelock detector, in the
+//! planner's shared memory) and commits the QUBO's window only when it is strictly cheaper.
+//! If the QUBO planner misses the deadline or fails, the backbone's steps for the same window are
+//! committed instead (counted as a fallback window). Whatever comes back is checked once more
+//! before it may be published: right length, right first cells, and the window checker.
+//! [`WindowPlanner::plan`] is the async form the Zenoh driver uses; [`WindowPlanner::plan_blocking`]
+//! plans in the calling thread with no time budget (deterministic; the simulator uses it).
 
 use qfleet_common::checker::check_window_with_static;
 use qfleet_common::distance::DistanceCache;
 use qfleet_common::grid::{Grid, Pos};
 use qfleet_common::planner::{
-    PlanError, PlannerConfig, WindowPlan, WindowRequest, WindowRobot, plan_window, plan_window_classical,
+    PlanError, PlannerConfig, WindowContext, WindowPlan, WindowRequest, WindowRobot, plan_window_backbone,
+    plan_window_classical, plan_window_with,
 };
 use qfleet_net::clock::Timebase;
 use std::sync::{Arc, Mutex};
@@ -20,7 +24,8 @@ use std::time::Duration;
 /// Which planner plans the windows.
 #[derive(Copy, Clone, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum PlannerKind {
-    /// The windowed QUBO planner (classical only when it misses its deadline or fails).
+    /// The windowed QUBO planner against the backbone's steps (the backbone's steps alone when
+    /// it misses its deadline or fails).
     Qubo,
     /// Prioritised space-time A* for every window.
     Classical,
@@ -46,7 +51,13 @@ pub struct Outcome {
     /// Validated paths, one per robot of the job (`None` when nothing valid was found).
     pub paths: Option<Vec<Vec<Pos>>>,
     pub missed_deadline: bool,
+    /// The fallback planned the window: the backbone's steps for the QUBO planner, the
+    /// prioritised window plan for the classical one.
     pub classical: bool,
+    /// The QUBO's window beat the backbone's steps and was committed.
+    pub qubo_won: bool,
+    /// The livelock detector handed the window to the backbone.
+    pub forced_backbone: bool,
     pub repairs: u64,
     pub invalid_rejected: bool,
     pub error: Option<String>,
@@ -59,6 +70,8 @@ impl Outcome {
             paths: None,
             missed_deadline: false,
             classical: false,
+            qubo_won: false,
+            forced_backbone: false,
             repairs: 0,
             invalid_rejected: false,
             error: None,
@@ -73,10 +86,18 @@ pub struct WindowPlanner {
     pub distances: Arc<DistanceCache>,
     pub cfg: PlannerConfig,
     pub kind: PlannerKind,
-    /// The map with stopped robots walled in, and its distances, for the last set of them.
-    pub walled: Arc<Mutex<Option<WalledMap>>>,
+    /// The map with stopped robots walled in (for the last set of them), and the window context
+    /// every window shares: the backbone's kept plan and the livelock detector.
+    pub walled: Arc<Mutex<PlannerMemory>>,
     /// The clock deadlines are read on.
     pub time: Timebase,
+}
+
+/// What the planner keeps between windows.
+#[derive(Default)]
+pub struct PlannerMemory {
+    walled: Option<WalledMap>,
+    context: WindowContext,
 }
 
 /// The grid with some cells turned into walls, and BFS distances on it.
@@ -86,11 +107,16 @@ pub struct WalledMap {
     distances: Arc<DistanceCache>,
 }
 
-/// Time kept back from the QUBO budget for the classical fallback and publishing.
+/// Time kept back from the QUBO budget for the fallback and publishing.
 const RESERVE: Duration = Duration::from_millis(3);
 
+/// Budget of the fallback's LaCAM search when the robots left the kept plan and the deadline
+/// has already passed (PIBT steps are used when it finds nothing in time).
+const FALLBACK_FLOOR: Duration = Duration::from_millis(2);
+
 impl WindowPlanner {
-    /// Plan `job`: QUBO with a deadline, classical if that fails, then the final check.
+    /// Plan `job`: QUBO against the backbone with a deadline, the backbone's steps alone if that
+    /// fails, then the final check.
     pub async fn plan(&self, job: WindowJob) -> Outcome {
         let mut out = Outcome::new(job);
         let mut result = None;
@@ -99,8 +125,11 @@ impl WindowPlanner {
             if budget.is_zero() {
                 out.missed_deadline = true;
             } else {
-                match tokio::time::timeout(budget + RESERVE / 2, self.solve(&out.job, false, Some(budget)))
-                    .await
+                match tokio::time::timeout(
+                    budget + RESERVE / 2,
+                    self.solve(&out.job, Step::Qubo, Some(budget)),
+                )
+                .await
                 {
                     Ok(Ok(plan)) => result = Some(plan),
                     Ok(Err(e)) => out.error = Some(format!("QUBO window {}: {e}", out.job.window)),
@@ -110,38 +139,52 @@ impl WindowPlanner {
         }
         if result.is_none() {
             out.classical = true;
-            match self.solve(&out.job, true, None).await {
+            let (step, budget) = self.fallback(&out.job);
+            match self.solve(&out.job, step, budget).await {
                 Ok(plan) => result = Some(plan),
-                Err(e) => out.error = Some(format!("classical window {}: {e}", out.job.window)),
+                Err(e) => out.error = Some(format!("fallback window {}: {e}", out.job.window)),
             }
         }
         self.finish(out, result)
     }
 
-    /// Plan `job` in this thread with no time budget: the chosen planner, classical if the
-    /// QUBO fails, then the final check.
+    /// Plan `job` in this thread with no time budget: the chosen planner, the fallback if it
+    /// fails, then the final check.
     pub fn plan_blocking(&self, job: WindowJob) -> Outcome {
         let mut out = Outcome::new(job);
         let mut result = None;
         if self.kind == PlannerKind::Qubo {
-            match self.solve_here(&out.job, false, None) {
+            match self.solve_here(&out.job, Step::Qubo, None) {
                 Ok(plan) => result = Some(plan),
                 Err(e) => out.error = Some(format!("QUBO window {}: {e}", out.job.window)),
             }
         }
         if result.is_none() {
             out.classical = true;
-            match self.solve_here(&out.job, true, None) {
+            let step = if self.kind == PlannerKind::Qubo { Step::Backbone } else { Step::Classical };
+            match self.solve_here(&out.job, step, None) {
                 Ok(plan) => result = Some(plan),
-                Err(e) => out.error = Some(format!("classical window {}: {e}", out.job.window)),
+                Err(e) => out.error = Some(format!("fallback window {}: {e}", out.job.window)),
             }
         }
         self.finish(out, result)
     }
 
+    /// The fallback planner and its budget: the backbone for the QUBO planner (bounded by the
+    /// time left to the deadline), the prioritised window plan for the classical one.
+    fn fallback(&self, job: &WindowJob) -> (Step, Option<Duration>) {
+        if self.kind == PlannerKind::Classical {
+            return (Step::Classical, None);
+        }
+        let left = job.deadline.saturating_sub(self.time.now()).saturating_sub(RESERVE);
+        (Step::Backbone, Some(left.max(FALLBACK_FLOOR)))
+    }
+
     fn finish(&self, mut out: Outcome, result: Option<WindowPlan>) -> Outcome {
         if let Some(plan) = result {
             out.repairs = plan.stats.repairs as u64;
+            out.qubo_won = plan.stats.qubo_won;
+            out.forced_backbone = plan.stats.forced_backbone;
             match self.check(&out.job, &plan.paths) {
                 Ok(()) => out.paths = Some(plan.paths),
                 Err(why) => {
@@ -155,13 +198,15 @@ impl WindowPlanner {
 
     /// The map the window is planned on: stopped robots become walls, so the distances that
     /// guide the planner route round them instead of waiting behind them, unless walling them
-    /// in would cut some robot off from its goal (then they stay plain static obstacles).
-    fn map_for(&self, job: &WindowJob) -> (Arc<Grid>, Arc<DistanceCache>) {
+    /// in would cut some robot off from its goal (then they stay plain static obstacles). Also
+    /// the shared window context.
+    fn map_for(&self, job: &WindowJob) -> (Arc<Grid>, Arc<DistanceCache>, WindowContext) {
+        let mut memory = self.walled.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        let context = memory.context.clone();
         if job.statics.is_empty() {
-            return (self.grid.clone(), self.distances.clone());
+            return (self.grid.clone(), self.distances.clone(), context);
         }
-        let mut cached = self.walled.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
-        let walled = match cached.as_ref() {
+        let walled = match memory.walled.as_ref() {
             Some(w) if w.walls == job.statics => (w.grid.clone(), w.distances.clone()),
             _ => {
                 let mut grid = (*self.grid).clone();
@@ -171,7 +216,7 @@ impl WindowPlanner {
                     }
                 }
                 let (grid, distances) = (Arc::new(grid), Arc::new(DistanceCache::new()));
-                *cached = Some(WalledMap {
+                memory.walled = Some(WalledMap {
                     walls: job.statics.clone(),
                     grid: grid.clone(),
                     distances: distances.clone(),
@@ -179,20 +224,25 @@ impl WindowPlanner {
                 (grid, distances)
             }
         };
+        drop(memory);
         let (grid, distances) = &walled;
         let reachable = job.robots.iter().all(|r| {
             grid.is_free(r.goal) && distances.to_goal(grid, r.goal).distance(grid.index(r.pos)).is_some()
         });
-        if reachable { walled } else { (self.grid.clone(), self.distances.clone()) }
+        if reachable {
+            (walled.0, walled.1, context)
+        } else {
+            (self.grid.clone(), self.distances.clone(), context)
+        }
     }
 
     fn solve_here(
         &self,
         job: &WindowJob,
-        classical: bool,
+        step: Step,
         budget: Option<Duration>,
     ) -> Result<WindowPlan, String> {
-        let (grid, distances) = self.map_for(job);
+        let (grid, distances, context) = self.map_for(job);
         let mut cfg = self.cfg.clone();
         cfg.time_budget = budget;
         let req = WindowRequest {
@@ -202,17 +252,16 @@ impl WindowPlanner {
             static_obstacles: &job.statics,
             window_index: job.window,
         };
-        let plan = if classical { plan_window_classical(&req, &cfg) } else { plan_window(&req, &cfg) };
-        plan.map_err(|e| e.to_string())
+        step.run(&req, &context, &cfg).map_err(|e| e.to_string())
     }
 
     async fn solve(
         &self,
         job: &WindowJob,
-        classical: bool,
+        step: Step,
         budget: Option<Duration>,
     ) -> Result<WindowPlan, String> {
-        let (grid, distances) = self.map_for(job);
+        let (grid, distances, context) = self.map_for(job);
         let mut cfg = self.cfg.clone();
         cfg.time_budget = budget;
         let (robots, statics, window) = (job.robots.clone(), job.statics.clone(), job.window);
@@ -224,7 +273,7 @@ impl WindowPlanner {
                 static_obstacles: &statics,
                 window_index: window,
             };
-            if classical { plan_window_classical(&req, &cfg) } else { plan_window(&req, &cfg) }
+            step.run(&req, &context, &cfg)
         });
         match task.await {
             Ok(r) => r.map_err(|e| e.to_string()),
@@ -248,5 +297,31 @@ impl WindowPlanner {
         }
         let report = check_window_with_static(&self.grid, paths, &job.statics);
         if report.feasible { Ok(()) } else { Err(report.summary(3)) }
+    }
+}
+
+/// Which planner a solve runs.
+#[derive(Copy, Clone, Debug, PartialEq, Eq)]
+enum Step {
+    /// The QUBO window against the backbone's steps.
+    Qubo,
+    /// The backbone's steps alone.
+    Backbone,
+    /// The prioritised window plan.
+    Classical,
+}
+
+impl Step {
+    fn run(
+        self,
+        req: &WindowRequest,
+        ctx: &WindowContext,
+        cfg: &PlannerConfig,
+    ) -> Result<WindowPlan, PlanError> {
+        match self {
+            Step::Qubo => plan_window_with(req, ctx, cfg).map(|d| d.plan),
+            Step::Backbone => plan_window_backbone(req, ctx, cfg),
+            Step::Classical => plan_window_classical(req, cfg),
+        }
     }
 }

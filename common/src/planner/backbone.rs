@@ -1,0 +1,305 @@
+//! The backbone of the windowed planner: a complete plan from the window's configuration to
+//! the goals (LaCAM), cached and followed across windows, and the livelock detector that hands
+//! windows to it.
+//!
+//! Every window asks the backbone for its next W steps. They are the QUBO's warm start and the
+//! plan the window commits whenever the QUBO's answer is not strictly better (see
+//! [`super::window`]). The LaCAM solution is computed from the window's configuration and kept;
+//! the next window looks its configuration up in the kept plan (robots that followed it are
+//! found a few steps further on) and only searches again when the robots left it (the QUBO's
+//! window was committed instead), the robot set or goals changed, or the static obstacles did.
+//! Static obstacles are walls for the search.
+//!
+//! When LaCAM finds no plan (unsolvable, or out of budget), the backbone steps are W steps of
+//! PIBT (each one collision-free on its own), and the outcome says why, so a whole-scenario run
+//! can report it.
+//!
+//! Livelock: the detector sums the robots' goal distances at each window's start. When that sum
+//! has not fallen below its best for `livelock_windows` windows, windows are forced onto the
+//! backbone (no QUBO) until it does. Following the backbone moves along a complete plan whose
+//! end has distance sum 0, so the sum does fall again; each such break lowers the best sum, so
+//! there are finitely many of them and a run always terminates.
+
+use super::config::PlannerConfig;
+use super::request::WindowRequest;
+use crate::classical::pibt::{Adjacency, NONE, Pibt};
+use crate::classical::{LacamLimits, LacamResult, lacam};
+use crate::distance::{DistanceCache, DistanceTable, UNREACHABLE};
+use crate::grid::{Grid, Pos};
+use rand::SeedableRng;
+use rand_xoshiro::Xoshiro256PlusPlus;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// Where a window's backbone steps came from.
+#[derive(Copy, Clone, Debug, PartialEq, Eq, Default, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum BackboneSource {
+    /// The kept LaCAM plan, followed from where the robots stand.
+    #[default]
+    Cached,
+    /// A new LaCAM search from the window's configuration.
+    Lacam,
+    /// PIBT steps: LaCAM found no plan (see [`BackboneWindow::failure`]).
+    Pibt,
+}
+
+/// Why LaCAM gave no plan for a window.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum BackboneFailure {
+    /// No plan exists from this configuration (search space exhausted, or invalid instance).
+    Unsolvable(String),
+    /// The time budget ran out first.
+    GaveUp { nodes: usize, budget: Duration },
+}
+
+impl std::fmt::Display for BackboneFailure {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            BackboneFailure::Unsolvable(why) => write!(f, "LaCAM: unsolvable: {why}"),
+            BackboneFailure::GaveUp { nodes, budget } => {
+                write!(f, "LaCAM found no plan within {} ms ({nodes} nodes)", budget.as_millis())
+            }
+        }
+    }
+}
+
+/// The backbone's steps for one window: `paths[r]` has `horizon + 1` cells from robot `r`'s
+/// current cell, collision-free and clear of the static obstacles.
+#[derive(Clone, Debug)]
+pub struct BackboneWindow {
+    pub paths: Vec<Vec<Pos>>,
+    pub source: BackboneSource,
+    /// Set when the steps are PIBT's because LaCAM found no plan.
+    pub failure: Option<BackboneFailure>,
+    /// The livelock detector forced this window onto the backbone.
+    pub forced: bool,
+}
+
+/// A LaCAM plan kept for the robots (in request order) it was computed for.
+#[derive(Debug)]
+struct KeptPlan {
+    ids: Vec<u32>,
+    goals: Vec<Pos>,
+    statics: Vec<Pos>,
+    /// `paths[r][t]`, all of one length, ending on the goals.
+    paths: Vec<Vec<Pos>>,
+}
+
+/// The livelock detector's memory.
+#[derive(Clone, Debug, Default)]
+struct Progress {
+    /// `(id, goal)` of the robots it tracks; a different set starts it afresh.
+    robots: Vec<(u32, Pos)>,
+    best: u64,
+    stalled: usize,
+    forced: bool,
+    last_window: Option<u64>,
+    breaks: usize,
+}
+
+/// The grid with the static obstacles walled in, and its distances.
+#[derive(Debug)]
+struct Walled {
+    statics: Vec<Pos>,
+    grid: Grid,
+    distances: DistanceCache,
+}
+
+/// What the backbone keeps between windows: the LaCAM plan, the walled map and the livelock
+/// detector. Cheap to clone (the plan and map are shared).
+#[derive(Clone, Debug, Default)]
+pub struct Backbone {
+    plan: Option<Arc<KeptPlan>>,
+    /// Index in the kept plan where the last window started.
+    at: usize,
+    walled: Option<Arc<Walled>>,
+    progress: Progress,
+    /// LaCAM searches run so far.
+    pub lacam_runs: usize,
+}
+
+impl Backbone {
+    /// Livelocks detected so far (each one forced windows onto the backbone until progress).
+    pub fn livelock_breaks(&self) -> usize {
+        self.progress.breaks
+    }
+
+    /// Feed the window's start configuration to the livelock detector (once per window index)
+    /// and say whether this window must commit the backbone's steps.
+    pub fn observe(&mut self, req: &WindowRequest, livelock_windows: usize) -> bool {
+        let p = &mut self.progress;
+        if p.last_window == Some(req.window_index) {
+            return p.forced;
+        }
+        p.last_window = Some(req.window_index);
+        let robots: Vec<(u32, Pos)> = req.robots.iter().map(|r| (r.id, r.goal)).collect();
+        let remaining: u64 = req
+            .robots
+            .iter()
+            .map(|r| {
+                let d = req.distances.to_goal(req.grid, r.goal).get(req.grid.index(r.pos));
+                if d == UNREACHABLE { 0 } else { u64::from(d) }
+            })
+            .sum();
+        if p.robots != robots {
+            *p = Progress {
+                robots,
+                best: remaining,
+                breaks: p.breaks,
+                last_window: p.last_window,
+                ..Progress::default()
+            };
+            return false;
+        }
+        if remaining < p.best {
+            p.best = remaining;
+            p.stalled = 0;
+            p.forced = false;
+        } else if !p.forced {
+            p.stalled += 1;
+            if p.stalled >= livelock_windows.max(1) {
+                p.forced = true;
+                p.stalled = 0;
+                p.breaks += 1;
+            }
+        }
+        p.forced
+    }
+
+    /// The backbone's next `horizon` steps for the window's robots. `deadline` bounds a new
+    /// LaCAM search (with `cfg.backbone_time_limit`).
+    pub fn window(
+        &mut self,
+        req: &WindowRequest,
+        horizon: usize,
+        cfg: &PlannerConfig,
+        deadline: Option<Instant>,
+    ) -> BackboneWindow {
+        let forced = self.progress.forced && self.progress.last_window == Some(req.window_index);
+        if let Some(t) = self.find(req) {
+            self.at = t;
+            let plan = self.plan.as_deref().map(|p| slice(&p.paths, t, horizon)).unwrap_or_default();
+            return BackboneWindow { paths: plan, source: BackboneSource::Cached, failure: None, forced };
+        }
+        let walled = self.map_for(req);
+        let (grid, distances) = match walled.as_deref() {
+            Some(w) => (&w.grid, &w.distances),
+            None => (req.grid, req.distances),
+        };
+        let starts: Vec<Pos> = req.robots.iter().map(|r| r.pos).collect();
+        let goals: Vec<Pos> = req.robots.iter().map(|r| r.goal).collect();
+        let mut budget = cfg.backbone_time_limit;
+        if let Some(d) = deadline {
+            budget = budget.min(d.saturating_duration_since(Instant::now()));
+        }
+        let limits = LacamLimits {
+            time_limit: Some(budget),
+            max_nodes: None,
+            seed: super::window::mix(cfg.seed, req.window_index, 0x1aca),
+            swap: true,
+        };
+        self.lacam_runs += 1;
+        let failure = match lacam(grid, distances, &starts, &goals, &limits) {
+            LacamResult::Solved(s) => {
+                let kept = KeptPlan {
+                    ids: req.robots.iter().map(|r| r.id).collect(),
+                    goals,
+                    statics: req.static_obstacles.to_vec(),
+                    paths: s.paths,
+                };
+                let paths = slice(&kept.paths, 0, horizon);
+                self.plan = Some(Arc::new(kept));
+                self.at = 0;
+                return BackboneWindow { paths, source: BackboneSource::Lacam, failure: None, forced };
+            }
+            LacamResult::Unsolvable { reason, .. } => BackboneFailure::Unsolvable(reason),
+            LacamResult::GaveUp { nodes } => BackboneFailure::GaveUp { nodes, budget },
+        };
+        self.plan = None;
+        let paths = pibt_steps(req, grid, horizon, cfg.seed);
+        BackboneWindow { paths, source: BackboneSource::Pibt, failure: Some(failure), forced }
+    }
+
+    /// The step of the kept plan where every robot of `req` stands now, if the plan is for
+    /// these robots, goals and static obstacles. Looks from the last window's step on first.
+    fn find(&self, req: &WindowRequest) -> Option<usize> {
+        let plan = self.plan.as_deref()?;
+        let same = plan.ids.len() == req.robots.len()
+            && req
+                .robots
+                .iter()
+                .zip(plan.ids.iter().zip(&plan.goals))
+                .all(|(r, (&id, &g))| r.id == id && r.goal == g)
+            && plan.statics == req.static_obstacles;
+        if !same {
+            return None;
+        }
+        let len = plan.paths.first().map_or(0, Vec::len);
+        let matches = |t: usize| req.robots.iter().zip(&plan.paths).all(|(r, p)| p[t] == r.pos);
+        (self.at..len).chain(0..self.at.min(len)).find(|&t| matches(t))
+    }
+
+    /// The grid with static obstacles walled in (kept while they stay the same) and its
+    /// distances; `None` when there are none (the request's own grid is used).
+    fn map_for(&mut self, req: &WindowRequest) -> Option<Arc<Walled>> {
+        if req.static_obstacles.is_empty() {
+            return None;
+        }
+        if let Some(w) = &self.walled
+            && w.statics == req.static_obstacles
+        {
+            return Some(w.clone());
+        }
+        let mut grid = req.grid.clone();
+        for &p in req.static_obstacles {
+            if grid.in_bounds(p) {
+                grid.set_free(p, false);
+            }
+        }
+        let w = Arc::new(Walled {
+            statics: req.static_obstacles.to_vec(),
+            grid,
+            distances: DistanceCache::new(),
+        });
+        self.walled = Some(w.clone());
+        Some(w)
+    }
+}
+
+/// `horizon + 1` configurations of a plan from step `t` (the last one repeated past its end),
+/// as per-robot paths.
+fn slice(paths: &[Vec<Pos>], t: usize, horizon: usize) -> Vec<Vec<Pos>> {
+    paths.iter().map(|p| (0..=horizon).map(|k| p[(t + k).min(p.len() - 1)]).collect()).collect()
+}
+
+/// `horizon` PIBT steps from the request's configuration on `grid` (static obstacles walled
+/// in), guided by the request's distances; a step PIBT cannot complete is a wait for everyone.
+fn pibt_steps(req: &WindowRequest, grid: &Grid, horizon: usize, seed: u64) -> Vec<Vec<Pos>> {
+    let n = req.robots.len();
+    let adj = Adjacency::new(grid);
+    let dist: Vec<Arc<DistanceTable>> =
+        req.robots.iter().map(|r| req.distances.to_goal(req.grid, r.goal)).collect();
+    let goals: Vec<u32> = req.robots.iter().map(|r| req.grid.index(r.goal) as u32).collect();
+    let mut pibt = Pibt::new(grid, &adj, &dist, &goals);
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(super::window::mix(seed, req.window_index, 0x9b17));
+    let mut config: Vec<u32> = req.robots.iter().map(|r| req.grid.index(r.pos) as u32).collect();
+    let mut priority: Vec<f32> =
+        (0..n).map(|r| dist[r].get(config[r] as usize).min(1 << 20) as f32 / (n.max(1) as f32)).collect();
+    let mut paths: Vec<Vec<Pos>> = req.robots.iter().map(|r| vec![r.pos]).collect();
+    let mut next = vec![NONE; n];
+    for _ in 0..horizon {
+        let mut order: Vec<u32> = (0..n as u32).collect();
+        order.sort_by(|&a, &b| priority[b as usize].total_cmp(&priority[a as usize]).then(a.cmp(&b)));
+        next.fill(NONE);
+        if !pibt.step(&config, &mut next, &order, &mut rng) {
+            next.copy_from_slice(&config);
+        }
+        config.copy_from_slice(&next);
+        for r in 0..n {
+            priority[r] = if config[r] == goals[r] { priority[r].fract() } else { priority[r] + 1.0 };
+            paths[r].push(grid.pos(config[r] as usize));
+        }
+    }
+    paths
+}

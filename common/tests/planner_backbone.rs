@@ -1,0 +1,188 @@
+//! The receding-horizon planner with the LaCAM backbone: it finishes on maps where the QUBO
+//! windows alone livelock, reports unsolvable instances, follows the backbone when windows are
+//! forced onto it, and never commits a window costlier than the backbone's.
+
+use qfleet_common::checker::{check, check_window};
+use qfleet_common::distance::DistanceCache;
+use qfleet_common::grid::{Grid, Pos};
+use qfleet_common::planner::{
+    PlannerConfig, ScenarioRobot, WindowContext, WindowRequest, WindowRobot, plan_scenario,
+    plan_window_backbone, plan_window_with,
+};
+use qfleet_common::scenario::Scenario;
+use std::path::PathBuf;
+
+fn movingai(map: &str, scen: &str, n: usize) -> Scenario {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join("data/mapf");
+    match Scenario::from_movingai(&dir.join(map), &dir.join(scen), n) {
+        Ok(s) => s,
+        Err(e) => panic!("cannot load {map} / {scen}: {e}"),
+    }
+}
+
+fn robots(s: &Scenario) -> Vec<ScenarioRobot> {
+    s.robots
+        .iter()
+        .map(|r| ScenarioRobot { id: r.id, start: r.start, goal: r.goal, start_time: r.start_time })
+        .collect()
+}
+
+/// Plan with the window planner; the plan must be solved and pass the checker. Returns SoC.
+fn solve_checked(s: &Scenario, cfg: &PlannerConfig, what: &str) -> u64 {
+    let plan = match plan_scenario(&s.grid, &robots(s), cfg) {
+        Ok(p) => p,
+        Err(e) => panic!("{what}: {e}"),
+    };
+    assert!(plan.solved, "{what}: not solved: {:?}", plan.reason);
+    let report = check(&s.grid, &s.starts(), &s.goals(), &plan.paths);
+    assert!(report.feasible, "{what}: {}", report.summary(5));
+    assert_eq!(
+        plan.stats.qubo_windows + plan.stats.backbone_windows + plan.stats.classical_windows,
+        plan.stats.windows,
+        "{what}: every window is committed from the QUBO, the backbone or the prioritised plan"
+    );
+    report.metrics.map(|m| m.soc).unwrap_or(0)
+}
+
+#[test]
+fn every_tiny_hard_map_is_solved_by_the_window_planner() {
+    for (name, agents) in
+        [("tunnel", 3), ("string", 3), ("corners", 4), ("loop-chain", 3), ("connector", 4), ("tree", 3)]
+    {
+        let s = movingai(&format!("{name}.map"), &format!("{name}-random-1.scen"), agents);
+        assert_eq!(s.robots.len(), agents, "{name}");
+        for seed in 1..=3 {
+            let cfg = PlannerConfig { seed, ..PlannerConfig::default() };
+            solve_checked(&s, &cfg, &format!("{name} seed {seed}"));
+        }
+    }
+}
+
+#[test]
+fn maze_with_narrow_corridors_is_solved() {
+    let s = movingai("maze-32-32-4.map", "maze-32-32-4-random-1.scen", 30);
+    let cfg = PlannerConfig { reads: 2, sweeps: 60, ..PlannerConfig::default() };
+    solve_checked(&s, &cfg, "maze-32-32-4, 30 agents");
+}
+
+#[test]
+fn dense_random_map_is_solved() {
+    let s = movingai("random-32-32-10.map", "random-32-32-10-random-1.scen", 150);
+    let cfg = PlannerConfig { reads: 2, sweeps: 60, ..PlannerConfig::default() };
+    solve_checked(&s, &cfg, "random-32-32-10, 150 agents");
+}
+
+#[test]
+fn the_window_planner_never_gives_up_after_a_window_count() {
+    // A corridor with a pocket: the two robots must back into it one after the other, which
+    // greedy windows never do on their own.
+    let mut g = Grid::open(7, 2);
+    for x in [0, 1, 2, 4, 5, 6] {
+        g.set_free(Pos::new(x, 1), false);
+    }
+    let robots = [
+        ScenarioRobot { id: 0, start: Pos::new(0, 0), goal: Pos::new(6, 0), start_time: 0 },
+        ScenarioRobot { id: 1, start: Pos::new(6, 0), goal: Pos::new(0, 0), start_time: 0 },
+    ];
+    for seed in 1..=5 {
+        let cfg =
+            PlannerConfig { seed, window: 2, commit: 1, livelock_windows: 1, ..PlannerConfig::default() };
+        let plan = plan_scenario(&g, &robots, &cfg).unwrap_or_else(|e| panic!("seed {seed}: {e}"));
+        assert!(plan.solved, "seed {seed}: {:?}", plan.reason);
+        let starts = [robots[0].start, robots[1].start];
+        let goals = [robots[0].goal, robots[1].goal];
+        assert!(check(&g, &starts, &goals, &plan.paths).feasible);
+    }
+}
+
+#[test]
+fn an_unsolvable_instance_is_reported_with_lacams_reason() {
+    let g = Grid::open(3, 1);
+    let robots = [
+        ScenarioRobot { id: 0, start: Pos::new(0, 0), goal: Pos::new(2, 0), start_time: 0 },
+        ScenarioRobot { id: 1, start: Pos::new(2, 0), goal: Pos::new(0, 0), start_time: 0 },
+    ];
+    let plan = plan_scenario(&g, &robots, &PlannerConfig::default()).expect("plans");
+    assert!(!plan.solved);
+    let reason = plan.reason.unwrap_or_default();
+    assert!(reason.contains("unsolvable"), "{reason}");
+    assert!(check_window(&g, &plan.paths).feasible, "committed steps stay valid");
+}
+
+#[test]
+fn committed_window_is_never_costlier_than_the_backbone() {
+    let s = movingai("random-32-32-10.map", "random-32-32-10-random-1.scen", 40);
+    let distances = DistanceCache::new();
+    let window_robots: Vec<WindowRobot> =
+        s.robots.iter().map(|r| WindowRobot { id: r.id, pos: r.start, goal: r.goal }).collect();
+    let ctx = WindowContext::default();
+    let cfg = PlannerConfig { focus: false, ..PlannerConfig::default() };
+    let req = WindowRequest {
+        grid: &s.grid,
+        distances: &distances,
+        robots: &window_robots,
+        static_obstacles: &[],
+        window_index: 0,
+    };
+    let plan = plan_window_with(&req, &ctx, &cfg).expect("plans").plan;
+    let st = &plan.stats;
+    assert!(st.lacam_run && !st.pibt_backbone, "the first window runs LaCAM");
+    assert!(st.committed_cost <= st.backbone_cost + 1e-9, "{st:?}");
+    assert_eq!(st.qubo_won, st.committed_cost < st.backbone_cost - 1e-9);
+    assert!(check_window(&s.grid, &plan.paths).feasible);
+    // the backbone alone, for the same window of the same run, comes from the kept plan
+    let backbone = plan_window_backbone(&req, &ctx, &cfg).expect("plans");
+    assert!(!backbone.stats.lacam_run, "the kept plan is reused");
+    assert!((backbone.stats.backbone_cost - st.backbone_cost).abs() < 1e-9);
+    assert!(check_window(&s.grid, &backbone.paths).feasible);
+}
+
+#[test]
+fn robots_that_follow_the_backbone_reuse_the_kept_plan() {
+    let s = movingai("random-32-32-10.map", "random-32-32-10-random-1.scen", 20);
+    let distances = DistanceCache::new();
+    let ctx = WindowContext::default();
+    let cfg = PlannerConfig::default();
+    let mut pos: Vec<Pos> = s.robots.iter().map(|r| r.start).collect();
+    for window in 0..3u64 {
+        let window_robots: Vec<WindowRobot> =
+            s.robots.iter().zip(&pos).map(|(r, &p)| WindowRobot { id: r.id, pos: p, goal: r.goal }).collect();
+        let req = WindowRequest {
+            grid: &s.grid,
+            distances: &distances,
+            robots: &window_robots,
+            static_obstacles: &[],
+            window_index: window,
+        };
+        let plan = plan_window_backbone(&req, &ctx, &cfg).expect("plans");
+        assert_eq!(plan.stats.lacam_run, window == 0, "window {window}");
+        assert!(plan.stats.backbone_committed);
+        pos = plan.paths.iter().map(|p| p[cfg.commit]).collect();
+    }
+}
+
+#[test]
+fn windows_are_forced_onto_the_backbone_when_progress_stops() {
+    // the same window asked again and again: no progress, so the detector hands it over
+    let s = movingai("random-32-32-10.map", "random-32-32-10-random-1.scen", 10);
+    let distances = DistanceCache::new();
+    let window_robots: Vec<WindowRobot> =
+        s.robots.iter().map(|r| WindowRobot { id: r.id, pos: r.start, goal: r.goal }).collect();
+    let ctx = WindowContext::default();
+    let cfg = PlannerConfig { livelock_windows: 2, ..PlannerConfig::default() };
+    let forced: Vec<bool> = (0..4u64)
+        .map(|window_index| {
+            let req = WindowRequest {
+                grid: &s.grid,
+                distances: &distances,
+                robots: &window_robots,
+                static_obstacles: &[],
+                window_index,
+            };
+            let plan = plan_window_with(&req, &ctx, &cfg).expect("plans").plan;
+            assert!(check_window(&s.grid, &plan.paths).feasible);
+            plan.stats.forced_backbone
+        })
+        .collect();
+    assert_eq!(forced, [false, false, true, true]);
+}
