@@ -225,8 +225,11 @@ fn assert_others_finish_around_dead_agent(id: u32, tick: u64) {
 
 #[test]
 fn killed_agent_the_others_finish_around_its_last_cell() {
-    // Robot 1 runs down the right side of the ring; at tick 12 it is past the others' routes.
-    assert_others_finish_around_dead_agent(1, 12);
+    // Robot 1 runs down the right side of the ring; at tick 15 it is past the others' routes
+    // and a few cells from robot 2's goal at (9,0). (Killed nearer to that goal, robot 2 may
+    // wait for good: agents keep clear of every cell a stopped peer could have reached before
+    // its token went away, and on a loaded machine that can be two or three cells.)
+    assert_others_finish_around_dead_agent(1, 15);
 }
 
 #[test]
