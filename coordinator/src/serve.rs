@@ -15,7 +15,7 @@ pub mod stats;
 
 use pipeline::{PlannerKind, WindowPlanner};
 use qfleet_common::distance::DistanceCache;
-use qfleet_common::planner::{Annealer, PenaltyPreset, PlannerConfig};
+use qfleet_common::planner::{Annealer, PenaltyPreset, PlannerConfig, WindowRobot};
 use qfleet_common::scenario::{PlannerSection, Scenario};
 use qfleet_net::{FleetKeys, Role, ZenohArgs};
 use std::path::PathBuf;
@@ -168,6 +168,14 @@ fn serve(args: ServeArgs) -> Result<(), String> {
         walled: Arc::default(),
         time,
     };
+    let mut first: Vec<WindowRobot> = scenario
+        .robots
+        .iter()
+        .filter(|r| r.start_time == 0)
+        .map(|r| WindowRobot { id: r.id, pos: r.start, goal: r.goal })
+        .collect();
+    first.sort_by_key(|r| r.id);
+    planner.warm_up(&first);
     let stale = Duration::from_millis(tick_ms * 10).max(Duration::from_secs(1));
     let fleet = fleet::Fleet::new(scenario.robots.iter().map(|r| r.id), stale);
     let keys = FleetKeys::new(&args.fleet);

@@ -115,6 +115,36 @@ const RESERVE: Duration = Duration::from_millis(3);
 const FALLBACK_FLOOR: Duration = Duration::from_millis(2);
 
 impl WindowPlanner {
+    /// Plan the window of `robots` (in id order, on their cells) once before the run and drop
+    /// the result: the backbone's LaCAM plan is then kept for the first window, and the solver
+    /// threads and caches are warm when the first deadline runs.
+    pub fn warm_up(&self, robots: &[WindowRobot]) {
+        if robots.is_empty() || self.kind != PlannerKind::Qubo {
+            return;
+        }
+        let job = WindowJob {
+            window: 0,
+            start_tick: 0,
+            robots: robots.to_vec(),
+            statics: Vec::new(),
+            deadline: Duration::ZERO,
+        };
+        let (grid, distances, context) = self.map_for(&job);
+        let req = WindowRequest {
+            grid: &grid,
+            distances: &distances,
+            robots: &job.robots,
+            static_obstacles: &[],
+            window_index: 0,
+        };
+        // a fresh context for the QUBO pass, so the livelock detector does not see this window
+        let qubo = Step::Qubo.run(&req, &WindowContext::default(), &self.cfg);
+        let backbone = Step::Backbone.run(&req, &context, &self.cfg);
+        if let Err(e) = qubo.and(backbone) {
+            tracing::warn!("planner warm-up failed: {e}");
+        }
+    }
+
     /// Plan `job`: QUBO against the backbone with a deadline, the backbone's steps alone if that
     /// fails, then the final check.
     pub async fn plan(&self, job: WindowJob) -> Outcome {
