@@ -355,3 +355,56 @@ impl Step {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use qfleet_common::grid::Pos;
+
+    fn planner(grid: Grid, kind: PlannerKind) -> WindowPlanner {
+        WindowPlanner {
+            grid: Arc::new(grid),
+            distances: Arc::new(DistanceCache::new()),
+            cfg: PlannerConfig::default(),
+            kind,
+            walled: Arc::default(),
+            time: Timebase::new(),
+        }
+    }
+
+    /// A corridor with one pocket: the robots must pass each other, which only works when
+    /// someone backs into the pocket; windows follow the backbone until both arrive.
+    #[test]
+    fn qubo_windows_on_the_backbone_bring_every_robot_home() {
+        let mut grid = Grid::open(7, 2);
+        for x in [0, 1, 2, 4, 5, 6] {
+            grid.set_free(Pos::new(x, 1), false);
+        }
+        let p = planner(grid, PlannerKind::Qubo);
+        let goals = [Pos::new(6, 0), Pos::new(0, 0)];
+        let mut robots = vec![
+            WindowRobot { id: 0, pos: Pos::new(0, 0), goal: goals[0] },
+            WindowRobot { id: 1, pos: Pos::new(6, 0), goal: goals[1] },
+        ];
+        p.warm_up(&robots);
+        let mut windows = 0;
+        while robots.iter().any(|r| r.pos != r.goal) {
+            assert!(windows < 40, "not home after {windows} windows: {robots:?}");
+            let job = WindowJob {
+                window: windows,
+                start_tick: windows * 2,
+                robots: robots.clone(),
+                statics: Vec::new(),
+                deadline: Duration::ZERO,
+            };
+            let out = p.plan_blocking(job);
+            assert!(out.error.is_none() && !out.classical, "{:?}", out.error);
+            let paths = out.paths.unwrap_or_default();
+            assert_eq!(paths.len(), 2);
+            for (r, path) in robots.iter_mut().zip(&paths) {
+                r.pos = path[p.cfg.commit];
+            }
+            windows += 1;
+        }
+    }
+}
