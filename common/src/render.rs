@@ -137,7 +137,14 @@ pub fn run_document(d: &RunDrawing) -> Document {
         .set("font-family", "sans-serif")
         .set("font-size", 11);
     doc = doc.add(Rectangle::new().set("width", width).set("height", height).set("fill", "#ffffff"));
-    doc = doc.add(Text::new(d.title.as_str()).set("x", 4).set("y", 15).set("font-weight", "bold"));
+    let mut title = Text::new(d.title.as_str()).set("x", 4).set("y", 15).set("font-weight", "bold");
+    // A title wider than the drawing (bold sans-serif is about 0.62 em a character) gets a
+    // smaller font, so every renderer shows it whole.
+    let em = (width - 8.0) / (d.title.chars().count().max(1) as f64 * 0.62);
+    if em < 11.0 {
+        title = title.set("font-size", format!("{:.1}", em.max(6.0)));
+    }
+    doc = doc.add(title);
     let mut map = map_layer(Document::new(), d.grid);
     for (r, path) in d.paths.iter().enumerate() {
         let (Some(&first), Some(&last)) = (path.first(), path.last()) else { continue };
