@@ -339,7 +339,11 @@ pub fn plot(runs: &[StudyRun]) -> Document {
     let group_w = bar_w * modes.len().max(1) as f64 + 30.0;
     let (left, right) = (78.0, 20.0);
     let width = (left + right + group_w * scenarios.len().max(1) as f64).max(560.0);
-    let legend_h = 20.0 + 18.0 * modes.len().div_ceil(3) as f64;
+    // Legend columns as wide as the longest label (12 px sans-serif, about 7 px a character).
+    let longest = modes.iter().map(|m| m.to_string().chars().count() + 5).max().unwrap_or(8);
+    let col_w = (longest as f64 * 7.0 + 30.0).max(170.0);
+    let per_row = (((width - left) / col_w).floor() as usize).max(1);
+    let legend_h = 20.0 + 18.0 * modes.len().div_ceil(per_row) as f64;
     let panel_h = 230.0;
     let height = legend_h + panel_h * MEASURES.len() as f64;
     let mut doc = Document::new()
@@ -350,7 +354,7 @@ pub fn plot(runs: &[StudyRun]) -> Document {
         .set("font-size", 12);
     doc = doc.add(Rectangle::new().set("width", width).set("height", height).set("fill", "white"));
     for (m, mode) in modes.iter().enumerate() {
-        let (x, y) = (left + (m % 3) as f64 * 170.0, 8.0 + (m / 3) as f64 * 18.0);
+        let (x, y) = (left + (m % per_row) as f64 * col_w, 8.0 + (m / per_row) as f64 * 18.0);
         doc = doc
             .add(
                 Rectangle::new()
