@@ -179,7 +179,7 @@ fn run(args: Args) -> Result<(), String> {
         };
         tracing::info!(robot = args.robot, start = %source.start, goal = %source.goal, tick_ms, encoding = %args.encoding, zid = %settings.zid, "agent up");
         let mut agent = machine::Agent::new(settings, Arc::new(grid), cfg);
-        let driver = driver::Driver { session: session.clone(), keys, encoding: args.encoding, time };
+        let driver = driver::Driver { publishers: qfleet_net::payload::Publishers::new(session.clone()), keys, encoding: args.encoding, time };
         driver.run(&mut agent, rx, qfleet_net::process::shutdown_signal()).await;
         drop(subs);
         let _ = session.close().await;

@@ -6,13 +6,13 @@ use crate::machine::{Agent, Input, Level, Output};
 use qfleet_common::wire::Encoding;
 use qfleet_net::FleetKeys;
 use qfleet_net::clock::Timebase;
-use qfleet_net::payload::put;
+use qfleet_net::payload::Publishers;
 use tokio::sync::mpsc::UnboundedReceiver;
-use zenoh::Session;
 
 /// Publishes what the machine says, in this agent's encoding.
 pub struct Driver {
-    pub session: Session,
+    /// The state and intent keys' declared publishers.
+    pub publishers: Publishers,
     pub keys: FleetKeys,
     pub encoding: Encoding,
     pub time: Timebase,
@@ -49,12 +49,12 @@ impl Driver {
     async fn carry_out(&self, id: u32, output: Output) {
         match output {
             Output::State(msg) => {
-                if let Err(e) = put(&self.session, &self.keys.state(id), &msg, self.encoding).await {
+                if let Err(e) = self.publishers.put(&self.keys.state(id), &msg, self.encoding).await {
                     tracing::warn!("state not sent: {e}");
                 }
             }
             Output::Intent(msg) => {
-                if let Err(e) = put(&self.session, &self.keys.intent(id), &msg, self.encoding).await {
+                if let Err(e) = self.publishers.put(&self.keys.intent(id), &msg, self.encoding).await {
                     tracing::warn!("intent not sent: {e}");
                 }
             }

@@ -134,7 +134,7 @@ fn serve(args: ServeArgs) -> Result<(), String> {
             zid = %settings.zid, "coordinator up: {}", scenario.name
         );
         let mut coordinator = machine::Coordinator::new(time.now(), grid.clone(), distances, fleet, settings);
-        let driver = node::Driver { session: session.clone(), keys, planner, time };
+        let driver = node::Driver { publishers: qfleet_net::payload::Publishers::new(session.clone()), keys, planner, time };
         driver.run(&mut coordinator, rx, qfleet_net::process::shutdown_signal()).await;
         drop(subs);
         let _ = session.close().await;

@@ -7,10 +7,9 @@ use super::machine::{Coordinator, Input, Level, Output};
 use super::pipeline::{Outcome, WindowPlanner};
 use qfleet_net::FleetKeys;
 use qfleet_net::clock::Timebase;
-use qfleet_net::payload::put;
+use qfleet_net::payload::Publishers;
 use tokio::sync::mpsc::UnboundedReceiver;
 use tokio::task::JoinHandle;
-use zenoh::Session;
 
 async fn join_planning(h: &mut Option<JoinHandle<Outcome>>) -> Result<Outcome, tokio::task::JoinError> {
     match h {
@@ -21,7 +20,8 @@ async fn join_planning(h: &mut Option<JoinHandle<Outcome>>) -> Result<Outcome, t
 
 /// Publishes what the machine says and runs the planner it asks for.
 pub struct Driver {
-    pub session: Session,
+    /// The heartbeat and plan keys' declared publishers.
+    pub publishers: Publishers,
     pub keys: FleetKeys,
     pub planner: WindowPlanner,
     pub time: Timebase,
@@ -72,13 +72,13 @@ impl Driver {
         match output {
             Output::Heartbeat { msg, encodings } => {
                 for enc in encodings {
-                    if let Err(e) = put(&self.session, &self.keys.heartbeat(), &msg, enc).await {
+                    if let Err(e) = self.publishers.put(&self.keys.heartbeat(), &msg, enc).await {
                         tracing::warn!("heartbeat not sent: {e}");
                     }
                 }
             }
             Output::Send { msg, encoding } => {
-                if let Err(e) = put(&self.session, &self.keys.plan(msg.robot), &msg, encoding).await {
+                if let Err(e) = self.publishers.put(&self.keys.plan(msg.robot), &msg, encoding).await {
                     tracing::warn!(robot = msg.robot, "plan not sent: {e}");
                 }
             }
