@@ -11,6 +11,7 @@ pub mod checker;
 pub mod classical;
 pub mod distance;
 pub mod error;
+pub mod fleet;
 pub mod grid;
 pub mod lns;
 pub mod mapf;
@@ -21,6 +22,7 @@ pub mod render;
 pub mod scenario;
 pub mod solution;
 pub mod solver;
+pub mod stats;
 pub mod wire;
 
 pub use grid::{CellId, Grid, Pos};

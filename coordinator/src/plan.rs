@@ -9,7 +9,8 @@ use qfleet_common::Pos;
 use qfleet_common::checker::{self, CheckReport};
 use qfleet_common::classical::{self, CbsLimits, CbsResult, PriorityOrder, SearchLimits};
 use qfleet_common::distance::DistanceCache;
-use qfleet_common::scenario::Scenario;
+use qfleet_common::planner::PlannerConfig;
+use qfleet_common::scenario::{MapfSolver, Scenario};
 use qfleet_common::solution::Solution;
 use serde_json::{Map, Value, json};
 use std::path::PathBuf;
@@ -77,14 +78,14 @@ pub struct PlanArgs {
     /// Planner to use (default: the scenario's [planner] solver, else pp).
     #[arg(long, value_enum)]
     pub solver: Option<SolverKind>,
-    /// Robot order for --solver pp.
-    #[arg(long, value_enum, default_value = "input")]
-    pub order: OrderKind,
+    /// Robot order for --solver pp (default: input).
+    #[arg(long, value_enum)]
+    pub order: Option<OrderKind>,
     /// Random seed (default: the scenario's [planner] seed, else 0); recorded in the solution.
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Write the solution file here.
-    #[arg(long, value_name = "FILE")]
+    /// Write the solution file here (lacam3 format, as `run --solution-out`).
+    #[arg(long = "solution-out", alias = "out", value_name = "FILE")]
     pub out: Option<PathBuf>,
     /// Planning budget in milliseconds. CBS and the windowed planner give up after it (CBS:
     /// default 60000); for lacam and qubo it is the whole plan's anytime budget: the first
@@ -95,6 +96,10 @@ pub struct PlanArgs {
     /// Refinement after LaCAM's first solution (lacam: default none; qubo: default qubo).
     #[arg(long, value_enum)]
     pub refine: Option<RefineKind>,
+    /// Draw the checked plan as an animated SVG: the map, every robot's path, robots moving
+    /// tick by tick (any solver).
+    #[arg(long, value_name = "FILE")]
+    pub svg: Option<PathBuf>,
     #[command(flatten)]
     pub qubo: crate::plan_qubo::QuboArgs,
 }
@@ -125,22 +130,24 @@ pub fn run(args: PlanArgs) -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    let seed = args.seed.or(scenario.planner.seed).unwrap_or(0);
-    let qubo_cfg = match solver {
-        SolverKind::Window => match crate::plan_qubo::config(&args.qubo, seed, &scenario, args.time_limit_ms)
-        {
-            Ok(cfg) => Some(cfg),
-            Err(message) => {
-                eprintln!("error: {message}");
-                return ExitCode::from(2);
-            }
-        },
-        _ => None,
+    if let Some(message) = inapplicable_flag(solver, &args) {
+        eprintln!("error: {message}");
+        return ExitCode::from(2);
+    }
+    // Every solver's settings come from the one resolution (a bad [planner] value fails any).
+    let cfg = match crate::plan_qubo::config(&args.qubo, args.seed, &scenario, args.time_limit_ms) {
+        Ok(cfg) => cfg,
+        Err(message) => {
+            eprintln!("error: {message}");
+            return ExitCode::from(2);
+        }
     };
+    let seed = cfg.seed;
+    let qubo_cfg = (solver == SolverKind::Window).then_some(&cfg);
     let started = Instant::now();
-    let outcome = match &qubo_cfg {
+    let outcome = match qubo_cfg {
         Some(cfg) => crate::plan_qubo::solve(&args.qubo, cfg, &scenario),
-        None => solve(solver, &args, &scenario),
+        None => solve(solver, &args, &cfg, &scenario),
     };
     let planning_ms = started.elapsed().as_secs_f64() * 1000.0;
     finish(&args, &scenario, solver, seed, outcome, planning_ms)
@@ -151,21 +158,58 @@ fn resolve_solver(args: &PlanArgs, scenario: &Scenario) -> Result<SolverKind, St
     if let Some(s) = args.solver {
         return Ok(s);
     }
-    match scenario.planner.solver.as_deref() {
-        None | Some("pp") => Ok(SolverKind::Pp),
-        Some("cbs") => Ok(SolverKind::Cbs),
-        Some("qubo") => Ok(SolverKind::Qubo),
-        Some("lacam") => Ok(SolverKind::Lacam),
-        Some("window") => Ok(SolverKind::Window),
-        Some(other) => Err(format!(
-            "{} ([planner] solver): unknown solver {other:?} for `plan`; use pp, cbs, lacam, qubo or window, or pass --solver",
-            scenario.source.display()
-        )),
-    }
+    Ok(match scenario.planner.solver {
+        None | Some(MapfSolver::Pp) => SolverKind::Pp,
+        Some(MapfSolver::Cbs) => SolverKind::Cbs,
+        Some(MapfSolver::Qubo) => SolverKind::Qubo,
+        Some(MapfSolver::Lacam) => SolverKind::Lacam,
+        Some(MapfSolver::Window) => SolverKind::Window,
+    })
+}
+
+/// A flag given that the chosen solver would ignore: an error, so a script never believes a
+/// setting took effect when it did not.
+fn inapplicable_flag(solver: SolverKind, args: &PlanArgs) -> Option<String> {
+    let q = &args.qubo;
+    let refines_by_qubo = match solver {
+        SolverKind::Qubo => args.refine.is_none_or(|r| r == RefineKind::Qubo),
+        SolverKind::Lacam => args.refine == Some(RefineKind::Qubo),
+        _ => false,
+    };
+    let window = solver == SolverKind::Window;
+    let given = [
+        ("--order", args.order.is_some(), solver == SolverKind::Pp, "pp"),
+        (
+            "--time-limit-ms",
+            args.time_limit_ms.is_some(),
+            solver != SolverKind::Pp,
+            "cbs, lacam, qubo and window",
+        ),
+        (
+            "--refine",
+            args.refine.is_some(),
+            matches!(solver, SolverKind::Lacam | SolverKind::Qubo),
+            "lacam and qubo",
+        ),
+        ("--annealer", q.annealer.is_some(), window || refines_by_qubo, "window, and qubo refinement"),
+        ("--reads", q.reads.is_some(), window || refines_by_qubo, "window, and qubo refinement"),
+        ("--sweeps", q.sweeps.is_some(), window || refines_by_qubo, "window, and qubo refinement"),
+        ("--window", q.window.is_some(), window, "window"),
+        ("--commit", q.commit.is_some(), window, "window"),
+        ("--slack", q.slack.is_some(), window, "window"),
+        ("--livelock-windows", q.livelock_windows.is_some(), window, "window"),
+        ("--penalties", q.penalties.is_some(), window, "window"),
+        ("--no-warm-start", q.no_warm_start, window, "window"),
+        ("--no-focus", q.no_focus, window, "window"),
+        ("--export-qubo", q.export_qubo.is_some(), window, "window"),
+    ];
+    given.iter().find(|(_, set, applies, _)| *set && !applies).map(|(flag, _, _, to)| {
+        format!("{flag} does nothing with --solver {}: it applies to {to}", solver.name())
+    })
 }
 
 /// Run the chosen planner on the scenario.
-fn solve(solver: SolverKind, args: &PlanArgs, scenario: &Scenario) -> SolverOutcome {
+fn solve(solver: SolverKind, args: &PlanArgs, cfg: &PlannerConfig, scenario: &Scenario) -> SolverOutcome {
     let distances = DistanceCache::new();
     let (starts, goals) = (scenario.starts(), scenario.goals());
     let start_times: Vec<u32> =
@@ -173,7 +217,7 @@ fn solve(solver: SolverKind, args: &PlanArgs, scenario: &Scenario) -> SolverOutc
     let grid = &scenario.grid;
     match solver {
         SolverKind::Pp => {
-            let order = match args.order {
+            let order = match args.order.unwrap_or(OrderKind::Input) {
                 OrderKind::Input => PriorityOrder::Input,
                 OrderKind::Longest => PriorityOrder::LongestFirst,
             };
@@ -197,10 +241,10 @@ fn solve(solver: SolverKind, args: &PlanArgs, scenario: &Scenario) -> SolverOutc
                 extra,
             }
         }
-        SolverKind::Lacam | SolverKind::Qubo => crate::plan_qubo::solve_anytime(solver, args, scenario),
+        SolverKind::Lacam | SolverKind::Qubo => crate::plan_qubo::solve_anytime(solver, args, cfg, scenario),
         SolverKind::Window => unreachable_qubo(),
         SolverKind::Cbs => {
-            let limit = args.time_limit_ms.map_or(Duration::from_secs(60), Duration::from_millis);
+            let limit = cfg.time_budget.unwrap_or(Duration::from_secs(60));
             let limits = CbsLimits { time_limit: Some(limit), ..CbsLimits::default() };
             let result =
                 classical::cbs_with_start_times(grid, &distances, &starts, &goals, &start_times, &limits);
@@ -268,6 +312,27 @@ fn finish(
     solution.comp_time_ms = planning_ms.round();
     solution.seed = Some(seed);
     let metrics = solution.metrics(&scenario.grid);
+    if let (Some(path), true) = (&args.svg, valid) {
+        let labels: Vec<String> = scenario.robots.iter().map(|r| format!("robot {}", r.id)).collect();
+        let drawing = qfleet_common::render::RunDrawing {
+            grid: &scenario.grid,
+            paths: &solution.paths,
+            fallback: &[],
+            labels: &labels,
+            seconds_per_tick: 0.25,
+            title: format!(
+                "{}: {} plan, {} robots, SoC {}",
+                scenario.name,
+                solver.name(),
+                labels.len(),
+                metrics.soc
+            ),
+        };
+        if let Err(e) = qfleet_common::render::save_run(path, &drawing) {
+            eprintln!("error: cannot write {}: {e}", path.display());
+            return ExitCode::from(2);
+        }
+    }
     let mut line = json!({
         "scenario": scenario.name,
         "solver": solver.name(),

@@ -1,13 +1,14 @@
 //! The QUBO planners of `qfleet-coordinator plan`: `--solver qubo` / `--solver lacam` (LaCAM's
 //! first solution refined by QUBO large-neighbourhood search until the budget) and
 //! `--solver window` (the receding-horizon windowed planner with its per-window QUBO export),
-//! their flags and the SVG drawing of the plan.
+//! and their flags.
 
 use crate::plan::{PlanArgs, RefineKind, SolverKind, SolverOutcome};
 use qfleet_common::grid::Grid;
 use qfleet_common::lns::path_select::SelectSolver;
 use qfleet_common::lns::{LnsConfig, Refiner};
 use qfleet_common::mapf::encode::VarKind;
+use qfleet_common::planner::config::PlannerOverrides;
 use qfleet_common::planner::{
     Annealer, DetailedWindowPlan, PenaltyPreset, PlannerConfig, ScenarioRobot, WindowRobot,
     plan_scenario_with,
@@ -34,7 +35,7 @@ pub enum PenaltiesArg {
     Paper,
 }
 
-/// Flags of the QUBO planners (`--solver qubo`: --annealer, --reads, --sweeps, --svg; the rest
+/// Flags of the QUBO planners (`--solver qubo`: --annealer, --reads, --sweeps; the rest
 /// are for `--solver window`).
 #[derive(clap::Args, Debug, Default)]
 pub struct QuboArgs {
@@ -56,7 +57,8 @@ pub struct QuboArgs {
     /// Annealing sweeps per read.
     #[arg(long, value_name = "S")]
     pub sweeps: Option<usize>,
-    /// Windows without progress of the summed goal distance before escalating.
+    /// Windows without progress of the summed goal distance before windows are handed to the
+    /// backbone (LaCAM's plan, followed until the sum falls again).
     #[arg(long, value_name = "N")]
     pub livelock_windows: Option<usize>,
     /// Penalty set: qfleet (derived weights, sum of costs) or paper (the paper's weights).
@@ -72,74 +74,38 @@ pub struct QuboArgs {
     /// Write every window's QUBO components as dimod COO plus a JSON variable map here.
     #[arg(long, value_name = "DIR")]
     pub export_qubo: Option<PathBuf>,
-    /// Draw the map and the planned paths as SVG.
-    #[arg(long, value_name = "FILE")]
-    pub svg: Option<PathBuf>,
 }
 
-/// The planner settings: defaults, then the scenario's `[planner]`, then the flags.
+/// The planner settings: defaults, then the scenario's `[planner]`, then the flags
+/// (resolved by `PlannerConfig::resolve`, the same as `serve` and the agent).
 pub fn config(
     args: &QuboArgs,
-    seed: u64,
+    seed: Option<u64>,
     scenario: &Scenario,
     time_limit_ms: Option<u64>,
 ) -> Result<PlannerConfig, String> {
-    let mut cfg = PlannerConfig::default();
-    cfg.apply_section(&scenario.planner).map_err(|e| format!("{}: {e}", scenario.source.display()))?;
-    cfg.seed = seed;
-    if let Some(w) = args.window {
-        cfg.window = w;
-        cfg.commit = cfg.commit.min(w).max(1);
-    }
-    if let Some(e) = args.commit {
-        cfg.commit = e;
-    }
-    if let Some(k) = args.slack {
-        cfg.slack = k;
-    }
-    if let Some(r) = args.reads {
-        cfg.reads = r;
-    }
-    if let Some(s) = args.sweeps {
-        cfg.sweeps = s;
-    }
-    if let Some(n) = args.livelock_windows {
-        cfg.livelock_windows = n.max(1);
-    }
-    if let Some(a) = args.annealer {
-        cfg.annealer = match a {
+    let overrides = PlannerOverrides {
+        window: args.window,
+        commit: args.commit,
+        slack: args.slack,
+        reads: args.reads,
+        sweeps: args.sweeps,
+        seed,
+        annealer: args.annealer.map(|a| match a {
             AnnealerArg::Sa => Annealer::Sa,
             AnnealerArg::Exact => Annealer::Exact,
             AnnealerArg::Qaoa => Annealer::Qaoa,
-        };
-        if a == AnnealerArg::Exact {
-            cfg.exact_limit = 24;
-        }
-    }
-    if let Some(p) = args.penalties {
-        cfg.penalties = match p {
+        }),
+        penalties: args.penalties.map(|p| match p {
             PenaltiesArg::Qfleet => PenaltyPreset::Qfleet,
             PenaltiesArg::Paper => PenaltyPreset::Paper,
-        };
-    }
-    if let Some(ms) = time_limit_ms {
-        cfg.time_budget = Some(Duration::from_millis(ms));
-    }
-    cfg.warm_start = !args.no_warm_start;
-    cfg.focus = cfg.warm_start && !args.no_focus;
-    if cfg.window == 0 {
-        return Err("--window must be at least 1".into());
-    }
-    if cfg.commit == 0 || cfg.commit > cfg.window {
-        return Err(format!(
-            "--commit must be between 1 and the window ({}), got {}",
-            cfg.window, cfg.commit
-        ));
-    }
-    if cfg.reads == 0 || cfg.sweeps == 0 {
-        return Err("--reads and --sweeps must be at least 1".into());
-    }
-    Ok(cfg)
+        }),
+        time_limit_ms,
+        livelock_windows: args.livelock_windows,
+        warm_start: Some(!args.no_warm_start),
+        focus: Some(!args.no_focus),
+    };
+    PlannerConfig::resolve(&scenario.planner, &overrides).map_err(|e| e.to_string())
 }
 
 /// Plan the scenario with the QUBO planner.
@@ -172,12 +138,6 @@ pub fn solve(args: &QuboArgs, cfg: &PlannerConfig, scenario: &Scenario) -> Solve
         Ok(p) => p,
         Err(e) => return failed(e.to_string()),
     };
-    if let Some(svg) = &args.svg {
-        let labels: Vec<String> = scenario.robots.iter().map(|r| format!("robot {}", r.id)).collect();
-        if let Err(e) = qfleet_common::render::save_paths(svg, &scenario.grid, &plan.paths, &labels) {
-            return failed(format!("cannot write {}: {e}", svg.display()));
-        }
-    }
     let s = &plan.stats;
     let mut extra = Map::new();
     let window_ms = percentiles(&s.window_ms);
@@ -188,7 +148,11 @@ pub fn solve(args: &QuboArgs, cfg: &PlannerConfig, scenario: &Scenario) -> Solve
         ("repairs", json!(s.repairs)),
         ("escalations", json!(s.escalations)),
         ("classical_windows", json!(s.classical_windows)),
-        ("guided_windows", json!(s.guided_windows)),
+        ("qubo_windows", json!(s.qubo_windows)),
+        ("backbone_windows", json!(s.backbone_windows)),
+        ("forced_backbone_windows", json!(s.forced_backbone_windows)),
+        ("lacam_runs", json!(s.lacam_runs)),
+        ("pibt_windows", json!(s.pibt_windows)),
         ("components", json!(s.components)),
         ("solver_improved", json!(s.solver_improved)),
         ("variables_full", json!(s.variables_full)),
@@ -211,8 +175,7 @@ pub fn solve(args: &QuboArgs, cfg: &PlannerConfig, scenario: &Scenario) -> Solve
     if args.export_qubo.is_some() {
         extra.insert("exported_qubos".into(), json!(exported));
     }
-    let reason = (!plan.solved)
-        .then(|| format!("not every robot reached its goal within {} windows", cfg.max_windows));
+    let reason = (!plan.solved).then(|| plan.reason.clone().unwrap_or_else(|| "not solved".into()));
     SolverOutcome {
         paths: if plan.solved { plan.paths } else { Vec::new() },
         solved: plan.solved,
@@ -222,8 +185,13 @@ pub fn solve(args: &QuboArgs, cfg: &PlannerConfig, scenario: &Scenario) -> Solve
 }
 
 /// `--solver lacam` and `--solver qubo`: LaCAM, then refinement until the budget.
-pub fn solve_anytime(solver: SolverKind, args: &PlanArgs, scenario: &Scenario) -> SolverOutcome {
-    let seed = args.seed.or(scenario.planner.seed).unwrap_or(0);
+pub fn solve_anytime(
+    solver: SolverKind,
+    args: &PlanArgs,
+    cfg: &PlannerConfig,
+    scenario: &Scenario,
+) -> SolverOutcome {
+    let seed = cfg.seed;
     let refine =
         args.refine.unwrap_or(if solver == SolverKind::Qubo { RefineKind::Qubo } else { RefineKind::None });
     let refiner = match refine {
@@ -232,7 +200,7 @@ pub fn solve_anytime(solver: SolverKind, args: &PlanArgs, scenario: &Scenario) -
         RefineKind::None => Refiner::None,
     };
     let default_ms = if refiner == Refiner::None { 60_000 } else { 3_000 };
-    let budget = args.time_limit_ms.or(scenario.planner.time_limit_ms).unwrap_or(default_ms);
+    let budget = cfg.time_budget.map_or(default_ms, |d| u64::try_from(d.as_millis()).unwrap_or(u64::MAX));
     let mut lns = LnsConfig { refiner, seed, ..LnsConfig::default() };
     if args.qubo.annealer == Some(AnnealerArg::Qaoa) {
         lns.solver = SelectSolver::Qaoa;
@@ -243,18 +211,10 @@ pub fn solve_anytime(solver: SolverKind, args: &PlanArgs, scenario: &Scenario) -
     if let Some(s) = args.qubo.sweeps {
         lns.sweeps = s.max(1);
     }
-    let cfg = AnytimeConfig { time_limit: Duration::from_millis(budget), seed, lns, swap: true };
+    let anytime = AnytimeConfig { time_limit: Duration::from_millis(budget), seed, lns, swap: true };
     let start_times: Vec<u32> =
         scenario.robots.iter().map(|r| u32::try_from(r.start_time).unwrap_or(u32::MAX)).collect();
-    let plan = plan_anytime(&scenario.grid, &scenario.starts(), &scenario.goals(), &start_times, &cfg);
-    if plan.solved
-        && let Some(svg) = &args.qubo.svg
-    {
-        let labels: Vec<String> = scenario.robots.iter().map(|r| format!("robot {}", r.id)).collect();
-        if let Err(e) = qfleet_common::render::save_paths(svg, &scenario.grid, &plan.paths, &labels) {
-            return failed(format!("cannot write {}: {e}", svg.display()));
-        }
-    }
+    let plan = plan_anytime(&scenario.grid, &scenario.starts(), &scenario.goals(), &start_times, &anytime);
     let s = &plan.stats;
     let round = |x: f64| (x * 1000.0).round() / 1000.0;
     let mut extra = Map::new();

@@ -15,8 +15,10 @@ pub mod stats;
 
 use pipeline::{PlannerKind, WindowPlanner};
 use qfleet_common::distance::DistanceCache;
-use qfleet_common::planner::{Annealer, PenaltyPreset, PlannerConfig};
-use qfleet_common::scenario::{PlannerSection, Scenario};
+use qfleet_common::fleet::FleetName;
+use qfleet_common::planner::config::PlannerOverrides;
+use qfleet_common::planner::{PlannerConfig, WindowRobot};
+use qfleet_common::scenario::PlannerSection;
 use qfleet_net::{FleetKeys, Role, ZenohArgs};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -25,21 +27,11 @@ use std::time::Duration;
 
 #[derive(clap::Args, Debug)]
 pub struct ServeArgs {
-    /// Scenario file (TOML). Alternatively --map, --scen and --agents.
-    #[arg(required_unless_present = "map", conflicts_with = "map")]
-    pub scenario: Option<PathBuf>,
-    /// MovingAI map file.
-    #[arg(long, requires_all = ["scen", "agents"])]
-    pub map: Option<PathBuf>,
-    /// MovingAI scenario file.
-    #[arg(long)]
-    pub scen: Option<PathBuf>,
-    /// Number of agents taken from the .scen file.
-    #[arg(long)]
-    pub agents: Option<usize>,
+    #[command(flatten)]
+    pub source: crate::source::ScenarioSource,
     /// Fleet name: key expressions live under qfleet/{fleet}/.
     #[arg(long, default_value = "default")]
-    pub fleet: String,
+    pub fleet: FleetName,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
     /// Tick length in milliseconds (default: the scenario's [run] tick_ms, else 100).
@@ -51,8 +43,8 @@ pub struct ServeArgs {
     /// Planner seed (default: the scenario's, else the planner's).
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Window planner.
-    #[arg(long, value_enum, default_value = "qubo")]
+    /// How the windows are planned (`[run] window_planner`).
+    #[arg(long = "window-planner", alias = "planner", value_enum, default_value = "qubo")]
     pub planner: PlannerKind,
     /// Robots that must be seen before tick 0 (default: the scenario's robots starting at 0).
     #[arg(long)]
@@ -65,68 +57,11 @@ pub struct ServeArgs {
     pub stats_out: Option<PathBuf>,
 }
 
-fn load_scenario(args: &ServeArgs) -> Result<Scenario, String> {
-    match (&args.scenario, &args.map, &args.scen, args.agents) {
-        (Some(path), _, _, _) => Scenario::load(path).map_err(|e| e.to_string()),
-        (None, Some(map), Some(scen), Some(n)) => {
-            Scenario::from_movingai(map, scen, n).map_err(|e| e.to_string())
-        }
-        _ => Err("give a scenario file, or --map, --scen and --agents".to_string()),
-    }
-}
-
-/// The planner settings: defaults, then the scenario's [planner] section, then flags.
+/// The planner settings: defaults, then the scenario's [planner] section, then flags
+/// (`PlannerConfig::resolve`, the same as `plan`).
 pub fn planner_config(section: &PlannerSection, seed: Option<u64>) -> Result<PlannerConfig, String> {
-    let mut cfg = PlannerConfig::default();
-    if let Some(w) = section.window {
-        cfg.window = w;
-    }
-    if let Some(e) = section.commit {
-        cfg.commit = e;
-    }
-    if let Some(k) = section.slack {
-        cfg.slack = k;
-    }
-    if let Some(r) = section.reads {
-        cfg.reads = r;
-    }
-    if let Some(s) = section.sweeps {
-        cfg.sweeps = s;
-    }
-    if let Some(s) = seed.or(section.seed) {
-        cfg.seed = s;
-    }
-    if let Some(p) = &section.penalties {
-        cfg.penalties = match p.as_str() {
-            "qfleet" => PenaltyPreset::Qfleet,
-            "paper" => PenaltyPreset::Paper,
-            other => return Err(format!("[planner] penalties: unknown preset `{other}` (qfleet or paper)")),
-        };
-    }
-    if let Some(a) = &section.annealer {
-        cfg.annealer = match a.as_str() {
-            "sa" => Annealer::Sa,
-            "exact" => Annealer::Exact,
-            "qaoa" => Annealer::Qaoa,
-            other => {
-                return Err(format!("[planner] annealer: unknown annealer `{other}` (sa, exact or qaoa)"));
-            }
-        };
-    }
-    if cfg.commit == 0 || cfg.commit > cfg.window {
-        return Err(format!(
-            "[planner] commit must be between 1 and window ({}), got {}",
-            cfg.window, cfg.commit
-        ));
-    }
-    Ok(cfg)
-}
-
-fn unix_ms() -> u64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_millis() as u64)
-        .unwrap_or(0)
+    PlannerConfig::resolve(section, &PlannerOverrides { seed, ..PlannerOverrides::default() })
+        .map_err(|e| e.to_string())
 }
 
 pub fn run(args: ServeArgs) -> ExitCode {
@@ -141,7 +76,7 @@ pub fn run(args: ServeArgs) -> ExitCode {
 }
 
 fn serve(args: ServeArgs) -> Result<(), String> {
-    let scenario = load_scenario(&args)?;
+    let scenario = args.source.load().map_err(|e| e.to_string())?;
     let cfg = planner_config(&scenario.planner, args.seed)?;
     let tick_ms = args.tick_ms.or(scenario.run.tick_ms).unwrap_or(100);
     if tick_ms == 0 {
@@ -168,6 +103,14 @@ fn serve(args: ServeArgs) -> Result<(), String> {
         walled: Arc::default(),
         time,
     };
+    let mut first: Vec<WindowRobot> = scenario
+        .robots
+        .iter()
+        .filter(|r| r.start_time == 0)
+        .map(|r| WindowRobot { id: r.id, pos: r.start, goal: r.goal })
+        .collect();
+    first.sort_by_key(|r| r.id);
+    planner.warm_up(&first);
     let stale = Duration::from_millis(tick_ms * 10).max(Duration::from_secs(1));
     let fleet = fleet::Fleet::new(scenario.robots.iter().map(|r| r.id), stale);
     let keys = FleetKeys::new(&args.fleet);
@@ -180,7 +123,7 @@ fn serve(args: ServeArgs) -> Result<(), String> {
             tick: Duration::from_millis(tick_ms),
             lead: Duration::from_millis(lead_ms),
             expect,
-            epoch: args.epoch.unwrap_or_else(unix_ms),
+            epoch: args.epoch.unwrap_or_else(qfleet_net::clock::unix_ms_now),
             commit: cfg.commit,
             window: cfg.window,
             scenario_robots: scenario.robots.clone(),
@@ -191,7 +134,7 @@ fn serve(args: ServeArgs) -> Result<(), String> {
             zid = %settings.zid, "coordinator up: {}", scenario.name
         );
         let mut coordinator = machine::Coordinator::new(time.now(), grid.clone(), distances, fleet, settings);
-        let driver = node::Driver { session: session.clone(), keys, planner, time };
+        let driver = node::Driver { publishers: qfleet_net::payload::Publishers::new(session.clone()), keys, planner, time };
         driver.run(&mut coordinator, rx, qfleet_net::process::shutdown_signal()).await;
         drop(subs);
         let _ = session.close().await;

@@ -51,6 +51,7 @@ fn plan_cbs_on_paper_scenario_then_validate_exits_0() {
     let dir = TempDir::new().unwrap();
     let sol = dir.path().join("hard.txt");
     let scenario = paper("10x10-hard-4.toml");
+    // `--out` is the old spelling of `--solution-out`, kept as an alias.
     let out = run(&["plan", s(&scenario), "--solver", "cbs", "--out", s(&sol)]);
     assert_eq!(code(&out), 0, "{}", stderr(&out));
     let line = json_line(&out);
@@ -87,7 +88,7 @@ fn plan_pp_from_movingai_then_validate_with_map_and_with_scen() {
         "pp",
         "--order",
         "longest",
-        "--out",
+        "--solution-out",
         s(&sol),
     ]);
     assert_eq!(code(&out), 0, "{}", stderr(&out));
@@ -207,7 +208,7 @@ fn plan_that_gives_up_exits_1_and_writes_an_unsolved_file() {
         "cbs",
         "--time-limit-ms",
         "1",
-        "--out",
+        "--solution-out",
         s(&sol),
     ]);
     assert_eq!(code(&out), 1, "{}", stderr(&out));
@@ -218,6 +219,46 @@ fn plan_that_gives_up_exits_1_and_writes_an_unsolved_file() {
     assert!(text.contains("solved=0\n") && text.ends_with("solution=\n"), "{text}");
     // An unsolved file is readable, and not feasible.
     assert_eq!(code(&run(&["validate", s(&map), s(&sol)])), 1);
+}
+
+#[test]
+fn bad_planner_settings_name_the_scenario_file_and_line() {
+    let dir = TempDir::new().unwrap();
+    let text = std::fs::read_to_string(paper("5x5-easy-1.toml")).unwrap();
+    let text = format!("{}\n", text.trim_end());
+    let line = text.lines().count() + 2;
+    for (extra, what) in [
+        ("[planner]\nannealer = \"annealing\"\n", "`sa`"),
+        ("[planner]\nsolver = \"lp\"\n", "`cbs`"),
+        ("[planner]\ncommit = 0\n", "commit = 0"),
+    ] {
+        let path = dir.path().join("bad.toml");
+        std::fs::write(&path, format!("{text}{extra}")).unwrap();
+        // `plan` and `serve` resolve the settings the same way, before anything starts.
+        for args in [vec!["plan", s(&path), "--solver", "window"], vec!["serve", s(&path)]] {
+            let out = run(&args);
+            assert_no_panic(&out);
+            assert_eq!(code(&out), 2, "{args:?} {extra}: {}", stderr(&out));
+            let err = stderr(&out);
+            assert!(
+                err.contains(&format!("bad.toml:{line}")) && err.contains(what),
+                "{args:?} {extra}: {err}"
+            );
+        }
+    }
+}
+
+#[test]
+fn plan_svg_draws_the_checked_plan_animated_for_any_solver() {
+    let dir = TempDir::new().unwrap();
+    for solver in ["pp", "cbs"] {
+        let svg = dir.path().join(format!("{solver}.svg"));
+        let out = run(&["plan", s(&paper("10x10-hard-4.toml")), "--solver", solver, "--svg", s(&svg)]);
+        assert_eq!(code(&out), 0, "{}", stderr(&out));
+        let text = std::fs::read_to_string(&svg).unwrap();
+        // Four robots, each with animated cx, cy and fill.
+        assert_eq!(text.matches("attributeName=\"cx\"").count(), 4, "{solver}");
+    }
 }
 
 #[test]
@@ -238,7 +279,7 @@ fn lacam_solves_the_tiny_hard_maps_and_validate_agrees() {
             "lacam",
             "--seed",
             "1",
-            "--out",
+            "--solution-out",
             s(&sol),
         ]);
         assert_eq!(code(&out), 0, "{name}: {}", stderr(&out));
@@ -284,4 +325,29 @@ fn lacam_reports_an_unsolvable_instance_and_exits_1() {
         assert!(line["reason"].as_str().unwrap().contains("unsolvable"), "{solver}: {line}");
         assert_no_panic(&out);
     }
+}
+
+#[test]
+fn a_flag_the_chosen_solver_would_ignore_is_an_error() {
+    let scenario = paper("5x5-easy-1.toml");
+    for (solver, flag, value) in [
+        ("pp", "--window", Some("3")),
+        ("cbs", "--order", Some("longest")),
+        ("pp", "--time-limit-ms", Some("100")),
+        ("cbs", "--refine", Some("pp")),
+        ("lacam", "--annealer", Some("exact")),
+        ("qubo", "--export-qubo", Some("x")),
+        ("qubo", "--no-focus", None),
+    ] {
+        let mut args = vec!["plan", s(&scenario), "--solver", solver, flag];
+        args.extend(value);
+        let out = run(&args);
+        assert_no_panic(&out);
+        assert_eq!(code(&out), 2, "{args:?}: {}", stderr(&out));
+        let err = stderr(&out);
+        assert!(err.contains(&format!("{flag} does nothing with --solver {solver}")), "{err}");
+    }
+    // The same flags where they apply are accepted.
+    let out = run(&["plan", s(&scenario), "--solver", "lacam", "--refine", "qubo", "--annealer", "exact"]);
+    assert_eq!(code(&out), 0, "{}", stderr(&out));
 }

@@ -15,6 +15,14 @@ pub struct Clock {
     tick: Duration,
 }
 
+/// Wall-clock time in milliseconds since the Unix epoch (0 if the clock is before it): epochs,
+/// shared clock origins and trace stamps.
+pub fn unix_ms_now() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| u64::try_from(d.as_millis()).unwrap_or(u64::MAX))
+}
+
 impl Clock {
     pub fn new(origin: Duration, tick: Duration) -> Self {
         Clock { origin, tick }

@@ -1,10 +1,15 @@
 //! `qfleet-scenario`: run scripted multi-process fleet scenarios and studies.
 
+use clap::builder::{PossibleValuesParser, TypedValueParser};
 use clap::{Args, Parser, Subcommand};
+use qfleet_common::fleet::FleetName;
+use qfleet_common::render::{RunDrawing, save_run};
 use qfleet_common::scenario::run::{FAULT_ACTIONS, FaultSection};
-use qfleet_tests::runner::{self, INTERRUPTED, RunOptions, Source};
+use qfleet_common::scenario::{FleetPlanner, ScenarioArgs};
+use qfleet_common::wire::Mode;
+use qfleet_tests::runner::{self, INTERRUPTED, RunOptions};
 use qfleet_tests::study::{self, StudyOptions};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::atomic::Ordering;
 
@@ -40,7 +45,7 @@ struct CredentialsArgs {
     #[arg(long)]
     robots: String,
     /// Output folder (ca/, coordinator/, robot-{id}/, observer/).
-    #[arg(long)]
+    #[arg(long = "out-dir", alias = "out", value_name = "DIR")]
     out: PathBuf,
     /// Subject alternative name of every member certificate (repeatable; default: localhost,
     /// 127.0.0.1 and ::1). Give the host names or addresses the members are reached at.
@@ -62,22 +67,6 @@ struct SimulateArgs {
 }
 
 #[derive(Args)]
-struct SourceArgs {
-    /// Scenario file (TOML). Alternatively --map, --scen and --agents.
-    #[arg(required_unless_present = "map", conflicts_with = "map")]
-    scenario: Option<PathBuf>,
-    /// MovingAI map file.
-    #[arg(long, requires_all = ["scen", "agents"])]
-    map: Option<PathBuf>,
-    /// MovingAI scenario file.
-    #[arg(long)]
-    scen: Option<PathBuf>,
-    /// Number of agents taken from the .scen file.
-    #[arg(long)]
-    agents: Option<usize>,
-}
-
-#[derive(Args)]
 struct FleetArgs {
     /// Tick length in milliseconds (default: the scenario's [run] tick_ms, else 100).
     #[arg(long)]
@@ -91,9 +80,10 @@ struct FleetArgs {
     /// Coordinator's plan lead time in ms.
     #[arg(long)]
     lead_ms: Option<u64>,
-    /// Coordinator planner: qubo or classical.
-    #[arg(long)]
-    planner: Option<String>,
+    /// How the coordinator plans its windows (`[run] window_planner`): qubo (the windowed QUBO
+    /// planner, classical on a missed deadline) or classical.
+    #[arg(long = "window-planner", alias = "planner", value_parser = PossibleValuesParser::new(FleetPlanner::NAMES).try_map(|s| s.parse::<FleetPlanner>()))]
+    planner: Option<FleetPlanner>,
     /// Seed for the coordinator and agents.
     #[arg(long)]
     seed: Option<u64>,
@@ -102,15 +92,15 @@ struct FleetArgs {
 #[derive(Args)]
 struct RunArgs {
     #[command(flatten)]
-    source: SourceArgs,
+    source: ScenarioArgs,
     #[command(flatten)]
     fleet: FleetArgs,
     /// ACTION@TICK, repeatable; replaces the scenario's [[faults]].
     #[arg(long = "fault", value_name = "ACTION@TICK", long_help = format!("ACTION@TICK, repeatable; replaces the scenario's [[faults]]. Actions: {FAULT_ACTIONS}"))]
     faults: Vec<String>,
-    /// Name of the Zenoh fleet (default: unique per run).
-    #[arg(long)]
-    fleet_name: Option<String>,
+    /// Name of the Zenoh fleet (default: unique per run); no * $ / # ? or spaces.
+    #[arg(long = "fleet", alias = "fleet-name", value_name = "FLEET")]
+    fleet_name: Option<FleetName>,
     /// Write the report as JSON here.
     #[arg(long)]
     report: Option<PathBuf>,
@@ -120,6 +110,10 @@ struct RunArgs {
     /// Copy the JSONL trace here.
     #[arg(long)]
     trace: Option<PathBuf>,
+    /// Draw the executed run here as an animated SVG: the map, every robot's path and its
+    /// fallback periods (in magenta), robots moving tick by tick.
+    #[arg(long, value_name = "FILE")]
+    svg: Option<PathBuf>,
     /// Directory for logs, statistics and the trace (default: a new one in the temp dir).
     #[arg(long)]
     work_dir: Option<PathBuf>,
@@ -147,18 +141,12 @@ struct StudyArgs {
     #[command(flatten)]
     fleet: FleetArgs,
     /// Output directory for results.md, results.csv, results.svg and the run reports.
-    #[arg(long, default_value = "study-out")]
+    #[arg(long = "out-dir", alias = "out", value_name = "DIR", default_value = "study-out")]
     out: PathBuf,
 }
 
 fn main() -> ExitCode {
-    tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn")),
-        )
-        .init();
+    qfleet_net::process::init_logging();
     install_interrupt_handler();
     let cli = Cli::parse();
     let result = match cli.command {
@@ -176,37 +164,16 @@ fn main() -> ExitCode {
     }
 }
 
-/// Ctrl-C and SIGTERM stop the run loop; the process guards then kill every child.
+/// Ctrl-C and SIGTERM (the shutdown signal every qfleet binary uses) stop the run loop; the
+/// process guards then kill every child.
 fn install_interrupt_handler() {
     std::thread::spawn(|| {
         let Ok(rt) = tokio::runtime::Builder::new_current_thread().enable_all().build() else {
             return;
         };
-        rt.block_on(async {
-            let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
-            let term = async {
-                match term.as_mut() {
-                    Some(t) => {
-                        t.recv().await;
-                    }
-                    None => std::future::pending::<()>().await,
-                }
-            };
-            tokio::select! {
-                _ = tokio::signal::ctrl_c() => {}
-                _ = term => {}
-            }
-        });
+        rt.block_on(qfleet_net::process::shutdown_signal());
         INTERRUPTED.store(true, Ordering::Relaxed);
     });
-}
-
-fn source(args: SourceArgs) -> Result<Source, String> {
-    match (args.scenario, args.map, args.scen, args.agents) {
-        (Some(path), ..) => Ok(Source::Toml(path)),
-        (None, Some(map), Some(scen), Some(agents)) => Ok(Source::MovingAi { map, scen, agents }),
-        _ => Err("give a scenario file or --map, --scen and --agents".into()),
-    }
 }
 
 fn options(fleet: FleetArgs) -> RunOptions {
@@ -222,7 +189,7 @@ fn options(fleet: FleetArgs) -> RunOptions {
 }
 
 fn run(args: RunArgs) -> Result<ExitCode, String> {
-    let source = source(args.source)?;
+    let source = args.source.source().map_err(|e| e.to_string())?;
     let faults = if args.faults.is_empty() {
         None
     } else {
@@ -232,13 +199,24 @@ fn run(args: RunArgs) -> Result<ExitCode, String> {
     };
     let opts = RunOptions {
         faults,
-        fleet: args.fleet_name,
+        fleet: args.fleet_name.map(String::from),
         work_dir: args.work_dir,
         progress: !args.quiet,
         secure: args.secure,
         ..options(args.fleet)
     };
     let outcome = runner::run(&source, &opts)?;
+    let faults_label = if args.faults.is_empty() {
+        outcome
+            .scenario
+            .faults
+            .iter()
+            .map(|f| format!("{}@{}", f.action, f.tick))
+            .collect::<Vec<_>>()
+            .join(" ")
+    } else {
+        args.faults.join(" ")
+    };
     print!("{}", outcome.report.table());
     println!("run directory   {}", outcome.work_dir.display());
     if let Some(path) = &args.report {
@@ -252,10 +230,34 @@ fn run(args: RunArgs) -> Result<ExitCode, String> {
         std::fs::copy(outcome.work_dir.join("trace.jsonl"), path)
             .map_err(|e| format!("{}: {e}", path.display()))?;
     }
+    if let Some(path) = &args.svg {
+        draw_run(path, &outcome, &faults_label)?;
+    }
     if !outcome.check.feasible {
         eprintln!("executed run has violations:\n{}", outcome.check.summary(10));
     }
     Ok(if outcome.report.success { ExitCode::SUCCESS } else { ExitCode::from(1) })
+}
+
+/// The executed run as an animated SVG (a quarter second per tick).
+fn draw_run(path: &Path, outcome: &runner::RunOutcome, faults: &str) -> Result<(), String> {
+    let fallback: Vec<Vec<bool>> = outcome
+        .executed
+        .modes
+        .iter()
+        .map(|modes| modes.iter().map(|m| *m == Mode::Fallback).collect())
+        .collect();
+    let labels: Vec<String> = outcome.scenario.robots.iter().map(|r| format!("robot {}", r.id)).collect();
+    let faults = if faults.is_empty() { "no faults".to_string() } else { format!("faults: {faults}") };
+    let drawing = RunDrawing {
+        grid: &outcome.scenario.grid,
+        paths: &outcome.executed.paths,
+        fallback: &fallback,
+        labels: &labels,
+        seconds_per_tick: 0.25,
+        title: format!("{}: {} robots, {faults}", outcome.scenario.name, labels.len()),
+    };
+    save_run(path, &drawing).map_err(|e| format!("{}: {e}", path.display()))
 }
 
 fn study_cmd(args: StudyArgs) -> Result<ExitCode, String> {
