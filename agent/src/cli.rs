@@ -64,6 +64,11 @@ pub struct Args {
     /// Write counters as JSON here when stopping.
     #[arg(long)]
     stats_out: Option<PathBuf>,
+    /// Append every state this robot takes (tick, cell, mode: one JSON line each, written as it
+    /// happens) to this file: the ground truth of a run, independent of the network. Appended
+    /// to, so a restarted agent continues its robot's file.
+    #[arg(long, value_name = "FILE")]
+    trajectory_out: Option<PathBuf>,
 }
 
 fn parse_pos(s: &str) -> Result<Pos, String> {
@@ -179,7 +184,18 @@ fn run(args: Args) -> Result<(), String> {
         };
         tracing::info!(robot = args.robot, start = %source.start, goal = %source.goal, tick_ms, encoding = %args.encoding, zid = %settings.zid, "agent up");
         let mut agent = machine::Agent::new(settings, Arc::new(grid), cfg);
-        let driver = driver::Driver { publishers: qfleet_net::payload::Publishers::new(session.clone()), keys, encoding: args.encoding, time };
+        let trajectory = match &args.trajectory_out {
+            Some(path) => Some(
+                std::fs::OpenOptions::new()
+                    .create(true)
+                    .append(true)
+                    .open(path)
+                    .map_err(|e| format!("cannot open {}: {e}", path.display()))?,
+            ),
+            None => None,
+        };
+        let driver = driver::Driver {
+            trajectory: std::sync::Mutex::new(trajectory), publishers: qfleet_net::payload::Publishers::new(session.clone()), keys, encoding: args.encoding, time };
         driver.run(&mut agent, rx, qfleet_net::process::shutdown_signal()).await;
         drop(subs);
         let _ = session.close().await;

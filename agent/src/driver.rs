@@ -13,6 +13,8 @@ use tokio::sync::mpsc::UnboundedReceiver;
 pub struct Driver {
     /// The state and intent keys' declared publishers.
     pub publishers: Publishers,
+    /// Where every state also goes, one JSON line each (`--trajectory-out`).
+    pub trajectory: std::sync::Mutex<Option<std::fs::File>>,
     pub keys: FleetKeys,
     pub encoding: Encoding,
     pub time: Timebase,
@@ -46,9 +48,25 @@ impl Driver {
         }
     }
 
+    /// Append the state to the trajectory file, unbuffered, so a killed agent's file holds
+    /// every state up to the kill.
+    fn record(&self, msg: &qfleet_common::wire::StateMsg) {
+        use std::io::Write;
+        let mut file = self.trajectory.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        if let Some(f) = file.as_mut() {
+            let line = qfleet_common::wire::encode(msg, Encoding::Json);
+            let written = f.write_all(&line).and_then(|()| f.write_all(b"\n"));
+            if let Err(e) = written {
+                tracing::warn!("trajectory file not written: {e}; recording stops");
+                *file = None;
+            }
+        }
+    }
+
     async fn carry_out(&self, id: u32, output: Output) {
         match output {
             Output::State(msg) => {
+                self.record(&msg);
                 if let Err(e) = self.publishers.put(&self.keys.state(id), &msg, self.encoding).await {
                     tracing::warn!("state not sent: {e}");
                 }

@@ -36,6 +36,22 @@ pub struct Report {
     /// What the `forge` fault's stranger sent and read, when that fault was injected.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub stranger: Option<crate::stranger::StrangerReport>,
+    /// Where the executed trajectories come from, and the ticks robots have no record of.
+    #[serde(default)]
+    pub trajectories: TrajectoriesReport,
+}
+
+/// The source of the executed run: `agents` when every robot's agent wrote its own trajectory
+/// file (ground truth: what the robot did, whatever the network lost), `trace` when they come
+/// from the states the runner received, `mixed` when some robots had no file.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct TrajectoriesReport {
+    pub source: String,
+    /// Robot-ticks with no recorded state (the robot's process did not run that tick, or its
+    /// state was lost on the way for `trace`): its previous cell is assumed.
+    pub missed_ticks: usize,
+    /// Robots with missed ticks, and how many each.
+    pub missed_ticks_by_robot: BTreeMap<u32, usize>,
 }
 
 /// Vertex and swap conflicts in the executed run, split by the mode the robots were in.
@@ -129,6 +145,7 @@ pub fn compute(inputs: &ReportInputs) -> Report {
         stalls: inputs.agents.iter().map(|a| a.stalls).sum(),
         secure: false,
         stranger: None,
+        trajectories: TrajectoriesReport::default(),
     }
 }
 
@@ -470,6 +487,7 @@ mod tests {
             "messages",
             "stalls",
             "secure",
+            "trajectories",
         ];
         expected.sort();
         let mut keys = keys;

@@ -194,6 +194,8 @@ struct Fleet {
     /// Stats files written by processes that were asked to stop.
     coordinator_stats: Vec<PathBuf>,
     agent_stats: Vec<PathBuf>,
+    /// Each robot's trajectory file (`--trajectory-out`; one per robot, kept over restarts).
+    trajectories: BTreeMap<u32, PathBuf>,
     clock_origin_ms: Option<u64>,
     restarts: BTreeMap<u32, usize>,
     start: Instant,
@@ -235,6 +237,7 @@ impl Fleet {
             dead: BTreeSet::new(),
             coordinator_stats: Vec::new(),
             agent_stats: Vec::new(),
+            trajectories: BTreeMap::new(),
             clock_origin_ms: None,
             restarts: BTreeMap::new(),
             start: Instant::now(),
@@ -335,6 +338,9 @@ impl Fleet {
             "--stats-out".into(),
             stats.display().to_string(),
         ]);
+        let trajectory = self.work_dir.join(format!("agent-{id}.trajectory.jsonl"));
+        args.extend(["--trajectory-out".into(), trajectory.display().to_string()]);
+        self.trajectories.insert(id, trajectory);
         args.extend(self.secure_args(&Member::Robot(id)));
         if let Some(silence) = self.settings.silence_ms {
             args.extend(["--silence-ms".into(), silence.to_string()]);
@@ -632,10 +638,11 @@ fn finish(
     }
     let robots: Vec<TrackedRobot> =
         scenario.robots.iter().map(|r| TrackedRobot { id: r.id, start: r.start }).collect();
-    let executed = rebuild(&trace, &robots);
+    let (states, source) = ground_truth(&trace, &fleet.trajectories, &robots);
+    let executed = rebuild(&states, &robots);
     if executed.gaps > 0 {
         tracing::warn!(
-            "{} robot-ticks had no state in the trace; the previous cell was assumed",
+            "{} robot-ticks have no recorded state ({source}); the previous cell was assumed",
             executed.gaps
         );
     }
@@ -659,6 +666,16 @@ fn finish(
         agents: &agents,
     });
     report.secure = fleet.credentials.is_some();
+    report.trajectories = report::TrajectoriesReport {
+        source: source.to_string(),
+        missed_ticks: executed.gaps,
+        missed_ticks_by_robot: robots
+            .iter()
+            .zip(&executed.missed_ticks)
+            .filter(|(_, n)| **n > 0)
+            .map(|(r, &n)| (r.id, n))
+            .collect(),
+    };
     report.stranger = fleet.stranger.as_ref().map(Stranger::report);
     let mut solution =
         Solution::new(&scenario.map_label(), "qfleet-fleet", starts, goals, executed.paths.clone());
@@ -676,6 +693,50 @@ fn finish(
         work_dir,
         ended,
     })
+}
+
+/// The states the executed run is rebuilt from: each robot's own trajectory file where its
+/// agent wrote one (what the robot did, whatever the network lost), else the states the runner
+/// received for it; and which of the two it was (`agents`, `trace` or `mixed`). A line that does
+/// not parse (the last one of an agent killed while writing) is skipped.
+fn ground_truth(
+    trace: &[TraceLine],
+    files: &BTreeMap<u32, PathBuf>,
+    robots: &[TrackedRobot],
+) -> (Vec<TraceLine>, &'static str) {
+    let mut lines = Vec::new();
+    let mut from_files = BTreeSet::new();
+    for robot in robots {
+        let Some(text) = files.get(&robot.id).and_then(|p| std::fs::read(p).ok()) else { continue };
+        let states: Vec<StateMsg> = text
+            .split(|&b| b == b'\n')
+            .filter(|l| !l.is_empty())
+            .filter_map(|l| {
+                qfleet_common::wire::decode::<StateMsg>(l, qfleet_common::wire::Encoding::Json).ok()
+            })
+            .filter(|s| s.robot == robot.id)
+            .collect();
+        if states.is_empty() {
+            continue;
+        }
+        from_files.insert(robot.id);
+        lines.extend(states.into_iter().map(|s| TraceLine { t_ms: 0.0, event: TraceEvent::State(s) }));
+    }
+    lines.extend(
+        trace
+            .iter()
+            .filter(|l| match &l.event {
+                TraceEvent::State(s) => !from_files.contains(&s.robot),
+                _ => false,
+            })
+            .cloned(),
+    );
+    let source = match from_files.len() {
+        0 => "trace",
+        n if n == robots.len() => "agents",
+        _ => "mixed",
+    };
+    (lines, source)
 }
 
 /// The checker's report in the report module's terms.

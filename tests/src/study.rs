@@ -567,6 +567,7 @@ mod tests {
             stalls: 2,
             secure: false,
             stranger: None,
+            trajectories: crate::report::TrajectoriesReport::default(),
         }
     }
 

@@ -89,6 +89,8 @@ pub struct Executed {
     pub modes: Vec<Vec<Mode>>,
     /// Ticks for which a robot published no state and its previous cell was assumed.
     pub gaps: usize,
+    /// The same per robot (in `robots` order).
+    pub missed_ticks: Vec<usize>,
     /// The last tick any robot reported.
     pub last_tick: u64,
 }
@@ -114,17 +116,18 @@ pub fn rebuild(trace: &[TraceLine], robots: &[TrackedRobot]) -> Executed {
     }
     let last_tick = seen.iter().filter_map(|s| s.keys().next_back().copied()).max().unwrap_or(0);
     let mut gaps = 0;
+    let mut missed_ticks = Vec::with_capacity(robots.len());
     let mut paths = Vec::with_capacity(robots.len());
     let mut modes = Vec::with_capacity(robots.len());
     for (robot, states) in robots.iter().zip(&seen) {
         let first_mode = states.values().next().map_or(Mode::Centralized, |s| s.1);
         let mut current = (robot.start, first_mode);
         let own_last = states.keys().next_back().copied().unwrap_or(0);
-        let (mut path, mut mode) = (Vec::new(), Vec::new());
+        let (mut path, mut mode, mut missed) = (Vec::new(), Vec::new(), 0);
         for t in 0..=last_tick {
             match states.get(&t) {
                 Some(&s) => current = s,
-                None if t > 0 && t <= own_last => gaps += 1,
+                None if t > 0 && t <= own_last => missed += 1,
                 None => {}
             }
             path.push(current.0);
@@ -132,8 +135,10 @@ pub fn rebuild(trace: &[TraceLine], robots: &[TrackedRobot]) -> Executed {
         }
         paths.push(path);
         modes.push(mode);
+        gaps += missed;
+        missed_ticks.push(missed);
     }
-    Executed { paths, modes, gaps, last_tick }
+    Executed { paths, modes, gaps, missed_ticks, last_tick }
 }
 
 #[cfg(test)]

@@ -103,6 +103,13 @@ fn four_agents_arrive_with_a_valid_executed_trajectory() {
     assert!(r.windows.planned > 0, "no window was planned: {r:?}");
     assert_eq!(r.fallback.agents_switched, 0, "a healthy coordinator must not be abandoned");
     assert!(r.soc >= r.soc_lb && r.soc_lb > 0);
+    // The executed run is the robots' own record: every agent wrote its trajectory file.
+    assert_eq!(r.trajectories.source, "agents", "{:?}", r.trajectories);
+    for id in 1..=4 {
+        let file = outcome.work_dir.join(format!("agent-{id}.trajectory.jsonl"));
+        let text = std::fs::read_to_string(&file).unwrap_or_default();
+        assert!(text.lines().count() > 5, "{}: {} lines", file.display(), text.lines().count());
+    }
     // The solution file round-trips and checks clean.
     let path = outcome.work_dir.join("run.solution");
     outcome.solution.write(&path, &outcome.scenario.grid).unwrap();
