@@ -18,10 +18,10 @@
 //!   still never enters a cell a peer stood on at the tick before (it might not leave it, e.g.
 //!   when a plan was lost), so a late or lost message costs a wait, not a collision.
 //! - **Cut off, it stops.** With no word from any peer or coordinator for [`ISOLATION_TICKS`]
-//!   ticks (a partition) the robot stays where it is; in fallback a peer whose token vanishes
-//!   is avoided within the cells it could have reached from where it was last seen until its
-//!   token was gone; following the coordinator, the robot trusts it to plan round every cell
-//!   a stopped robot may have reached by the plans it was sent.
+//!   ticks (a partition) the robot stays where it is; a peer whose token vanishes is avoided, in
+//!   either mode, within the cells it could have reached from where it was last seen until its
+//!   token was gone (its last states may have been lost: the coordinator alone cannot vouch for
+//!   where it stopped; trusting it here let robots collide in the 100 000-seed soak).
 //! - **Back from fallback.** While the coordinator talks again, a robot in fallback holds where
 //!   it stands (an intent that stays, published) so the coordinator's next window starts where
 //!   the robot is, and takes that window; in fallback the intent followed is re-published every
@@ -503,11 +503,6 @@ impl Agent {
     /// The cells `peer` may occupy at `tick` as far as this agent can tell; `None` when it
     /// cannot tell (stale or missing information): then any cell within `reach` may be taken.
     fn peer_may_be_at(&self, peer: &Peer, tick: u64, cell: Pos, fallback: bool) -> bool {
-        if !peer.alive && !fallback {
-            // Following the coordinator, which plans round every cell a stopped robot may have
-            // reached by what it was sent (it knows those plans; this agent does not).
-            return peer.pos == cell;
-        }
         let Some(seen) = peer.tick else {
             // Never heard where it is (known from its token or an intent only): it may be
             // anywhere, unless it is gone.
