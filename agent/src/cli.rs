@@ -153,6 +153,17 @@ fn run(args: Args) -> Result<(), String> {
     if let Some(grid) = &source.grid {
         check_cells(grid, source.start, source.goal)?;
     }
+    // Opened before the network, so a bad path fails like any other bad input.
+    let trajectory = match &args.trajectory_out {
+        Some(path) => Some(
+            std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(path)
+                .map_err(|e| format!("cannot open {}: {e}", path.display()))?,
+        ),
+        None => None,
+    };
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
@@ -184,18 +195,13 @@ fn run(args: Args) -> Result<(), String> {
         };
         tracing::info!(robot = args.robot, start = %source.start, goal = %source.goal, tick_ms, encoding = %args.encoding, zid = %settings.zid, "agent up");
         let mut agent = machine::Agent::new(settings, Arc::new(grid), cfg);
-        let trajectory = match &args.trajectory_out {
-            Some(path) => Some(
-                std::fs::OpenOptions::new()
-                    .create(true)
-                    .append(true)
-                    .open(path)
-                    .map_err(|e| format!("cannot open {}: {e}", path.display()))?,
-            ),
-            None => None,
-        };
         let driver = driver::Driver {
-            trajectory: std::sync::Mutex::new(trajectory), publishers: qfleet_net::payload::Publishers::new(session.clone()), keys, encoding: args.encoding, time };
+            trajectory: std::sync::Mutex::new(trajectory),
+            publishers: qfleet_net::payload::Publishers::new(session.clone()),
+            keys,
+            encoding: args.encoding,
+            time,
+        };
         driver.run(&mut agent, rx, qfleet_net::process::shutdown_signal()).await;
         drop(subs);
         let _ = session.close().await;

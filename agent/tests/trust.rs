@@ -20,16 +20,11 @@ impl Drop for Killed {
     }
 }
 
-fn free_port() -> u16 {
-    let listener = std::net::TcpListener::bind("127.0.0.1:0").expect("bind an ephemeral port");
-    listener.local_addr().expect("local address").port()
-}
-
 #[tokio::test(flavor = "multi_thread")]
 async fn a_forged_heartbeat_without_the_token_changes_nothing() {
     let fleet = "agent-trust";
     let keys = FleetKeys::new(fleet);
-    let port = free_port();
+    let port = qfleet_net::config::free_loopback_port().expect("a free loopback port");
     let endpoint = format!("tcp/127.0.0.1:{port}");
     // The real coordinator: a session with the token, heartbeats every 50 ms naming its id.
     let listen = ZenohArgs { listen: vec![endpoint.clone()], ..Default::default() };
