@@ -4,6 +4,7 @@
 //! and their flags.
 
 use crate::plan::{PlanArgs, RefineKind, SolverKind, SolverOutcome};
+use clap::builder::{PossibleValuesParser, TypedValueParser};
 use qfleet_common::grid::Grid;
 use qfleet_common::lns::path_select::SelectSolver;
 use qfleet_common::lns::{LnsConfig, Refiner};
@@ -20,28 +21,13 @@ use serde_json::{Map, Value, json};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-/// Solver used for components above the exact limit.
-#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
-pub enum AnnealerArg {
-    Sa,
-    Exact,
-    Qaoa,
-}
-
-/// Penalty and objective set.
-#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
-pub enum PenaltiesArg {
-    Qfleet,
-    Paper,
-}
-
 /// Flags of the QUBO planners (`--solver qubo`: --annealer, --reads, --sweeps; the rest
 /// are for `--solver window`).
 #[derive(clap::Args, Debug, Default)]
 pub struct QuboArgs {
     /// QUBO solver for components too large for exact enumeration.
-    #[arg(long, value_enum)]
-    pub annealer: Option<AnnealerArg>,
+    #[arg(long, value_parser = PossibleValuesParser::new(Annealer::NAMES).try_map(|s| s.parse::<Annealer>()))]
+    pub annealer: Option<Annealer>,
     /// Window length W (steps per window).
     #[arg(long, value_name = "W")]
     pub window: Option<usize>,
@@ -62,8 +48,8 @@ pub struct QuboArgs {
     #[arg(long, value_name = "N")]
     pub livelock_windows: Option<usize>,
     /// Penalty set: qfleet (derived weights, sum of costs) or paper (the paper's weights).
-    #[arg(long, value_enum)]
-    pub penalties: Option<PenaltiesArg>,
+    #[arg(long, value_parser = PossibleValuesParser::new(PenaltyPreset::NAMES).try_map(|s| s.parse::<PenaltyPreset>()))]
+    pub penalties: Option<PenaltyPreset>,
     /// Do not start the solver from the classical window plan (implies --no-focus).
     #[arg(long)]
     pub no_warm_start: bool,
@@ -91,15 +77,8 @@ pub fn config(
         reads: args.reads,
         sweeps: args.sweeps,
         seed,
-        annealer: args.annealer.map(|a| match a {
-            AnnealerArg::Sa => Annealer::Sa,
-            AnnealerArg::Exact => Annealer::Exact,
-            AnnealerArg::Qaoa => Annealer::Qaoa,
-        }),
-        penalties: args.penalties.map(|p| match p {
-            PenaltiesArg::Qfleet => PenaltyPreset::Qfleet,
-            PenaltiesArg::Paper => PenaltyPreset::Paper,
-        }),
+        annealer: args.annealer,
+        penalties: args.penalties,
         time_limit_ms,
         livelock_windows: args.livelock_windows,
         warm_start: Some(!args.no_warm_start),
@@ -202,7 +181,7 @@ pub fn solve_anytime(
     let default_ms = if refiner == Refiner::None { 60_000 } else { 3_000 };
     let budget = cfg.time_budget.map_or(default_ms, |d| u64::try_from(d.as_millis()).unwrap_or(u64::MAX));
     let mut lns = LnsConfig { refiner, seed, ..LnsConfig::default() };
-    if args.qubo.annealer == Some(AnnealerArg::Qaoa) {
+    if args.qubo.annealer == Some(Annealer::Qaoa) {
         lns.solver = SelectSolver::Qaoa;
     }
     if let Some(r) = args.qubo.reads {
