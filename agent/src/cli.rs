@@ -10,6 +10,7 @@ use qfleet_common::planner::PlannerConfig;
 use qfleet_common::planner::config::PlannerOverrides;
 use qfleet_common::scenario::{Scenario, ScenarioSource};
 use qfleet_common::wire::Encoding;
+use qfleet_net::regions::RegionGrid;
 use qfleet_net::{FleetKeys, Role, ZenohArgs};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -55,6 +56,19 @@ pub struct Args {
     /// Seed of the local planner.
     #[arg(long)]
     seed: Option<u64>,
+    /// Side in cells of the fleet's regions: states go on region keys and the agent hears only
+    /// the regions around it, plus every robot's beacon (0: off, every agent hears every state;
+    /// default: the scenario's [run] region_size, else 0). Fleet-wide: give every agent the same.
+    #[arg(long)]
+    region_size: Option<u32>,
+    /// The agent hears the regions within this many cells of its robot (default: the region
+    /// size, at least 3).
+    #[arg(long, requires = "region_size")]
+    region_radius: Option<u32>,
+    /// Ticks between a robot's beacons on the plain key (default: radius - 2; keep it below
+    /// radius - 1 or robots wait for far peers).
+    #[arg(long, requires = "region_size")]
+    beacon_ticks: Option<u64>,
     /// Payload encoding of what this agent publishes.
     #[arg(long, default_value = "bincode")]
     encoding: Encoding,
@@ -142,8 +156,19 @@ pub fn main() -> ExitCode {
     }
 }
 
+/// The fleet's region grid from the command line and the scenario's `[run]` section.
+fn region_grid(args: &Args, source: &RobotSource) -> Result<RegionGrid, String> {
+    let size =
+        args.region_size.or_else(|| source.scenario.as_ref().and_then(|s| s.run.region_size)).unwrap_or(0);
+    let default = RegionGrid::with_size(size);
+    let radius = args.region_radius.unwrap_or(default.radius);
+    let beacon = args.beacon_ticks.unwrap_or_else(|| u64::from(radius.saturating_sub(2).max(1)));
+    RegionGrid::new(size, radius, beacon).map_err(|e| format!("--region-radius/--beacon-ticks: {e}"))
+}
+
 fn run(args: Args) -> Result<(), String> {
     let source = robot_source(&args)?;
+    let regions = region_grid(&args, &source)?;
     let tick_ms =
         args.tick_ms.or_else(|| source.scenario.as_ref().and_then(|s| s.run.tick_ms)).unwrap_or(100);
     if tick_ms == 0 {
@@ -174,7 +199,9 @@ fn run(args: Args) -> Result<(), String> {
         let session = qfleet_net::config::open(&args.zenoh, Role::Agent).await.map_err(|e| e.to_string())?;
         let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
         let subs =
-            io::declare(&session, &keys, args.robot, time, tx).await.map_err(|e| format!("cannot declare: {e}"))?;
+            io::declare(&session, &keys, args.robot, regions, time, tx.clone())
+                .await
+                .map_err(|e| format!("cannot declare: {e}"))?;
         let grid = match source.grid {
             Some(g) => g,
             None => {
@@ -192,15 +219,17 @@ fn run(args: Args) -> Result<(), String> {
             silence: Duration::from_millis(args.silence_ms.unwrap_or(3 * tick_ms)),
             clock_origin_ms: args.clock_origin_ms,
             zid: session.zid().to_string(),
+            regions,
         };
         tracing::info!(robot = args.robot, start = %source.start, goal = %source.goal, tick_ms, encoding = %args.encoding, zid = %settings.zid, "agent up");
         let mut agent = machine::Agent::new(settings, Arc::new(grid), cfg);
         let driver = driver::Driver {
             trajectory: std::sync::Mutex::new(trajectory),
             publishers: qfleet_net::payload::Publishers::new(session.clone()),
-            keys,
+            keys: keys.clone(),
             encoding: args.encoding,
             time,
+            area: tokio::sync::Mutex::new(io::AreaSubscriptions::new(&session, &keys, time, tx)),
         };
         driver.run(&mut agent, rx, qfleet_net::process::shutdown_signal()).await;
         drop(subs);

@@ -1,7 +1,7 @@
 //! The agent's Zenoh and tokio side: feeds the [`Agent`] machine with what arrives and with
 //! wake-ups, and carries out what it returns (publishing, logging).
 
-use crate::io::Event;
+use crate::io::{AreaSubscriptions, Event};
 use crate::machine::{Agent, Input, Level, Output};
 use qfleet_common::wire::Encoding;
 use qfleet_net::FleetKeys;
@@ -18,6 +18,8 @@ pub struct Driver {
     pub keys: FleetKeys,
     pub encoding: Encoding,
     pub time: Timebase,
+    /// The region subscribers, re-declared on each [`Output::Area`].
+    pub area: tokio::sync::Mutex<AreaSubscriptions>,
 }
 
 impl Driver {
@@ -65,10 +67,18 @@ impl Driver {
 
     async fn carry_out(&self, id: u32, output: Output) {
         match output {
-            Output::State(msg) => {
+            Output::State(msg, region) => {
                 self.record(&msg);
-                if let Err(e) = self.publishers.put(&self.keys.state(id), &msg, self.encoding).await {
+                let key = region.map_or_else(|| self.keys.state(id), |r| self.keys.state_in(id, r));
+                if let Err(e) = self.publishers.put(&key, &msg, self.encoding).await {
                     tracing::warn!("state not sent: {e}");
+                }
+            }
+            Output::Area(regions) => {
+                // A subscriber that failed to declare only means states not heard: the machine
+                // waits for what it does not hear.
+                if let Err(e) = self.area.lock().await.set(&regions).await {
+                    tracing::warn!("region subscriptions not updated: {e}");
                 }
             }
             Output::Intent(msg) => {

@@ -1,5 +1,10 @@
 //! The agent's Zenoh side: subscriptions turned into events, its liveliness token, the map query.
 //!
+//! Peers' states come on the plain key `robot/*/state` and, with regions on, on the keys of
+//! the regions the machine names in [`crate::machine::Output::Area`] ([`AreaSubscriptions`]
+//! declares and undeclares them); with regions off the agent hears `robot/*/state/**`, every
+//! state on any key, so it also hears agents that do use regions.
+//!
 //! Callbacks only decode, stamp the arrival time and forward [`Input`]s; the machine decides.
 //! Payloads that fail to decode become [`Input::Dropped`] so they are counted. The sender's
 //! session id is not reported by this Zenoh build (it needs Zenoh's unstable `source_info`), so
@@ -13,6 +18,8 @@ use qfleet_common::wire::{HeartbeatMsg, IntentMsg, MapMsg, PlanMsg, StateMsg, Wi
 use qfleet_net::FleetKeys;
 use qfleet_net::clock::Timebase;
 use qfleet_net::payload::decode_sample;
+use qfleet_net::regions::{Region, RegionGrid};
+use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 use tokio::sync::mpsc::UnboundedSender;
 use zenoh::Session;
@@ -50,11 +57,73 @@ fn forward<T: WireMessage>(
     let _ = tx.send((at, input));
 }
 
+/// A subscriber forwarding peers' states on `key` to the machine.
+async fn state_subscriber(
+    session: &Session,
+    key: String,
+    keys: &FleetKeys,
+    time: Timebase,
+    tx: UnboundedSender<Event>,
+) -> zenoh::Result<zenoh::pubsub::Subscriber<()>> {
+    let k = keys.clone();
+    session
+        .declare_subscriber(key)
+        .callback(move |s: Sample| {
+            forward::<StateMsg>(
+                &tx,
+                &time,
+                &s,
+                &k,
+                |msg| Input::PeerState { msg, source: None },
+                |m| Some(m.robot),
+            )
+        })
+        .await
+}
+
+/// The subscribers of the regions the agent listens to, kept in step with the machine's area.
+pub struct AreaSubscriptions {
+    session: Session,
+    keys: FleetKeys,
+    time: Timebase,
+    tx: UnboundedSender<Event>,
+    subs: BTreeMap<Region, zenoh::pubsub::Subscriber<()>>,
+}
+
+impl AreaSubscriptions {
+    pub fn new(session: &Session, keys: &FleetKeys, time: Timebase, tx: UnboundedSender<Event>) -> Self {
+        AreaSubscriptions { session: session.clone(), keys: keys.clone(), time, tx, subs: BTreeMap::new() }
+    }
+
+    /// Listen to exactly the regions of `area`: new ones are declared before old ones go, so a
+    /// robot moving on hears its neighbourhood throughout.
+    pub async fn set(&mut self, area: &[Region]) -> zenoh::Result<()> {
+        for &region in area {
+            if !self.subs.contains_key(&region) {
+                let key = self.keys.region_states(region);
+                let sub =
+                    state_subscriber(&self.session, key, &self.keys, self.time, self.tx.clone()).await?;
+                self.subs.insert(region, sub);
+            }
+        }
+        self.subs.retain(|r, _| area.contains(r));
+        Ok(())
+    }
+
+    /// The regions listened to.
+    pub fn regions(&self) -> Vec<Region> {
+        self.subs.keys().copied().collect()
+    }
+}
+
 /// Subscribe to the agent's plan, the coordinator and the peers; declare its liveliness token.
+/// With `regions` on, peers' states come from the plain key here and from the regions of
+/// [`AreaSubscriptions`].
 pub async fn declare(
     session: &Session,
     keys: &FleetKeys,
     me: u32,
+    regions: RegionGrid,
     time: Timebase,
     tx: UnboundedSender<Event>,
 ) -> zenoh::Result<Subscriptions> {
@@ -91,22 +160,8 @@ pub async fn declare(
             })
             .await?,
     );
-    let (t, k) = (tx.clone(), keys.clone());
-    subs.push(
-        session
-            .declare_subscriber(keys.all_states())
-            .callback(move |s: Sample| {
-                forward::<StateMsg>(
-                    &t,
-                    &time,
-                    &s,
-                    &k,
-                    |msg| Input::PeerState { msg, source: None },
-                    |m| Some(m.robot),
-                )
-            })
-            .await?,
-    );
+    let states = if regions.enabled() { keys.plain_states() } else { keys.all_states() };
+    subs.push(state_subscriber(session, states, keys, time, tx.clone()).await?);
     let (t, k) = (tx.clone(), keys.clone());
     subs.push(
         session

@@ -36,6 +36,19 @@
 //!   [`EPOCH_AHEAD`] in the future of the agent's own clock; a heartbeat never moves the running
 //!   tick clock by more than [`MAX_CLOCK_STEP_TICKS`] ticks. Peers' states and intents count
 //!   only when they name a live token of that robot.
+//! - **Hear the neighbourhood, not the fleet.** With regions on ([`RegionGrid`]), a state goes
+//!   on the key of the robot's region except every `beacon` ticks, when it goes on the plain
+//!   key every agent hears; the machine says which ([`Output::State`]) and which regions to
+//!   listen to ([`Output::Area`]: those meeting the square of `radius` cells around the robot,
+//!   with one cell of slack), and the driver subscribes. Nothing in the rules above changes:
+//!   a peer heard only by its beacons is stale, so it is avoided within every cell it could have
+//!   reached since; it is more than `radius` cells off, and with `beacon + 1 < radius` that
+//!   region of doubt does not reach the robot before the next beacon shrinks it again. A peer
+//!   not heard at all yet (a restart) blocks everything until its first beacon. States go on
+//!   the plain key every tick whenever the coordinator's heartbeats are not fresh: then peers
+//!   are what tells a robot that it is not cut off (see [`ISOLATION_TICKS`]), so each must hear
+//!   every other each tick, as with regions off. Regions thus cut the traffic while the
+//!   coordinator leads, and fallback keeps today's n-squared traffic.
 
 use crate::fallback::{PeerView, must_yield, plan_intent};
 use crate::stats::Stats;
@@ -47,6 +60,7 @@ use qfleet_common::wire::{
     HeartbeatMsg, IntentMsg, Mode, PlanMsg, StateMsg, WIRE_VERSION, from_wire_pos, to_wire_pos,
 };
 use qfleet_net::clock::Clock;
+use qfleet_net::regions::{Region, RegionGrid};
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::Arc;
 use std::time::Duration;
@@ -76,6 +90,8 @@ pub struct Settings {
     pub clock_origin_ms: Option<u64>,
     /// This agent's Zenoh session id, named in its states and intents.
     pub zid: String,
+    /// The fleet's region grid ([`RegionGrid::off`]: every state on the plain key).
+    pub regions: RegionGrid,
 }
 
 impl Settings {
@@ -137,8 +153,11 @@ pub enum Level {
 /// Something the agent does.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Output {
-    /// Publish this robot's state.
-    State(StateMsg),
+    /// Publish this robot's state: on its region's key, or (`None`) on the plain key.
+    State(StateMsg, Option<Region>),
+    /// Listen to the states of these regions (and of the plain key) from now on, instead of the
+    /// regions named before: the agent's area changed. Never output with regions off.
+    Area(Vec<Region>),
     /// Publish this robot's fallback intent.
     Intent(IntentMsg),
     /// The robot moved (or waited, `from == to`) at `tick`; `epoch` is the epoch of the
@@ -233,6 +252,8 @@ pub struct Agent {
     /// When the machine took its first input.
     started: Option<Duration>,
     last_idle_state: Option<Duration>,
+    /// The regions the agent listens to (as last output in [`Output::Area`]).
+    area: Vec<Region>,
     stats: Stats,
     out: Vec<Output>,
 }
@@ -269,6 +290,7 @@ impl Agent {
             isolated: false,
             started: None,
             last_idle_state: None,
+            area: Vec::new(),
             stats,
             out: Vec::new(),
         }
@@ -330,11 +352,36 @@ impl Agent {
         wake
     }
 
+    /// The regions the agent listens to (empty with regions off).
+    pub fn area(&self) -> &[Region] {
+        &self.area
+    }
+
     /// Take one input at `now`; return what to do.
     pub fn step(&mut self, now: Duration, input: Input) -> Vec<Output> {
         self.on_input(now, input);
         self.advance(now);
+        self.update_area();
         std::mem::take(&mut self.out)
+    }
+
+    /// Listen to the regions around the robot's cell (see [`RegionGrid::next_area`]).
+    fn update_area(&mut self) {
+        let (w, h) = (self.grid.width(), self.grid.height());
+        if let Some(area) = self.settings.regions.next_area(&self.area, self.pos, w, h) {
+            self.area = area.clone();
+            self.out.push(Output::Area(area));
+        }
+    }
+
+    /// Where the state of `tick` goes: the robot's region, or (`None`) the plain key for a
+    /// beacon, with regions off, and while the coordinator's heartbeats are not fresh.
+    fn state_region(&self, tick: u64) -> Option<Region> {
+        let regions = self.settings.regions;
+        if regions.beacon_at(self.settings.id, tick) || !self.coordinator_talking() {
+            return None;
+        }
+        regions.region_of(self.pos)
     }
 
     fn token_up(&self) -> bool {
@@ -418,7 +465,11 @@ impl Agent {
         };
         self.published_mode = Some(mode);
         self.stats.messages_sent += 1;
-        self.out.push(Output::State(msg));
+        let region = self.state_region(tick);
+        if region.is_none() {
+            self.stats.plain_states_sent += 1;
+        }
+        self.out.push(Output::State(msg, region));
     }
 
     /// Publish the state again at once when the mode changed within a tick.
@@ -806,6 +857,16 @@ impl Agent {
     }
 
     fn on_input(&mut self, now: Duration, input: Input) {
+        match &input {
+            Input::Plan { .. } | Input::Heartbeat { .. } | Input::Dropped { .. } => {
+                self.stats.messages_received += 1;
+            }
+            Input::PeerState { .. } | Input::PeerIntent { .. } => {
+                self.stats.messages_received += 1;
+                self.stats.peer_messages_received += 1;
+            }
+            Input::Wake | Input::CoordinatorToken { .. } | Input::PeerToken { .. } => {}
+        }
         match input {
             Input::Wake => {}
             Input::Plan { msg, source } => self.on_plan(now, msg, source),
@@ -1043,6 +1104,132 @@ impl Agent {
             );
             // The state of `tick` is out and names the old intent: the new one starts next tick.
             self.replan(tick + 1);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const TICK: Duration = Duration::from_millis(100);
+    const T0: Duration = Duration::from_millis(1_700_000_000_000);
+    const EPOCH: u64 = 1_700_000_000_000;
+
+    fn agent(regions: RegionGrid) -> Agent {
+        let settings = Settings {
+            id: 0,
+            start: Pos::new(2, 2),
+            goal: Pos::new(12, 2),
+            start_time: 0,
+            tick: TICK,
+            silence: TICK * 3,
+            clock_origin_ms: None,
+            zid: "a0".into(),
+            regions,
+        };
+        Agent::new(settings, Arc::new(Grid::open(20, 20)), PlannerConfig::default())
+    }
+
+    /// Just after tick `k` starts.
+    fn at(k: u64, micros: u64) -> Duration {
+        T0 + TICK * k as u32 + Duration::from_micros(micros)
+    }
+
+    fn heartbeat(k: u64) -> Input {
+        let msg = HeartbeatMsg { v: WIRE_VERSION, tick: k, epoch: EPOCH, robots: 2, coordinator: "c".into() };
+        Input::Heartbeat { msg, source: None }
+    }
+
+    fn states(out: &[Output]) -> Vec<(u64, Option<Region>)> {
+        out.iter()
+            .filter_map(|o| match o {
+                Output::State(s, r) => Some((s.tick, *r)),
+                _ => None,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn states_go_on_region_keys_while_the_coordinator_leads_and_the_area_follows_the_robot() {
+        let regions = RegionGrid::new(4, 5, 3).unwrap();
+        let mut a = agent(regions);
+        let out = a.step(T0, Input::CoordinatorToken { zid: "c".into(), alive: true });
+        let first = regions.area(Pos::new(2, 2), 6, 20, 20);
+        assert!(out.contains(&Output::Area(first.clone())), "{out:?}");
+        assert_eq!(a.area(), first.as_slice());
+        let mine = regions.region_of(Pos::new(2, 2));
+        for k in 1..=6 {
+            let out = a.step(at(k, 1), heartbeat(k));
+            let expected = if regions.beacon_at(0, k) { None } else { mine };
+            assert_eq!(states(&out), vec![(k, expected)], "tick {k}");
+            assert!(!out.iter().any(|o| matches!(o, Output::Area(_))), "the robot did not move");
+        }
+        // The heartbeats stop: after two ticks every state goes on the plain key.
+        let mut late = Vec::new();
+        for k in 7..=9 {
+            late.extend(states(&a.step(at(k, 1), Input::Wake)));
+        }
+        assert_eq!(late.last(), Some(&(9, None)), "{late:?}");
+        // Regions off: never an area, every state plain.
+        let mut off = agent(RegionGrid::off());
+        let mut out = off.step(T0, Input::CoordinatorToken { zid: "c".into(), alive: true });
+        for k in 1..=4 {
+            out.extend(off.step(at(k, 1), heartbeat(k)));
+        }
+        assert!(!out.iter().any(|o| matches!(o, Output::Area(_))));
+        assert!(states(&out).iter().all(|(_, r)| r.is_none()));
+        // Tick 0's idle state, then one a tick.
+        assert_eq!(off.stats().plain_states_sent, states(&out).len() as u64);
+        assert_eq!(states(&out).len(), 5);
+        assert_eq!(off.stats().messages_received, 4);
+    }
+
+    /// A peer heard only by its beacon (three ticks old) may have come up to three cells
+    /// closer: the robot does not step into a cell that near it, and does into one further off.
+    #[test]
+    fn a_peer_known_from_an_old_beacon_is_avoided_within_its_reach() {
+        for (peer_x, moves) in [(6, false), (7, true)] {
+            let mut a = agent(RegionGrid::new(4, 5, 3).unwrap());
+            a.step(T0, Input::CoordinatorToken { zid: "c".into(), alive: true });
+            a.step(T0, Input::PeerToken { robot: 1, zid: "p1".into(), alive: true });
+            let mut moved = None;
+            for k in 1..=6 {
+                let mut out = a.step(at(k, 1), heartbeat(k));
+                if k == 2 {
+                    let plan = PlanMsg {
+                        v: WIRE_VERSION,
+                        robot: 0,
+                        window: 1,
+                        epoch: EPOCH,
+                        coordinator: "c".into(),
+                        start_tick: 5,
+                        path: vec![[2, 2], [3, 2]],
+                    };
+                    out.extend(a.step(at(k, 2), Input::Plan { msg: plan, source: None }));
+                }
+                if k == 3 {
+                    let beacon = StateMsg {
+                        v: WIRE_VERSION,
+                        robot: 1,
+                        tick: 3,
+                        pos: [peer_x, 2],
+                        goal: [0, 2],
+                        mode: Mode::Centralized,
+                        plan_window: None,
+                        agent: "p1".into(),
+                        intent_start: None,
+                    };
+                    out.extend(a.step(at(k, 2), Input::PeerState { msg: beacon, source: None }));
+                }
+                for o in out {
+                    if let Output::Moved { tick: 6, from, to, .. } = o {
+                        moved = Some(from != to);
+                    }
+                }
+            }
+            assert_eq!(moved, Some(moves), "peer at {peer_x},2");
+            assert_eq!(a.stats().blocked_moves, u64::from(!moves));
         }
     }
 }

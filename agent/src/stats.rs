@@ -32,6 +32,14 @@ pub struct Stats {
     /// Plans ignored: older epoch, not starting where the robot will be, or too late.
     pub plans_ignored: u64,
     pub messages_sent: u64,
+    /// States sent on the plain key (beacons, and all of them with regions off or while the
+    /// coordinator's heartbeats are not fresh); the rest went on region keys.
+    pub plain_states_sent: u64,
+    /// Messages that reached the agent: plans, heartbeats, peers' states and intents, and
+    /// payloads dropped as malformed (not liveliness changes).
+    pub messages_received: u64,
+    /// Of those, peers' states and intents: what regions cut down.
+    pub peer_messages_received: u64,
     /// Incoming payloads dropped: malformed, oversized, wrong version or for another robot.
     pub messages_dropped: u64,
     /// Heartbeats, plans, states and intents that named no live liveliness token.

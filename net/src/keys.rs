@@ -1,4 +1,13 @@
 //! Key expressions of one fleet, all under `qfleet/{fleet}/`.
+//!
+//! A robot's state goes on `robot/{id}/state/{rx}_{ry}` (the region of its cell, see
+//! [`crate::regions`]) or, for a beacon and with regions off, on the plain `robot/{id}/state`;
+//! agents hear the plain key and the regions of their area, the coordinator every state of
+//! every robot on [`FleetKeys::all_states`] (`robot/*/state/**`: `**` also matches no chunk at
+//! all, so that is the plain key too). Each state goes out on one key only, so nobody hears it
+//! twice. Intents stay on the plain `robot/{id}/intent`: a robot makes them only in fallback.
+
+use crate::regions::Region;
 
 /// The key expressions of the fleet named `fleet`.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -21,9 +30,37 @@ impl FleetKeys {
         format!("{}/robot/{id}/state", self.prefix)
     }
 
-    /// `robot/*/state`: every robot's state.
-    pub fn all_states(&self) -> String {
+    /// `robot/{id}/state/{rx}_{ry}`: agent -> the agents around it, every tick but beacons.
+    pub fn state_in(&self, id: u32, region: Region) -> String {
+        format!("{}/robot/{id}/state/{region}", self.prefix)
+    }
+
+    /// `robot/*/state`: every robot's plain-key state (beacons, and every state with regions off).
+    pub fn plain_states(&self) -> String {
         format!("{}/robot/*/state", self.prefix)
+    }
+
+    /// `robot/*/state/{rx}_{ry}`: the states of the robots in one region.
+    pub fn region_states(&self, region: Region) -> String {
+        format!("{}/robot/*/state/{region}", self.prefix)
+    }
+
+    /// `robot/*/state/**`: every robot's state, on the plain key or any region's (what the
+    /// coordinator hears).
+    pub fn all_states(&self) -> String {
+        format!("{}/robot/*/state/**", self.prefix)
+    }
+
+    /// The region a state key names: `Some(None)` for the plain `robot/{id}/state`,
+    /// `Some(Some(r))` for `robot/{id}/state/{r}`, `None` for any other key.
+    pub fn state_region(&self, key: &str) -> Option<Option<Region>> {
+        let rest = key.strip_prefix(&self.prefix)?.strip_prefix("/robot/")?;
+        let (id, rest) = rest.split_once('/')?;
+        id.parse::<u32>().ok()?;
+        match rest.strip_prefix("state")? {
+            "" => Some(None),
+            tail => Region::parse(tail.strip_prefix('/')?).map(Some),
+        }
     }
 
     /// `robot/{id}/plan`: coordinator -> agent.
@@ -118,5 +155,48 @@ mod tests {
         assert_eq!(k.robot_id("qfleet/demo/robot/x/intent"), None);
         assert_eq!(k.robot_id("qfleet/other/robot/1/state"), None);
         assert_eq!(k.robot_id("qfleet/demo/coordinator/heartbeat"), None);
+    }
+
+    #[test]
+    fn region_keys() {
+        let k = FleetKeys::new("demo");
+        let r = Region { rx: 2, ry: 11 };
+        assert_eq!(k.state_in(3, r), "qfleet/demo/robot/3/state/2_11");
+        assert_eq!(k.region_states(r), "qfleet/demo/robot/*/state/2_11");
+        assert_eq!(k.robot_id(&k.state_in(3, r)), Some(3));
+        assert_eq!(k.state_region(&k.state_in(3, r)), Some(Some(r)));
+        assert_eq!(k.state_region(&k.state(3)), Some(None));
+        for other in [
+            "qfleet/demo/robot/3/intent",
+            "qfleet/demo/robot/3/state/2",
+            "qfleet/demo/robot/3/state/2_1/x",
+            "qfleet/demo/robot/x/state",
+            "qfleet/demo/robot/3/statex",
+        ] {
+            assert_eq!(k.state_region(other), None, "{other}");
+        }
+    }
+
+    /// What the subscriptions rely on, checked with Zenoh's own key-expression logic: `**`
+    /// matches zero chunks (the coordinator hears plain-key states), `*` exactly one (agents do
+    /// not hear other regions' states on the plain subscription).
+    #[test]
+    fn subscriptions_match_what_they_should() {
+        use zenoh::key_expr::KeyExpr;
+        let k = FleetKeys::new("demo");
+        let ke = |s: String| KeyExpr::try_from(s).unwrap();
+        let (r, other) = (Region { rx: 1, ry: 0 }, Region { rx: 0, ry: 1 });
+        let all = ke(k.all_states());
+        assert!(all.includes(&ke(k.state(4))));
+        assert!(all.includes(&ke(k.state_in(4, r))));
+        assert!(!all.intersects(&ke(k.intent(4))));
+        let plain = ke(k.plain_states());
+        assert!(plain.includes(&ke(k.state(4))));
+        assert!(!plain.intersects(&ke(k.state_in(4, r))));
+        let region = ke(k.region_states(r));
+        assert!(region.includes(&ke(k.state_in(4, r))));
+        assert!(!region.intersects(&ke(k.state_in(4, other))));
+        assert!(!region.intersects(&ke(k.state(4))));
+        assert!(ke(k.everything()).includes(&ke(k.state_in(4, r))));
     }
 }

@@ -1,7 +1,8 @@
 //! qfleet-net: the Zenoh plumbing every qfleet process shares.
 //!
 //! [`config`] builds a session configuration (the embedded loopback default, or a user's
-//! JSON5 file for `zenohd` deployments), [`keys`] names every key expression of a fleet, and
+//! JSON5 file for `zenohd` deployments), [`keys`] names every key expression of a fleet ([`regions`]
+//! the region grid that partitions robot states by place), and
 //! [`payload`] puts wire messages on samples and takes them off again, choosing bincode or JSON
 //! from the sample's encoding. The message types and codec themselves live in
 //! `qfleet_common::wire`; nothing here plans or simulates. [`clock`] is the fleet's tick clock and [`process`]
@@ -15,6 +16,7 @@ pub mod credentials;
 pub mod keys;
 pub mod payload;
 pub mod process;
+pub mod regions;
 pub mod secure;
 
 pub use config::{NetError, Role, ZenohArgs};

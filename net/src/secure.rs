@@ -9,9 +9,11 @@
 //!
 //! - `coordinator` may put on `coordinator/**` and on every robot's `plan`, hold the
 //!   coordinator liveliness token, and serve queries (the fleet's map);
-//! - `robot-{i}` may put on and hold tokens under its own `robot/{i}/...` keys (anywhere under the
-//!   fleet prefix, so region-partitioned keys are covered too), never on a `plan` or on
-//!   `coordinator/**`;
+//! - `robot-{i}` may put on and hold tokens under its own `robot/{i}/**` keys (its region keys
+//!   `robot/{i}/state/{rx}_{ry}` among them), never on a `plan` or on `coordinator/**`. The rule
+//!   is anchored at the fleet prefix: `**/robot/{i}/**` would also let robot `i` put on
+//!   `robot/{j}/state/robot/{i}/x`, which the coordinator's `robot/*/state/**` takes for robot
+//!   `j`'s state;
 //! - `observer` may only read;
 //! - every member may declare subscribers, liveliness subscribers and queries on the fleet's keys.
 //!
@@ -121,7 +123,7 @@ impl FleetPolicy {
                         &own,
                         "allow",
                         &WRITE_MESSAGES,
-                        &[format!("{prefix}/**/robot/{id}/**")],
+                        &[format!("{prefix}/robot/{id}/**")],
                         "ingress",
                     ));
                     member_rules.push(own);
@@ -222,7 +224,7 @@ mod tests {
         let mut config = zenoh::Config::default();
         config.insert_json5("access_control", &policy.acl_json5()).unwrap();
         let json = policy.acl_json5();
-        assert!(json.contains("\"qfleet/f/**/robot/7/**\""), "{json}");
+        assert!(json.contains("\"qfleet/f/robot/7/**\""), "{json}");
         assert!(json.contains("\"default_permission\": \"deny\""), "{json}");
     }
 

@@ -109,6 +109,16 @@ async fn members_are_held_to_their_own_keys_and_strangers_are_shut_out() {
     robot2.put(format!("qfleet/{FLEET}/robot/1/plan"), "forged by robot 2").await.unwrap();
     robot2.put(format!("qfleet/{FLEET}/robot/2/plan"), "forged by robot 2").await.unwrap();
     robot2.put(format!("qfleet/{FLEET}/robot/1/state"), "forged by robot 2").await.unwrap();
+    // Region keys: robot 2 may not put on robot 1's, not even nested under a key of its own.
+    robot2.put(format!("qfleet/{FLEET}/robot/1/state/0_0"), "forged by robot 2").await.unwrap();
+    robot2.put(format!("qfleet/{FLEET}/robot/1/state/robot/2/x"), "forged by robot 2").await.unwrap();
+    robot2.put(format!("qfleet/{FLEET}/robot/2/state/3_4"), "robot 2 region state").await.unwrap();
+    for seen in [&seen_by_robot1, &seen_by_coordinator] {
+        assert_eq!(
+            next_sample(seen).await,
+            (format!("qfleet/{FLEET}/robot/2/state/3_4"), "robot 2 region state".to_string())
+        );
+    }
     robot2.put(format!("qfleet/{FLEET}/robot/2/state"), "robot 2 state").await.unwrap();
     assert_eq!(
         next_sample(&seen_by_robot1).await,

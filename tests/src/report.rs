@@ -39,6 +39,44 @@ pub struct Report {
     /// Where the executed trajectories come from, and the ticks robots have no record of.
     #[serde(default)]
     pub trajectories: TrajectoriesReport,
+    /// What the agents received, per tick: what regions cut down.
+    #[serde(default)]
+    pub traffic: TrafficReport,
+}
+
+/// Messages the agents received (plans, heartbeats, peers' states and intents), summed over the
+/// agents, in all and per tick of the run.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TrafficReport {
+    /// The fleet's region side in cells (0: regions off).
+    pub region_size: u32,
+    /// Ticks of the run (the longest any agent ran).
+    pub ticks: u64,
+    pub deliveries: u64,
+    pub deliveries_per_tick: f64,
+    /// Of the deliveries, peers' states and intents.
+    pub peer_deliveries: u64,
+    pub peer_deliveries_per_tick: f64,
+    /// States the agents sent on the plain key (every agent hears those).
+    pub plain_states_sent: u64,
+}
+
+impl TrafficReport {
+    fn of(agents: &[crate::stats::AgentStats]) -> Self {
+        let ticks = agents.iter().map(|a| a.ticks).max().unwrap_or(0);
+        let deliveries = agents.iter().map(|a| a.messages_received).sum::<u64>();
+        let peer_deliveries = agents.iter().map(|a| a.peer_messages_received).sum::<u64>();
+        let per_tick = |n: u64| if ticks == 0 { 0.0 } else { n as f64 / ticks as f64 };
+        TrafficReport {
+            region_size: 0,
+            ticks,
+            deliveries,
+            deliveries_per_tick: per_tick(deliveries),
+            peer_deliveries,
+            peer_deliveries_per_tick: per_tick(peer_deliveries),
+            plain_states_sent: agents.iter().map(|a| a.plain_states_sent).sum(),
+        }
+    }
 }
 
 /// The source of the executed run: `agents` when every robot's agent wrote its own trajectory
@@ -146,6 +184,7 @@ pub fn compute(inputs: &ReportInputs) -> Report {
         secure: false,
         stranger: None,
         trajectories: TrajectoriesReport::default(),
+        traffic: TrafficReport::of(inputs.agents),
     }
 }
 
@@ -440,8 +479,8 @@ mod tests {
             CoordinatorStats { windows_planned: 1, plan_ms: vec![10.0], ..Default::default() },
         ];
         let agents = [
-            AgentStats { stalls: 2, messages_sent: 5, malformed_dropped: 1, ticks_in_fallback: 0 },
-            AgentStats { stalls: 1, messages_sent: 5, malformed_dropped: 0, ticks_in_fallback: 0 },
+            AgentStats { stalls: 2, messages_sent: 5, malformed_dropped: 1, ..Default::default() },
+            AgentStats { stalls: 1, messages_sent: 5, ..Default::default() },
         ];
         let executed = rebuild(&[], &[]);
         let report = compute(&ReportInputs {
@@ -488,6 +527,7 @@ mod tests {
             "stalls",
             "secure",
             "trajectories",
+            "traffic",
         ];
         expected.sort();
         let mut keys = keys;
@@ -497,6 +537,21 @@ mod tests {
         assert!(json["fallback"]["detection_ms_max"].is_null());
         assert!(json["windows"]["plan_ms_p99"].is_null());
         assert!(json["messages"]["malformed_dropped"].is_number());
+        assert_eq!(json["traffic"]["deliveries_per_tick"], 0.0);
+    }
+
+    #[test]
+    fn traffic_is_summed_over_agents_per_tick() {
+        let a = |ticks, received, peers| AgentStats {
+            ticks,
+            messages_received: received,
+            peer_messages_received: peers,
+            plain_states_sent: 1,
+            ..Default::default()
+        };
+        let t = TrafficReport::of(&[a(10, 30, 20), a(8, 10, 5)]);
+        assert_eq!((t.ticks, t.deliveries, t.peer_deliveries, t.plain_states_sent), (10, 40, 25, 2));
+        assert_eq!((t.deliveries_per_tick, t.peer_deliveries_per_tick), (4.0, 2.5));
     }
 
     #[test]

@@ -46,6 +46,9 @@ pub struct RunOptions {
     pub lead_ms: Option<u64>,
     pub planner: Option<FleetPlanner>,
     pub seed: Option<u64>,
+    /// The fleet's region side in cells (0: off; default: `[run] region_size`, else
+    /// [`qfleet_net::regions::DEFAULT_SIZE`]).
+    pub region_size: Option<u32>,
     pub fleet: Option<String>,
     /// Replaces the scenario's `[[faults]]` when given.
     pub faults: Option<Vec<FaultSection>>,
@@ -79,6 +82,7 @@ pub struct Settings {
     pub lead_ms: Option<u64>,
     pub planner: Option<FleetPlanner>,
     pub seed: u64,
+    pub region_size: u32,
 }
 
 impl Settings {
@@ -96,6 +100,7 @@ impl Settings {
             lead_ms: opts.lead_ms.or(run.lead_ms),
             planner: opts.planner.or(run.planner),
             seed: opts.seed.or(run.seed).unwrap_or(1),
+            region_size: opts.region_size.or(run.region_size).unwrap_or(qfleet_net::regions::DEFAULT_SIZE),
         }
     }
 }
@@ -335,6 +340,8 @@ impl Fleet {
             self.settings.tick_ms.to_string(),
             "--seed".into(),
             self.settings.seed.to_string(),
+            "--region-size".into(),
+            self.settings.region_size.to_string(),
             "--stats-out".into(),
             stats.display().to_string(),
         ]);
@@ -666,6 +673,7 @@ fn finish(
         agents: &agents,
     });
     report.secure = fleet.credentials.is_some();
+    report.traffic.region_size = settings.region_size;
     report.trajectories = report::TrajectoriesReport {
         source: source.to_string(),
         missed_ticks: executed.gaps,

@@ -6,6 +6,13 @@
 //! single robots, kills, freezes and restarts the coordinator, and crashes (and restarts)
 //! agents. After the run, every tick is checked against the invariants of [`check`]; once the
 //! faults are over every robot must reach its goal. The same seed replays the same run exactly.
+//!
+//! Each seed also draws the fleet's region grid (regions off, or small regions with a random
+//! listening radius and beacon period, to stress them on these small maps): a peer's state
+//! on a region key reaches an agent only if the network had learnt, when it was sent, that the
+//! agent listens to that region (subscriptions take a token's delay to spread), and the agent
+//! still listens when it arrives; plain-key states, intents, heartbeats and plans reach their
+//! subscribers as before. Those deliveries are counted ([`SimOutcome::peer_deliveries`]).
 
 pub mod check;
 
@@ -19,6 +26,7 @@ use qfleet_common::wire::Encoding;
 use qfleet_coordinator::machine::{self as coord, Coordinator};
 use qfleet_coordinator::serve::fleet::Fleet;
 use qfleet_coordinator::serve::pipeline::{PlannerKind, WindowPlanner};
+use qfleet_net::regions::{Region, RegionGrid};
 use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use std::cmp::Reverse;
@@ -57,6 +65,12 @@ pub struct SimOutcome {
     /// Faults injected, by kind.
     pub faults: BTreeMap<&'static str, u64>,
     pub arrived: bool,
+    /// The seed's region grid.
+    pub regions: RegionGrid,
+    /// Peers' states and intents that reached an agent.
+    pub peer_deliveries: u64,
+    /// Of those, the ones on region keys.
+    pub region_deliveries: u64,
 }
 
 impl SimOutcome {
@@ -94,6 +108,16 @@ enum Event {
     Deliver {
         to: Node,
         payload: Payload,
+        /// The region key a state went on (`None`: any other key).
+        region: Option<Region>,
+    },
+    /// The network learns agent `agent`'s subscriptions `area` (version `version` of its
+    /// incarnation `incarnation`).
+    AreaKnown {
+        agent: usize,
+        incarnation: u32,
+        version: u64,
+        area: Vec<Region>,
     },
     Wake(Node),
     /// A planned window comes back to coordinator incarnation `incarnation`.
@@ -150,6 +174,27 @@ struct AgentSlot {
     zid: String,
     incarnation: u32,
     wake_at: Option<Duration>,
+    /// The regions the agent listens to (its subscribers, at once).
+    area: Vec<Region>,
+    /// The regions the network routes to it (its subscriptions as they have spread) and the
+    /// version of that area.
+    routed: (u64, Vec<Region>),
+    /// Versions of the areas the agent declared.
+    area_versions: u64,
+}
+
+impl AgentSlot {
+    fn new() -> Self {
+        AgentSlot {
+            machine: None,
+            zid: String::new(),
+            incarnation: 0,
+            wake_at: None,
+            area: Vec::new(),
+            routed: (0, Vec::new()),
+            area_versions: 0,
+        }
+    }
 }
 
 /// One simulated fleet.
@@ -175,12 +220,31 @@ pub struct World {
     fleet_origin: Option<Duration>,
     last_fault_tick: u64,
     planner_delay_max_ms: u64,
+    regions: RegionGrid,
+    peer_deliveries: u64,
+    region_deliveries: u64,
     /// Print every input and output (`QFLEET_SIM_TRACE=1`), to study a failing seed.
     trace: bool,
 }
 
 fn ms(v: u64) -> Duration {
     Duration::from_millis(v)
+}
+
+/// The region grid of a seed, drawn from its own generator so the rest of the seed's draws are
+/// those of a run without regions: off for a quarter of the seeds, else regions of 1 to 4 cells
+/// (or 8: one region for the whole map), a radius of 2 to 6 and a beacon period below it.
+/// `QFLEET_SIM_REGIONS=off` turns them off for every seed (the same runs as before regions, to
+/// tell a region finding from an older one).
+fn random_regions(seed: u64) -> RegionGrid {
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed ^ 0x7265_6769_6f6e_7321);
+    if rng.random_bool(0.25) || std::env::var_os("QFLEET_SIM_REGIONS").is_some_and(|v| v == "off") {
+        return RegionGrid::off();
+    }
+    let size = if rng.random_bool(0.1) { 8 } else { rng.random_range(1..=4) };
+    let radius = rng.random_range(2..=6u32);
+    let beacon = rng.random_range(1..=u64::from(radius.saturating_sub(2).max(1)));
+    RegionGrid { size, radius, beacon }
 }
 
 /// A random map with `n` robots whose goals are reachable.
@@ -220,6 +284,23 @@ impl World {
     pub fn new(seed: u64) -> Self {
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
         let (grid, robots) = random_fleet(&mut rng);
+        Self::build(rng, grid, robots, random_regions(seed), true)
+    }
+
+    /// `robots` on `grid` with region grid `regions`, the network and planner of `seed`, and
+    /// no fault (a traffic measurement).
+    pub fn fleet(seed: u64, grid: Grid, robots: Vec<RobotSpec>, regions: RegionGrid) -> Self {
+        let rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+        Self::build(rng, grid, robots, regions, false)
+    }
+
+    fn build(
+        mut rng: Xoshiro256PlusPlus,
+        grid: Grid,
+        robots: Vec<RobotSpec>,
+        regions: RegionGrid,
+        faults: bool,
+    ) -> Self {
         let grid = Arc::new(grid);
         let distances = Arc::new(DistanceCache::new());
         let net = NetModel {
@@ -259,17 +340,23 @@ impl World {
                 backlog: VecDeque::new(),
                 wake_at: None,
             },
-            agents: (0..n)
-                .map(|_| AgentSlot { machine: None, zid: String::new(), incarnation: 0, wake_at: None })
-                .collect(),
+            agents: (0..n).map(|_| AgentSlot::new()).collect(),
             partitioned: vec![false; n],
             token_loss_at: vec![T0; n],
             history: History::new(&starts),
             faults: BTreeMap::new(),
             fleet_origin: None,
             last_fault_tick: 0,
+            regions,
+            peer_deliveries: 0,
+            region_deliveries: 0,
             trace: std::env::var_os("QFLEET_SIM_TRACE").is_some(),
         };
+        if !faults {
+            world.net = NetModel { base_ms: 5, jitter_ms: 0, loss: 0.0, duplicate: 0.0 };
+            world.planner_delay_max_ms = 30;
+            return world;
+        }
         if world.net.jitter_ms > 0 {
             world.count("delay");
             world.count("reorder");
@@ -340,8 +427,19 @@ impl World {
 
     /// Send `payload` from `from` to `to` over the simulated network.
     fn send(&mut self, from: Node, to: Node, payload: Payload) {
+        self.send_on(from, to, payload, None);
+    }
+
+    /// Send `payload`, a state on the key of `region` (`None`: another key): it goes to an
+    /// agent only if the network routes that region to it.
+    fn send_on(&mut self, from: Node, to: Node, payload: Payload, region: Option<Region>) {
         let cut = |n: Node, p: &[bool]| matches!(n, Node::Agent(i) if p[i]);
         if cut(from, &self.partitioned) || cut(to, &self.partitioned) {
+            return;
+        }
+        if let (Some(r), Node::Agent(j)) = (region, to)
+            && self.agents[j].routed.1.binary_search(&r).is_err()
+        {
             return;
         }
         if self.net.loss > 0.0 && self.rng.random_bool(self.net.loss) {
@@ -352,7 +450,7 @@ impl World {
             let delay = self.net.base_ms
                 + if self.net.jitter_ms > 0 { self.rng.random_range(0..=self.net.jitter_ms) } else { 0 };
             let at = self.now + ms(delay);
-            self.push(at, Event::Deliver { to, payload: payload.clone() });
+            self.push(at, Event::Deliver { to, payload: payload.clone(), region });
         }
     }
 
@@ -360,7 +458,7 @@ impl World {
     fn token(&mut self, to: Node, payload: Payload) {
         let delay = self.net.base_ms + self.rng.random_range(0..=40);
         let at = self.now + ms(delay);
-        self.push(at, Event::Deliver { to, payload });
+        self.push(at, Event::Deliver { to, payload, region: None });
     }
 
     fn start_coordinator(&mut self) {
@@ -402,6 +500,9 @@ impl World {
     fn start_agent(&mut self, i: usize, at: Pos) {
         let slot = &mut self.agents[i];
         slot.incarnation += 1;
+        slot.area.clear();
+        slot.routed = (0, Vec::new());
+        slot.area_versions = 0;
         slot.zid = format!("a{i}.{}", slot.incarnation);
         let spec = &self.robots[i];
         let settings = agent::Settings {
@@ -417,6 +518,7 @@ impl World {
                 None
             },
             zid: slot.zid.clone(),
+            regions: self.regions,
         };
         slot.machine = Some(Agent::new(settings, self.grid.clone(), self.agent_cfg.clone()));
         let zid = slot.zid.clone();
@@ -699,16 +801,25 @@ impl World {
 
     fn agent_output(&mut self, i: usize, output: agent::Output) {
         match output {
-            agent::Output::State(msg) => {
+            agent::Output::State(msg, region) => {
                 let to_coord =
                     coord::Input::State { msg: msg.clone(), encoding: Encoding::Bincode, source: None };
                 self.send(Node::Agent(i), Node::Coordinator, Payload::Coordinator(to_coord));
                 for j in 0..self.agents.len() {
                     if j != i {
                         let input = agent::Input::PeerState { msg: msg.clone(), source: None };
-                        self.send(Node::Agent(i), Node::Agent(j), Payload::Agent(input));
+                        self.send_on(Node::Agent(i), Node::Agent(j), Payload::Agent(input), region);
                     }
                 }
+            }
+            agent::Output::Area(area) => {
+                // Its subscribers change at once; the network learns of them after a delay.
+                let slot = &mut self.agents[i];
+                slot.area = area.clone();
+                slot.area_versions += 1;
+                let (version, incarnation) = (slot.area_versions, slot.incarnation);
+                let at = self.now + ms(self.net.base_ms + self.rng.random_range(0..=40));
+                self.push(at, Event::AreaKnown { agent: i, incarnation, version, area });
             }
             agent::Output::Intent(msg) => {
                 let to_coord = coord::Input::Intent { msg: msg.clone(), source: None };
@@ -747,7 +858,7 @@ impl World {
             }
             self.now = next.at;
             match next.event {
-                Event::Deliver { to, payload } => {
+                Event::Deliver { to, payload, region } => {
                     let alive = match to {
                         Node::Coordinator => self.coordinator.machine.is_some(),
                         Node::Agent(i) => {
@@ -755,8 +866,25 @@ impl World {
                                 || self.is_token(&payload)
                         }
                     };
-                    if alive {
+                    // A region state reaches only a subscriber still listening to that region.
+                    let listening = match (to, region) {
+                        (Node::Agent(i), Some(r)) => self.agents[i].area.binary_search(&r).is_ok(),
+                        _ => true,
+                    };
+                    if alive && listening {
+                        if let (Node::Agent(_), Payload::Agent(p)) = (to, &payload)
+                            && matches!(p, agent::Input::PeerState { .. } | agent::Input::PeerIntent { .. })
+                        {
+                            self.peer_deliveries += 1;
+                            self.region_deliveries += u64::from(region.is_some());
+                        }
                         self.step_node(to, Some(payload));
+                    }
+                }
+                Event::AreaKnown { agent, incarnation, version, area } => {
+                    let slot = &mut self.agents[agent];
+                    if slot.incarnation == incarnation && version > slot.routed.0 {
+                        slot.routed = (version, area);
                     }
                 }
                 Event::Wake(node) => {
@@ -809,6 +937,9 @@ impl World {
             violations: self.history.violations,
             faults: self.faults,
             arrived,
+            regions: self.regions,
+            peer_deliveries: self.peer_deliveries,
+            region_deliveries: self.region_deliveries,
         }
     }
 
@@ -843,6 +974,12 @@ pub fn run_seed(seed: u64) -> SimOutcome {
     World::new(seed).run(seed)
 }
 
+/// Simulate `robots` on `grid` with region grid `regions` and no fault (a traffic
+/// measurement: [`SimOutcome::peer_deliveries`] against the fleet size).
+pub fn run_fleet(seed: u64, grid: Grid, robots: Vec<RobotSpec>, regions: RegionGrid) -> SimOutcome {
+    World::fleet(seed, grid, robots, regions).run(seed)
+}
+
 /// Totals over many seeds.
 #[derive(Clone, Debug, Default)]
 pub struct Summary {
@@ -851,6 +988,10 @@ pub struct Summary {
     pub violations: u64,
     pub faults: BTreeMap<&'static str, u64>,
     pub failing: Vec<SimOutcome>,
+    /// Seeds run with regions on.
+    pub region_seeds: u64,
+    pub peer_deliveries: u64,
+    pub region_deliveries: u64,
 }
 
 impl Summary {
@@ -858,6 +999,9 @@ impl Summary {
         self.seeds += 1;
         self.ticks += o.ticks;
         self.violations += o.violations.len() as u64;
+        self.region_seeds += u64::from(o.regions.enabled());
+        self.peer_deliveries += o.peer_deliveries;
+        self.region_deliveries += o.region_deliveries;
         for (k, v) in &o.faults {
             *self.faults.entry(k).or_default() += v;
         }
@@ -877,6 +1021,9 @@ impl Summary {
             "ticks": self.ticks,
             "violations": self.violations,
             "faults": faults,
+            "region_seeds": self.region_seeds,
+            "peer_deliveries": self.peer_deliveries,
+            "region_deliveries": self.region_deliveries,
         });
         if let Some(first) = self.failing.iter().map(|o| o.seed).min() {
             v["first_failing_seed"] = first.into();

@@ -29,6 +29,10 @@ pub struct AgentStats {
     pub messages_sent: u64,
     pub malformed_dropped: u64,
     pub ticks_in_fallback: u64,
+    pub ticks: u64,
+    pub messages_received: u64,
+    pub peer_messages_received: u64,
+    pub plain_states_sent: u64,
 }
 
 /// Reads a stats file; `None` (with a warning) when it is missing or not JSON.
@@ -80,6 +84,10 @@ impl AgentStats {
             messages_sent: s.messages_sent,
             malformed_dropped: s.messages_dropped,
             ticks_in_fallback: s.ticks_in_fallback,
+            ticks: s.ticks,
+            messages_received: s.messages_received,
+            peer_messages_received: s.peer_messages_received,
+            plain_states_sent: s.plain_states_sent,
         }
     }
 }

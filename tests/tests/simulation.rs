@@ -44,6 +44,9 @@ fn a_thousand_seeds_keep_every_invariant() {
     assert!(failing.is_empty(), "{} failing seeds:\n{}", failing.len(), failing.join("\n"));
     assert_eq!(summary.violations, 0);
     assert_eq!(summary.seeds, 1000);
+    // Regions were on for most seeds, off for some, and states went on region keys.
+    assert!(summary.region_seeds > 500 && summary.region_seeds < 1000, "{}", summary.region_seeds);
+    assert!(summary.region_deliveries > 0 && summary.region_deliveries < summary.peer_deliveries);
     // Every fault kind was injected somewhere.
     for kind in sim::FAULT_KINDS {
         assert!(

@@ -28,6 +28,9 @@ pub struct RunSection {
     pub planner: Option<super::FleetPlanner>,
     /// Seed handed to the coordinator and (offset by robot id) to the agents.
     pub seed: Option<u64>,
+    /// Side in cells of the regions robots' states are partitioned by, so an agent hears only
+    /// the robots around it (and every robot's beacon now and then); 0 turns regions off.
+    pub region_size: Option<u32>,
 }
 
 /// One `[[faults]]` entry: `action` (e.g. `kill-coordinator`, `kill-agent:3`) applied at `tick`.

@@ -30,7 +30,10 @@ pub enum Mode {
     Arrived,
 }
 
-/// `robot/{id}/state`: published by each agent every tick and at once on a mode change.
+/// `robot/{id}/state`: published by each agent every tick and at once on a mode change. With
+/// regions on, on `robot/{id}/state/{rx}_{ry}` (the region of its cell, regions of side
+/// `--region-size`) except every few ticks (a beacon); a client that always uses the plain key
+/// is heard by every agent.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct StateMsg {
     pub v: u32,

@@ -8,7 +8,7 @@ use serde_json::Value;
 /// `(file name, schema)` for every message, e.g. `("state.schema.json", {...})`.
 pub fn all() -> Vec<(String, Value)> {
     vec![
-        of::<StateMsg>("robot/{id}/state"),
+        of::<StateMsg>("robot/{id}/state (or robot/{id}/state/{rx}_{ry}, its region's key)"),
         of::<PlanMsg>("robot/{id}/plan"),
         of::<IntentMsg>("robot/{id}/intent"),
         of::<HeartbeatMsg>("coordinator/heartbeat"),

@@ -64,6 +64,19 @@ struct SimulateArgs {
     /// Threads (the result does not depend on it; default: all cores).
     #[arg(long)]
     threads: Option<usize>,
+    /// Instead of random seeds: simulate this MovingAI map's fleet (with --scen and --agents)
+    /// once, without faults, and print what the agents received (a traffic measurement).
+    #[arg(long, requires_all = ["scen", "agents"])]
+    map: Option<PathBuf>,
+    /// MovingAI scenario file of --map.
+    #[arg(long, requires = "map")]
+    scen: Option<PathBuf>,
+    /// Robots taken from --scen.
+    #[arg(long, requires = "map")]
+    agents: Option<usize>,
+    /// Region side in cells for --map (0: regions off).
+    #[arg(long, default_value_t = 0, requires = "map")]
+    region_size: u32,
 }
 
 #[derive(Args)]
@@ -87,6 +100,10 @@ struct FleetArgs {
     /// Seed for the coordinator and agents.
     #[arg(long)]
     seed: Option<u64>,
+    /// Side in cells of the regions robots' states are partitioned by, so an agent hears only
+    /// the robots around it plus every robot's beacon (`[run] region_size`; 0: off).
+    #[arg(long)]
+    region_size: Option<u32>,
 }
 
 #[derive(Args)]
@@ -184,6 +201,7 @@ fn options(fleet: FleetArgs) -> RunOptions {
         lead_ms: fleet.lead_ms,
         planner: fleet.planner,
         seed: fleet.seed,
+        region_size: fleet.region_size,
         ..RunOptions::default()
     }
 }
@@ -314,6 +332,32 @@ fn parse_robot_ids(text: &str) -> Result<Vec<u32>, String> {
 /// last line is the JSON summary.
 fn simulate_cmd(args: SimulateArgs) -> Result<ExitCode, String> {
     use qfleet_tests::sim;
+    if let Some(map) = args.map {
+        let source =
+            qfleet_common::scenario::ScenarioSource::from_parts(None, Some(map), args.scen, args.agents)
+                .map_err(|e| e.to_string())?;
+        let sc = source.load().map_err(|e| e.to_string())?;
+        let regions = qfleet_net::regions::RegionGrid::with_size(args.region_size);
+        let o = sim::run_fleet(args.first, sc.grid, sc.robots, regions);
+        let per_tick = |n: u64| if o.ticks == 0 { 0.0 } else { n as f64 / o.ticks as f64 };
+        let summary = serde_json::json!({
+            "robots": o.robots,
+            "region_size": regions.size,
+            "region_radius": regions.radius,
+            "beacon_ticks": regions.beacon,
+            "ticks": o.ticks,
+            "arrived": o.arrived,
+            "violations": o.violations.len(),
+            "peer_deliveries": o.peer_deliveries,
+            "peer_deliveries_per_tick": per_tick(o.peer_deliveries),
+            "region_deliveries": o.region_deliveries,
+        });
+        for v in o.violations.iter().take(5) {
+            eprintln!("  tick {}: {}: {}", v.tick, v.kind, v.message);
+        }
+        println!("{summary}");
+        return Ok(if o.violations.is_empty() { ExitCode::SUCCESS } else { ExitCode::from(1) });
+    }
     let threads =
         args.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
     let next = std::sync::atomic::AtomicU64::new(args.first);
