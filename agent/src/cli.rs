@@ -38,6 +38,11 @@ pub struct Args {
     /// Goal cell `x,y`.
     #[arg(long, value_parser = parse_pos, requires = "start")]
     goal: Option<Pos>,
+    /// Restart the scenario's robot from cell `x,y` (where it stopped) instead of its start.
+    /// The rest of the fleet is still known from the scenario, so the robot keeps clear of peers
+    /// it has not heard from yet.
+    #[arg(long, value_name = "X,Y", value_parser = parse_pos, conflicts_with = "start")]
+    resume_at: Option<Pos>,
     /// This robot's id.
     #[arg(long)]
     robot: u32,
@@ -103,13 +108,18 @@ fn robot_source(args: &Args) -> Result<RobotSource, String> {
         .robot(args.robot)
         .ok_or_else(|| format!("robot {} is not in scenario {}", args.robot, sc.source.display()))?
         .clone();
-    Ok(RobotSource {
-        grid: Some(sc.grid.clone()),
-        start: spec.start,
-        goal: spec.goal,
-        start_time: spec.start_time,
-        scenario: Some(sc),
-    })
+    // A resumed robot has been in the fleet since before: it is where it stopped, now.
+    let (start, start_time) = match args.resume_at {
+        Some(cell) => (cell, 0),
+        None => (spec.start, spec.start_time),
+    };
+    Ok(RobotSource { grid: Some(sc.grid.clone()), start, goal: spec.goal, start_time, scenario: Some(sc) })
+}
+
+/// The scenario's robots at their start cells and ticks (none without a scenario).
+fn fleet_sightings(source: &RobotSource) -> Vec<machine::Sighting> {
+    let robots = source.scenario.iter().flat_map(|sc| sc.robots.iter());
+    robots.map(|r| machine::Sighting { robot: r.id, cell: r.start, tick: r.start_time }).collect()
 }
 
 fn check_cells(grid: &Grid, start: Pos, goal: Pos) -> Result<(), String> {
@@ -175,6 +185,7 @@ fn run(args: Args) -> Result<(), String> {
         let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
         let subs =
             io::declare(&session, &keys, args.robot, time, tx).await.map_err(|e| format!("cannot declare: {e}"))?;
+        let fleet = fleet_sightings(&source);
         let grid = match source.grid {
             Some(g) => g,
             None => {
@@ -192,6 +203,7 @@ fn run(args: Args) -> Result<(), String> {
             silence: Duration::from_millis(args.silence_ms.unwrap_or(3 * tick_ms)),
             clock_origin_ms: args.clock_origin_ms,
             zid: session.zid().to_string(),
+            fleet,
         };
         tracing::info!(robot = args.robot, start = %source.start, goal = %source.goal, tick_ms, encoding = %args.encoding, zid = %settings.zid, "agent up");
         let mut agent = machine::Agent::new(settings, Arc::new(grid), cfg);

@@ -76,6 +76,20 @@ pub struct Settings {
     pub clock_origin_ms: Option<u64>,
     /// This agent's Zenoh session id, named in its states and intents.
     pub zid: String,
+    /// Where every other robot of the fleet was at some tick: the scenario's start cells at
+    /// their start ticks. A robot moves at most one cell per tick, so this bounds where a peer
+    /// can be before this agent hears a word from it; without it, an agent (re)started while a
+    /// peer is crashed or cut off would not know that peer exists and could drive into it.
+    /// Empty when the fleet is unknown (a robot given by `--start`/`--goal` alone).
+    pub fleet: Vec<Sighting>,
+}
+
+/// A robot seen in a cell at a tick (and, before a start tick, standing there).
+#[derive(Copy, Clone, Debug, PartialEq, Eq)]
+pub struct Sighting {
+    pub robot: u32,
+    pub cell: Pos,
+    pub tick: u64,
 }
 
 impl Settings {
@@ -241,6 +255,12 @@ impl Agent {
     pub fn new(settings: Settings, grid: Arc<Grid>, cfg: PlannerConfig) -> Self {
         let clock = settings.clock_origin_ms.map(|ms| Clock::from_unix_origin(ms, settings.tick));
         let stats = Stats { robot: settings.id, ..Stats::default() };
+        let peers = settings
+            .fleet
+            .iter()
+            .filter(|s| s.robot != settings.id)
+            .map(|s| (s.robot, Peer { tick: Some(s.tick), ..Peer::new(s.cell) }))
+            .collect();
         Agent {
             pos: settings.start,
             settings,
@@ -263,7 +283,7 @@ impl Agent {
             intent: None,
             last_intent_start: None,
             pending: None,
-            peers: BTreeMap::new(),
+            peers,
             last_heartbeat: None,
             last_heard: None,
             isolated: false,

@@ -308,20 +308,12 @@ impl Fleet {
         let suffix = if *run == 0 { String::new() } else { format!("-{run}") };
         *run += 1;
         let stats = self.work_dir.join(format!("agent-{id}{suffix}.stats.json"));
-        let mut args = match resume_at {
-            None => self.source.to_args(),
-            Some(pos) => {
-                let goal = self.goals.get(&id).copied().unwrap_or(pos);
-                vec![
-                    "--start".into(),
-                    format!("{},{}", pos.x, pos.y),
-                    "--goal".into(),
-                    format!("{},{}", goal.x, goal.y),
-                    "--map-file".into(),
-                    self.work_dir.join("map.map").display().to_string(),
-                ]
-            }
-        };
+        // A restarted agent reads the same scenario (it must know the whole fleet to keep clear
+        // of peers it has not heard from yet) and resumes where its robot stopped.
+        let mut args = self.source.to_args();
+        if let Some(pos) = resume_at {
+            args.extend(["--resume-at".into(), format!("{},{}", pos.x, pos.y)]);
+        }
         args.extend([
             "--robot".into(),
             id.to_string(),

@@ -417,6 +417,11 @@ impl World {
                 None
             },
             zid: slot.zid.clone(),
+            fleet: self
+                .robots
+                .iter()
+                .map(|r| agent::Sighting { robot: r.id, cell: r.start, tick: 0 })
+                .collect(),
         };
         slot.machine = Some(Agent::new(settings, self.grid.clone(), self.agent_cfg.clone()));
         let zid = slot.zid.clone();

@@ -11,7 +11,7 @@
 use qfleet_tests::sim;
 
 /// Seeds that once failed and were fixed: each a regression test.
-const FIXED: [u64; 38] = [
+const FIXED: [u64; 43] = [
     8,  // vertex conflict at tick 3: a robot followed a peer into a cell it did not leave
     29, // the same at tick 2, with 2 robots
     69, // a restarted agent moved before it had heard where its peers were
@@ -28,6 +28,9 @@ const FIXED: [u64; 38] = [
     // The window planner locked robots that must pass each other in a corridor (seed 21: with no
     // fault at all). A stalled fleet now follows a whole LaCAM plan.
     21, 100, 205, 435, 470, 573, 821, 929, 985,
+    // A (re)started agent knew only the peers it heard from: one restarted while a peer was
+    // crashed or cut off drove into it. Agents now know the whole fleet from the scenario.
+    2979, 11117, 25514, 29194, 29886,
 ];
 
 #[test]
