@@ -94,6 +94,10 @@ enum Event {
     Deliver {
         to: Node,
         payload: Payload,
+        /// For a liveliness change: the incarnation of `to` it was meant for. A process started
+        /// since learns the live tokens from the liveliness history instead, so a change meant
+        /// for its predecessor (a token lost by a link that has since been replaced) is dropped.
+        incarnation: Option<u32>,
     },
     Wake(Node),
     /// A planned window comes back to coordinator incarnation `incarnation`.
@@ -352,7 +356,7 @@ impl World {
             let delay = self.net.base_ms
                 + if self.net.jitter_ms > 0 { self.rng.random_range(0..=self.net.jitter_ms) } else { 0 };
             let at = self.now + ms(delay);
-            self.push(at, Event::Deliver { to, payload: payload.clone() });
+            self.push(at, Event::Deliver { to, payload: payload.clone(), incarnation: None });
         }
     }
 
@@ -360,7 +364,15 @@ impl World {
     fn token(&mut self, to: Node, payload: Payload) {
         let delay = self.net.base_ms + self.rng.random_range(0..=40);
         let at = self.now + ms(delay);
-        self.push(at, Event::Deliver { to, payload });
+        let incarnation = Some(self.incarnation(to));
+        self.push(at, Event::Deliver { to, payload, incarnation });
+    }
+
+    fn incarnation(&self, node: Node) -> u32 {
+        match node {
+            Node::Coordinator => self.coordinator.incarnation,
+            Node::Agent(i) => self.agents[i].incarnation,
+        }
     }
 
     fn start_coordinator(&mut self) {
@@ -752,7 +764,10 @@ impl World {
             }
             self.now = next.at;
             match next.event {
-                Event::Deliver { to, payload } => {
+                Event::Deliver { to, payload, incarnation } => {
+                    if incarnation.is_some_and(|i| i != self.incarnation(to)) {
+                        continue;
+                    }
                     let alive = match to {
                         Node::Coordinator => self.coordinator.machine.is_some(),
                         Node::Agent(i) => {

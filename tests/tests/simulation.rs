@@ -11,7 +11,7 @@
 use qfleet_tests::sim;
 
 /// Seeds that once failed and were fixed: each a regression test.
-const FIXED: [u64; 43] = [
+const FIXED: [u64; 48] = [
     8,  // vertex conflict at tick 3: a robot followed a peer into a cell it did not leave
     29, // the same at tick 2, with 2 robots
     69, // a restarted agent moved before it had heard where its peers were
@@ -31,6 +31,12 @@ const FIXED: [u64; 43] = [
     // A (re)started agent knew only the peers it heard from: one restarted while a peer was
     // crashed or cut off drove into it. Agents now know the whole fleet from the scenario.
     2979, 11117, 25514, 29194, 29886,
+    // Liveness: a robot left out of a window (two robots predicted on one cell) was not an
+    // obstacle for the others, who were sent into it and refused, window after window; its
+    // possible cells are now kept free. (16275, 24386: the simulator delivered a token loss
+    // meant for a killed coordinator to its successor, which then ignored that robot for good;
+    // a liveliness change now reaches only the incarnation it was meant for.)
+    2564, 4826, 19276, 16275, 24386,
 ];
 
 #[test]

@@ -494,12 +494,17 @@ impl Coordinator {
         let mut taken = HashSet::new();
         let mut robots = Vec::new();
         let mut left_out = Vec::new();
+        // Cells a robot left out of this window may be on: it gets no plan and waits wherever it
+        // really is (a prediction can be wrong: a robot refuses to enter a cell a peer may still
+        // hold), so the others are planned around all of them.
+        let mut held: Vec<Pos> = Vec::new();
         for r in self.fleet.active(now) {
             let pos = r.predicted(s);
             if taken.insert(pos) {
                 robots.push(WindowRobot { id: r.id, pos, goal: r.goal });
             } else {
                 left_out.push((r.id, pos));
+                held.extend(r.possible_cells());
             }
         }
         for (id, pos) in left_out {
@@ -509,9 +514,15 @@ impl Coordinator {
             );
         }
         // A stopped robot may have moved on after its last state (which was lost, or it was cut
-        // off): every cell it may be on is kept free of the others.
-        let mut statics: Vec<Pos> =
-            self.fleet.stopped(now).flat_map(|r| r.possible_cells()).filter(|p| !taken.contains(p)).collect();
+        // off): every cell it may be on is kept free of the others; so is every cell a robot
+        // left out of the window may be on.
+        let mut statics: Vec<Pos> = self
+            .fleet
+            .stopped(now)
+            .flat_map(|r| r.possible_cells())
+            .chain(held)
+            .filter(|p| !taken.contains(p))
+            .collect();
         let horizon = s + self.settings.window as u64;
         for spec in &self.settings.scenario_robots {
             if spec.start_time > 0
