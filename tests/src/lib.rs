@@ -4,11 +4,13 @@
 //! [`runner`] drives one run from [`process`] (children and their guards), [`faults`] (the
 //! schedule), [`recorder`] (the Zenoh trace subscription) and [`trace`] (JSONL and executed
 //! trajectories); [`report`] and [`stats`] turn it into numbers, [`study`] into tables and
-//! plots, and [`progress`] shows it live. [`sim`] is the deterministic simulation of the
-//! protocol's state machines, without processes or Zenoh. [`stranger`] is the `forge` fault's
+//! plots (each seed's robots from [`instances`], medians and quartiles from [`summary`]),
+//! and [`progress`] shows it live. [`sim`] is the deterministic simulation of the protocol's
+//! state machines, without processes or Zenoh. [`stranger`] is the `forge` fault's
 //! uncredentialed session.
 
 pub mod faults;
+pub mod instances;
 pub mod process;
 pub mod progress;
 pub mod recorder;
@@ -18,4 +20,5 @@ pub mod sim;
 pub mod stats;
 pub mod stranger;
 pub mod study;
+pub mod summary;
 pub mod trace;

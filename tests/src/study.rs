@@ -1,12 +1,18 @@
 //! The study: every scenario under every mode (centralized, coordinator faults, no
-//! coordinator) and seed, run for real, summarised as a Markdown table, a CSV of every run, and
-//! an SVG plot comparing the modes.
+//! coordinator) and seed, run for real, summarised per scenario and mode (median and quartiles
+//! over the seeds) as a Markdown table and a CSV, with a CSV of every run and an SVG plot
+//! comparing the modes.
 
 use crate::faults::Mode;
+use crate::instances;
 use crate::report::Report;
 use crate::runner::{self, RunOptions, Source};
+use crate::summary::{Spread, text_or_dash};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::fmt::Write as _;
+use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
+use std::time::Instant;
 use svg::Document;
 use svg::node::element::{Group, Line, Rectangle, Text};
 
@@ -26,22 +32,34 @@ pub struct StudyRun {
     pub scenario: String,
     pub mode: String,
     pub seed: u64,
+    /// Wall-clock seconds the run took (set-up, fleet, teardown).
+    pub wall_s: f64,
     /// The report, or why the run could not be made.
     pub result: Result<Report, String>,
 }
 
-/// Runs the matrix and writes `results.md`, `results.csv`, `results.svg` and one report per
-/// run under `runs/`; returns the Markdown table.
+/// Runs the matrix, seed by seed (so a study stopped early has whole seeds), and after every
+/// run rewrites `results.md`, `cells.csv`, `results.csv` and `results.svg`; one report and
+/// work folder per run go under `runs/`, each seed's scenario file under `instances/`.
+/// Returns the Markdown table.
 pub fn run(opts: &StudyOptions) -> Result<String, String> {
     let runs_dir = opts.out.join("runs");
+    let instances_dir = opts.out.join("instances");
     std::fs::create_dir_all(&runs_dir).map_err(|e| format!("{}: {e}", runs_dir.display()))?;
+    let total = opts.scenarios.len() as u64 * opts.modes.len() as u64 * opts.seeds;
+    let bar = study_bar(total);
+    let started = Instant::now();
     let mut runs = Vec::new();
-    for path in &opts.scenarios {
-        let scenario = scenario_name(path);
-        for mode in &opts.modes {
-            for seed in 1..=opts.seeds {
+    for seed in 1..=opts.seeds {
+        for path in &opts.scenarios {
+            let scenario = scenario_name(path);
+            let instance = instances::for_seed(path, seed, &instances_dir);
+            for mode in &opts.modes {
+                if runner::INTERRUPTED.load(std::sync::atomic::Ordering::Relaxed) {
+                    return Err(format!("interrupted after {} of {total} runs", runs.len()));
+                }
                 let label = format!("{scenario}-{}-{seed}", sanitize(&mode.name));
-                tracing::info!("study: {label}");
+                bar.set_message(label.clone());
                 let run_opts = RunOptions {
                     faults: Some(mode.faults.clone()),
                     seed: Some(seed),
@@ -49,24 +67,72 @@ pub fn run(opts: &StudyOptions) -> Result<String, String> {
                     progress: false,
                     ..opts.base.clone()
                 };
-                let result = runner::run(&Source::Toml(path.clone()), &run_opts).map(|o| o.report);
-                if let Ok(report) = &result {
-                    let json = serde_json::to_string_pretty(report).map_err(|e| e.to_string())?;
-                    let file = runs_dir.join(format!("{label}.json"));
-                    std::fs::write(&file, json).map_err(|e| format!("{}: {e}", file.display()))?;
+                let at = Instant::now();
+                let result = match &instance {
+                    Ok((file, _)) => runner::run(&Source::Toml(file.clone()), &run_opts).map(|o| o.report),
+                    Err(err) => Err(err.clone()),
+                };
+                let wall_s = at.elapsed().as_secs_f64();
+                match &result {
+                    Ok(report) => {
+                        let json = serde_json::to_string_pretty(report).map_err(|e| e.to_string())?;
+                        let file = runs_dir.join(format!("{label}.json"));
+                        std::fs::write(&file, json).map_err(|e| format!("{}: {e}", file.display()))?;
+                    }
+                    Err(err) => tracing::warn!("study: {label} failed: {err}"),
                 }
-                if let Err(err) = &result {
-                    tracing::warn!("study: {label} failed: {err}");
-                }
-                runs.push(StudyRun { scenario: scenario.clone(), mode: mode.name.clone(), seed, result });
+                runs.push(StudyRun {
+                    scenario: scenario.clone(),
+                    mode: mode.name.clone(),
+                    seed,
+                    wall_s,
+                    result,
+                });
+                bar.inc(1);
+                let done = runs.len() as u64;
+                let eta = started.elapsed().as_secs_f64() / done as f64 * (total - done) as f64;
+                tracing::info!(
+                    "study: {done}/{total} {label} {} in {wall_s:.1} s, about {:.0} min left",
+                    outcome_word(&runs[runs.len() - 1].result),
+                    eta / 60.0
+                );
+                write_all(&opts.out, &runs)?;
             }
         }
     }
-    let table = markdown(&runs);
-    write(&opts.out.join("results.md"), &table)?;
-    write(&opts.out.join("results.csv"), &csv(&runs))?;
-    write(&opts.out.join("results.svg"), &plot(&runs).to_string())?;
-    Ok(table)
+    bar.finish_and_clear();
+    Ok(markdown(&runs))
+}
+
+/// The study's bar (runs done of all runs, elapsed, estimated time left), on a terminal only.
+fn study_bar(total: u64) -> ProgressBar {
+    let target = if std::io::stderr().is_terminal() {
+        ProgressDrawTarget::stderr()
+    } else {
+        ProgressDrawTarget::hidden()
+    };
+    let bar = ProgressBar::with_draw_target(Some(total), target);
+    let style =
+        ProgressStyle::with_template("study {elapsed:>4} [{bar:30}] {pos}/{len} runs, ~{eta} left {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> ");
+    bar.set_style(style);
+    bar
+}
+
+fn outcome_word(result: &Result<Report, String>) -> &'static str {
+    match result {
+        Ok(r) if r.success => "succeeded",
+        Ok(_) => "did not succeed",
+        Err(_) => "could not run",
+    }
+}
+
+fn write_all(out: &Path, runs: &[StudyRun]) -> Result<(), String> {
+    write(&out.join("results.md"), &markdown(runs))?;
+    write(&out.join("cells.csv"), &cells_csv(runs))?;
+    write(&out.join("results.csv"), &csv(runs))?;
+    write(&out.join("results.svg"), &plot(runs).to_string())
 }
 
 fn write(path: &Path, text: &str) -> Result<(), String> {
@@ -81,7 +147,8 @@ fn sanitize(text: &str) -> String {
     text.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' { c } else { '_' }).collect()
 }
 
-/// Aggregates over the seeds of one scenario and mode.
+/// One scenario and mode over its seeds: counts, and the spread of each measure over the runs
+/// that have it.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Cell {
     pub scenario: String,
@@ -89,96 +156,145 @@ pub struct Cell {
     pub runs: usize,
     pub errors: usize,
     pub successes: usize,
-    pub soc_mean: f64,
-    pub soc_lb: usize,
+    /// Sum of costs over its lower bound, over the runs in which every robot arrived.
+    pub soc_ratio: Option<Spread>,
+    pub makespan: Option<Spread>,
+    /// Vertex + swap conflicts of a run.
+    pub conflicts: Option<Spread>,
     pub conflicts_centralized: usize,
     pub conflicts_fallback: usize,
-    pub fallback_ticks_mean: f64,
-    pub detection_ms_max: Option<f64>,
-    pub rejoin_ms_max: Option<f64>,
-    pub plan_ms_p99_max: Option<f64>,
-    pub stalls_mean: f64,
-}
-
-fn max_opt(a: Option<f64>, b: Option<f64>) -> Option<f64> {
-    match (a, b) {
-        (Some(x), Some(y)) => Some(x.max(y)),
-        (x, None) => x,
-        (None, y) => y,
-    }
+    /// Robot-ticks in fallback of a run.
+    pub fallback_ticks: Option<Spread>,
+    /// A run's longest fault-to-fallback time (runs with a kill or freeze).
+    pub detection_ms: Option<Spread>,
+    /// A run's longest restart-to-centralized time (runs where robots rejoined).
+    pub rejoin_ms: Option<Spread>,
+    /// A run's window plan p99 over the coordinators that wrote statistics.
+    pub plan_ms_p99: Option<Spread>,
+    pub stalls: Option<Spread>,
 }
 
 /// Groups runs by (scenario, mode) in first-seen order.
 pub fn aggregate(runs: &[StudyRun]) -> Vec<Cell> {
-    let mut cells: Vec<Cell> = Vec::new();
+    let mut keys: Vec<(&str, &str)> = Vec::new();
     for run in runs {
-        let index = match cells.iter().position(|c| c.scenario == run.scenario && c.mode == run.mode) {
-            Some(i) => i,
-            None => {
-                cells.push(Cell {
-                    scenario: run.scenario.clone(),
-                    mode: run.mode.clone(),
-                    ..Cell::default()
-                });
-                cells.len() - 1
-            }
-        };
-        let cell = &mut cells[index];
-        cell.runs += 1;
-        let Ok(r) = &run.result else {
-            cell.errors += 1;
-            continue;
-        };
-        let done = (cell.runs - cell.errors - 1) as f64;
-        let mean = |old: f64, new: f64| (old * done + new) / (done + 1.0);
-        cell.successes += usize::from(r.success);
-        cell.soc_mean = mean(cell.soc_mean, r.soc as f64);
-        cell.soc_lb = r.soc_lb;
-        let by = &r.conflicts.by_mode;
-        cell.conflicts_centralized += by.centralized.vertex + by.centralized.swap;
-        cell.conflicts_fallback += by.fallback.vertex + by.fallback.swap;
-        cell.fallback_ticks_mean = mean(cell.fallback_ticks_mean, r.fallback.ticks_in_fallback as f64);
-        cell.detection_ms_max = max_opt(cell.detection_ms_max, r.fallback.detection_ms_max);
-        cell.rejoin_ms_max = max_opt(cell.rejoin_ms_max, r.fallback.rejoin_ms_max);
-        cell.plan_ms_p99_max = max_opt(cell.plan_ms_p99_max, r.windows.plan_ms_p99);
-        cell.stalls_mean = mean(cell.stalls_mean, r.stalls as f64);
+        if !keys.contains(&(run.scenario.as_str(), run.mode.as_str())) {
+            keys.push((run.scenario.as_str(), run.mode.as_str()));
+        }
     }
-    cells
+    keys.into_iter()
+        .map(|(scenario, mode)| {
+            let cell_runs: Vec<&StudyRun> =
+                runs.iter().filter(|r| r.scenario == scenario && r.mode == mode).collect();
+            let reports: Vec<&Report> = cell_runs.iter().filter_map(|r| r.result.as_ref().ok()).collect();
+            let spread = |f: &dyn Fn(&Report) -> Option<f64>| {
+                Spread::of(&reports.iter().filter_map(|r| f(r)).collect::<Vec<f64>>())
+            };
+            Cell {
+                scenario: scenario.to_string(),
+                mode: mode.to_string(),
+                runs: cell_runs.len(),
+                errors: cell_runs.len() - reports.len(),
+                successes: reports.iter().filter(|r| r.success).count(),
+                soc_ratio: spread(&|r| {
+                    (r.arrived == r.agents && r.soc_lb > 0).then(|| r.soc as f64 / r.soc_lb as f64)
+                }),
+                makespan: spread(&|r| (r.arrived == r.agents).then_some(r.makespan as f64)),
+                conflicts: spread(&|r| Some((r.conflicts.vertex + r.conflicts.swap) as f64)),
+                conflicts_centralized: reports
+                    .iter()
+                    .map(|r| r.conflicts.by_mode.centralized.vertex + r.conflicts.by_mode.centralized.swap)
+                    .sum(),
+                conflicts_fallback: reports
+                    .iter()
+                    .map(|r| r.conflicts.by_mode.fallback.vertex + r.conflicts.by_mode.fallback.swap)
+                    .sum(),
+                fallback_ticks: spread(&|r| Some(r.fallback.ticks_in_fallback as f64)),
+                detection_ms: spread(&|r| r.fallback.detection_ms_max),
+                rejoin_ms: spread(&|r| r.fallback.rejoin_ms_max),
+                plan_ms_p99: spread(&|r| r.windows.plan_ms_p99),
+                stalls: spread(&|r| Some(r.stalls as f64)),
+            }
+        })
+        .collect()
 }
 
-fn opt_ms(v: Option<f64>) -> String {
-    v.map_or_else(|| "-".into(), |v| format!("{v:.0}"))
-}
-
-/// The Markdown summary table, one row per scenario and mode.
+/// The Markdown summary table, one row per scenario and mode: counts, then `median [Q1, Q3]`
+/// over the seeds of every measure.
 pub fn markdown(runs: &[StudyRun]) -> String {
     let mut out = String::from(
-        "| scenario | mode | success | SOC (mean) | SOC LB | conflicts centr. | conflicts fallback \
-         | fallback robot-ticks (mean) | detection ms (max) | rejoin ms (max) | plan p99 ms (max) \
-         | stalls (mean) |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| scenario | mode | success | SoC/LB | makespan | conflicts per run | conflicts centr./fallback (all seeds) \
+         | fallback robot-ticks | detection ms | rejoin ms | plan p99 ms | stalls |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for c in aggregate(runs) {
         let errors = if c.errors > 0 { format!(" ({} errors)", c.errors) } else { String::new() };
         let _ = writeln!(
             out,
-            "| {} | {} | {}/{}{} | {:.1} | {} | {} | {} | {:.1} | {} | {} | {} | {:.1} |",
+            "| {} | {} | {}/{}{} | {} | {} | {} | {}/{} | {} | {} | {} | {} | {} |",
             c.scenario,
             c.mode,
             c.successes,
             c.runs,
             errors,
-            c.soc_mean,
-            c.soc_lb,
+            text_or_dash(&c.soc_ratio, 3),
+            text_or_dash(&c.makespan, 0),
+            text_or_dash(&c.conflicts, 0),
             c.conflicts_centralized,
             c.conflicts_fallback,
-            c.fallback_ticks_mean,
-            opt_ms(c.detection_ms_max),
-            opt_ms(c.rejoin_ms_max),
-            c.plan_ms_p99_max.map_or_else(|| "-".into(), |v| format!("{v:.1}")),
-            c.stalls_mean
+            text_or_dash(&c.fallback_ticks, 0),
+            text_or_dash(&c.detection_ms, 0),
+            text_or_dash(&c.rejoin_ms, 0),
+            text_or_dash(&c.plan_ms_p99, 1),
+            text_or_dash(&c.stalls, 0),
         );
     }
     out
+}
+
+/// How a cell's summary of one measure is read.
+type CellMeasure = fn(&Cell) -> &Option<Spread>;
+
+/// One row of `cells.csv`: a cell's counts and, per measure, n, min, q1, median, q3, max.
+pub fn cells_csv(runs: &[StudyRun]) -> String {
+    let measures: [(&str, CellMeasure); 8] = [
+        ("soc_ratio", |c| &c.soc_ratio),
+        ("makespan", |c| &c.makespan),
+        ("conflicts", |c| &c.conflicts),
+        ("fallback_ticks", |c| &c.fallback_ticks),
+        ("detection_ms", |c| &c.detection_ms),
+        ("rejoin_ms", |c| &c.rejoin_ms),
+        ("plan_ms_p99", |c| &c.plan_ms_p99),
+        ("stalls", |c| &c.stalls),
+    ];
+    let mut out = ::csv::Writer::from_writer(Vec::new());
+    let mut header: Vec<String> =
+        ["scenario", "mode", "runs", "errors", "successes"].iter().map(|s| s.to_string()).collect();
+    for (name, _) in &measures {
+        for stat in ["n", "min", "q1", "median", "q3", "max"] {
+            header.push(format!("{name}_{stat}"));
+        }
+    }
+    let _ = out.write_record(&header);
+    for c in aggregate(runs) {
+        let mut row = vec![c.scenario.clone(), c.mode.clone(), c.runs.to_string(), c.errors.to_string()];
+        row.push(c.successes.to_string());
+        for (_, get) in &measures {
+            match get(&c) {
+                Some(s) => {
+                    row.push(s.n.to_string());
+                    for v in [s.min, s.q1, s.median, s.q3, s.max] {
+                        row.push(format!("{}", (v * 1000.0).round() / 1000.0));
+                    }
+                }
+                None => row.extend(std::iter::repeat_n(String::new(), 6)),
+            }
+        }
+        if let Err(err) = out.write_record(&row) {
+            tracing::warn!("study cells CSV: row {} {} not written: {err}", c.scenario, c.mode);
+        }
+    }
+    out.into_inner().map(|bytes| String::from_utf8_lossy(&bytes).into_owned()).unwrap_or_default()
 }
 
 /// One row of `results.csv`: a run, or (with `error`) a run that could not be made.
@@ -187,6 +303,7 @@ struct CsvRow<'a> {
     scenario: &'a str,
     mode: &'a str,
     seed: u64,
+    wall_s: f64,
     error: Option<&'a str>,
     success: Option<bool>,
     agents: Option<usize>,
@@ -219,7 +336,13 @@ pub fn csv(runs: &[StudyRun]) -> String {
     let mut out = ::csv::Writer::from_writer(Vec::new());
     let round = |v: Option<f64>| v.map(|v| (v * 1000.0).round() / 1000.0);
     for run in runs {
-        let base = CsvRow { scenario: &run.scenario, mode: &run.mode, seed: run.seed, ..CsvRow::default() };
+        let base = CsvRow {
+            scenario: &run.scenario,
+            mode: &run.mode,
+            seed: run.seed,
+            wall_s: (run.wall_s * 10.0).round() / 10.0,
+            ..CsvRow::default()
+        };
         let row = match &run.result {
             Err(err) => CsvRow { error: Some(err), ..base },
             Ok(r) => {
@@ -262,38 +385,74 @@ pub fn csv(runs: &[StudyRun]) -> String {
 
 const COLOURS: [&str; 6] = ["#4c72b0", "#dd8452", "#55a868", "#c44e52", "#8172b3", "#937860"];
 
+/// What a panel draws for one cell: a bar (a rate), or a box plot of the seeds' values
+/// (whiskers from minimum to maximum, the box from Q1 to Q3, a line at the median).
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Glyph {
+    Bar(f64),
+    Box(Spread),
+}
+
+impl Glyph {
+    fn range(&self) -> (f64, f64) {
+        match self {
+            Glyph::Bar(v) => (*v, *v),
+            Glyph::Box(s) => (s.min, s.max),
+        }
+    }
+
+    fn label_value(&self) -> f64 {
+        match self {
+            Glyph::Bar(v) => *v,
+            Glyph::Box(s) => s.median,
+        }
+    }
+}
+
 /// One measure of the plot: its title, its y-axis label, how to read it off a cell, and whether
 /// its axis starts at zero (a ratio such as SOC / lower bound does not: 1.0 is its floor).
 struct Measure {
     title: &'static str,
     axis: &'static str,
-    value: fn(&Cell) -> Option<f64>,
+    value: fn(&Cell) -> Option<Glyph>,
     from_zero: bool,
 }
 
-const MEASURES: [Measure; 4] = [
+const MEASURES: [Measure; 6] = [
     Measure {
-        title: "Success rate",
-        axis: "runs with every robot at its goal",
-        value: |c| (c.runs > 0).then(|| c.successes as f64 / c.runs as f64),
+        title: "Success rate (share of seeds in which every robot reached its goal with no violation)",
+        axis: "share of runs",
+        value: |c| (c.runs > 0).then(|| Glyph::Bar(c.successes as f64 / c.runs as f64)),
         from_zero: true,
     },
     Measure {
-        title: "Solution quality",
-        axis: "sum of costs / lower bound",
-        value: |c| (c.soc_lb > 0 && c.runs > c.errors).then(|| c.soc_mean / c.soc_lb as f64),
+        title: "Solution quality: sum of costs / lower bound (runs where all arrived)",
+        axis: "SoC / LB",
+        value: |c| c.soc_ratio.map(Glyph::Box),
         from_zero: false,
     },
     Measure {
-        title: "Conflicts in the executed run",
-        axis: "vertex + swap conflicts (all seeds)",
-        value: |c| (c.runs > c.errors).then(|| (c.conflicts_centralized + c.conflicts_fallback) as f64),
+        title: "Conflicts in the executed run (vertex + swap, per run)",
+        axis: "conflicts",
+        value: |c| c.conflicts.map(Glyph::Box),
         from_zero: true,
     },
     Measure {
-        title: "Time in fallback",
-        axis: "robot-ticks in fallback (mean)",
-        value: |c| (c.runs > c.errors).then_some(c.fallback_ticks_mean),
+        title: "Time in fallback (robot-ticks per run)",
+        axis: "robot-ticks",
+        value: |c| c.fallback_ticks.map(Glyph::Box),
+        from_zero: true,
+    },
+    Measure {
+        title: "Detection: coordinator fault to an agent's fallback (longest per run)",
+        axis: "ms",
+        value: |c| c.detection_ms.map(Glyph::Box),
+        from_zero: true,
+    },
+    Measure {
+        title: "Rejoin: coordinator restart to centralized again (longest per run)",
+        axis: "ms",
+        value: |c| c.rejoin_ms.map(Glyph::Box),
         from_zero: true,
     },
 ];
@@ -320,8 +479,8 @@ fn tick_label(v: f64, step: f64) -> String {
     format!("{v:.digits$}")
 }
 
-/// One panel per measure, stacked: grouped bars (one group per scenario, one bar per mode,
-/// the value written above each bar), a y axis with ticks and gridlines, the scenario names
+/// One panel per measure, stacked: one group per scenario, one bar (success rate) or box plot
+/// (every other measure, over the seeds) per mode with its value or median written above it, a y axis with ticks and gridlines, the scenario names
 /// under their groups and the mode legend on top.
 pub fn plot(runs: &[StudyRun]) -> Document {
     let cells = aggregate(runs);
@@ -335,7 +494,7 @@ pub fn plot(runs: &[StudyRun]) -> Document {
             modes.push(c.mode.clone());
         }
     }
-    let bar_w = 26.0;
+    let bar_w = 34.0;
     let group_w = bar_w * modes.len().max(1) as f64 + 30.0;
     let (left, right) = (78.0, 20.0);
     let width = (left + right + group_w * scenarios.len().max(1) as f64).max(560.0);
@@ -374,6 +533,16 @@ pub fn plot(runs: &[StudyRun]) -> Document {
     doc
 }
 
+fn line(x1: f64, y1: f64, x2: f64, y2: f64, colour: &str, width: f64) -> Line {
+    Line::new()
+        .set("x1", x1)
+        .set("y1", y1)
+        .set("x2", x2)
+        .set("y2", y2)
+        .set("stroke", colour)
+        .set("stroke-width", width)
+}
+
 struct Layout {
     left: f64,
     width: f64,
@@ -392,7 +561,8 @@ fn panel(
 ) -> Group {
     let (top, plot_h) = (y0 + 34.0, h - 34.0 - 40.0);
     let base_y = top + plot_h;
-    let values: Vec<f64> = cells.iter().filter_map(measure.value).collect();
+    let glyphs: Vec<Glyph> = cells.iter().filter_map(measure.value).collect();
+    let values: Vec<f64> = glyphs.iter().flat_map(|g| [g.range().0, g.range().1]).collect();
     let max = values.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     let min = values.iter().copied().fold(f64::INFINITY, f64::min);
     let mut g = Group::new().add(
@@ -493,7 +663,7 @@ fn panel(
                 continue;
             };
             let x = gx + m as f64 * l.bar_w;
-            let Some(value) = (measure.value)(cell) else {
+            let Some(glyph) = (measure.value)(cell) else {
                 g = g.add(
                     Text::new("n/a")
                         .set("x", x + l.bar_w * 0.45)
@@ -503,24 +673,55 @@ fn panel(
                 );
                 continue;
             };
-            let y = y_of(value);
-            g = g
-                .add(
-                    Rectangle::new()
-                        .set("x", x)
-                        .set("y", y)
-                        .set("width", l.bar_w * 0.9)
-                        .set("height", (base_y - y).max(0.0))
-                        .set("fill", COLOURS[m % COLOURS.len()])
-                        .add(svg::node::element::Title::new(format!("{scenario}, {mode}: {value:.3}"))),
-                )
-                .add(
-                    Text::new(tick_label(value, step / 10.0))
-                        .set("x", x + l.bar_w * 0.45)
-                        .set("y", y - 3.0)
-                        .set("text-anchor", "middle")
-                        .set("font-size", 9),
-                );
+            let colour = COLOURS[m % COLOURS.len()];
+            let (cx, w) = (x + l.bar_w * 0.45, l.bar_w * 0.7);
+            let top_y = match glyph {
+                Glyph::Bar(value) => {
+                    let y = y_of(value);
+                    g = g.add(
+                        Rectangle::new()
+                            .set("x", x)
+                            .set("y", y)
+                            .set("width", l.bar_w * 0.9)
+                            .set("height", (base_y - y).max(0.0))
+                            .set("fill", colour)
+                            .add(svg::node::element::Title::new(format!("{scenario}, {mode}: {value:.3}"))),
+                    );
+                    y
+                }
+                Glyph::Box(s) => {
+                    let (y_min, y_max) = (y_of(s.min), y_of(s.max));
+                    let (y_q1, y_q3, y_med) = (y_of(s.q1), y_of(s.q3), y_of(s.median));
+                    let tip = format!(
+                        "{scenario}, {mode}: median {:.3}, Q1 {:.3}, Q3 {:.3}, min {:.3}, max {:.3} ({} runs)",
+                        s.median, s.q1, s.q3, s.min, s.max, s.n
+                    );
+                    g = g
+                        .add(line(cx, y_min, cx, y_max, colour, 1.5))
+                        .add(line(cx - w / 4.0, y_min, cx + w / 4.0, y_min, colour, 1.5))
+                        .add(line(cx - w / 4.0, y_max, cx + w / 4.0, y_max, colour, 1.5))
+                        .add(
+                            Rectangle::new()
+                                .set("x", cx - w / 2.0)
+                                .set("y", y_q3)
+                                .set("width", w)
+                                .set("height", (y_q1 - y_q3).max(1.0))
+                                .set("fill", colour)
+                                .set("fill-opacity", 0.55)
+                                .set("stroke", colour)
+                                .add(svg::node::element::Title::new(tip)),
+                        )
+                        .add(line(cx - w / 2.0, y_med, cx + w / 2.0, y_med, "black", 2.0));
+                    y_max
+                }
+            };
+            g = g.add(
+                Text::new(tick_label(glyph.label_value(), step / 10.0))
+                    .set("x", cx)
+                    .set("y", top_y - 3.0)
+                    .set("text-anchor", "middle")
+                    .set("font-size", 9),
+            );
         }
         g = g.add(
             Text::new(scenario.as_str())
@@ -572,25 +773,43 @@ mod tests {
     }
 
     fn runs() -> Vec<StudyRun> {
-        let mk =
-            |mode: &str, seed, result| StudyRun { scenario: "s".into(), mode: mode.into(), seed, result };
+        let mk = |mode: &str, seed, result| StudyRun {
+            scenario: "s".into(),
+            mode: mode.into(),
+            seed,
+            wall_s: 1.5,
+            result,
+        };
         vec![
             mk("centralized", 1, Ok(report(true, 22, 0))),
             mk("centralized", 2, Ok(report(true, 24, 0))),
+            mk("centralized", 3, Ok(report(true, 30, 0))),
+            mk("centralized", 4, Ok(report(true, 26, 0))),
             mk("kill@5", 1, Ok(report(false, 30, 1))),
             mk("kill@5", 2, Err("coordinator exited".into())),
         ]
     }
 
     #[test]
-    fn cells_average_over_seeds_and_count_errors() {
+    fn cells_summarise_the_seeds_with_median_and_quartiles() {
         let cells = aggregate(&runs());
         assert_eq!(cells.len(), 2);
-        assert_eq!((cells[0].runs, cells[0].successes), (2, 2));
-        assert_eq!(cells[0].soc_mean, 23.0);
-        assert_eq!((cells[1].runs, cells[1].errors, cells[1].successes), (2, 1, 0));
-        assert_eq!(cells[1].conflicts_fallback, 1);
-        assert_eq!(cells[1].detection_ms_max, Some(12.0));
+        let c = &cells[0];
+        assert_eq!((c.runs, c.errors, c.successes), (4, 0, 4));
+        // SoC 22, 24, 26, 30 over LB 20: ratios 1.1, 1.2, 1.3, 1.5.
+        let soc = c.soc_ratio.unwrap();
+        assert_eq!(soc.n, 4);
+        assert!((soc.median - 1.25).abs() < 1e-9, "{soc:?}");
+        assert!((soc.q1 - 1.175).abs() < 1e-9 && (soc.q3 - 1.35).abs() < 1e-9, "{soc:?}");
+        assert!((soc.min - 1.1).abs() < 1e-9 && (soc.max - 1.5).abs() < 1e-9, "{soc:?}");
+        assert_eq!(c.conflicts.unwrap().max, 0.0);
+        assert_eq!(c.detection_ms.unwrap().median, 12.0);
+        assert_eq!(c.rejoin_ms, None);
+        let k = &cells[1];
+        assert_eq!((k.runs, k.errors, k.successes), (2, 1, 0));
+        assert_eq!(k.conflicts_fallback, 1);
+        assert_eq!(k.conflicts.unwrap().n, 1);
+        assert_eq!(k.fallback_ticks.unwrap().median, 8.0);
     }
 
     #[test]
@@ -598,21 +817,42 @@ mod tests {
         let runs = runs();
         let md = markdown(&runs);
         assert_eq!(md.lines().count(), 2 + 2);
-        assert!(md.contains("| s | kill@5 | 0/2 (1 errors) |"), "{md}");
+        let header: Vec<&str> = md.lines().next().unwrap().split('|').collect();
+        assert!(md.lines().all(|l| l.split('|').count() == header.len()), "{md}");
+        assert!(md.contains("| s | centralized | 4/4 | 1.250 [1.175, 1.350] | 10 [10, 10] |"), "{md}");
+        assert!(md.contains("| s | kill@5 | 0/2 (1 errors) | 1.500 | 10 | 1 | 0/1 |"), "{md}");
         let text = csv(&runs);
         let mut reader = ::csv::Reader::from_reader(text.as_bytes());
         let header = reader.headers().unwrap().clone();
         assert_eq!(&header[0], "scenario");
         let rows: Vec<::csv::StringRecord> = reader.records().map(Result::unwrap).collect();
-        assert_eq!(rows.len(), 4);
+        assert_eq!(rows.len(), 6);
         assert!(rows.iter().all(|r| r.len() == header.len()));
         let error_col = header.iter().position(|h| h == "error").unwrap();
-        assert_eq!(&rows[3][error_col], "coordinator exited");
+        assert_eq!(&rows[5][error_col], "coordinator exited");
+        let wall_col = header.iter().position(|h| h == "wall_s").unwrap();
+        assert_eq!(&rows[0][wall_col], "1.5");
+
+        let text = cells_csv(&runs);
+        let mut reader = ::csv::Reader::from_reader(text.as_bytes());
+        let header = reader.headers().unwrap().clone();
+        let rows: Vec<::csv::StringRecord> = reader.records().map(Result::unwrap).collect();
+        assert_eq!(rows.len(), 2);
+        assert!(rows.iter().all(|r| r.len() == header.len()));
+        let col = |name: &str| header.iter().position(|h| h == name).unwrap();
+        assert_eq!(&rows[0][col("soc_ratio_median")], "1.25");
+        assert_eq!(&rows[0][col("soc_ratio_q1")], "1.175");
+        assert_eq!(&rows[0][col("soc_ratio_q3")], "1.35");
+        assert_eq!(&rows[0][col("successes")], "4");
+        assert_eq!(&rows[1][col("rejoin_ms_n")], "");
+
         let svg = plot(&runs).to_string();
         assert!(svg.starts_with("<svg"));
         assert!(svg.contains("Success rate") && svg.contains("kill@5"));
-        assert!(svg.matches("<rect").count() > 4 * 2);
-        // The SOC ratio (1.1 and 1.5 here) gets an axis that does not start at zero.
+        // A bar or box per cell and measure that has a value: rejoin has none in either cell.
+        assert_eq!(svg.matches("<title>").count(), 2 * (MEASURES.len() - 1), "{svg}");
+        assert!(svg.contains("median 1.250, Q1 1.175, Q3 1.350"), "{svg}");
+        // The SOC ratio (1.1 to 1.5 here) gets an axis that does not start at zero.
         assert!(svg.contains("axis starts at 1"), "{svg}");
     }
 
