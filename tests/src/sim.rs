@@ -108,6 +108,10 @@ enum Event {
     Deliver {
         to: Node,
         payload: Payload,
+        /// For a liveliness change: the incarnation of `to` it was meant for. A process started
+        /// since learns the live tokens from the liveliness history instead, so a change meant
+        /// for its predecessor (a token lost by a link that has since been replaced) is dropped.
+        incarnation: Option<u32>,
         /// The region key a state went on (`None`: any other key).
         region: Option<Region>,
     },
@@ -450,7 +454,7 @@ impl World {
             let delay = self.net.base_ms
                 + if self.net.jitter_ms > 0 { self.rng.random_range(0..=self.net.jitter_ms) } else { 0 };
             let at = self.now + ms(delay);
-            self.push(at, Event::Deliver { to, payload: payload.clone(), region });
+            self.push(at, Event::Deliver { to, payload: payload.clone(), incarnation: None, region });
         }
     }
 
@@ -458,7 +462,15 @@ impl World {
     fn token(&mut self, to: Node, payload: Payload) {
         let delay = self.net.base_ms + self.rng.random_range(0..=40);
         let at = self.now + ms(delay);
-        self.push(at, Event::Deliver { to, payload, region: None });
+        let incarnation = Some(self.incarnation(to));
+        self.push(at, Event::Deliver { to, payload, incarnation, region: None });
+    }
+
+    fn incarnation(&self, node: Node) -> u32 {
+        match node {
+            Node::Coordinator => self.coordinator.incarnation,
+            Node::Agent(i) => self.agents[i].incarnation,
+        }
     }
 
     fn start_coordinator(&mut self) {
@@ -519,6 +531,11 @@ impl World {
             },
             zid: slot.zid.clone(),
             regions: self.regions,
+            fleet: self
+                .robots
+                .iter()
+                .map(|r| agent::Sighting { robot: r.id, cell: r.start, tick: 0 })
+                .collect(),
         };
         slot.machine = Some(Agent::new(settings, self.grid.clone(), self.agent_cfg.clone()));
         let zid = slot.zid.clone();
@@ -858,7 +875,10 @@ impl World {
             }
             self.now = next.at;
             match next.event {
-                Event::Deliver { to, payload, region } => {
+                Event::Deliver { to, payload, incarnation, region } => {
+                    if incarnation.is_some_and(|i| i != self.incarnation(to)) {
+                        continue;
+                    }
                     let alive = match to {
                         Node::Coordinator => self.coordinator.machine.is_some(),
                         Node::Agent(i) => {
