@@ -1,7 +1,8 @@
-//! The `qfleet-agent` command line: reads the robot, opens the Zenoh session and runs the
-//! machine under its driver.
+//! The `qfleet-agent` command line: reads the robot (or the robots of `--robots`), opens one
+//! Zenoh session and runs each robot's machine under its own driver task.
 
-use crate::{driver, io, machine};
+use crate::robots::{self, RobotList};
+use crate::{driver, io, machine, stats};
 use clap::Parser;
 use qfleet_common::fleet::FleetName;
 use qfleet_common::grid::{Grid, Pos};
@@ -18,7 +19,11 @@ use std::time::Duration;
 
 /// The agent's command line.
 #[derive(Parser, Debug)]
-#[command(name = "qfleet-agent", version, about = "qfleet agent: one simulated robot of a fleet over Zenoh")]
+#[command(
+    name = "qfleet-agent",
+    version,
+    about = "qfleet agent: one simulated robot of a fleet over Zenoh (or several, with --robots)"
+)]
 pub struct Args {
     /// Scenario file (TOML) holding this robot. Alternatively --map/--scen/--agents, or --start/--goal.
     scenario: Option<PathBuf>,
@@ -38,9 +43,15 @@ pub struct Args {
     /// Goal cell `x,y`.
     #[arg(long, value_parser = parse_pos, requires = "start")]
     goal: Option<Pos>,
-    /// This robot's id.
-    #[arg(long)]
-    robot: u32,
+    /// This robot's id (one robot per process: the default).
+    #[arg(long, required_unless_present = "robots", conflicts_with = "robots")]
+    robot: Option<u32>,
+    /// Run several robots in this one process, sharing one Zenoh session: `A..B` (B excluded),
+    /// `A..=B`, or ids `0,3,7` (mixable: `0..4,9`). Each robot keeps its own machine, keys and
+    /// liveliness token. The robots come from the scenario (not --start/--goal), and
+    /// --stats-out and --trajectory-out must then contain `{id}`.
+    #[arg(long, value_name = "IDS", value_parser = robots::parse, conflicts_with_all = ["start", "goal"])]
+    robots: Option<RobotList>,
     /// Fleet name: key expressions live under qfleet/{fleet}/.
     #[arg(long, default_value = "default")]
     fleet: FleetName,
@@ -61,12 +72,14 @@ pub struct Args {
     /// Wall-clock time (unix ms) of tick 0, for runs without a coordinator.
     #[arg(long)]
     clock_origin_ms: Option<u64>,
-    /// Write counters as JSON here when stopping.
+    /// Write counters as JSON here when stopping (`{id}` is replaced by the robot id: one file
+    /// per robot, required with several robots).
     #[arg(long)]
     stats_out: Option<PathBuf>,
     /// Append every state this robot takes (tick, cell, mode: one JSON line each, written as it
     /// happens) to this file: the ground truth of a run, independent of the network. Appended
-    /// to, so a restarted agent continues its robot's file.
+    /// to, so a restarted agent continues its robot's file. `{id}` is replaced by the robot id
+    /// (required with several robots).
     #[arg(long, value_name = "FILE")]
     trajectory_out: Option<PathBuf>,
 }
@@ -78,44 +91,79 @@ fn parse_pos(s: &str) -> Result<Pos, String> {
     Ok(Pos::new(x, y))
 }
 
-/// Where the robot starts and must go, on which map (if known locally).
-struct RobotSource {
-    grid: Option<Grid>,
+/// Where one robot starts and must go.
+struct RobotPlace {
+    id: u32,
     start: Pos,
     goal: Pos,
     start_time: u64,
+}
+
+/// The robots this process runs, on which map (if known locally).
+struct RobotSource {
+    grid: Option<Grid>,
+    robots: Vec<RobotPlace>,
     scenario: Option<Scenario>,
 }
 
-fn robot_source(args: &Args) -> Result<RobotSource, String> {
-    if let (Some(start), Some(goal)) = (args.start, args.goal) {
+/// The ids this process runs: `--robot ID` or `--robots IDS`.
+fn robot_ids(args: &Args) -> Result<Vec<u32>, String> {
+    match (&args.robots, args.robot) {
+        (Some(list), _) => Ok(list.0.clone()),
+        (None, Some(id)) => Ok(vec![id]),
+        (None, None) => Err("give --robot ID or --robots IDS".into()),
+    }
+}
+
+fn robot_source(args: &Args, ids: &[u32]) -> Result<RobotSource, String> {
+    if let (Some(start), Some(goal), [id]) = (args.start, args.goal, ids) {
         let grid = match &args.map {
             Some(path) => Some(load_map(path).map_err(|e| e.to_string())?),
             None => None,
         };
-        return Ok(RobotSource { grid, start, goal, start_time: 0, scenario: None });
+        let robots = vec![RobotPlace { id: *id, start, goal, start_time: 0 }];
+        return Ok(RobotSource { grid, robots, scenario: None });
     }
     let source =
         ScenarioSource::from_parts(args.scenario.clone(), args.map.clone(), args.scen.clone(), args.agents)
             .map_err(|e| format!("{e} (or --start and --goal)"))?;
     let sc = source.load().map_err(|e| e.to_string())?;
-    let spec = sc
-        .robot(args.robot)
-        .ok_or_else(|| format!("robot {} is not in scenario {}", args.robot, sc.source.display()))?
-        .clone();
-    Ok(RobotSource {
-        grid: Some(sc.grid.clone()),
-        start: spec.start,
-        goal: spec.goal,
-        start_time: spec.start_time,
-        scenario: Some(sc),
-    })
+    let missing: Vec<String> =
+        ids.iter().filter(|&&id| sc.robot(id).is_none()).map(ToString::to_string).collect();
+    match missing.as_slice() {
+        [] => {}
+        [one] => return Err(format!("robot {one} is not in scenario {}", sc.source.display())),
+        many => {
+            let shown =
+                if many.len() > 10 { format!("{}, ...", many[..10].join(", ")) } else { many.join(", ") };
+            return Err(format!(
+                "robots {shown} ({} of {}) are not in scenario {} (it has {} robots)",
+                many.len(),
+                ids.len(),
+                sc.source.display(),
+                sc.robots.len()
+            ));
+        }
+    }
+    let robots = ids
+        .iter()
+        .filter_map(|&id| sc.robot(id))
+        .map(|spec| RobotPlace {
+            id: spec.id,
+            start: spec.start,
+            goal: spec.goal,
+            start_time: spec.start_time,
+        })
+        .collect();
+    Ok(RobotSource { grid: Some(sc.grid.clone()), robots, scenario: Some(sc) })
 }
 
-fn check_cells(grid: &Grid, start: Pos, goal: Pos) -> Result<(), String> {
-    for (what, p) in [("start", start), ("goal", goal)] {
-        if !grid.is_free(p) {
-            return Err(format!("{what} {p} is outside the map or blocked"));
+fn check_cells(grid: &Grid, robots: &[RobotPlace]) -> Result<(), String> {
+    for robot in robots {
+        for (what, p) in [("start", robot.start), ("goal", robot.goal)] {
+            if !grid.is_free(p) {
+                return Err(format!("robot {}: {what} {p} is outside the map or blocked", robot.id));
+            }
         }
     }
     Ok(())
@@ -142,8 +190,44 @@ pub fn main() -> ExitCode {
     }
 }
 
+/// One robot's outputs, resolved before the network comes up.
+struct RobotFiles {
+    trajectory: Option<std::fs::File>,
+    stats: Option<PathBuf>,
+}
+
+/// Every robot's stats path and opened trajectory file (so a bad path fails like any other bad
+/// input, before the network).
+fn robot_files(args: &Args, robots: &[RobotPlace]) -> Result<Vec<RobotFiles>, String> {
+    let several = robots.len() > 1;
+    robots
+        .iter()
+        .map(|robot| {
+            let stats = match &args.stats_out {
+                Some(t) => Some(robots::output_path("--stats-out", t, robot.id, several)?),
+                None => None,
+            };
+            let trajectory = match &args.trajectory_out {
+                Some(t) => {
+                    let path = robots::output_path("--trajectory-out", t, robot.id, several)?;
+                    Some(
+                        std::fs::OpenOptions::new()
+                            .create(true)
+                            .append(true)
+                            .open(&path)
+                            .map_err(|e| format!("cannot open {}: {e}", path.display()))?,
+                    )
+                }
+                None => None,
+            };
+            Ok(RobotFiles { trajectory, stats })
+        })
+        .collect()
+}
+
 fn run(args: Args) -> Result<(), String> {
-    let source = robot_source(&args)?;
+    let ids = robot_ids(&args)?;
+    let source = robot_source(&args, &ids)?;
     let tick_ms =
         args.tick_ms.or_else(|| source.scenario.as_ref().and_then(|s| s.run.tick_ms)).unwrap_or(100);
     if tick_ms == 0 {
@@ -151,70 +235,102 @@ fn run(args: Args) -> Result<(), String> {
     }
     let cfg = planner_config(&source, args.seed)?;
     if let Some(grid) = &source.grid {
-        check_cells(grid, source.start, source.goal)?;
+        check_cells(grid, &source.robots)?;
     }
-    // Opened before the network, so a bad path fails like any other bad input.
-    let trajectory = match &args.trajectory_out {
-        Some(path) => Some(
-            std::fs::OpenOptions::new()
-                .create(true)
-                .append(true)
-                .open(path)
-                .map_err(|e| format!("cannot open {}: {e}", path.display()))?,
-        ),
-        None => None,
-    };
+    let files = robot_files(&args, &source.robots)?;
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
         .map_err(|e| format!("cannot start the async runtime: {e}"))?;
     let keys = FleetKeys::new(&args.fleet);
     let time = qfleet_net::clock::Timebase::new();
+    let RobotSource { grid, robots, .. } = source;
     let stats = runtime.block_on(async {
         let session = qfleet_net::config::open(&args.zenoh, Role::Agent).await.map_err(|e| e.to_string())?;
-        let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
-        let subs =
-            io::declare(&session, &keys, args.robot, time, tx).await.map_err(|e| format!("cannot declare: {e}"))?;
-        let grid = match source.grid {
+        // Every robot's subscriptions and token first, so none misses the others' tokens.
+        let mut subs = Vec::with_capacity(robots.len());
+        let mut inboxes = Vec::with_capacity(robots.len());
+        for robot in &robots {
+            let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
+            subs.push(
+                io::declare(&session, &keys, robot.id, time, tx)
+                    .await
+                    .map_err(|e| format!("robot {}: cannot declare: {e}", robot.id))?,
+            );
+            inboxes.push(rx);
+        }
+        let grid = match grid {
             Some(g) => g,
             None => {
                 let g = io::fetch_map(&session, &keys, Duration::from_secs(30)).await?;
-                check_cells(&g, source.start, source.goal)?;
+                check_cells(&g, &robots)?;
                 g
             }
         };
-        let settings = machine::Settings {
-            id: args.robot,
-            start: source.start,
-            goal: source.goal,
-            start_time: source.start_time,
-            tick: Duration::from_millis(tick_ms),
-            silence: Duration::from_millis(args.silence_ms.unwrap_or(3 * tick_ms)),
-            clock_origin_ms: args.clock_origin_ms,
-            zid: session.zid().to_string(),
-        };
-        tracing::info!(robot = args.robot, start = %source.start, goal = %source.goal, tick_ms, encoding = %args.encoding, zid = %settings.zid, "agent up");
-        let mut agent = machine::Agent::new(settings, Arc::new(grid), cfg);
-        let driver = driver::Driver {
-            trajectory: std::sync::Mutex::new(trajectory),
-            publishers: qfleet_net::payload::Publishers::new(session.clone()),
-            keys,
-            encoding: args.encoding,
-            time,
-        };
-        driver.run(&mut agent, rx, qfleet_net::process::shutdown_signal()).await;
+        let grid = Arc::new(grid);
+        let zid = session.zid().to_string();
+        let (stop, stopped) = tokio::sync::watch::channel(false);
+        let mut tasks = Vec::with_capacity(robots.len());
+        for ((robot, files), events) in robots.iter().zip(files).zip(inboxes) {
+            let settings = machine::Settings {
+                id: robot.id,
+                start: robot.start,
+                goal: robot.goal,
+                start_time: robot.start_time,
+                tick: Duration::from_millis(tick_ms),
+                silence: Duration::from_millis(args.silence_ms.unwrap_or(3 * tick_ms)),
+                clock_origin_ms: args.clock_origin_ms,
+                zid: zid.clone(),
+            };
+            tracing::info!(robot = robot.id, start = %robot.start, goal = %robot.goal, tick_ms, encoding = %args.encoding, zid = %settings.zid, "agent up");
+            let mut agent = machine::Agent::new(settings, grid.clone(), cfg.clone());
+            let driver = driver::Driver {
+                trajectory: std::sync::Mutex::new(files.trajectory),
+                publishers: qfleet_net::payload::Publishers::new(session.clone()),
+                keys: keys.clone(),
+                encoding: args.encoding,
+                time,
+            };
+            let mut stopped = stopped.clone();
+            let shutdown = async move {
+                let _ = stopped.wait_for(|&s| s).await;
+            };
+            let stats_path = files.stats;
+            tasks.push(tokio::spawn(async move {
+                driver.run(&mut agent, events, shutdown).await;
+                (agent.stats(), stats_path)
+            }));
+        }
+        qfleet_net::process::shutdown_signal().await;
+        let _ = stop.send(true);
+        let mut stats = Vec::with_capacity(tasks.len());
+        for task in tasks {
+            stats.push(task.await.map_err(|e| format!("a robot's task failed: {e}"))?);
+        }
         drop(subs);
         let _ = session.close().await;
-        Ok::<_, String>(agent.stats())
+        Ok::<_, String>(stats)
     })?;
-    tracing::info!(
-        stalls = stats.stalls,
-        late = stats.late_ticks,
-        fallback_ticks = stats.ticks_in_fallback,
-        "agent stopped"
-    );
-    if let Some(path) = &args.stats_out {
-        stats.write(path)?;
+    write_stats(&stats)
+}
+
+/// Logs how each robot fared and writes its `--stats-out` file; every robot's file is
+/// attempted, the first failure is returned.
+fn write_stats(all: &[(stats::Stats, Option<PathBuf>)]) -> Result<(), String> {
+    let mut first_error = None;
+    for (stats, path) in all {
+        tracing::info!(
+            robot = stats.robot,
+            stalls = stats.stalls,
+            late = stats.late_ticks,
+            fallback_ticks = stats.ticks_in_fallback,
+            "agent stopped"
+        );
+        if let Some(path) = path
+            && let Err(e) = stats.write(path)
+        {
+            first_error.get_or_insert(e);
+        }
     }
-    Ok(())
+    first_error.map_or(Ok(()), Err)
 }

@@ -57,7 +57,7 @@ impl Driver {
             let line = qfleet_common::wire::encode(msg, Encoding::Json);
             let written = f.write_all(&line).and_then(|()| f.write_all(b"\n"));
             if let Err(e) = written {
-                tracing::warn!("trajectory file not written: {e}; recording stops");
+                tracing::warn!(robot = msg.robot, "trajectory file not written: {e}; recording stops");
                 *file = None;
             }
         }
@@ -68,19 +68,19 @@ impl Driver {
             Output::State(msg) => {
                 self.record(&msg);
                 if let Err(e) = self.publishers.put(&self.keys.state(id), &msg, self.encoding).await {
-                    tracing::warn!("state not sent: {e}");
+                    tracing::warn!(robot = id, "state not sent: {e}");
                 }
             }
             Output::Intent(msg) => {
                 if let Err(e) = self.publishers.put(&self.keys.intent(id), &msg, self.encoding).await {
-                    tracing::warn!("intent not sent: {e}");
+                    tracing::warn!(robot = id, "intent not sent: {e}");
                 }
             }
             Output::Moved { .. } => {}
             Output::Log { level, message } => match level {
-                Level::Debug => tracing::debug!("{message}"),
-                Level::Info => tracing::info!("{message}"),
-                Level::Warn => tracing::warn!("{message}"),
+                Level::Debug => tracing::debug!(robot = id, "{message}"),
+                Level::Info => tracing::info!(robot = id, "{message}"),
+                Level::Warn => tracing::warn!(robot = id, "{message}"),
             },
         }
     }

@@ -1,4 +1,4 @@
-//! qfleet-agent: one simulated robot of the fleet.
+//! qfleet-agent: one simulated robot of the fleet (or several in one process, `--robots`).
 //!
 //! The robot moves one cell per tick along the coordinator's window plans over Zenoh, and plans
 //! locally with the single-robot QUBO when the coordinator falls silent. Every decision lives in
@@ -6,12 +6,13 @@
 //! (timed paths) and [`fallback`] (local planning among peers) are its parts, [`stats`] the
 //! counters it keeps (the schema of `--stats-out`). The Zenoh side is [`io`] (subscriptions,
 //! liveliness token, map query) and [`driver`] (the event loop that feeds the machine);
-//! [`cli`] is the command line.
+//! [`cli`] is the command line, [`robots`] the `--robots` list and per-robot output paths.
 
 pub mod cli;
 pub mod driver;
 pub mod fallback;
 pub mod io;
 pub mod machine;
+pub mod robots;
 pub mod stats;
 pub mod track;

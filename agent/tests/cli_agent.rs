@@ -18,7 +18,7 @@ fn help_lists_the_options() {
     let out = Command::new(env!("CARGO_BIN_EXE_qfleet-agent")).arg("--help").output().expect("run");
     assert!(out.status.success());
     let text = String::from_utf8_lossy(&out.stdout);
-    for flag in ["--robot", "--silence-ms", "--clock-origin-ms", "--zenoh-config"] {
+    for flag in ["--robot", "--robots", "--silence-ms", "--clock-origin-ms", "--zenoh-config"] {
         assert!(text.contains(flag), "--help must list {flag}: {text}");
     }
 }
@@ -75,4 +75,49 @@ fn fleet_names_that_would_be_wildcards_are_refused() {
         assert_eq!(code, 2, "--fleet {name:?}: {err}");
         assert!(err.contains("--fleet"), "{err}");
     }
+}
+
+#[test]
+fn robots_lists_are_checked_before_the_network() {
+    let path = scenario("10x10-hard-4.toml");
+    // Ids missing from the scenario are named.
+    let (code, err) = agent(&[&path, "--robots", "1..=4,7,9"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("robots 7, 9 (2 of 6) are not in scenario"), "{err}");
+    let (code, err) = agent(&[&path, "--robots", "0..3"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("robot 0 is not in scenario"), "{err}");
+    // A malformed list is a usage error naming it.
+    let (code, err) = agent(&[&path, "--robots", "4..2"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("--robots") && err.contains("range is empty"), "{err}");
+    // Several robots need `{id}` in their per-robot output paths.
+    let dir = tempfile::tempdir().expect("temp dir");
+    let stats = dir.path().join("stats.json");
+    let (code, err) = agent(&[&path, "--robots", "1..=4", "--stats-out", stats.to_str().expect("utf-8")]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("--stats-out") && err.contains("{id}"), "{err}");
+    let trajectory = dir.path().join("t.jsonl");
+    let (code, err) =
+        agent(&[&path, "--robots", "1,2", "--trajectory-out", trajectory.to_str().expect("utf-8")]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("--trajectory-out") && err.contains("{id}"), "{err}");
+    assert!(!trajectory.exists(), "nothing is written for a refused command line");
+    assert!(!err.contains("panicked"), "{err}");
+}
+
+#[test]
+fn robots_excludes_robot_and_start_goal() {
+    let path = scenario("10x10-hard-4.toml");
+    for args in [
+        vec![path.as_str(), "--robots", "1,2", "--robot", "1"],
+        vec!["--robots", "1,2", "--start", "0,0", "--goal", "1,1"],
+    ] {
+        let (code, err) = agent(&args);
+        assert_eq!(code, 2, "{args:?}: {err}");
+        assert!(err.contains("cannot be used with"), "{args:?}: {err}");
+    }
+    let (code, err) = agent(&[&path]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("--robot"), "{err}");
 }

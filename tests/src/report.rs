@@ -39,6 +39,36 @@ pub struct Report {
     /// Where the executed trajectories come from, and the ticks robots have no record of.
     #[serde(default)]
     pub trajectories: TrajectoriesReport,
+    /// How the robots were spread over agent processes (flat keys in the JSON).
+    #[serde(flatten)]
+    pub processes: ProcessesReport,
+}
+
+/// The agent processes of a run: `agent_processes`, `agents_per_process`, `process_faults`.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ProcessesReport {
+    /// Agent processes the run started with (one per robot unless `agents_per_process` > 1).
+    #[serde(default)]
+    pub agent_processes: usize,
+    /// Robots per agent process (the last process may have fewer).
+    #[serde(default)]
+    pub agents_per_process: usize,
+    /// `kill-agent` / `restart-agent` faults that stopped a process running several robots,
+    /// with every robot it stopped.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub process_faults: Vec<ProcessFault>,
+}
+
+/// An agent fault applied to a process hosting several robots: the whole process was killed
+/// (and, for `restart-agent`, started again with all of them).
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ProcessFault {
+    /// The fault as written, e.g. `kill-agent:5@10`.
+    pub fault: String,
+    /// The robot the fault named.
+    pub robot: u32,
+    /// Every robot of the process the fault stopped (`robot` included).
+    pub stopped: Vec<u32>,
 }
 
 /// The source of the executed run: `agents` when every robot's agent wrote its own trajectory
@@ -146,6 +176,7 @@ pub fn compute(inputs: &ReportInputs) -> Report {
         secure: false,
         stranger: None,
         trajectories: TrajectoriesReport::default(),
+        processes: ProcessesReport::default(),
     }
 }
 
@@ -327,6 +358,16 @@ impl Report {
             ("stalls", self.stalls.to_string()),
         ];
         let mut rows = rows.to_vec();
+        let p = &self.processes;
+        if p.agents_per_process > 1 {
+            rows.push((
+                "agent processes",
+                format!("{} ({} robots each)", p.agent_processes, p.agents_per_process),
+            ));
+        }
+        for f in &p.process_faults {
+            rows.push(("process fault", format!("{} stopped robots {:?}", f.fault, f.stopped)));
+        }
         if self.secure {
             rows.push(("secured", "mutual TLS + access control".to_string()));
         }
@@ -488,6 +529,8 @@ mod tests {
             "stalls",
             "secure",
             "trajectories",
+            "agent_processes",
+            "agents_per_process",
         ];
         expected.sort();
         let mut keys = keys;

@@ -1,5 +1,5 @@
-//! One fleet run end to end: start the coordinator and one agent per robot as OS processes,
-//! record the trace, apply the scripted faults at their ticks, stop everything, then rebuild,
+//! One fleet run end to end: start the coordinator and the agents as OS processes (one per
+//! robot, or K robots per process with `agents_per_process`), record the trace, apply the scripted faults at their ticks, stop everything, then rebuild,
 //! check and report the executed run.
 //!
 //! Ports are ephemeral loopback ports and every file of the run (logs, statistics, the trace)
@@ -14,6 +14,7 @@ use crate::stats::{AgentStats, CoordinatorStats, read_json};
 use crate::stranger::Stranger;
 use crate::trace::{Executed, TraceEvent, TraceLine, TraceWriter, TrackedRobot, rebuild};
 use nix::sys::signal::Signal;
+use qfleet_agent::robots;
 use qfleet_common::Pos;
 use qfleet_common::checker::{self, CheckReport};
 use qfleet_common::fleet::FleetName;
@@ -58,6 +59,8 @@ pub struct RunOptions {
     /// Secured mode: credentials are created in the run directory and every member runs over
     /// mutual TLS with the fleet's access-control policy.
     pub secure: bool,
+    /// Robots per agent process (`[run] agents_per_process`, default 1).
+    pub agents_per_process: Option<usize>,
 }
 
 /// Default tick length when neither the flags nor the scenario give one.
@@ -79,6 +82,9 @@ pub struct Settings {
     pub lead_ms: Option<u64>,
     pub planner: Option<FleetPlanner>,
     pub seed: u64,
+    /// Robots per agent process: the robots, in scenario order, go K at a time into
+    /// ceil(n / K) `qfleet-agent --robots` processes; 1 is one `--robot` process per robot.
+    pub agents_per_process: usize,
 }
 
 impl Settings {
@@ -96,6 +102,10 @@ impl Settings {
             lead_ms: opts.lead_ms.or(run.lead_ms),
             planner: opts.planner.or(run.planner),
             seed: opts.seed.or(run.seed).unwrap_or(1),
+            agents_per_process: opts
+                .agents_per_process
+                .or(run.agents_per_process.map(std::num::NonZeroUsize::get))
+                .unwrap_or(1),
         }
     }
 }
@@ -148,6 +158,16 @@ pub fn run(source: &Source, opts: &RunOptions) -> Result<RunOutcome, String> {
     PlannerConfig::resolve(&scenario.planner, &PlannerOverrides::default()).map_err(|e| e.to_string())?;
     let settings = Settings::resolve(opts, &scenario);
     FleetName::new(settings.fleet.as_str()).map_err(|e| e.to_string())?;
+    if settings.agents_per_process == 0 {
+        return Err("--agents-per-process must be at least 1".into());
+    }
+    if opts.secure && settings.agents_per_process > 1 {
+        return Err(format!(
+            "the secured mode runs one agent process per robot (each robot holds its own certificate); \
+             drop --secure or set --agents-per-process 1 (it is {})",
+            settings.agents_per_process
+        ));
+    }
     let faults = opts.faults.clone().unwrap_or_else(|| scenario.faults.clone());
     let schedule = FaultSchedule::new(&faults);
     for id in schedule.robots() {
@@ -188,16 +208,24 @@ struct Fleet {
     coordinator_endpoint: String,
     runner_endpoint: String,
     coordinators: Vec<ChildGuard>,
-    agents: BTreeMap<u32, ChildGuard>,
-    /// Agents the runner killed (their robots stay where they are).
+    /// The robots of each agent process, in scenario order, K at a time.
+    groups: Vec<Vec<u32>>,
+    /// The group (agent process) hosting each robot.
+    group_of: BTreeMap<u32, usize>,
+    /// The running (or last) process of each group.
+    agents: BTreeMap<usize, AgentProcess>,
+    /// Robots whose agent the runner killed (they stay where they are).
     dead: BTreeSet<u32>,
+    /// Agent faults that stopped a process hosting several robots.
+    process_faults: Vec<report::ProcessFault>,
     /// Stats files written by processes that were asked to stop.
     coordinator_stats: Vec<PathBuf>,
     agent_stats: Vec<PathBuf>,
     /// Each robot's trajectory file (`--trajectory-out`; one per robot, kept over restarts).
     trajectories: BTreeMap<u32, PathBuf>,
     clock_origin_ms: Option<u64>,
-    restarts: BTreeMap<u32, usize>,
+    /// Starts of each group's process so far.
+    restarts: BTreeMap<usize, usize>,
     start: Instant,
     events: Receiver<Received>,
     recorder: Option<Recorder>,
@@ -205,6 +233,22 @@ struct Fleet {
     credentials: Option<PathBuf>,
     /// The `forge` fault's session, once that fault was applied.
     stranger: Option<Stranger>,
+}
+
+/// One agent process and what it runs.
+struct AgentProcess {
+    guard: ChildGuard,
+    log: PathBuf,
+}
+
+/// The robots of each agent process: `ids` in order, `per_process` at a time.
+fn group_robots(ids: &[u32], per_process: usize) -> Vec<Vec<u32>> {
+    ids.chunks(per_process.max(1)).map(<[u32]>::to_vec).collect()
+}
+
+/// `--robots` for a group: its ids as a comma list.
+fn robots_arg(ids: &[u32]) -> String {
+    ids.iter().map(ToString::to_string).collect::<Vec<_>>().join(",")
 }
 
 impl Fleet {
@@ -223,6 +267,10 @@ impl Fleet {
         let observer = credentials.as_ref().map(|dir| dir.join(Member::Observer.common_name()));
         let config = session_config(&runner_endpoint, &coordinator_endpoint, observer.as_deref())?;
         let recorder = Recorder::start(config, &settings.fleet, tx)?;
+        let ids: Vec<u32> = scenario.robots.iter().map(|r| r.id).collect();
+        let groups = group_robots(&ids, settings.agents_per_process);
+        let group_of =
+            groups.iter().enumerate().flat_map(|(g, ids)| ids.iter().map(move |&id| (id, g))).collect();
         Ok(Fleet {
             source,
             settings,
@@ -233,8 +281,11 @@ impl Fleet {
             coordinator_endpoint,
             runner_endpoint,
             coordinators: Vec::new(),
+            groups,
+            group_of,
             agents: BTreeMap::new(),
             dead: BTreeSet::new(),
+            process_faults: Vec::new(),
             coordinator_stats: Vec::new(),
             agent_stats: Vec::new(),
             trajectories: BTreeMap::new(),
@@ -302,15 +353,23 @@ impl Fleet {
         Ok(())
     }
 
-    /// Starts the agent of robot `id`: from the scenario, or (on a restart) from `resume_at`.
-    fn start_agent(&mut self, id: u32, resume_at: Option<Pos>) -> Result<(), String> {
-        let run = self.restarts.entry(id).or_insert(0);
+    /// Starts the agent process of group `g`: from the scenario, or (on a restart) with each
+    /// robot at its `resume_at` cell. A group of one robot is a `--robot ID` process (named
+    /// `agent-{id}`); a larger one a `--robots` process (`agent-group-{g}`) whose per-robot
+    /// files come from `{id}` templates.
+    fn start_group(&mut self, g: usize, resume_at: Option<&BTreeMap<u32, Pos>>) -> Result<(), String> {
+        let ids = self.groups.get(g).cloned().ok_or_else(|| format!("no agent group {g}"))?;
+        let run = self.restarts.entry(g).or_insert(0);
         let suffix = if *run == 0 { String::new() } else { format!("-{run}") };
         *run += 1;
-        let stats = self.work_dir.join(format!("agent-{id}{suffix}.stats.json"));
-        let mut args = match resume_at {
-            None => self.source.to_args(),
-            Some(pos) => {
+        let single = match ids.as_slice() {
+            [id] => Some(*id),
+            _ => None,
+        };
+        let mut args = match (resume_at, single) {
+            (None, _) => self.source.to_args(),
+            (Some(cells), Some(id)) => {
+                let pos = cells.get(&id).copied().unwrap_or_else(|| self.start_of(id));
                 let goal = self.goals.get(&id).copied().unwrap_or(pos);
                 vec![
                     "--start".into(),
@@ -321,10 +380,17 @@ impl Fleet {
                     self.work_dir.join("map.map").display().to_string(),
                 ]
             }
+            (Some(cells), None) => {
+                vec![self.write_resume_file(g, &suffix, &ids, cells)?.display().to_string()]
+            }
         };
+        match single {
+            Some(id) => args.extend(["--robot".into(), id.to_string()]),
+            None => args.extend(["--robots".into(), robots_arg(&ids)]),
+        }
+        let id_part = single.map_or_else(|| robots::ID_PLACEHOLDER.to_string(), |id| id.to_string());
+        let stats = self.work_dir.join(format!("agent-{id_part}{suffix}.stats.json"));
         args.extend([
-            "--robot".into(),
-            id.to_string(),
             "--fleet".into(),
             self.settings.fleet.clone(),
             "--connect".into(),
@@ -338,22 +404,57 @@ impl Fleet {
             "--stats-out".into(),
             stats.display().to_string(),
         ]);
-        let trajectory = self.work_dir.join(format!("agent-{id}.trajectory.jsonl"));
+        let trajectory = self.work_dir.join(format!("agent-{id_part}.trajectory.jsonl"));
         args.extend(["--trajectory-out".into(), trajectory.display().to_string()]);
-        self.trajectories.insert(id, trajectory);
-        args.extend(self.secure_args(&Member::Robot(id)));
+        for &id in &ids {
+            let per_robot = |path: &Path| {
+                PathBuf::from(path.display().to_string().replace(robots::ID_PLACEHOLDER, &id.to_string()))
+            };
+            self.trajectories.insert(id, per_robot(&trajectory));
+            self.agent_stats.push(per_robot(&stats));
+        }
+        if let Some(id) = single {
+            args.extend(self.secure_args(&Member::Robot(id)));
+        }
         if let Some(silence) = self.settings.silence_ms {
             args.extend(["--silence-ms".into(), silence.to_string()]);
         }
         if let Some(origin) = self.clock_origin_ms {
             args.extend(["--clock-origin-ms".into(), origin.to_string()]);
         }
-        let log = self.work_dir.join(format!("agent-{id}{suffix}.log"));
-        let child = ChildGuard::spawn(&format!("agent-{id}"), &self.binaries.agent, &args, &log)
-            .map_err(|e| e.to_string())?;
-        self.agents.insert(id, child);
-        self.agent_stats.push(stats);
+        let name = single.map_or_else(|| format!("agent-group-{g}"), |id| format!("agent-{id}"));
+        let log = self.work_dir.join(format!("{name}{suffix}.log"));
+        let guard = ChildGuard::spawn(&name, &self.binaries.agent, &args, &log).map_err(|e| e.to_string())?;
+        self.agents.insert(g, AgentProcess { guard, log });
         Ok(())
+    }
+
+    /// Robot `id`'s start cell in the scenario.
+    fn start_of(&self, id: u32) -> Pos {
+        self.robots.iter().find(|r| r.0 == id).map_or(Pos::new(0, 0), |r| r.1)
+    }
+
+    /// A scenario file of group `g`'s robots starting at `cells` (their last reported cells),
+    /// on the run's map file, for restarting a process of several robots.
+    fn write_resume_file(
+        &self,
+        g: usize,
+        suffix: &str,
+        ids: &[u32],
+        cells: &BTreeMap<u32, Pos>,
+    ) -> Result<PathBuf, String> {
+        let mut text = format!("name = \"agent-group-{g}{suffix} resumed\"\n[map]\nfile = \"map.map\"\n");
+        for &id in ids {
+            let start = cells.get(&id).copied().unwrap_or_else(|| self.start_of(id));
+            let goal = self.goals.get(&id).copied().unwrap_or(start);
+            text.push_str(&format!(
+                "\n[[robots]]\nid = {id}\nstart = [{}, {}]\ngoal = [{}, {}]\n",
+                start.x, start.y, goal.x, goal.y
+            ));
+        }
+        let path = self.work_dir.join(format!("agent-group-{g}{suffix}.resume.toml"));
+        std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))?;
+        Ok(path)
     }
 
     /// Starts the fleet, then loops until every live robot arrived, the tick limit, or the
@@ -383,8 +484,8 @@ impl Fleet {
             self.start_coordinator()?;
         }
         self.write_map_file()?;
-        for (id, _, _) in self.robots.clone() {
-            self.start_agent(id, None)?;
+        for g in 0..self.groups.len() {
+            self.start_group(g, None)?;
         }
         let startup_deadline = Instant::now() + STARTUP_TIMEOUT;
         let run_limit = Duration::from_millis(self.settings.tick_ms * (self.settings.max_ticks + 20));
@@ -470,14 +571,10 @@ impl Fleet {
         {
             failed.push((c.name().to_string(), self.work_dir.join(format!("{}.log", c.name()))));
         }
-        for (id, agent) in &mut self.agents {
-            if !self.dead.contains(id) && !agent.is_running() {
-                let suffix = match self.restarts.get(id) {
-                    Some(n) if *n > 1 => format!("-{}", n - 1),
-                    _ => String::new(),
-                };
-                failed
-                    .push((agent.name().to_string(), self.work_dir.join(format!("agent-{id}{suffix}.log"))));
+        for (g, agent) in &mut self.agents {
+            let alive = self.groups.get(*g).is_some_and(|ids| ids.iter().any(|id| !self.dead.contains(id)));
+            if alive && !agent.guard.is_running() {
+                failed.push((agent.guard.name().to_string(), agent.log.clone()));
             }
         }
         match failed.first() {
@@ -505,19 +602,25 @@ impl Fleet {
                 self.start_coordinator()?;
             }
             FaultAction::KillAgent(id) => {
-                if let Some(agent) = self.agents.get_mut(&id) {
-                    agent.kill();
+                let g = self.kill_group_of(id, fault);
+                for robot in self.groups.get(g).cloned().unwrap_or_default() {
+                    self.dead.insert(robot);
                 }
-                self.dead.insert(id);
             }
             FaultAction::RestartAgent(id) => {
-                if let Some(agent) = self.agents.get_mut(&id) {
-                    agent.kill();
+                let g = self.kill_group_of(id, fault);
+                let ids = self.groups.get(g).cloned().unwrap_or_default();
+                let cells: BTreeMap<u32, Pos> = ids
+                    .iter()
+                    .map(|&r| {
+                        let at = live.latest.get(&r).map(|s| Pos::new(s.pos[0], s.pos[1]));
+                        (r, at.unwrap_or_else(|| self.start_of(r)))
+                    })
+                    .collect();
+                for robot in &ids {
+                    self.dead.remove(robot);
                 }
-                let at = live.latest.get(&id).map(|s| Pos::new(s.pos[0], s.pos[1]));
-                let at = at.or_else(|| self.robots.iter().find(|r| r.0 == id).map(|r| r.1));
-                self.dead.remove(&id);
-                self.start_agent(id, at)?;
+                self.start_group(g, Some(&cells))?;
             }
             FaultAction::NoCoordinator => {}
             FaultAction::Forge => {
@@ -531,6 +634,21 @@ impl Fleet {
             t_ms: self.ms_since_start(at),
             event: TraceEvent::Fault { action: fault.action.to_string(), tick: fault.tick },
         })
+    }
+
+    /// Kills the agent process hosting robot `id` (with every robot it runs) and returns its
+    /// group; a process of several robots is recorded in `process_faults`.
+    fn kill_group_of(&mut self, id: u32, fault: &FaultSection) -> usize {
+        let g = self.group_of.get(&id).copied().unwrap_or(0);
+        if let Some(agent) = self.agents.get_mut(&g) {
+            agent.guard.kill();
+        }
+        let stopped = self.groups.get(g).cloned().unwrap_or_default();
+        if stopped.len() > 1 {
+            tracing::info!("{fault}: robot {id}'s agent process also ran robots {stopped:?}");
+            self.process_faults.push(report::ProcessFault { fault: fault.to_string(), robot: id, stopped });
+        }
+        g
     }
 
     fn signal_coordinator(&mut self, signal: Signal) {
@@ -548,11 +666,13 @@ impl Fleet {
 
     /// Asks every process to stop (so it flushes its statistics), waits, kills stragglers.
     fn stop_all(&mut self) {
-        for child in self.agents.values_mut().chain(self.coordinators.iter_mut()) {
+        let agents = self.agents.values_mut().map(|a| &mut a.guard);
+        for child in agents.chain(self.coordinators.iter_mut()) {
             child.request_stop();
         }
         let deadline = Instant::now() + STOP_GRACE;
-        for child in self.agents.values_mut().chain(self.coordinators.iter_mut()) {
+        let agents = self.agents.values_mut().map(|a| &mut a.guard);
+        for child in agents.chain(self.coordinators.iter_mut()) {
             child.wait_until(deadline);
         }
         if let Some(recorder) = self.recorder.take() {
@@ -666,6 +786,11 @@ fn finish(
         agents: &agents,
     });
     report.secure = fleet.credentials.is_some();
+    report.processes = report::ProcessesReport {
+        agent_processes: fleet.groups.len(),
+        agents_per_process: settings.agents_per_process,
+        process_faults: fleet.process_faults.clone(),
+    };
     report.trajectories = report::TrajectoriesReport {
         source: source.to_string(),
         missed_ticks: executed.gaps,

@@ -568,6 +568,7 @@ mod tests {
             secure: false,
             stranger: None,
             trajectories: crate::report::TrajectoriesReport::default(),
+            processes: Default::default(),
         }
     }
 

@@ -50,7 +50,9 @@ fn a_scenario_file_with_a_kill_fault_runs_end_to_end() {
     assert_eq!(
         keys,
         [
+            "agent_processes",
             "agents",
+            "agents_per_process",
             "arrived",
             "conflicts",
             "fallback",

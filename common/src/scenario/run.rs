@@ -28,6 +28,9 @@ pub struct RunSection {
     pub planner: Option<super::FleetPlanner>,
     /// Seed handed to the coordinator and (offset by robot id) to the agents.
     pub seed: Option<u64>,
+    /// Robots per agent process (`qfleet-agent --robots`): the runner starts ceil(n / K)
+    /// agent processes of K robots each, sharing one Zenoh session per process. Default 1.
+    pub agents_per_process: Option<std::num::NonZeroUsize>,
 }
 
 /// One `[[faults]]` entry: `action` (e.g. `kill-coordinator`, `kill-agent:3`) applied at `tick`.
@@ -235,5 +238,13 @@ mod tests {
         let run: RunSection = toml::from_str("tick_ms = 50\nfleet = \"a\"\n").unwrap();
         assert_eq!(run.tick_ms, Some(50));
         assert_eq!(run.fleet.as_deref(), Some("a"));
+    }
+
+    #[test]
+    fn agents_per_process_is_positive() {
+        let run: RunSection = toml::from_str("agents_per_process = 4\n").unwrap();
+        assert_eq!(run.agents_per_process.map(|k| k.get()), Some(4));
+        let err = toml::from_str::<RunSection>("agents_per_process = 0\n").unwrap_err().to_string();
+        assert!(err.contains("agents_per_process") && err.contains("nonzero"), "{err}");
     }
 }

@@ -87,6 +87,11 @@ struct FleetArgs {
     /// Seed for the coordinator and agents.
     #[arg(long)]
     seed: Option<u64>,
+    /// Robots per agent process (`[run] agents_per_process`): ceil(n / K) `qfleet-agent
+    /// --robots` processes of K robots each, one Zenoh session per process. kill-agent:ID and
+    /// restart-agent:ID then act on the whole process hosting robot ID.
+    #[arg(long, value_name = "K", value_parser = clap::value_parser!(u64).range(1..))]
+    agents_per_process: Option<u64>,
 }
 
 #[derive(Args)]
@@ -184,6 +189,7 @@ fn options(fleet: FleetArgs) -> RunOptions {
         lead_ms: fleet.lead_ms,
         planner: fleet.planner,
         seed: fleet.seed,
+        agents_per_process: fleet.agents_per_process.and_then(|k| usize::try_from(k).ok()),
         ..RunOptions::default()
     }
 }
