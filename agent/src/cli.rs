@@ -52,6 +52,11 @@ pub struct Args {
     /// --stats-out and --trajectory-out must then contain `{id}`.
     #[arg(long, value_name = "IDS", value_parser = robots::parse, conflicts_with_all = ["start", "goal"])]
     robots: Option<RobotList>,
+    /// Restart the scenario's robot from cell `x,y` (where it stopped) instead of its start.
+    /// The rest of the fleet is still known from the scenario, so the robot keeps clear of peers
+    /// it has not heard from yet. With --robots: `ID:X,Y`, once per resumed robot.
+    #[arg(long, value_name = "[ID:]X,Y", value_parser = robots::parse_resume, conflicts_with = "start")]
+    resume_at: Vec<robots::Resume>,
     /// Fleet name: key expressions live under qfleet/{fleet}/.
     #[arg(long, default_value = "default")]
     fleet: FleetName,
@@ -128,6 +133,7 @@ fn robot_source(args: &Args, ids: &[u32]) -> Result<RobotSource, String> {
         ScenarioSource::from_parts(args.scenario.clone(), args.map.clone(), args.scen.clone(), args.agents)
             .map_err(|e| format!("{e} (or --start and --goal)"))?;
     let sc = source.load().map_err(|e| e.to_string())?;
+    let resume = robots::resume_cells(&args.resume_at, ids)?;
     let missing: Vec<String> =
         ids.iter().filter(|&&id| sc.robot(id).is_none()).map(ToString::to_string).collect();
     match missing.as_slice() {
@@ -148,14 +154,22 @@ fn robot_source(args: &Args, ids: &[u32]) -> Result<RobotSource, String> {
     let robots = ids
         .iter()
         .filter_map(|&id| sc.robot(id))
-        .map(|spec| RobotPlace {
-            id: spec.id,
-            start: spec.start,
-            goal: spec.goal,
-            start_time: spec.start_time,
+        .map(|spec| {
+            // A resumed robot has been in the fleet since before: it is where it stopped, now.
+            let (start, start_time) = match resume.get(&spec.id) {
+                Some(&cell) => (cell, 0),
+                None => (spec.start, spec.start_time),
+            };
+            RobotPlace { id: spec.id, start, goal: spec.goal, start_time }
         })
         .collect();
     Ok(RobotSource { grid: Some(sc.grid.clone()), robots, scenario: Some(sc) })
+}
+
+/// The scenario's robots at their start cells and ticks (none without a scenario).
+fn fleet_sightings(source: &RobotSource) -> Vec<machine::Sighting> {
+    let robots = source.scenario.iter().flat_map(|sc| sc.robots.iter());
+    robots.map(|r| machine::Sighting { robot: r.id, cell: r.start, tick: r.start_time }).collect()
 }
 
 fn check_cells(grid: &Grid, robots: &[RobotPlace]) -> Result<(), String> {
@@ -244,6 +258,7 @@ fn run(args: Args) -> Result<(), String> {
         .map_err(|e| format!("cannot start the async runtime: {e}"))?;
     let keys = FleetKeys::new(&args.fleet);
     let time = qfleet_net::clock::Timebase::new();
+    let fleet = fleet_sightings(&source);
     let RobotSource { grid, robots, .. } = source;
     let stats = runtime.block_on(async {
         let session = qfleet_net::config::open(&args.zenoh, Role::Agent).await.map_err(|e| e.to_string())?;
@@ -281,6 +296,7 @@ fn run(args: Args) -> Result<(), String> {
                 silence: Duration::from_millis(args.silence_ms.unwrap_or(3 * tick_ms)),
                 clock_origin_ms: args.clock_origin_ms,
                 zid: zid.clone(),
+                fleet: fleet.clone(),
             };
             tracing::info!(robot = robot.id, start = %robot.start, goal = %robot.goal, tick_ms, encoding = %args.encoding, zid = %settings.zid, "agent up");
             let mut agent = machine::Agent::new(settings, grid.clone(), cfg.clone());

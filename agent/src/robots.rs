@@ -1,6 +1,9 @@
-//! Which robots one agent process runs: the `--robots` list and the per-robot output paths
-//! (`--stats-out`, `--trajectory-out` templates with `{id}`).
+//! Which robots one agent process runs: the `--robots` list, the cells `--resume-at` restarts
+//! them from, and the per-robot output paths (`--stats-out`, `--trajectory-out` templates with
+//! `{id}`).
 
+use qfleet_common::grid::Pos;
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 /// The most robots one process accepts: a typo like `0..4000000000` is an error, not an
@@ -61,6 +64,50 @@ fn range(part: &str) -> Result<(u64, u64), String> {
     Ok((from, to))
 }
 
+/// One `--resume-at` value: `X,Y` (the process's only robot) or `ID:X,Y`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Resume {
+    pub robot: Option<u32>,
+    pub cell: Pos,
+}
+
+/// Parses `X,Y` or `ID:X,Y`.
+pub fn parse_resume(text: &str) -> Result<Resume, String> {
+    let (robot, cell) = match text.split_once(':') {
+        Some((id, cell)) => {
+            let id = id.trim().parse::<u32>().map_err(|_| format!("`{text}`: `{id}` is not a robot id"))?;
+            (Some(id), cell)
+        }
+        None => (None, text),
+    };
+    let (x, y) = cell.split_once(',').ok_or_else(|| format!("`{text}` is not a cell `x,y` or `id:x,y`"))?;
+    let x = x.trim().parse::<u32>().map_err(|e| format!("`{text}`: bad x: {e}"))?;
+    let y = y.trim().parse::<u32>().map_err(|e| format!("`{text}`: bad y: {e}"))?;
+    Ok(Resume { robot, cell: Pos::new(x, y) })
+}
+
+/// The resume cell of each robot of `ids` that has one. A bare `X,Y` needs exactly one robot;
+/// `ID:X,Y` must name one of `ids`, once.
+pub fn resume_cells(resume: &[Resume], ids: &[u32]) -> Result<BTreeMap<u32, Pos>, String> {
+    let mut cells = BTreeMap::new();
+    for r in resume {
+        let id = match (r.robot, ids) {
+            (Some(id), _) if ids.contains(&id) => id,
+            (Some(id), _) => {
+                return Err(format!("--resume-at {id}:{}: robot {id} is not run by this process", r.cell));
+            }
+            (None, [only]) => *only,
+            (None, _) => {
+                return Err(format!("--resume-at {}: with several robots write ID:X,Y", r.cell));
+            }
+        };
+        if cells.insert(id, r.cell).is_some() {
+            return Err(format!("--resume-at: robot {id} is given twice"));
+        }
+    }
+    Ok(cells)
+}
+
 /// Robot `id`'s file for an output flag `flag` given `template`: every `{id}` replaced by the
 /// id. A template without `{id}` is an error when the process runs several robots (they would
 /// all write one file), and used as it is for one robot.
@@ -113,6 +160,23 @@ mod tests {
             let err = parse(text).expect_err(text);
             assert!(err.contains(says), "{text}: {err}");
         }
+    }
+
+    #[test]
+    fn resume_cells_name_their_robot() {
+        let r = |t: &str| parse_resume(t).unwrap();
+        assert_eq!(r("3,4"), Resume { robot: None, cell: Pos::new(3, 4) });
+        assert_eq!(r("7:3,4"), Resume { robot: Some(7), cell: Pos::new(3, 4) });
+        assert!(
+            parse_resume("x:3,4").is_err() && parse_resume("3").is_err() && parse_resume("1:3,y").is_err()
+        );
+        let cells = resume_cells(&[r("3,4")], &[9]).unwrap();
+        assert_eq!(cells.get(&9), Some(&Pos::new(3, 4)));
+        let cells = resume_cells(&[r("1:3,4"), r("2:5,6")], &[1, 2, 3]).unwrap();
+        assert_eq!((cells.len(), cells.get(&2)), (2, Some(&Pos::new(5, 6))));
+        assert!(resume_cells(&[r("3,4")], &[1, 2]).unwrap_err().contains("ID:X,Y"));
+        assert!(resume_cells(&[r("5:3,4")], &[1, 2]).unwrap_err().contains("robot 5 is not run"));
+        assert!(resume_cells(&[r("1:3,4"), r("1:3,5")], &[1, 2]).unwrap_err().contains("twice"));
     }
 
     #[test]

@@ -366,27 +366,16 @@ impl Fleet {
             [id] => Some(*id),
             _ => None,
         };
-        let mut args = match (resume_at, single) {
-            (None, _) => self.source.to_args(),
-            (Some(cells), Some(id)) => {
-                let pos = cells.get(&id).copied().unwrap_or_else(|| self.start_of(id));
-                let goal = self.goals.get(&id).copied().unwrap_or(pos);
-                vec![
-                    "--start".into(),
-                    format!("{},{}", pos.x, pos.y),
-                    "--goal".into(),
-                    format!("{},{}", goal.x, goal.y),
-                    "--map-file".into(),
-                    self.work_dir.join("map.map").display().to_string(),
-                ]
-            }
-            (Some(cells), None) => {
-                vec![self.write_resume_file(g, &suffix, &ids, cells)?.display().to_string()]
-            }
-        };
+        // A restarted agent reads the same scenario (it must know the whole fleet to keep clear
+        // of peers it has not heard from yet) and resumes where its robots stopped.
+        let mut args = self.source.to_args();
         match single {
             Some(id) => args.extend(["--robot".into(), id.to_string()]),
             None => args.extend(["--robots".into(), robots_arg(&ids)]),
+        }
+        for (id, pos) in resume_at.into_iter().flatten() {
+            let cell = format!("{},{}", pos.x, pos.y);
+            args.extend(["--resume-at".into(), if single.is_some() { cell } else { format!("{id}:{cell}") }]);
         }
         let id_part = single.map_or_else(|| robots::ID_PLACEHOLDER.to_string(), |id| id.to_string());
         let stats = self.work_dir.join(format!("agent-{id_part}{suffix}.stats.json"));
@@ -432,29 +421,6 @@ impl Fleet {
     /// Robot `id`'s start cell in the scenario.
     fn start_of(&self, id: u32) -> Pos {
         self.robots.iter().find(|r| r.0 == id).map_or(Pos::new(0, 0), |r| r.1)
-    }
-
-    /// A scenario file of group `g`'s robots starting at `cells` (their last reported cells),
-    /// on the run's map file, for restarting a process of several robots.
-    fn write_resume_file(
-        &self,
-        g: usize,
-        suffix: &str,
-        ids: &[u32],
-        cells: &BTreeMap<u32, Pos>,
-    ) -> Result<PathBuf, String> {
-        let mut text = format!("name = \"agent-group-{g}{suffix} resumed\"\n[map]\nfile = \"map.map\"\n");
-        for &id in ids {
-            let start = cells.get(&id).copied().unwrap_or_else(|| self.start_of(id));
-            let goal = self.goals.get(&id).copied().unwrap_or(start);
-            text.push_str(&format!(
-                "\n[[robots]]\nid = {id}\nstart = [{}, {}]\ngoal = [{}, {}]\n",
-                start.x, start.y, goal.x, goal.y
-            ));
-        }
-        let path = self.work_dir.join(format!("agent-group-{g}{suffix}.resume.toml"));
-        std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))?;
-        Ok(path)
     }
 
     /// Starts the fleet, then loops until every live robot arrived, the tick limit, or the
