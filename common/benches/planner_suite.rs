@@ -165,7 +165,16 @@ fn anytime(inst: &Instance, refiner: Refiner, seed: u64, budget: Duration) -> An
     let cfg = AnytimeConfig {
         time_limit: if max_iterations.is_some() { Duration::from_secs(600) } else { budget },
         seed,
-        lns: LnsConfig { refiner, max_iterations, ..LnsConfig::default() },
+        lns: {
+            let mut l = LnsConfig { refiner, max_iterations, ..LnsConfig::default() };
+            if let Some(b) = std::env::var("PLANNER_SUITE_BATCH").ok().and_then(|v| v.parse().ok()) {
+                l.batch = b;
+            }
+            if let Ok(v) = std::env::var("PLANNER_SUITE_SIZES") {
+                l.group_sizes = v.split(',').filter_map(|x| x.parse().ok()).collect();
+            }
+            l
+        },
         swap: true,
     };
     let cpu = cpu_ms();

@@ -6,7 +6,6 @@
 
 use crate::grid::{CellId, Grid, Pos};
 use std::collections::HashMap;
-use std::collections::VecDeque;
 use std::sync::{Arc, Mutex};
 
 /// Marker for cells that cannot reach the goal (or are blocked).
@@ -22,18 +21,31 @@ pub struct DistanceTable {
 impl DistanceTable {
     /// Breadth-first search outward from `target` (distances are symmetric on a 4-grid).
     pub fn from_target(grid: &Grid, target: CellId) -> Self {
-        let mut dist = vec![UNREACHABLE; grid.cell_count()];
-        let mut queue = VecDeque::new();
-        if grid.is_free_id(target) {
+        let cells = grid.cell_count();
+        let mut dist = vec![UNREACHABLE; cells];
+        // every cell enters the queue at most once: a plain vector with a read index
+        let mut queue: Vec<u32> = Vec::with_capacity(cells);
+        if target < cells && grid.is_free_id(target) {
             dist[target] = 0;
-            queue.push_back(target);
+            queue.push(target as u32);
         }
-        while let Some(c) = queue.pop_front() {
+        let w = grid.width() as usize;
+        let mut head = 0;
+        while let Some(&c) = queue.get(head) {
+            head += 1;
+            let c = c as usize;
             let next = dist[c] + 1;
-            for n in grid.neighbors(c) {
-                if dist[n] == UNREACHABLE {
+            let x = c % w;
+            let around = [
+                (c >= w).then(|| c.wrapping_sub(w)),
+                (x + 1 < w).then_some(c + 1),
+                (c + w < cells).then_some(c + w),
+                (x > 0).then(|| c.wrapping_sub(1)),
+            ];
+            for n in around.into_iter().flatten() {
+                if dist[n] == UNREACHABLE && grid.is_free_id(n) {
                     dist[n] = next;
-                    queue.push_back(n);
+                    queue.push(n as u32);
                 }
             }
         }

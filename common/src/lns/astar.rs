@@ -12,7 +12,7 @@ use std::collections::{BinaryHeap, HashMap, HashSet};
 use std::hash::{BuildHasherDefault, Hasher};
 
 /// A multiplicative hasher for the `u64` state keys (std's default is far slower here).
-#[derive(Default)]
+#[derive(Clone, Default)]
 pub struct KeyHasher(u64);
 
 impl Hasher for KeyHasher {
@@ -65,7 +65,7 @@ fn later_first(t: u32) -> u32 {
 
 /// The buffers of the search, kept between calls so that an LNS iteration allocates nothing
 /// but the paths it returns.
-#[derive(Default)]
+#[derive(Clone, Default)]
 pub struct Searcher {
     open: BinaryHeap<Entry>,
     /// cell, tick, parent
@@ -216,7 +216,19 @@ impl Searcher {
         // from this tick on nothing moves any more: every free interval is endless
         let still = (q.table.horizon() as u32).max(q.t0) + 1;
         let last_departure = if e == u32::MAX { t.max(still) } else { e };
-        while d <= last_departure && q.table.blocked(cell, next, d) {
+        while d <= last_departure {
+            // skip the ticks at which `next` is taken in one go, then test the swap
+            let free = q.table.next_free(next, d + 1);
+            if free == u32::MAX {
+                return;
+            }
+            if free > d + 1 {
+                d = free - 1;
+                continue;
+            }
+            if !q.table.blocked(cell, next, d) {
+                break;
+            }
             d += 1;
         }
         if d > last_departure {

@@ -34,6 +34,7 @@ use path_select::SelectSolver;
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_xoshiro::Xoshiro256PlusPlus;
+use rayon::prelude::*;
 use std::collections::HashSet;
 use std::sync::Arc;
 use std::time::Instant;
@@ -78,6 +79,10 @@ pub struct LnsConfig {
     pub sweeps: usize,
     /// Stop after this many iterations (`None`: only the deadline stops it).
     pub max_iterations: Option<usize>,
+    /// Neighbourhoods re-planned per round, side by side on the worker threads (each against
+    /// the plan as the round began); their results are merged in order, a later one only when
+    /// it still fits the earlier ones. The plan depends on this number, never on the threads.
+    pub batch: usize,
 }
 
 impl Default for LnsConfig {
@@ -92,6 +97,7 @@ impl Default for LnsConfig {
             reads: 16,
             sweeps: 200,
             max_iterations: None,
+            batch: 1,
         }
     }
 }
@@ -125,6 +131,9 @@ pub struct LnsStats {
     pub searches_failed: u64,
     /// Expansions over all searches.
     pub expansions: u64,
+    /// Improving results of a round dropped because an earlier result of the same round had
+    /// changed robots they meet.
+    pub merge_conflicts: u64,
 }
 
 /// The instance being refined.
@@ -137,6 +146,7 @@ pub struct Instance<'a> {
     pub start_times: &'a [Time],
 }
 
+#[derive(Clone)]
 struct State<'a> {
     adj: Adjacency,
     dist: Vec<Arc<DistanceTable>>,
@@ -275,6 +285,99 @@ impl State<'_> {
     }
 }
 
+/// One neighbourhood of a round: its rule and size arm (for the adaptive weights), its robots
+/// and the seed of its own generator.
+struct Job {
+    rule: usize,
+    size_arm: usize,
+    group: Vec<usize>,
+    seed: u64,
+}
+
+/// What re-planning one neighbourhood gave: its new paths (group order) when they cost less.
+struct Outcome {
+    new: Option<Vec<Vec<u32>>>,
+    old_cost: u64,
+    stats: LnsStats,
+}
+
+impl LnsStats {
+    /// Add the per-move counters of `o` (the ones [`qubo_step`] keeps).
+    fn add(&mut self, o: &LnsStats) {
+        self.qubo_beat_pp += o.qubo_beat_pp;
+        self.qubo_beyond_pp_soc += o.qubo_beyond_pp_soc;
+        self.qubo_vars_max = self.qubo_vars_max.max(o.qubo_vars_max);
+        for k in 0..3 {
+            self.qubo_solves[k] += o.qubo_solves[k];
+        }
+        self.qubo_presolved += o.qubo_presolved;
+    }
+}
+
+impl State<'_> {
+    /// Re-plan `job.group` against everyone else; the table is left as it was.
+    fn attempt(&mut self, job: &Job, cfg: &LnsConfig) -> Outcome {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(job.seed);
+        let mut stats = LnsStats::default();
+        let group = &job.group;
+        let old: Vec<Vec<u32>> = group.iter().map(|&r| self.paths[r].clone()).collect();
+        let old_cost = group_cost(&old);
+        self.take_out(group);
+        let new = match cfg.refiner {
+            Refiner::Pp => {
+                let mut order: Vec<usize> = (0..group.len()).collect();
+                order.shuffle(&mut rng);
+                let robots: Vec<usize> = order.iter().map(|&i| group[i]).collect();
+                let pass = self.pass(&robots, false, &|_| Vec::new());
+                pass.complete().then(|| {
+                    let mut out = vec![Vec::new(); group.len()];
+                    for (k, p) in pass.paths.into_iter().enumerate() {
+                        out[order[k]] = p.unwrap_or_default();
+                    }
+                    out
+                })
+            }
+            Refiner::Qubo => Some(qubo_step(self, group, &old, cfg, &mut rng, &mut stats)),
+            Refiner::None => None,
+        };
+        self.put_in(group, None);
+        let new = new.filter(|p| group_cost(p) < old_cost);
+        Outcome { new, old_cost, stats }
+    }
+
+    /// The group's paths are in the table: do `new` (group order) fit everyone else?
+    fn fits(&mut self, group: &[usize], new: &[Vec<u32>]) -> bool {
+        for &r in group {
+            let p = std::mem::take(&mut self.paths[r]);
+            self.table.remove(r as u32, &p);
+            self.paths[r] = p;
+        }
+        let ok = new.iter().all(|p| {
+            p.windows(2).enumerate().all(|(t, w)| !self.table.blocked(w[0], w[1], t as u32))
+                && p.first().is_some_and(|&c| self.table.at(c, 0) == crate::classical::pibt::NONE)
+                && p.last().is_some_and(|&g| self.table.free_from(g, p.len() as u32 - 1))
+        });
+        for &r in group {
+            let p = std::mem::take(&mut self.paths[r]);
+            self.table.add(r as u32, &p, true);
+            self.paths[r] = p;
+        }
+        ok
+    }
+
+    /// Swap the group's paths in the table for `new` (group order).
+    fn replace(&mut self, group: &[usize], new: &[Vec<u32>]) {
+        for &r in group {
+            let p = std::mem::take(&mut self.paths[r]);
+            self.table.remove(r as u32, &p);
+        }
+        for (&r, p) in group.iter().zip(new) {
+            self.table.add(r as u32, p, true);
+            self.paths[r] = p.clone();
+        }
+    }
+}
+
 fn group_cost(paths: &[Vec<u32>]) -> u64 {
     paths.iter().map(|p| p.len() as u64 - 1).sum()
 }
@@ -322,63 +425,87 @@ pub fn refine(
     let sizes: Vec<usize> = if cfg.group_sizes.is_empty() { vec![8] } else { cfg.group_sizes.clone() };
     let mut size_choice = Adaptive::new(sizes.len());
     let mut tabu = HashSet::new();
+    let batch = cfg.batch.max(1);
+    // one copy of the state per neighbourhood of a round, kept equal between rounds
+    let mut workers: Vec<State> = (1..batch).map(|_| state.clone()).collect();
     while cfg.refiner != Refiner::None
         && n > 0
         && soc > lb
         && Instant::now() < deadline
         && cfg.max_iterations.is_none_or(|m| stats.iterations < m as u64)
     {
-        stats.iterations += 1;
-        let rule = rules.pick(&mut rng);
-        let size_arm = size_choice.pick(&mut rng);
-        let size = sizes[size_arm].max(1);
-        let group = {
-            let ctx = Context {
-                adj: &state.adj,
-                table: &state.table,
-                paths: &state.paths,
-                dist: &state.dist,
-                junctions: &junctions,
+        let room = cfg.max_iterations.map_or(batch as u64, |m| m as u64 - stats.iterations);
+        let jobs: Vec<Job> = (0..batch.min(room as usize))
+            .map(|_| {
+                let rule = rules.pick(&mut rng);
+                let size_arm = size_choice.pick(&mut rng);
+                let ctx = Context {
+                    adj: &state.adj,
+                    table: &state.table,
+                    paths: &state.paths,
+                    dist: &state.dist,
+                    junctions: &junctions,
+                };
+                let group =
+                    neighbourhood::select(RULES[rule], &ctx, sizes[size_arm].max(1), &mut tabu, &mut rng);
+                Job { rule, size_arm, group, seed: rand::Rng::random(&mut rng) }
+            })
+            .collect();
+        let outcomes: Vec<Outcome> = {
+            let (first, rest) = jobs.split_first().map_or((None, &[][..]), |(f, r)| (Some(f), r));
+            let run_rest = |workers: &mut Vec<State>| -> Vec<Outcome> {
+                workers.par_iter_mut().zip(rest.par_iter()).map(|(w, job)| w.attempt(job, cfg)).collect()
             };
-            neighbourhood::select(RULES[rule], &ctx, size, &mut tabu, &mut rng)
-        };
-        let old: Vec<Vec<u32>> = group.iter().map(|&r| state.paths[r].clone()).collect();
-        let old_cost = group_cost(&old);
-        state.take_out(&group);
-        let new = match cfg.refiner {
-            Refiner::Pp => {
-                let mut order: Vec<usize> = (0..group.len()).collect();
-                order.shuffle(&mut rng);
-                let robots: Vec<usize> = order.iter().map(|&i| group[i]).collect();
-                let pass = state.pass(&robots, false, &|_| Vec::new());
-                pass.complete().then(|| {
-                    let mut out = vec![Vec::new(); group.len()];
-                    for (k, p) in pass.paths.into_iter().enumerate() {
-                        out[order[k]] = p.unwrap_or_default();
-                    }
-                    out
-                })
+            match first {
+                Some(job) if rest.is_empty() => vec![state.attempt(job, cfg)],
+                Some(job) => {
+                    let (a, mut b) = rayon::join(|| state.attempt(job, cfg), || run_rest(&mut workers));
+                    b.insert(0, a);
+                    b
+                }
+                None => Vec::new(),
             }
-            Refiner::Qubo => Some(qubo_step(&mut state, &group, &old, cfg, &mut rng, &mut stats)),
-            Refiner::None => None,
         };
-        let new_cost = new.as_ref().map_or(old_cost, |p| group_cost(p));
-        let improved = new_cost < old_cost;
-        let gain = if improved { old_cost - new_cost } else { 0 };
-        state.put_in(&group, if improved { new } else { None });
-        soc -= gain;
-        // a bigger group costs proportionally more: reward the gain per freed robot
-        let reward = gain as f64 / group.len().max(1) as f64;
-        rules.update(rule, reward);
-        size_choice.update(size_arm, reward);
-        if improved {
-            stats.accepted += 1;
-            stats.accepted_by_rule[rule] += 1;
-            match cfg.refiner {
-                Refiner::Qubo => stats.qubo_improved_soc += gain,
-                _ => stats.pp_improved_soc += gain,
+        let mut changed: HashSet<usize> = HashSet::new();
+        for (job, out) in jobs.iter().zip(outcomes) {
+            stats.iterations += 1;
+            stats.add(&out.stats);
+            let mut gain = 0;
+            if let Some(new) = out.new {
+                let fits = changed.is_empty() || {
+                    // planned against the round's starting plan: it must still fit the results
+                    // merged before it
+                    !job.group.iter().any(|r| changed.contains(r)) && state.fits(&job.group, &new)
+                };
+                if fits {
+                    gain = out.old_cost - group_cost(&new);
+                    for w in std::iter::once(&mut state).chain(workers.iter_mut()) {
+                        w.replace(&job.group, &new);
+                    }
+                    changed.extend(job.group.iter().copied());
+                } else {
+                    stats.merge_conflicts += 1;
+                }
+            }
+            soc -= gain;
+            // a bigger group costs proportionally more: reward the gain per freed robot
+            let reward = gain as f64 / job.group.len().max(1) as f64;
+            rules.update(job.rule, reward);
+            size_choice.update(job.size_arm, reward);
+            if gain > 0 {
+                stats.accepted += 1;
+                stats.accepted_by_rule[job.rule] += 1;
+                match cfg.refiner {
+                    Refiner::Qubo => stats.qubo_improved_soc += gain,
+                    _ => stats.pp_improved_soc += gain,
+                }
             }
         }
+    }
+    for w in &workers {
+        state.searches += w.searches;
+        state.searches_failed += w.searches_failed;
+        state.expansions += w.expansions;
     }
     stats.soc_final = state.soc();
     stats.searches = state.searches;
@@ -498,11 +625,21 @@ mod tests {
     }
 
     fn run(refiner: Refiner, seed: u64, iterations: usize) -> (Vec<Vec<Pos>>, LnsStats, u64) {
+        run_batched(refiner, seed, iterations, 1)
+    }
+
+    fn run_batched(
+        refiner: Refiner,
+        seed: u64,
+        iterations: usize,
+        batch: usize,
+    ) -> (Vec<Vec<Pos>>, LnsStats, u64) {
         let (grid, starts, goals, first) = instance(60, seed);
         let distances = DistanceCache::new();
         let inst =
             Instance { grid: &grid, distances: &distances, starts: &starts, goals: &goals, start_times: &[] };
-        let cfg = LnsConfig { refiner, seed, max_iterations: Some(iterations), ..LnsConfig::default() };
+        let cfg =
+            LnsConfig { refiner, seed, max_iterations: Some(iterations), batch, ..LnsConfig::default() };
         let far = Instant::now() + std::time::Duration::from_secs(3600);
         let (paths, stats) = refine(&inst, &first, &cfg, far);
         let report = checker::check(&grid, &starts, &goals, &paths);
@@ -534,10 +671,25 @@ mod tests {
     fn same_seed_same_plan_whatever_the_thread_count() {
         let pool =
             |t: usize| rayon::ThreadPoolBuilder::new().num_threads(t).build().map_err(|e| e.to_string());
-        let one = pool(1).map(|p| p.install(|| run(Refiner::Qubo, 9, 150)));
-        let two = pool(2).map(|p| p.install(|| run(Refiner::Qubo, 9, 150)));
-        let (Ok(one), Ok(two)) = (one, two) else { panic!("no thread pool") };
-        assert_eq!(one.0, two.0);
-        assert_eq!(one.1, two.1);
+        for batch in [1, 3] {
+            let one = pool(1).map(|p| p.install(|| run_batched(Refiner::Qubo, 9, 150, batch)));
+            let two = pool(2).map(|p| p.install(|| run_batched(Refiner::Qubo, 9, 150, batch)));
+            let (Ok(one), Ok(two)) = (one, two) else { panic!("no thread pool") };
+            assert_eq!(one.0, two.0, "batch {batch}");
+            assert_eq!(one.1, two.1, "batch {batch}");
+        }
+    }
+
+    /// Rounds of several neighbourhoods planned side by side: the merged plan is valid (the
+    /// checker runs in `run_batched`), improves, and the iteration count is exact.
+    #[test]
+    fn batched_rounds_stay_valid_and_improve() {
+        for refiner in [Refiner::Pp, Refiner::Qubo] {
+            let (_, stats, soc) = run_batched(refiner, 4, 301, 4);
+            assert_eq!(stats.iterations, 301, "{}", refiner.name());
+            assert_eq!(soc, stats.soc_final, "{}", refiner.name());
+            assert!(stats.soc_final < stats.soc_first, "{}: {stats:?}", refiner.name());
+            assert_eq!(stats.qubo_improved_soc + stats.pp_improved_soc, stats.soc_first - stats.soc_final);
+        }
     }
 }

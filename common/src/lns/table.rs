@@ -3,8 +3,10 @@
 //!
 //! A path is a list of cells from tick 0 that ends when its robot arrives at its goal for good;
 //! from then on the robot is *parked* there. Per cell the table keeps the occupant of each tick
-//! up to the last visit, plus the parked robot. Size: the sum of the path lengths plus one entry
-//! per cell.
+//! up to the last visit, plus the parked robot, and the taken ticks as sorted runs (so that the
+//! ends of free and taken stretches, which SIPP asks for all the time, are binary searches
+//! instead of scans over long waits). Size: the sum of the path lengths plus a few entries per
+//! cell.
 
 use crate::classical::pibt::NONE;
 
@@ -12,6 +14,9 @@ use crate::classical::pibt::NONE;
 #[derive(Clone, Debug)]
 pub struct PathTable {
     occupant: Vec<Vec<u32>>,
+    /// Per cell: the maximal runs `(first, last)` of ticks at which `occupant` holds a robot,
+    /// sorted.
+    runs: Vec<Vec<(u32, u32)>>,
     /// Per cell: the robot parked there and the tick it parks from (`NONE` when nobody).
     parked: Vec<(u32, u32)>,
     /// `lengths[l]`: cells whose record is `l` ticks long (`l >= 1`).
@@ -24,6 +29,7 @@ impl PathTable {
     pub fn new(cells: usize) -> Self {
         PathTable {
             occupant: vec![Vec::new(); cells],
+            runs: vec![Vec::new(); cells],
             parked: vec![(NONE, NONE); cells],
             lengths: Vec::new(),
             longest: 0,
@@ -57,7 +63,11 @@ impl PathTable {
             if before <= t {
                 cell.resize(t + 1, NONE);
             }
+            let was_free = cell[t] == NONE;
             cell[t] = robot;
+            if was_free {
+                take(&mut self.runs[c as usize], t as u32);
+            }
             self.count(before, before.max(t + 1));
         }
         if park && let Some(&last) = path.last() {
@@ -72,6 +82,7 @@ impl PathTable {
             let before = cell.len();
             if cell.get(t) == Some(&robot) {
                 cell[t] = NONE;
+                free(&mut self.runs[c as usize], t as u32);
             }
             while cell.last() == Some(&NONE) {
                 cell.pop();
@@ -130,15 +141,27 @@ impl PathTable {
     /// (`u32::MAX`: free for good). `t` must be a free tick of `cell`.
     pub fn safe_end(&self, cell: u32, t: u32) -> u32 {
         let c = cell as usize;
-        let rec = &self.occupant[c];
-        let from = t as usize + 1;
-        if from < rec.len()
-            && let Some(k) = rec[from..].iter().position(|&r| r != NONE)
-        {
-            return (from + k) as u32 - 1;
+        let runs = &self.runs[c];
+        let i = runs.partition_point(|&(a, _)| a <= t);
+        if let Some(&(a, _)) = runs.get(i) {
+            return a - 1;
         }
         let (r, park) = self.parked[c];
         if r != NONE && park > t { park - 1 } else { u32::MAX }
+    }
+
+    /// The first tick `>= t` at which `cell` is free (`u32::MAX`: never again, someone is
+    /// parked there from before the next free tick).
+    pub fn next_free(&self, cell: u32, t: u32) -> u32 {
+        let c = cell as usize;
+        let runs = &self.runs[c];
+        let i = runs.partition_point(|&(a, _)| a <= t);
+        let k = match i.checked_sub(1).map(|j| runs[j]) {
+            Some((_, b)) if b >= t => b + 1,
+            _ => t,
+        };
+        let (r, park) = self.parked[c];
+        if r != NONE && k >= park { u32::MAX } else { k }
     }
 
     /// Ticks up to which anything is recorded (after that only parked robots remain).
@@ -153,9 +176,90 @@ impl PathTable {
     }
 }
 
+/// Tick `t` of a cell became taken: extend or join the runs around it.
+fn take(runs: &mut Vec<(u32, u32)>, t: u32) {
+    let i = runs.partition_point(|&(a, _)| a <= t);
+    let left = i > 0 && runs[i - 1].1.wrapping_add(1) == t;
+    let right = i < runs.len() && runs[i].0 == t.wrapping_add(1);
+    match (left, right) {
+        (true, true) => {
+            runs[i - 1].1 = runs[i].1;
+            runs.remove(i);
+        }
+        (true, false) => runs[i - 1].1 = t,
+        (false, true) => runs[i].0 = t,
+        (false, false) => runs.insert(i, (t, t)),
+    }
+}
+
+/// Tick `t` of a cell became free: shorten or split the run holding it.
+fn free(runs: &mut Vec<(u32, u32)>, t: u32) {
+    let i = runs.partition_point(|&(a, _)| a <= t);
+    let Some(j) = i.checked_sub(1) else { return };
+    let (a, b) = runs[j];
+    if b < t {
+        return;
+    }
+    match (a == t, b == t) {
+        (true, true) => {
+            runs.remove(j);
+        }
+        (true, false) => runs[j].0 = t + 1,
+        (false, true) => runs[j].1 = t - 1,
+        (false, false) => {
+            runs[j].1 = t - 1;
+            runs.insert(j + 1, (t + 1, b));
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `safe_end` and `next_free` (read from the runs) against a tick-by-tick reading of `at`
+    /// (read from the records), while random paths, overlapping ones included, are added and
+    /// taken out again.
+    #[test]
+    fn interval_queries_match_tick_by_tick() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(3);
+        let mut t = PathTable::new(4);
+        let mut live: Vec<(u32, Vec<u32>)> = Vec::new();
+        let mut checked = 0;
+        for round in 0..300u32 {
+            if live.len() > 3 || (!live.is_empty() && rng.random::<bool>()) {
+                let (r, p) = live.swap_remove(rng.random_range(0..live.len()));
+                t.remove(r, &p);
+            } else {
+                let len = rng.random_range(1..50);
+                let mut c = rng.random_range(0..4u32);
+                let path: Vec<u32> = (0..len)
+                    .map(|_| {
+                        if rng.random::<f64>() < 0.2 {
+                            c = rng.random_range(0..4);
+                        }
+                        c
+                    })
+                    .collect();
+                t.add(round, &path, rng.random::<f64>() < 0.3);
+                live.push((round, path));
+            }
+            for cell in 0..4u32 {
+                for tick in 0..60u32 {
+                    let free_at = |x: u32| t.at(cell, x) == NONE;
+                    let next = (tick..200).find(|&x| free_at(x)).unwrap_or(u32::MAX);
+                    assert_eq!(t.next_free(cell, tick), if next >= 150 { u32::MAX } else { next });
+                    if free_at(tick) {
+                        let end = (tick..200).take_while(|&x| free_at(x)).last().unwrap_or(tick);
+                        assert_eq!(t.safe_end(cell, tick), if end >= 150 { u32::MAX } else { end });
+                        checked += 1;
+                    }
+                }
+            }
+        }
+        assert!(checked > 10_000, "{checked}");
+    }
 
     #[test]
     fn add_remove_and_parking() {

@@ -72,16 +72,22 @@ pub fn plan_anytime(
         }
     };
     let first_solution_ms = started.elapsed().as_secs_f64() * 1000.0;
-    let report = checker::check(grid, starts, goals, &first.paths);
-    if !report.feasible {
-        return unsolved(format!("LaCAM's plan failed the checker: {}", report.summary(3)), first.nodes);
-    }
     let inst = lns::Instance { grid, distances: &distances, starts, goals, start_times };
     let lns_cfg = LnsConfig { seed: cfg.seed, ..cfg.lns.clone() };
     let (refined, stats) = lns::refine(&inst, &first.paths, &lns_cfg, deadline);
-    let refined_ok = checker::check(grid, starts, goals, &refined).feasible;
+    // the refined plan is the one that leaves; LaCAM's is checked (after the budget, so the
+    // check costs no refinement time) only when the refined one fails
+    let paths = if checker::check(grid, starts, goals, &refined).feasible {
+        refined
+    } else {
+        let report = checker::check(grid, starts, goals, &first.paths);
+        if !report.feasible {
+            return unsolved(format!("LaCAM's plan failed the checker: {}", report.summary(3)), first.nodes);
+        }
+        first.paths
+    };
     AnytimePlan {
-        paths: if refined_ok { refined } else { first.paths },
+        paths,
         solved: true,
         reason: None,
         first_solution_ms,
