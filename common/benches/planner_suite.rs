@@ -10,6 +10,10 @@
 //! prioritised planning or by the path-selection QUBO. `random-32-32-20` is not in the repo:
 //! it is generated here (20% obstacles, seeded), with random starts and goals in its largest
 //! connected part.
+//!
+//! Environment: `PLANNER_SUITE_ITERS=N` stops the LNS after N iterations instead of at the
+//! budget, `PLANNER_SUITE_STATS=1` prints each anytime run's statistics to stderr,
+//! `PLANNER_SUITE_SIZES=4,8,16` and `PLANNER_SUITE_BATCH=K` set the LNS group sizes and batch.
 
 use qfleet_common::checker;
 use qfleet_common::classical::{LacamLimits, LacamResult, lacam};
