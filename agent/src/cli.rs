@@ -11,6 +11,7 @@ use qfleet_common::planner::PlannerConfig;
 use qfleet_common::planner::config::PlannerOverrides;
 use qfleet_common::scenario::{Scenario, ScenarioSource};
 use qfleet_common::wire::Encoding;
+use qfleet_net::regions::RegionGrid;
 use qfleet_net::{FleetKeys, Role, ZenohArgs};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -71,6 +72,19 @@ pub struct Args {
     /// Seed of the local planner.
     #[arg(long)]
     seed: Option<u64>,
+    /// Side in cells of the fleet's regions: states go on region keys and the agent hears only
+    /// the regions around it, plus every robot's beacon (0: off, every agent hears every state;
+    /// default: the scenario's [run] region_size, else 0). Fleet-wide: give every agent the same.
+    #[arg(long)]
+    region_size: Option<u32>,
+    /// The agent hears the regions within this many cells of its robot (default: the region
+    /// size, at least 3).
+    #[arg(long, requires = "region_size")]
+    region_radius: Option<u32>,
+    /// Ticks between a robot's beacons on the plain key (default: radius - 2; keep it below
+    /// radius - 1 or robots wait for far peers).
+    #[arg(long, requires = "region_size")]
+    beacon_ticks: Option<u64>,
     /// Payload encoding of what this agent publishes.
     #[arg(long, default_value = "bincode")]
     encoding: Encoding,
@@ -204,6 +218,16 @@ pub fn main() -> ExitCode {
     }
 }
 
+/// The fleet's region grid from the command line and the scenario's `[run]` section.
+fn region_grid(args: &Args, source: &RobotSource) -> Result<RegionGrid, String> {
+    let size =
+        args.region_size.or_else(|| source.scenario.as_ref().and_then(|s| s.run.region_size)).unwrap_or(0);
+    let default = RegionGrid::with_size(size);
+    let radius = args.region_radius.unwrap_or(default.radius);
+    let beacon = args.beacon_ticks.unwrap_or_else(|| u64::from(radius.saturating_sub(2).max(1)));
+    RegionGrid::new(size, radius, beacon).map_err(|e| format!("--region-radius/--beacon-ticks: {e}"))
+}
+
 /// One robot's outputs, resolved before the network comes up.
 struct RobotFiles {
     trajectory: Option<std::fs::File>,
@@ -242,6 +266,7 @@ fn robot_files(args: &Args, robots: &[RobotPlace]) -> Result<Vec<RobotFiles>, St
 fn run(args: Args) -> Result<(), String> {
     let ids = robot_ids(&args)?;
     let source = robot_source(&args, &ids)?;
+    let regions = region_grid(&args, &source)?;
     let tick_ms =
         args.tick_ms.or_else(|| source.scenario.as_ref().and_then(|s| s.run.tick_ms)).unwrap_or(100);
     if tick_ms == 0 {
@@ -268,11 +293,11 @@ fn run(args: Args) -> Result<(), String> {
         for robot in &robots {
             let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
             subs.push(
-                io::declare(&session, &keys, robot.id, time, tx)
+                io::declare(&session, &keys, robot.id, regions, time, tx.clone())
                     .await
                     .map_err(|e| format!("robot {}: cannot declare: {e}", robot.id))?,
             );
-            inboxes.push(rx);
+            inboxes.push((tx, rx));
         }
         let grid = match grid {
             Some(g) => g,
@@ -286,7 +311,7 @@ fn run(args: Args) -> Result<(), String> {
         let zid = session.zid().to_string();
         let (stop, stopped) = tokio::sync::watch::channel(false);
         let mut tasks = Vec::with_capacity(robots.len());
-        for ((robot, files), events) in robots.iter().zip(files).zip(inboxes) {
+        for ((robot, files), (tx, events)) in robots.iter().zip(files).zip(inboxes) {
             let settings = machine::Settings {
                 id: robot.id,
                 start: robot.start,
@@ -296,6 +321,7 @@ fn run(args: Args) -> Result<(), String> {
                 silence: Duration::from_millis(args.silence_ms.unwrap_or(3 * tick_ms)),
                 clock_origin_ms: args.clock_origin_ms,
                 zid: zid.clone(),
+                regions,
                 fleet: fleet.clone(),
             };
             tracing::info!(robot = robot.id, start = %robot.start, goal = %robot.goal, tick_ms, encoding = %args.encoding, zid = %settings.zid, "agent up");
@@ -306,6 +332,7 @@ fn run(args: Args) -> Result<(), String> {
                 keys: keys.clone(),
                 encoding: args.encoding,
                 time,
+                area: tokio::sync::Mutex::new(io::AreaSubscriptions::new(&session, &keys, time, tx)),
             };
             let mut stopped = stopped.clone();
             let shutdown = async move {

@@ -47,6 +47,9 @@ pub struct RunOptions {
     pub lead_ms: Option<u64>,
     pub planner: Option<FleetPlanner>,
     pub seed: Option<u64>,
+    /// The fleet's region side in cells (0: off; default: `[run] region_size`, else
+    /// [`qfleet_net::regions::DEFAULT_SIZE`]).
+    pub region_size: Option<u32>,
     pub fleet: Option<String>,
     /// Replaces the scenario's `[[faults]]` when given.
     pub faults: Option<Vec<FaultSection>>,
@@ -85,6 +88,7 @@ pub struct Settings {
     /// Robots per agent process: the robots, in scenario order, go K at a time into
     /// ceil(n / K) `qfleet-agent --robots` processes; 1 is one `--robot` process per robot.
     pub agents_per_process: usize,
+    pub region_size: u32,
 }
 
 impl Settings {
@@ -106,6 +110,7 @@ impl Settings {
                 .agents_per_process
                 .or(run.agents_per_process.map(std::num::NonZeroUsize::get))
                 .unwrap_or(1),
+            region_size: opts.region_size.or(run.region_size).unwrap_or(qfleet_net::regions::DEFAULT_SIZE),
         }
     }
 }
@@ -390,6 +395,8 @@ impl Fleet {
             self.settings.tick_ms.to_string(),
             "--seed".into(),
             self.settings.seed.to_string(),
+            "--region-size".into(),
+            self.settings.region_size.to_string(),
             "--stats-out".into(),
             stats.display().to_string(),
         ]);
@@ -757,6 +764,7 @@ fn finish(
         agents_per_process: settings.agents_per_process,
         process_faults: fleet.process_faults.clone(),
     };
+    report.traffic.region_size = settings.region_size;
     report.trajectories = report::TrajectoriesReport {
         source: source.to_string(),
         missed_ticks: executed.gaps,

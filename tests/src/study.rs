@@ -770,6 +770,7 @@ mod tests {
             stranger: None,
             trajectories: crate::report::TrajectoriesReport::default(),
             processes: Default::default(),
+            traffic: crate::report::TrafficReport::default(),
         }
     }
 

@@ -31,6 +31,9 @@ pub struct RunSection {
     /// Robots per agent process (`qfleet-agent --robots`): the runner starts ceil(n / K)
     /// agent processes of K robots each, sharing one Zenoh session per process. Default 1.
     pub agents_per_process: Option<std::num::NonZeroUsize>,
+    /// Side in cells of the regions robots' states are partitioned by, so an agent hears only
+    /// the robots around it (and every robot's beacon now and then); 0 turns regions off.
+    pub region_size: Option<u32>,
 }
 
 /// One `[[faults]]` entry: `action` (e.g. `kill-coordinator`, `kill-agent:3`) applied at `tick`.
