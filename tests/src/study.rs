@@ -769,6 +769,7 @@ mod tests {
             secure: false,
             stranger: None,
             trajectories: crate::report::TrajectoriesReport::default(),
+            processes: Default::default(),
             traffic: crate::report::TrafficReport::default(),
         }
     }
