@@ -10,7 +10,7 @@ use qfleet_common::planner::PlannerConfig;
 use qfleet_common::planner::config::PlannerOverrides;
 use qfleet_common::scenario::{Scenario, ScenarioSource};
 use qfleet_common::wire::Encoding;
-use qfleet_net::regions::RegionGrid;
+use qfleet_net::regions::{DEFAULT_SIZE, RegionGrid};
 use qfleet_net::{FleetKeys, Role, ZenohArgs};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -63,7 +63,7 @@ pub struct Args {
     seed: Option<u64>,
     /// Side in cells of the fleet's regions: states go on region keys and the agent hears only
     /// the regions around it, plus every robot's beacon (0: off, every agent hears every state;
-    /// default: the scenario's [run] region_size, else 0). Fleet-wide: give every agent the same.
+    /// default: the scenario's [run] region_size, else 8). Fleet-wide: give every agent the same.
     #[arg(long)]
     region_size: Option<u32>,
     /// The agent hears the regions within this many cells of its robot (default: the region
@@ -168,8 +168,10 @@ pub fn main() -> ExitCode {
 
 /// The fleet's region grid from the command line and the scenario's `[run]` section.
 fn region_grid(args: &Args, source: &RobotSource) -> Result<RegionGrid, String> {
-    let size =
-        args.region_size.or_else(|| source.scenario.as_ref().and_then(|s| s.run.region_size)).unwrap_or(0);
+    let size = args
+        .region_size
+        .or_else(|| source.scenario.as_ref().and_then(|s| s.run.region_size))
+        .unwrap_or(DEFAULT_SIZE);
     let default = RegionGrid::with_size(size);
     let radius = args.region_radius.unwrap_or(default.radius);
     let beacon = args.beacon_ticks.unwrap_or_else(|| u64::from(radius.saturating_sub(2).max(1)));

@@ -50,7 +50,7 @@ async fn a_forged_heartbeat_without_the_token_changes_nothing() {
     );
     let connect = ZenohArgs { connect: vec![endpoint.clone()], ..Default::default() };
     let stranger = qfleet_net::config::open(&connect, Role::Observer).await.expect("open stranger session");
-    let states = coordinator.declare_subscriber(keys.state(0)).await.expect("subscribe");
+    let states = coordinator.declare_subscriber(keys.robot_states(0)).await.expect("subscribe");
 
     let started = Instant::now();
     let tick_of = |at: Instant| 100 + (at.duration_since(started).as_millis() / 50) as u64;

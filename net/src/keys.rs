@@ -45,6 +45,11 @@ impl FleetKeys {
         format!("{}/robot/*/state/{region}", self.prefix)
     }
 
+    /// `robot/{id}/state/**`: robot `id`'s states on any key.
+    pub fn robot_states(&self, id: u32) -> String {
+        format!("{}/robot/{id}/state/**", self.prefix)
+    }
+
     /// `robot/*/state/**`: every robot's state, on the plain key or any region's (what the
     /// coordinator hears).
     pub fn all_states(&self) -> String {

@@ -51,8 +51,8 @@ pub struct RegionGrid {
     pub beacon: u64,
 }
 
-/// The fleet's default region side, in cells (0: regions off).
-pub const DEFAULT_SIZE: u32 = 0;
+/// The fleet's default region side, in cells (0 turns regions off).
+pub const DEFAULT_SIZE: u32 = 8;
 
 impl Default for RegionGrid {
     fn default() -> Self {
