@@ -8,7 +8,13 @@
 //! short so a frozen process is noticed within about half a second.
 //!
 //! With `--zenoh-config FILE` the file is the whole configuration (for example peers or clients
-//! of `zenohd` routers across machines); explicit `--listen` / `--connect` flags are added on top.
+//! of `zenohd` routers across machines); explicit `--listen` / `--connect` / `--zenoh-mode` flags
+//! are applied on top.
+//!
+//! `--zenoh-mode client` is the deployment Zenoh recommends for large fleets: the process is a
+//! client of the routers given with `--connect`, listens on nothing and takes no part in gossip,
+//! so n processes hold n links to the routers instead of a full mesh of n² / 2. [`router_config`]
+//! is the configuration of such a router (the scenario runner opens one in its own process).
 
 use std::path::PathBuf;
 
@@ -41,9 +47,32 @@ pub fn free_loopback_port() -> std::io::Result<u16> {
 /// Link lease of the embedded default, in milliseconds.
 pub const DEFAULT_LEASE_MS: u64 = 500;
 
+/// How a process joins the Zenoh network (`--zenoh-mode`).
+#[derive(Copy, Clone, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum ZenohMode {
+    /// A peer: listens, connects, and links to every peer gossip tells it about (a full mesh).
+    #[default]
+    Peer,
+    /// A client of the routers given with `--connect`: one link per router, listens on nothing.
+    Client,
+}
+
+impl ZenohMode {
+    fn json(self) -> &'static str {
+        match self {
+            ZenohMode::Peer => "\"peer\"",
+            ZenohMode::Client => "\"client\"",
+        }
+    }
+}
+
 /// Command-line flags every qfleet process accepts for its Zenoh session.
 #[derive(clap::Args, Clone, Debug, Default)]
 pub struct ZenohArgs {
+    /// Zenoh mode: `peer` (a full mesh over gossip, the embedded default) or `client` (of the
+    /// Zenoh routers given with --connect; listens on nothing).
+    #[arg(long = "zenoh-mode", value_name = "MODE", value_enum)]
+    pub mode: Option<ZenohMode>,
     /// Endpoint to listen on (repeatable), e.g. tcp/127.0.0.1:7481.
     #[arg(long = "listen", value_name = "ENDPOINT")]
     pub listen: Vec<String>,
@@ -67,6 +96,8 @@ pub enum NetError {
     ConfigFile { path: String, reason: String },
     #[error("invalid Zenoh setting {key} = {value}: {reason}")]
     Setting { key: String, value: String, reason: String },
+    #[error("--zenoh-mode client: {0}")]
+    Client(&'static str),
     #[error("cannot open the Zenoh session: {0}")]
     Open(String),
     #[error(transparent)]
@@ -96,6 +127,14 @@ pub fn build_config(args: &ZenohArgs, role: Role) -> Result<zenoh::Config, NetEr
 }
 
 fn unsecured_config(args: &ZenohArgs, role: Role) -> Result<zenoh::Config, NetError> {
+    if args.mode == Some(ZenohMode::Client) {
+        if !args.listen.is_empty() {
+            return Err(NetError::Client("a client listens on nothing; drop --listen"));
+        }
+        if args.connect.is_empty() && args.zenoh_config.is_none() {
+            return Err(NetError::Client("give the routers to connect to with --connect ENDPOINT"));
+        }
+    }
     let tls = |endpoints: &[String]| -> Vec<String> {
         if args.secure.is_some() {
             endpoints.iter().map(|e| crate::secure::tls_endpoint(e)).collect()
@@ -112,12 +151,19 @@ fn unsecured_config(args: &ZenohArgs, role: Role) -> Result<zenoh::Config, NetEr
         if !args.connect.is_empty() {
             set(&mut config, "connect/endpoints", &json_list(&tls(&args.connect)))?;
         }
+        if let Some(mode) = args.mode {
+            set(&mut config, "mode", mode.json())?;
+        }
         return Ok(config);
     }
-    let (listen, connect) = default_endpoints(args, role);
+    let mode = args.mode.unwrap_or_default();
+    let (listen, connect) = match mode {
+        ZenohMode::Peer => default_endpoints(args, role),
+        ZenohMode::Client => (Vec::new(), args.connect.clone()),
+    };
     let (listen, connect) = (tls(&listen), tls(&connect));
     let mut config = zenoh::Config::default();
-    set(&mut config, "mode", "\"peer\"")?;
+    set(&mut config, "mode", mode.json())?;
     set(&mut config, "listen/endpoints", &json_list(&listen))?;
     set(&mut config, "connect/endpoints", &json_list(&connect))?;
     set(&mut config, "scouting/multicast/enabled", "false")?;
@@ -128,6 +174,25 @@ fn unsecured_config(args: &ZenohArgs, role: Role) -> Result<zenoh::Config, NetEr
         "connect/retry",
         "{ period_init_ms: 50, period_max_ms: 250, period_increase_factor: 1.5 }",
     )?;
+    set(&mut config, "transport/link/tx/lease", &DEFAULT_LEASE_MS.to_string())?;
+    set(&mut config, "transport/link/tx/keep_alive", "4")?;
+    if mode == ZenohMode::Client {
+        // A client's first connection waits for its router (the default gives up at once), and
+        // reconnects are retried as above.
+        set(&mut config, "connect/timeout_ms", "10000")?;
+    }
+    Ok(config)
+}
+
+/// The configuration of a Zenoh router for a fleet of clients: listens on `listen`, connects to
+/// nothing, no multicast scouting, the embedded default's short lease (a dead client's tokens
+/// are withdrawn within about half a second).
+pub fn router_config(listen: &[String]) -> Result<zenoh::Config, NetError> {
+    let mut config = zenoh::Config::default();
+    set(&mut config, "mode", "\"router\"")?;
+    set(&mut config, "listen/endpoints", &json_list(listen))?;
+    set(&mut config, "connect/endpoints", "[]")?;
+    set(&mut config, "scouting/multicast/enabled", "false")?;
     set(&mut config, "transport/link/tx/lease", &DEFAULT_LEASE_MS.to_string())?;
     set(&mut config, "transport/link/tx/keep_alive", "4")?;
     Ok(config)
@@ -188,5 +253,52 @@ mod tests {
         let err = build_config(&args, Role::Agent).unwrap_err().to_string();
         assert!(err.contains("bad.json5"), "{err}");
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn client_mode_connects_to_the_routers_and_listens_on_nothing() {
+        let args = ZenohArgs {
+            mode: Some(ZenohMode::Client),
+            connect: vec!["tcp/127.0.0.1:7999".into()],
+            ..Default::default()
+        };
+        for role in [Role::Coordinator, Role::Agent, Role::Observer] {
+            let config = build_config(&args, role).unwrap();
+            assert_eq!(config.get_json("mode").unwrap(), "\"client\"");
+            assert_eq!(config.get_json("listen/endpoints").unwrap(), "[]");
+            assert!(config.get_json("connect/endpoints").unwrap().contains("7999"));
+        }
+        let no_router = ZenohArgs { mode: Some(ZenohMode::Client), ..Default::default() };
+        let err = build_config(&no_router, Role::Agent).unwrap_err().to_string();
+        assert!(err.contains("--connect"), "{err}");
+        let listening = ZenohArgs { listen: vec!["tcp/127.0.0.1:1".into()], ..args.clone() };
+        let err = build_config(&listening, Role::Coordinator).unwrap_err().to_string();
+        assert!(err.contains("--listen"), "{err}");
+        // The default stays the peer mesh.
+        let peer = build_config(&ZenohArgs::default(), Role::Agent).unwrap();
+        assert_eq!(peer.get_json("mode").unwrap(), "\"peer\"");
+        let router = router_config(&["tcp/127.0.0.1:7998".into()]).unwrap();
+        assert_eq!(router.get_json("mode").unwrap(), "\"router\"");
+    }
+
+    #[test]
+    fn the_example_files_for_operators_are_valid_configurations() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/zenoh");
+        let mut seen = Vec::new();
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "json5") {
+                let args = ZenohArgs { zenoh_config: Some(path.clone()), ..Default::default() };
+                let config =
+                    build_config(&args, Role::Agent).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+                let mode = config.get_json("mode").unwrap();
+                seen.push((path.file_stem().unwrap().to_string_lossy().into_owned(), mode));
+            }
+        }
+        seen.sort();
+        let names: Vec<&str> = seen.iter().map(|(n, _)| n.as_str()).collect();
+        assert_eq!(names, ["client", "peer-to-router", "router"], "{seen:?}");
+        let modes: Vec<&str> = seen.iter().map(|(_, m)| m.as_str()).collect();
+        assert_eq!(modes, ["\"client\"", "\"peer\"", "\"router\""]);
     }
 }

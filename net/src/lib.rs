@@ -17,5 +17,5 @@ pub mod payload;
 pub mod process;
 pub mod secure;
 
-pub use config::{NetError, Role, ZenohArgs};
+pub use config::{NetError, Role, ZenohArgs, ZenohMode};
 pub use keys::FleetKeys;

@@ -27,6 +27,7 @@ async fn member(dir: Option<&Path>, role: Role, listen: Option<&str>, connect: &
         listen: listen.map(|l| vec![l.to_string()]).unwrap_or_default(),
         connect: vec![connect.to_string()],
         zenoh_config: None,
+        mode: None,
         secure: dir.map(Path::to_path_buf),
     };
     qfleet_net::config::open(&args, role).await.unwrap()

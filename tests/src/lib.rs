@@ -6,7 +6,8 @@
 //! trajectories); [`report`] and [`stats`] turn it into numbers, [`study`] into tables and
 //! plots, and [`progress`] shows it live. [`sim`] is the deterministic simulation of the
 //! protocol's state machines, without processes or Zenoh. [`stranger`] is the `forge` fault's
-//! uncredentialed session.
+//! uncredentialed session. [`topology`] is the run's network: a mesh of peers, or a router
+//! every process joins as a client.
 
 pub mod faults;
 pub mod process;
@@ -18,4 +19,5 @@ pub mod sim;
 pub mod stats;
 pub mod stranger;
 pub mod study;
+pub mod topology;
 pub mod trace;

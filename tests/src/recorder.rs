@@ -28,6 +28,7 @@ pub struct Recorder {
 /// `secure` is the observer's credentials folder of a secured run.
 pub fn session_config(listen: &str, connect: &str, secure: Option<&Path>) -> Result<zenoh::Config, String> {
     let args = ZenohArgs {
+        mode: None,
         listen: vec![listen.to_string()],
         connect: vec![connect.to_string()],
         zenoh_config: None,

@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
 /// The report of one run; the JSON keys are the documented interface.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Report {
     /// Every robot arrived and the executed trajectories have no violation at all.
     pub success: bool,
@@ -33,6 +33,10 @@ pub struct Report {
     /// The run's members authenticated each other over mutual TLS under the access policy.
     #[serde(default)]
     pub secure: bool,
+    /// How the fleet's processes reached each other: `mesh` (Zenoh peers) or `router` (Zenoh
+    /// clients of the run's router).
+    #[serde(default)]
+    pub topology: String,
     /// What the `forge` fault's stranger sent and read, when that fault was injected.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub stranger: Option<crate::stranger::StrangerReport>,
@@ -144,6 +148,7 @@ pub fn compute(inputs: &ReportInputs) -> Report {
         },
         stalls: inputs.agents.iter().map(|a| a.stalls).sum(),
         secure: false,
+        topology: String::new(),
         stranger: None,
         trajectories: TrajectoriesReport::default(),
     }
@@ -327,6 +332,9 @@ impl Report {
             ("stalls", self.stalls.to_string()),
         ];
         let mut rows = rows.to_vec();
+        if !self.topology.is_empty() {
+            rows.push(("topology", self.topology.clone()));
+        }
         if self.secure {
             rows.push(("secured", "mutual TLS + access control".to_string()));
         }
@@ -487,6 +495,7 @@ mod tests {
             "messages",
             "stalls",
             "secure",
+            "topology",
             "trajectories",
         ];
         expected.sort();

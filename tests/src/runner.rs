@@ -6,12 +6,13 @@
 //! lives in the run's own directory, so runs can go in parallel.
 
 use crate::faults::FaultSchedule;
-use crate::process::{Binaries, ChildGuard, ProcessError, free_port};
+use crate::process::{Binaries, ChildGuard};
 use crate::progress::{Progress, Snapshot};
-use crate::recorder::{Received, Recorder, session_config};
+use crate::recorder::{Received, Recorder};
 use crate::report::{self, Report, ReportInputs, Verdict};
 use crate::stats::{AgentStats, CoordinatorStats, read_json};
 use crate::stranger::Stranger;
+use crate::topology::Network;
 use crate::trace::{Executed, TraceEvent, TraceLine, TraceWriter, TrackedRobot, rebuild};
 use nix::sys::signal::Signal;
 use qfleet_common::Pos;
@@ -20,7 +21,7 @@ use qfleet_common::fleet::FleetName;
 use qfleet_common::mapfile::to_movingai;
 use qfleet_common::planner::config::{PlannerConfig, PlannerOverrides};
 use qfleet_common::scenario::run::{FaultAction, FaultSection};
-use qfleet_common::scenario::{FleetPlanner, Scenario};
+use qfleet_common::scenario::{FleetPlanner, Scenario, Topology};
 use qfleet_common::solution::Solution;
 use qfleet_common::wire::{Mode, StateMsg};
 use qfleet_net::clock::unix_ms_now as unix_ms;
@@ -58,6 +59,10 @@ pub struct RunOptions {
     /// Secured mode: credentials are created in the run directory and every member runs over
     /// mutual TLS with the fleet's access-control policy.
     pub secure: bool,
+    /// How the processes reach each other (default: the scenario's, else the mesh).
+    pub topology: Option<Topology>,
+    /// With the router topology: a `zenohd` to run as the router instead of the in-process one.
+    pub router_bin: Option<PathBuf>,
 }
 
 /// Default tick length when neither the flags nor the scenario give one.
@@ -79,6 +84,7 @@ pub struct Settings {
     pub lead_ms: Option<u64>,
     pub planner: Option<FleetPlanner>,
     pub seed: u64,
+    pub topology: Topology,
 }
 
 impl Settings {
@@ -96,6 +102,7 @@ impl Settings {
             lead_ms: opts.lead_ms.or(run.lead_ms),
             planner: opts.planner.or(run.planner),
             seed: opts.seed.or(run.seed).unwrap_or(1),
+            topology: opts.topology.or(run.topology).unwrap_or_default(),
         }
     }
 }
@@ -164,16 +171,30 @@ pub fn run(source: &Source, opts: &RunOptions) -> Result<RunOutcome, String> {
         Some(b) => b.clone(),
         None => Binaries::locate().map_err(|e| e.to_string())?,
     };
+    if opts.secure && settings.topology == Topology::Router {
+        return Err("--secure with the router topology is not supported: the router would need its own \
+             certificate, and the members' access control checks the last hop (the router), not the \
+             sender; run a secured fleet as a mesh (--topology mesh)"
+            .into());
+    }
+    if opts.router_bin.is_some() && settings.topology != Topology::Router {
+        return Err("--router-bin needs --topology router".into());
+    }
+    let network = Network::start(settings.topology, opts.router_bin.as_deref(), &work_dir)?;
     let credentials =
         if opts.secure { Some(create_credentials(&scenario, &settings, &work_dir)?) } else { None };
     let mut fleet =
-        Fleet::new(source.clone(), &scenario, settings.clone(), binaries, &work_dir, credentials)?;
+        Fleet::new(source.clone(), &scenario, settings.clone(), binaries, &work_dir, credentials, network)?;
     let progress = Progress::new(&scenario.name, settings.max_ticks, opts.progress);
     let looped = fleet.drive(schedule, &progress);
     progress.finish();
     fleet.stop_all();
     let (trace, ended, unapplied) = looped?;
-    finish(scenario, settings, trace, ended, unapplied, &fleet, work_dir)
+    let outcome = finish(scenario, settings, trace, ended, unapplied, &fleet, work_dir);
+    if let Some(network) = fleet.network.take() {
+        network.close();
+    }
+    outcome
 }
 
 /// The processes of a run and what the run loop knows about them.
@@ -185,8 +206,8 @@ struct Fleet {
     /// `(id, start, start_time)` in scenario order.
     robots: Vec<(u32, Pos, u64)>,
     goals: BTreeMap<u32, Pos>,
-    coordinator_endpoint: String,
-    runner_endpoint: String,
+    /// The endpoints, and the router of the router topology (closed after every process).
+    network: Option<Network>,
     coordinators: Vec<ChildGuard>,
     agents: BTreeMap<u32, ChildGuard>,
     /// Agents the runner killed (their robots stay where they are).
@@ -215,13 +236,11 @@ impl Fleet {
         binaries: Binaries,
         work_dir: &Path,
         credentials: Option<PathBuf>,
+        network: Network,
     ) -> Result<Self, String> {
-        let port = |_| free_port().map_err(|e: ProcessError| e.to_string());
-        let coordinator_endpoint = format!("tcp/127.0.0.1:{}", port(0)?);
-        let runner_endpoint = format!("tcp/127.0.0.1:{}", port(1)?);
         let (tx, rx) = mpsc::channel();
         let observer = credentials.as_ref().map(|dir| dir.join(Member::Observer.common_name()));
-        let config = session_config(&runner_endpoint, &coordinator_endpoint, observer.as_deref())?;
+        let config = network.recorder_config(observer.as_deref())?;
         let recorder = Recorder::start(config, &settings.fleet, tx)?;
         Ok(Fleet {
             source,
@@ -230,8 +249,7 @@ impl Fleet {
             work_dir: work_dir.to_path_buf(),
             robots: scenario.robots.iter().map(|r| (r.id, r.start, r.start_time)).collect(),
             goals: scenario.robots.iter().map(|r| (r.id, r.goal)).collect(),
-            coordinator_endpoint,
-            runner_endpoint,
+            network: Some(network),
             coordinators: Vec::new(),
             agents: BTreeMap::new(),
             dead: BTreeSet::new(),
@@ -256,6 +274,14 @@ impl Fleet {
         }
     }
 
+    /// The run's network (taken only after the run, to close it).
+    fn network_ref(&self) -> &Network {
+        match &self.network {
+            Some(network) => network,
+            None => unreachable!("the network is taken only after the run"),
+        }
+    }
+
     fn ms_since_start(&self, at: Instant) -> f64 {
         at.saturating_duration_since(self.start).as_secs_f64() * 1000.0
     }
@@ -274,8 +300,6 @@ impl Fleet {
         args.extend([
             "--fleet".into(),
             self.settings.fleet.clone(),
-            "--listen".into(),
-            self.coordinator_endpoint.clone(),
             "--tick-ms".into(),
             self.settings.tick_ms.to_string(),
             "--seed".into(),
@@ -287,6 +311,7 @@ impl Fleet {
             "--stats-out".into(),
             stats.display().to_string(),
         ]);
+        args.extend(self.network_ref().coordinator_args());
         args.extend(self.secure_args(&Member::Coordinator));
         if let Some(lead) = self.settings.lead_ms {
             args.extend(["--lead-ms".into(), lead.to_string()]);
@@ -327,10 +352,6 @@ impl Fleet {
             id.to_string(),
             "--fleet".into(),
             self.settings.fleet.clone(),
-            "--connect".into(),
-            self.coordinator_endpoint.clone(),
-            "--connect".into(),
-            self.runner_endpoint.clone(),
             "--tick-ms".into(),
             self.settings.tick_ms.to_string(),
             "--seed".into(),
@@ -341,6 +362,7 @@ impl Fleet {
         let trajectory = self.work_dir.join(format!("agent-{id}.trajectory.jsonl"));
         args.extend(["--trajectory-out".into(), trajectory.display().to_string()]);
         self.trajectories.insert(id, trajectory);
+        args.extend(self.network_ref().agent_args());
         args.extend(self.secure_args(&Member::Robot(id)));
         if let Some(silence) = self.settings.silence_ms {
             args.extend(["--silence-ms".into(), silence.to_string()]);
@@ -480,6 +502,10 @@ impl Fleet {
                     .push((agent.name().to_string(), self.work_dir.join(format!("agent-{id}{suffix}.log"))));
             }
         }
+        if let Some(name) = self.network.as_mut().and_then(Network::failed_router) {
+            let log = self.work_dir.join("zenohd.log");
+            failed.push((name, log));
+        }
         match failed.first() {
             None => Ok(()),
             Some((name, log)) => {
@@ -522,7 +548,7 @@ impl Fleet {
             FaultAction::NoCoordinator => {}
             FaultAction::Forge => {
                 if self.stranger.is_none() {
-                    let endpoints = [self.coordinator_endpoint.clone(), self.runner_endpoint.clone()];
+                    let endpoints = self.network_ref().entry_points();
                     self.stranger = Some(Stranger::join(&endpoints, &self.settings.fleet)?);
                 }
             }
@@ -666,6 +692,7 @@ fn finish(
         agents: &agents,
     });
     report.secure = fleet.credentials.is_some();
+    report.topology = settings.topology.to_string();
     report.trajectories = report::TrajectoriesReport {
         source: source.to_string(),
         missed_ticks: executed.gaps,

@@ -565,9 +565,7 @@ mod tests {
             windows: WindowsReport { planned: 3, plan_ms_p99: Some(4.5), ..Default::default() },
             messages: MessagesReport { sent: 100, malformed_dropped: 0 },
             stalls: 2,
-            secure: false,
-            stranger: None,
-            trajectories: crate::report::TrajectoriesReport::default(),
+            ..Default::default()
         }
     }
 

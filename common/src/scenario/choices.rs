@@ -1,5 +1,6 @@
 //! The named choices a scenario file or a command-line flag can make: the MAPF solver of `plan`,
-//! the fleet coordinator's planner, the QUBO annealer and the penalty set.
+//! the fleet coordinator's planner, the QUBO annealer, the penalty set and the network topology
+//! of a fleet run.
 //!
 //! Each is a serde enum (so a bad value in a scenario file is a TOML error with its file, line
 //! and column) and parses from the same lowercase names on the command line ([`FromStr`]), with
@@ -103,6 +104,18 @@ pub enum PenaltyPreset {
 }
 choice!(PenaltyPreset, "penalty set", { Qfleet => "qfleet", Paper => "paper" });
 
+/// How the processes of a `qfleet-scenario run` fleet reach each other (`[run] topology`).
+#[derive(Copy, Clone, Debug, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Topology {
+    /// Every process a Zenoh peer, linked to every other by gossip (a full mesh).
+    #[default]
+    Mesh,
+    /// Every process a Zenoh client of one router the runner keeps up for the whole run.
+    Router,
+}
+choice!(Topology, "topology", { Mesh => "mesh", Router => "router" });
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -119,6 +132,9 @@ mod tests {
         }
         for name in FleetPlanner::NAMES {
             assert_eq!(name.parse::<FleetPlanner>().unwrap().to_string(), *name);
+        }
+        for name in Topology::NAMES {
+            assert_eq!(name.parse::<Topology>().unwrap().to_string(), *name);
         }
         for name in PenaltyPreset::NAMES {
             assert_eq!(name.parse::<PenaltyPreset>().unwrap().to_string(), *name);

@@ -14,7 +14,7 @@ pub mod run;
 pub mod source;
 pub mod validate;
 
-pub use choices::{Annealer, FleetPlanner, MapfSolver, PenaltyPreset};
+pub use choices::{Annealer, FleetPlanner, MapfSolver, PenaltyPreset, Topology};
 #[cfg(feature = "cli")]
 pub use source::ScenarioArgs;
 pub use source::ScenarioSource;

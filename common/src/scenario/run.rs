@@ -28,6 +28,9 @@ pub struct RunSection {
     pub planner: Option<super::FleetPlanner>,
     /// Seed handed to the coordinator and (offset by robot id) to the agents.
     pub seed: Option<u64>,
+    /// How the fleet's processes reach each other: `mesh` (Zenoh peers) or `router` (Zenoh
+    /// clients of a router the runner keeps up).
+    pub topology: Option<super::Topology>,
 }
 
 /// One `[[faults]]` entry: `action` (e.g. `kill-coordinator`, `kill-agent:3`) applied at `tick`.
@@ -235,5 +238,9 @@ mod tests {
         let run: RunSection = toml::from_str("tick_ms = 50\nfleet = \"a\"\n").unwrap();
         assert_eq!(run.tick_ms, Some(50));
         assert_eq!(run.fleet.as_deref(), Some("a"));
+        let run: RunSection = toml::from_str("topology = \"router\"\n").unwrap();
+        assert_eq!(run.topology, Some(super::super::Topology::Router));
+        let err = toml::from_str::<RunSection>("topology = \"star\"\n").unwrap_err().to_string();
+        assert!(err.contains("topology") && err.contains("router"), "{err}");
     }
 }

@@ -5,7 +5,7 @@ use clap::{Args, Parser, Subcommand};
 use qfleet_common::fleet::FleetName;
 use qfleet_common::render::{RunDrawing, save_run};
 use qfleet_common::scenario::run::{FAULT_ACTIONS, FaultSection};
-use qfleet_common::scenario::{FleetPlanner, ScenarioArgs};
+use qfleet_common::scenario::{FleetPlanner, ScenarioArgs, Topology};
 use qfleet_common::wire::Mode;
 use qfleet_tests::runner::{self, INTERRUPTED, RunOptions};
 use qfleet_tests::study::{self, StudyOptions};
@@ -27,7 +27,7 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Run one scenario and report.
-    Run(RunArgs),
+    Run(Box<RunArgs>),
     /// Run scenarios x modes x seeds and write a Markdown table, a CSV and an SVG plot.
     Study(StudyArgs),
     /// Create a secured fleet's credentials: a CA, one folder per member, the access policy.
@@ -124,6 +124,14 @@ struct RunArgs {
     /// with the fleet's access-control policy.
     #[arg(long)]
     secure: bool,
+    /// How the fleet's processes reach each other (`[run] topology`): mesh (Zenoh peers linked
+    /// by gossip) or router (Zenoh clients of a router this runner keeps up; scales to large
+    /// fleets).
+    #[arg(long, value_parser = PossibleValuesParser::new(Topology::NAMES).try_map(|s| s.parse::<Topology>()))]
+    topology: Option<Topology>,
+    /// With --topology router: run this `zenohd` as the router instead of the runner's own.
+    #[arg(long, value_name = "ZENOHD")]
+    router_bin: Option<PathBuf>,
 }
 
 #[derive(Args)]
@@ -150,7 +158,7 @@ fn main() -> ExitCode {
     install_interrupt_handler();
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Run(args) => run(args),
+        Command::Run(args) => run(*args),
         Command::Study(args) => study_cmd(args),
         Command::Credentials(args) => credentials_cmd(args),
         Command::Simulate(args) => simulate_cmd(args),
@@ -203,6 +211,8 @@ fn run(args: RunArgs) -> Result<ExitCode, String> {
         work_dir: args.work_dir,
         progress: !args.quiet,
         secure: args.secure,
+        topology: args.topology,
+        router_bin: args.router_bin,
         ..options(args.fleet)
     };
     let outcome = runner::run(&source, &opts)?;
