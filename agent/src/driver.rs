@@ -59,7 +59,7 @@ impl Driver {
             let line = qfleet_common::wire::encode(msg, Encoding::Json);
             let written = f.write_all(&line).and_then(|()| f.write_all(b"\n"));
             if let Err(e) = written {
-                tracing::warn!("trajectory file not written: {e}; recording stops");
+                tracing::warn!(robot = msg.robot, "trajectory file not written: {e}; recording stops");
                 *file = None;
             }
         }
@@ -71,26 +71,26 @@ impl Driver {
                 self.record(&msg);
                 let key = region.map_or_else(|| self.keys.state(id), |r| self.keys.state_in(id, r));
                 if let Err(e) = self.publishers.put(&key, &msg, self.encoding).await {
-                    tracing::warn!("state not sent: {e}");
+                    tracing::warn!(robot = id, "state not sent: {e}");
                 }
             }
             Output::Area(regions) => {
                 // A subscriber that failed to declare only means states not heard: the machine
                 // waits for what it does not hear.
                 if let Err(e) = self.area.lock().await.set(&regions).await {
-                    tracing::warn!("region subscriptions not updated: {e}");
+                    tracing::warn!(robot = id, "region subscriptions not updated: {e}");
                 }
             }
             Output::Intent(msg) => {
                 if let Err(e) = self.publishers.put(&self.keys.intent(id), &msg, self.encoding).await {
-                    tracing::warn!("intent not sent: {e}");
+                    tracing::warn!(robot = id, "intent not sent: {e}");
                 }
             }
             Output::Moved { .. } => {}
             Output::Log { level, message } => match level {
-                Level::Debug => tracing::debug!("{message}"),
-                Level::Info => tracing::info!("{message}"),
-                Level::Warn => tracing::warn!("{message}"),
+                Level::Debug => tracing::debug!(robot = id, "{message}"),
+                Level::Info => tracing::info!(robot = id, "{message}"),
+                Level::Warn => tracing::warn!(robot = id, "{message}"),
             },
         }
     }
