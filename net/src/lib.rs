@@ -19,5 +19,5 @@ pub mod process;
 pub mod regions;
 pub mod secure;
 
-pub use config::{NetError, Role, ZenohArgs};
+pub use config::{NetError, Role, ZenohArgs, ZenohMode};
 pub use keys::FleetKeys;

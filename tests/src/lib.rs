@@ -7,7 +7,8 @@
 //! plots (each seed's robots from [`instances`], medians and quartiles from [`summary`]),
 //! and [`progress`] shows it live. [`sim`] is the deterministic simulation of the protocol's
 //! state machines, without processes or Zenoh. [`stranger`] is the `forge` fault's
-//! uncredentialed session.
+//! uncredentialed session. [`topology`] is the run's network: a mesh of peers, or a router
+//! every process joins as a client.
 
 pub mod faults;
 pub mod instances;
@@ -21,4 +22,5 @@ pub mod stats;
 pub mod stranger;
 pub mod study;
 pub mod summary;
+pub mod topology;
 pub mod trace;
