@@ -51,7 +51,7 @@ pub struct RegionGrid {
     pub beacon: u64,
 }
 
-/// The fleet's default region side, in cells (0: regions off).
+/// The fleet's default region side, in cells (0 turns regions off).
 pub const DEFAULT_SIZE: u32 = 0;
 
 impl Default for RegionGrid {
