@@ -63,6 +63,7 @@ fn a_scenario_file_with_a_kill_fault_runs_end_to_end() {
             "soc_lb",
             "stalls",
             "success",
+            "topology",
             "traffic",
             "trajectories",
             "windows"
