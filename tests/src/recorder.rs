@@ -72,8 +72,9 @@ impl Recorder {
     }
 }
 
-/// Decodes one message by the last part of its key (`robot/{id}/state`, `coordinator/heartbeat`,
-/// ...); keys the trace does not record give `None`, undecodable payloads a `Malformed` event.
+/// Decodes one message by the last part of its key (`robot/{id}/state[/{region}]`,
+/// `coordinator/heartbeat`, ...); keys the trace does not record give `None`, undecodable
+/// payloads a `Malformed` event.
 pub fn decode(rest: &str, key: &str, bytes: &[u8], encoding: Encoding) -> Option<TraceEvent> {
     fn parse<T: WireMessage>(
         bytes: &[u8],
@@ -84,7 +85,10 @@ pub fn decode(rest: &str, key: &str, bytes: &[u8], encoding: Encoding) -> Option
     }
     let parts: Vec<&str> = rest.split('/').collect();
     let decoded = match parts.as_slice() {
-        ["robot", _, "state"] => parse::<StateMsg>(bytes, encoding, TraceEvent::State),
+        // A state on the plain key, or on its region's key `robot/{id}/state/{rx}_{ry}`.
+        ["robot", _, "state"] | ["robot", _, "state", _] => {
+            parse::<StateMsg>(bytes, encoding, TraceEvent::State)
+        }
         ["robot", _, "plan"] => parse::<PlanMsg>(bytes, encoding, TraceEvent::Plan),
         ["robot", _, "intent"] => parse::<IntentMsg>(bytes, encoding, TraceEvent::Intent),
         ["coordinator", "heartbeat"] => parse::<HeartbeatMsg>(bytes, encoding, TraceEvent::Heartbeat),
@@ -114,6 +118,7 @@ mod tests {
         for enc in [Encoding::Bincode, Encoding::Json] {
             let bytes = wire::encode(&state, enc);
             assert_eq!(decode("robot/1/state", "k", &bytes, enc), Some(TraceEvent::State(state.clone())));
+            assert_eq!(decode("robot/1/state/0_2", "k", &bytes, enc), Some(TraceEvent::State(state.clone())));
         }
         let got = decode("robot/1/state", "qfleet/f/robot/1/state", b"\xff\x00", Encoding::Bincode);
         assert!(matches!(got, Some(TraceEvent::Malformed { key, .. }) if key == "qfleet/f/robot/1/state"));
