@@ -74,7 +74,7 @@ pub struct Args {
     seed: Option<u64>,
     /// Side in cells of the fleet's regions: states go on region keys and the agent hears only
     /// the regions around it, plus every robot's beacon (0: off, every agent hears every state;
-    /// default: the scenario's [run] region_size, else 0). Fleet-wide: give every agent the same.
+    /// default: the scenario's [run] region_size, else 8). Fleet-wide: give every agent the same.
     #[arg(long)]
     region_size: Option<u32>,
     /// The agent hears the regions within this many cells of its robot (default: the region

@@ -75,7 +75,7 @@ struct SimulateArgs {
     #[arg(long, requires = "map")]
     agents: Option<usize>,
     /// Region side in cells for --map (0: regions off).
-    #[arg(long, default_value_t = 0, requires = "map")]
+    #[arg(long, default_value_t = qfleet_net::regions::DEFAULT_SIZE, requires = "map")]
     region_size: u32,
 }
 
