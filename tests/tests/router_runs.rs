@@ -5,7 +5,7 @@ use qfleet_common::scenario::Topology;
 use qfleet_common::scenario::run::{FaultAction, FaultSection};
 use qfleet_tests::process::Binaries;
 use qfleet_tests::runner::{self, RunOptions, Source};
-use qfleet_tests::trace::TraceEvent;
+use qfleet_tests::trace::{TraceEvent, TraceLine};
 use std::collections::BTreeSet;
 use std::path::PathBuf;
 
@@ -21,6 +21,15 @@ fn random_32(agents: usize) -> Source {
         scen: data.join("random-32-32-10-random-1.scen"),
         agents,
     }
+}
+
+/// When the runner applied `fault` (runner clock, ms), from the trace.
+fn fault_time(trace: &[TraceLine], fault: &FaultAction) -> Option<f64> {
+    let name = fault.to_string();
+    trace.iter().find_map(|l| match &l.event {
+        TraceEvent::Fault { action, .. } if *action == name => Some(l.t_ms),
+        _ => None,
+    })
 }
 
 #[test]
@@ -49,26 +58,9 @@ fn a_router_fleet_survives_a_killed_and_restarted_coordinator() {
     assert!(r.fallback.agents_switched > 0, "the kill went unnoticed: {r:?}");
     // The router outlives the coordinator: the states of robots still on their way after the
     // kill kept reaching the runner, itself only a client of the router.
-    let killed = outcome
-        .trace
-        .iter()
-        .find_map(|l| match &l.event {
-            TraceEvent::Fault { action, .. } if *action == FaultAction::KillCoordinator.to_string() => {
-                Some(l.t_ms)
-            }
-            _ => None,
-        })
-        .expect("the kill was applied");
-    let restarted = outcome
-        .trace
-        .iter()
-        .find_map(|l| match &l.event {
-            TraceEvent::Fault { action, .. } if *action == FaultAction::RestartCoordinator.to_string() => {
-                Some(l.t_ms)
-            }
-            _ => None,
-        })
-        .expect("the restart was applied");
+    let killed = fault_time(&outcome.trace, &FaultAction::KillCoordinator).expect("the kill was applied");
+    let restarted =
+        fault_time(&outcome.trace, &FaultAction::RestartCoordinator).expect("the restart was applied");
     let heard: BTreeSet<u32> = outcome
         .trace
         .iter()
