@@ -26,15 +26,16 @@
 //!   it stands (an intent that stays, published) so the coordinator's next window starts where
 //!   the robot is, and takes that window; in fallback the intent followed is re-published every
 //!   tick, so one lost message does not leave peers and coordinator predicting an old one.
-//! - **Silence needs two signals.** The coordinator counts as silent when its heartbeats have
-//!   stopped for `silence` and its liveliness token is gone, or when heartbeats have stopped for
-//!   `silence` plus a bounded grace while the token stays (a frozen process). A loaded machine that
-//!   delays heartbeats a little therefore causes no fallback.
+//! - **Silence.** The coordinator counts as gone as soon as its liveliness token is (its process
+//!   or its link is gone, and nothing it sends is trusted any more), or when heartbeats have
+//!   stopped for `silence` plus a bounded grace while the token stays (a frozen process). A
+//!   loaded machine that delays heartbeats therefore causes no fallback.
 //! - **Trust.** A heartbeat or plan counts only when it names a coordinator whose liveliness
 //!   token `coordinator/alive/{zid}` is up (and, where the transport reports the sender's session
 //!   id, it is that one). A new epoch must be newer than the last and not further than
 //!   [`EPOCH_AHEAD`] in the future of the agent's own clock; a heartbeat never moves the running
-//!   tick clock by more than [`MAX_CLOCK_STEP_TICKS`] ticks. Peers' states and intents count
+//!   tick clock by more than [`MAX_CLOCK_STEP_TICKS`] ticks (one read late moves nothing but
+//!   still counts, unless it is later than `silence`). Peers' states and intents count
 //!   only when they name a live token of that robot.
 //! - **Hear the neighbourhood, not the fleet.** With regions on ([`RegionGrid`]), a state goes
 //!   on the key of the robot's region except every `beacon` ticks, when it goes on the plain
@@ -50,7 +51,7 @@
 //!   every other each tick, as with regions off. Regions thus cut the traffic while the
 //!   coordinator leads, and fallback keeps today's n-squared traffic.
 
-use crate::fallback::{PeerView, must_yield, plan_intent};
+use crate::fallback::{PeerView, must_yield, obstacles, plan_intent};
 use crate::stats::Stats;
 use crate::track::Track;
 use qfleet_common::distance::DistanceCache;
@@ -69,11 +70,27 @@ use std::time::Duration;
 pub const EPOCH_AHEAD: Duration = Duration::from_secs(60);
 /// The most a heartbeat may move the running tick clock, in ticks.
 pub const MAX_CLOCK_STEP_TICKS: u32 = 2;
+/// Ticks in a row a held-up fallback intent is carried on before the robot plans afresh.
+pub const MAX_INTENT_DELAYS: u32 = 3;
 /// Upper bound of the extra silence tolerated while the coordinator's token stays up.
 pub const MAX_GRACE: Duration = Duration::from_secs(2);
 /// Ticks without a word from any peer or coordinator after which a robot counts itself cut off
 /// and stops moving: its peers may by then take it for stopped where they saw it last.
 pub const ISOLATION_TICKS: u64 = 2;
+
+/// What one heartbeat's tick, read now, says about the agent's tick clock.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum ClockEvidence {
+    /// Within the bound: taken (the clock moves to it when it is the least delayed or new).
+    Taken,
+    /// Read later than the bound allows, but within `silence`: the clock stays.
+    Late,
+    /// Read more than `silence` late: it does not show the coordinator at work now.
+    Stale,
+    /// Read earlier than its tick could have begun by the bound: a clock this far ahead is not
+    /// taken.
+    Ahead,
+}
 
 /// Fixed settings of one agent.
 #[derive(Clone, Debug)]
@@ -84,7 +101,8 @@ pub struct Settings {
     /// The robot appears (publishes states) from this tick on.
     pub start_time: u64,
     pub tick: Duration,
-    /// Heartbeat silence that, with the coordinator's token gone, means the coordinator is gone.
+    /// Heartbeat silence that, plus [`Settings::grace`] while the coordinator's token stays up,
+    /// means the coordinator is frozen (with its token gone it counts as gone at once).
     pub silence: Duration,
     /// Wall-clock time (unix ms) of tick 0, for runs without a coordinator.
     pub clock_origin_ms: Option<u64>,
@@ -255,6 +273,8 @@ pub struct Agent {
     /// Start tick of the last intent made: every new intent starts later, so a start tick
     /// names one intent.
     last_intent_start: Option<u64>,
+    /// Times in a row the fallback intent was carried on a tick later instead of re-planned.
+    intent_delays: u32,
     /// A coordinator plan waiting for its start tick to end the fallback: `(window, epoch, track)`.
     pending: Option<(u64, u64, Track)>,
     peers: BTreeMap<u32, Peer>,
@@ -303,6 +323,7 @@ impl Agent {
             followed_epoch: None,
             intent: None,
             last_intent_start: None,
+            intent_delays: 0,
             pending: None,
             peers,
             last_heartbeat: None,
@@ -410,11 +431,11 @@ impl Agent {
 
     fn coordinator_silent(&self, now: Duration) -> bool {
         match (self.last_heartbeat, &self.clock) {
-            (Some(hb), _) => {
-                let quiet = now.saturating_sub(hb);
-                quiet > self.settings.silence
-                    && (!self.token_up() || quiet > self.settings.silence + self.settings.grace())
-            }
+            // Its token gone, the coordinator is gone by Zenoh's own word (its session closed or
+            // cut off): nothing it sends counts any more, so waiting for its silence would only
+            // delay the fallback. Its token up, only a long silence says it is frozen.
+            (Some(_), _) if !self.token_up() => true,
+            (Some(hb), _) => now.saturating_sub(hb) > self.settings.silence + self.settings.grace(),
             (None, Some(clock)) if self.clock_from_origin => {
                 now.saturating_sub(clock.start_of(0)) > self.settings.silence && clock.tick_at(now).is_some()
             }
@@ -752,10 +773,39 @@ impl Agent {
         if running {
             return;
         }
+        if let Some(delayed) = self.delayed_intent(tick) {
+            self.intent_delays += 1;
+            self.stats.intents_delayed += 1;
+            self.last_intent_start = Some(delayed.start_tick);
+            self.intent = Some((delayed, false));
+            self.publish_intent();
+            return;
+        }
         self.intent = None;
         if self.pos != self.settings.goal {
             self.replan(tick);
         }
+    }
+
+    /// The intent the robot was held up on, carried on from where it waited and starting now,
+    /// when that is still clear of every peer's intent (a robot that waited has learnt nothing
+    /// a new plan would use: the peer that held it up is what the step rule saw, not an
+    /// obstacle of the plan). Saves a QUBO solve per robot and tick while a crowd waits; after
+    /// [`MAX_INTENT_DELAYS`] in a row the robot plans afresh, as the peers may have moved on.
+    fn delayed_intent(&self, tick: u64) -> Option<Track> {
+        let (intent, _) = self.intent.as_ref()?;
+        if self.intent_delays >= MAX_INTENT_DELAYS || self.last_intent_start.is_some_and(|s| s >= tick) {
+            return None;
+        }
+        let waited_on = usize::try_from(tick.checked_sub(1)?.checked_sub(intent.start_tick)?).ok()?;
+        if intent.path.get(waited_on) != Some(&self.pos) {
+            return None;
+        }
+        let track = Track { start_tick: tick, path: intent.path[waited_on..].to_vec() };
+        let clear = track.path.len() > 1
+            && track.path.iter().any(|c| *c != self.pos)
+            && obstacles(&self.peer_views(), tick).path_is_clear(&track.path);
+        clear.then_some(track)
     }
 
     /// Heartbeats of the coordinator the robot trusts come again (fresh, its token up).
@@ -819,6 +869,7 @@ impl Agent {
 
     fn replan(&mut self, tick: u64) {
         self.window = None;
+        self.intent_delays = 0;
         // A start tick names one intent: a second plan within a tick starts a tick later.
         let tick = tick.max(self.last_intent_start.map_or(0, |s| s + 1));
         let peers = self.peer_views();
@@ -946,13 +997,25 @@ impl Agent {
         }
         let origin = Clock::origin_from(now, hb.tick, self.settings.tick);
         let new_epoch = self.epoch != Some(hb.epoch);
-        if !self.observe_clock(origin, new_epoch) {
-            self.stats.clock_jumps_refused += 1;
-            self.log(
-                Level::Warn,
-                format!("heartbeat tick {} would move the clock too far: ignored", hb.tick),
-            );
-            return;
+        match self.observe_clock(origin, new_epoch) {
+            ClockEvidence::Taken => {}
+            ClockEvidence::Late => {
+                // Delayed on the way or read late by a starved agent: it shows the coordinator
+                // at work, and says nothing about the clock.
+            }
+            ClockEvidence::Stale => {
+                self.stats.stale_heartbeats += 1;
+                self.log(Level::Debug, format!("heartbeat tick {} read too late to count", hb.tick));
+                return;
+            }
+            ClockEvidence::Ahead => {
+                self.stats.clock_jumps_refused += 1;
+                self.log(
+                    Level::Warn,
+                    format!("heartbeat tick {} would move the clock too far: ignored", hb.tick),
+                );
+                return;
+            }
         }
         if new_epoch {
             self.take_epoch(hb.epoch, &hb.coordinator);
@@ -965,19 +1028,28 @@ impl Agent {
         self.clock_from_origin = false;
     }
 
-    /// Take the clock a heartbeat implies, within bounds; false when it would jump too far.
-    fn observe_clock(&mut self, origin: Duration, new_epoch: bool) -> bool {
+    /// Take the clock a heartbeat implies, within bounds, and say what the heartbeat shows.
+    ///
+    /// A message never arrives before it is sent, so a heartbeat read early (its tick began
+    /// sooner than ours says) is the only evidence that the clock is wrong; one read late is
+    /// what delay and a starved process look like, and moves nothing. Refusing late heartbeats
+    /// kept an agent whose loop lagged in fallback for good, refusing every heartbeat of the
+    /// coordinator it was waiting for.
+    fn observe_clock(&mut self, origin: Duration, new_epoch: bool) -> ClockEvidence {
         let tick = self.settings.tick;
         let bound = tick * MAX_CLOCK_STEP_TICKS;
         let (Some(clock), Some(anchor)) = (self.clock, self.anchor) else {
             self.clock = Some(Clock::new(origin, tick));
             self.anchor = Some(origin);
-            return true;
+            return ClockEvidence::Taken;
         };
         let current = clock.origin();
-        let gap = origin.abs_diff(current);
-        if gap > bound {
-            return false;
+        if origin + bound < current {
+            return ClockEvidence::Ahead;
+        }
+        if origin > current + bound {
+            let lateness = origin - current;
+            return if lateness > self.settings.silence { ClockEvidence::Stale } else { ClockEvidence::Late };
         }
         if new_epoch {
             // A new coordinator: its clock, within the bound, becomes the reference.
@@ -987,7 +1059,7 @@ impl Agent {
             // The least delayed heartbeat is the best estimate, as long as it stays near the anchor.
             self.clock = Some(Clock::new(origin, tick));
         }
-        true
+        ClockEvidence::Taken
     }
 
     /// A newer epoch: plans of older ones no longer count.
@@ -1169,6 +1241,47 @@ mod tests {
                 _ => None,
             })
             .collect()
+    }
+
+    #[test]
+    fn heartbeats_read_late_keep_the_robot_with_the_coordinator_and_leave_the_clock_alone() {
+        let mut a = agent(RegionGrid::off());
+        a.step(T0, Input::CoordinatorToken { zid: "c".into(), alive: true });
+        for k in 1..=4 {
+            a.step(at(k, 1), heartbeat(k));
+        }
+        // From here every heartbeat is read 250 ms late (a starved agent, a slow link): more
+        // than the clock bound, less than the silence.
+        for k in 5..=40 {
+            let read = at(k, 250_000);
+            a.step(read, Input::Wake);
+            a.step(read, heartbeat(k));
+        }
+        assert!(!a.in_fallback(), "late heartbeats count as the coordinator at work");
+        let stats = a.stats();
+        assert_eq!(stats.clock_jumps_refused, 0);
+        assert_eq!(stats.stale_heartbeats, 0);
+        // Read at 40 ticks + 250 ms: tick 42 on the first heartbeats' clock (40 on a moved one).
+        assert_eq!(stats.final_tick, Some(42), "the clock stayed where the first heartbeats put it");
+        // A new coordinator whose heartbeats are read late is taken, on the running clock.
+        let next = |k: u64| {
+            let msg = HeartbeatMsg {
+                v: WIRE_VERSION,
+                tick: k,
+                epoch: EPOCH + 5_000,
+                robots: 2,
+                coordinator: "c".into(),
+            };
+            Input::Heartbeat { msg, source: None }
+        };
+        a.step(at(41, 250_000), next(41));
+        assert_eq!(a.epoch(), Some(EPOCH + 5_000));
+        // One read a whole second late no longer shows the coordinator at work.
+        a.step(at(43, 1), next(33));
+        assert_eq!(a.stats().stale_heartbeats, 1);
+        // One that claims a tick three ticks ahead of the clock is refused.
+        a.step(at(44, 1), next(47));
+        assert_eq!(a.stats().clock_jumps_refused, 1);
     }
 
     #[test]

@@ -29,6 +29,8 @@ pub struct Stats {
     pub local_plans: u64,
     /// Local plans that failed (the robot waited).
     pub local_plan_failures: u64,
+    /// Held-up fallback intents carried on a tick later instead of planned again.
+    pub intents_delayed: u64,
     /// Plans ignored: older epoch, not starting where the robot will be, or too late.
     pub plans_ignored: u64,
     pub messages_sent: u64,
@@ -48,6 +50,8 @@ pub struct Stats {
     pub epochs_refused: u64,
     /// Heartbeats that would have moved the tick clock by more than the bound.
     pub clock_jumps_refused: u64,
+    /// Heartbeats read more than `silence` after their tick began: not counted as fresh.
+    pub stale_heartbeats: u64,
     pub arrived: bool,
     pub final_tick: Option<u64>,
     pub final_pos: Option<[u32; 2]>,
