@@ -63,6 +63,8 @@ pub struct Args {
     fleet: FleetName,
     #[command(flatten)]
     zenoh: ZenohArgs,
+    #[command(flatten)]
+    impair: qfleet_net::impair::ImpairArgs,
     /// Tick length in milliseconds (default: the scenario's [run] tick_ms, else 100).
     #[arg(long)]
     tick_ms: Option<u64>,
@@ -285,15 +287,25 @@ fn run(args: Args) -> Result<(), String> {
     let time = qfleet_net::clock::Timebase::new();
     let fleet = fleet_sightings(&source);
     let RobotSource { grid, robots, .. } = source;
-    let stats = runtime.block_on(async {
+    // Loss never applies to liveliness changes (see qfleet_net::impair).
+    let droppable = |i: &machine::Input| {
+        !matches!(i, machine::Input::CoordinatorToken { .. } | machine::Input::PeerToken { .. })
+    };
+    let mut net = Vec::new();
+    let mut stats = runtime.block_on(async {
         let session = qfleet_net::config::open(&args.zenoh, Role::Agent).await.map_err(|e| e.to_string())?;
         // Every robot's subscriptions and token first, so none misses the others' tokens.
         let mut subs = Vec::with_capacity(robots.len());
         let mut inboxes = Vec::with_capacity(robots.len());
         for robot in &robots {
             let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
+            let seed = qfleet_net::impair::process_seed(args.seed.unwrap_or(1), u64::from(robot.id));
+            let counters = Arc::new(qfleet_net::impair::Counters::default());
+            let impaired =
+                qfleet_net::impair::relay(args.impair.impairment(), seed, time, tx.clone(), droppable, counters.clone());
+            net.push(counters);
             subs.push(
-                io::declare(&session, &keys, robot.id, regions, time, tx.clone())
+                io::declare(&session, &keys, robot.id, regions, time, impaired)
                     .await
                     .map_err(|e| format!("robot {}: cannot declare: {e}", robot.id))?,
             );
@@ -354,6 +366,10 @@ fn run(args: Args) -> Result<(), String> {
         let _ = session.close().await;
         Ok::<_, String>(stats)
     })?;
+    for ((stats, _), counters) in stats.iter_mut().zip(&net) {
+        stats.net_samples_dropped = counters.dropped.load(std::sync::atomic::Ordering::Relaxed);
+        stats.net_samples_delayed = counters.delayed.load(std::sync::atomic::Ordering::Relaxed);
+    }
     write_stats(&stats)
 }
 

@@ -48,6 +48,10 @@ pub struct Stats {
     pub epochs_refused: u64,
     /// Heartbeats that would have moved the tick clock by more than the bound.
     pub clock_jumps_refused: u64,
+    /// Received samples the injected impairment (`--net-loss`) dropped.
+    pub net_samples_dropped: u64,
+    /// Received samples the injected impairment (`--net-delay-ms`) delayed.
+    pub net_samples_delayed: u64,
     pub arrived: bool,
     pub final_tick: Option<u64>,
     pub final_pos: Option<[u32; 2]>,

@@ -34,6 +34,8 @@ pub struct ServeArgs {
     pub fleet: FleetName,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
+    #[command(flatten)]
+    pub impair: qfleet_net::impair::ImpairArgs,
     /// Tick length in milliseconds (default: the scenario's [run] tick_ms, else 100).
     #[arg(long)]
     pub tick_ms: Option<u64>,
@@ -114,9 +116,14 @@ fn serve(args: ServeArgs) -> Result<(), String> {
     let stale = Duration::from_millis(tick_ms * 10).max(Duration::from_secs(1));
     let fleet = fleet::Fleet::new(scenario.robots.iter().map(|r| r.id), stale);
     let keys = FleetKeys::new(&args.fleet);
-    let stats = runtime.block_on(async {
+    let net = Arc::new(qfleet_net::impair::Counters::default());
+    let mut stats = runtime.block_on(async {
         let session = qfleet_net::config::open(&args.zenoh, Role::Coordinator).await.map_err(|e| e.to_string())?;
         let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
+        // The coordinator's draws: member id u32::MAX + 1, beside every robot id.
+        let seed = qfleet_net::impair::process_seed(args.seed.unwrap_or(1), 1 << 32);
+        let droppable = |i: &machine::Input| !matches!(i, machine::Input::Token { .. });
+        let tx = qfleet_net::impair::relay(args.impair.impairment(), seed, time, tx, droppable, net.clone());
         let subs =
             io::declare(&session, &keys, &grid, time, tx).await.map_err(|e| format!("cannot declare: {e}"))?;
         let settings = machine::Settings {
@@ -140,6 +147,8 @@ fn serve(args: ServeArgs) -> Result<(), String> {
         let _ = session.close().await;
         Ok::<_, String>(coordinator.stats().clone())
     })?;
+    stats.net_samples_dropped = net.dropped.load(std::sync::atomic::Ordering::Relaxed);
+    stats.net_samples_delayed = net.delayed.load(std::sync::atomic::Ordering::Relaxed);
     tracing::info!(windows = stats.windows_planned, missed = stats.missed_deadlines, "coordinator stopped");
     if let Some(path) = &args.stats_out {
         stats.write(path)?;

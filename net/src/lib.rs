@@ -8,11 +8,12 @@
 //! `qfleet_common::wire`; nothing here plans or simulates. [`clock`] is the fleet's tick clock and [`process`]
 //! the log set-up and shutdown signal every binary uses. [`credentials`] creates a fleet's
 //! certificates and policy, and [`secure`] turns a session into a secured fleet member (mutual TLS,
-//! access control).
+//! access control). [`impair`] injects a seeded delay, jitter and loss into what a process receives.
 
 pub mod clock;
 pub mod config;
 pub mod credentials;
+pub mod impair;
 pub mod keys;
 pub mod payload;
 pub mod process;

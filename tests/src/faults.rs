@@ -40,7 +40,10 @@ impl FaultSchedule {
     /// Robot ids named by agent faults, to check them against the scenario.
     pub fn robots(&self) -> impl Iterator<Item = u32> + '_ {
         self.pending.iter().filter_map(|f| match f.action {
-            FaultAction::KillAgent(id) | FaultAction::RestartAgent(id) => Some(id),
+            FaultAction::KillAgent(id)
+            | FaultAction::RestartAgent(id)
+            | FaultAction::FreezeAgent(id)
+            | FaultAction::ResumeAgent(id) => Some(id),
             _ => None,
         })
     }

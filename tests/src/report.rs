@@ -30,6 +30,16 @@ pub struct Report {
     pub windows: WindowsReport,
     pub messages: MessagesReport,
     pub stalls: u64,
+    /// Ticks agents did not execute in time (a loaded machine, or a frozen process catching
+    /// up): the robot waited instead, from the agents' statistics.
+    #[serde(default)]
+    pub late_ticks: u64,
+    /// Agents frozen by `freeze-agent` faults, and for how many ticks each.
+    #[serde(default)]
+    pub freezes: FreezesReport,
+    /// The injected network impairment and what it did.
+    #[serde(default)]
+    pub network: NetworkReport,
     /// The run's members authenticated each other over mutual TLS under the access policy.
     #[serde(default)]
     pub secure: bool,
@@ -126,6 +136,29 @@ pub struct TrajectoriesReport {
     pub missed_ticks_by_robot: BTreeMap<u32, usize>,
 }
 
+/// The impairment injected into what every fleet process received (`--net-delay-ms`,
+/// `--net-loss`), and the samples it delayed and dropped (from the processes' statistics).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct NetworkReport {
+    pub delay_ms: u64,
+    pub jitter_ms: u64,
+    pub loss: f64,
+    pub samples_dropped: u64,
+    pub samples_delayed: u64,
+}
+
+/// Stalls injected with `freeze-agent:ID` (SIGSTOP) and `resume-agent:ID` (SIGCONT).
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct FreezesReport {
+    /// Freezes applied.
+    pub count: usize,
+    /// Ticks of the global clock between each freeze and its resume (to the run's last tick when
+    /// never resumed), summed.
+    pub ticks: u64,
+    /// The same per robot.
+    pub ticks_by_robot: BTreeMap<u32, u64>,
+}
+
 /// Vertex and swap conflicts in the executed run, split by the mode the robots were in.
 #[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Conflicts {
@@ -215,6 +248,9 @@ pub fn compute(inputs: &ReportInputs) -> Report {
                 + inputs.agents.iter().map(|a| a.malformed_dropped).sum::<u64>(),
         },
         stalls: inputs.agents.iter().map(|a| a.stalls).sum(),
+        late_ticks: inputs.agents.iter().map(|a| a.late_ticks).sum(),
+        freezes: freezes(inputs.trace, executed),
+        network: NetworkReport::default(),
         secure: false,
         topology: String::new(),
         stranger: None,
@@ -222,6 +258,39 @@ pub fn compute(inputs: &ReportInputs) -> Report {
         processes: ProcessesReport::default(),
         traffic: TrafficReport::of(inputs.agents),
     }
+}
+
+/// The `freeze-agent` / `resume-agent` faults of the trace, paired per robot in tick order.
+fn freezes(trace: &[TraceLine], executed: &Executed) -> FreezesReport {
+    let last_tick = executed.paths.iter().map(|p| p.len() as u64).max().unwrap_or(0).saturating_sub(1);
+    let mut frozen_since: BTreeMap<u32, u64> = BTreeMap::new();
+    let mut out = FreezesReport::default();
+    let add = |out: &mut FreezesReport, id: u32, ticks: u64| {
+        out.ticks += ticks;
+        *out.ticks_by_robot.entry(id).or_insert(0) += ticks;
+    };
+    let faults = trace.iter().filter_map(|line| match &line.event {
+        TraceEvent::Fault { action, tick } => action.parse::<FaultAction>().ok().map(|a| (a, *tick)),
+        _ => None,
+    });
+    for (action, tick) in faults {
+        match action {
+            FaultAction::FreezeAgent(id) => {
+                out.count += 1;
+                frozen_since.entry(id).or_insert(tick);
+            }
+            FaultAction::ResumeAgent(id) => {
+                if let Some(from) = frozen_since.remove(&id) {
+                    add(&mut out, id, tick.saturating_sub(from));
+                }
+            }
+            _ => {}
+        }
+    }
+    for (id, from) in frozen_since {
+        add(&mut out, id, last_tick.saturating_sub(from));
+    }
+    out
 }
 
 /// Counts vertex and swap conflicts; one is a fallback conflict when any robot involved was in
@@ -400,6 +469,7 @@ impl Report {
                 format!("{} sent, {} malformed dropped", self.messages.sent, self.messages.malformed_dropped),
             ),
             ("stalls", self.stalls.to_string()),
+            ("late ticks", self.late_ticks.to_string()),
         ];
         let mut rows = rows.to_vec();
         let p = &self.processes;
@@ -411,6 +481,23 @@ impl Report {
         }
         for f in &p.process_faults {
             rows.push(("process fault", format!("{} stopped robots {:?}", f.fault, f.stopped)));
+        }
+        if self.freezes.count > 0 {
+            rows.push(("agent freezes", format!("{} ({} ticks)", self.freezes.count, self.freezes.ticks)));
+        }
+        let n = &self.network;
+        if n.delay_ms > 0 || n.jitter_ms > 0 || n.loss > 0.0 {
+            rows.push((
+                "network",
+                format!(
+                    "delay {} ± {} ms, loss {}%: {} samples delayed, {} dropped",
+                    n.delay_ms,
+                    n.jitter_ms,
+                    n.loss * 100.0,
+                    n.samples_delayed,
+                    n.samples_dropped
+                ),
+            ));
         }
         if !self.topology.is_empty() {
             rows.push(("topology", self.topology.clone()));
@@ -524,6 +611,7 @@ mod tests {
                 plan_ms: vec![1.0, 2.0, 3.0],
                 messages_sent: 10,
                 malformed_dropped: 2,
+                ..Default::default()
             },
             CoordinatorStats { windows_planned: 1, plan_ms: vec![10.0], ..Default::default() },
         ];
@@ -574,6 +662,9 @@ mod tests {
             "windows",
             "messages",
             "stalls",
+            "late_ticks",
+            "freezes",
+            "network",
             "secure",
             "topology",
             "trajectories",

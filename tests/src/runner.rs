@@ -21,7 +21,7 @@ use qfleet_common::checker::{self, CheckReport};
 use qfleet_common::fleet::FleetName;
 use qfleet_common::mapfile::to_movingai;
 use qfleet_common::planner::config::{PlannerConfig, PlannerOverrides};
-use qfleet_common::scenario::run::{FaultAction, FaultSection};
+use qfleet_common::scenario::run::{FaultAction, FaultSection, Impairment};
 use qfleet_common::scenario::{FleetPlanner, Scenario, Topology};
 use qfleet_common::solution::Solution;
 use qfleet_common::wire::{Mode, StateMsg};
@@ -69,6 +69,10 @@ pub struct RunOptions {
     pub router_bin: Option<PathBuf>,
     /// Robots per agent process (`[run] agents_per_process`, default 1).
     pub agents_per_process: Option<usize>,
+    /// Injected delay of every sample each fleet process receives: mean and jitter in ms.
+    pub net_delay: Option<(u64, u64)>,
+    /// Injected loss probability of every sample each fleet process receives.
+    pub net_loss: Option<f64>,
 }
 
 /// Default tick length when neither the flags nor the scenario give one.
@@ -95,6 +99,8 @@ pub struct Settings {
     pub agents_per_process: usize,
     pub region_size: u32,
     pub topology: Topology,
+    /// The injected network impairment every fleet process applies to what it receives.
+    pub impairment: Impairment,
 }
 
 impl Settings {
@@ -118,6 +124,11 @@ impl Settings {
                 .unwrap_or(1),
             region_size: opts.region_size.or(run.region_size).unwrap_or(qfleet_net::regions::DEFAULT_SIZE),
             topology: opts.topology.or(run.topology).unwrap_or_default(),
+            impairment: Impairment {
+                delay_ms: opts.net_delay.map(|d| d.0).or(run.net_delay_ms).unwrap_or(0),
+                jitter_ms: opts.net_delay.map(|d| d.1).or(run.net_jitter_ms).unwrap_or(0),
+                loss: opts.net_loss.or(run.net_loss).unwrap_or(0.0),
+            },
         }
     }
 }
@@ -202,6 +213,7 @@ pub fn run(source: &Source, opts: &RunOptions) -> Result<RunOutcome, String> {
              sender; run a secured fleet as a mesh (--topology mesh)"
             .into());
     }
+    Impairment::check_loss(settings.impairment.loss).map_err(|e| format!("[run] net_loss: {e}"))?;
     if opts.router_bin.is_some() && settings.topology != Topology::Router {
         return Err("--router-bin needs --topology router".into());
     }
@@ -338,6 +350,21 @@ impl Fleet {
         }
     }
 
+    /// `--net-delay-ms` and `--net-loss` for every fleet process when the run injects them (each
+    /// process seeds its draws from the run's `--seed` and its robot id).
+    fn impairment_args(&self) -> Vec<String> {
+        let imp = &self.settings.impairment;
+        if imp.is_none() {
+            return Vec::new();
+        }
+        vec![
+            "--net-delay-ms".into(),
+            format!("{},{}", imp.delay_ms, imp.jitter_ms),
+            "--net-loss".into(),
+            imp.loss.to_string(),
+        ]
+    }
+
     fn ms_since_start(&self, at: Instant) -> f64 {
         at.saturating_duration_since(self.start).as_secs_f64() * 1000.0
     }
@@ -368,6 +395,7 @@ impl Fleet {
             stats.display().to_string(),
         ]);
         args.extend(self.network_ref().coordinator_args());
+        args.extend(self.impairment_args());
         args.extend(self.secure_args(&Member::Coordinator));
         if let Some(lead) = self.settings.lead_ms {
             args.extend(["--lead-ms".into(), lead.to_string()]);
@@ -434,6 +462,7 @@ impl Fleet {
             args.extend(self.secure_args(&Member::Robot(id)));
         }
         args.extend(self.network_ref().agent_args());
+        args.extend(self.impairment_args());
         if let Some(silence) = self.settings.silence_ms {
             args.extend(["--silence-ms".into(), silence.to_string()]);
         }
@@ -621,6 +650,8 @@ impl Fleet {
                 }
                 self.start_group(g, Some(&cells))?;
             }
+            FaultAction::FreezeAgent(id) => self.signal_agent(id, Signal::SIGSTOP),
+            FaultAction::ResumeAgent(id) => self.signal_agent(id, Signal::SIGCONT),
             FaultAction::NoCoordinator => {}
             FaultAction::Forge => {
                 if self.stranger.is_none() {
@@ -648,6 +679,14 @@ impl Fleet {
             self.process_faults.push(report::ProcessFault { fault: fault.to_string(), robot: id, stopped });
         }
         g
+    }
+
+    fn signal_agent(&mut self, id: u32, signal: Signal) {
+        let g = self.group_of.get(&id).copied().unwrap_or(0);
+        match self.agents.get_mut(&g) {
+            Some(agent) if !self.dead.contains(&id) => agent.guard.signal(signal),
+            _ => tracing::warn!("no running agent {id} to send {signal} to"),
+        }
     }
 
     fn signal_coordinator(&mut self, signal: Signal) {
@@ -792,6 +831,16 @@ fn finish(
     };
     report.traffic.region_size = settings.region_size;
     report.topology = settings.topology.to_string();
+    let imp = settings.impairment;
+    report.network = report::NetworkReport {
+        delay_ms: imp.delay_ms,
+        jitter_ms: imp.jitter_ms,
+        loss: imp.loss,
+        samples_dropped: coordinators.iter().map(|c| c.net_dropped).sum::<u64>()
+            + agents.iter().map(|a| a.net_dropped).sum::<u64>(),
+        samples_delayed: coordinators.iter().map(|c| c.net_delayed).sum::<u64>()
+            + agents.iter().map(|a| a.net_delayed).sum::<u64>(),
+    };
     report.trajectories = report::TrajectoriesReport {
         source: source.to_string(),
         missed_ticks: executed.gaps,

@@ -20,6 +20,8 @@ pub struct CoordinatorStats {
     pub plan_ms: Vec<f64>,
     pub messages_sent: u64,
     pub malformed_dropped: u64,
+    pub net_dropped: u64,
+    pub net_delayed: u64,
 }
 
 /// What one agent process reports.
@@ -33,6 +35,9 @@ pub struct AgentStats {
     pub messages_received: u64,
     pub peer_messages_received: u64,
     pub plain_states_sent: u64,
+    pub late_ticks: u64,
+    pub net_dropped: u64,
+    pub net_delayed: u64,
 }
 
 /// Reads a stats file; `None` (with a warning) when it is missing or not JSON.
@@ -68,6 +73,8 @@ impl CoordinatorStats {
             plan_ms: s.plan_ms,
             messages_sent: s.messages_sent,
             malformed_dropped: s.malformed_dropped,
+            net_dropped: s.net_samples_dropped,
+            net_delayed: s.net_samples_delayed,
         }
     }
 }
@@ -88,6 +95,9 @@ impl AgentStats {
             messages_received: s.messages_received,
             peer_messages_received: s.peer_messages_received,
             plain_states_sent: s.plain_states_sent,
+            late_ticks: s.late_ticks,
+            net_dropped: s.net_samples_dropped,
+            net_delayed: s.net_samples_delayed,
         }
     }
 }

@@ -37,6 +37,62 @@ pub struct RunSection {
     /// How the fleet's processes reach each other: `mesh` (Zenoh peers) or `router` (Zenoh
     /// clients of a router the runner keeps up).
     pub topology: Option<super::Topology>,
+    /// Mean delay injected into every sample each fleet process receives, in milliseconds.
+    pub net_delay_ms: Option<u64>,
+    /// Jitter of that delay: uniform in mean ± jitter (so samples are reordered), milliseconds.
+    pub net_jitter_ms: Option<u64>,
+    /// Probability that a received sample is dropped, 0 to 1.
+    pub net_loss: Option<f64>,
+}
+
+/// An injected network impairment: every sample a process receives is dropped with probability
+/// `loss`, else delivered after a delay drawn uniformly from `delay_ms ± jitter_ms` (at least 0).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Impairment {
+    pub delay_ms: u64,
+    pub jitter_ms: u64,
+    pub loss: f64,
+}
+
+impl Impairment {
+    /// No delay and no loss.
+    pub fn is_none(&self) -> bool {
+        self.delay_ms == 0 && self.jitter_ms == 0 && self.loss == 0.0
+    }
+
+    /// The `--net-delay-ms` form: `MEAN` or `MEAN,JITTER` (milliseconds).
+    pub fn parse_delay(text: &str) -> Result<(u64, u64), String> {
+        let number = |s: &str, what: &str| {
+            s.trim()
+                .parse::<u64>()
+                .map_err(|_| format!("`{text}`: {what} is not a whole number of milliseconds"))
+        };
+        match text.split_once(',') {
+            Some((mean, jitter)) => Ok((number(mean, "the mean")?, number(jitter, "the jitter")?)),
+            None => Ok((number(text, "the mean")?, 0)),
+        }
+    }
+
+    /// The `--net-loss` form: a probability from 0 to 1.
+    pub fn parse_loss(text: &str) -> Result<f64, String> {
+        let p = text.trim().parse::<f64>().map_err(|_| format!("`{text}` is not a probability"))?;
+        Self::check_loss(p)
+    }
+
+    /// `p` when it is a probability, else an error saying so.
+    pub fn check_loss(p: f64) -> Result<f64, String> {
+        if (0.0..=1.0).contains(&p) {
+            Ok(p)
+        } else {
+            Err(format!("loss {p} is not a probability from 0 to 1"))
+        }
+    }
+}
+
+impl fmt::Display for Impairment {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "delay {} ± {} ms, loss {}%", self.delay_ms, self.jitter_ms, self.loss * 100.0)
+    }
 }
 
 /// One `[[faults]]` entry: `action` (e.g. `kill-coordinator`, `kill-agent:3`) applied at `tick`.
@@ -65,6 +121,10 @@ pub enum FaultAction {
     KillAgent(u32),
     /// Start a killed agent again from its last published cell.
     RestartAgent(u32),
+    /// SIGSTOP one agent: its robot stands still and its process is silent until resumed.
+    FreezeAgent(u32),
+    /// SIGCONT a frozen agent.
+    ResumeAgent(u32),
     /// A stranger (no credentials, no liveliness token) joins and, from this tick on, publishes
     /// forged heartbeats, plans and states every tick and reads what it can.
     Forge,
@@ -74,7 +134,7 @@ pub enum FaultAction {
 
 /// The accepted spellings, for error messages and `--help`.
 pub const FAULT_ACTIONS: &str = "kill-coordinator, freeze-coordinator, resume-coordinator, \
-     restart-coordinator, kill-agent:ID, restart-agent:ID, no-coordinator, forge";
+     restart-coordinator, kill-agent:ID, restart-agent:ID, freeze-agent:ID, resume-agent:ID, no-coordinator, forge";
 
 /// Why a fault action or an `ACTION@TICK` string could not be parsed.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
@@ -118,6 +178,8 @@ impl FromStr for FaultAction {
         let make: fn(u32) -> FaultAction = match name {
             "kill-agent" => FaultAction::KillAgent,
             "restart-agent" => FaultAction::RestartAgent,
+            "freeze-agent" => FaultAction::FreezeAgent,
+            "resume-agent" => FaultAction::ResumeAgent,
             _ => return Err(FaultParseError::UnknownAction(text.to_string())),
         };
         let id = robot.ok_or_else(|| FaultParseError::MissingRobot { action: name.to_string() })?;
@@ -134,6 +196,8 @@ impl fmt::Display for FaultAction {
             FaultAction::RestartCoordinator => f.write_str("restart-coordinator"),
             FaultAction::KillAgent(id) => write!(f, "kill-agent:{id}"),
             FaultAction::RestartAgent(id) => write!(f, "restart-agent:{id}"),
+            FaultAction::FreezeAgent(id) => write!(f, "freeze-agent:{id}"),
+            FaultAction::ResumeAgent(id) => write!(f, "resume-agent:{id}"),
             FaultAction::NoCoordinator => f.write_str("no-coordinator"),
             FaultAction::Forge => f.write_str("forge"),
         }
@@ -193,6 +257,8 @@ mod tests {
             FaultAction::RestartCoordinator,
             FaultAction::KillAgent(3),
             FaultAction::RestartAgent(12),
+            FaultAction::FreezeAgent(4),
+            FaultAction::ResumeAgent(4),
             FaultAction::NoCoordinator,
             FaultAction::Forge,
         ];
@@ -208,6 +274,20 @@ mod tests {
         assert_eq!(FaultSection::parse_cli("no-coordinator").unwrap().tick, 0);
         assert!(matches!(FaultSection::parse_cli("kill-coordinator"), Err(FaultParseError::MissingTick(_))));
         assert!(matches!(FaultSection::parse_cli("kill-coordinator@soon"), Err(FaultParseError::BadTick(_))));
+    }
+
+    #[test]
+    fn impairments_parse_and_bad_ones_are_named() {
+        assert_eq!(Impairment::parse_delay("40,20"), Ok((40, 20)));
+        assert_eq!(Impairment::parse_delay("50"), Ok((50, 0)));
+        assert!(Impairment::parse_delay("fast").unwrap_err().contains("mean"));
+        assert!(Impairment::parse_delay("5,x").unwrap_err().contains("jitter"));
+        assert_eq!(Impairment::parse_loss("0.05"), Ok(0.05));
+        assert!(Impairment::parse_loss("5").unwrap_err().contains("probability"));
+        assert!(Impairment::default().is_none());
+        let run: RunSection =
+            toml::from_str("net_delay_ms = 40\nnet_jitter_ms = 40\nnet_loss = 0.05\n").unwrap();
+        assert_eq!((run.net_delay_ms, run.net_jitter_ms, run.net_loss), (Some(40), Some(40), Some(0.05)));
     }
 
     #[test]

@@ -34,6 +34,10 @@ pub struct Stats {
     pub epochs: u64,
     /// Robots ever seen.
     pub robots_seen: u64,
+    /// Received samples the injected impairment (`--net-loss`) dropped.
+    pub net_samples_dropped: u64,
+    /// Received samples the injected impairment (`--net-delay-ms`) delayed.
+    pub net_samples_delayed: u64,
 }
 
 impl Stats {

@@ -154,6 +154,13 @@ struct RunArgs {
     /// With --topology router: run this `zenohd` as the router instead of the runner's own.
     #[arg(long, value_name = "ZENOHD")]
     router_bin: Option<PathBuf>,
+    /// Delay every sample each fleet process receives by MEAN ms ± JITTER ms (uniform, so samples
+    /// are reordered; `[run] net_delay_ms`, `net_jitter_ms`), seeded from --seed and the robot id.
+    #[arg(long = "net-delay-ms", value_name = "MEAN[,JITTER]", value_parser = qfleet_common::scenario::run::Impairment::parse_delay)]
+    net_delay: Option<(u64, u64)>,
+    /// Drop every sample each fleet process receives with probability P (`[run] net_loss`).
+    #[arg(long = "net-loss", value_name = "P", value_parser = qfleet_common::scenario::run::Impairment::parse_loss)]
+    net_loss: Option<f64>,
 }
 
 #[derive(Args)]
@@ -237,6 +244,8 @@ fn run(args: RunArgs) -> Result<ExitCode, String> {
         secure: args.secure,
         topology: args.topology,
         router_bin: args.router_bin,
+        net_delay: args.net_delay,
+        net_loss: args.net_loss,
         ..options(args.fleet)
     };
     let outcome = runner::run(&source, &opts)?;
