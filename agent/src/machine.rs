@@ -917,13 +917,21 @@ impl Agent {
                 }
                 let was_alive = peer.alive;
                 peer.alive = !peer.tokens.is_empty();
+                let seen = peer.tick;
                 if !peer.alive {
                     peer.intent = None;
                     if was_alive {
                         peer.lost_tick = now_tick.map(|t| t + 1);
+                        self.log(
+                            Level::Info,
+                            format!("robot {robot}'s agent is gone (last state of tick {seen:?}): avoided"),
+                        );
                     }
                 } else {
                     peer.lost_tick = None;
+                    if !was_alive {
+                        self.log(Level::Info, format!("robot {robot}'s agent is back"));
+                    }
                 }
             }
             Input::Dropped { key, reason } => {

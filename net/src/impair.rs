@@ -3,8 +3,11 @@
 //! it on after a delay drawn uniformly from MEAN ± JITTER, before the process's state machine
 //! sees it. Each sample waits on its own timer, so jitter reorders them, as a real network does.
 //!
-//! Liveliness changes are delayed like data but never dropped: Zenoh delivers declarations
-//! reliably, and losing one would not be a network impairment but a different protocol.
+//! Liveliness changes are delayed like data but never dropped and never reordered among
+//! themselves: Zenoh delivers declarations reliably and in order, and losing one, or handing
+//! a token's "gone" on after its "back" (a reconnection after a stall sends both within a few
+//! milliseconds), would not be a network impairment but a different protocol: the process
+//! would take a live peer for gone for good.
 
 use qfleet_common::scenario::run::Impairment;
 use rand::{Rng, SeedableRng};
@@ -47,7 +50,8 @@ pub struct Counters {
 ///
 /// Returns the sender the subscriptions should use; what they send reaches `to` after the
 /// impairment, re-stamped with its (later) arrival time. `droppable` says which events loss
-/// applies to. With no impairment the returned sender is `to` itself.
+/// applies to; the others (liveliness changes) are never dropped and keep their order. With no
+/// impairment the returned sender is `to` itself.
 pub fn relay<I: Send + 'static>(
     impairment: Impairment,
     seed: u64,
@@ -79,13 +83,31 @@ async fn run<I: Send + 'static>(
     droppable: fn(&I) -> bool,
     counters: Arc<Counters>,
 ) {
+    // Events that may not be dropped (liveliness changes) keep their order: each is handed on
+    // at its drawn time or just after the one before it, whichever is later, by one task.
+    let (ordered, mut in_order) = unbounded_channel::<(tokio::time::Instant, I)>();
+    let to_ordered = to.clone();
+    tokio::spawn(async move {
+        while let Some((at, event)) = in_order.recv().await {
+            tokio::time::sleep_until(at).await;
+            let _ = to_ordered.send((time.now(), event));
+        }
+    });
+    let mut ordered_until = tokio::time::Instant::now();
     while let Some((_, event)) = rx.recv().await {
         let (lost, delay) = {
             let mut rng = rng.lock().unwrap_or_else(PoisonError::into_inner);
             draw(&impairment, &mut *rng)
         };
-        if lost && droppable(&event) {
+        let kept = !droppable(&event);
+        if lost && !kept {
             counters.dropped.fetch_add(1, Ordering::Relaxed);
+            continue;
+        }
+        if kept {
+            counters.delayed.fetch_add(u64::from(!delay.is_zero()), Ordering::Relaxed);
+            ordered_until = ordered_until.max(tokio::time::Instant::now() + delay);
+            let _ = ordered.send((ordered_until, event));
             continue;
         }
         if delay.is_zero() {
@@ -144,8 +166,9 @@ mod tests {
         while let Ok(Some((_, e))) = tokio::time::timeout(Duration::from_millis(500), out.recv()).await {
             got.push(e.0);
         }
-        // Every odd (not droppable) event arrives; some even ones were lost.
-        assert!((1..200).step_by(2).all(|i| got.contains(&i)), "{got:?}");
+        // Every odd (not droppable) event arrives, in the order sent; some even ones were lost.
+        let kept: Vec<u32> = got.iter().copied().filter(|i| i % 2 == 1).collect();
+        assert_eq!(kept, (1..200).step_by(2).collect::<Vec<u32>>(), "{got:?}");
         let dropped = counters.dropped.load(Ordering::Relaxed) as usize;
         assert!(dropped > 0 && got.len() == 200 - dropped);
         assert!(got.windows(2).any(|w| w[0] > w[1]), "jitter reorders: {got:?}");
