@@ -52,6 +52,10 @@ pub struct Stats {
     pub clock_jumps_refused: u64,
     /// Heartbeats read more than `silence` after their tick began: not counted as fresh.
     pub stale_heartbeats: u64,
+    /// Received samples the injected impairment (`--net-loss`) dropped.
+    pub net_samples_dropped: u64,
+    /// Received samples the injected impairment (`--net-delay-ms`) delayed.
+    pub net_samples_delayed: u64,
     pub arrived: bool,
     pub final_tick: Option<u64>,
     pub final_pos: Option<[u32; 2]>,
