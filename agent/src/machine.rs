@@ -943,6 +943,8 @@ impl Agent {
             Input::Plan { msg, source } => self.on_plan(now, msg, source),
             Input::Heartbeat { msg, source } => self.on_heartbeat(now, msg, source),
             Input::CoordinatorToken { zid, alive } => {
+                let word = if alive { "up" } else { "gone" };
+                self.log(Level::Debug, format!("coordinator token {zid} {word}"));
                 if alive {
                     self.coordinator_tokens.insert(zid);
                     if self.in_fallback {
@@ -1120,6 +1122,15 @@ impl Agent {
         let expected = self.expected_cell(track.start_tick);
         if track.start_tick > now_tick && track.path.first() == Some(&expected) {
             self.pending = Some((msg.window, msg.epoch, track));
+        } else if track.start_tick == now_tick && track.path.first() == Some(&self.pos) && self.holding() {
+            // Read during its own start tick (a delayed link, a starved agent): the robot holds
+            // on the plan's first cell, so it takes the plan a tick late, as a robot held up
+            // for a tick would follow it. It reports itself centralised for that tick before
+            // its first move, as on time; a plan refused here would leave it holding for as
+            // long as every plan comes late.
+            self.stats.late_plans_taken += 1;
+            let late = Track { start_tick: now_tick + 1, path: track.path };
+            self.pending = Some((msg.window, msg.epoch, late));
         } else {
             self.stats.plans_ignored += 1;
             self.log(Level::Debug, format!("plan {} does not start where the robot will be", msg.window));
@@ -1290,6 +1301,65 @@ mod tests {
         // One that claims a tick three ticks ahead of the clock is refused.
         a.step(at(44, 1), next(47));
         assert_eq!(a.stats().clock_jumps_refused, 1);
+    }
+
+    #[test]
+    fn a_plan_read_during_its_start_tick_ends_the_fallback_a_tick_late() {
+        let mut a = agent(RegionGrid::off());
+        a.step(T0, Input::CoordinatorToken { zid: "c".into(), alive: true });
+        for k in 1..=3 {
+            a.step(at(k, 1), heartbeat(k));
+        }
+        // The coordinator's token goes: fallback at once.
+        a.step(at(3, 500), Input::CoordinatorToken { zid: "c".into(), alive: false });
+        assert!(a.in_fallback());
+        // A new coordinator talks: the robot holds where it stands.
+        let epoch = EPOCH + 1_000;
+        let beat = |k: u64| {
+            let msg = HeartbeatMsg { v: WIRE_VERSION, tick: k, epoch, robots: 1, coordinator: "c2".into() };
+            Input::Heartbeat { msg, source: None }
+        };
+        a.step(at(4, 1), Input::CoordinatorToken { zid: "c2".into(), alive: true });
+        for k in 4..=8 {
+            a.step(at(k, 1), beat(k));
+        }
+        let held = a.pos();
+        assert_eq!(a.stats().ticks_in_fallback, 5, "ticks 4 to 8");
+        // Window 0 starts at tick 8 and is read 60 ms into it.
+        let next = Pos::new(held.x + 1, held.y);
+        let plan = |window: u64, start_tick: u64, path: Vec<Pos>| Input::Plan {
+            msg: PlanMsg {
+                v: WIRE_VERSION,
+                robot: 0,
+                window,
+                epoch,
+                coordinator: "c2".into(),
+                start_tick,
+                path: path.into_iter().map(to_wire_pos).collect(),
+            },
+            source: None,
+        };
+        a.step(at(8, 60_000), plan(0, 8, vec![held, next, next]));
+        assert_eq!(a.stats().late_plans_taken, 1);
+        // Tick 9: back to centralized where it held; tick 10: the plan's first move.
+        a.step(at(9, 1), beat(9));
+        assert!(!a.in_fallback());
+        assert_eq!(a.pos(), held);
+        a.step(at(10, 1), beat(10));
+        assert_eq!(a.pos(), next);
+        // A plan read a tick after its start is still refused.
+        let mut b = agent(RegionGrid::off());
+        b.step(T0, Input::CoordinatorToken { zid: "c".into(), alive: true });
+        b.step(at(1, 1), heartbeat(1));
+        b.step(at(1, 500), Input::CoordinatorToken { zid: "c".into(), alive: false });
+        b.step(at(2, 1), Input::CoordinatorToken { zid: "c2".into(), alive: true });
+        for k in 2..=6 {
+            b.step(at(k, 1), beat(k));
+        }
+        let held = b.pos();
+        b.step(at(6, 60_000), plan(0, 5, vec![held, held]));
+        assert_eq!(b.stats().late_plans_taken, 0);
+        assert!(b.stats().plans_ignored >= 1);
     }
 
     #[test]

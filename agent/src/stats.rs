@@ -31,6 +31,8 @@ pub struct Stats {
     pub local_plan_failures: u64,
     /// Held-up fallback intents carried on a tick later instead of planned again.
     pub intents_delayed: u64,
+    /// Coordinator plans read in fallback during their own start tick, taken a tick late.
+    pub late_plans_taken: u64,
     /// Plans ignored: older epoch, not starting where the robot will be, or too late.
     pub plans_ignored: u64,
     pub messages_sent: u64,
