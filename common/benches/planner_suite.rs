@@ -11,6 +11,9 @@
 //! it is generated here (20% obstacles, seeded), with random starts and goals in its largest
 //! connected part.
 //!
+//! "cells" is the same anytime planner with the space-time-cell QUBO move instead of path
+//! selection (`--lns-encoding cells`); `--no-cells` skips it.
+//!
 //! Environment: `PLANNER_SUITE_ITERS=N` stops the LNS after N iterations instead of at the
 //! budget, `PLANNER_SUITE_STATS=1` prints each anytime run's statistics to stderr,
 //! `PLANNER_SUITE_SIZES=4,8,16` and `PLANNER_SUITE_BATCH=K` set the LNS group sizes and batch.
@@ -18,7 +21,7 @@
 use qfleet_common::checker;
 use qfleet_common::classical::{LacamLimits, LacamResult, lacam};
 use qfleet_common::distance::{DistanceCache, DistanceTable};
-use qfleet_common::lns::{LnsConfig, Refiner};
+use qfleet_common::lns::{Encoding, LnsConfig, Refiner};
 use qfleet_common::planner::{AnytimeConfig, plan_anytime};
 use qfleet_common::scenario::Scenario;
 use qfleet_common::{Grid, Pos};
@@ -144,6 +147,7 @@ struct AnytimeRun {
     iterations: u64,
     qubo_gain: u64,
     beyond_pp: u64,
+    accepted: u64,
 }
 
 /// CPU time of this process in ms, all threads (Linux `/proc/self/stat`, 10 ms ticks; 0
@@ -162,7 +166,7 @@ fn cpu_ms() -> f64 {
         .unwrap_or(0.0)
 }
 
-fn anytime(inst: &Instance, refiner: Refiner, seed: u64, budget: Duration) -> AnytimeRun {
+fn anytime(inst: &Instance, refiner: Refiner, encoding: Encoding, seed: u64, budget: Duration) -> AnytimeRun {
     // PLANNER_SUITE_ITERS=N: stop after N iterations instead of at the budget (for comparing
     // variants by work on a loaded machine)
     let max_iterations = std::env::var("PLANNER_SUITE_ITERS").ok().and_then(|v| v.parse().ok());
@@ -170,7 +174,7 @@ fn anytime(inst: &Instance, refiner: Refiner, seed: u64, budget: Duration) -> An
         time_limit: if max_iterations.is_some() { Duration::from_secs(600) } else { budget },
         seed,
         lns: {
-            let mut l = LnsConfig { refiner, max_iterations, ..LnsConfig::default() };
+            let mut l = LnsConfig { refiner, encoding, max_iterations, ..LnsConfig::default() };
             if let Some(b) = std::env::var("PLANNER_SUITE_BATCH").ok().and_then(|v| v.parse().ok()) {
                 l.batch = b;
             }
@@ -185,10 +189,11 @@ fn anytime(inst: &Instance, refiner: Refiner, seed: u64, budget: Duration) -> An
     let p = plan_anytime(&inst.grid, &inst.starts, &inst.goals, &[], &cfg);
     if std::env::var_os("PLANNER_SUITE_STATS").is_some() {
         eprintln!(
-            "{} {} {}: cpu {:.0} ms, soc/lb {:.3}, {:?}",
+            "{} {} {} {}: cpu {:.0} ms, soc/lb {:.3}, {:?}",
             inst.map,
             inst.n,
             refiner.name(),
+            encoding.name(),
             cpu_ms() - cpu,
             p.stats.soc_final as f64 / lb(inst) as f64,
             p.stats
@@ -200,6 +205,7 @@ fn anytime(inst: &Instance, refiner: Refiner, seed: u64, budget: Duration) -> An
         iterations: p.stats.iterations,
         qubo_gain: p.stats.qubo_improved_soc,
         beyond_pp: p.stats.qubo_beyond_pp_soc,
+        accepted: p.stats.accepted,
     }
 }
 
@@ -231,6 +237,7 @@ fn median_anytime(runs: Vec<AnytimeRun>) -> AnytimeRun {
         iterations: med(&|r| r.iterations),
         qubo_gain: med(&|r| r.qubo_gain),
         beyond_pp: med(&|r| r.beyond_pp),
+        accepted: med(&|r| r.accepted),
     }
 }
 
@@ -266,13 +273,18 @@ fn main() {
     // `--only MAP` or `--only MAP:N`: run the matching instances only
     // `--no-vanilla`: skip the vanilla LaCAM column (it spends the whole budget where it fails)
     let no_vanilla = args.iter().any(|a| a == "--no-vanilla");
+    // `--no-cells`: skip the space-time-cell encoding's column
+    let no_cells = args.iter().any(|a| a == "--no-cells");
+    let mut r_cells: Vec<f64> = Vec::new();
+    let mut path_wins = (0u64, 0u64);
+    let mut enc_totals = (0u64, 0u64, 0u64, 0u64);
     let only = args.iter().position(|a| a == "--only").and_then(|i| args.get(i + 1)).cloned();
     println!("budget {} ms, seed {seed}, rayon threads {}", budget.as_millis(), rayon::current_num_threads());
     println!();
     println!(
-        "| map | N | LB | vanilla: ms, SoC/LB | lacam (= none): ms, SoC/LB | pp | qubo | qubo first ms | pp / qubo iters | QUBO gain (beyond PP) | LaCAM3 3 s / vanilla | qubo SoC ÷ LaCAM3 3 s | qubo SoC ÷ our vanilla |"
+        "| map | N | LB | vanilla: ms, SoC/LB | lacam (= none): ms, SoC/LB | pp | qubo | qubo first ms | pp / qubo iters | QUBO gain (beyond PP) | LaCAM3 3 s / vanilla | qubo SoC ÷ LaCAM3 3 s | qubo SoC ÷ our vanilla | cells: SoC/LB, accepted, gain | path: accepted |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     let (mut r_none, mut r_pp, mut r_qubo, mut r_ref, mut r_qubo_ref) =
         (vec![], vec![], vec![], vec![], vec![]);
     let (mut first_ms, mut vanilla_ms, mut qubo_first_ms) = (vec![], vec![], vec![]);
@@ -297,9 +309,31 @@ fn main() {
                 .collect(),
         );
         let lacam_run = median_first(seed_list.iter().map(|&s| first(&inst, true, s, budget)).collect());
-        let pp = median_anytime(seed_list.iter().map(|&s| anytime(&inst, Refiner::Pp, s, budget)).collect());
-        let qubo =
-            median_anytime(seed_list.iter().map(|&s| anytime(&inst, Refiner::Qubo, s, budget)).collect());
+        let pp = median_anytime(
+            seed_list.iter().map(|&s| anytime(&inst, Refiner::Pp, Encoding::Path, s, budget)).collect(),
+        );
+        let qubo = median_anytime(
+            seed_list.iter().map(|&s| anytime(&inst, Refiner::Qubo, Encoding::Path, s, budget)).collect(),
+        );
+        let cells = if no_cells {
+            None
+        } else {
+            Some(median_anytime(
+                seed_list
+                    .iter()
+                    .map(|&s| anytime(&inst, Refiner::Qubo, Encoding::Cells, s, budget))
+                    .collect(),
+            ))
+        };
+        if let Some(c) = &cells {
+            r_cells.extend(c.soc.map(|s| s as f64 / lb as f64));
+            path_wins.0 += u64::from(qubo.soc.is_some() && (c.soc.is_none() || qubo.soc < c.soc));
+            path_wins.1 += u64::from(c.soc.is_some() && (qubo.soc.is_none() || c.soc < qubo.soc));
+            enc_totals.0 += qubo.accepted;
+            enc_totals.1 += qubo.qubo_gain;
+            enc_totals.2 += c.accepted;
+            enc_totals.3 += c.qubo_gain;
+        }
         total += 1;
         solved += usize::from(qubo.soc.is_some());
         let reference = REFERENCE.iter().find(|r| r.0 == inst.map && r.1 == inst.n);
@@ -330,7 +364,7 @@ fn main() {
             format!("{} / {}", ratio(Some(r.2), lb), r.3.map_or("not solved".into(), |v| ratio(Some(v), lb)))
         });
         println!(
-            "| {} | {} | {lb} | {} | {:.1}, {} | {} | {} | {:.1} | {} / {} | {} ({}) | {refcell} | {} | {} |",
+            "| {} | {} | {lb} | {} | {:.1}, {} | {} | {} | {:.1} | {} / {} | {} ({}) | {refcell} | {} | {} | {} | {} |",
             inst.map,
             inst.n,
             if vanilla.soc.is_some() {
@@ -355,6 +389,13 @@ fn main() {
                 (Some(q), Some(v)) => format!("{:.3}", q as f64 / v as f64),
                 _ => "-".into(),
             },
+            cells.as_ref().map_or("-".into(), |c| format!(
+                "{}, {}, {}",
+                ratio(c.soc, lb),
+                c.accepted,
+                c.qubo_gain
+            )),
+            qubo.accepted,
         );
     }
     println!();
@@ -377,6 +418,19 @@ fn main() {
         vs_ref.len(),
         vs_ref.iter().copied().fold(0.0, f64::max)
     );
+    if !no_cells {
+        println!(
+            "encodings at the same budget: path (default) SoC/LB {:.3}, {} accepted, {} SoC removed; cells {:.3}, {} accepted, {} SoC removed; path better on {}, cells on {}",
+            geomean(&r_qubo),
+            enc_totals.0,
+            enc_totals.1,
+            geomean(&r_cells),
+            enc_totals.2,
+            enc_totals.3,
+            path_wins.0,
+            path_wins.1
+        );
+    }
     println!(
         "median first-solution ms: lacam {:.1}, vanilla {:.1} (solved {} of {total}), qubo's first {:.1}",
         median(first_ms),

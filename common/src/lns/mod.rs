@@ -13,13 +13,17 @@
 //!   path-selection QUBO ([`path_select`]) picks one per robot: the cheapest conflict-free
 //!   combination, solved by exact enumeration, simulated annealing or simulated QAOA. The
 //!   prioritised set and the old paths are both combinations the QUBO can pick, so its choice is
-//!   never worse than either, and it salvages passes that prioritised planning alone would drop;
+//!   never worse than either, and it salvages passes that prioritised planning alone would drop
+//!   ([`Encoding::Path`]); or, with [`Encoding::Cells`], the group's paths are freed over a time
+//!   window that is encoded as the windowed planner's space-time-cell QUBO and annealed, and the
+//!   paths after the window re-planned ([`cells`]);
 //! - [`Refiner::None`]: no refinement (the first solution is the plan).
 //!
 //! Deterministic for a seed: the only randomness is the seeded generator, and the time budget
 //! only decides how many iterations run.
 
 pub mod astar;
+pub mod cells;
 pub mod neighbourhood;
 pub mod path_select;
 pub mod table;
@@ -62,10 +66,45 @@ impl Refiner {
     }
 }
 
+/// Which QUBO re-plans a freed group under [`Refiner::Qubo`].
+#[derive(Copy, Clone, Debug, PartialEq, Eq, Default)]
+pub enum Encoding {
+    /// Path selection: each robot picks one of its candidate paths ([`path_select`]).
+    #[default]
+    Path,
+    /// Space-time cells of a time window, the windowed planner's encoding ([`cells`]).
+    Cells,
+}
+
+impl Encoding {
+    pub fn name(self) -> &'static str {
+        match self {
+            Encoding::Path => "path",
+            Encoding::Cells => "cells",
+        }
+    }
+}
+
+impl std::str::FromStr for Encoding {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "path" => Ok(Encoding::Path),
+            "cells" => Ok(Encoding::Cells),
+            other => Err(format!("unknown LNS encoding `{other}`; use one of: path, cells")),
+        }
+    }
+}
+
 /// Settings of the search.
 #[derive(Clone, Debug)]
 pub struct LnsConfig {
     pub refiner: Refiner,
+    /// The QUBO of [`Refiner::Qubo`].
+    pub encoding: Encoding,
+    /// Settings of the space-time-cell move.
+    pub cells: cells::CellsConfig,
     /// Group sizes the adaptive choice draws from (robots freed per iteration).
     pub group_sizes: Vec<usize>,
     /// Prioritised orders whose paths become candidates of the QUBO (at least one).
@@ -89,6 +128,8 @@ impl Default for LnsConfig {
     fn default() -> Self {
         LnsConfig {
             refiner: Refiner::Qubo,
+            encoding: Encoding::Path,
+            cells: cells::CellsConfig::default(),
             group_sizes: vec![4, 8, 16],
             pp_orders: 1,
             shortest_candidates: false,
@@ -124,6 +165,8 @@ pub struct LnsStats {
     pub qubo_solves: [u64; 3],
     /// QUBO iterations decided by presolve alone (no interacting candidates left).
     pub qubo_presolved: u64,
+    /// Cell moves whose annealed window beat the old window (before the tails were re-planned).
+    pub cells_window_improved: u64,
     /// Accepted iterations per neighbourhood rule (random walk, intersection, random).
     pub accepted_by_rule: [u64; 3],
     /// Space-time A* searches and the ones that found no path.
@@ -311,6 +354,7 @@ impl LnsStats {
             self.qubo_solves[k] += o.qubo_solves[k];
         }
         self.qubo_presolved += o.qubo_presolved;
+        self.cells_window_improved += o.cells_window_improved;
     }
 }
 
@@ -336,6 +380,17 @@ impl State<'_> {
                     }
                     out
                 })
+            }
+            Refiner::Qubo if cfg.encoding == Encoding::Cells => {
+                let (new, o) = cells::cells_step(self, group, &old, &cfg.cells, &mut rng);
+                stats.qubo_vars_max = o.vars as u64;
+                match o.solver {
+                    Some("exact") => stats.qubo_solves[0] += 1,
+                    Some(_) => stats.qubo_solves[1] += 1,
+                    None => stats.qubo_presolved += 1,
+                }
+                stats.cells_window_improved += u64::from(o.window_improved);
+                new
             }
             Refiner::Qubo => Some(qubo_step(self, group, &old, cfg, &mut rng, &mut stats)),
             Refiner::None => None,
@@ -422,7 +477,13 @@ pub fn refine(
         .collect();
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(cfg.seed ^ 0x6c6e_735f_7365_6564);
     let mut rules = Adaptive::new(RULES.len());
-    let sizes: Vec<usize> = if cfg.group_sizes.is_empty() { vec![8] } else { cfg.group_sizes.clone() };
+    let sizes: Vec<usize> = match (cfg.refiner, cfg.encoding) {
+        (Refiner::Qubo, Encoding::Cells) if !cfg.cells.group_sizes.is_empty() => {
+            cfg.cells.group_sizes.clone()
+        }
+        _ if cfg.group_sizes.is_empty() => vec![8],
+        _ => cfg.group_sizes.clone(),
+    };
     let mut size_choice = Adaptive::new(sizes.len());
     let mut tabu = HashSet::new();
     let batch = cfg.batch.max(1);
@@ -634,12 +695,28 @@ mod tests {
         iterations: usize,
         batch: usize,
     ) -> (Vec<Vec<Pos>>, LnsStats, u64) {
+        run_with(refiner, Encoding::Path, seed, iterations, batch)
+    }
+
+    fn run_with(
+        refiner: Refiner,
+        encoding: Encoding,
+        seed: u64,
+        iterations: usize,
+        batch: usize,
+    ) -> (Vec<Vec<Pos>>, LnsStats, u64) {
         let (grid, starts, goals, first) = instance(60, seed);
         let distances = DistanceCache::new();
         let inst =
             Instance { grid: &grid, distances: &distances, starts: &starts, goals: &goals, start_times: &[] };
-        let cfg =
-            LnsConfig { refiner, seed, max_iterations: Some(iterations), batch, ..LnsConfig::default() };
+        let cfg = LnsConfig {
+            refiner,
+            encoding,
+            seed,
+            max_iterations: Some(iterations),
+            batch,
+            ..LnsConfig::default()
+        };
         let far = Instant::now() + std::time::Duration::from_secs(3600);
         let (paths, stats) = refine(&inst, &first, &cfg, far);
         let report = checker::check(&grid, &starts, &goals, &paths);
@@ -667,6 +744,22 @@ mod tests {
         assert_eq!((none.iterations, none.soc_final), (0, none.soc_first));
     }
 
+    /// The space-time-cell move: valid plans (checked in `run_with`), a lower sum of costs, all
+    /// of it from accepted QUBO moves, and every accepted move came from an annealed window
+    /// that beat the old one.
+    #[test]
+    fn cell_windows_refine_validly_and_report_their_gain() {
+        for batch in [1, 3] {
+            let (_, stats, soc) = run_with(Refiner::Qubo, Encoding::Cells, 5, 200, batch);
+            assert_eq!(stats.iterations, 200);
+            assert_eq!(soc, stats.soc_final);
+            assert!(stats.soc_final < stats.soc_first, "{stats:?}");
+            assert_eq!(stats.qubo_improved_soc, stats.soc_first - stats.soc_final);
+            assert!(stats.cells_window_improved >= stats.accepted, "{stats:?}");
+            assert!(stats.qubo_solves[0] + stats.qubo_solves[1] > 0, "{stats:?}");
+        }
+    }
+
     #[test]
     fn same_seed_same_plan_whatever_the_thread_count() {
         let pool =
@@ -677,6 +770,11 @@ mod tests {
             let (Ok(one), Ok(two)) = (one, two) else { panic!("no thread pool") };
             assert_eq!(one.0, two.0, "batch {batch}");
             assert_eq!(one.1, two.1, "batch {batch}");
+            let one = pool(1).map(|p| p.install(|| run_with(Refiner::Qubo, Encoding::Cells, 9, 60, batch)));
+            let two = pool(2).map(|p| p.install(|| run_with(Refiner::Qubo, Encoding::Cells, 9, 60, batch)));
+            let (Ok(one), Ok(two)) = (one, two) else { panic!("no thread pool") };
+            assert_eq!(one.0, two.0, "cells, batch {batch}");
+            assert_eq!(one.1, two.1, "cells, batch {batch}");
         }
     }
 

@@ -47,6 +47,18 @@ impl RobotDomain {
         self.layers.get(t).is_some_and(|l| l.binary_search(&c).is_ok())
     }
 
+    /// Add a known path's cells (`path[t]`, step 0 the start) to the layers, so the path is
+    /// representable in the encoding (a warm start always fits).
+    pub fn include_path(&mut self, path: &[CellId]) {
+        for (t, &c) in path.iter().enumerate().skip(1) {
+            if let Some(layer) = self.layers.get_mut(t)
+                && let Err(i) = layer.binary_search(&c)
+            {
+                layer.insert(i, c);
+            }
+        }
+    }
+
     /// The robot's greedy window path inside the domain, ignoring every other robot: each step
     /// moves to the kept neighbour closest to the goal (waiting wins ties, then the lower cell).
     /// A cheap, solver-free initial state for the annealer; it may collide with other robots.

@@ -158,8 +158,8 @@ pub fn plan_window_with(
                 let taken = |t: usize, c: CellId| blocked.contains(&c) || fixed_cells.contains(&(t, c));
                 let mut d = robot_domain(grid, &tables[r], starts[r], limits, taken);
                 if cfg.warm_start {
-                    include_path(&mut d, &backbone_cells[r]);
-                    include_path(&mut d, &prioritised[r]);
+                    d.include_path(&backbone_cells[r]);
+                    d.include_path(&prioritised[r]);
                 }
                 d
             })
@@ -427,17 +427,6 @@ fn previous_paths(req: &WindowRequest, ctx: &WindowContext, w: usize) -> Option<
             })
         })
         .collect()
-}
-
-/// Add a known path's cells to a domain, so the path is representable.
-fn include_path(domain: &mut RobotDomain, path: &[CellId]) {
-    for (t, &c) in path.iter().enumerate().skip(1) {
-        if let Some(layer) = domain.layers.get_mut(t)
-            && let Err(i) = layer.binary_search(&c)
-        {
-            layer.insert(i, c);
-        }
-    }
 }
 
 fn to_pos(req: &WindowRequest, paths: &[Vec<CellId>]) -> Vec<Vec<Pos>> {
