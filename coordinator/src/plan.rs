@@ -71,6 +71,16 @@ pub enum RefineKind {
     None,
 }
 
+/// Which QUBO re-plans a freed group when refining by QUBO.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LnsEncodingKind {
+    /// Path selection: each robot of the group picks one of its candidate paths (default).
+    Path,
+    /// Space-time cells: the group's paths over a time window, as the windowed planner encodes
+    /// a window (others are obstacles in time), paths after the window re-planned.
+    Cells,
+}
+
 #[derive(clap::Args, Debug)]
 pub struct PlanArgs {
     #[command(flatten)]
@@ -96,6 +106,9 @@ pub struct PlanArgs {
     /// Refinement after LaCAM's first solution (lacam: default none; qubo: default qubo).
     #[arg(long, value_enum)]
     pub refine: Option<RefineKind>,
+    /// The QUBO of the refinement (qubo refinement only; default path).
+    #[arg(long, value_enum)]
+    pub lns_encoding: Option<LnsEncodingKind>,
     /// Draw the checked plan as an animated SVG: the map, every robot's path, robots moving
     /// tick by tick (any solver).
     #[arg(long, value_name = "FILE")]
@@ -191,6 +204,7 @@ fn inapplicable_flag(solver: SolverKind, args: &PlanArgs) -> Option<String> {
             matches!(solver, SolverKind::Lacam | SolverKind::Qubo),
             "lacam and qubo",
         ),
+        ("--lns-encoding", args.lns_encoding.is_some(), refines_by_qubo, "qubo refinement"),
         ("--annealer", q.annealer.is_some(), window || refines_by_qubo, "window, and qubo refinement"),
         ("--reads", q.reads.is_some(), window || refines_by_qubo, "window, and qubo refinement"),
         ("--sweeps", q.sweeps.is_some(), window || refines_by_qubo, "window, and qubo refinement"),

@@ -7,7 +7,7 @@ use crate::plan::{PlanArgs, RefineKind, SolverKind, SolverOutcome};
 use clap::builder::{PossibleValuesParser, TypedValueParser};
 use qfleet_common::grid::Grid;
 use qfleet_common::lns::path_select::SelectSolver;
-use qfleet_common::lns::{LnsConfig, Refiner};
+use qfleet_common::lns::{Encoding, LnsConfig, Refiner};
 use qfleet_common::mapf::encode::VarKind;
 use qfleet_common::planner::config::PlannerOverrides;
 use qfleet_common::planner::{
@@ -180,7 +180,11 @@ pub fn solve_anytime(
     };
     let default_ms = if refiner == Refiner::None { 60_000 } else { 3_000 };
     let budget = cfg.time_budget.map_or(default_ms, |d| u64::try_from(d.as_millis()).unwrap_or(u64::MAX));
-    let mut lns = LnsConfig { refiner, seed, ..LnsConfig::default() };
+    let encoding = match args.lns_encoding {
+        Some(crate::plan::LnsEncodingKind::Cells) => Encoding::Cells,
+        Some(crate::plan::LnsEncodingKind::Path) | None => Encoding::Path,
+    };
+    let mut lns = LnsConfig { refiner, seed, encoding, ..LnsConfig::default() };
     if args.qubo.annealer == Some(Annealer::Qaoa) {
         lns.solver = SelectSolver::Qaoa;
     }
@@ -199,6 +203,7 @@ pub fn solve_anytime(
     let mut extra = Map::new();
     for (k, v) in [
         ("refine", json!(refiner.name())),
+        ("lns_encoding", json!(encoding.name())),
         ("time_limit_ms", json!(budget)),
         ("first_solution_ms", json!(round(plan.first_solution_ms))),
         ("soc_first", json!(plan.soc_first)),

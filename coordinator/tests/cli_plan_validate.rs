@@ -338,6 +338,7 @@ fn a_flag_the_chosen_solver_would_ignore_is_an_error() {
         ("lacam", "--annealer", Some("exact")),
         ("qubo", "--export-qubo", Some("x")),
         ("qubo", "--no-focus", None),
+        ("lacam", "--lns-encoding", Some("cells")),
     ] {
         let mut args = vec!["plan", s(&scenario), "--solver", solver, flag];
         args.extend(value);
@@ -350,4 +351,29 @@ fn a_flag_the_chosen_solver_would_ignore_is_an_error() {
     // The same flags where they apply are accepted.
     let out = run(&["plan", s(&scenario), "--solver", "lacam", "--refine", "qubo", "--annealer", "exact"]);
     assert_eq!(code(&out), 0, "{}", stderr(&out));
+}
+
+/// The space-time-cell refinement gives a checked plan, never worse than the first one, and
+/// says which encoding ran in the JSON line.
+#[test]
+fn cell_encoding_refinement_gives_a_checked_plan() {
+    let scenario = paper("10x10-hard-4.toml");
+    let args = [
+        "plan",
+        s(&scenario),
+        "--solver",
+        "qubo",
+        "--lns-encoding",
+        "cells",
+        "--time-limit-ms",
+        "300",
+        "--seed",
+        "1",
+    ];
+    let out = run(&args);
+    assert_eq!(code(&out), 0, "{}", stderr(&out));
+    let line = json_line(&out);
+    assert_eq!(line["lns_encoding"], "cells", "{line}");
+    assert_eq!((line["solved"].as_bool(), line["conflicts"].as_u64()), (Some(true), Some(0)), "{line}");
+    assert!(line["soc"].as_u64() <= line["soc_first"].as_u64(), "{line}");
 }
