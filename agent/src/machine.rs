@@ -35,7 +35,8 @@
 //!   id, it is that one). A new epoch must be newer than the last and not further than
 //!   [`EPOCH_AHEAD`] in the future of the agent's own clock; a heartbeat never moves the running
 //!   tick clock by more than [`MAX_CLOCK_STEP_TICKS`] ticks (one read late moves nothing but
-//!   still counts, unless it is later than `silence`). Peers' states and intents count
+//!   still counts, unless it is later than `silence`; only [`AHEAD_TO_RESYNC`] in a row that
+//!   say the clock is behind set it anew: it was taken from a heartbeat read late). Peers' states and intents count
 //!   only when they name a live token of that robot.
 //! - **Hear the neighbourhood, not the fleet.** With regions on ([`RegionGrid`]), a state goes
 //!   on the key of the robot's region except every `beacon` ticks, when it goes on the plain
@@ -72,6 +73,9 @@ pub const EPOCH_AHEAD: Duration = Duration::from_secs(60);
 pub const MAX_CLOCK_STEP_TICKS: u32 = 2;
 /// Ticks in a row a held-up fallback intent is carried on before the robot plans afresh.
 pub const MAX_INTENT_DELAYS: u32 = 3;
+/// Heartbeats in a row, agreeing with each other, that must say the clock is behind by more
+/// than [`MAX_CLOCK_STEP_TICKS`] before the agent takes theirs.
+pub const AHEAD_TO_RESYNC: u32 = 3;
 /// Upper bound of the extra silence tolerated while the coordinator's token stays up.
 pub const MAX_GRACE: Duration = Duration::from_secs(2);
 /// Ticks without a word from any peer or coordinator after which a robot counts itself cut off
@@ -88,7 +92,7 @@ enum ClockEvidence {
     /// Read more than `silence` late: it does not show the coordinator at work now.
     Stale,
     /// Read earlier than its tick could have begun by the bound: a clock this far ahead is not
-    /// taken.
+    /// taken, unless [`AHEAD_TO_RESYNC`] heartbeats in a row say so.
     Ahead,
 }
 
@@ -253,6 +257,9 @@ pub struct Agent {
     clock: Option<Clock>,
     /// The origin the clock was anchored at (first heartbeat of an epoch, or the command line).
     anchor: Option<Duration>,
+    /// Heartbeats in a row, of one epoch, read earlier than the clock allows: `(epoch, count,
+    /// earliest origin, latest origin)`. See [`Agent::observe_clock`].
+    ahead: Option<(u64, u32, Duration, Duration)>,
     /// The clock came from `--clock-origin-ms`, not from a coordinator.
     clock_from_origin: bool,
     last_tick: Option<u64>,
@@ -311,6 +318,7 @@ impl Agent {
             cfg,
             clock_from_origin: clock.is_some(),
             anchor: clock.map(|c| c.origin()),
+            ahead: None,
             clock,
             last_tick: None,
             in_fallback: false,
@@ -1007,7 +1015,7 @@ impl Agent {
         }
         let origin = Clock::origin_from(now, hb.tick, self.settings.tick);
         let new_epoch = self.epoch != Some(hb.epoch);
-        match self.observe_clock(origin, new_epoch) {
+        match self.observe_clock(origin, hb.epoch, new_epoch) {
             ClockEvidence::Taken => {}
             ClockEvidence::Late => {
                 // Delayed on the way or read late by a starved agent: it shows the coordinator
@@ -1045,7 +1053,7 @@ impl Agent {
     /// what delay and a starved process look like, and moves nothing. Refusing late heartbeats
     /// kept an agent whose loop lagged in fallback for good, refusing every heartbeat of the
     /// coordinator it was waiting for.
-    fn observe_clock(&mut self, origin: Duration, new_epoch: bool) -> ClockEvidence {
+    fn observe_clock(&mut self, origin: Duration, epoch: u64, new_epoch: bool) -> ClockEvidence {
         let tick = self.settings.tick;
         let bound = tick * MAX_CLOCK_STEP_TICKS;
         let (Some(clock), Some(anchor)) = (self.clock, self.anchor) else {
@@ -1055,8 +1063,18 @@ impl Agent {
         };
         let current = clock.origin();
         if origin + bound < current {
-            return ClockEvidence::Ahead;
+            if !self.ahead_for_sure(origin, epoch, bound) {
+                return ClockEvidence::Ahead;
+            }
+            // The clock itself came from a heartbeat read late (a process starting under load):
+            // the coordinator's steady word wins over it.
+            self.stats.clock_resyncs += 1;
+            let earliest = self.ahead.take().map_or(origin, |(_, _, lo, _)| lo);
+            self.clock = Some(Clock::new(earliest, tick));
+            self.anchor = Some(earliest);
+            return ClockEvidence::Taken;
         }
+        self.ahead = None;
         if origin > current + bound {
             let lateness = origin - current;
             return if lateness > self.settings.silence { ClockEvidence::Stale } else { ClockEvidence::Late };
@@ -1070,6 +1088,22 @@ impl Agent {
             self.clock = Some(Clock::new(origin, tick));
         }
         ClockEvidence::Taken
+    }
+
+    /// One more heartbeat of `epoch` read earlier than the clock allows; true once
+    /// [`AHEAD_TO_RESYNC`] in a row agree with each other within `bound`. A single early
+    /// heartbeat (a replay, a forgery past the token check, a coordinator's hiccup) moves
+    /// nothing; a coordinator that keeps saying so is right, and the agent's clock, taken from
+    /// a heartbeat it read late, is what is off.
+    fn ahead_for_sure(&mut self, origin: Duration, epoch: u64, bound: Duration) -> bool {
+        let streak = match self.ahead {
+            Some((e, n, lo, hi)) if e == epoch && origin.max(hi) - origin.min(lo) <= bound => {
+                (e, n + 1, lo.min(origin), hi.max(origin))
+            }
+            _ => (epoch, 1, origin, origin),
+        };
+        self.ahead = Some(streak);
+        streak.1 >= AHEAD_TO_RESYNC
     }
 
     /// A newer epoch: plans of older ones no longer count.
@@ -1301,6 +1335,14 @@ mod tests {
         // One that claims a tick three ticks ahead of the clock is refused.
         a.step(at(44, 1), next(47));
         assert_eq!(a.stats().clock_jumps_refused, 1);
+        assert_eq!(a.last_tick(), Some(44));
+        // Three in a row that agree: the clock was behind, and is set anew.
+        a.step(at(45, 1), next(48));
+        a.step(at(46, 1), next(49));
+        assert_eq!(a.stats().clock_jumps_refused, 2);
+        assert_eq!(a.stats().clock_resyncs, 1);
+        a.step(at(46, 2), Input::Wake);
+        assert_eq!(a.last_tick(), Some(49), "ticks 47 and 48 are skipped, not made up");
     }
 
     #[test]

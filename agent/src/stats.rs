@@ -52,6 +52,8 @@ pub struct Stats {
     pub epochs_refused: u64,
     /// Heartbeats that would have moved the tick clock by more than the bound.
     pub clock_jumps_refused: u64,
+    /// Times the clock was set anew because heartbeats kept saying it was behind.
+    pub clock_resyncs: u64,
     /// Heartbeats read more than `silence` after their tick began: not counted as fresh.
     pub stale_heartbeats: u64,
     /// Received samples the injected impairment (`--net-loss`) dropped.
