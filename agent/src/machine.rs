@@ -1283,8 +1283,23 @@ mod tests {
     }
 
     fn heartbeat(k: u64) -> Input {
-        let msg = HeartbeatMsg { v: WIRE_VERSION, tick: k, epoch: EPOCH, robots: 2, coordinator: "c".into() };
+        beat(k, EPOCH, "c")
+    }
+
+    fn beat(k: u64, epoch: u64, coordinator: &str) -> Input {
+        let msg =
+            HeartbeatMsg { v: WIRE_VERSION, tick: k, epoch, robots: 2, coordinator: coordinator.into() };
         Input::Heartbeat { msg, source: None }
+    }
+
+    /// An agent with regions off that has heard coordinator "c" for ticks 1 to `k`.
+    fn led_for(k: u64) -> Agent {
+        let mut a = agent(RegionGrid::off());
+        a.step(T0, Input::CoordinatorToken { zid: "c".into(), alive: true });
+        for t in 1..=k {
+            a.step(at(t, 1), heartbeat(t));
+        }
+        a
     }
 
     fn states(out: &[Output]) -> Vec<(u64, Option<Region>)> {
@@ -1298,11 +1313,7 @@ mod tests {
 
     #[test]
     fn heartbeats_read_late_keep_the_robot_with_the_coordinator_and_leave_the_clock_alone() {
-        let mut a = agent(RegionGrid::off());
-        a.step(T0, Input::CoordinatorToken { zid: "c".into(), alive: true });
-        for k in 1..=4 {
-            a.step(at(k, 1), heartbeat(k));
-        }
+        let mut a = led_for(4);
         // From here every heartbeat is read 250 ms late (a starved agent, a slow link): more
         // than the clock bound, less than the silence.
         for k in 5..=40 {
@@ -1347,23 +1358,16 @@ mod tests {
 
     #[test]
     fn a_plan_read_during_its_start_tick_ends_the_fallback_a_tick_late() {
-        let mut a = agent(RegionGrid::off());
-        a.step(T0, Input::CoordinatorToken { zid: "c".into(), alive: true });
-        for k in 1..=3 {
-            a.step(at(k, 1), heartbeat(k));
-        }
+        let mut a = led_for(3);
         // The coordinator's token goes: fallback at once.
         a.step(at(3, 500), Input::CoordinatorToken { zid: "c".into(), alive: false });
         assert!(a.in_fallback());
         // A new coordinator talks: the robot holds where it stands.
         let epoch = EPOCH + 1_000;
-        let beat = |k: u64| {
-            let msg = HeartbeatMsg { v: WIRE_VERSION, tick: k, epoch, robots: 1, coordinator: "c2".into() };
-            Input::Heartbeat { msg, source: None }
-        };
+        let new_beat = |k: u64| beat(k, epoch, "c2");
         a.step(at(4, 1), Input::CoordinatorToken { zid: "c2".into(), alive: true });
         for k in 4..=8 {
-            a.step(at(k, 1), beat(k));
+            a.step(at(k, 1), new_beat(k));
         }
         let held = a.pos();
         assert_eq!(a.stats().ticks_in_fallback, 5, "ticks 4 to 8");
@@ -1384,19 +1388,17 @@ mod tests {
         a.step(at(8, 60_000), plan(0, 8, vec![held, next, next]));
         assert_eq!(a.stats().late_plans_taken, 1);
         // Tick 9: back to centralized where it held; tick 10: the plan's first move.
-        a.step(at(9, 1), beat(9));
+        a.step(at(9, 1), new_beat(9));
         assert!(!a.in_fallback());
         assert_eq!(a.pos(), held);
-        a.step(at(10, 1), beat(10));
+        a.step(at(10, 1), new_beat(10));
         assert_eq!(a.pos(), next);
         // A plan read a tick after its start is still refused.
-        let mut b = agent(RegionGrid::off());
-        b.step(T0, Input::CoordinatorToken { zid: "c".into(), alive: true });
-        b.step(at(1, 1), heartbeat(1));
+        let mut b = led_for(1);
         b.step(at(1, 500), Input::CoordinatorToken { zid: "c".into(), alive: false });
         b.step(at(2, 1), Input::CoordinatorToken { zid: "c2".into(), alive: true });
         for k in 2..=6 {
-            b.step(at(k, 1), beat(k));
+            b.step(at(k, 1), new_beat(k));
         }
         let held = b.pos();
         b.step(at(6, 60_000), plan(0, 5, vec![held, held]));
