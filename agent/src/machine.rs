@@ -71,6 +71,8 @@ use std::time::Duration;
 pub const EPOCH_AHEAD: Duration = Duration::from_secs(60);
 /// The most a heartbeat may move the running tick clock, in ticks.
 pub const MAX_CLOCK_STEP_TICKS: u32 = 2;
+/// Ticks between two publications of an unchanged fallback intent.
+pub const INTENT_REPEAT_TICKS: u64 = 4;
 /// Ticks in a row a held-up fallback intent is carried on before the robot plans afresh.
 pub const MAX_INTENT_DELAYS: u32 = 3;
 /// Heartbeats in a row, agreeing with each other, that must say the clock is behind by more
@@ -280,6 +282,8 @@ pub struct Agent {
     /// Start tick of the last intent made: every new intent starts later, so a start tick
     /// names one intent.
     last_intent_start: Option<u64>,
+    /// The intent last published, by its start tick, and the tick it went out at.
+    intent_sent: Option<(u64, u64)>,
     /// Times in a row the fallback intent was carried on a tick later instead of re-planned.
     intent_delays: u32,
     /// A coordinator plan waiting for its start tick to end the fallback: `(window, epoch, track)`.
@@ -332,6 +336,7 @@ impl Agent {
             intent: None,
             last_intent_start: None,
             intent_delays: 0,
+            intent_sent: None,
             pending: None,
             peers,
             last_heartbeat: None,
@@ -541,19 +546,27 @@ impl Agent {
             path: track.path.iter().copied().map(to_wire_pos).collect(),
             agent: self.settings.zid.clone(),
         };
+        self.intent_sent = Some((track.start_tick, self.last_tick.unwrap_or(0)));
         self.stats.messages_sent += 1;
         self.out.push(Output::Intent(msg));
     }
 
-    /// In fallback: publish the intent the robot follows once a tick unless it just went out,
-    /// so a lost intent message costs peers and coordinator a tick, not the whole intent.
+    /// In fallback: publish the intent the robot follows again every
+    /// [`INTENT_REPEAT_TICKS`] ticks, so a lost intent message costs peers and coordinator a
+    /// few ticks of waiting (a peer without the intent a state names does not predict the robot
+    /// and keeps clear), not the whole intent. Once a tick, as before, every robot in fallback
+    /// sent n intents to n peers each tick on top of its states: half the fallback traffic.
     fn republish_intent(&mut self, tick: u64) {
         let current = self
             .intent
             .as_ref()
             .is_some_and(|(t, _)| t.start_tick > tick || t.cell_at(tick) == Some(self.pos));
         let sent = self.out.iter().any(|o| matches!(o, Output::Intent(_)));
-        if current && !sent {
+        let due = match (&self.intent, self.intent_sent) {
+            (Some((t, _)), Some((start, at))) => t.start_tick != start || tick >= at + INTENT_REPEAT_TICKS,
+            _ => true,
+        };
+        if current && !sent && due {
             self.publish_intent();
         }
     }
