@@ -303,15 +303,17 @@ fn run(args: Args) -> Result<(), String> {
             let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
             let seed = qfleet_net::impair::process_seed(args.seed.unwrap_or(1), u64::from(robot.id));
             let counters = Arc::new(qfleet_net::impair::Counters::default());
+            // Every subscription, the region ones declared later included, sends through the
+            // relay: with regions on, the neighbours' states are what the safety rule reads.
             let impaired =
-                qfleet_net::impair::relay(args.impair.impairment(), seed, time, tx.clone(), droppable, counters.clone());
+                qfleet_net::impair::relay(args.impair.impairment(), seed, time, tx, droppable, counters.clone());
             net.push(counters);
             subs.push(
-                io::declare(&session, &keys, robot.id, regions, time, impaired)
+                io::declare(&session, &keys, robot.id, regions, time, impaired.clone())
                     .await
                     .map_err(|e| format!("robot {}: cannot declare: {e}", robot.id))?,
             );
-            inboxes.push((tx, rx));
+            inboxes.push((impaired, rx));
         }
         let grid = match grid {
             Some(g) => g,
@@ -325,7 +327,7 @@ fn run(args: Args) -> Result<(), String> {
         let zid = session.zid().to_string();
         let (stop, stopped) = tokio::sync::watch::channel(false);
         let mut tasks = Vec::with_capacity(robots.len());
-        for ((robot, files), (tx, events)) in robots.iter().zip(files).zip(inboxes) {
+        for ((robot, files), (impaired, events)) in robots.iter().zip(files).zip(inboxes) {
             let settings = machine::Settings {
                 id: robot.id,
                 start: robot.start,
@@ -346,7 +348,7 @@ fn run(args: Args) -> Result<(), String> {
                 keys: keys.clone(),
                 encoding: args.encoding,
                 time,
-                area: tokio::sync::Mutex::new(io::AreaSubscriptions::new(&session, &keys, time, tx)),
+                area: tokio::sync::Mutex::new(io::AreaSubscriptions::new(&session, &keys, time, impaired)),
             };
             let mut stopped = stopped.clone();
             let shutdown = async move {
