@@ -57,6 +57,24 @@ fn forward<T: WireMessage>(
     let _ = tx.send((at, input));
 }
 
+/// A subscriber on `key` forwarding each decoded message to the machine as `wrap` makes it;
+/// `robot_of` names the robot a message is about, which must be the key's.
+async fn subscriber<T: WireMessage + 'static>(
+    session: &Session,
+    key: String,
+    keys: &FleetKeys,
+    time: Timebase,
+    tx: UnboundedSender<Event>,
+    wrap: fn(T) -> Input,
+    robot_of: fn(&T) -> Option<u32>,
+) -> zenoh::Result<zenoh::pubsub::Subscriber<()>> {
+    let k = keys.clone();
+    session
+        .declare_subscriber(key)
+        .callback(move |s: Sample| forward::<T>(&tx, &time, &s, &k, wrap, robot_of))
+        .await
+}
+
 /// A subscriber forwarding peers' states on `key` to the machine.
 async fn state_subscriber(
     session: &Session,
@@ -65,20 +83,8 @@ async fn state_subscriber(
     time: Timebase,
     tx: UnboundedSender<Event>,
 ) -> zenoh::Result<zenoh::pubsub::Subscriber<()>> {
-    let k = keys.clone();
-    session
-        .declare_subscriber(key)
-        .callback(move |s: Sample| {
-            forward::<StateMsg>(
-                &tx,
-                &time,
-                &s,
-                &k,
-                |msg| Input::PeerState { msg, source: None },
-                |m| Some(m.robot),
-            )
-        })
-        .await
+    let wrap = |msg| Input::PeerState { msg, source: None };
+    subscriber::<StateMsg>(session, key, keys, time, tx, wrap, |m| Some(m.robot)).await
 }
 
 /// The subscribers of the regions the agent listens to, kept in step with the machine's area.
@@ -128,55 +134,24 @@ pub async fn declare(
     tx: UnboundedSender<Event>,
 ) -> zenoh::Result<Subscriptions> {
     let mut subs = Vec::new();
-    let (t, k) = (tx.clone(), keys.clone());
+    let plan = |msg| Input::Plan { msg, source: None };
     subs.push(
-        session
-            .declare_subscriber(keys.plan(me))
-            .callback(move |s: Sample| {
-                forward::<PlanMsg>(
-                    &t,
-                    &time,
-                    &s,
-                    &k,
-                    |msg| Input::Plan { msg, source: None },
-                    |m| Some(m.robot),
-                )
-            })
+        subscriber::<PlanMsg>(session, keys.plan(me), keys, time, tx.clone(), plan, |m| Some(m.robot))
             .await?,
     );
-    let (t, k) = (tx.clone(), keys.clone());
+    let heartbeat = |msg| Input::Heartbeat { msg, source: None };
     subs.push(
-        session
-            .declare_subscriber(keys.heartbeat())
-            .callback(move |s: Sample| {
-                forward::<HeartbeatMsg>(
-                    &t,
-                    &time,
-                    &s,
-                    &k,
-                    |msg| Input::Heartbeat { msg, source: None },
-                    |_| None,
-                )
-            })
+        subscriber::<HeartbeatMsg>(session, keys.heartbeat(), keys, time, tx.clone(), heartbeat, |_| None)
             .await?,
     );
     let states = if regions.enabled() { keys.plain_states() } else { keys.all_states() };
     subs.push(state_subscriber(session, states, keys, time, tx.clone()).await?);
-    let (t, k) = (tx.clone(), keys.clone());
+    let intent = |msg| Input::PeerIntent { msg, source: None };
     subs.push(
-        session
-            .declare_subscriber(keys.all_intents())
-            .callback(move |s: Sample| {
-                forward::<IntentMsg>(
-                    &t,
-                    &time,
-                    &s,
-                    &k,
-                    |msg| Input::PeerIntent { msg, source: None },
-                    |m| Some(m.robot),
-                )
-            })
-            .await?,
+        subscriber::<IntentMsg>(session, keys.all_intents(), keys, time, tx.clone(), intent, |m| {
+            Some(m.robot)
+        })
+        .await?,
     );
     let (t, k) = (tx.clone(), keys.clone());
     subs.push(

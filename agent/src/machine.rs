@@ -1029,11 +1029,9 @@ impl Agent {
         let origin = Clock::origin_from(now, hb.tick, self.settings.tick);
         let new_epoch = self.epoch != Some(hb.epoch);
         match self.observe_clock(origin, hb.epoch, new_epoch) {
-            ClockEvidence::Taken => {}
-            ClockEvidence::Late => {
-                // Delayed on the way or read late by a starved agent: it shows the coordinator
-                // at work, and says nothing about the clock.
-            }
+            // One read late (delayed on the way, or by a starved agent) shows the coordinator
+            // at work, and says nothing about the clock.
+            ClockEvidence::Taken | ClockEvidence::Late => {}
             ClockEvidence::Stale => {
                 self.stats.stale_heartbeats += 1;
                 self.log(Level::Debug, format!("heartbeat tick {} read too late to count", hb.tick));
