@@ -315,6 +315,10 @@ fn run(args: Args) -> Result<(), String> {
             );
             inboxes.push((impaired, rx));
         }
+        let relay_to = inboxes.iter().map(|(impaired, _)| impaired.clone()).collect();
+        let state_relay = io::declare_relay(&session, &keys, time, relay_to)
+            .await
+            .map_err(|e| format!("cannot subscribe to the coordinator's state relay: {e}"))?;
         let grid = match grid {
             Some(g) => g,
             None => {
@@ -367,6 +371,7 @@ fn run(args: Args) -> Result<(), String> {
             stats.push(task.await.map_err(|e| format!("a robot's task failed: {e}"))?);
         }
         drop(subs);
+        drop(state_relay);
         let _ = session.close().await;
         Ok::<_, String>(stats)
     })?;

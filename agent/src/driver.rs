@@ -6,7 +6,7 @@ use crate::machine::{Agent, Input, Level, Output};
 use qfleet_common::wire::Encoding;
 use qfleet_net::FleetKeys;
 use qfleet_net::clock::Timebase;
-use qfleet_net::payload::Publishers;
+use qfleet_net::payload::{Publishers, Urgency};
 use tokio::sync::mpsc::UnboundedReceiver;
 
 /// Publishes what the machine says, in this agent's encoding.
@@ -70,7 +70,7 @@ impl Driver {
             Output::State(msg, region) => {
                 self.record(&msg);
                 let key = region.map_or_else(|| self.keys.state(id), |r| self.keys.state_in(id, r));
-                if let Err(e) = self.publishers.put(&key, &msg, self.encoding).await {
+                if let Err(e) = self.publishers.put(&key, &msg, self.encoding, Urgency::State).await {
                     tracing::warn!(robot = id, "state not sent: {e}");
                 }
             }
@@ -82,7 +82,9 @@ impl Driver {
                 }
             }
             Output::Intent(msg) => {
-                if let Err(e) = self.publishers.put(&self.keys.intent(id), &msg, self.encoding).await {
+                if let Err(e) =
+                    self.publishers.put(&self.keys.intent(id), &msg, self.encoding, Urgency::Intent).await
+                {
                     tracing::warn!(robot = id, "intent not sent: {e}");
                 }
             }

@@ -14,7 +14,7 @@ use crate::machine::Input;
 use qfleet_common::error::Location;
 use qfleet_common::grid::Grid;
 use qfleet_common::mapfile::grid_from_rows;
-use qfleet_common::wire::{HeartbeatMsg, IntentMsg, MapMsg, PlanMsg, StateMsg, WireMessage};
+use qfleet_common::wire::{FleetStatesMsg, HeartbeatMsg, IntentMsg, MapMsg, PlanMsg, StateMsg, WireMessage};
 use qfleet_net::FleetKeys;
 use qfleet_net::clock::Timebase;
 use qfleet_net::payload::decode_sample;
@@ -186,6 +186,31 @@ pub async fn declare(
     let zid = session.zid().to_string();
     let token = session.liveliness().declare_token(keys.robot_alive(me, &zid)).await?;
     Ok(Subscriptions { _subs: subs, _token: token })
+}
+
+/// Subscribe to the coordinator's state relay for every robot of the process: each relay is
+/// decoded once and shared (it carries the whole fleet's states, and a process may host
+/// hundreds of robots), then sent to each robot's machine through its own channel.
+pub async fn declare_relay(
+    session: &Session,
+    keys: &FleetKeys,
+    time: Timebase,
+    robots: Vec<UnboundedSender<Event>>,
+) -> zenoh::Result<zenoh::pubsub::Subscriber<()>> {
+    let key = keys.relayed_states();
+    session
+        .declare_subscriber(key)
+        .callback(move |sample: Sample| {
+            let at = time.now();
+            let input = match decode_sample::<FleetStatesMsg>(&sample) {
+                Ok((msg, _)) => Input::RelayedStates { msg: std::sync::Arc::new(msg), source: None },
+                Err(e) => Input::Dropped { key: sample.key_expr().to_string(), reason: e.to_string() },
+            };
+            for tx in &robots {
+                let _ = tx.send((at, input.clone()));
+            }
+        })
+        .await
 }
 
 /// Ask the coordinator's `map` queryable for the grid, retrying until `give_up`.

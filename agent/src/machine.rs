@@ -59,7 +59,8 @@ use qfleet_common::distance::DistanceCache;
 use qfleet_common::grid::{Grid, Pos};
 use qfleet_common::planner::PlannerConfig;
 use qfleet_common::wire::{
-    HeartbeatMsg, IntentMsg, Mode, PlanMsg, StateMsg, WIRE_VERSION, from_wire_pos, to_wire_pos,
+    FleetStatesMsg, HeartbeatMsg, IntentMsg, Mode, PlanMsg, StateMsg, WIRE_VERSION, from_wire_pos,
+    to_wire_pos,
 };
 use qfleet_net::clock::Clock;
 use qfleet_net::regions::{Region, RegionGrid};
@@ -80,6 +81,9 @@ pub const MAX_INTENT_DELAYS: u32 = 3;
 pub const AHEAD_TO_RESYNC: u32 = 3;
 /// Upper bound of the extra silence tolerated while the coordinator's token stays up.
 pub const MAX_GRACE: Duration = Duration::from_secs(2);
+/// A robot publishes no beacon while it took a state relay of the coordinator's tick this many
+/// ticks ago or later: the relay tells the fleet where it is.
+pub const RELAY_FRESH_TICKS: u64 = 2;
 /// Ticks without a word from any peer or coordinator after which a robot counts itself cut off
 /// and stops moving: its peers may by then take it for stopped where they saw it last.
 pub const ISOLATION_TICKS: u64 = 2;
@@ -161,6 +165,12 @@ pub enum Input {
     },
     PeerState {
         msg: StateMsg,
+        source: Option<String>,
+    },
+    /// The coordinator's relay of every robot's latest state (decoded once per process and
+    /// shared by the robots it hosts).
+    RelayedStates {
+        msg: Arc<FleetStatesMsg>,
         source: Option<String>,
     },
     PeerIntent {
@@ -290,6 +300,8 @@ pub struct Agent {
     pending: Option<(u64, u64, Track)>,
     peers: BTreeMap<u32, Peer>,
     last_heartbeat: Option<Duration>,
+    /// The coordinator's tick of the last state relay taken.
+    last_relay: Option<u64>,
     /// When a trusted message from anyone last arrived.
     last_heard: Option<Duration>,
     /// The robot is cut off (see [`ISOLATION_TICKS`]) as of the last wake-up.
@@ -340,6 +352,7 @@ impl Agent {
             pending: None,
             peers,
             last_heartbeat: None,
+            last_relay: None,
             last_heard: None,
             isolated: false,
             started: None,
@@ -429,13 +442,23 @@ impl Agent {
     }
 
     /// Where the state of `tick` goes: the robot's region, or (`None`) the plain key for a
-    /// beacon, with regions off, and while the coordinator's heartbeats are not fresh.
+    /// beacon, with regions off, and while the coordinator's heartbeats are not fresh. While the
+    /// coordinator's state relays come in, there are no beacons: the relay tells every agent
+    /// where this robot was.
     fn state_region(&self, tick: u64) -> Option<Region> {
         let regions = self.settings.regions;
-        if regions.beacon_at(self.settings.id, tick) || !self.coordinator_talking() {
+        if !self.coordinator_talking() {
+            return None;
+        }
+        if regions.beacon_at(self.settings.id, tick) && !self.relay_fresh(tick) {
             return None;
         }
         regions.region_of(self.pos)
+    }
+
+    /// A state relay of the coordinator's tick `tick - RELAY_FRESH_TICKS` or later was taken.
+    fn relay_fresh(&self, tick: u64) -> bool {
+        self.last_relay.is_some_and(|r| r + RELAY_FRESH_TICKS >= tick)
     }
 
     fn token_up(&self) -> bool {
@@ -953,7 +976,7 @@ impl Agent {
             Input::Plan { .. } | Input::Heartbeat { .. } | Input::Dropped { .. } => {
                 self.stats.messages_received += 1;
             }
-            Input::PeerState { .. } | Input::PeerIntent { .. } => {
+            Input::PeerState { .. } | Input::PeerIntent { .. } | Input::RelayedStates { .. } => {
                 self.stats.messages_received += 1;
                 self.stats.peer_messages_received += 1;
             }
@@ -976,7 +999,8 @@ impl Agent {
                     self.coordinator_tokens.remove(&zid);
                 }
             }
-            Input::PeerState { msg, source } => self.on_peer_state(now, msg, source),
+            Input::PeerState { msg, source } => self.on_peer_state(now, &msg, source.as_deref(), false),
+            Input::RelayedStates { msg, source } => self.on_relayed_states(now, &msg, source),
             Input::PeerIntent { msg, source } => self.on_peer_intent(msg, source),
             Input::PeerToken { robot, zid, alive } => {
                 if robot == self.settings.id {
@@ -1043,6 +1067,14 @@ impl Agent {
                     Level::Warn,
                     format!("heartbeat tick {} would move the clock too far: ignored", hb.tick),
                 );
+                // Still the word of the coordinator followed, with its token up: it is at work,
+                // whatever the clock says, so it does not count as silent while the clock
+                // re-syncs (under load, a clock taken from a late heartbeat made every on-time
+                // heartbeat after it look early, and the robot fell back with no fault).
+                if !new_epoch && self.coordinator.as_deref() == Some(hb.coordinator.as_str()) {
+                    self.last_heartbeat = Some(now);
+                    self.last_heard = Some(now);
+                }
                 return;
             }
         }
@@ -1200,17 +1232,20 @@ impl Agent {
             && source.is_none_or(|s| s == named)
     }
 
-    fn on_peer_state(&mut self, now: Duration, s: StateMsg, source: Option<String>) {
+    /// A peer's state, heard directly or (`relayed`) through the coordinator's relay. A relayed
+    /// state must be newer than the one held: one of the same tick may be an earlier copy of a
+    /// state the robot re-sent within that tick on a mode change, which must not undo it.
+    fn on_peer_state(&mut self, now: Duration, s: &StateMsg, source: Option<&str>, relayed: bool) {
         if s.robot == self.settings.id {
             return;
         }
-        if !self.peer_trusted(s.robot, &s.agent, source.as_deref()) {
+        if !self.peer_trusted(s.robot, &s.agent, source) {
             self.stats.untrusted_dropped += 1;
             return;
         }
         self.last_heard = Some(now);
         let Some(peer) = self.peers.get_mut(&s.robot) else { return };
-        if peer.tick.is_some_and(|t| s.tick < t) {
+        if peer.tick.is_some_and(|t| s.tick < t || (relayed && s.tick == t)) {
             return; // reordered: an older state
         }
         peer.pos = from_wire_pos(s.pos);
@@ -1219,6 +1254,31 @@ impl Agent {
         peer.intent_start = s.intent_start;
         if s.mode != Mode::Fallback {
             peer.intent = None;
+        }
+    }
+
+    /// The coordinator's relay: each state in it counts as that robot's state heard late, and
+    /// under the same check (it must name a live token of its robot; an older state than the
+    /// one held changes nothing). Taken only from the coordinator the robot follows, while it
+    /// talks: robots stop beaconing while the relays come, so in fallback every state is heard
+    /// directly again.
+    fn on_relayed_states(&mut self, now: Duration, msg: &FleetStatesMsg, source: Option<String>) {
+        if !self.trusted(&msg.coordinator, source.as_deref())
+            || self.coordinator.as_deref() != Some(msg.coordinator.as_str())
+            || self.epoch != Some(msg.epoch)
+        {
+            self.stats.untrusted_dropped += 1;
+            return;
+        }
+        if !self.coordinator_talking() {
+            return;
+        }
+        self.last_relay = Some(self.last_relay.map_or(msg.tick, |r| r.max(msg.tick)));
+        for state in &msg.states {
+            if state.robot != self.settings.id {
+                self.stats.relayed_states_taken += 1;
+                self.on_peer_state(now, state, None, true);
+            }
         }
     }
 
@@ -1498,5 +1558,86 @@ mod tests {
             assert_eq!(moved, Some(moves), "peer at {peer_x},2");
             assert_eq!(a.stats().blocked_moves, u64::from(!moves));
         }
+    }
+
+    fn peer_state(robot: u32, tick: u64, pos: [u32; 2], agent: &str) -> StateMsg {
+        StateMsg {
+            v: WIRE_VERSION,
+            robot,
+            tick,
+            pos,
+            goal: [0, 0],
+            mode: Mode::Centralized,
+            plan_window: None,
+            agent: agent.into(),
+            intent_start: None,
+        }
+    }
+
+    fn relay(k: u64, coordinator: &str, states: Vec<StateMsg>) -> Input {
+        let msg = FleetStatesMsg {
+            v: WIRE_VERSION,
+            tick: k,
+            epoch: EPOCH,
+            coordinator: coordinator.into(),
+            states,
+        };
+        Input::RelayedStates { msg: Arc::new(msg), source: None }
+    }
+
+    /// While the coordinator's relays come, a robot sends no beacon (its states stay on its
+    /// region's key), and a far peer known only from the relay is fresh: it blocks nothing it
+    /// cannot reach. Without relays the beacons come back. A relay naming another coordinator,
+    /// or a state naming no live token of its robot, counts for nothing.
+    #[test]
+    fn the_coordinators_relay_replaces_the_beacons() {
+        let regions = RegionGrid::new(4, 5, 3).unwrap();
+        let mut a = agent(regions);
+        a.step(T0, Input::CoordinatorToken { zid: "c".into(), alive: true });
+        a.step(T0, Input::PeerToken { robot: 1, zid: "p1".into(), alive: true });
+        a.step(T0, Input::CoordinatorToken { zid: "x".into(), alive: true });
+        let mine = regions.region_of(Pos::new(2, 2));
+        let mut sent = Vec::new();
+        for k in 1..=9 {
+            let mut out = a.step(at(k, 1), heartbeat(k));
+            // The relay of tick k names robot 1 far off at tick k - 1.
+            let far = peer_state(1, k - 1, [15, 15], "p1");
+            out.extend(a.step(at(k, 2), relay(k, "c", vec![far])));
+            sent.extend(states(&out));
+        }
+        // Tick 1's state went out before any relay was in; a beacon only at that tick.
+        assert!(sent.iter().skip(1).all(|(_, r)| *r == mine), "{sent:?}");
+        assert_eq!(a.stats().relayed_states_taken, 9);
+        assert_eq!(a.peers[&1].tick, Some(8), "the relay keeps the far peer fresh");
+        // A relay from a coordinator not followed, or naming a dead token, changes nothing.
+        a.step(at(9, 3), relay(9, "x", vec![peer_state(1, 9, [15, 14], "p1")]));
+        a.step(at(9, 4), relay(9, "c", vec![peer_state(1, 9, [15, 14], "old")]));
+        assert_eq!((a.peers[&1].tick, a.peers[&1].pos), (Some(8), Pos::new(15, 15)));
+        assert_eq!(a.stats().untrusted_dropped, 2);
+        // The relays stop: beacons again, at their ticks, once the last relay is two ticks old.
+        let mut later = Vec::new();
+        for k in 10..=16 {
+            later.extend(states(&a.step(at(k, 1), heartbeat(k))));
+        }
+        let beacons: Vec<u64> = later.iter().filter(|(_, r)| r.is_none()).map(|(t, _)| *t).collect();
+        let expected: Vec<u64> = (12..=16).filter(|&t| regions.beacon_at(0, t)).collect();
+        assert_eq!(beacons, expected, "{later:?}");
+    }
+
+    /// Heartbeats read early but not agreeing with each other (a clock taken from a late one,
+    /// then jitter) move no clock, and still show the coordinator at work: no fallback.
+    #[test]
+    fn early_heartbeats_that_do_not_resync_the_clock_still_keep_the_coordinator() {
+        let mut a = led_for(4);
+        // From tick 5 on the heartbeats claim 3 or 6 ticks more than the agent's clock says.
+        for k in 5..=20 {
+            let claim = if k % 2 == 0 { k + 3 } else { k + 6 };
+            a.step(at(k, 1), Input::Wake);
+            a.step(at(k, 2), heartbeat(claim));
+        }
+        assert!(a.stats().clock_jumps_refused >= 10, "{:?}", a.stats());
+        assert_eq!(a.stats().clock_resyncs, 0);
+        assert!(!a.in_fallback(), "the coordinator kept talking");
+        assert_eq!(a.last_tick(), Some(20), "the clock did not move");
     }
 }

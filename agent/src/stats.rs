@@ -39,6 +39,8 @@ pub struct Stats {
     /// States sent on the plain key (beacons, and all of them with regions off or while the
     /// coordinator's heartbeats are not fresh); the rest went on region keys.
     pub plain_states_sent: u64,
+    /// Peers' states taken from the coordinator's relays (each checked like a state heard).
+    pub relayed_states_taken: u64,
     /// Messages that reached the agent: plans, heartbeats, peers' states and intents, and
     /// payloads dropped as malformed (not liveliness changes).
     pub messages_received: u64,

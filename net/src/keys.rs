@@ -88,6 +88,11 @@ impl FleetKeys {
         format!("{}/coordinator/heartbeat", self.prefix)
     }
 
+    /// The coordinator's relay of every robot's latest state ([`qfleet_common::wire::FleetStatesMsg`]).
+    pub fn relayed_states(&self) -> String {
+        format!("{}/coordinator/states", self.prefix)
+    }
+
     /// Liveliness token `coordinator/alive/{zid}` of the coordinator whose Zenoh session id is
     /// `zid`: heartbeats and plans name that id, and agents trust only those naming a live token.
     pub fn coordinator_alive(&self, zid: &str) -> String {

@@ -9,6 +9,7 @@ use qfleet_common::wire::{self, Encoding, WireError, WireMessage};
 use std::collections::HashMap;
 use zenoh::bytes::Encoding as ZEncoding;
 use zenoh::pubsub::Publisher;
+use zenoh::qos::Priority;
 
 /// The wire encoding a Zenoh encoding announces.
 pub fn wire_encoding(z: &ZEncoding) -> Encoding {
@@ -44,6 +45,35 @@ pub async fn put<T: WireMessage>(
     session.put(key, wire::encode(msg, enc)).encoding(zenoh_encoding(enc)).await
 }
 
+/// How urgent a key's messages are. Zenoh queues each priority apart on every link and sends
+/// the higher ones first, so a heartbeat is not held up, or dropped with a full queue, behind a
+/// backlog of states or relays on a link to a slow (starved) process.
+#[derive(Copy, Clone, Debug, PartialEq, Eq)]
+pub enum Urgency {
+    /// The coordinator's heartbeat: what agents judge its silence by (sent at once, unbatched).
+    Liveness,
+    /// A coordinator's plan.
+    Command,
+    /// A fallback intent: what peers in fallback may move by.
+    Intent,
+    /// A robot's state.
+    State,
+    /// The coordinator's state relay: the largest message, and a lost one only costs waits.
+    Bulk,
+}
+
+impl Urgency {
+    fn priority(self) -> Priority {
+        match self {
+            Urgency::Liveness => Priority::InteractiveHigh,
+            Urgency::Command => Priority::InteractiveLow,
+            Urgency::Intent => Priority::DataHigh,
+            Urgency::State => Priority::Data,
+            Urgency::Bulk => Priority::DataLow,
+        }
+    }
+}
+
 /// The publishers of one process, declared on a key's first put and kept: states, intents,
 /// heartbeats and plans go out every tick on the same few keys, and a declared publisher lets
 /// Zenoh resolve the key and its matching once instead of on every put. The keys a process
@@ -59,11 +89,23 @@ impl Publishers {
         Publishers { session, declared: tokio::sync::Mutex::new(HashMap::new()) }
     }
 
-    /// Publish `msg` on `key` in encoding `enc` through the key's declared publisher.
-    pub async fn put<T: WireMessage>(&self, key: &str, msg: &T, enc: Encoding) -> zenoh::Result<()> {
+    /// Publish `msg` on `key` in encoding `enc` through the key's declared publisher, which is
+    /// declared with `urgency`'s priority on first use (one key, one urgency).
+    pub async fn put<T: WireMessage>(
+        &self,
+        key: &str,
+        msg: &T,
+        enc: Encoding,
+        urgency: Urgency,
+    ) -> zenoh::Result<()> {
         let mut declared = self.declared.lock().await;
         if !declared.contains_key(key) {
-            let publisher = self.session.declare_publisher(key.to_owned()).await?;
+            let publisher = self
+                .session
+                .declare_publisher(key.to_owned())
+                .priority(urgency.priority())
+                .express(urgency == Urgency::Liveness)
+                .await?;
             declared.insert(key.to_owned(), publisher);
         }
         match declared.get(key) {

@@ -52,7 +52,7 @@ pub struct RegionGrid {
 }
 
 /// The fleet's default region side, in cells (0 turns regions off).
-pub const DEFAULT_SIZE: u32 = 8;
+pub const DEFAULT_SIZE: u32 = 4;
 
 impl Default for RegionGrid {
     fn default() -> Self {

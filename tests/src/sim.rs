@@ -802,6 +802,13 @@ impl World {
                     self.send(Node::Coordinator, Node::Agent(i), Payload::Agent(input));
                 }
             }
+            coord::Output::Relay { msg, .. } => {
+                let msg = Arc::new(msg);
+                for i in 0..self.agents.len() {
+                    let input = agent::Input::RelayedStates { msg: msg.clone(), source: None };
+                    self.send(Node::Coordinator, Node::Agent(i), Payload::Agent(input));
+                }
+            }
             coord::Output::Send { msg, .. } => {
                 let to = Node::Agent(msg.robot as usize);
                 self.send(Node::Coordinator, to, Payload::Agent(agent::Input::Plan { msg, source: None }));
@@ -893,7 +900,12 @@ impl World {
                     };
                     if alive && listening {
                         if let (Node::Agent(_), Payload::Agent(p)) = (to, &payload)
-                            && matches!(p, agent::Input::PeerState { .. } | agent::Input::PeerIntent { .. })
+                            && matches!(
+                                p,
+                                agent::Input::PeerState { .. }
+                                    | agent::Input::PeerIntent { .. }
+                                    | agent::Input::RelayedStates { .. }
+                            )
                         {
                             self.peer_deliveries += 1;
                             self.region_deliveries += u64::from(region.is_some());

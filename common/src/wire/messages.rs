@@ -97,6 +97,25 @@ pub struct HeartbeatMsg {
     pub coordinator: String,
 }
 
+/// `coordinator/states`: the latest state of every robot the coordinator plans for, as that
+/// robot sent it, relayed once a tick, as soon as that tick's states are in (at most a quarter
+/// tick after it began). While the coordinator leads, this one
+/// message tells an agent where every robot was a tick or two ago, so it needs no beacons from
+/// the robots outside its region area (n messages a tick for each agent) to bound where they
+/// can be: it hears its neighbourhood directly and the rest of the fleet through the relay.
+/// An agent takes the relay only from the coordinator it follows, and each relayed state only
+/// if it names a live token of its robot, as for a state heard directly.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+pub struct FleetStatesMsg {
+    pub v: u32,
+    /// The coordinator's tick when it relayed these.
+    pub tick: u64,
+    pub epoch: u64,
+    /// The coordinator's Zenoh session id, as in its token `coordinator/alive/{zid}`.
+    pub coordinator: String,
+    pub states: Vec<StateMsg>,
+}
+
 /// The reply of the `map` queryable: the grid as MovingAI rows (`.` free, `@` blocked).
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct MapMsg {
@@ -121,6 +140,7 @@ wire_message!(StateMsg, "state");
 wire_message!(PlanMsg, "plan");
 wire_message!(IntentMsg, "intent");
 wire_message!(HeartbeatMsg, "heartbeat");
+wire_message!(FleetStatesMsg, "fleet-states");
 wire_message!(MapMsg, "map");
 
 /// A grid position as the wire's `[x, y]`.

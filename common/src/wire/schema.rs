@@ -2,7 +2,7 @@
 //! files in the repo's `schemas/` folder (for clients in other languages) cannot drift from
 //! what the fleet sends: a test regenerates them and compares.
 
-use super::messages::{HeartbeatMsg, IntentMsg, MapMsg, PlanMsg, StateMsg, WireMessage};
+use super::messages::{FleetStatesMsg, HeartbeatMsg, IntentMsg, MapMsg, PlanMsg, StateMsg, WireMessage};
 use serde_json::Value;
 
 /// `(file name, schema)` for every message, e.g. `("state.schema.json", {...})`.
@@ -12,6 +12,7 @@ pub fn all() -> Vec<(String, Value)> {
         of::<PlanMsg>("robot/{id}/plan"),
         of::<IntentMsg>("robot/{id}/intent"),
         of::<HeartbeatMsg>("coordinator/heartbeat"),
+        of::<FleetStatesMsg>("coordinator/states"),
         of::<MapMsg>("map (queryable reply)"),
     ]
 }

@@ -49,6 +49,8 @@ pub struct Robot {
     pub lost_tick: Option<u64>,
     /// The last plans sent to it in this epoch, oldest first.
     pub plans: VecDeque<SentPlan>,
+    /// Its latest state as it sent it, relayed to the fleet ([`Fleet::relayed_states`]).
+    pub last_state: StateMsg,
 }
 
 impl Robot {
@@ -193,6 +195,7 @@ impl Fleet {
             intent_start: msg.intent_start,
             lost_tick: None,
             plans: VecDeque::new(),
+            last_state: msg.clone(),
         });
         if msg.tick >= robot.tick || joined {
             robot.pos = pos;
@@ -200,6 +203,7 @@ impl Fleet {
             robot.tick = msg.tick;
             robot.mode = msg.mode;
             robot.intent_start = msg.intent_start;
+            robot.last_state = msg.clone();
         }
         robot.encoding = encoding;
         robot.last_seen = now;
@@ -273,6 +277,16 @@ impl Fleet {
     /// Active robots, by id.
     pub fn active(&self, now: Duration) -> impl Iterator<Item = &Robot> {
         self.robots.values().filter(move |r| self.is_active(r, now))
+    }
+
+    /// The latest state of every robot still holding a token, for the relay: a robot whose
+    /// tokens are gone is left out, so the relay never vouches for where a lost robot stopped.
+    pub fn relayed_states(&self) -> Vec<StateMsg> {
+        self.robots
+            .values()
+            .filter(|r| self.tokens.get(&r.id).is_some_and(|t| t.contains(&r.last_state.agent)))
+            .map(|r| r.last_state.clone())
+            .collect()
     }
 
     /// Robots whose agent died or went silent: obstacles at their last cell.

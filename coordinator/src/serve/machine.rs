@@ -32,7 +32,7 @@ use qfleet_common::grid::{Grid, Pos};
 use qfleet_common::planner::WindowRobot;
 use qfleet_common::scenario::RobotSpec;
 use qfleet_common::wire::{
-    Encoding, HeartbeatMsg, IntentMsg, Mode, PlanMsg, StateMsg, WIRE_VERSION, to_wire_pos,
+    Encoding, FleetStatesMsg, HeartbeatMsg, IntentMsg, Mode, PlanMsg, StateMsg, WIRE_VERSION, to_wire_pos,
 };
 use qfleet_net::clock::Clock;
 use std::collections::HashSet;
@@ -102,6 +102,11 @@ pub enum Output {
         msg: HeartbeatMsg,
         encodings: Vec<Encoding>,
     },
+    /// Relay every robot's latest state, in each of these encodings (once a tick).
+    Relay {
+        msg: FleetStatesMsg,
+        encodings: Vec<Encoding>,
+    },
     /// Publish a plan to its robot.
     Send {
         msg: PlanMsg,
@@ -151,6 +156,8 @@ pub struct Coordinator {
     /// The window being planned and when it was asked for.
     planning: Option<(u64, Duration)>,
     last_heartbeat: Option<u64>,
+    /// The tick of the last state relay sent.
+    last_relay: Option<u64>,
     warned_unknown: HashSet<u32>,
     /// Progress of the windows: the robots planned, the least summed distance to their goals
     /// seen, and how many windows since it last fell.
@@ -213,6 +220,7 @@ impl Coordinator {
             next: None,
             planning: None,
             last_heartbeat: None,
+            last_relay: None,
             warned_unknown: HashSet::new(),
             progress: None,
             route: None,
@@ -339,6 +347,7 @@ impl Coordinator {
     /// Heartbeat, readiness and the planning trigger.
     fn advance(&mut self, now: Duration) {
         self.heartbeat(now);
+        self.relay(now);
         if let Phase::Gathering { since, min_wait } = self.phase {
             self.check_ready(now, since, min_wait);
         }
@@ -385,6 +394,35 @@ impl Coordinator {
         }
         self.stats.messages_sent += encodings.len() as u64;
         self.out.push(Output::Heartbeat { msg, encodings });
+    }
+
+    /// Relay every robot's latest state once a tick: as soon as the states of the current tick
+    /// are all in, else a quarter tick after it began, so the agents hear where the fleet was
+    /// at this tick before the next one begins.
+    fn relay(&mut self, now: Duration) {
+        let (Some(clock), Some(tick)) = (self.clock, self.last_heartbeat) else { return };
+        if self.last_relay.is_some_and(|r| r >= tick) {
+            return;
+        }
+        let all_in = self.fleet.active(now).all(|r| r.tick >= tick);
+        if !all_in && now < clock.start_of(tick) + self.settings.tick / 4 {
+            return;
+        }
+        self.last_relay = Some(tick);
+        let msg = FleetStatesMsg {
+            v: WIRE_VERSION,
+            tick,
+            epoch: self.epoch,
+            coordinator: self.settings.zid.clone(),
+            states: self.fleet.relayed_states(),
+        };
+        let mut encodings = vec![Encoding::Bincode];
+        if self.fleet.active(now).any(|r| r.encoding == Encoding::Json) {
+            encodings.push(Encoding::Json);
+        }
+        self.stats.messages_sent += encodings.len() as u64;
+        self.stats.states_relayed += msg.states.len() as u64;
+        self.out.push(Output::Relay { msg, encodings });
     }
 
     /// The loop stood still for several ticks (the process was frozen): start a new epoch and
@@ -797,5 +835,86 @@ mod tests {
         let clash = vec![vec![p(0, 0), p(1, 0)], vec![p(2, 0), p(1, 0)]];
         let one = without_following(&clash, 1);
         assert_eq!(one, [vec![p(0, 0), p(1, 0)], vec![p(2, 0), p(2, 0)]]);
+    }
+
+    fn state(robot: u32, tick: u64, pos: [u32; 2], agent: &str) -> Input {
+        let msg = StateMsg {
+            v: WIRE_VERSION,
+            robot,
+            tick,
+            pos,
+            goal: [9, robot],
+            mode: Mode::Centralized,
+            plan_window: None,
+            agent: agent.into(),
+            intent_start: None,
+        };
+        Input::State { msg, encoding: Encoding::Bincode, source: None }
+    }
+
+    fn relays(out: &[Output]) -> Vec<&FleetStatesMsg> {
+        out.iter()
+            .filter_map(|o| match o {
+                Output::Relay { msg, .. } => Some(msg),
+                _ => None,
+            })
+            .collect()
+    }
+
+    /// Once a tick the coordinator relays every robot's latest state: as soon as the states of
+    /// the tick are all in, else a quarter tick after it began; a robot whose token is gone is
+    /// left out, so the relay never vouches for where a lost robot stopped.
+    #[test]
+    fn the_state_relay_goes_out_once_a_tick_when_the_states_are_in() {
+        let tick = Duration::from_millis(100);
+        let t0 = Duration::from_millis(1_700_000_000_000);
+        let robots: Vec<RobotSpec> = (0..2)
+            .map(|id| RobotSpec { id, start: Pos::new(0, id), goal: Pos::new(9, id), start_time: 0 })
+            .collect();
+        let settings = Settings {
+            tick,
+            lead: tick / 5,
+            expect: 2,
+            epoch: 1,
+            commit: 2,
+            window: 4,
+            scenario_robots: robots,
+            zid: "c".into(),
+        };
+        let grid = Arc::new(Grid::open(10, 2));
+        let fleet = Fleet::new([0, 1], Duration::from_secs(1));
+        let mut c = Coordinator::new(t0, grid, Arc::new(DistanceCache::new()), fleet, settings);
+        for (id, zid) in [(0, "a0"), (1, "a1")] {
+            c.step(t0, Input::Token { robot: id, zid: zid.into(), alive: true });
+            c.step(t0, state(id, 0, [0, id], zid));
+        }
+        let clock = c.clock.expect("the fleet is in: the clock runs");
+        let begin = |k: u64| clock.start_of(k);
+        // Tick 1 begins: a heartbeat, but the states of tick 1 are not in yet.
+        let out = c.step(begin(1) + Duration::from_millis(1), Input::Wake);
+        assert!(relays(&out).is_empty(), "{out:?}");
+        c.step(begin(1) + Duration::from_millis(2), state(0, 1, [0, 0], "a0"));
+        let out = c.step(begin(1) + Duration::from_millis(3), state(1, 1, [0, 1], "a1"));
+        let sent = relays(&out);
+        assert_eq!(sent.len(), 1, "both states of tick 1 are in");
+        assert_eq!((sent[0].tick, sent[0].states.len()), (1, 2));
+        assert!(sent[0].states.iter().all(|s| s.tick == 1));
+        // Once a tick only.
+        let out = c.step(begin(1) + Duration::from_millis(50), Input::Wake);
+        assert!(relays(&out).is_empty());
+        // Tick 2: robot 1's agent is gone and robot 0's state is late; a quarter tick in, the
+        // relay goes with what there is, without robot 1.
+        c.step(
+            begin(2) + Duration::from_millis(1),
+            Input::Token { robot: 1, zid: "a1".into(), alive: false },
+        );
+        let out = c.step(begin(2) + Duration::from_millis(10), Input::Wake);
+        assert!(relays(&out).is_empty());
+        let out = c.step(begin(2) + tick / 4, Input::Wake);
+        let sent = relays(&out);
+        assert_eq!(sent.len(), 1);
+        let ids: Vec<(u32, u64)> = sent[0].states.iter().map(|s| (s.robot, s.tick)).collect();
+        assert_eq!(ids, vec![(0, 1)]);
+        assert_eq!(c.stats().states_relayed, 3);
     }
 }

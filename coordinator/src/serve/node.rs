@@ -7,7 +7,7 @@ use super::machine::{Coordinator, Input, Level, Output};
 use super::pipeline::{Outcome, WindowPlanner};
 use qfleet_net::FleetKeys;
 use qfleet_net::clock::Timebase;
-use qfleet_net::payload::Publishers;
+use qfleet_net::payload::{Publishers, Urgency};
 use tokio::sync::mpsc::UnboundedReceiver;
 use tokio::task::JoinHandle;
 
@@ -72,13 +72,26 @@ impl Driver {
         match output {
             Output::Heartbeat { msg, encodings } => {
                 for enc in encodings {
-                    if let Err(e) = self.publishers.put(&self.keys.heartbeat(), &msg, enc).await {
+                    if let Err(e) =
+                        self.publishers.put(&self.keys.heartbeat(), &msg, enc, Urgency::Liveness).await
+                    {
                         tracing::warn!("heartbeat not sent: {e}");
                     }
                 }
             }
+            Output::Relay { msg, encodings } => {
+                for enc in encodings {
+                    if let Err(e) =
+                        self.publishers.put(&self.keys.relayed_states(), &msg, enc, Urgency::Bulk).await
+                    {
+                        tracing::warn!("state relay not sent: {e}");
+                    }
+                }
+            }
             Output::Send { msg, encoding } => {
-                if let Err(e) = self.publishers.put(&self.keys.plan(msg.robot), &msg, encoding).await {
+                if let Err(e) =
+                    self.publishers.put(&self.keys.plan(msg.robot), &msg, encoding, Urgency::Command).await
+                {
                     tracing::warn!(robot = msg.robot, "plan not sent: {e}");
                 }
             }

@@ -22,8 +22,10 @@ pub struct Stats {
     pub invalid_rejected: u64,
     /// Per window: milliseconds from the fleet snapshot (latest states in) to the last plan out.
     pub plan_ms: Vec<f64>,
-    /// Zenoh messages published (plans, heartbeats, map replies).
+    /// Zenoh messages published (plans, heartbeats, state relays, map replies).
     pub messages_sent: u64,
+    /// Robot states carried by the state relays, summed over ticks.
+    pub states_relayed: u64,
     /// Incoming payloads dropped: malformed, oversized, wrong version or inconsistent.
     pub malformed_dropped: u64,
     /// Incoming messages about robot ids that are not part of the fleet.
