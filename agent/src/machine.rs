@@ -46,7 +46,12 @@
 //!   a peer heard only by its beacons is stale, so it is avoided within every cell it could have
 //!   reached since; it is more than `radius` cells off, and with `beacon + 1 < radius` that
 //!   region of doubt does not reach the robot before the next beacon shrinks it again. A peer
-//!   not heard at all yet (a restart) blocks everything until its first beacon. States go on
+//!   not heard at all yet (a restart) blocks everything until its first beacon. While the
+//!   coordinator's state relay comes ([`Input::RelayedStates`]: every robot's latest state, once
+//!   a tick) there are no beacons: each relayed state counts as that robot's state heard late,
+//!   under the same token check, and never replaces a newer one, so far peers stay known to
+//!   within a tick or two and the messages an agent receives grow with its neighbourhood. The
+//!   relay is taken only from the coordinator followed, while it talks. States go on
 //!   the plain key every tick whenever the coordinator's heartbeats are not fresh: then peers
 //!   are what tells a robot that it is not cut off (see [`ISOLATION_TICKS`]), so each must hear
 //!   every other each tick, as with regions off. Regions thus cut the traffic while the

@@ -7,6 +7,10 @@
 //! agent hears its neighbourhood every tick and every other robot every `beacon` ticks, and the
 //! traffic an agent receives grows with the robots around it plus `n / beacon`, not with `n`.
 //!
+//! While the coordinator leads, its state relay (`coordinator/states`, every robot's latest state
+//! once a tick) replaces the beacons, so the agent hears its area directly and the rest of the
+//! fleet in one message a tick; the beacons below are what is left when no relay comes.
+//!
 //! Safety does not rest on this module: an agent treats a peer it last heard at tick `seen` as
 //! anywhere within Manhattan distance `tick - seen` of where it was, so whatever it does not
 //! hear only makes it wait. The settings keep that wait rare: a peer outside the area is more
