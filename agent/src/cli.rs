@@ -75,8 +75,9 @@ pub struct Args {
     #[arg(long)]
     seed: Option<u64>,
     /// Side in cells of the fleet's regions: states go on region keys and the agent hears only
-    /// the regions around it, plus every robot's beacon (0: off, every agent hears every state;
-    /// default: the scenario's [run] region_size, else 8). Fleet-wide: give every agent the same.
+    /// the regions around it, and the rest of the fleet through the coordinator's state relay
+    /// (or every robot's beacon when no relay comes; 0: off, every agent hears every state;
+    /// default: the scenario's [run] region_size, else 4). Fleet-wide: give every agent the same.
     #[arg(long)]
     region_size: Option<u32>,
     /// The agent hears the regions within this many cells of its robot (default: the region

@@ -106,7 +106,8 @@ struct FleetArgs {
     #[arg(long, value_name = "K", value_parser = clap::value_parser!(u64).range(1..))]
     agents_per_process: Option<u64>,
     /// Side in cells of the regions robots' states are partitioned by, so an agent hears only
-    /// the robots around it plus every robot's beacon (`[run] region_size`; 0: off).
+    /// the robots around it directly and the rest through the coordinator's state relay
+    /// (`[run] region_size`; 0: off; default 4).
     #[arg(long)]
     region_size: Option<u32>,
 }
