@@ -1541,17 +1541,7 @@ mod tests {
                     out.extend(a.step(at(k, 2), Input::Plan { msg: plan, source: None }));
                 }
                 if k == 3 {
-                    let beacon = StateMsg {
-                        v: WIRE_VERSION,
-                        robot: 1,
-                        tick: 3,
-                        pos: [peer_x, 2],
-                        goal: [0, 2],
-                        mode: Mode::Centralized,
-                        plan_window: None,
-                        agent: "p1".into(),
-                        intent_start: None,
-                    };
+                    let beacon = peer_state(1, 3, [peer_x, 2], "p1");
                     out.extend(a.step(at(k, 2), Input::PeerState { msg: beacon, source: None }));
                 }
                 for o in out {

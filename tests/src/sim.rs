@@ -791,23 +791,24 @@ impl World {
         }
     }
 
+    /// Send what `input` makes to every agent, from the coordinator (one message each).
+    fn send_to_every_agent(&mut self, input: impl Fn() -> agent::Input) {
+        for i in 0..self.agents.len() {
+            self.send(Node::Coordinator, Node::Agent(i), Payload::Agent(input()));
+        }
+    }
+
     fn coordinator_output(&mut self, output: coord::Output) {
         match output {
             coord::Output::Heartbeat { msg, .. } => {
                 if self.fleet_origin.is_none() {
                     self.fleet_origin = Some(self.now.saturating_sub(TICK * msg.tick as u32));
                 }
-                for i in 0..self.agents.len() {
-                    let input = agent::Input::Heartbeat { msg: msg.clone(), source: None };
-                    self.send(Node::Coordinator, Node::Agent(i), Payload::Agent(input));
-                }
+                self.send_to_every_agent(|| agent::Input::Heartbeat { msg: msg.clone(), source: None });
             }
             coord::Output::Relay { msg, .. } => {
                 let msg = Arc::new(msg);
-                for i in 0..self.agents.len() {
-                    let input = agent::Input::RelayedStates { msg: msg.clone(), source: None };
-                    self.send(Node::Coordinator, Node::Agent(i), Payload::Agent(input));
-                }
+                self.send_to_every_agent(|| agent::Input::RelayedStates { msg: msg.clone(), source: None });
             }
             coord::Output::Send { msg, .. } => {
                 let to = Node::Agent(msg.robot as usize);

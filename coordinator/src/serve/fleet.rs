@@ -284,7 +284,7 @@ impl Fleet {
     pub fn relayed_states(&self) -> Vec<StateMsg> {
         self.robots
             .values()
-            .filter(|r| self.tokens.get(&r.id).is_some_and(|t| t.contains(&r.last_state.agent)))
+            .filter(|r| self.holds_token(r.id, &r.last_state.agent))
             .map(|r| r.last_state.clone())
             .collect()
     }

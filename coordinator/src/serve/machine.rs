@@ -388,12 +388,19 @@ impl Coordinator {
             robots,
             coordinator: self.settings.zid.clone(),
         };
+        let encodings = self.broadcast_encodings(now);
+        self.stats.messages_sent += encodings.len() as u64;
+        self.out.push(Output::Heartbeat { msg, encodings });
+    }
+
+    /// The encodings of a message to the whole fleet: bincode, and JSON too while a robot
+    /// speaks it.
+    fn broadcast_encodings(&self, now: Duration) -> Vec<Encoding> {
         let mut encodings = vec![Encoding::Bincode];
         if self.fleet.active(now).any(|r| r.encoding == Encoding::Json) {
             encodings.push(Encoding::Json);
         }
-        self.stats.messages_sent += encodings.len() as u64;
-        self.out.push(Output::Heartbeat { msg, encodings });
+        encodings
     }
 
     /// Relay every robot's latest state once a tick: as soon as the states of the current tick
@@ -416,10 +423,7 @@ impl Coordinator {
             coordinator: self.settings.zid.clone(),
             states: self.fleet.relayed_states(),
         };
-        let mut encodings = vec![Encoding::Bincode];
-        if self.fleet.active(now).any(|r| r.encoding == Encoding::Json) {
-            encodings.push(Encoding::Json);
-        }
+        let encodings = self.broadcast_encodings(now);
         self.stats.messages_sent += encodings.len() as u64;
         self.stats.states_relayed += msg.states.len() as u64;
         self.out.push(Output::Relay { msg, encodings });

@@ -5,6 +5,7 @@
 use super::io::Event;
 use super::machine::{Coordinator, Input, Level, Output};
 use super::pipeline::{Outcome, WindowPlanner};
+use qfleet_common::wire::{Encoding, WireMessage};
 use qfleet_net::FleetKeys;
 use qfleet_net::clock::Timebase;
 use qfleet_net::payload::{Publishers, Urgency};
@@ -68,25 +69,28 @@ impl Driver {
         }
     }
 
+    /// Publish a message to the whole fleet on `key`, once in each encoding.
+    async fn broadcast<T: WireMessage>(
+        &self,
+        key: &str,
+        msg: &T,
+        encodings: Vec<Encoding>,
+        urgency: Urgency,
+    ) {
+        for enc in encodings {
+            if let Err(e) = self.publishers.put(key, msg, enc, urgency).await {
+                tracing::warn!("{} not sent: {e}", T::KIND);
+            }
+        }
+    }
+
     async fn carry_out(&self, output: Output, planning: &mut Option<JoinHandle<Outcome>>) {
         match output {
             Output::Heartbeat { msg, encodings } => {
-                for enc in encodings {
-                    if let Err(e) =
-                        self.publishers.put(&self.keys.heartbeat(), &msg, enc, Urgency::Liveness).await
-                    {
-                        tracing::warn!("heartbeat not sent: {e}");
-                    }
-                }
+                self.broadcast(&self.keys.heartbeat(), &msg, encodings, Urgency::Liveness).await;
             }
             Output::Relay { msg, encodings } => {
-                for enc in encodings {
-                    if let Err(e) =
-                        self.publishers.put(&self.keys.relayed_states(), &msg, enc, Urgency::Bulk).await
-                    {
-                        tracing::warn!("state relay not sent: {e}");
-                    }
-                }
+                self.broadcast(&self.keys.relayed_states(), &msg, encodings, Urgency::Bulk).await;
             }
             Output::Send { msg, encoding } => {
                 if let Err(e) =
