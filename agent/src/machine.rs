@@ -1278,8 +1278,19 @@ impl Agent {
         if !self.coordinator_talking() {
             return;
         }
+        // Nothing from the future: a relay ahead of the clock, or a state newer than its relay,
+        // would outrank every true state to come (an older state never replaces a newer one).
+        let now_tick = self.clock.and_then(|c| c.tick_at(now));
+        if now_tick.is_some_and(|t| msg.tick > t + u64::from(MAX_CLOCK_STEP_TICKS)) {
+            self.stats.messages_dropped += 1;
+            return;
+        }
         self.last_relay = Some(self.last_relay.map_or(msg.tick, |r| r.max(msg.tick)));
         for state in &msg.states {
+            if state.tick > msg.tick {
+                self.stats.messages_dropped += 1;
+                continue;
+            }
             if state.robot != self.settings.id {
                 self.stats.relayed_states_taken += 1;
                 self.on_peer_state(now, state, None, true);
@@ -1609,6 +1620,12 @@ mod tests {
         a.step(at(9, 4), relay(9, "c", vec![peer_state(1, 9, [15, 14], "old")]));
         assert_eq!((a.peers[&1].tick, a.peers[&1].pos), (Some(8), Pos::new(15, 15)));
         assert_eq!(a.stats().untrusted_dropped, 2);
+        // Nothing from the future: a state newer than its relay, or a relay far ahead of the
+        // clock, is dropped and would not outrank the true states to come.
+        a.step(at(9, 5), relay(9, "c", vec![peer_state(1, 50, [15, 14], "p1")]));
+        a.step(at(9, 6), relay(40, "c", vec![peer_state(1, 40, [15, 14], "p1")]));
+        assert_eq!((a.peers[&1].tick, a.peers[&1].pos), (Some(8), Pos::new(15, 15)));
+        assert_eq!(a.stats().messages_dropped, 2);
         // The relays stop: beacons again, at their ticks, once the last relay is two ticks old.
         let mut later = Vec::new();
         for k in 10..=16 {
