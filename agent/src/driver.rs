@@ -81,10 +81,9 @@ impl Driver {
                     tracing::warn!(robot = id, "region subscriptions not updated: {e}");
                 }
             }
-            Output::Intent(msg) => {
-                if let Err(e) =
-                    self.publishers.put(&self.keys.intent(id), &msg, self.encoding, Urgency::Intent).await
-                {
+            Output::Intent(msg, region) => {
+                let key = region.map_or_else(|| self.keys.intent(id), |r| self.keys.intent_in(id, r));
+                if let Err(e) = self.publishers.put(&key, &msg, self.encoding, Urgency::Intent).await {
                     tracing::warn!(robot = id, "intent not sent: {e}");
                 }
             }

@@ -1,9 +1,10 @@
 //! The agent's Zenoh side: subscriptions turned into events, its liveliness token, the map query.
 //!
-//! Peers' states come on the plain key `robot/*/state` and, with regions on, on the keys of
-//! the regions the machine names in [`crate::machine::Output::Area`] ([`AreaSubscriptions`]
-//! declares and undeclares them); with regions off the agent hears `robot/*/state/**`, every
-//! state on any key, so it also hears agents that do use regions.
+//! Peers' states and intents come on the plain keys `robot/*/state` and `robot/*/intent` and,
+//! with regions on, on the keys of the regions the machine names in
+//! [`crate::machine::Output::Area`] ([`AreaSubscriptions`] declares and undeclares them); with
+//! regions off the agent hears `robot/*/state/**` and `robot/*/intent/**`, every state and
+//! intent on any key, so it also hears agents that do use regions.
 //!
 //! Callbacks only decode, stamp the arrival time and forward [`Input`]s; the machine decides.
 //! Payloads that fail to decode become [`Input::Dropped`] so they are counted. The sender's
@@ -87,13 +88,26 @@ async fn state_subscriber(
     subscriber::<StateMsg>(session, key, keys, time, tx, wrap, |m| Some(m.robot)).await
 }
 
+/// A subscriber forwarding peers' fallback intents on `key` to the machine.
+async fn intent_subscriber(
+    session: &Session,
+    key: String,
+    keys: &FleetKeys,
+    time: Timebase,
+    tx: UnboundedSender<Event>,
+) -> zenoh::Result<zenoh::pubsub::Subscriber<()>> {
+    let wrap = |msg| Input::PeerIntent { msg, source: None };
+    subscriber::<IntentMsg>(session, key, keys, time, tx, wrap, |m| Some(m.robot)).await
+}
+
 /// The subscribers of the regions the agent listens to, kept in step with the machine's area.
 pub struct AreaSubscriptions {
     session: Session,
     keys: FleetKeys,
     time: Timebase,
     tx: UnboundedSender<Event>,
-    subs: BTreeMap<Region, zenoh::pubsub::Subscriber<()>>,
+    /// Each region's state and intent subscribers.
+    subs: BTreeMap<Region, [zenoh::pubsub::Subscriber<()>; 2]>,
 }
 
 impl AreaSubscriptions {
@@ -106,10 +120,16 @@ impl AreaSubscriptions {
     pub async fn set(&mut self, area: &[Region]) -> zenoh::Result<()> {
         for &region in area {
             if !self.subs.contains_key(&region) {
-                let key = self.keys.region_states(region);
-                let sub =
-                    state_subscriber(&self.session, key, &self.keys, self.time, self.tx.clone()).await?;
-                self.subs.insert(region, sub);
+                let (keys, tx) = (&self.keys, self.tx.clone());
+                let states = state_subscriber(&self.session, keys.region_states(region), keys, self.time, tx);
+                let intents = intent_subscriber(
+                    &self.session,
+                    keys.region_intents(region),
+                    keys,
+                    self.time,
+                    self.tx.clone(),
+                );
+                self.subs.insert(region, [states.await?, intents.await?]);
             }
         }
         self.subs.retain(|r, _| area.contains(r));
@@ -144,15 +164,13 @@ pub async fn declare(
         subscriber::<HeartbeatMsg>(session, keys.heartbeat(), keys, time, tx.clone(), heartbeat, |_| None)
             .await?,
     );
-    let states = if regions.enabled() { keys.plain_states() } else { keys.all_states() };
+    let (states, intents) = if regions.enabled() {
+        (keys.plain_states(), keys.plain_intents())
+    } else {
+        (keys.all_states(), keys.all_intents())
+    };
     subs.push(state_subscriber(session, states, keys, time, tx.clone()).await?);
-    let intent = |msg| Input::PeerIntent { msg, source: None };
-    subs.push(
-        subscriber::<IntentMsg>(session, keys.all_intents(), keys, time, tx.clone(), intent, |m| {
-            Some(m.robot)
-        })
-        .await?,
-    );
+    subs.push(intent_subscriber(session, intents, keys, time, tx.clone()).await?);
     let (t, k) = (tx.clone(), keys.clone());
     subs.push(
         session

@@ -51,11 +51,14 @@
 //!   a tick) there are no beacons: each relayed state counts as that robot's state heard late,
 //!   under the same token check, and never replaces a newer one, so far peers stay known to
 //!   within a tick or two and the messages an agent receives grow with its neighbourhood. The
-//!   relay is taken only from the coordinator followed, while it talks. States go on
-//!   the plain key every tick whenever the coordinator's heartbeats are not fresh: then peers
-//!   are what tells a robot that it is not cut off (see [`ISOLATION_TICKS`]), so each must hear
-//!   every other each tick, as with regions off. Regions thus cut the traffic while the
-//!   coordinator leads, and fallback keeps today's n-squared traffic.
+//!   relay is taken only from the coordinator followed, while it talks. In fallback the
+//!   regions stay: states on the region's key and beacons every `beacon` ticks, and intents
+//!   on the key of the region the robot is in (sent again every tick, so a robot that comes
+//!   near hears the intent its peer follows a tick later). Peers are then what tells a robot
+//!   it is not cut off ([`ISOLATION_TICKS`]), and the staggered beacons of the others bring
+//!   a word every tick only in a fleet that has at least two live robots at each beacon
+//!   phase: in a smaller one every state is a beacon, as with regions off. So the traffic of a
+//!   fleet in fallback grows with the neighbourhoods plus `n / beacon` per robot, not `n`.
 
 use crate::fallback::{PeerView, must_yield, obstacles, plan_intent};
 use crate::stats::Stats;
@@ -211,8 +214,9 @@ pub enum Output {
     /// Listen to the states of these regions (and of the plain key) from now on, instead of the
     /// regions named before: the agent's area changed. Never output with regions off.
     Area(Vec<Region>),
-    /// Publish this robot's fallback intent.
-    Intent(IntentMsg),
+    /// Publish this robot's fallback intent: on its region's key, or (`None`, regions off) on
+    /// the plain key.
+    Intent(IntentMsg, Option<Region>),
     /// The robot moved (or waited, `from == to`) at `tick`; `epoch` is the epoch of the
     /// coordinator plan it moved by (`None`: its own intent, or it waited).
     Moved {
@@ -447,23 +451,43 @@ impl Agent {
     }
 
     /// Where the state of `tick` goes: the robot's region, or (`None`) the plain key for a
-    /// beacon, with regions off, and while the coordinator's heartbeats are not fresh. While the
-    /// coordinator's state relays come in, there are no beacons: the relay tells every agent
-    /// where this robot was.
+    /// beacon and with regions off. While the coordinator's state relays come in, there are no
+    /// beacons: the relay tells every agent where this robot was. With the coordinator silent
+    /// (fallback) the beacons are what tells a robot it is not cut off, so when the fleet is
+    /// too small for the beacons of others to come every tick
+    /// ([`Agent::beacons_come_every_tick`]) every state is a beacon.
     fn state_region(&self, tick: u64) -> Option<Region> {
         let regions = self.settings.regions;
-        if !self.coordinator_talking() {
-            return None;
+        if self.relay_fresh(tick) {
+            return regions.region_of(self.pos);
         }
-        if regions.beacon_at(self.settings.id, tick) && !self.relay_fresh(tick) {
+        let heard_anyway = self.coordinator_talking() || self.beacons_come_every_tick();
+        if regions.beacon_at(self.settings.id, tick) || !heard_anyway {
             return None;
         }
         regions.region_of(self.pos)
     }
 
-    /// A state relay of the coordinator's tick `tick - RELAY_FRESH_TICKS` or later was taken.
+    /// A state relay of the coordinator's tick `tick - RELAY_FRESH_TICKS` or later was taken,
+    /// and the coordinator still talks.
     fn relay_fresh(&self, tick: u64) -> bool {
-        self.last_relay.is_some_and(|r| r + RELAY_FRESH_TICKS >= tick)
+        self.last_relay.is_some_and(|r| r + RELAY_FRESH_TICKS >= tick) && self.coordinator_talking()
+    }
+
+    /// At every tick at least two live peers other than this robot beacon: the staggered
+    /// beacons ([`RegionGrid::beacon_at`]) of the fleet this agent knows cover each phase twice,
+    /// so one lost or dead peer still leaves a word a tick from far off, and a robot alone in
+    /// its area does not take itself for cut off ([`ISOLATION_TICKS`]).
+    fn beacons_come_every_tick(&self) -> bool {
+        let period = self.settings.regions.beacon.max(1);
+        if (self.peers.len() as u64) < 2 * period {
+            return false;
+        }
+        let mut per_phase: BTreeMap<u64, u32> = BTreeMap::new();
+        for (id, _) in self.peers.iter().filter(|(_, p)| p.alive) {
+            *per_phase.entry(u64::from(*id) % period).or_insert(0) += 1;
+        }
+        per_phase.len() as u64 == period && per_phase.values().all(|&n| n >= 2)
     }
 
     fn token_up(&self) -> bool {
@@ -576,22 +600,26 @@ impl Agent {
         };
         self.intent_sent = Some((track.start_tick, self.last_tick.unwrap_or(0)));
         self.stats.messages_sent += 1;
-        self.out.push(Output::Intent(msg));
+        let region = self.settings.regions.region_of(self.pos);
+        self.out.push(Output::Intent(msg, region));
     }
 
     /// In fallback: publish the intent the robot follows again every
     /// [`INTENT_REPEAT_TICKS`] ticks, so a lost intent message costs peers and coordinator a
     /// few ticks of waiting (a peer without the intent a state names does not predict the robot
-    /// and keeps clear), not the whole intent. Once a tick, as before, every robot in fallback
-    /// sent n intents to n peers each tick on top of its states: half the fallback traffic.
+    /// and keeps clear), not the whole intent. Once a tick, every robot in fallback sent n
+    /// intents to n peers each tick on top of its states: half the fallback traffic. With
+    /// regions on, an intent reaches only the robots around, and a robot that comes near has
+    /// not heard it (it went to the region the robot was in): there it goes out every tick.
     fn republish_intent(&mut self, tick: u64) {
+        let period = if self.settings.regions.enabled() { 1 } else { INTENT_REPEAT_TICKS };
         let current = self
             .intent
             .as_ref()
             .is_some_and(|(t, _)| t.start_tick > tick || t.cell_at(tick) == Some(self.pos));
-        let sent = self.out.iter().any(|o| matches!(o, Output::Intent(_)));
+        let sent = self.out.iter().any(|o| matches!(o, Output::Intent(..)));
         let due = match (&self.intent, self.intent_sent) {
-            (Some((t, _)), Some((start, at))) => t.start_tick != start || tick >= at + INTENT_REPEAT_TICKS,
+            (Some((t, _)), Some((start, at))) => t.start_tick != start || tick >= at + period,
             _ => true,
         };
         if current && !sent && due {
@@ -1248,6 +1276,10 @@ impl Agent {
             self.stats.untrusted_dropped += 1;
             return;
         }
+        if self.from_the_future(now, s.tick) {
+            self.stats.messages_dropped += 1;
+            return;
+        }
         self.last_heard = Some(now);
         let Some(peer) = self.peers.get_mut(&s.robot) else { return };
         if peer.tick.is_some_and(|t| s.tick < t || (relayed && s.tick == t)) {
@@ -1260,6 +1292,15 @@ impl Agent {
         if s.mode != Mode::Fallback {
             peer.intent = None;
         }
+    }
+
+    /// A message of `tick` cannot have been sent yet: it is more than [`MAX_CLOCK_STEP_TICKS`]
+    /// ahead of the running clock (peers and coordinator keep one clock to within that). Taken,
+    /// a far-future state (forged with a copied token id, or broken) would outrank every true
+    /// state to come, since an older state never replaces a newer one.
+    fn from_the_future(&self, now: Duration, tick: u64) -> bool {
+        let now_tick = self.clock.and_then(|c| c.tick_at(now));
+        now_tick.is_some_and(|t| tick > t + u64::from(MAX_CLOCK_STEP_TICKS))
     }
 
     /// The coordinator's relay: each state in it counts as that robot's state heard late, and
@@ -1278,10 +1319,9 @@ impl Agent {
         if !self.coordinator_talking() {
             return;
         }
-        // Nothing from the future: a relay ahead of the clock, or a state newer than its relay,
-        // would outrank every true state to come (an older state never replaces a newer one).
-        let now_tick = self.clock.and_then(|c| c.tick_at(now));
-        if now_tick.is_some_and(|t| msg.tick > t + u64::from(MAX_CLOCK_STEP_TICKS)) {
+        // Nothing from the future: neither a relay ahead of the clock nor a state newer than
+        // its relay.
+        if self.from_the_future(now, msg.tick) {
             self.stats.messages_dropped += 1;
             return;
         }
@@ -1528,6 +1568,56 @@ mod tests {
         assert_eq!(off.stats().messages_received, 4);
     }
 
+    /// In fallback the regions stay when the fleet is big enough for the others' staggered
+    /// beacons to bring a word every tick (two live peers at each beacon phase): states on the
+    /// region's key but for beacons, intents on the region's key. In a smaller fleet, or once
+    /// peers are gone, every state is a beacon.
+    #[test]
+    fn in_fallback_a_big_enough_fleet_keeps_to_its_regions() {
+        let regions = RegionGrid::new(4, 5, 3).unwrap();
+        let mine = regions.region_of(Pos::new(2, 2));
+        let run = |peers: u32| {
+            let mut a = agent(regions);
+            a.step(T0, Input::CoordinatorToken { zid: "c".into(), alive: true });
+            for id in 1..=peers {
+                a.step(T0, Input::PeerToken { robot: id, zid: format!("p{id}"), alive: true });
+            }
+            let mut out = Vec::new();
+            for k in 1..=3 {
+                out.extend(a.step(at(k, 1), heartbeat(k)));
+            }
+            a.step(
+                T0 + TICK * 3 + Duration::from_millis(1),
+                Input::CoordinatorToken { zid: "c".into(), alive: false },
+            );
+            let mut fallback = Vec::new();
+            for k in 4..=12 {
+                fallback.extend(a.step(at(k, 1), Input::Wake));
+            }
+            assert!(a.in_fallback());
+            fallback
+        };
+        let big = run(6);
+        let sent = states(&big);
+        assert_eq!(sent.len(), 9, "{sent:?}");
+        for (tick, region) in &sent {
+            let expected = if regions.beacon_at(0, *tick) { None } else { mine };
+            assert_eq!(*region, expected, "tick {tick}: {sent:?}");
+        }
+        let intents: Vec<Option<Region>> = big
+            .iter()
+            .filter_map(|o| match o {
+                Output::Intent(_, r) => Some(*r),
+                _ => None,
+            })
+            .collect();
+        assert!(!intents.is_empty());
+        assert!(intents.iter().all(|r| *r == mine), "{intents:?}");
+        // Five peers leave one phase with a single robot: every state a beacon.
+        let small = run(5);
+        assert!(states(&small).iter().all(|(_, r)| r.is_none()), "{:?}", states(&small));
+    }
+
     /// A peer heard only by its beacon (three ticks old) may have come up to three cells
     /// closer: the robot does not step into a cell that near it, and does into one further off.
     #[test]
@@ -1626,6 +1716,11 @@ mod tests {
         a.step(at(9, 6), relay(40, "c", vec![peer_state(1, 40, [15, 14], "p1")]));
         assert_eq!((a.peers[&1].tick, a.peers[&1].pos), (Some(8), Pos::new(15, 15)));
         assert_eq!(a.stats().messages_dropped, 2);
+        // Nor a far-future state heard directly (a stranger with a copied token id).
+        let forged = peer_state(1, 60, [15, 14], "p1");
+        a.step(at(9, 7), Input::PeerState { msg: forged, source: None });
+        assert_eq!((a.peers[&1].tick, a.peers[&1].pos), (Some(8), Pos::new(15, 15)));
+        assert_eq!(a.stats().messages_dropped, 3);
         // The relays stop: beacons again, at their ticks, once the last relay is two ticks old.
         let mut later = Vec::new();
         for k in 10..=16 {

@@ -37,11 +37,45 @@ pub const DEFAULT_PORT: u16 = 7481;
 /// The default coordinator endpoint: loopback, [`DEFAULT_PORT`].
 pub const DEFAULT_COORDINATOR_ENDPOINT: &str = "tcp/127.0.0.1:7481";
 
-/// A TCP port on 127.0.0.1 that is free right now (bound to port 0 and released), for the
-/// ephemeral endpoints of tests and scenario runs.
+/// Lowest port [`free_loopback_port`] hands out.
+const FIRST_LISTEN_PORT: u16 = 10_000;
+
+/// A TCP port on 127.0.0.1 that is free right now (bound and released), for the ephemeral
+/// endpoints of tests and scenario runs.
+///
+/// It is taken below the kernel's ephemeral range (`ip_local_port_range`), never from it: a
+/// port the kernel hands out for port 0 or for an outgoing connection can be given to another
+/// socket in the moment between this check and the listener that uses it, and in a fleet run
+/// hundreds of Zenoh links open at once (a coordinator once failed to bind its port so). Ports
+/// are tried one after another from a point that differs per process and call, so processes
+/// that look for ports at the same time start far apart; with no room below the ephemeral
+/// range it falls back to port 0.
 pub fn free_loopback_port() -> std::io::Result<u16> {
+    use std::sync::atomic::{AtomicU32, Ordering};
+    static NEXT: AtomicU32 = AtomicU32::new(0);
+    let ephemeral = ephemeral_range_start().unwrap_or(32_768);
+    if ephemeral > FIRST_LISTEN_PORT + 100 {
+        let span = u32::from(ephemeral - FIRST_LISTEN_PORT);
+        let nanos = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.subsec_nanos());
+        let seed = std::process::id().wrapping_mul(7_919).wrapping_add(nanos / 1_000);
+        for _ in 0..span.min(2_000) {
+            let offset = seed.wrapping_add(NEXT.fetch_add(1, Ordering::Relaxed).wrapping_mul(13)) % span;
+            let port = FIRST_LISTEN_PORT + offset as u16;
+            if std::net::TcpListener::bind(("127.0.0.1", port)).is_ok() {
+                return Ok(port);
+            }
+        }
+    }
     let listener = std::net::TcpListener::bind("127.0.0.1:0")?;
     Ok(listener.local_addr()?.port())
+}
+
+/// The first port of the kernel's ephemeral range, where the system says.
+fn ephemeral_range_start() -> Option<u16> {
+    let range = std::fs::read_to_string("/proc/sys/net/ipv4/ip_local_port_range").ok()?;
+    range.split_whitespace().next()?.parse().ok()
 }
 
 /// Link lease of the embedded default, in milliseconds.
@@ -223,6 +257,23 @@ mod tests {
     fn the_default_endpoint_uses_the_default_port_and_not_zenohd_s() {
         assert!(DEFAULT_COORDINATOR_ENDPOINT.ends_with(&format!(":{DEFAULT_PORT}")));
         assert_ne!(DEFAULT_PORT, 7447);
+    }
+
+    /// Listen ports come from below the kernel's ephemeral range, so no outgoing connection
+    /// or port-0 listener can take one between the check and its use; each is bindable.
+    #[test]
+    fn free_ports_are_bindable_and_outside_the_ephemeral_range() {
+        let ephemeral = ephemeral_range_start().unwrap_or(32_768);
+        let ports: Vec<u16> = (0..20).map(|_| free_loopback_port().unwrap()).collect();
+        for &port in &ports {
+            assert!(port > 0);
+            if ephemeral > FIRST_LISTEN_PORT + 100 {
+                assert!((FIRST_LISTEN_PORT..ephemeral).contains(&port), "{port} vs {ephemeral}");
+            }
+            drop(std::net::TcpListener::bind(("127.0.0.1", port)).unwrap());
+        }
+        let distinct: std::collections::BTreeSet<u16> = ports.iter().copied().collect();
+        assert!(distinct.len() > 15, "calls one after another spread out: {ports:?}");
     }
 
     #[test]

@@ -5,7 +5,9 @@
 //! agents hear the plain key and the regions of their area, the coordinator every state of
 //! every robot on [`FleetKeys::all_states`] (`robot/*/state/**`: `**` also matches no chunk at
 //! all, so that is the plain key too). Each state goes out on one key only, so nobody hears it
-//! twice. Intents stay on the plain `robot/{id}/intent`: a robot makes them only in fallback.
+//! twice. Intents (a robot makes them only in fallback) go the same way: on
+//! `robot/{id}/intent/{rx}_{ry}` with regions on, on the plain `robot/{id}/intent` with them
+//! off; the coordinator hears both on [`FleetKeys::all_intents`].
 
 use crate::regions::Region;
 
@@ -78,9 +80,24 @@ impl FleetKeys {
         format!("{}/robot/{id}/intent", self.prefix)
     }
 
-    /// `robot/*/intent`: every robot's intent.
-    pub fn all_intents(&self) -> String {
+    /// `robot/{id}/intent/{rx}_{ry}`: an agent in fallback -> the agents around it.
+    pub fn intent_in(&self, id: u32, region: Region) -> String {
+        format!("{}/robot/{id}/intent/{region}", self.prefix)
+    }
+
+    /// `robot/*/intent`: every robot's plain-key intent (with regions off).
+    pub fn plain_intents(&self) -> String {
         format!("{}/robot/*/intent", self.prefix)
+    }
+
+    /// `robot/*/intent/{rx}_{ry}`: the intents of the robots in one region.
+    pub fn region_intents(&self, region: Region) -> String {
+        format!("{}/robot/*/intent/{region}", self.prefix)
+    }
+
+    /// `robot/*/intent/**`: every robot's intent, on the plain key or any region's.
+    pub fn all_intents(&self) -> String {
+        format!("{}/robot/*/intent/**", self.prefix)
     }
 
     /// `coordinator/heartbeat`: the coordinator's clock, every tick.
@@ -208,5 +225,19 @@ mod tests {
         assert!(!region.intersects(&ke(k.state_in(4, other))));
         assert!(!region.intersects(&ke(k.state(4))));
         assert!(ke(k.everything()).includes(&ke(k.state_in(4, r))));
+        // Intents the same way, and never mixed with states.
+        let intents = ke(k.all_intents());
+        assert!(intents.includes(&ke(k.intent(4))));
+        assert!(intents.includes(&ke(k.intent_in(4, r))));
+        assert!(!intents.intersects(&ke(k.state_in(4, r))));
+        assert!(!all.intersects(&ke(k.intent_in(4, r))));
+        let plain = ke(k.plain_intents());
+        assert!(plain.includes(&ke(k.intent(4))));
+        assert!(!plain.intersects(&ke(k.intent_in(4, r))));
+        let region = ke(k.region_intents(r));
+        assert!(region.includes(&ke(k.intent_in(4, r))));
+        assert!(!region.intersects(&ke(k.intent_in(4, other))));
+        assert!(!region.intersects(&ke(k.state_in(4, r))));
+        assert_eq!(k.robot_id(&k.intent_in(4, r)), Some(4));
     }
 }

@@ -846,13 +846,13 @@ impl World {
                 let at = self.now + ms(self.net.base_ms + self.rng.random_range(0..=40));
                 self.push(at, Event::AreaKnown { agent: i, incarnation, version, area });
             }
-            agent::Output::Intent(msg) => {
+            agent::Output::Intent(msg, region) => {
                 let to_coord = coord::Input::Intent { msg: msg.clone(), source: None };
                 self.send(Node::Agent(i), Node::Coordinator, Payload::Coordinator(to_coord));
                 for j in 0..self.agents.len() {
                     if j != i {
                         let input = agent::Input::PeerIntent { msg: msg.clone(), source: None };
-                        self.send(Node::Agent(i), Node::Agent(j), Payload::Agent(input));
+                        self.send_on(Node::Agent(i), Node::Agent(j), Payload::Agent(input), region);
                     }
                 }
             }
@@ -1009,8 +1009,21 @@ pub fn run_seed(seed: u64) -> SimOutcome {
 
 /// Simulate `robots` on `grid` with region grid `regions` and no fault (a traffic
 /// measurement: [`SimOutcome::peer_deliveries`] against the fleet size).
-pub fn run_fleet(seed: u64, grid: Grid, robots: Vec<RobotSpec>, regions: RegionGrid) -> SimOutcome {
-    World::fleet(seed, grid, robots, regions).run(seed)
+/// `robots` on `grid` once, on a clean network; with `kill_at`, the coordinator is killed at
+/// that tick for good, so the robots finish in fallback (the fallback's traffic).
+pub fn run_fleet(
+    seed: u64,
+    grid: Grid,
+    robots: Vec<RobotSpec>,
+    regions: RegionGrid,
+    kill_at: Option<u64>,
+) -> SimOutcome {
+    let mut world = World::fleet(seed, grid, robots, regions);
+    if let Some(tick) = kill_at {
+        world.push(world.tick_time(tick), Event::Fault(FaultAction::KillCoordinator));
+        world.last_fault_tick = tick;
+    }
+    world.run(seed)
 }
 
 /// Totals over many seeds.

@@ -77,6 +77,10 @@ struct SimulateArgs {
     /// Region side in cells for --map (0: regions off).
     #[arg(long, default_value_t = qfleet_net::regions::DEFAULT_SIZE, requires = "map")]
     region_size: u32,
+    /// With --map: kill the coordinator at this tick, for good, so the fleet finishes in
+    /// fallback (what the fallback's traffic is).
+    #[arg(long, requires = "map")]
+    kill_coordinator_at: Option<u64>,
 }
 
 #[derive(Args)]
@@ -364,13 +368,14 @@ fn simulate_cmd(args: SimulateArgs) -> Result<ExitCode, String> {
                 .map_err(|e| e.to_string())?;
         let sc = source.load().map_err(|e| e.to_string())?;
         let regions = qfleet_net::regions::RegionGrid::with_size(args.region_size);
-        let o = sim::run_fleet(args.first, sc.grid, sc.robots, regions);
+        let o = sim::run_fleet(args.first, sc.grid, sc.robots, regions, args.kill_coordinator_at);
         let per_tick = |n: u64| if o.ticks == 0 { 0.0 } else { n as f64 / o.ticks as f64 };
         let summary = serde_json::json!({
             "robots": o.robots,
             "region_size": regions.size,
             "region_radius": regions.radius,
             "beacon_ticks": regions.beacon,
+            "kill_coordinator_at": args.kill_coordinator_at,
             "ticks": o.ticks,
             "arrived": o.arrived,
             "violations": o.violations.len(),
