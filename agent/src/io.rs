@@ -100,14 +100,36 @@ async fn intent_subscriber(
     subscriber::<IntentMsg>(session, key, keys, time, tx, wrap, |m| Some(m.robot)).await
 }
 
+/// One subscriber for a region's states and intents, told apart by their keys.
+async fn region_subscriber(
+    session: &Session,
+    region: Region,
+    keys: &FleetKeys,
+    time: Timebase,
+    tx: UnboundedSender<Event>,
+) -> zenoh::Result<zenoh::pubsub::Subscriber<()>> {
+    let k = keys.clone();
+    session
+        .declare_subscriber(keys.region_traffic(region))
+        .callback(move |s: Sample| {
+            if k.is_intent(s.key_expr().as_str()) {
+                let wrap = |msg| Input::PeerIntent { msg, source: None };
+                forward::<IntentMsg>(&tx, &time, &s, &k, wrap, |m| Some(m.robot));
+            } else {
+                let wrap = |msg| Input::PeerState { msg, source: None };
+                forward::<StateMsg>(&tx, &time, &s, &k, wrap, |m| Some(m.robot));
+            }
+        })
+        .await
+}
+
 /// The subscribers of the regions the agent listens to, kept in step with the machine's area.
 pub struct AreaSubscriptions {
     session: Session,
     keys: FleetKeys,
     time: Timebase,
     tx: UnboundedSender<Event>,
-    /// Each region's state and intent subscribers.
-    subs: BTreeMap<Region, [zenoh::pubsub::Subscriber<()>; 2]>,
+    subs: BTreeMap<Region, zenoh::pubsub::Subscriber<()>>,
 }
 
 impl AreaSubscriptions {
@@ -120,16 +142,9 @@ impl AreaSubscriptions {
     pub async fn set(&mut self, area: &[Region]) -> zenoh::Result<()> {
         for &region in area {
             if !self.subs.contains_key(&region) {
-                let (keys, tx) = (&self.keys, self.tx.clone());
-                let states = state_subscriber(&self.session, keys.region_states(region), keys, self.time, tx);
-                let intents = intent_subscriber(
-                    &self.session,
-                    keys.region_intents(region),
-                    keys,
-                    self.time,
-                    self.tx.clone(),
-                );
-                self.subs.insert(region, [states.await?, intents.await?]);
+                let sub =
+                    region_subscriber(&self.session, region, &self.keys, self.time, self.tx.clone()).await?;
+                self.subs.insert(region, sub);
             }
         }
         self.subs.retain(|r, _| area.contains(r));

@@ -519,7 +519,12 @@ impl Agent {
             || (!self.peers.is_empty()
                 && self.last_heard.is_some_and(|t| now.saturating_sub(t) > limit + self.settings.tick / 2));
         if !self.in_fallback && self.coordinator_silent(now) {
-            self.enter_fallback();
+            let why = match self.last_heartbeat {
+                Some(_) if !self.token_up() => "its liveliness token is gone".to_string(),
+                Some(hb) => format!("no heartbeat for {} ms", now.saturating_sub(hb).as_millis()),
+                None => "no heartbeat since the clock's origin".to_string(),
+            };
+            self.enter_fallback(&why);
         }
         let Some(tick) = self.clock.and_then(|c| c.tick_at(now)) else {
             self.idle_state(now);
@@ -786,11 +791,11 @@ impl Agent {
     }
 
     /// The coordinator went silent: report fallback, publish the committed rest as intent.
-    fn enter_fallback(&mut self) {
+    fn enter_fallback(&mut self, why: &str) {
         self.in_fallback = true;
         self.stats.fallback_entries += 1;
         let tick = self.last_tick.unwrap_or(0);
-        self.log(Level::Warn, format!("tick {tick}: coordinator silent: fallback"));
+        self.log(Level::Warn, format!("tick {tick}: coordinator silent ({why}): fallback"));
         self.intent = self.committed_rest(tick).map(|t| (t, true));
         if let Some((t, _)) = &mut self.intent {
             if self.last_intent_start.is_some_and(|s| s >= t.start_tick) {

@@ -81,6 +81,16 @@ fn ephemeral_range_start() -> Option<u16> {
 /// Link lease of the embedded default, in milliseconds.
 pub const DEFAULT_LEASE_MS: u64 = 500;
 
+/// Link lease between a router and its clients, in milliseconds. Longer than the embedded
+/// default's: the router topology is for large fleets on loaded machines, where a client or the
+/// router can be starved of CPU for more than half a second; a lost link withdraws every token
+/// of the process (its peers then take it for stopped) and, reopened at once, made the router
+/// mix up the client's declared key expressions (payloads arrived on the wrong keys). A killed
+/// process's link still closes at once (its socket is closed), and a frozen coordinator is
+/// caught by its heartbeats' silence, not by the lease; only a frozen or cut-off client's
+/// tokens stay up longer, and its peers keep clear of every cell it could reach meanwhile.
+pub const ROUTER_LEASE_MS: u64 = 2_000;
+
 /// How a process joins the Zenoh network (`--zenoh-mode`).
 #[derive(Copy, Clone, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
 pub enum ZenohMode {
@@ -208,7 +218,8 @@ fn unsecured_config(args: &ZenohArgs, role: Role) -> Result<zenoh::Config, NetEr
         "connect/retry",
         "{ period_init_ms: 50, period_max_ms: 250, period_increase_factor: 1.5 }",
     )?;
-    set(&mut config, "transport/link/tx/lease", &DEFAULT_LEASE_MS.to_string())?;
+    let lease = if mode == ZenohMode::Client { ROUTER_LEASE_MS } else { DEFAULT_LEASE_MS };
+    set(&mut config, "transport/link/tx/lease", &lease.to_string())?;
     set(&mut config, "transport/link/tx/keep_alive", "4")?;
     if mode == ZenohMode::Client {
         // A client's first connection waits for its router (the default gives up at once), and
@@ -219,15 +230,15 @@ fn unsecured_config(args: &ZenohArgs, role: Role) -> Result<zenoh::Config, NetEr
 }
 
 /// The configuration of a Zenoh router for a fleet of clients: listens on `listen`, connects to
-/// nothing, no multicast scouting, the embedded default's short lease (a dead client's tokens
-/// are withdrawn within about half a second).
+/// nothing, no multicast scouting, the clients' lease [`ROUTER_LEASE_MS`] (a killed client's
+/// tokens are withdrawn as soon as its link closes, a frozen one's within the lease).
 pub fn router_config(listen: &[String]) -> Result<zenoh::Config, NetError> {
     let mut config = zenoh::Config::default();
     set(&mut config, "mode", "\"router\"")?;
     set(&mut config, "listen/endpoints", &json_list(listen))?;
     set(&mut config, "connect/endpoints", "[]")?;
     set(&mut config, "scouting/multicast/enabled", "false")?;
-    set(&mut config, "transport/link/tx/lease", &DEFAULT_LEASE_MS.to_string())?;
+    set(&mut config, "transport/link/tx/lease", &ROUTER_LEASE_MS.to_string())?;
     set(&mut config, "transport/link/tx/keep_alive", "4")?;
     Ok(config)
 }

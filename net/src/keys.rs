@@ -90,9 +90,21 @@ impl FleetKeys {
         format!("{}/robot/*/intent", self.prefix)
     }
 
-    /// `robot/*/intent/{rx}_{ry}`: the intents of the robots in one region.
-    pub fn region_intents(&self, region: Region) -> String {
-        format!("{}/robot/*/intent/{region}", self.prefix)
+    /// `robot/*/*/{rx}_{ry}`: the states and the intents of the robots in one region, on one
+    /// subscription (an agent declares one per region of its area, and each declaration costs
+    /// the router work for every client).
+    pub fn region_traffic(&self, region: Region) -> String {
+        format!("{}/robot/*/*/{region}", self.prefix)
+    }
+
+    /// Whether `key` is an intent key (`robot/{id}/intent` or `robot/{id}/intent/{r}`).
+    pub fn is_intent(&self, key: &str) -> bool {
+        let Some(rest) = key.strip_prefix(&self.prefix).and_then(|r| r.strip_prefix("/robot/")) else {
+            return false;
+        };
+        let Some((id, rest)) = rest.split_once('/') else { return false };
+        id.parse::<u32>().is_ok()
+            && rest.strip_prefix("intent").is_some_and(|t| t.is_empty() || t.starts_with('/'))
     }
 
     /// `robot/*/intent/**`: every robot's intent, on the plain key or any region's.
@@ -234,10 +246,15 @@ mod tests {
         let plain = ke(k.plain_intents());
         assert!(plain.includes(&ke(k.intent(4))));
         assert!(!plain.intersects(&ke(k.intent_in(4, r))));
-        let region = ke(k.region_intents(r));
+        let region = ke(k.region_traffic(r));
         assert!(region.includes(&ke(k.intent_in(4, r))));
+        assert!(region.includes(&ke(k.state_in(4, r))));
         assert!(!region.intersects(&ke(k.intent_in(4, other))));
-        assert!(!region.intersects(&ke(k.state_in(4, r))));
+        assert!(!region.intersects(&ke(k.state_in(4, other))));
+        assert!(!region.intersects(&ke(k.intent(4))));
+        assert!(!region.intersects(&ke(k.plan(4))));
         assert_eq!(k.robot_id(&k.intent_in(4, r)), Some(4));
+        assert!(k.is_intent(&k.intent_in(4, r)) && k.is_intent(&k.intent(4)));
+        assert!(!k.is_intent(&k.state_in(4, r)) && !k.is_intent("qfleet/demo/robot/4/intents"));
     }
 }

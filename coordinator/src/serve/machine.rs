@@ -130,6 +130,11 @@ enum Phase {
         /// How long to gather at least once the clock runs: a tick, so the states queued during
         /// a freeze are replaced by fresh ones and the agents' intents are in.
         min_wait: Duration,
+        /// When the first state came in since `since`: the waits run from there, not from the
+        /// start of the process. On a loaded machine a restarted coordinator took 2.5 s to hear
+        /// its first state and, counting from its start, began at once with the one robot it
+        /// had heard.
+        first_state: Option<Duration>,
     },
     Running,
 }
@@ -216,7 +221,7 @@ impl Coordinator {
             epoch,
             clock: None,
             adopted_origin: None,
-            phase: Phase::Gathering { since: now, min_wait },
+            phase: Phase::Gathering { since: now, min_wait, first_state: None },
             next: None,
             planning: None,
             last_heartbeat: None,
@@ -276,6 +281,9 @@ impl Coordinator {
                     Some(Rejected::Untrusted(msg.robot))
                 } else {
                     let seen = self.fleet.observe_state(&msg, encoding, now, &self.grid, &self.distances);
+                    if let (Ok(_), Phase::Gathering { first_state, .. }) = (&seen, &mut self.phase) {
+                        first_state.get_or_insert(now);
+                    }
                     if msg.tick > 0 && self.clock.is_none() && seen.is_ok() {
                         let origin = Clock::origin_from(now, msg.tick, self.settings.tick);
                         self.adopted_origin = Some(self.adopted_origin.map_or(origin, |o| o.min(origin)));
@@ -348,7 +356,8 @@ impl Coordinator {
     fn advance(&mut self, now: Duration) {
         self.heartbeat(now);
         self.relay(now);
-        if let Phase::Gathering { since, min_wait } = self.phase {
+        if let Phase::Gathering { since, min_wait, first_state } = self.phase {
+            let since = first_state.map_or(since, |f| f.max(since));
             self.check_ready(now, since, min_wait);
         }
         if self.phase == Phase::Running
@@ -448,7 +457,7 @@ impl Coordinator {
         self.progress = None;
         self.route = None;
         self.next = None;
-        self.phase = Phase::Gathering { since: now, min_wait: self.settings.tick };
+        self.phase = Phase::Gathering { since: now, min_wait: self.settings.tick, first_state: None };
     }
 
     /// Decide whether the fleet is ready; fix the clock and the first window when it is.
@@ -920,5 +929,44 @@ mod tests {
         let ids: Vec<(u32, u64)> = sent[0].states.iter().map(|s| (s.robot, s.tick)).collect();
         assert_eq!(ids, vec![(0, 1)]);
         assert_eq!(c.stats().states_relayed, 3);
+    }
+
+    /// A coordinator started while the fleet runs waits for the fleet from its first state on,
+    /// not from its own start: on a loaded machine the first state may come seconds after the
+    /// process began, and the others soon after it.
+    #[test]
+    fn a_restarted_coordinator_gathers_from_its_first_state_not_from_its_start() {
+        let tick = Duration::from_millis(100);
+        let t0 = Duration::from_millis(1_700_000_000_000);
+        let robots: Vec<RobotSpec> = (0..3)
+            .map(|id| RobotSpec { id, start: Pos::new(0, id), goal: Pos::new(9, id), start_time: 0 })
+            .collect();
+        let settings = Settings {
+            tick,
+            lead: tick / 5,
+            expect: 3,
+            epoch: 1,
+            commit: 2,
+            window: 4,
+            scenario_robots: robots,
+            zid: "c".into(),
+        };
+        let grid = Arc::new(Grid::open(10, 3));
+        let fleet = Fleet::new([0, 1, 2], Duration::from_secs(1));
+        let mut c = Coordinator::new(t0, grid, Arc::new(DistanceCache::new()), fleet, settings);
+        let ms = Duration::from_millis;
+        for id in 0..3 {
+            c.step(t0, Input::Token { robot: id, zid: format!("a{id}"), alive: true });
+        }
+        // The first state comes 2.5 s after the start (the running fleet is at tick 50).
+        let first = t0 + ms(2_500);
+        c.step(first, state(0, 50, [0, 0], "a0"));
+        c.step(first + ms(150), Input::Wake);
+        assert!(c.next.is_none(), "a tick and a half after the first state: still gathering");
+        c.step(first + ms(200), state(1, 52, [0, 1], "a1"));
+        c.step(first + ms(250), state(2, 52, [0, 2], "a2"));
+        c.step(first + ms(260), Input::Wake);
+        assert!(c.next.is_some(), "the whole fleet is in: planning");
+        assert_eq!(c.fleet.active(first + ms(260)).count(), 3);
     }
 }
