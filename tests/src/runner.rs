@@ -520,7 +520,7 @@ impl Fleet {
                 return Err("interrupted".into());
             }
             for (at, event) in self.poll_events() {
-                live.observe(&event);
+                live.observe(at, &event, self.settings.tick_ms);
                 let line = TraceLine { t_ms: self.ms_since_start(at), event };
                 writer.write(&line).map_err(|e| format!("{}: {e}", trace_path.display()))?;
                 trace.push(line);
@@ -576,7 +576,7 @@ impl Fleet {
     fn current_tick(&self, live: &LiveView) -> Option<u64> {
         match self.clock_origin_ms {
             Some(origin) => unix_ms().checked_sub(origin).map(|ms| ms / self.settings.tick_ms),
-            None => live.tick,
+            None => live.tick_at(Instant::now(), self.settings.tick_ms),
         }
     }
 
@@ -618,7 +618,7 @@ impl Fleet {
         // Stamped before the signal: reaping a killed process takes a moment, and an agent may
         // already have reacted (and been recorded) by the time `kill` returns.
         let at = Instant::now();
-        tracing::info!("tick {:?}: {fault}", live.tick);
+        tracing::info!("tick {:?}: {fault}", self.current_tick(live));
         match fault.action {
             FaultAction::KillCoordinator => self.signal_coordinator(Signal::SIGKILL),
             FaultAction::FreezeCoordinator => self.signal_coordinator(Signal::SIGSTOP),
@@ -730,7 +730,14 @@ fn tail(path: &Path, n: usize) -> String {
 #[derive(Default)]
 struct LiveView {
     latest: BTreeMap<u32, StateMsg>,
+    /// The latest tick heard of.
     tick: Option<u64>,
+    /// The earliest start of tick 0 a heartbeat implies (its arrival less its tick's worth of
+    /// ticks): a message only comes late, never early, so the least implied start is the
+    /// closest to the coordinator's clock. The runner's own session shares the machine with
+    /// the fleet and may hear it seconds late; the faults go by this clock, not by the last
+    /// tick heard, so a restart scripted ten ticks after a kill comes ten ticks after it.
+    origin: Option<Instant>,
     last_fault: Option<String>,
     /// First tick at which every live robot was at its goal.
     all_at_goal_since: Option<u64>,
@@ -741,9 +748,15 @@ struct LiveView {
 const SETTLE_TICKS: u64 = 3;
 
 impl LiveView {
-    fn observe(&mut self, event: &TraceEvent) {
+    fn observe(&mut self, at: Instant, event: &TraceEvent, tick_ms: u64) {
         match event {
-            TraceEvent::Heartbeat(hb) => self.tick = Some(self.tick.map_or(hb.tick, |t| t.max(hb.tick))),
+            TraceEvent::Heartbeat(hb) => {
+                self.tick = Some(self.tick.map_or(hb.tick, |t| t.max(hb.tick)));
+                let implied = at.checked_sub(Duration::from_millis(tick_ms.saturating_mul(hb.tick)));
+                if let Some(start) = implied {
+                    self.origin = Some(self.origin.map_or(start, |o| o.min(start)));
+                }
+            }
             TraceEvent::State(s) => {
                 if s.tick > 0 {
                     self.tick = Some(self.tick.map_or(s.tick, |t| t.max(s.tick)));
@@ -751,6 +764,17 @@ impl LiveView {
                 self.latest.insert(s.robot, s.clone());
             }
             _ => {}
+        }
+    }
+
+    /// The fleet's tick at `now`: by the clock the heartbeats imply, and never before the latest
+    /// tick heard.
+    fn tick_at(&self, now: Instant, tick_ms: u64) -> Option<u64> {
+        let by_clock =
+            self.origin.map(|o| (now.saturating_duration_since(o).as_millis() as u64) / tick_ms.max(1));
+        match (self.tick, by_clock) {
+            (Some(heard), Some(clock)) => Some(heard.max(clock)),
+            (heard, clock) => heard.or(clock),
         }
     }
 
@@ -919,4 +943,42 @@ fn verdict(check: &CheckReport) -> Verdict {
     let violations = check.violations.clone();
     let m = check.metrics.unwrap_or_default();
     Verdict { violations, soc: m.soc as usize, makespan: m.makespan as usize, soc_lb: m.soc_lb as usize }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use qfleet_common::wire::{HeartbeatMsg, WIRE_VERSION};
+
+    fn heartbeat(tick: u64) -> TraceEvent {
+        TraceEvent::Heartbeat(HeartbeatMsg {
+            v: WIRE_VERSION,
+            tick,
+            epoch: 1,
+            robots: 1,
+            coordinator: "c".into(),
+        })
+    }
+
+    /// Heard late, heartbeats still give the fleet's clock: the least delayed one sets it, and
+    /// the tick runs on between heartbeats, so faults come at their ticks however late the
+    /// runner hears the fleet.
+    #[test]
+    fn the_fleets_tick_comes_from_the_least_delayed_heartbeat() {
+        let t0 = Instant::now();
+        let ms = Duration::from_millis;
+        let mut live = LiveView::default();
+        assert_eq!(live.tick_at(t0, 100), None);
+        // Tick 5's heartbeat heard 2 s late: alone, it says tick 5; then tick 10's heard on
+        // time (tick 0 began at t0) puts the clock right.
+        live.observe(t0 + ms(2_500), &heartbeat(5), 100);
+        assert_eq!(live.tick_at(t0 + ms(2_500), 100), Some(5));
+        live.observe(t0 + ms(1_000), &heartbeat(10), 100);
+        assert_eq!(live.tick_at(t0 + ms(2_500), 100), Some(25));
+        // Seconds with nothing heard: the clock runs on.
+        assert_eq!(live.tick_at(t0 + ms(4_050), 100), Some(40));
+        // A state of a later tick than the clock says (a clock read late) counts too.
+        live.tick = Some(60);
+        assert_eq!(live.tick_at(t0 + ms(4_050), 100), Some(60));
+    }
 }
