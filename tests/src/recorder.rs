@@ -90,7 +90,10 @@ pub fn decode(rest: &str, key: &str, bytes: &[u8], encoding: Encoding) -> Option
             parse::<StateMsg>(bytes, encoding, TraceEvent::State)
         }
         ["robot", _, "plan"] => parse::<PlanMsg>(bytes, encoding, TraceEvent::Plan),
-        ["robot", _, "intent"] => parse::<IntentMsg>(bytes, encoding, TraceEvent::Intent),
+        // An intent on the plain key, or on its region's key `robot/{id}/intent/{rx}_{ry}`.
+        ["robot", _, "intent"] | ["robot", _, "intent", _] => {
+            parse::<IntentMsg>(bytes, encoding, TraceEvent::Intent)
+        }
         ["coordinator", "heartbeat"] => parse::<HeartbeatMsg>(bytes, encoding, TraceEvent::Heartbeat),
         _ => return None,
     };
@@ -119,6 +122,17 @@ mod tests {
             let bytes = wire::encode(&state, enc);
             assert_eq!(decode("robot/1/state", "k", &bytes, enc), Some(TraceEvent::State(state.clone())));
             assert_eq!(decode("robot/1/state/0_2", "k", &bytes, enc), Some(TraceEvent::State(state.clone())));
+        }
+        let intent = IntentMsg {
+            v: WIRE_VERSION,
+            robot: 1,
+            start_tick: 4,
+            path: vec![[0, 1], [0, 2]],
+            agent: "a".into(),
+        };
+        let bytes = wire::encode(&intent, Encoding::Bincode);
+        for key in ["robot/1/intent", "robot/1/intent/0_0"] {
+            assert_eq!(decode(key, "k", &bytes, Encoding::Bincode), Some(TraceEvent::Intent(intent.clone())));
         }
         let got = decode("robot/1/state", "qfleet/f/robot/1/state", b"\xff\x00", Encoding::Bincode);
         assert!(matches!(got, Some(TraceEvent::Malformed { key, .. }) if key == "qfleet/f/robot/1/state"));
