@@ -474,7 +474,7 @@ impl Agent {
         self.last_relay.is_some_and(|r| r + RELAY_FRESH_TICKS >= tick) && self.coordinator_talking()
     }
 
-    /// At every tick at least two live peers other than this robot beacon: the staggered
+    /// At every tick at least two live peers (a token up) other than this robot beacon: the staggered
     /// beacons ([`RegionGrid::beacon_at`]) of the fleet this agent knows cover each phase twice,
     /// so one lost or dead peer still leaves a word a tick from far off, and a robot alone in
     /// its area does not take itself for cut off ([`ISOLATION_TICKS`]).
@@ -484,7 +484,7 @@ impl Agent {
             return false;
         }
         let mut per_phase: BTreeMap<u64, u32> = BTreeMap::new();
-        for (id, _) in self.peers.iter().filter(|(_, p)| p.alive) {
+        for (id, _) in self.peers.iter().filter(|(_, p)| p.alive && !p.tokens.is_empty()) {
             *per_phase.entry(u64::from(*id) % period).or_insert(0) += 1;
         }
         per_phase.len() as u64 == period && per_phase.values().all(|&n| n >= 2)
@@ -1281,7 +1281,7 @@ impl Agent {
             self.stats.untrusted_dropped += 1;
             return;
         }
-        if self.from_the_future(now, s.tick) {
+        if self.is_from_the_future(now, s.tick) {
             self.stats.messages_dropped += 1;
             return;
         }
@@ -1303,7 +1303,7 @@ impl Agent {
     /// ahead of the running clock (peers and coordinator keep one clock to within that). Taken,
     /// a far-future state (forged with a copied token id, or broken) would outrank every true
     /// state to come, since an older state never replaces a newer one.
-    fn from_the_future(&self, now: Duration, tick: u64) -> bool {
+    fn is_from_the_future(&self, now: Duration, tick: u64) -> bool {
         let now_tick = self.clock.and_then(|c| c.tick_at(now));
         now_tick.is_some_and(|t| tick > t + u64::from(MAX_CLOCK_STEP_TICKS))
     }
@@ -1326,7 +1326,7 @@ impl Agent {
         }
         // Nothing from the future: neither a relay ahead of the clock nor a state newer than
         // its relay.
-        if self.from_the_future(now, msg.tick) {
+        if self.is_from_the_future(now, msg.tick) {
             self.stats.messages_dropped += 1;
             return;
         }
