@@ -145,10 +145,15 @@ pub struct Sighting {
 }
 
 impl Settings {
-    /// The extra silence tolerated while the coordinator's token is still up: `silence`, at
-    /// most [`MAX_GRACE`].
+    /// The extra silence tolerated while the coordinator's token is still up: three times
+    /// `silence`, at most [`MAX_GRACE`]. With the token up the coordinator's process is linked
+    /// and at work as far as Zenoh can tell, so a long silence there is a loaded machine far
+    /// more often than a frozen process (100 processes on 2 cores held heartbeats up for more
+    /// than 600 ms, and with a grace of one `silence` every agent fell back with no fault,
+    /// whose traffic then sank the fleet); a frozen process still loses its token within a
+    /// link lease, which ends the wait at once.
     pub fn grace(&self) -> Duration {
-        self.silence.min(MAX_GRACE)
+        (self.silence * 3).min(MAX_GRACE)
     }
 }
 
