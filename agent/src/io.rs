@@ -88,18 +88,6 @@ async fn state_subscriber(
     subscriber::<StateMsg>(session, key, keys, time, tx, wrap, |m| Some(m.robot)).await
 }
 
-/// A subscriber forwarding peers' fallback intents on `key` to the machine.
-async fn intent_subscriber(
-    session: &Session,
-    key: String,
-    keys: &FleetKeys,
-    time: Timebase,
-    tx: UnboundedSender<Event>,
-) -> zenoh::Result<zenoh::pubsub::Subscriber<()>> {
-    let wrap = |msg| Input::PeerIntent { msg, source: None };
-    subscriber::<IntentMsg>(session, key, keys, time, tx, wrap, |m| Some(m.robot)).await
-}
-
 /// One subscriber for a region's states and intents, told apart by their keys.
 async fn region_subscriber(
     session: &Session,
@@ -185,7 +173,10 @@ pub async fn declare(
         (keys.all_states(), keys.all_intents())
     };
     subs.push(state_subscriber(session, states, keys, time, tx.clone()).await?);
-    subs.push(intent_subscriber(session, intents, keys, time, tx.clone()).await?);
+    let intent = |msg| Input::PeerIntent { msg, source: None };
+    subs.push(
+        subscriber::<IntentMsg>(session, intents, keys, time, tx.clone(), intent, |m| Some(m.robot)).await?,
+    );
     let (t, k) = (tx.clone(), keys.clone());
     subs.push(
         session

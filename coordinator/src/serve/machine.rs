@@ -865,6 +865,30 @@ mod tests {
         Input::State { msg, encoding: Encoding::Bincode, source: None }
     }
 
+    const TICK: Duration = Duration::from_millis(100);
+    const T0: Duration = Duration::from_millis(1_700_000_000_000);
+
+    /// A coordinator of `n` robots (robot `id` from `(0, id)` to `(9, id)` on a 10 x n grid),
+    /// started at [`T0`], that expects all of them.
+    fn coordinator(n: u32) -> Coordinator {
+        let robots: Vec<RobotSpec> = (0..n)
+            .map(|id| RobotSpec { id, start: Pos::new(0, id), goal: Pos::new(9, id), start_time: 0 })
+            .collect();
+        let settings = Settings {
+            tick: TICK,
+            lead: TICK / 5,
+            expect: n as usize,
+            epoch: 1,
+            commit: 2,
+            window: 4,
+            scenario_robots: robots,
+            zid: "c".into(),
+        };
+        let grid = Arc::new(Grid::open(10, n));
+        let fleet = Fleet::new(0..n, Duration::from_secs(1));
+        Coordinator::new(T0, grid, Arc::new(DistanceCache::new()), fleet, settings)
+    }
+
     fn relays(out: &[Output]) -> Vec<&FleetStatesMsg> {
         out.iter()
             .filter_map(|o| match o {
@@ -879,24 +903,8 @@ mod tests {
     /// left out, so the relay never vouches for where a lost robot stopped.
     #[test]
     fn the_state_relay_goes_out_once_a_tick_when_the_states_are_in() {
-        let tick = Duration::from_millis(100);
-        let t0 = Duration::from_millis(1_700_000_000_000);
-        let robots: Vec<RobotSpec> = (0..2)
-            .map(|id| RobotSpec { id, start: Pos::new(0, id), goal: Pos::new(9, id), start_time: 0 })
-            .collect();
-        let settings = Settings {
-            tick,
-            lead: tick / 5,
-            expect: 2,
-            epoch: 1,
-            commit: 2,
-            window: 4,
-            scenario_robots: robots,
-            zid: "c".into(),
-        };
-        let grid = Arc::new(Grid::open(10, 2));
-        let fleet = Fleet::new([0, 1], Duration::from_secs(1));
-        let mut c = Coordinator::new(t0, grid, Arc::new(DistanceCache::new()), fleet, settings);
+        let (tick, t0) = (TICK, T0);
+        let mut c = coordinator(2);
         for (id, zid) in [(0, "a0"), (1, "a1")] {
             c.step(t0, Input::Token { robot: id, zid: zid.into(), alive: true });
             c.step(t0, state(id, 0, [0, id], zid));
@@ -936,24 +944,8 @@ mod tests {
     /// process began, and the others soon after it.
     #[test]
     fn a_restarted_coordinator_gathers_from_its_first_state_not_from_its_start() {
-        let tick = Duration::from_millis(100);
-        let t0 = Duration::from_millis(1_700_000_000_000);
-        let robots: Vec<RobotSpec> = (0..3)
-            .map(|id| RobotSpec { id, start: Pos::new(0, id), goal: Pos::new(9, id), start_time: 0 })
-            .collect();
-        let settings = Settings {
-            tick,
-            lead: tick / 5,
-            expect: 3,
-            epoch: 1,
-            commit: 2,
-            window: 4,
-            scenario_robots: robots,
-            zid: "c".into(),
-        };
-        let grid = Arc::new(Grid::open(10, 3));
-        let fleet = Fleet::new([0, 1, 2], Duration::from_secs(1));
-        let mut c = Coordinator::new(t0, grid, Arc::new(DistanceCache::new()), fleet, settings);
+        let t0 = T0;
+        let mut c = coordinator(3);
         let ms = Duration::from_millis;
         for id in 0..3 {
             c.step(t0, Input::Token { robot: id, zid: format!("a{id}"), alive: true });
