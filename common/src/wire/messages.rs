@@ -70,7 +70,8 @@ pub struct PlanMsg {
     pub path: Vec<[u32; 2]>,
 }
 
-/// `robot/{id}/intent`: the path an agent in fallback will follow, for its peers to avoid.
+/// `robot/{id}/intent` (or `robot/{id}/intent/{rx}_{ry}`, its region's key): the path an agent
+/// in fallback will follow, for its peers to avoid.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct IntentMsg {
     pub v: u32,

@@ -10,7 +10,7 @@ pub fn all() -> Vec<(String, Value)> {
     vec![
         of::<StateMsg>("robot/{id}/state (or robot/{id}/state/{rx}_{ry}, its region's key)"),
         of::<PlanMsg>("robot/{id}/plan"),
-        of::<IntentMsg>("robot/{id}/intent"),
+        of::<IntentMsg>("robot/{id}/intent (or robot/{id}/intent/{rx}_{ry}, its region's key)"),
         of::<HeartbeatMsg>("coordinator/heartbeat"),
         of::<FleetStatesMsg>("coordinator/states"),
         of::<MapMsg>("map (queryable reply)"),
