@@ -499,17 +499,24 @@ impl Agent {
         self.coordinator.as_ref().is_some_and(|z| self.coordinator_tokens.contains(z))
     }
 
-    fn coordinator_silent(&self, now: Duration) -> bool {
+    /// Why the coordinator counts as silent now, if it does.
+    fn coordinator_silence(&self, now: Duration) -> Option<String> {
         match (self.last_heartbeat, &self.clock) {
             // Its token gone, the coordinator is gone by Zenoh's own word (its session closed or
             // cut off): nothing it sends counts any more, so waiting for its silence would only
             // delay the fallback. Its token up, only a long silence says it is frozen.
-            (Some(_), _) if !self.token_up() => true,
-            (Some(hb), _) => now.saturating_sub(hb) > self.settings.silence + self.settings.grace(),
-            (None, Some(clock)) if self.clock_from_origin => {
-                now.saturating_sub(clock.start_of(0)) > self.settings.silence && clock.tick_at(now).is_some()
+            (Some(_), _) if !self.token_up() => Some("its liveliness token is gone".into()),
+            (Some(hb), _) => {
+                let quiet = now.saturating_sub(hb);
+                (quiet > self.settings.silence + self.settings.grace())
+                    .then(|| format!("no heartbeat for {} ms", quiet.as_millis()))
             }
-            _ => false,
+            (None, Some(clock)) if self.clock_from_origin => {
+                let silent = now.saturating_sub(clock.start_of(0)) > self.settings.silence
+                    && clock.tick_at(now).is_some();
+                silent.then(|| "no heartbeat since the clock's origin".into())
+            }
+            _ => None,
         }
     }
 
@@ -523,12 +530,9 @@ impl Agent {
         self.isolated = unheard
             || (!self.peers.is_empty()
                 && self.last_heard.is_some_and(|t| now.saturating_sub(t) > limit + self.settings.tick / 2));
-        if !self.in_fallback && self.coordinator_silent(now) {
-            let why = match self.last_heartbeat {
-                Some(_) if !self.token_up() => "its liveliness token is gone".to_string(),
-                Some(hb) => format!("no heartbeat for {} ms", now.saturating_sub(hb).as_millis()),
-                None => "no heartbeat since the clock's origin".to_string(),
-            };
+        if !self.in_fallback
+            && let Some(why) = self.coordinator_silence(now)
+        {
             self.enter_fallback(&why);
         }
         let Some(tick) = self.clock.and_then(|c| c.tick_at(now)) else {

@@ -61,13 +61,19 @@ impl FleetKeys {
     /// The region a state key names: `Some(None)` for the plain `robot/{id}/state`,
     /// `Some(Some(r))` for `robot/{id}/state/{r}`, `None` for any other key.
     pub fn state_region(&self, key: &str) -> Option<Option<Region>> {
-        let rest = key.strip_prefix(&self.prefix)?.strip_prefix("/robot/")?;
-        let (id, rest) = rest.split_once('/')?;
-        id.parse::<u32>().ok()?;
-        match rest.strip_prefix("state")? {
+        match self.robot_key_tail(key, "state")? {
             "" => Some(None),
             tail => Region::parse(tail.strip_prefix('/')?).map(Some),
         }
+    }
+
+    /// What follows `robot/{id}/{kind}` in `key` (`""` for the plain key), when `key` is a key
+    /// of that kind of a robot of this fleet.
+    fn robot_key_tail<'k>(&self, key: &'k str, kind: &str) -> Option<&'k str> {
+        let rest = key.strip_prefix(&self.prefix)?.strip_prefix("/robot/")?;
+        let (id, rest) = rest.split_once('/')?;
+        id.parse::<u32>().ok()?;
+        rest.strip_prefix(kind)
     }
 
     /// `robot/{id}/plan`: coordinator -> agent.
@@ -99,12 +105,7 @@ impl FleetKeys {
 
     /// Whether `key` is an intent key (`robot/{id}/intent` or `robot/{id}/intent/{r}`).
     pub fn is_intent(&self, key: &str) -> bool {
-        let Some(rest) = key.strip_prefix(&self.prefix).and_then(|r| r.strip_prefix("/robot/")) else {
-            return false;
-        };
-        let Some((id, rest)) = rest.split_once('/') else { return false };
-        id.parse::<u32>().is_ok()
-            && rest.strip_prefix("intent").is_some_and(|t| t.is_empty() || t.starts_with('/'))
+        self.robot_key_tail(key, "intent").is_some_and(|t| t.is_empty() || t.starts_with('/'))
     }
 
     /// `robot/*/intent/**`: every robot's intent, on the plain key or any region's.

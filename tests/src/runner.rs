@@ -772,10 +772,8 @@ impl LiveView {
     fn tick_at(&self, now: Instant, tick_ms: u64) -> Option<u64> {
         let by_clock =
             self.origin.map(|o| (now.saturating_duration_since(o).as_millis() as u64) / tick_ms.max(1));
-        match (self.tick, by_clock) {
-            (Some(heard), Some(clock)) => Some(heard.max(clock)),
-            (heard, clock) => heard.or(clock),
-        }
+        // `None` orders before any tick, so this is the later of the two that are known.
+        self.tick.max(by_clock)
     }
 
     /// Every robot reports `arrived`, or (agents in fallback keep reporting `fallback` at their

@@ -1007,10 +1007,10 @@ pub fn run_seed(seed: u64) -> SimOutcome {
     World::new(seed).run(seed)
 }
 
-/// Simulate `robots` on `grid` with region grid `regions` and no fault (a traffic
-/// measurement: [`SimOutcome::peer_deliveries`] against the fleet size).
-/// `robots` on `grid` once, on a clean network; with `kill_at`, the coordinator is killed at
-/// that tick for good, so the robots finish in fallback (the fallback's traffic).
+/// Simulate `robots` on `grid` with region grid `regions` on a clean network (a traffic
+/// measurement: [`SimOutcome::peer_deliveries`] against the fleet size); with `kill_at`, the
+/// coordinator is killed at that tick for good, so the robots finish in fallback (the
+/// fallback's traffic).
 pub fn run_fleet(
     seed: u64,
     grid: Grid,

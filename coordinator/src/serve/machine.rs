@@ -357,7 +357,7 @@ impl Coordinator {
         self.heartbeat(now);
         self.relay(now);
         if let Phase::Gathering { since, min_wait, first_state } = self.phase {
-            let since = first_state.map_or(since, |f| f.max(since));
+            let since = first_state.unwrap_or(since);
             self.check_ready(now, since, min_wait);
         }
         if self.phase == Phase::Running
