@@ -135,7 +135,7 @@ def main():
                 f"{prefix}/coordinator/alive/*", robot.on_coordinator_token, history=True),
             session.declare_subscriber(f"{prefix}/coordinator/heartbeat", robot.on_heartbeat),
             session.declare_subscriber(f"{prefix}/robot/{args.robot}/plan", robot.on_plan),
-            session.liveliness().declare_token(f"{prefix}/robot/{args.robot}/alive/{zid}"),
+            session.liveliness().declare_token(f"{prefix}/alive/robot/{args.robot}/{zid}"),
         ]
         publisher = session.declare_publisher(state_key, encoding=zenoh.Encoding.APPLICATION_JSON)
 

@@ -140,22 +140,27 @@ impl FleetKeys {
         (!zid.is_empty() && !zid.contains('/')).then_some(zid)
     }
 
-    /// Liveliness token `robot/{id}/alive/{zid}` of robot `id`'s agent, session id `zid`: its
+    /// Liveliness token `alive/robot/{id}/{zid}` of robot `id`'s agent, session id `zid`: its
     /// states and intents name that id.
+    ///
+    /// The tokens live apart from the `robot/{id}/...` message keys on purpose. Zenoh matches a
+    /// put on a key no one declared exactly (a region key, say) by walking its resource tree,
+    /// level by level, over every child of each matching node; every known token is a node, so
+    /// tokens under `robot/` made every state an agent received cost a visit to every robot of
+    /// the fleet. Under `alive/` they are walked only by liveliness changes.
     pub fn robot_alive(&self, id: u32, zid: &str) -> String {
-        format!("{}/robot/{id}/alive/{zid}", self.prefix)
+        format!("{}/alive/robot/{id}/{zid}", self.prefix)
     }
 
-    /// `robot/*/alive/*`: every robot's liveliness token.
+    /// `alive/robot/*/*`: every robot's liveliness token.
     pub fn all_robots_alive(&self) -> String {
-        format!("{}/robot/*/alive/*", self.prefix)
+        format!("{}/alive/robot/*/*", self.prefix)
     }
 
-    /// The robot id and session id in a `robot/{id}/alive/{zid}` key of this fleet.
+    /// The robot id and session id in an `alive/robot/{id}/{zid}` key of this fleet.
     pub fn robot_token<'a>(&self, key: &'a str) -> Option<(u32, &'a str)> {
-        let rest = key.strip_prefix(&self.prefix)?.strip_prefix("/robot/")?;
-        let (id, rest) = rest.split_once('/')?;
-        let zid = rest.strip_prefix("alive/")?;
+        let rest = key.strip_prefix(&self.prefix)?.strip_prefix("/alive/robot/")?;
+        let (id, zid) = rest.split_once('/')?;
         (!zid.is_empty() && !zid.contains('/')).then_some((id.parse().ok()?, zid))
     }
 
@@ -189,7 +194,10 @@ mod tests {
         assert_eq!(k.coordinator_zid("qfleet/demo/coordinator/alive/ab12"), Some("ab12"));
         assert_eq!(k.coordinator_zid("qfleet/demo/coordinator/alive"), None);
         assert_eq!(k.robot_token(&k.robot_alive(4, "ff")), Some((4, "ff")));
-        assert_eq!(k.robot_token("qfleet/demo/robot/4/alive"), None);
+        assert_eq!(k.robot_alive(4, "ff"), "qfleet/demo/alive/robot/4/ff");
+        assert_eq!(k.robot_token("qfleet/demo/alive/robot/4"), None);
+        assert_eq!(k.robot_token("qfleet/demo/alive/robot/4/ff/x"), None);
+        assert_eq!(k.robot_token("qfleet/demo/robot/4/alive/ff"), None);
         assert_eq!(k.robot_token("qfleet/demo/robot/4/state"), None);
         assert_eq!(k.robot_id("qfleet/demo/robot/17/intent"), Some(17));
         assert_eq!(k.robot_id("qfleet/demo/robot/x/intent"), None);

@@ -9,8 +9,9 @@
 //!
 //! - `coordinator` may put on `coordinator/**` and on every robot's `plan`, hold the
 //!   coordinator liveliness token, and serve queries (the fleet's map);
-//! - `robot-{i}` may put on and hold tokens under its own `robot/{i}/**` keys (its region keys
-//!   `robot/{i}/state/{rx}_{ry}` among them), never on a `plan` or on `coordinator/**`. The rule
+//! - `robot-{i}` may put on its own `robot/{i}/**` keys (its region keys
+//!   `robot/{i}/state/{rx}_{ry}` among them) and hold its token `alive/robot/{i}/*`, never put
+//!   on a `plan` or on `coordinator/**`. The rule
 //!   is anchored at the fleet prefix: `**/robot/{i}/**` would also let robot `i` put on
 //!   `robot/{j}/state/robot/{i}/x`, which the coordinator's `robot/*/state/**` takes for robot
 //!   `j`'s state;
@@ -123,7 +124,7 @@ impl FleetPolicy {
                         &own,
                         "allow",
                         &WRITE_MESSAGES,
-                        &[format!("{prefix}/robot/{id}/**")],
+                        &[format!("{prefix}/robot/{id}/**"), keys.robot_alive(id, "*")],
                         "ingress",
                     ));
                     member_rules.push(own);

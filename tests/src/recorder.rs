@@ -136,7 +136,7 @@ mod tests {
         }
         let got = decode("robot/1/state", "qfleet/f/robot/1/state", b"\xff\x00", Encoding::Bincode);
         assert!(matches!(got, Some(TraceEvent::Malformed { key, .. }) if key == "qfleet/f/robot/1/state"));
-        assert_eq!(decode("robot/1/alive", "k", b"", Encoding::Bincode), None);
+        assert_eq!(decode("alive/robot/1/ab", "k", b"", Encoding::Bincode), None);
         let hb = HeartbeatMsg { v: WIRE_VERSION, tick: 3, epoch: 1, robots: 4, coordinator: String::new() };
         let bytes = wire::encode(&hb, Encoding::Bincode);
         assert_eq!(

@@ -45,7 +45,7 @@ pub struct StateMsg {
     pub mode: Mode,
     /// The coordinator window the robot is executing, if any.
     pub plan_window: Option<u64>,
-    /// The Zenoh session id of the agent, as in its liveliness token `robot/{id}/alive/{zid}`;
+    /// The Zenoh session id of the agent, as in its liveliness token `alive/robot/{id}/{zid}`;
     /// a state that names no live token of its robot is dropped.
     #[serde(default)]
     pub agent: String,

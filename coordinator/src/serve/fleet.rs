@@ -2,7 +2,7 @@
 //!
 //! Built only from what agents publish (states, intents, liveliness tokens), so a restarted
 //! coordinator rebuilds it from scratch. A state or intent counts only when it names a live
-//! liveliness token of its robot (`robot/{id}/alive/{zid}`), which ties it to the agent that
+//! liveliness token of its robot (`alive/robot/{id}/{zid}`), which ties it to the agent that
 //! holds the token. It also predicts where each robot will be at a future tick, which is what
 //! the next window is planned from. Times are [`Duration`]s on the machine's clock.
 

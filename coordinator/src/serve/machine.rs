@@ -71,7 +71,7 @@ pub enum Input {
         msg: IntentMsg,
         source: Option<String>,
     },
-    /// A robot's liveliness token `robot/{robot}/alive/{zid}` appeared or vanished.
+    /// A robot's liveliness token `alive/robot/{robot}/{zid}` appeared or vanished.
     Token {
         robot: u32,
         zid: String,
