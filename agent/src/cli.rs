@@ -65,6 +65,8 @@ pub struct Args {
     zenoh: ZenohArgs,
     #[command(flatten)]
     impair: qfleet_net::impair::ImpairArgs,
+    #[command(flatten)]
+    priority: qfleet_net::process::PriorityArgs,
     /// Tick length in milliseconds (default: the scenario's [run] tick_ms, else 100).
     #[arg(long)]
     tick_ms: Option<u64>,
@@ -129,6 +131,16 @@ struct RobotSource {
 }
 
 /// The ids this process runs: `--robot ID` or `--robots IDS`.
+/// A process of one robot plans on one thread: it plans one local window at a time, and the
+/// idle workers of a default pool (one per core, in each of a hundred processes on one host)
+/// only add threads for the scheduler to wake. The solver's result does not depend on it.
+fn one_planning_thread() -> Result<(), String> {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build_global()
+        .map_err(|e| format!("cannot set up the planning thread: {e}"))
+}
+
 fn robot_ids(args: &Args) -> Result<Vec<u32>, String> {
     match (&args.robots, args.robot) {
         (Some(list), _) => Ok(list.0.clone()),
@@ -269,7 +281,11 @@ fn robot_files(args: &Args, robots: &[RobotPlace]) -> Result<Vec<RobotFiles>, St
 }
 
 fn run(args: Args) -> Result<(), String> {
+    args.priority.apply()?;
     let ids = robot_ids(&args)?;
+    if ids.len() == 1 {
+        one_planning_thread()?;
+    }
     let source = robot_source(&args, &ids)?;
     let regions = region_grid(&args, &source)?;
     let tick_ms =

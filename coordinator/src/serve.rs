@@ -36,6 +36,8 @@ pub struct ServeArgs {
     pub zenoh: ZenohArgs,
     #[command(flatten)]
     pub impair: qfleet_net::impair::ImpairArgs,
+    #[command(flatten)]
+    pub priority: qfleet_net::process::PriorityArgs,
     /// Tick length in milliseconds (default: the scenario's [run] tick_ms, else 100).
     #[arg(long)]
     pub tick_ms: Option<u64>,
@@ -78,6 +80,7 @@ pub fn run(args: ServeArgs) -> ExitCode {
 }
 
 fn serve(args: ServeArgs) -> Result<(), String> {
+    args.priority.apply()?;
     let scenario = args.source.load().map_err(|e| e.to_string())?;
     let cfg = planner_config(&scenario.planner, args.seed)?;
     let tick_ms = args.tick_ms.or(scenario.run.tick_ms).unwrap_or(100);

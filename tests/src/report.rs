@@ -47,6 +47,10 @@ pub struct Report {
     /// clients of the run's router).
     #[serde(default)]
     pub topology: String,
+    /// How much lower than the runner's (its router's and recorder's) the fleet processes'
+    /// CPU priority was, as `nice -n`.
+    #[serde(default)]
+    pub fleet_nice: i32,
     /// What the `forge` fault's stranger sent and read, when that fault was injected.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub stranger: Option<crate::stranger::StrangerReport>,
@@ -253,6 +257,7 @@ pub fn compute(inputs: &ReportInputs) -> Report {
         network: NetworkReport::default(),
         secure: false,
         topology: String::new(),
+        fleet_nice: 0,
         stranger: None,
         trajectories: TrajectoriesReport::default(),
         processes: ProcessesReport::default(),
@@ -502,6 +507,9 @@ impl Report {
         if !self.topology.is_empty() {
             rows.push(("topology", self.topology.clone()));
         }
+        if self.fleet_nice != 0 {
+            rows.push(("fleet priority", format!("nice {} below the runner's", self.fleet_nice)));
+        }
         if self.secure {
             rows.push(("secured", "mutual TLS + access control".to_string()));
         }
@@ -667,6 +675,7 @@ mod tests {
             "network",
             "secure",
             "topology",
+            "fleet_nice",
             "trajectories",
             "agent_processes",
             "agents_per_process",

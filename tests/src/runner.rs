@@ -73,10 +73,18 @@ pub struct RunOptions {
     pub net_delay: Option<(u64, u64)>,
     /// Injected loss probability of every sample each fleet process receives.
     pub net_loss: Option<f64>,
+    /// How much lower than the runner's the fleet processes' CPU priority is (`nice -n`;
+    /// default [`DEFAULT_FLEET_NICE`]).
+    pub fleet_nice: Option<i32>,
 }
 
 /// Default tick length when neither the flags nor the scenario give one.
 pub const DEFAULT_TICK_MS: u64 = 100;
+/// Default priority gap between the runner and its fleet (`nice -n 10` is a ninth of the CPU
+/// weight per thread). The runner hosts the router and the recorder: a starved router holds
+/// up every message of the fleet, and a starved recorder mis-measures the run and applies its
+/// faults late. On a real deployment the router has a host of its own.
+pub const DEFAULT_FLEET_NICE: i32 = 10;
 /// Default tick limit.
 pub const DEFAULT_MAX_TICKS: u64 = 400;
 /// How long the fleet may take to reach tick 0.
@@ -101,6 +109,8 @@ pub struct Settings {
     pub topology: Topology,
     /// The injected network impairment every fleet process applies to what it receives.
     pub impairment: Impairment,
+    /// `--nice` of every fleet process.
+    pub fleet_nice: i32,
 }
 
 impl Settings {
@@ -129,6 +139,7 @@ impl Settings {
                 jitter_ms: opts.net_delay.map(|d| d.1).or(run.net_jitter_ms).unwrap_or(0),
                 loss: opts.net_loss.or(run.net_loss).unwrap_or(0.0),
             },
+            fleet_nice: opts.fleet_nice.unwrap_or(DEFAULT_FLEET_NICE),
         }
     }
 }
@@ -352,6 +363,14 @@ impl Fleet {
 
     /// `--net-delay-ms` and `--net-loss` for every fleet process when the run injects them (each
     /// process seeds its draws from the run's `--seed` and its robot id).
+    /// The fleet process's priority below the runner's.
+    fn priority_args(&self) -> Vec<String> {
+        match self.settings.fleet_nice {
+            0 => Vec::new(),
+            n => vec!["--nice".into(), n.to_string()],
+        }
+    }
+
     fn impairment_args(&self) -> Vec<String> {
         let imp = &self.settings.impairment;
         if imp.is_none() {
@@ -396,6 +415,7 @@ impl Fleet {
         ]);
         args.extend(self.network_ref().coordinator_args());
         args.extend(self.impairment_args());
+        args.extend(self.priority_args());
         args.extend(self.secure_args(&Member::Coordinator));
         if let Some(lead) = self.settings.lead_ms {
             args.extend(["--lead-ms".into(), lead.to_string()]);
@@ -463,6 +483,7 @@ impl Fleet {
         }
         args.extend(self.network_ref().agent_args());
         args.extend(self.impairment_args());
+        args.extend(self.priority_args());
         if let Some(silence) = self.settings.silence_ms {
             args.extend(["--silence-ms".into(), silence.to_string()]);
         }
@@ -853,6 +874,7 @@ fn finish(
     };
     report.traffic.region_size = settings.region_size;
     report.topology = settings.topology.to_string();
+    report.fleet_nice = settings.fleet_nice;
     let imp = settings.impairment;
     report.network = report::NetworkReport {
         delay_ms: imp.delay_ms,

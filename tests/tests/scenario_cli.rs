@@ -56,6 +56,7 @@ fn a_scenario_file_with_a_kill_fault_runs_end_to_end() {
             "arrived",
             "conflicts",
             "fallback",
+            "fleet_nice",
             "freezes",
             "late_ticks",
             "makespan",

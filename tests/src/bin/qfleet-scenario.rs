@@ -114,6 +114,12 @@ struct FleetArgs {
     /// (`[run] region_size`; 0: off; default 4).
     #[arg(long)]
     region_size: Option<u32>,
+    /// CPU priority of the fleet below this runner's, as `nice -n N` (0-19; 0: the same;
+    /// default 10). The runner hosts the router of the router topology and the recorder that
+    /// measures the run: with a hundred fleet processes on a few cores, a router at the same
+    /// priority is starved and holds up every message of the fleet.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(i32).range(0..=19))]
+    fleet_nice: Option<i32>,
 }
 
 #[derive(Args)]
@@ -228,6 +234,7 @@ fn options(fleet: FleetArgs) -> RunOptions {
         seed: fleet.seed,
         agents_per_process: fleet.agents_per_process.and_then(|k| usize::try_from(k).ok()),
         region_size: fleet.region_size,
+        fleet_nice: fleet.fleet_nice,
         ..RunOptions::default()
     }
 }
