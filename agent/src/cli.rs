@@ -326,16 +326,17 @@ fn run(args: Args) -> Result<(), String> {
                 qfleet_net::impair::relay(args.impair.impairment(), seed, time, tx, droppable, counters.clone());
             net.push(counters);
             subs.push(
-                io::declare(&session, &keys, robot.id, regions, time, impaired.clone())
+                io::declare(&session, &keys, robot.id, time, impaired.clone())
                     .await
                     .map_err(|e| format!("robot {}: cannot declare: {e}", robot.id))?,
             );
             inboxes.push((impaired, rx));
         }
-        let relay_to = inboxes.iter().map(|(impaired, _)| impaired.clone()).collect();
-        let state_relay = io::declare_relay(&session, &keys, time, relay_to)
+        let everyone = robots.iter().zip(&inboxes).map(|(r, (impaired, _))| (r.id, impaired.clone())).collect();
+        let shared = io::declare_shared(&session, &keys, regions, time, everyone)
             .await
-            .map_err(|e| format!("cannot subscribe to the coordinator's state relay: {e}"))?;
+            .map_err(|e| format!("cannot subscribe to the coordinator and the peers: {e}"))?;
+        let region_hub = io::RegionHub::new(&session, &keys, time);
         let grid = match grid {
             Some(g) => g,
             None => {
@@ -369,7 +370,7 @@ fn run(args: Args) -> Result<(), String> {
                 keys: keys.clone(),
                 encoding: args.encoding,
                 time,
-                area: tokio::sync::Mutex::new(io::AreaSubscriptions::new(&session, &keys, time, impaired)),
+                area: tokio::sync::Mutex::new(io::AreaSubscriptions::new(region_hub.clone(), robot.id, impaired)),
             };
             let mut stopped = stopped.clone();
             let shutdown = async move {
@@ -388,7 +389,8 @@ fn run(args: Args) -> Result<(), String> {
             stats.push(task.await.map_err(|e| format!("a robot's task failed: {e}"))?);
         }
         drop(subs);
-        drop(state_relay);
+        drop(shared);
+        drop(region_hub);
         let _ = session.close().await;
         Ok::<_, String>(stats)
     })?;

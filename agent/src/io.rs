@@ -6,6 +6,10 @@
 //! regions off the agent hears `robot/*/state/**` and `robot/*/intent/**`, every state and
 //! intent on any key, so it also hears agents that do use regions.
 //!
+//! The robots of one process share its subscriptions: what every robot hears is declared once
+//! ([`declare_shared`]), a region once however many of them listen ([`RegionHub`]); a robot
+//! has only its plan subscriber and its token to itself ([`declare`]).
+//!
 //! Callbacks only decode, stamp the arrival time and forward [`Input`]s; the machine decides.
 //! Payloads that fail to decode become [`Input::Dropped`] so they are counted. The sender's
 //! session id is not reported by this Zenoh build (it needs Zenoh's unstable `source_info`), so
@@ -21,6 +25,7 @@ use qfleet_net::clock::Timebase;
 use qfleet_net::payload::decode_sample;
 use qfleet_net::regions::{Region, RegionGrid};
 use std::collections::BTreeMap;
+use std::sync::{Arc, PoisonError, RwLock};
 use std::time::{Duration, Instant};
 use tokio::sync::mpsc::UnboundedSender;
 use zenoh::Session;
@@ -29,23 +34,27 @@ use zenoh::sample::{Sample, SampleKind};
 /// An input for the machine, stamped with the time it arrived.
 pub type Event = (Duration, Input);
 
-/// Declared entities; dropping this undeclares them.
+/// A robot's own entities (its plan subscriber and liveliness token); dropping this
+/// undeclares them.
 pub struct Subscriptions {
-    _subs: Vec<zenoh::pubsub::Subscriber<()>>,
+    _plan: zenoh::pubsub::Subscriber<()>,
     _token: zenoh::liveliness::LivelinessToken,
 }
 
-fn forward<T: WireMessage>(
-    tx: &UnboundedSender<Event>,
-    time: &Timebase,
+/// The robots of a process that hear one subscription: each robot's id and its inbox.
+pub type Listeners = Vec<(u32, UnboundedSender<Event>)>;
+
+/// Decode `sample` into the machine's input as `wrap` makes it; `robot_of` names the robot a
+/// message is about, which must be the key's. A payload that does not decode, or that names
+/// another robot than its key, becomes [`Input::Dropped`], so it is counted.
+fn decode_input<T: WireMessage>(
     sample: &Sample,
     keys: &FleetKeys,
     wrap: impl Fn(T) -> Input,
     robot_of: impl Fn(&T) -> Option<u32>,
-) {
-    let at = time.now();
+) -> Input {
     let key = sample.key_expr().as_str();
-    let input = match decode_sample::<T>(sample) {
+    match decode_sample::<T>(sample) {
         Ok((msg, _)) => match robot_of(&msg) {
             Some(id) if keys.robot_id(key) != Some(id) => Input::Dropped {
                 key: key.to_string(),
@@ -54,130 +63,221 @@ fn forward<T: WireMessage>(
             _ => wrap(msg),
         },
         Err(e) => Input::Dropped { key: key.to_string(), reason: e.to_string() },
-    };
-    let _ = tx.send((at, input));
+    }
 }
 
-/// A subscriber on `key` forwarding each decoded message to the machine as `wrap` makes it;
-/// `robot_of` names the robot a message is about, which must be the key's.
-async fn subscriber<T: WireMessage + 'static>(
+/// Send one input, stamped `at`, to every listener.
+fn fan_out(listeners: &[(u32, UnboundedSender<Event>)], at: Duration, input: &Input) {
+    for (_, tx) in listeners {
+        let _ = tx.send((at, input.clone()));
+    }
+}
+
+/// A subscriber on `key` whose samples are decoded once and sent to every listener.
+async fn shared_subscriber<T: WireMessage + 'static>(
     session: &Session,
     key: String,
     keys: &FleetKeys,
     time: Timebase,
-    tx: UnboundedSender<Event>,
+    listeners: Arc<Listeners>,
     wrap: fn(T) -> Input,
     robot_of: fn(&T) -> Option<u32>,
 ) -> zenoh::Result<zenoh::pubsub::Subscriber<()>> {
     let k = keys.clone();
     session
         .declare_subscriber(key)
-        .callback(move |s: Sample| forward::<T>(&tx, &time, &s, &k, wrap, robot_of))
+        .callback(move |s: Sample| {
+            let at = time.now();
+            fan_out(&listeners, at, &decode_input::<T>(&s, &k, wrap, robot_of));
+        })
         .await
 }
 
-/// A subscriber forwarding peers' states on `key` to the machine.
-async fn state_subscriber(
-    session: &Session,
-    key: String,
-    keys: &FleetKeys,
-    time: Timebase,
-    tx: UnboundedSender<Event>,
-) -> zenoh::Result<zenoh::pubsub::Subscriber<()>> {
-    let wrap = |msg| Input::PeerState { msg, source: None };
-    subscriber::<StateMsg>(session, key, keys, time, tx, wrap, |m| Some(m.robot)).await
-}
-
-/// One subscriber for a region's states and intents, told apart by their keys.
+/// One subscriber for a region's states and intents (told apart by their keys), heard by the
+/// robots of the process in `listeners`.
 async fn region_subscriber(
     session: &Session,
     region: Region,
     keys: &FleetKeys,
     time: Timebase,
-    tx: UnboundedSender<Event>,
+    listeners: Arc<RwLock<Listeners>>,
 ) -> zenoh::Result<zenoh::pubsub::Subscriber<()>> {
     let k = keys.clone();
     session
         .declare_subscriber(keys.region_traffic(region))
         .callback(move |s: Sample| {
-            if k.is_intent(s.key_expr().as_str()) {
-                let wrap = |msg| Input::PeerIntent { msg, source: None };
-                forward::<IntentMsg>(&tx, &time, &s, &k, wrap, |m| Some(m.robot));
+            let at = time.now();
+            let input = if k.is_intent(s.key_expr().as_str()) {
+                decode_input::<IntentMsg>(
+                    &s,
+                    &k,
+                    |msg| Input::PeerIntent { msg, source: None },
+                    |m| Some(m.robot),
+                )
             } else {
-                let wrap = |msg| Input::PeerState { msg, source: None };
-                forward::<StateMsg>(&tx, &time, &s, &k, wrap, |m| Some(m.robot));
-            }
+                decode_input::<StateMsg>(
+                    &s,
+                    &k,
+                    |msg| Input::PeerState { msg, source: None },
+                    |m| Some(m.robot),
+                )
+            };
+            fan_out(&listeners.read().unwrap_or_else(PoisonError::into_inner), at, &input);
         })
         .await
 }
 
-/// The subscribers of the regions the agent listens to, kept in step with the machine's area.
-pub struct AreaSubscriptions {
+/// A declared region subscriber and the robots of the process that listen to it.
+type RegionEntry = (zenoh::pubsub::Subscriber<()>, Arc<RwLock<Listeners>>);
+
+/// The region subscriptions of one process, shared by its robots: one Zenoh subscriber per
+/// region however many of the process's robots listen to it, each sample decoded once.
+///
+/// Zenoh checks every sample a session receives against each of the session's subscribers, so
+/// a process of 50 robots that each declared their own nine regions paid 450 key matches per
+/// sample, and the CPU that took made its robots late.
+pub struct RegionHub {
     session: Session,
     keys: FleetKeys,
     time: Timebase,
+    regions: tokio::sync::Mutex<BTreeMap<Region, RegionEntry>>,
+}
+
+impl RegionHub {
+    pub fn new(session: &Session, keys: &FleetKeys, time: Timebase) -> Arc<Self> {
+        Arc::new(RegionHub {
+            session: session.clone(),
+            keys: keys.clone(),
+            time,
+            regions: tokio::sync::Mutex::new(BTreeMap::new()),
+        })
+    }
+
+    /// Robot `robot` (inbox `tx`) listens to exactly the regions of `area`: new ones are
+    /// joined before old ones are left, so a robot moving on hears its neighbourhood
+    /// throughout; a region no robot listens to any more is undeclared.
+    async fn set(&self, robot: u32, tx: &UnboundedSender<Event>, area: &[Region]) -> zenoh::Result<()> {
+        let mut regions = self.regions.lock().await;
+        for &region in area {
+            if let Some((_, listeners)) = regions.get(&region) {
+                let mut listeners = listeners.write().unwrap_or_else(PoisonError::into_inner);
+                if !listeners.iter().any(|(id, _)| *id == robot) {
+                    listeners.push((robot, tx.clone()));
+                }
+                continue;
+            }
+            let listeners = Arc::new(RwLock::new(vec![(robot, tx.clone())]));
+            let sub =
+                region_subscriber(&self.session, region, &self.keys, self.time, listeners.clone()).await?;
+            regions.insert(region, (sub, listeners));
+        }
+        regions.retain(|region, (_, listeners)| {
+            if area.contains(region) {
+                return true;
+            }
+            let mut listeners = listeners.write().unwrap_or_else(PoisonError::into_inner);
+            listeners.retain(|(id, _)| *id != robot);
+            !listeners.is_empty()
+        });
+        Ok(())
+    }
+}
+
+/// One robot's share of its process's [`RegionHub`], kept in step with the machine's area.
+pub struct AreaSubscriptions {
+    hub: Arc<RegionHub>,
+    robot: u32,
     tx: UnboundedSender<Event>,
-    subs: BTreeMap<Region, zenoh::pubsub::Subscriber<()>>,
 }
 
 impl AreaSubscriptions {
-    pub fn new(session: &Session, keys: &FleetKeys, time: Timebase, tx: UnboundedSender<Event>) -> Self {
-        AreaSubscriptions { session: session.clone(), keys: keys.clone(), time, tx, subs: BTreeMap::new() }
+    pub fn new(hub: Arc<RegionHub>, robot: u32, tx: UnboundedSender<Event>) -> Self {
+        AreaSubscriptions { hub, robot, tx }
     }
 
-    /// Listen to exactly the regions of `area`: new ones are declared before old ones go, so a
-    /// robot moving on hears its neighbourhood throughout.
+    /// Listen to exactly the regions of `area`.
     pub async fn set(&mut self, area: &[Region]) -> zenoh::Result<()> {
-        for &region in area {
-            if !self.subs.contains_key(&region) {
-                let sub =
-                    region_subscriber(&self.session, region, &self.keys, self.time, self.tx.clone()).await?;
-                self.subs.insert(region, sub);
-            }
-        }
-        self.subs.retain(|r, _| area.contains(r));
-        Ok(())
-    }
-
-    /// The regions listened to.
-    pub fn regions(&self) -> Vec<Region> {
-        self.subs.keys().copied().collect()
+        self.hub.set(self.robot, &self.tx, area).await
     }
 }
 
-/// Subscribe to the agent's plan, the coordinator and the peers; declare its liveliness token.
-/// With `regions` on, peers' states come from the plain key here and from the regions of
-/// [`AreaSubscriptions`].
+/// Subscribe to robot `me`'s plan and declare its liveliness token.
 pub async fn declare(
     session: &Session,
     keys: &FleetKeys,
     me: u32,
-    regions: RegionGrid,
     time: Timebase,
     tx: UnboundedSender<Event>,
 ) -> zenoh::Result<Subscriptions> {
-    let mut subs = Vec::new();
     let plan = |msg| Input::Plan { msg, source: None };
-    subs.push(
-        subscriber::<PlanMsg>(session, keys.plan(me), keys, time, tx.clone(), plan, |m| Some(m.robot))
-            .await?,
-    );
+    let listeners = Arc::new(vec![(me, tx)]);
+    let plan =
+        shared_subscriber::<PlanMsg>(session, keys.plan(me), keys, time, listeners, plan, |m| Some(m.robot))
+            .await?;
+    let zid = session.zid().to_string();
+    let token = session.liveliness().declare_token(keys.robot_alive(me, &zid)).await?;
+    Ok(Subscriptions { _plan: plan, _token: token })
+}
+
+/// The subscriptions every robot of the process hears, declared once for all of them: the
+/// heartbeat, the coordinator's state relay, the plain state and intent keys (with `regions`
+/// on; without, every state and intent key), and the coordinator's and robots' liveliness
+/// tokens (a robot is not told of its own). Each sample is decoded once and sent to each
+/// robot's machine through its own channel; the relay carries the whole fleet's states, and a
+/// process may host hundreds of robots.
+pub async fn declare_shared(
+    session: &Session,
+    keys: &FleetKeys,
+    regions: RegionGrid,
+    time: Timebase,
+    robots: Listeners,
+) -> zenoh::Result<Vec<zenoh::pubsub::Subscriber<()>>> {
+    let robots = Arc::new(robots);
+    let mut subs = Vec::new();
     let heartbeat = |msg| Input::Heartbeat { msg, source: None };
     subs.push(
-        subscriber::<HeartbeatMsg>(session, keys.heartbeat(), keys, time, tx.clone(), heartbeat, |_| None)
-            .await?,
+        shared_subscriber::<HeartbeatMsg>(
+            session,
+            keys.heartbeat(),
+            keys,
+            time,
+            robots.clone(),
+            heartbeat,
+            |_| None,
+        )
+        .await?,
+    );
+    let relay = |msg| Input::RelayedStates { msg: Arc::new(msg), source: None };
+    subs.push(
+        shared_subscriber::<FleetStatesMsg>(
+            session,
+            keys.relayed_states(),
+            keys,
+            time,
+            robots.clone(),
+            relay,
+            |_| None,
+        )
+        .await?,
     );
     let (states, intents) = if regions.enabled() {
         (keys.plain_states(), keys.plain_intents())
     } else {
         (keys.all_states(), keys.all_intents())
     };
-    subs.push(state_subscriber(session, states, keys, time, tx.clone()).await?);
+    let state = |msg| Input::PeerState { msg, source: None };
+    subs.push(
+        shared_subscriber::<StateMsg>(session, states, keys, time, robots.clone(), state, |m| Some(m.robot))
+            .await?,
+    );
     let intent = |msg| Input::PeerIntent { msg, source: None };
     subs.push(
-        subscriber::<IntentMsg>(session, intents, keys, time, tx.clone(), intent, |m| Some(m.robot)).await?,
+        shared_subscriber::<IntentMsg>(session, intents, keys, time, robots.clone(), intent, |m| {
+            Some(m.robot)
+        })
+        .await?,
     );
-    let (t, k) = (tx.clone(), keys.clone());
+    let (to, k) = (robots.clone(), keys.clone());
     subs.push(
         session
             .liveliness()
@@ -186,55 +286,28 @@ pub async fn declare(
             .callback(move |s: Sample| {
                 if let Some(zid) = k.coordinator_zid(s.key_expr().as_str()) {
                     let alive = s.kind() == SampleKind::Put;
-                    let _ = t.send((time.now(), Input::CoordinatorToken { zid: zid.to_string(), alive }));
+                    fan_out(&to, time.now(), &Input::CoordinatorToken { zid: zid.to_string(), alive });
                 }
             })
             .await?,
     );
-    let (t, k) = (tx, keys.clone());
+    let k = keys.clone();
     subs.push(
         session
             .liveliness()
             .declare_subscriber(keys.all_robots_alive())
             .history(true)
             .callback(move |s: Sample| {
-                if let Some((robot, zid)) = k.robot_token(s.key_expr().as_str())
-                    && robot != me
-                {
-                    let alive = s.kind() == SampleKind::Put;
-                    let _ = t.send((time.now(), Input::PeerToken { robot, zid: zid.to_string(), alive }));
+                if let Some((robot, zid)) = k.robot_token(s.key_expr().as_str()) {
+                    let (at, alive) = (time.now(), s.kind() == SampleKind::Put);
+                    for (_, tx) in robots.iter().filter(|(me, _)| *me != robot) {
+                        let _ = tx.send((at, Input::PeerToken { robot, zid: zid.to_string(), alive }));
+                    }
                 }
             })
             .await?,
     );
-    let zid = session.zid().to_string();
-    let token = session.liveliness().declare_token(keys.robot_alive(me, &zid)).await?;
-    Ok(Subscriptions { _subs: subs, _token: token })
-}
-
-/// Subscribe to the coordinator's state relay for every robot of the process: each relay is
-/// decoded once and shared (it carries the whole fleet's states, and a process may host
-/// hundreds of robots), then sent to each robot's machine through its own channel.
-pub async fn declare_relay(
-    session: &Session,
-    keys: &FleetKeys,
-    time: Timebase,
-    robots: Vec<UnboundedSender<Event>>,
-) -> zenoh::Result<zenoh::pubsub::Subscriber<()>> {
-    let key = keys.relayed_states();
-    session
-        .declare_subscriber(key)
-        .callback(move |sample: Sample| {
-            let at = time.now();
-            let input = match decode_sample::<FleetStatesMsg>(&sample) {
-                Ok((msg, _)) => Input::RelayedStates { msg: std::sync::Arc::new(msg), source: None },
-                Err(e) => Input::Dropped { key: sample.key_expr().to_string(), reason: e.to_string() },
-            };
-            for tx in &robots {
-                let _ = tx.send((at, input.clone()));
-            }
-        })
-        .await
+    Ok(subs)
 }
 
 /// Ask the coordinator's `map` queryable for the grid, retrying until `give_up`.
