@@ -147,7 +147,8 @@ fn client_args(router: &str) -> Vec<String> {
     vec!["--zenoh-mode".into(), "client".into(), "--connect".into(), router.to_string()]
 }
 
-/// Starts `bin` (a `zenohd`) listening on `endpoint` with the fleet's short lease, and waits
+/// Starts `bin` (a `zenohd`) listening on `endpoint` with the router lease of the runner's own
+/// router ([`qfleet_net::config::ROUTER_LEASE_MS`]), and waits
 /// until it accepts TCP connections.
 fn start_zenohd(bin: &Path, endpoint: &str, work_dir: &Path) -> Result<ChildGuard, String> {
     let args: Vec<String> = [
@@ -155,7 +156,7 @@ fn start_zenohd(bin: &Path, endpoint: &str, work_dir: &Path) -> Result<ChildGuar
         endpoint,
         "--no-multicast-scouting",
         "--cfg",
-        &format!("transport/link/tx/lease:{}", qfleet_net::config::DEFAULT_LEASE_MS),
+        &format!("transport/link/tx/lease:{}", qfleet_net::config::ROUTER_LEASE_MS),
     ]
     .iter()
     .map(|s| s.to_string())
