@@ -341,3 +341,74 @@ pub async fn fetch_map(session: &Session, keys: &FleetKeys, give_up: Duration) -
     }
     Err(format!("no map from the coordinator's `{}` queryable within {give_up:?}: {last_error}", keys.map()))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use qfleet_common::wire::{Encoding, Mode, WIRE_VERSION};
+    use qfleet_net::{Role, ZenohArgs};
+    use tokio::sync::mpsc::UnboundedReceiver;
+
+    fn state(robot: u32) -> StateMsg {
+        StateMsg {
+            v: WIRE_VERSION,
+            robot,
+            tick: 0,
+            pos: [0, 0],
+            goal: [0, 0],
+            mode: Mode::Centralized,
+            plan_window: None,
+            agent: String::new(),
+            intent_start: None,
+        }
+    }
+
+    /// The robots whose states are waiting in `rx`, after the session had time to deliver.
+    async fn heard(rx: &mut UnboundedReceiver<Event>) -> Vec<u32> {
+        tokio::time::sleep(Duration::from_millis(200)).await;
+        let mut robots = Vec::new();
+        while let Ok((_, input)) = rx.try_recv() {
+            if let Input::PeerState { msg, .. } = input {
+                robots.push(msg.robot);
+            }
+        }
+        robots
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_region_is_heard_by_the_robots_that_listen_to_it_and_left_when_none_does() {
+        // A lone peer on an ephemeral loopback port, linked to nothing: its own puts reach its
+        // own subscribers.
+        let args = ZenohArgs { listen: vec!["tcp/127.0.0.1:0".into()], ..ZenohArgs::default() };
+        let session = qfleet_net::config::open(&args, Role::Coordinator).await.unwrap();
+        let keys = FleetKeys::new("hub-test");
+        let hub = RegionHub::new(&session, &keys, Timebase::new());
+        let (a_tx, mut a_rx) = tokio::sync::mpsc::unbounded_channel();
+        let (b_tx, mut b_rx) = tokio::sync::mpsc::unbounded_channel();
+        let mut a = AreaSubscriptions::new(hub.clone(), 1, a_tx);
+        let mut b = AreaSubscriptions::new(hub.clone(), 2, b_tx);
+        let (r1, r2, r3) = (Region { rx: 0, ry: 0 }, Region { rx: 1, ry: 0 }, Region { rx: 2, ry: 0 });
+        a.set(&[r1, r2]).await.unwrap();
+        b.set(&[r2]).await.unwrap();
+        assert_eq!(hub.regions.lock().await.len(), 2, "one subscriber per region, not per robot");
+        let put = |robot: u32, region| {
+            let (session, key) = (session.clone(), keys.state_in(robot, region));
+            async move {
+                qfleet_net::payload::put(&session, &key, &state(robot), Encoding::Bincode).await.unwrap()
+            }
+        };
+        put(7, r1).await;
+        put(8, r2).await;
+        assert_eq!(heard(&mut a_rx).await, [7, 8]);
+        assert_eq!(heard(&mut b_rx).await, [8]);
+        // Robot 1 moves on: r1 has no listener left and goes; r2 keeps robot 2.
+        a.set(&[r3]).await.unwrap();
+        assert_eq!(hub.regions.lock().await.keys().copied().collect::<Vec<_>>(), [r2, r3]);
+        put(7, r1).await;
+        put(8, r2).await;
+        put(9, r3).await;
+        assert_eq!(heard(&mut a_rx).await, [9]);
+        assert_eq!(heard(&mut b_rx).await, [8]);
+        let _ = session.close().await;
+    }
+}

@@ -48,3 +48,28 @@ pub async fn shutdown_signal() {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        priority: PriorityArgs,
+    }
+
+    #[test]
+    fn nice_takes_what_nice_takes_and_zero_changes_nothing() {
+        let parse = |args: &[&str]| Cli::try_parse_from(["x"].iter().chain(args)).map(|c| c.priority.nice);
+        assert_eq!(parse(&[]).unwrap(), None);
+        assert_eq!(parse(&["--nice", "19"]).unwrap(), Some(19));
+        for bad in ["--nice=20", "--nice=-1", "--nice=x"] {
+            let err = parse(&[bad]).err().map(|e| e.to_string()).unwrap_or_default();
+            assert!(err.contains("--nice"), "{bad}: {err}");
+        }
+        assert_eq!(PriorityArgs { nice: Some(0) }.apply(), Ok(()));
+        assert_eq!(PriorityArgs::default().apply(), Ok(()));
+    }
+}
