@@ -144,6 +144,29 @@ impl Settings {
     }
 }
 
+/// Remove what an earlier run left in `work_dir` (logs, statistics, trajectories, the trace).
+/// Agents append to their trajectory file, so that a restarted agent goes on where it
+/// stopped; in a reused `--work-dir`, the earlier run's lines would mix into this run's
+/// ground truth and show conflicts that never happened.
+fn clear_previous_run(work_dir: &Path) -> Result<(), String> {
+    let entries = std::fs::read_dir(work_dir).map_err(|e| format!("{}: {e}", work_dir.display()))?;
+    let mut removed = 0;
+    for entry in entries.flatten() {
+        let path = entry.path();
+        let name = entry.file_name().to_string_lossy().into_owned();
+        let ours = [".trajectory.jsonl", ".stats.json", ".log"].iter().any(|end| name.ends_with(end))
+            || name == "trace.jsonl";
+        if ours && path.is_file() {
+            std::fs::remove_file(&path).map_err(|e| format!("cannot clear {}: {e}", path.display()))?;
+            removed += 1;
+        }
+    }
+    if removed > 0 {
+        tracing::info!("{}: replaced {removed} files of an earlier run", work_dir.display());
+    }
+    Ok(())
+}
+
 /// Credentials for every member of this run's fleet, in `work_dir/credentials`.
 fn create_credentials(scenario: &Scenario, settings: &Settings, work_dir: &Path) -> Result<PathBuf, String> {
     let dir = work_dir.join("credentials");
@@ -214,6 +237,7 @@ pub fn run(source: &Source, opts: &RunOptions) -> Result<RunOutcome, String> {
         None => std::env::temp_dir().join(format!("qfleet-{}", settings.fleet)),
     };
     std::fs::create_dir_all(&work_dir).map_err(|e| format!("{}: {e}", work_dir.display()))?;
+    clear_previous_run(&work_dir)?;
     let binaries = match &opts.binaries {
         Some(b) => b.clone(),
         None => Binaries::locate().map_err(|e| e.to_string())?,
@@ -969,6 +993,23 @@ fn verdict(check: &CheckReport) -> Verdict {
 mod tests {
     use super::*;
     use qfleet_common::wire::{HeartbeatMsg, WIRE_VERSION};
+
+    #[test]
+    fn a_reused_run_directory_loses_the_earlier_runs_files_and_keeps_the_rest() {
+        let dir = tempfile::tempdir().unwrap();
+        let earlier = ["agent-3.trajectory.jsonl", "agent-3.stats.json", "agent-3.log", "trace.jsonl"];
+        for name in earlier.iter().chain(&["notes.txt", "map.map"]) {
+            std::fs::write(dir.path().join(name), "x").unwrap();
+        }
+        std::fs::create_dir(dir.path().join("credentials")).unwrap();
+        clear_previous_run(dir.path()).unwrap();
+        let mut left: Vec<String> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name().into_string().unwrap())
+            .collect();
+        left.sort();
+        assert_eq!(left, ["credentials", "map.map", "notes.txt"]);
+    }
 
     fn heartbeat(tick: u64) -> TraceEvent {
         TraceEvent::Heartbeat(HeartbeatMsg {
