@@ -176,6 +176,18 @@ pub struct Coordinator {
 /// windows come from a whole plan of a complete solver: the windowed planner sees only a few
 /// ticks ahead and can lock robots that must pass each other in a corridor.
 pub const STALL_WINDOWS: u32 = 4;
+
+/// How long its agents keep following a coordinator whose heartbeats have stopped while its
+/// token stays up, with their default settings: a silence of three ticks plus a grace of three
+/// silences, at most 2 s (`qfleet_agent::machine::Settings::grace`). A coordinator whose loop
+/// stood still for longer was frozen: its robots have fallen back and moved on, so it starts a
+/// new epoch and gathers them afresh. A shorter stall (a loaded machine) left them following its
+/// plans, and resynchronising then only threw those plans away and made every robot wait for a
+/// new epoch: at 100 processes on 2 cores a restarted coordinator did that six times in a run.
+pub fn agents_hold_out(tick: Duration) -> Duration {
+    let silence = tick * 3;
+    silence + (silence * 3).min(Duration::from_secs(2))
+}
 /// The search budget of that whole plan (LaCAM nodes; a node budget, not a time limit, so the
 /// same inputs give the same plan).
 pub const ROUTE_NODES: usize = 50_000;
@@ -384,7 +396,7 @@ impl Coordinator {
             return;
         }
         if let Some(h) = self.last_heartbeat
-            && now.saturating_sub(clock.start_of(h + 1)) > self.settings.tick * 3
+            && now.saturating_sub(clock.start_of(h + 1)) > agents_hold_out(self.settings.tick)
         {
             self.resync(now, tick);
         }
@@ -937,6 +949,27 @@ mod tests {
         let ids: Vec<(u32, u64)> = sent[0].states.iter().map(|s| (s.robot, s.tick)).collect();
         assert_eq!(ids, vec![(0, 1)]);
         assert_eq!(c.stats().states_relayed, 3);
+    }
+
+    /// A loop that stood still for less than the agents hold out (a starved process) keeps its
+    /// epoch and plans; one that stood still for longer (a frozen process) starts a new epoch.
+    #[test]
+    fn only_a_stall_longer_than_the_agents_hold_out_starts_a_new_epoch() {
+        assert_eq!(agents_hold_out(TICK), TICK * 12);
+        assert_eq!(agents_hold_out(Duration::from_secs(1)), Duration::from_secs(5));
+        let mut c = coordinator(1);
+        c.step(T0, Input::Token { robot: 0, zid: "a0".into(), alive: true });
+        c.step(T0, state(0, 0, [0, 0], "a0"));
+        let clock = c.clock.expect("the fleet is in: the clock runs");
+        c.step(clock.start_of(1), Input::Wake);
+        let (epoch, epochs) = (c.epoch, c.stats.epochs);
+        // Starved: the loop wakes 8 ticks late.
+        c.step(clock.start_of(10), Input::Wake);
+        assert_eq!((c.epoch, c.stats.epochs), (epoch, epochs), "a starved loop keeps its epoch");
+        // Frozen: 20 ticks without a wake-up.
+        c.step(clock.start_of(31), Input::Wake);
+        assert!(c.epoch > epoch, "a frozen loop starts a new epoch");
+        assert_eq!(c.stats.epochs, epochs + 1);
     }
 
     /// A coordinator started while the fleet runs waits for the fleet from its first state on,
