@@ -191,6 +191,15 @@ pub struct FallbackReport {
     pub detection_ms_max: Option<f64>,
     /// Longest time from a coordinator restart to an agent's first `centralized` state again.
     pub rejoin_ms_max: Option<f64>,
+    /// The same as `detection_ms_max` in ticks, from what the robots did (the agents' own
+    /// records): from the fleet tick the fault was applied at to the first tick a robot executed
+    /// in `fallback` (0: it executed that very tick in fallback). The `_ms` figure also holds
+    /// the way to the runner's recorder, which on a loaded machine is the larger part.
+    #[serde(default)]
+    pub detection_ticks_max: Option<u64>,
+    /// The same as `rejoin_ms_max` in ticks, from what the robots did.
+    #[serde(default)]
+    pub rejoin_ticks_max: Option<u64>,
     /// Robot-ticks spent in `fallback` before arriving, summed over robots.
     pub ticks_in_fallback: usize,
 }
@@ -363,6 +372,36 @@ fn applied_faults(trace: &[TraceLine]) -> Vec<(f64, FaultAction)> {
         .collect()
 }
 
+/// The faults the runner applied, in order: `(fleet tick, action)`.
+fn applied_fault_ticks(trace: &[TraceLine]) -> Vec<(u64, FaultAction)> {
+    trace
+        .iter()
+        .filter_map(|line| match &line.event {
+            TraceEvent::Fault { action, tick } => action.parse().ok().map(|a| (*tick, a)),
+            _ => None,
+        })
+        .collect()
+}
+
+/// For each selected fault at tick `k`, and each robot in mode `from` at tick `k - 1` of the
+/// executed run: the ticks from `k` to the robot's first tick in mode `to`.
+fn reaction_ticks<'a>(
+    faults: &'a [(u64, FaultAction)],
+    executed: &'a Executed,
+    from: Mode,
+    to: Mode,
+    selects: impl Fn(&FaultAction) -> bool + 'a,
+) -> impl Iterator<Item = u64> + 'a {
+    faults.iter().filter(move |(_, a)| selects(a)).flat_map(move |&(k, _)| {
+        let at = usize::try_from(k).unwrap_or(usize::MAX);
+        executed.modes.iter().filter_map(move |modes| {
+            let before = modes.get(at.saturating_sub(1)).copied();
+            let first = modes.iter().enumerate().skip(at).find(|(_, m)| **m == to);
+            (before == Some(from)).then_some(first).flatten().map(|(t, _)| (t - at) as u64)
+        })
+    })
+}
+
 /// The mode of a robot's last state received before `t_ms`.
 fn mode_before(states: &[(f64, Mode)], t_ms: f64) -> Option<Mode> {
     states.iter().take_while(|(t, _)| *t < t_ms).last().map(|s| s.1)
@@ -389,7 +428,16 @@ fn fallback(trace: &[TraceLine], executed: &Executed, goals: &[Pos]) -> Fallback
     let rejoins = reactions(&faults, &timeline, Mode::Fallback, Mode::Centralized, |a| {
         matches!(a, FaultAction::RestartCoordinator | FaultAction::ResumeCoordinator)
     });
+    let fault_ticks = applied_fault_ticks(trace);
+    let detection_ticks = reaction_ticks(&fault_ticks, executed, Mode::Centralized, Mode::Fallback, |a| {
+        matches!(a, FaultAction::KillCoordinator | FaultAction::FreezeCoordinator)
+    });
+    let rejoin_ticks = reaction_ticks(&fault_ticks, executed, Mode::Fallback, Mode::Centralized, |a| {
+        matches!(a, FaultAction::RestartCoordinator | FaultAction::ResumeCoordinator)
+    });
     FallbackReport {
+        detection_ticks_max: detection_ticks.max(),
+        rejoin_ticks_max: rejoin_ticks.max(),
         agents_switched: timeline
             .values()
             .filter(|states| states.iter().any(|s| s.1 == Mode::Fallback))
@@ -427,6 +475,10 @@ fn windows(coordinators: &[CoordinatorStats]) -> WindowsReport {
     }
 }
 
+fn ticks(value: Option<u64>) -> String {
+    value.map_or_else(|| "-".to_string(), |v| v.to_string())
+}
+
 fn ms(value: Option<f64>) -> String {
     value.map_or_else(|| "-".to_string(), |v| format!("{v:.1} ms"))
 }
@@ -461,6 +513,14 @@ impl Report {
             ),
             ("detection max", ms(self.fallback.detection_ms_max)),
             ("rejoin max", ms(self.fallback.rejoin_ms_max)),
+            (
+                "in ticks (robots)",
+                format!(
+                    "detection {}, rejoin {}",
+                    ticks(self.fallback.detection_ticks_max),
+                    ticks(self.fallback.rejoin_ticks_max)
+                ),
+            ),
             (
                 "windows",
                 format!(
@@ -530,8 +590,8 @@ mod tests {
     use crate::trace::tests::state;
     use crate::trace::{TrackedRobot, rebuild};
 
-    fn fault(t_ms: f64, action: &str) -> TraceLine {
-        TraceLine { t_ms, event: TraceEvent::Fault { action: action.into(), tick: 0 } }
+    fn fault(t_ms: f64, action: &str, tick: u64) -> TraceLine {
+        TraceLine { t_ms, event: TraceEvent::Fault { action: action.into(), tick } }
     }
 
     /// Two robots; the coordinator is killed at 100 ms and restarted at 400 ms.
@@ -542,12 +602,12 @@ mod tests {
             state(0.0, 1, 0, [2, 0], Centralized),
             state(50.0, 0, 1, [1, 0], Centralized),
             state(50.0, 1, 1, [2, 1], Centralized),
-            fault(100.0, "kill-coordinator"),
+            fault(100.0, "kill-coordinator", 1),
             state(103.0, 0, 1, [1, 0], Fallback),
             state(130.0, 1, 1, [2, 1], Fallback),
             state(150.0, 0, 2, [1, 1], Fallback),
             state(150.0, 1, 2, [2, 2], Arrived),
-            fault(400.0, "restart-coordinator"),
+            fault(400.0, "restart-coordinator", 3),
             state(450.0, 0, 3, [1, 1], Fallback),
             state(450.0, 1, 3, [2, 2], Arrived),
             state(700.0, 0, 4, [1, 1], Centralized),
@@ -575,6 +635,10 @@ mod tests {
         assert_eq!(report.fallback.agents_switched, 2);
         assert_eq!(report.fallback.detection_ms_max, Some(30.0));
         assert_eq!(report.fallback.rejoin_ms_max, Some(300.0));
+        // Both robots executed the kill's tick 1 in fallback; robot 0 was back at tick 4, a tick
+        // after the restart's tick 3 (robot 1 had arrived by then and does not count).
+        assert_eq!(report.fallback.detection_ticks_max, Some(0));
+        assert_eq!(report.fallback.rejoin_ticks_max, Some(1));
         // robot 0 is in fallback at ticks 1..=3, robot 1 at tick 1
         assert_eq!(report.fallback.ticks_in_fallback, 4);
     }

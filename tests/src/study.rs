@@ -761,6 +761,8 @@ mod tests {
                 agents_switched: 4,
                 detection_ms_max: Some(12.0),
                 rejoin_ms_max: None,
+                detection_ticks_max: Some(0),
+                rejoin_ticks_max: None,
                 ticks_in_fallback: 8,
             },
             windows: WindowsReport { planned: 3, plan_ms_p99: Some(4.5), ..Default::default() },
