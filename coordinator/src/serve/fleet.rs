@@ -93,6 +93,22 @@ impl Robot {
         cells
     }
 
+    /// In fallback, with a plan sent to it that it may have taken after its latest state and
+    /// would still follow at `tick`. An agent in fallback takes a plan at its start tick (or,
+    /// read late during that tick, from the next one on, shifted by one; its state of the next
+    /// tick then says `centralized`), so a robot whose latest state in fallback is of the plan's
+    /// start tick or earlier may be on the plan or holding, and the coordinator cannot tell
+    /// which until a later state says. Planning the next window from either guess alone let two
+    /// robots take one cell: one on its rejoin plan, the other on the next window's plan,
+    /// made with the first one predicted holding.
+    pub fn may_be_rejoining(&self, tick: u64) -> bool {
+        self.mode == Mode::Fallback
+            && self.plans.iter().any(|p| {
+                let end = p.start_tick + p.path.len().saturating_sub(1) as u64 + 1;
+                self.tick <= p.start_tick && end >= tick
+            })
+    }
+
     /// Where the robot will be at `tick` (>= its latest state's tick).
     ///
     /// On track with our plans: the plan's cell. In fallback with an intent: the intent's cell
@@ -388,6 +404,28 @@ mod tests {
         f.observe_state(&state(0, 8, Pos::new(0, 1), Mode::Fallback), Encoding::Bincode, now, &grid, &d)
             .unwrap();
         assert_eq!(f.get(0).unwrap().predicted(9), Pos::new(0, 1));
+    }
+
+    #[test]
+    fn a_robot_in_fallback_may_be_on_a_plan_sent_to_it_until_a_later_state_says_no() {
+        let grid = Grid::open(4, 4);
+        let d = DistanceCache::new();
+        let mut f = Fleet::new([0], Duration::from_secs(1));
+        f.set_token(0, "z", true).unwrap();
+        let now = Duration::from_secs(100);
+        let fallback = |tick| state(0, tick, Pos::new(0, 0), Mode::Fallback);
+        f.observe_state(&fallback(5), Encoding::Bincode, now, &grid, &d).unwrap();
+        assert!(!f.get(0).unwrap().may_be_rejoining(8), "nothing sent: it holds");
+        // A rejoin plan for ticks 7..=9 is sent.
+        let path = vec![Pos::new(0, 0), Pos::new(1, 0), Pos::new(2, 0)];
+        f.record_plan(0, SentPlan { start_tick: 7, path });
+        let robot = f.get(0).unwrap();
+        assert!(robot.may_be_rejoining(8) && robot.may_be_rejoining(10), "taken late, it ends at 10");
+        assert!(!robot.may_be_rejoining(11));
+        assert!(robot.possible_cells().contains(&Pos::new(2, 0)));
+        // Its state of tick 8, still in fallback: it did not take the plan.
+        f.observe_state(&fallback(8), Encoding::Bincode, now, &grid, &d).unwrap();
+        assert!(!f.get(0).unwrap().may_be_rejoining(9));
     }
 
     #[test]

@@ -562,6 +562,12 @@ impl Coordinator {
         // hold), so the others are planned around all of them.
         let mut held: Vec<Pos> = Vec::new();
         for r in self.fleet.active(now) {
+            if r.may_be_rejoining(s) {
+                // On the plan sent to it or holding: it gets no plan this window, and every
+                // cell it may be on is kept free of the others.
+                held.extend(r.possible_cells());
+                continue;
+            }
             let pos = r.predicted(s);
             if taken.insert(pos) {
                 robots.push(WindowRobot { id: r.id, pos, goal: r.goal });
