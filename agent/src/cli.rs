@@ -67,6 +67,13 @@ pub struct Args {
     impair: qfleet_net::impair::ImpairArgs,
     #[command(flatten)]
     priority: qfleet_net::process::PriorityArgs,
+    /// Annealing reads of the robot's own single-robot QUBO in fallback (the scenario's
+    /// `[planner] reads` are the coordinator's). The annealer is warm-started from the exact
+    /// space-time A* path, which the plan keeps unless annealing beats it, so fewer reads never
+    /// make a plan worse than that path; more cost CPU when it is scarcest: a fleet falls back
+    /// all at once, and a hundred agents sharing a host then all plan at the same time.
+    #[arg(long, value_name = "N", default_value_t = DEFAULT_FALLBACK_READS, value_parser = clap::value_parser!(u64).range(1..))]
+    fallback_reads: u64,
     /// Tick length in milliseconds (default: the scenario's [run] tick_ms, else 100).
     #[arg(long)]
     tick_ms: Option<u64>,
@@ -131,6 +138,9 @@ struct RobotSource {
 }
 
 /// The ids this process runs: `--robot ID` or `--robots IDS`.
+/// Default of `--fallback-reads`.
+pub const DEFAULT_FALLBACK_READS: u64 = 1;
+
 /// A process of one robot plans on one thread: it plans one local window at a time, and the
 /// idle workers of a default pool (one per core, in each of a hundred processes on one host)
 /// only add threads for the scheduler to wake. The solver's result does not depend on it.
@@ -293,7 +303,8 @@ fn run(args: Args) -> Result<(), String> {
     if tick_ms == 0 {
         return Err("--tick-ms must be at least 1".into());
     }
-    let cfg = planner_config(&source, args.seed)?;
+    let mut cfg = planner_config(&source, args.seed)?;
+    cfg.reads = usize::try_from(args.fallback_reads).unwrap_or(usize::MAX);
     if let Some(grid) = &source.grid {
         check_cells(grid, &source.robots)?;
     }
