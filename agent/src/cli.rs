@@ -137,7 +137,6 @@ struct RobotSource {
     scenario: Option<Scenario>,
 }
 
-/// The ids this process runs: `--robot ID` or `--robots IDS`.
 /// Default of `--fallback-reads`.
 pub const DEFAULT_FALLBACK_READS: u64 = 1;
 
@@ -151,6 +150,7 @@ fn one_planning_thread() -> Result<(), String> {
         .map_err(|e| format!("cannot set up the planning thread: {e}"))
 }
 
+/// The ids this process runs: `--robot ID` or `--robots IDS`.
 fn robot_ids(args: &Args) -> Result<Vec<u32>, String> {
     match (&args.robots, args.robot) {
         (Some(list), _) => Ok(list.0.clone()),

@@ -226,6 +226,7 @@ mod tests {
         config.insert_json5("access_control", &policy.acl_json5()).unwrap();
         let json = policy.acl_json5();
         assert!(json.contains("\"qfleet/f/robot/7/**\""), "{json}");
+        assert!(json.contains("\"qfleet/f/alive/robot/7/*\""), "robot 7 may hold its token: {json}");
         assert!(json.contains("\"default_permission\": \"deny\""), "{json}");
     }
 

@@ -337,13 +337,14 @@ fn conflicts(violations: &[Violation], executed: &Executed) -> Conflicts {
 /// For each fault that `selects`, and each robot in mode `from` just before it, the time of the
 /// robot's first `to` state after the fault.
 fn reactions<'a>(
-    faults: &'a [(f64, FaultAction)],
+    faults: &'a [AppliedFault],
     timeline: &'a BTreeMap<u32, Vec<(f64, Mode)>>,
     from: Mode,
     to: Mode,
     selects: impl Fn(&FaultAction) -> bool + 'a,
 ) -> impl Iterator<Item = f64> + 'a {
-    faults.iter().filter(move |(_, a)| selects(a)).flat_map(move |&(t_f, _)| {
+    faults.iter().filter(move |f| selects(&f.action)).flat_map(move |f| {
+        let t_f = f.t_ms;
         timeline.values().filter_map(move |states| {
             (mode_before(states, t_f) == Some(from)).then(|| first_after(states, t_f, to)).flatten()
         })
@@ -361,39 +362,47 @@ fn state_timeline(trace: &[TraceLine]) -> BTreeMap<u32, Vec<(f64, Mode)>> {
     timeline
 }
 
-/// The faults the runner applied, in order: `(t_ms, action)`.
-fn applied_faults(trace: &[TraceLine]) -> Vec<(f64, FaultAction)> {
+/// A fault the runner applied: when (on the runner's clock), at which fleet tick, and what.
+struct AppliedFault {
+    t_ms: f64,
+    tick: u64,
+    action: FaultAction,
+}
+
+/// The faults the runner applied, in order.
+fn applied_faults(trace: &[TraceLine]) -> Vec<AppliedFault> {
     trace
         .iter()
         .filter_map(|line| match &line.event {
-            TraceEvent::Fault { action, .. } => action.parse().ok().map(|a| (line.t_ms, a)),
+            TraceEvent::Fault { action, tick } => {
+                action.parse().ok().map(|action| AppliedFault { t_ms: line.t_ms, tick: *tick, action })
+            }
             _ => None,
         })
         .collect()
 }
 
-/// The faults the runner applied, in order: `(fleet tick, action)`.
-fn applied_fault_ticks(trace: &[TraceLine]) -> Vec<(u64, FaultAction)> {
-    trace
-        .iter()
-        .filter_map(|line| match &line.event {
-            TraceEvent::Fault { action, tick } => action.parse().ok().map(|a| (*tick, a)),
-            _ => None,
-        })
-        .collect()
+/// A fault after which the agents should fall back.
+fn coordinator_lost(action: &FaultAction) -> bool {
+    matches!(action, FaultAction::KillCoordinator | FaultAction::FreezeCoordinator)
+}
+
+/// A fault after which the agents should rejoin.
+fn coordinator_back(action: &FaultAction) -> bool {
+    matches!(action, FaultAction::RestartCoordinator | FaultAction::ResumeCoordinator)
 }
 
 /// For each selected fault at tick `k`, and each robot in mode `from` at tick `k - 1` of the
 /// executed run: the ticks from `k` to the robot's first tick in mode `to`.
 fn reaction_ticks<'a>(
-    faults: &'a [(u64, FaultAction)],
+    faults: &'a [AppliedFault],
     executed: &'a Executed,
     from: Mode,
     to: Mode,
     selects: impl Fn(&FaultAction) -> bool + 'a,
 ) -> impl Iterator<Item = u64> + 'a {
-    faults.iter().filter(move |(_, a)| selects(a)).flat_map(move |&(k, _)| {
-        let at = usize::try_from(k).unwrap_or(usize::MAX);
+    faults.iter().filter(move |f| selects(&f.action)).flat_map(move |f| {
+        let at = usize::try_from(f.tick).unwrap_or(usize::MAX);
         executed.modes.iter().filter_map(move |modes| {
             let before = modes.get(at.saturating_sub(1)).copied();
             let first = modes.iter().enumerate().skip(at).find(|(_, m)| **m == to);
@@ -422,19 +431,11 @@ fn max_latency(values: impl Iterator<Item = f64>) -> Option<f64> {
 fn fallback(trace: &[TraceLine], executed: &Executed, goals: &[Pos]) -> FallbackReport {
     let timeline = state_timeline(trace);
     let faults = applied_faults(trace);
-    let detections = reactions(&faults, &timeline, Mode::Centralized, Mode::Fallback, |a| {
-        matches!(a, FaultAction::KillCoordinator | FaultAction::FreezeCoordinator)
-    });
-    let rejoins = reactions(&faults, &timeline, Mode::Fallback, Mode::Centralized, |a| {
-        matches!(a, FaultAction::RestartCoordinator | FaultAction::ResumeCoordinator)
-    });
-    let fault_ticks = applied_fault_ticks(trace);
-    let detection_ticks = reaction_ticks(&fault_ticks, executed, Mode::Centralized, Mode::Fallback, |a| {
-        matches!(a, FaultAction::KillCoordinator | FaultAction::FreezeCoordinator)
-    });
-    let rejoin_ticks = reaction_ticks(&fault_ticks, executed, Mode::Fallback, Mode::Centralized, |a| {
-        matches!(a, FaultAction::RestartCoordinator | FaultAction::ResumeCoordinator)
-    });
+    let detections = reactions(&faults, &timeline, Mode::Centralized, Mode::Fallback, coordinator_lost);
+    let rejoins = reactions(&faults, &timeline, Mode::Fallback, Mode::Centralized, coordinator_back);
+    let detection_ticks =
+        reaction_ticks(&faults, executed, Mode::Centralized, Mode::Fallback, coordinator_lost);
+    let rejoin_ticks = reaction_ticks(&faults, executed, Mode::Fallback, Mode::Centralized, coordinator_back);
     FallbackReport {
         detection_ticks_max: detection_ticks.max(),
         rejoin_ticks_max: rejoin_ticks.max(),
