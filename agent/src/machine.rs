@@ -310,6 +310,9 @@ pub struct Agent {
     intent_sent: Option<(u64, u64)>,
     /// Times in a row the fallback intent was carried on a tick later instead of re-planned.
     intent_delays: u32,
+    /// A peer's intent this robot must yield to came after it had already re-planned in this
+    /// tick: it re-plans once at its next tick (see [`Agent::on_peer_intent`]).
+    yield_due: bool,
     /// A coordinator plan waiting for its start tick to end the fallback: `(window, epoch, track)`.
     pending: Option<(u64, u64, Track)>,
     peers: BTreeMap<u32, Peer>,
@@ -362,6 +365,7 @@ impl Agent {
             intent: None,
             last_intent_start: None,
             intent_delays: 0,
+            yield_due: false,
             intent_sent: None,
             pending: None,
             peers,
@@ -672,10 +676,11 @@ impl Agent {
         }
         if self.in_fallback {
             self.stats.ticks_in_fallback += 1;
+            let yield_due = std::mem::take(&mut self.yield_due);
             if self.coordinator_talking() {
                 self.hold(tick);
             } else {
-                self.keep_intent(tick);
+                self.keep_intent(tick, yield_due);
             }
             self.rejoin_at_goal(tick);
             self.republish_intent(tick);
@@ -852,10 +857,15 @@ impl Agent {
             .collect()
     }
 
-    /// In fallback: plan a new local intent when the current one has run out or the robot is
-    /// off it (it waited).
-    fn keep_intent(&mut self, tick: u64) {
+    /// In fallback: plan a new local intent when the current one has run out, the robot is off
+    /// it (it waited), or (`yield_due`) it still conflicts with a peer's it must yield to.
+    fn keep_intent(&mut self, tick: u64, yield_due: bool) {
         if self.pending.is_some() {
+            return;
+        }
+        if yield_due && self.must_yield_to_a_peer(tick) {
+            self.intent = None;
+            self.replan(tick);
             return;
         }
         let running = self.intent.as_ref().is_some_and(|(t, _)| {
@@ -876,6 +886,17 @@ impl Agent {
         if self.pos != self.settings.goal {
             self.replan(tick);
         }
+    }
+
+    /// The robot's own intent conflicts with a fallback peer's that wins (see [`must_yield`]).
+    fn must_yield_to_a_peer(&self, tick: u64) -> bool {
+        let Some((mine, false)) = &self.intent else { return false };
+        self.peers.iter().any(|(id, p)| {
+            p.mode == Mode::Fallback
+                && p.intent.as_ref().is_some_and(|t| {
+                    mine.conflicts_with(t, tick) && must_yield(mine, self.settings.id, t, *id)
+                })
+        })
     }
 
     /// The intent the robot was held up on, carried on from where it waited and starting now,
@@ -1384,6 +1405,14 @@ impl Agent {
             && mine.conflicts_with(&theirs, tick)
             && must_yield(mine, self.settings.id, &theirs, msg.robot)
         {
+            if self.last_intent_start.is_some_and(|s| s > tick) {
+                // Re-planned already in this tick: once more at the next tick, not once per
+                // message. In a crowd every intent (each one sent again every tick) made each
+                // robot that yields to it plan anew, many QUBO solves a tick per robot: the
+                // agents fell behind their ticks and the coordinator behind its windows.
+                self.yield_due = true;
+                return;
+            }
             self.log(
                 Level::Debug,
                 format!("tick {tick}: intent conflicts with robot {}'s: re-planning", msg.robot),
@@ -1760,5 +1789,53 @@ mod tests {
         assert_eq!(a.stats().clock_resyncs, 0);
         assert!(!a.in_fallback(), "the coordinator kept talking");
         assert_eq!(a.last_tick(), Some(20), "the clock did not move");
+    }
+
+    /// In fallback, intents the robot must yield to come in one after the other within a tick,
+    /// each on a cell of its latest intent: it plans anew once in that tick and once more at
+    /// the next, not once per intent (a crowd of robots re-planning per message starved the
+    /// machine they shared).
+    #[test]
+    fn a_robot_that_yields_plans_anew_once_a_tick_however_many_intents_it_yields_to() {
+        let mut a = agent(RegionGrid::off());
+        a.step(T0, Input::CoordinatorToken { zid: "c".into(), alive: true });
+        for id in 1..=5 {
+            a.step(T0, Input::PeerToken { robot: id, zid: format!("p{id}"), alive: true });
+        }
+        for k in 1..=3 {
+            a.step(at(k, 1), heartbeat(k));
+        }
+        a.step(at(3, 2), Input::CoordinatorToken { zid: "c".into(), alive: false });
+        let latest_intent = |out: &[Output]| {
+            out.iter().rev().find_map(|o| match o {
+                Output::Intent(m, _) => Some(m.clone()),
+                _ => None,
+            })
+        };
+        let mut mine = latest_intent(&a.step(at(4, 1), Input::Wake)).expect("a local intent at tick 4");
+        assert!(a.in_fallback());
+        let solves = |a: &Agent| a.stats().local_plans + a.stats().local_plan_failures;
+        let before = solves(&a);
+        let mut conflicts = 0;
+        for id in 1..=5u32 {
+            // A peer holding, since the tick before, on a cell the robot's intent goes through.
+            let Some(&cell) = mine.path.get(2) else { break };
+            let theirs = IntentMsg {
+                v: WIRE_VERSION,
+                robot: id,
+                start_tick: 3,
+                path: vec![cell, cell],
+                agent: format!("p{id}"),
+            };
+            conflicts += 1;
+            let out = a.step(at(4, 100 + u64::from(id)), Input::PeerIntent { msg: theirs, source: None });
+            if let Some(newer) = latest_intent(&out) {
+                mine = newer;
+            }
+        }
+        assert!(conflicts >= 2, "the robot's intents were too short to conflict twice");
+        assert_eq!(solves(&a) - before, 1, "one plan in tick 4");
+        a.step(at(5, 1), Input::Wake);
+        assert!(solves(&a) - before <= 2, "at most one more at tick 5");
     }
 }

@@ -17,9 +17,21 @@ use std::time::Duration;
 pub struct SentPlan {
     pub start_tick: u64,
     pub path: Vec<Pos>,
+    /// Sent while the robot was in fallback: it may take the plan at its start tick or, read
+    /// late, a tick later (see [`Robot::may_be_rejoining`]). Set by [`Fleet::record_plan`].
+    pub rejoin: bool,
 }
 
 impl SentPlan {
+    pub fn new(start_tick: u64, path: Vec<Pos>) -> Self {
+        SentPlan { start_tick, path, rejoin: false }
+    }
+
+    /// The first tick after the plan's end as a robot that took it a tick late follows it.
+    fn end_if_late(&self) -> u64 {
+        self.start_tick + self.path.len().saturating_sub(1) as u64 + 1
+    }
+
     /// The plan's cell at `tick`, if the plan covers it.
     pub fn cell_at(&self, tick: u64) -> Option<Pos> {
         let i = usize::try_from(tick.checked_sub(self.start_tick)?).ok()?;
@@ -93,20 +105,20 @@ impl Robot {
         cells
     }
 
-    /// In fallback, with a plan sent to it that it may have taken after its latest state and
-    /// would still follow at `tick`. An agent in fallback takes a plan at its start tick (or,
-    /// read late during that tick, from the next one on, shifted by one; its state of the next
-    /// tick then says `centralized`), so a robot whose latest state in fallback is of the plan's
-    /// start tick or earlier may be on the plan or holding, and the coordinator cannot tell
-    /// which until a later state says. Planning the next window from either guess alone let two
-    /// robots take one cell: one on its rejoin plan, the other on the next window's plan,
-    /// made with the first one predicted holding.
+    /// On a plan sent to it in fallback, or maybe on it, in a way its latest state does not
+    /// tell. An agent in fallback takes a plan at its start tick or, read late during that
+    /// tick, from the next one on, shifted by one (its state of the next tick then says
+    /// `centralized`). So a robot whose latest state in fallback is of the plan's start tick
+    /// or earlier may be on the plan or holding, and one whose state says it took the plan may
+    /// be on it a tick behind the plan's own timing until the plan has ended. Planning the next
+    /// window from either guess alone let two robots take one cell: one on its rejoin plan, the
+    /// other on the next window's plan, made with the first one predicted holding (or, taken
+    /// late, off its plan and so holding).
     pub fn may_be_rejoining(&self, tick: u64) -> bool {
-        self.mode == Mode::Fallback
-            && self.plans.iter().any(|p| {
-                let end = p.start_tick + p.path.len().saturating_sub(1) as u64 + 1;
-                self.tick <= p.start_tick && end >= tick
-            })
+        self.plans.iter().filter(|p| p.rejoin).any(|p| match self.mode {
+            Mode::Fallback => self.tick <= p.start_tick && p.end_if_late() >= tick,
+            Mode::Centralized | Mode::Arrived => self.tick < p.end_if_late(),
+        })
     }
 
     /// Where the robot will be at `tick` (>= its latest state's tick).
@@ -314,7 +326,8 @@ impl Fleet {
     /// enough to check it is on track and to know where it may have gone when it stops).
     pub fn record_plan(&mut self, id: u32, plan: SentPlan) {
         if let Some(robot) = self.robots.get_mut(&id) {
-            robot.plans.push_back(plan);
+            let rejoin = robot.mode == Mode::Fallback;
+            robot.plans.push_back(SentPlan { rejoin, ..plan });
             while robot.plans.len() > 3 {
                 robot.plans.pop_front();
             }
@@ -379,7 +392,7 @@ mod tests {
             .unwrap();
         assert_eq!(f.get(0).unwrap().predicted(8), Pos::new(0, 0), "no plan: waits");
         let path = vec![Pos::new(0, 0), Pos::new(1, 0), Pos::new(2, 0)];
-        f.record_plan(0, SentPlan { start_tick: 5, path });
+        f.record_plan(0, SentPlan::new(5, path));
         assert_eq!(f.get(0).unwrap().predicted(6), Pos::new(1, 0));
         assert_eq!(f.get(0).unwrap().predicted(9), Pos::new(2, 0), "waits at the plan's end");
         // Off track (it did not move at tick 6): predicted to stay.
@@ -418,7 +431,7 @@ mod tests {
         assert!(!f.get(0).unwrap().may_be_rejoining(8), "nothing sent: it holds");
         // A rejoin plan for ticks 7..=9 is sent.
         let path = vec![Pos::new(0, 0), Pos::new(1, 0), Pos::new(2, 0)];
-        f.record_plan(0, SentPlan { start_tick: 7, path });
+        f.record_plan(0, SentPlan::new(7, path));
         let robot = f.get(0).unwrap();
         assert!(robot.may_be_rejoining(8) && robot.may_be_rejoining(10), "taken late, it ends at 10");
         assert!(!robot.may_be_rejoining(11));
@@ -426,6 +439,36 @@ mod tests {
         // Its state of tick 8, still in fallback: it did not take the plan.
         f.observe_state(&fallback(8), Encoding::Bincode, now, &grid, &d).unwrap();
         assert!(!f.get(0).unwrap().may_be_rejoining(9));
+    }
+
+    /// Read late, a rejoin plan is followed a tick behind its own timing: the robot's state
+    /// says it took the plan but stands a cell short of it, which reads as off its plan (so
+    /// holding) while it goes on. Until a state of the plan's late end, it may be anywhere on it.
+    #[test]
+    fn a_rejoin_plan_taken_a_tick_late_keeps_the_robot_uncertain_until_the_plan_has_ended() {
+        let grid = Grid::open(4, 4);
+        let d = DistanceCache::new();
+        let mut f = Fleet::new([0], Duration::from_secs(1));
+        f.set_token(0, "z", true).unwrap();
+        let now = Duration::from_secs(100);
+        let at = |tick, x| state(0, tick, Pos::new(x, 0), Mode::Centralized);
+        f.observe_state(&state(0, 6, Pos::new(0, 0), Mode::Fallback), Encoding::Bincode, now, &grid, &d)
+            .unwrap();
+        f.record_plan(0, SentPlan::new(7, vec![Pos::new(0, 0), Pos::new(1, 0), Pos::new(2, 0)]));
+        // Taken late: at tick 8 it is on the plan's cell of tick 7.
+        f.observe_state(&at(8, 0), Encoding::Bincode, now, &grid, &d).unwrap();
+        let robot = f.get(0).unwrap();
+        assert_eq!(robot.predicted(9), Pos::new(0, 0), "off its plan by the plan's timing");
+        assert!(robot.may_be_rejoining(9), "but it may go on");
+        assert!(robot.possible_cells().contains(&Pos::new(2, 0)));
+        f.observe_state(&at(9, 1), Encoding::Bincode, now, &grid, &d).unwrap();
+        assert!(f.get(0).unwrap().may_be_rejoining(10));
+        f.observe_state(&at(10, 2), Encoding::Bincode, now, &grid, &d).unwrap();
+        assert!(!f.get(0).unwrap().may_be_rejoining(11), "its state of the late end says where it is");
+        // A plan sent while it follows the coordinator is no rejoin plan.
+        f.record_plan(0, SentPlan::new(11, vec![Pos::new(2, 0), Pos::new(3, 0)]));
+        f.observe_state(&at(11, 2), Encoding::Bincode, now, &grid, &d).unwrap();
+        assert!(!f.get(0).unwrap().may_be_rejoining(12));
     }
 
     #[test]
@@ -438,8 +481,8 @@ mod tests {
         f.observe_state(&state(0, 5, Pos::new(0, 0), Mode::Centralized), Encoding::Bincode, now, &grid, &d)
             .unwrap();
         let path = vec![Pos::new(0, 0), Pos::new(1, 0), Pos::new(2, 0)];
-        f.record_plan(0, SentPlan { start_tick: 4, path: vec![Pos::new(0, 1), Pos::new(0, 0)] });
-        f.record_plan(0, SentPlan { start_tick: 5, path });
+        f.record_plan(0, SentPlan::new(4, vec![Pos::new(0, 1), Pos::new(0, 0)]));
+        f.record_plan(0, SentPlan::new(5, path));
         let cells = f.get(0).unwrap().possible_cells();
         assert_eq!(cells, [Pos::new(0, 0), Pos::new(1, 0), Pos::new(2, 0)], "not the cell before its state");
         // Its token went at tick 6: by then it had stopped, at most one cell on.

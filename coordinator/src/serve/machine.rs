@@ -779,7 +779,7 @@ impl Coordinator {
             };
             self.stats.messages_sent += 1;
             self.out.push(Output::Send { msg, encoding });
-            self.fleet.record_plan(robot.id, SentPlan { start_tick: job.start_tick, path: sent });
+            self.fleet.record_plan(robot.id, SentPlan::new(job.start_tick, sent));
         }
         self.stats.windows_planned += 1;
         self.log(
