@@ -51,6 +51,9 @@ pub struct Report {
     /// CPU priority was, as `nice -n`.
     #[serde(default)]
     pub fleet_nice: i32,
+    /// The same for the coordinator.
+    #[serde(default)]
+    pub coordinator_nice: i32,
     /// What the `forge` fault's stranger sent and read, when that fault was injected.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub stranger: Option<crate::stranger::StrangerReport>,
@@ -267,6 +270,7 @@ pub fn compute(inputs: &ReportInputs) -> Report {
         secure: false,
         topology: String::new(),
         fleet_nice: 0,
+        coordinator_nice: 0,
         stranger: None,
         trajectories: TrajectoriesReport::default(),
         processes: ProcessesReport::default(),
@@ -568,8 +572,14 @@ impl Report {
         if !self.topology.is_empty() {
             rows.push(("topology", self.topology.clone()));
         }
-        if self.fleet_nice != 0 {
-            rows.push(("fleet priority", format!("nice {} below the runner's", self.fleet_nice)));
+        if self.fleet_nice != 0 || self.coordinator_nice != 0 {
+            rows.push((
+                "fleet priority",
+                format!(
+                    "agents nice {}, coordinator nice {} below the runner's",
+                    self.fleet_nice, self.coordinator_nice
+                ),
+            ));
         }
         if self.secure {
             rows.push(("secured", "mutual TLS + access control".to_string()));
@@ -741,6 +751,7 @@ mod tests {
             "secure",
             "topology",
             "fleet_nice",
+            "coordinator_nice",
             "trajectories",
             "agent_processes",
             "agents_per_process",

@@ -76,6 +76,8 @@ pub struct RunOptions {
     /// How much lower than the runner's the fleet processes' CPU priority is (`nice -n`;
     /// default [`DEFAULT_FLEET_NICE`]).
     pub fleet_nice: Option<i32>,
+    /// The same for the coordinator (default [`DEFAULT_COORDINATOR_NICE`]).
+    pub coordinator_nice: Option<i32>,
 }
 
 /// Default tick length when neither the flags nor the scenario give one.
@@ -85,6 +87,12 @@ pub const DEFAULT_TICK_MS: u64 = 100;
 /// up every message of the fleet, and a starved recorder mis-measures the run and applies its
 /// faults late. On a real deployment the router has a host of its own.
 pub const DEFAULT_FLEET_NICE: i32 = 10;
+/// Default priority gap between the runner and the coordinator: none. The whole fleet waits
+/// on the coordinator's windows, heartbeats and state relay; a starved coordinator plans from
+/// states ticks old, which its robots cannot follow, and at a hundred processes the fleet
+/// crawled (37 of 100 robots arrived after a restart at the agents' priority, 100 of 100 in
+/// each of four seeds at the runner's). On a real deployment it has a host of its own.
+pub const DEFAULT_COORDINATOR_NICE: i32 = 0;
 /// Default tick limit.
 pub const DEFAULT_MAX_TICKS: u64 = 400;
 /// How long the fleet may take to reach tick 0.
@@ -109,8 +117,10 @@ pub struct Settings {
     pub topology: Topology,
     /// The injected network impairment every fleet process applies to what it receives.
     pub impairment: Impairment,
-    /// `--nice` of every fleet process.
+    /// `--nice` of every agent process.
     pub fleet_nice: i32,
+    /// `--nice` of the coordinator.
+    pub coordinator_nice: i32,
 }
 
 impl Settings {
@@ -140,6 +150,7 @@ impl Settings {
                 loss: opts.net_loss.or(run.net_loss).unwrap_or(0.0),
             },
             fleet_nice: opts.fleet_nice.unwrap_or(DEFAULT_FLEET_NICE),
+            coordinator_nice: opts.coordinator_nice.unwrap_or(DEFAULT_COORDINATOR_NICE),
         }
     }
 }
@@ -385,16 +396,16 @@ impl Fleet {
         }
     }
 
-    /// `--net-delay-ms` and `--net-loss` for every fleet process when the run injects them (each
-    /// process seeds its draws from the run's `--seed` and its robot id).
-    /// The fleet process's priority below the runner's.
-    fn priority_args(&self) -> Vec<String> {
-        match self.settings.fleet_nice {
+    /// `--nice N` for a fleet process `nice` below the runner's priority.
+    fn priority_args(nice: i32) -> Vec<String> {
+        match nice {
             0 => Vec::new(),
             n => vec!["--nice".into(), n.to_string()],
         }
     }
 
+    /// `--net-delay-ms` and `--net-loss` for every fleet process when the run injects them (each
+    /// process seeds its draws from the run's `--seed` and its robot id).
     fn impairment_args(&self) -> Vec<String> {
         let imp = &self.settings.impairment;
         if imp.is_none() {
@@ -439,7 +450,7 @@ impl Fleet {
         ]);
         args.extend(self.network_ref().coordinator_args());
         args.extend(self.impairment_args());
-        args.extend(self.priority_args());
+        args.extend(Self::priority_args(self.settings.coordinator_nice));
         args.extend(self.secure_args(&Member::Coordinator));
         if let Some(lead) = self.settings.lead_ms {
             args.extend(["--lead-ms".into(), lead.to_string()]);
@@ -507,7 +518,7 @@ impl Fleet {
         }
         args.extend(self.network_ref().agent_args());
         args.extend(self.impairment_args());
-        args.extend(self.priority_args());
+        args.extend(Self::priority_args(self.settings.fleet_nice));
         if let Some(silence) = self.settings.silence_ms {
             args.extend(["--silence-ms".into(), silence.to_string()]);
         }
@@ -899,6 +910,7 @@ fn finish(
     report.traffic.region_size = settings.region_size;
     report.topology = settings.topology.to_string();
     report.fleet_nice = settings.fleet_nice;
+    report.coordinator_nice = settings.coordinator_nice;
     let imp = settings.impairment;
     report.network = report::NetworkReport {
         delay_ms: imp.delay_ms,

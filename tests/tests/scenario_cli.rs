@@ -55,6 +55,7 @@ fn a_scenario_file_with_a_kill_fault_runs_end_to_end() {
             "agents_per_process",
             "arrived",
             "conflicts",
+            "coordinator_nice",
             "fallback",
             "fleet_nice",
             "freezes",
@@ -75,6 +76,7 @@ fn a_scenario_file_with_a_kill_fault_runs_end_to_end() {
     );
     assert_eq!(json["success"], true);
     assert_eq!(json["fleet_nice"], qfleet_tests::runner::DEFAULT_FLEET_NICE);
+    assert_eq!(json["coordinator_nice"], qfleet_tests::runner::DEFAULT_COORDINATOR_NICE);
     assert_eq!(json["fallback"]["agents_switched"], 4);
     assert!(json["fallback"]["detection_ms_max"].as_f64().is_some());
     for key in ["centralized", "fallback"] {

@@ -188,6 +188,15 @@ pub fn agents_hold_out(tick: Duration) -> Duration {
     let silence = tick * 3;
     silence + (silence * 3).min(Duration::from_secs(2))
 }
+
+/// The most of a tick one window's planning may take (its deadline is the earlier of this and
+/// the time it must be published by). The QUBO anneals until its deadline, so the window time
+/// followed the publish deadline, up to most of a tick; a cap well under half a tick leaves
+/// room for a planning thread that starts late on a loaded machine.
+pub fn planning_budget(tick: Duration) -> Duration {
+    tick * 3 / 10
+}
+
 /// The search budget of that whole plan (LaCAM nodes; a node budget, not a time limit, so the
 /// same inputs give the same plan).
 pub const ROUTE_NODES: usize = 50_000;
@@ -543,7 +552,7 @@ impl Coordinator {
                 return None;
             }
         }
-        let job = self.build_job(now, next, deadline);
+        let job = self.build_job(now, next, deadline.min(now + planning_budget(self.settings.tick)));
         if job.robots.iter().all(|r| r.pos == r.goal) {
             // Nobody needs to move: look again next tick.
             self.next = Some(NextWindow { start_tick: next.start_tick + 1, ..next });
@@ -999,5 +1008,31 @@ mod tests {
         c.step(first + ms(260), Input::Wake);
         assert!(c.next.is_some(), "the whole fleet is in: planning");
         assert_eq!(c.fleet.active(first + ms(260)).count(), 3);
+    }
+
+    /// A window's planning gets at most [`planning_budget`] from its start, even when its
+    /// publish deadline is further off (a fresh start leaves the first window most of a second).
+    #[test]
+    fn a_window_is_planned_within_its_budget_not_up_to_its_publish_deadline() {
+        let mut c = coordinator(2);
+        for id in 0..2 {
+            c.step(T0, Input::Token { robot: id, zid: format!("a{id}"), alive: true });
+        }
+        let mut jobs = Vec::new();
+        for now in (0..40).map(|k| T0 + Duration::from_millis(10 * k)) {
+            let mut out = c.step(now, state(0, 0, [0, 0], "a0"));
+            out.extend(c.step(now, state(1, 0, [0, 1], "a1")));
+            jobs.extend(out.into_iter().filter_map(|o| match o {
+                Output::Plan(job) => Some((now, job)),
+                _ => None,
+            }));
+            if !jobs.is_empty() {
+                break;
+            }
+        }
+        let (asked, job) = jobs.first().expect("a window to plan");
+        let publish_by = c.clock.expect("running").start_of(job.start_tick) - c.settings.lead;
+        assert!(publish_by > *asked + planning_budget(TICK), "the publish deadline is further off");
+        assert_eq!(job.deadline, *asked + planning_budget(TICK));
     }
 }

@@ -114,12 +114,17 @@ struct FleetArgs {
     /// (`[run] region_size`; 0: off; default 4).
     #[arg(long)]
     region_size: Option<u32>,
-    /// CPU priority of the fleet below this runner's, as `nice -n N` (0-19; 0: the same;
+    /// CPU priority of the agents below this runner's, as `nice -n N` (0-19; 0: the same;
     /// default 10). The runner hosts the router of the router topology and the recorder that
     /// measures the run: with a hundred fleet processes on a few cores, a router at the same
     /// priority is starved and holds up every message of the fleet.
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(i32).range(0..=19))]
     fleet_nice: Option<i32>,
+    /// CPU priority of the coordinator below this runner's, as `nice -n N` (0-19; default 0).
+    /// Above the agents' it stands in for a coordinator on a host of its own, which a real
+    /// deployment gives the one process the whole fleet waits for.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(i32).range(0..=19))]
+    coordinator_nice: Option<i32>,
 }
 
 #[derive(Args)]
@@ -235,6 +240,7 @@ fn options(fleet: FleetArgs) -> RunOptions {
         agents_per_process: fleet.agents_per_process.and_then(|k| usize::try_from(k).ok()),
         region_size: fleet.region_size,
         fleet_nice: fleet.fleet_nice,
+        coordinator_nice: fleet.coordinator_nice,
         ..RunOptions::default()
     }
 }
