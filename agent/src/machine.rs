@@ -1015,6 +1015,15 @@ impl Agent {
         }
     }
 
+    /// The coordinator's word of tick `tick`, read late, moves its last heartbeat up to the start
+    /// of that tick at most.
+    fn heard_from_coordinator_at(&mut self, tick: u64) {
+        if let Some(clock) = self.clock {
+            let sent = clock.start_of(tick);
+            self.last_heartbeat = Some(self.last_heartbeat.map_or(sent, |hb| hb.max(sent)));
+        }
+    }
+
     /// A heartbeat came within the last two ticks (as of the last wake-up).
     fn heartbeat_fresh(&self) -> bool {
         match (self.last_heartbeat, self.clock, self.last_tick) {
@@ -1126,7 +1135,17 @@ impl Agent {
             ClockEvidence::Taken | ClockEvidence::Late => {}
             ClockEvidence::Stale => {
                 self.stats.stale_heartbeats += 1;
-                self.log(Level::Debug, format!("heartbeat tick {} read too late to count", hb.tick));
+                self.log(
+                    Level::Debug,
+                    format!("heartbeat tick {} read late: counted from its tick", hb.tick),
+                );
+                // Too late to say anything of the clock or to count as fresh, it still shows the
+                // coordinator at work when it was sent: the silence counts from then. Dropped,
+                // an agent that read every heartbeat a few hundred ms late (a starved process,
+                // a backed-up router) fell back while the coordinator worked.
+                if !new_epoch && self.coordinator.as_deref() == Some(hb.coordinator.as_str()) {
+                    self.heard_from_coordinator_at(hb.tick);
+                }
                 return;
             }
             ClockEvidence::Ahead => {
@@ -1524,6 +1543,25 @@ mod tests {
         assert_eq!(a.stats().clock_resyncs, 1);
         a.step(at(46, 2), Input::Wake);
         assert_eq!(a.last_tick(), Some(49), "ticks 47 and 48 are skipped, not made up");
+    }
+
+    /// Heartbeats that all come half a second late (more than the silence, less than silence and
+    /// grace) keep the robot with the coordinator; once they stop, it falls back.
+    #[test]
+    fn heartbeats_read_too_late_to_count_as_fresh_still_show_the_coordinator_at_work() {
+        let mut a = led_for(4);
+        for k in 5..=40 {
+            let read = at(k + 5, 1);
+            a.step(read, Input::Wake);
+            a.step(read, heartbeat(k));
+        }
+        assert!(a.stats().stale_heartbeats > 30, "each one is read too late to be fresh");
+        assert!(!a.in_fallback(), "half a second behind is not silence");
+        let limit = a.settings().silence + a.settings().grace();
+        a.step(at(40, 0) + limit - TICK, Input::Wake);
+        assert!(!a.in_fallback(), "the silence counts from the last heartbeat's tick");
+        a.step(at(40, 0) + limit + TICK, Input::Wake);
+        assert!(a.in_fallback(), "the last word, of tick 40, is now older than the silence allows");
     }
 
     #[test]
