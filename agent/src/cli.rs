@@ -347,7 +347,7 @@ fn run(args: Args) -> Result<(), String> {
         let shared = io::declare_shared(&session, &keys, regions, time, everyone)
             .await
             .map_err(|e| format!("cannot subscribe to the coordinator and the peers: {e}"))?;
-        let region_hub = io::RegionHub::new(&session, &keys, time);
+        let region_hub = io::RegionHub::new(&session, &keys, time, robots.len());
         let grid = match grid {
             Some(g) => g,
             None => {

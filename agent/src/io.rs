@@ -93,6 +93,15 @@ async fn shared_subscriber<T: WireMessage + 'static>(
         .await
 }
 
+/// A region key's sample as the machine's input: an intent or a state, told apart by the key.
+fn decode_traffic(s: &Sample, keys: &FleetKeys) -> Input {
+    if keys.is_intent(s.key_expr().as_str()) {
+        decode_input::<IntentMsg>(s, keys, |msg| Input::PeerIntent { msg, source: None }, |m| Some(m.robot))
+    } else {
+        decode_input::<StateMsg>(s, keys, |msg| Input::PeerState { msg, source: None }, |m| Some(m.robot))
+    }
+}
+
 /// One subscriber for a region's states and intents (told apart by their keys), heard by the
 /// robots of the process in `listeners`.
 async fn region_subscriber(
@@ -107,22 +116,30 @@ async fn region_subscriber(
         .declare_subscriber(keys.region_traffic(region))
         .callback(move |s: Sample| {
             let at = time.now();
-            let input = if k.is_intent(s.key_expr().as_str()) {
-                decode_input::<IntentMsg>(
-                    &s,
-                    &k,
-                    |msg| Input::PeerIntent { msg, source: None },
-                    |m| Some(m.robot),
-                )
-            } else {
-                decode_input::<StateMsg>(
-                    &s,
-                    &k,
-                    |msg| Input::PeerState { msg, source: None },
-                    |m| Some(m.robot),
-                )
-            };
+            let input = decode_traffic(&s, &k);
             fan_out(&listeners.read().unwrap_or_else(PoisonError::into_inner), at, &input);
+        })
+        .await
+}
+
+/// One subscriber on every region's traffic, each sample sent to the robots listening to its
+/// region in `by_region` (decoded only when one does).
+async fn whole_subscriber(
+    session: &Session,
+    keys: &FleetKeys,
+    time: Timebase,
+    by_region: Arc<RwLock<BTreeMap<Region, Listeners>>>,
+) -> zenoh::Result<zenoh::pubsub::Subscriber<()>> {
+    let k = keys.clone();
+    session
+        .declare_subscriber(keys.all_region_traffic())
+        .callback(move |s: Sample| {
+            let at = time.now();
+            let Some(region) = k.traffic_region(s.key_expr().as_str()) else { return };
+            let by_region = by_region.read().unwrap_or_else(PoisonError::into_inner);
+            if let Some(listeners) = by_region.get(&region) {
+                fan_out(listeners, at, &decode_traffic(&s, &k));
+            }
         })
         .await
 }
@@ -130,26 +147,52 @@ async fn region_subscriber(
 /// A declared region subscriber and the robots of the process that listen to it.
 type RegionEntry = (zenoh::pubsub::Subscriber<()>, Arc<RwLock<Listeners>>);
 
-/// The region subscriptions of one process, shared by its robots: one Zenoh subscriber per
-/// region however many of the process's robots listen to it, each sample decoded once.
+/// From this many robots a process takes every region's traffic on one subscription
+/// ([`RegionHub::new`]).
+pub const WHOLE_TRAFFIC_FROM_ROBOTS: usize = 8;
+
+/// How a [`RegionHub`] subscribes.
+enum Subscribing {
+    /// One subscriber per region some robot of the process listens to.
+    PerRegion(BTreeMap<Region, RegionEntry>),
+    /// One subscriber on every region's traffic (declared on first use), dispatched by region.
+    Whole {
+        subscriber: Option<zenoh::pubsub::Subscriber<()>>,
+        by_region: Arc<RwLock<BTreeMap<Region, Listeners>>>,
+    },
+}
+
+/// The region subscriptions of one process, shared by its robots: each sample decoded once,
+/// however many of the process's robots listen to its region.
 ///
 /// Zenoh checks every sample a session receives against each of the session's subscribers, so
 /// a process of 50 robots that each declared their own nine regions paid 450 key matches per
-/// sample, and the CPU that took made its robots late.
+/// sample, and the CPU that took made its robots late. One subscriber per region, shared, still
+/// left a 50-robot process on a large map with hundreds of region subscribers, about a quarter
+/// of its CPU in Zenoh's key matching; from [`WHOLE_TRAFFIC_FROM_ROBOTS`] robots a process
+/// takes every region's traffic on one subscriber and sends each sample on by its region
+/// itself. Its robots' areas cover much of the map anyway; a process of a few robots keeps
+/// hearing only its neighbourhood.
 pub struct RegionHub {
     session: Session,
     keys: FleetKeys,
     time: Timebase,
-    regions: tokio::sync::Mutex<BTreeMap<Region, RegionEntry>>,
+    regions: tokio::sync::Mutex<Subscribing>,
 }
 
 impl RegionHub {
-    pub fn new(session: &Session, keys: &FleetKeys, time: Timebase) -> Arc<Self> {
+    /// The hub of a process that runs `robots` robots.
+    pub fn new(session: &Session, keys: &FleetKeys, time: Timebase, robots: usize) -> Arc<Self> {
+        let subscribing = if robots >= WHOLE_TRAFFIC_FROM_ROBOTS {
+            Subscribing::Whole { subscriber: None, by_region: Arc::default() }
+        } else {
+            Subscribing::PerRegion(BTreeMap::new())
+        };
         Arc::new(RegionHub {
             session: session.clone(),
             keys: keys.clone(),
             time,
-            regions: tokio::sync::Mutex::new(BTreeMap::new()),
+            regions: tokio::sync::Mutex::new(subscribing),
         })
     }
 
@@ -158,6 +201,39 @@ impl RegionHub {
     /// throughout; a region no robot listens to any more is undeclared.
     async fn set(&self, robot: u32, tx: &UnboundedSender<Event>, area: &[Region]) -> zenoh::Result<()> {
         let mut regions = self.regions.lock().await;
+        match &mut *regions {
+            Subscribing::PerRegion(regions) => self.set_per_region(regions, robot, tx, area).await,
+            Subscribing::Whole { subscriber, by_region } => {
+                if subscriber.is_none() {
+                    *subscriber = Some(
+                        whole_subscriber(&self.session, &self.keys, self.time, by_region.clone()).await?,
+                    );
+                }
+                let mut by_region = by_region.write().unwrap_or_else(PoisonError::into_inner);
+                for &region in area {
+                    let listeners = by_region.entry(region).or_default();
+                    if !listeners.iter().any(|(id, _)| *id == robot) {
+                        listeners.push((robot, tx.clone()));
+                    }
+                }
+                by_region.retain(|region, listeners| {
+                    if !area.contains(region) {
+                        listeners.retain(|(id, _)| *id != robot);
+                    }
+                    !listeners.is_empty()
+                });
+                Ok(())
+            }
+        }
+    }
+
+    async fn set_per_region(
+        &self,
+        regions: &mut BTreeMap<Region, RegionEntry>,
+        robot: u32,
+        tx: &UnboundedSender<Event>,
+        area: &[Region],
+    ) -> zenoh::Result<()> {
         for &region in area {
             if let Some((_, listeners)) = regions.get(&region) {
                 let mut listeners = listeners.write().unwrap_or_else(PoisonError::into_inner);
@@ -180,6 +256,19 @@ impl RegionHub {
             !listeners.is_empty()
         });
         Ok(())
+    }
+
+    /// The regions some robot of the process listens to, and how many Zenoh subscribers the
+    /// hub holds for them.
+    #[cfg(test)]
+    async fn listened(&self) -> (Vec<Region>, usize) {
+        match &*self.regions.lock().await {
+            Subscribing::PerRegion(regions) => (regions.keys().copied().collect(), regions.len()),
+            Subscribing::Whole { subscriber, by_region } => {
+                let by_region = by_region.read().unwrap_or_else(PoisonError::into_inner);
+                (by_region.keys().copied().collect(), usize::from(subscriber.is_some()))
+            }
+        }
     }
 }
 
@@ -375,22 +464,26 @@ mod tests {
         robots
     }
 
-    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-    async fn a_region_is_heard_by_the_robots_that_listen_to_it_and_left_when_none_does() {
+    /// Robots 1 and 2 of one process listen to regions and move on; what each hears, and the
+    /// hub's subscribers, for a process of `robots` robots.
+    async fn regions_heard(robots: usize) -> Vec<usize> {
         // A lone peer on an ephemeral loopback port, linked to nothing: its own puts reach its
         // own subscribers.
         let args = ZenohArgs { listen: vec!["tcp/127.0.0.1:0".into()], ..ZenohArgs::default() };
         let session = qfleet_net::config::open(&args, Role::Coordinator).await.unwrap();
         let keys = FleetKeys::new("hub-test");
-        let hub = RegionHub::new(&session, &keys, Timebase::new());
+        let hub = RegionHub::new(&session, &keys, Timebase::new(), robots);
         let (a_tx, mut a_rx) = tokio::sync::mpsc::unbounded_channel();
         let (b_tx, mut b_rx) = tokio::sync::mpsc::unbounded_channel();
         let mut a = AreaSubscriptions::new(hub.clone(), 1, a_tx);
         let mut b = AreaSubscriptions::new(hub.clone(), 2, b_tx);
         let (r1, r2, r3) = (Region { rx: 0, ry: 0 }, Region { rx: 1, ry: 0 }, Region { rx: 2, ry: 0 });
+        let mut subscribers = Vec::new();
         a.set(&[r1, r2]).await.unwrap();
         b.set(&[r2]).await.unwrap();
-        assert_eq!(hub.regions.lock().await.len(), 2, "one subscriber per region, not per robot");
+        let (listened, subs) = hub.listened().await;
+        assert_eq!(listened, [r1, r2]);
+        subscribers.push(subs);
         let put = |robot: u32, region| {
             let (session, key) = (session.clone(), keys.state_in(robot, region));
             async move {
@@ -403,12 +496,25 @@ mod tests {
         assert_eq!(heard(&mut b_rx).await, [8]);
         // Robot 1 moves on: r1 has no listener left and goes; r2 keeps robot 2.
         a.set(&[r3]).await.unwrap();
-        assert_eq!(hub.regions.lock().await.keys().copied().collect::<Vec<_>>(), [r2, r3]);
+        let (listened, subs) = hub.listened().await;
+        assert_eq!(listened, [r2, r3]);
+        subscribers.push(subs);
         put(7, r1).await;
         put(8, r2).await;
         put(9, r3).await;
         assert_eq!(heard(&mut a_rx).await, [9]);
         assert_eq!(heard(&mut b_rx).await, [8]);
         let _ = session.close().await;
+        subscribers
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_region_is_heard_by_the_robots_that_listen_to_it_and_left_when_none_does() {
+        assert_eq!(regions_heard(2).await, [2, 2], "one subscriber per region, not per robot");
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_process_of_many_robots_hears_the_same_on_one_subscriber() {
+        assert_eq!(regions_heard(WHOLE_TRAFFIC_FROM_ROBOTS).await, [1, 1]);
     }
 }

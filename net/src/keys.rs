@@ -103,6 +103,24 @@ impl FleetKeys {
         format!("{}/robot/*/*/{region}", self.prefix)
     }
 
+    /// `robot/*/*/*`: every region's states and intents, on one subscription (a process of many
+    /// robots, which would otherwise declare about as many region subscriptions as there are
+    /// regions).
+    pub fn all_region_traffic(&self) -> String {
+        format!("{}/robot/*/*/*", self.prefix)
+    }
+
+    /// The region a key of [`Self::all_region_traffic`] names (its last chunk), if it is one.
+    pub fn traffic_region(&self, key: &str) -> Option<Region> {
+        let rest = key.strip_prefix(&self.prefix)?.strip_prefix("/robot/")?;
+        let mut chunks = rest.split('/');
+        let (_id, _kind, region) = (chunks.next()?, chunks.next()?, chunks.next()?);
+        if chunks.next().is_some() {
+            return None;
+        }
+        Region::parse(region)
+    }
+
     /// Whether `key` is an intent key (`robot/{id}/intent` or `robot/{id}/intent/{r}`).
     pub fn is_intent(&self, key: &str) -> bool {
         self.robot_key_tail(key, "intent").is_some_and(|t| t.is_empty() || t.starts_with('/'))
@@ -265,5 +283,17 @@ mod tests {
         assert_eq!(k.robot_id(&k.intent_in(4, r)), Some(4));
         assert!(k.is_intent(&k.intent_in(4, r)) && k.is_intent(&k.intent(4)));
         assert!(!k.is_intent(&k.state_in(4, r)) && !k.is_intent("qfleet/demo/robot/4/intents"));
+        // Every region's traffic at once, and nothing else a robot key carries.
+        let whole = ke(k.all_region_traffic());
+        for key in [k.state_in(4, r), k.intent_in(4, other)] {
+            assert!(whole.includes(&ke(key.clone())), "{key}");
+            assert!(region.includes(&ke(key.clone())) == (k.traffic_region(&key) == Some(r)), "{key}");
+        }
+        for key in [k.state(4), k.intent(4), k.plan(4), k.robot_alive(4, "ff")] {
+            assert!(!whole.intersects(&ke(key.clone())), "{key}");
+            assert_eq!(k.traffic_region(&key), None, "{key}");
+        }
+        assert_eq!(k.traffic_region("qfleet/demo/robot/4/state/1_0/x"), None);
+        assert_eq!(k.traffic_region("qfleet/other/robot/4/state/1_0"), None);
     }
 }
