@@ -74,20 +74,24 @@ fn twelve_robots_in_three_processes_ride_out_a_coordinator_restart() {
     assert!(outcome.unapplied.is_empty(), "the run ended before the restart: {:?}", outcome.unapplied);
 }
 
+/// Processes of [`WHOLE_TRAFFIC_FROM_ROBOTS`] robots, which take every region's traffic on one
+/// subscriber and dispatch it themselves, the restarted one too.
 #[test]
 fn restarting_one_robot_restarts_its_whole_process() {
+    let k = qfleet_agent::io::WHOLE_TRAFFIC_FROM_ROBOTS;
     let faults = vec![FaultSection { action: FaultAction::RestartAgent(5), tick: 4 }];
-    let (outcome, _dir) = run(&random_32(8), 4, faults);
-    assert_clean_finish(&outcome, 8);
+    let (outcome, _dir) = run(&random_32(2 * k), k, faults);
+    assert_clean_finish(&outcome, 2 * k);
     let r = &outcome.report;
     assert_eq!(r.processes.agent_processes, 2, "{r:?}");
     assert_eq!(r.processes.process_faults.len(), 1, "{r:?}");
+    let first: Vec<u32> = (0..k as u32).collect();
     assert_eq!(
         (r.processes.process_faults[0].robot, r.processes.process_faults[0].stopped.clone()),
-        (5, vec![4, 5, 6, 7])
+        (5, first)
     );
     // The restarted process wrote its robots' stats under the restart's own names.
-    for id in 4..8 {
+    for id in 0..k {
         assert!(outcome.work_dir.join(format!("agent-{id}-1.stats.json")).is_file(), "robot {id}");
     }
 }
