@@ -1129,6 +1129,8 @@ impl Agent {
         }
         let origin = Clock::origin_from(now, hb.tick, self.settings.tick);
         let new_epoch = self.epoch != Some(hb.epoch);
+        // The word of the coordinator this agent already follows, in its epoch.
+        let followed = !new_epoch && self.coordinator.as_deref() == Some(hb.coordinator.as_str());
         match self.observe_clock(origin, hb.epoch, new_epoch) {
             // One read late (delayed on the way, or by a starved agent) shows the coordinator
             // at work, and says nothing about the clock.
@@ -1143,7 +1145,7 @@ impl Agent {
                 // coordinator at work when it was sent: the silence counts from then. Dropped,
                 // an agent that read every heartbeat a few hundred ms late (a starved process,
                 // a backed-up router) fell back while the coordinator worked.
-                if !new_epoch && self.coordinator.as_deref() == Some(hb.coordinator.as_str()) {
+                if followed {
                     self.heard_from_coordinator_at(hb.tick);
                 }
                 return;
@@ -1158,7 +1160,7 @@ impl Agent {
                 // whatever the clock says, so it does not count as silent while the clock
                 // re-syncs (under load, a clock taken from a late heartbeat made every on-time
                 // heartbeat after it look early, and the robot fell back with no fault).
-                if !new_epoch && self.coordinator.as_deref() == Some(hb.coordinator.as_str()) {
+                if followed {
                     self.last_heartbeat = Some(now);
                     self.last_heard = Some(now);
                 }
