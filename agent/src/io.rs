@@ -144,6 +144,19 @@ async fn whole_subscriber(
         .await
 }
 
+/// Robot `robot` (inbox `tx`) among a region's listeners, once.
+fn join(listeners: &mut Listeners, robot: u32, tx: &UnboundedSender<Event>) {
+    if !listeners.iter().any(|(id, _)| *id == robot) {
+        listeners.push((robot, tx.clone()));
+    }
+}
+
+/// Robot `robot` no longer among a region's listeners; true while others still listen.
+fn leave(listeners: &mut Listeners, robot: u32) -> bool {
+    listeners.retain(|(id, _)| *id != robot);
+    !listeners.is_empty()
+}
+
 /// A declared region subscriber and the robots of the process that listen to it.
 type RegionEntry = (zenoh::pubsub::Subscriber<()>, Arc<RwLock<Listeners>>);
 
@@ -211,17 +224,9 @@ impl RegionHub {
                 }
                 let mut by_region = by_region.write().unwrap_or_else(PoisonError::into_inner);
                 for &region in area {
-                    let listeners = by_region.entry(region).or_default();
-                    if !listeners.iter().any(|(id, _)| *id == robot) {
-                        listeners.push((robot, tx.clone()));
-                    }
+                    join(by_region.entry(region).or_default(), robot, tx);
                 }
-                by_region.retain(|region, listeners| {
-                    if !area.contains(region) {
-                        listeners.retain(|(id, _)| *id != robot);
-                    }
-                    !listeners.is_empty()
-                });
+                by_region.retain(|region, listeners| area.contains(region) || leave(listeners, robot));
                 Ok(())
             }
         }
@@ -236,10 +241,7 @@ impl RegionHub {
     ) -> zenoh::Result<()> {
         for &region in area {
             if let Some((_, listeners)) = regions.get(&region) {
-                let mut listeners = listeners.write().unwrap_or_else(PoisonError::into_inner);
-                if !listeners.iter().any(|(id, _)| *id == robot) {
-                    listeners.push((robot, tx.clone()));
-                }
+                join(&mut listeners.write().unwrap_or_else(PoisonError::into_inner), robot, tx);
                 continue;
             }
             let listeners = Arc::new(RwLock::new(vec![(robot, tx.clone())]));
@@ -248,12 +250,8 @@ impl RegionHub {
             regions.insert(region, (sub, listeners));
         }
         regions.retain(|region, (_, listeners)| {
-            if area.contains(region) {
-                return true;
-            }
-            let mut listeners = listeners.write().unwrap_or_else(PoisonError::into_inner);
-            listeners.retain(|(id, _)| *id != robot);
-            !listeners.is_empty()
+            area.contains(region)
+                || leave(&mut listeners.write().unwrap_or_else(PoisonError::into_inner), robot)
         });
         Ok(())
     }
