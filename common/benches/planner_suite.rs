@@ -132,7 +132,7 @@ struct FirstRun {
 
 fn first(inst: &Instance, swap: bool, seed: u64, budget: Duration) -> FirstRun {
     let t = Instant::now();
-    let limits = LacamLimits { time_limit: Some(budget), max_nodes: None, seed, swap };
+    let limits = LacamLimits { time_limit: Some(budget), max_nodes: None, seed, swap, rotations: true };
     let r = lacam(&inst.grid, &DistanceCache::new(), &inst.starts, &inst.goals, &limits);
     let ms = t.elapsed().as_secs_f64() * 1000.0;
     match r {

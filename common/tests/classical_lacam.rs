@@ -8,7 +8,7 @@ use qfleet_common::distance::DistanceCache;
 use qfleet_common::{Grid, Pos};
 
 fn limits(seed: u64) -> LacamLimits {
-    LacamLimits { time_limit: None, max_nodes: Some(2_000_000), seed, swap: true }
+    LacamLimits { time_limit: None, max_nodes: Some(2_000_000), seed, swap: true, rotations: true }
 }
 
 /// Solve, check the plan with the checker and the reported cost against the paths.
@@ -111,4 +111,26 @@ fn late_starters_stay_put_until_their_tick() {
     for r in [1, 3] {
         assert_eq!(s.paths[r][..3], [starts[r]; 3]);
     }
+}
+
+#[test]
+fn a_rotation_free_search_finds_plans_with_no_rotation() {
+    use qfleet_common::classical::ordered::has_rotation;
+    let (grid, starts, goals) = movingai("random-32-32-10.map", "random-32-32-10-random-1.scen", 150);
+    let free = LacamLimits { rotations: false, ..limits(2) };
+    let r = lacam(&grid, &DistanceCache::new(), &starts, &goals, &free);
+    let s = r.solution().unwrap_or_else(|| panic!("not solved: {r:?}"));
+    assert_eq!(violations(&grid, &starts, &goals, &s.paths), Vec::<String>::new());
+    assert!(!has_rotation(&grid, &s.paths));
+    // A ring of four cells with three robots that must each move one cell along: they can,
+    // one after another, through the free cell, but not all at once.
+    let ring = Grid::open(2, 2);
+    let (a, b, c, d) = (Pos::new(0, 0), Pos::new(1, 0), Pos::new(1, 1), Pos::new(0, 1));
+    let r = lacam(&ring, &DistanceCache::new(), &[a, b, c], &[b, c, d], &free);
+    let s = r.solution().unwrap_or_else(|| panic!("ring not solved: {r:?}"));
+    assert!(!has_rotation(&ring, &s.paths));
+    assert_eq!(violations(&ring, &[a, b, c], &[b, c, d], &s.paths), Vec::<String>::new());
+    // Four robots on the full ring can only rotate: no plan without rotations.
+    let r = lacam(&ring, &DistanceCache::new(), &[a, b, c, d], &[b, c, d, a], &free);
+    assert!(matches!(r, LacamResult::Unsolvable { .. }), "{r:?}");
 }

@@ -299,7 +299,7 @@ fn lacam_is_complete_on_tiny_maps() {
     let mut runner =
         TestRunner::new_with_rng(Config::default(), TestRng::deterministic_rng(RngAlgorithm::ChaCha));
     let strategy = instance(4, 4, 3);
-    let limits = LacamLimits { time_limit: None, max_nodes: None, seed: 3, swap: true };
+    let limits = LacamLimits { time_limit: None, max_nodes: None, seed: 3, swap: true, rotations: true };
     let cbs_limits = CbsLimits { max_nodes: 5_000, time_limit: None, ..CbsLimits::default() };
     let (mut solvable, mut unsolvable, mut optimal) = (0, 0, 0);
     for _ in 0..200 {

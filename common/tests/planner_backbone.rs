@@ -186,3 +186,46 @@ fn windows_are_forced_onto_the_backbone_when_progress_stops() {
         .collect();
     assert_eq!(forced, [false, false, true, true]);
 }
+
+/// Windows carried out the way a fleet's robots do (none enters a cell occupied at the tick
+/// before), from `s`'s starts, until every robot is home or `max_windows` windows: returns
+/// the windows taken, the LaCAM searches the windows ran, and whether every robot arrived.
+fn cautious_run(s: &Scenario, cfg: &PlannerConfig, max_windows: u64) -> (u64, usize, bool) {
+    use qfleet_common::classical::ordered::without_following;
+    let distances = DistanceCache::new();
+    let ctx = WindowContext { cautious: true, ..WindowContext::default() };
+    let mut pos: Vec<Pos> = s.robots.iter().map(|r| r.start).collect();
+    let mut searches = 0;
+    for window in 0..max_windows {
+        if s.robots.iter().zip(&pos).all(|(r, &p)| p == r.goal) {
+            return (window, searches, true);
+        }
+        let window_robots: Vec<WindowRobot> =
+            s.robots.iter().zip(&pos).map(|(r, &p)| WindowRobot { id: r.id, pos: p, goal: r.goal }).collect();
+        let req = WindowRequest {
+            grid: &s.grid,
+            distances: &distances,
+            robots: &window_robots,
+            static_obstacles: &[],
+            window_index: window,
+        };
+        let plan = plan_window_with(&req, &ctx, cfg).expect("plans").plan;
+        searches += usize::from(plan.stats.lacam_run);
+        let done = without_following(&plan.paths, cfg.commit);
+        assert!(check_window(&s.grid, &done).feasible, "window {window}");
+        pos = done.iter().map(|p| p[cfg.commit]).collect();
+    }
+    let home = s.robots.iter().zip(&pos).all(|(r, &p)| p == r.goal);
+    (max_windows, searches, home)
+}
+
+#[test]
+fn cautious_robots_bring_a_dense_warehouse_home_on_one_kept_plan() {
+    // 60 robots in the warehouse's narrow aisles, where windows alone send robots into each
+    // other's way: the kept plan, carried out in its order, is followed to the end.
+    let s = movingai("warehouse-10-20-10-2-1.map", "warehouse-10-20-10-2-1-even-1.scen", 60);
+    let cfg = PlannerConfig { reads: 1, sweeps: 50, ..PlannerConfig::default() };
+    let (windows, searches, home) = cautious_run(&s, &cfg, 400);
+    assert!(home, "not home after {windows} windows");
+    assert_eq!(searches, 1, "the robots never left the kept plan but LaCAM searched again");
+}

@@ -38,10 +38,11 @@ use std::time::Duration;
 const T0: Duration = Duration::from_millis(1_700_000_000_000);
 const TICK: Duration = Duration::from_millis(100);
 /// Ticks after the last fault within which every robot must have arrived.
-const SETTLE_TICKS: u64 = 400;
+pub const SETTLE_TICKS: u64 = 400;
 
-/// The kinds of fault the simulator injects, as counted in [`SimOutcome::faults`].
-pub const FAULT_KINDS: [&str; 10] = [
+/// The kinds of fault the simulator injects, as counted in [`SimOutcome::faults`], and one
+/// condition beside them: "qubo-windows", the seeds whose coordinator plans QUBO windows.
+pub const FAULT_KINDS: [&str; 11] = [
     "delay",
     "loss",
     "duplicate",
@@ -52,7 +53,35 @@ pub const FAULT_KINDS: [&str; 10] = [
     "restart-coordinator",
     "crash-agent",
     "slow-planner",
+    "qubo-windows",
 ];
+
+/// How the coordinator's windows were planned.
+#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
+pub struct WindowCounts {
+    pub planned: u64,
+    /// The QUBO's window beat the backbone's steps.
+    pub qubo_won: u64,
+    /// The livelock detector gave the window to the backbone.
+    pub forced_backbone: u64,
+    /// The robots had left the backbone's plan: LaCAM searched again.
+    pub lacam_runs: u64,
+    /// LaCAM found no plan: PIBT steps.
+    pub pibt: u64,
+    /// The planner found nothing valid.
+    pub failed: u64,
+}
+
+impl WindowCounts {
+    fn add(&mut self, o: &qfleet_coordinator::serve::pipeline::Outcome) {
+        self.planned += 1;
+        self.qubo_won += u64::from(o.qubo_won);
+        self.forced_backbone += u64::from(o.forced_backbone);
+        self.lacam_runs += u64::from(o.lacam_run);
+        self.pibt += u64::from(o.pibt_backbone);
+        self.failed += u64::from(o.paths.is_none());
+    }
+}
 
 /// What one seed did.
 #[derive(Clone, Debug, Default)]
@@ -65,8 +94,15 @@ pub struct SimOutcome {
     /// Faults injected, by kind.
     pub faults: BTreeMap<&'static str, u64>,
     pub arrived: bool,
+    /// Robots at their goals at the end.
+    pub at_goal: usize,
+    /// Per robot: the tick after which it stayed on its goal (see [`History::cost`]); the
+    /// sum of costs and the makespan when every robot arrived.
+    pub costs: Vec<u64>,
     /// The seed's region grid.
     pub regions: RegionGrid,
+    /// What the coordinator's planner did with its windows.
+    pub windows: WindowCounts,
     /// Peers' states and intents that reached an agent.
     pub peer_deliveries: u64,
     /// Of those, the ones on region keys.
@@ -229,6 +265,11 @@ pub struct World {
     region_deliveries: u64,
     /// Print every input and output (`QFLEET_SIM_TRACE=1`), to study a failing seed.
     trace: bool,
+    /// Print the coordinator's log lines, with their simulated time.
+    log_coordinator: bool,
+    /// Ticks after the last fault within which every robot must have arrived.
+    settle_ticks: u64,
+    windows: WindowCounts,
 }
 
 fn ms(v: u64) -> Duration {
@@ -249,6 +290,20 @@ fn random_regions(seed: u64) -> RegionGrid {
     let radius = rng.random_range(2..=6u32);
     let beacon = rng.random_range(1..=u64::from(radius.saturating_sub(2).max(1)));
     RegionGrid { size, radius, beacon }
+}
+
+/// The coordinator's window planner of a seed, drawn from its own generator (so the seed's
+/// other draws are those of a run with the classical windows): the fleet's default, QUBO
+/// windows against the cautious backbone, for half of the seeds (`QFLEET_SIM_PLANNER=classical`
+/// or `qubo` sets it for all).
+fn random_planner(seed: u64) -> PlannerKind {
+    match std::env::var("QFLEET_SIM_PLANNER").as_deref() {
+        Ok("classical") => return PlannerKind::Classical,
+        Ok("qubo") => return PlannerKind::Qubo,
+        _ => {}
+    }
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed ^ 0x706c_616e_6e65_7221);
+    if rng.random_bool(0.5) { PlannerKind::Qubo } else { PlannerKind::Classical }
 }
 
 /// A random map with `n` robots whose goals are reachable.
@@ -288,7 +343,12 @@ impl World {
     pub fn new(seed: u64) -> Self {
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
         let (grid, robots) = random_fleet(&mut rng);
-        Self::build(rng, grid, robots, random_regions(seed), true)
+        let mut world = Self::build(rng, grid, robots, random_regions(seed), true);
+        if random_planner(seed) == PlannerKind::Qubo {
+            world.planner.kind = PlannerKind::Qubo;
+            world.count("qubo-windows");
+        }
+        world
     }
 
     /// `robots` on `grid` with region grid `regions`, the network and planner of `seed`, and
@@ -355,6 +415,9 @@ impl World {
             peer_deliveries: 0,
             region_deliveries: 0,
             trace: std::env::var_os("QFLEET_SIM_TRACE").is_some(),
+            log_coordinator: false,
+            settle_ticks: SETTLE_TICKS,
+            windows: WindowCounts::default(),
         };
         if !faults {
             world.net = NetModel { base_ms: 5, jitter_ms: 0, loss: 0.0, duplicate: 0.0 };
@@ -816,11 +879,17 @@ impl World {
             }
             coord::Output::Plan(job) => {
                 let outcome = self.planner.plan_blocking(job);
+                self.windows.add(&outcome);
                 let delay = self.rng.random_range(1..=self.planner_delay_max_ms);
                 let incarnation = self.coordinator.incarnation;
                 self.push(self.now + ms(delay), Event::Planned { incarnation, outcome: Box::new(outcome) });
             }
-            coord::Output::CancelPlanning | coord::Output::Log { .. } => {}
+            coord::Output::Log { level, message } => {
+                if self.log_coordinator {
+                    eprintln!("{:>8} ms c {level:?}: {message}", (self.now - T0).as_millis());
+                }
+            }
+            coord::Output::CancelPlanning => {}
         }
     }
 
@@ -875,7 +944,7 @@ impl World {
             let start = self.robots[i].start;
             self.start_agent(i, start);
         }
-        let limit = self.tick_time(self.last_fault_tick + SETTLE_TICKS);
+        let limit = self.tick_time(self.last_fault_tick + self.settle_ticks);
         let faults_over = self.tick_time(self.last_fault_tick + 1);
         while let Some(Reverse(next)) = self.queue.pop() {
             if next.at > limit {
@@ -952,14 +1021,16 @@ impl World {
         let ticks = self.history.last_tick();
         self.history.check_ticks(0, ticks);
         let arrived = self.all_arrived();
+        let missing: Vec<usize> =
+            (0..self.robots.len()).filter(|&i| self.history.cell(i) != self.robots[i].goal).collect();
+        let costs = (0..self.robots.len()).map(|i| self.history.cost(i, self.robots[i].goal)).collect();
         if !arrived {
-            let missing: Vec<usize> =
-                (0..self.robots.len()).filter(|&i| self.history.cell(i) != self.robots[i].goal).collect();
             self.history.violations.push(Violation {
                 tick: ticks,
                 kind: "not-arrived",
                 message: format!(
-                    "robots {missing:?} not at their goals {SETTLE_TICKS} ticks after the last fault"
+                    "robots {missing:?} not at their goals {} ticks after the last fault",
+                    self.settle_ticks
                 ),
             });
         }
@@ -970,6 +1041,9 @@ impl World {
             violations: self.history.violations,
             faults: self.faults,
             arrived,
+            at_goal: self.robots.len() - missing.len(),
+            costs,
+            windows: self.windows,
             regions: self.regions,
             peer_deliveries: self.peer_deliveries,
             region_deliveries: self.region_deliveries,
@@ -1007,23 +1081,52 @@ pub fn run_seed(seed: u64) -> SimOutcome {
     World::new(seed).run(seed)
 }
 
-/// Simulate `robots` on `grid` with region grid `regions` on a clean network (a traffic
-/// measurement: [`SimOutcome::peer_deliveries`] against the fleet size); with `kill_at`, the
-/// coordinator is killed at that tick for good, so the robots finish in fallback (the
-/// fallback's traffic).
-pub fn run_fleet(
-    seed: u64,
-    grid: Grid,
-    robots: Vec<RobotSpec>,
-    regions: RegionGrid,
-    kill_at: Option<u64>,
-) -> SimOutcome {
-    let mut world = World::fleet(seed, grid, robots, regions);
-    if let Some(tick) = kill_at {
+/// How [`run_fleet`] runs a map's fleet.
+#[derive(Clone, Debug)]
+pub struct FleetRun {
+    pub seed: u64,
+    pub regions: RegionGrid,
+    /// Kill the coordinator at this tick, for good, so the robots finish in fallback.
+    pub kill_at: Option<u64>,
+    /// The coordinator's window planner. With [`PlannerKind::Qubo`] it plans with the
+    /// coordinator's default settings (`PlannerConfig::default()`), as `qfleet-coordinator serve`
+    /// does, but with no time budget, so a run stays deterministic.
+    pub planner: PlannerKind,
+    /// Ticks after the last fault (or the start) within which every robot must arrive.
+    pub settle_ticks: u64,
+    /// Print the coordinator's log lines to stderr.
+    pub log_coordinator: bool,
+}
+
+impl FleetRun {
+    pub fn new(seed: u64, regions: RegionGrid) -> Self {
+        FleetRun {
+            seed,
+            regions,
+            kill_at: None,
+            planner: PlannerKind::Classical,
+            settle_ticks: SETTLE_TICKS,
+            log_coordinator: false,
+        }
+    }
+}
+
+/// Simulate `robots` on `grid` on a clean network, as `run` says: a traffic measurement
+/// ([`SimOutcome::peer_deliveries`] against the fleet size), the fallback's traffic (with a
+/// kill), or whether the coordinator's windows bring a big fleet home.
+pub fn run_fleet(grid: Grid, robots: Vec<RobotSpec>, run: &FleetRun) -> SimOutcome {
+    let mut world = World::fleet(run.seed, grid, robots, run.regions);
+    if run.planner == PlannerKind::Qubo {
+        world.planner.kind = PlannerKind::Qubo;
+        world.planner.cfg = PlannerConfig { seed: run.seed, ..PlannerConfig::default() };
+    }
+    world.settle_ticks = run.settle_ticks;
+    world.log_coordinator = run.log_coordinator;
+    if let Some(tick) = run.kill_at {
         world.push(world.tick_time(tick), Event::Fault(FaultAction::KillCoordinator));
         world.last_fault_tick = tick;
     }
-    world.run(seed)
+    world.run(run.seed)
 }
 
 /// Totals over many seeds.

@@ -16,6 +16,7 @@
 //! Memory per search node is linear in the robot count (cells and priorities), plus the map-sized
 //! tables of [`crate::classical::pibt`] and one BFS table per distinct goal.
 
+use crate::classical::ordered::RotationCheck;
 use crate::classical::pibt::{Adjacency, NONE, Pibt};
 use crate::classical::{Time, sum_of_costs};
 use crate::distance::{DistanceCache, DistanceTable, UNREACHABLE};
@@ -38,11 +39,23 @@ pub struct LacamLimits {
     pub seed: u64,
     /// PIBT's swap technique (on by default; off gives vanilla LaCAM).
     pub swap: bool,
+    /// Allow rotations: steps in which robots on a cycle each enter the cell the next one
+    /// leaves, all at once (on by default, as in LaCAM). Off, such steps are discarded, so
+    /// every step of the plan can be carried out by robots that enter a cell only after its
+    /// occupant has left it (see [`super::ordered`]); the search stays complete for
+    /// plans of that kind.
+    pub rotations: bool,
 }
 
 impl Default for LacamLimits {
     fn default() -> Self {
-        LacamLimits { time_limit: Some(Duration::from_secs(60)), max_nodes: None, seed: 0, swap: true }
+        LacamLimits {
+            time_limit: Some(Duration::from_secs(60)),
+            max_nodes: None,
+            seed: 0,
+            swap: true,
+            rotations: true,
+        }
     }
 }
 
@@ -155,6 +168,7 @@ pub fn lacam_with_start_times(
     }
     let mut open = vec![root];
     let mut next = vec![NONE; n];
+    let mut rotation = RotationCheck::new(grid.width() as usize * grid.height() as usize);
     let deadline = limits.time_limit.map(|t| started + t);
     let mut iterations = 0u64;
     while let Some(&top) = open.last() {
@@ -183,6 +197,9 @@ pub fn lacam_with_start_times(
         }
         let from = search.nodes[top].config.clone();
         if !pibt.step(&from, &mut next, &order, &mut rng) {
+            continue;
+        }
+        if !limits.rotations && rotation.found(&from, &next) {
             continue;
         }
         let depth = search.nodes[top].depth + 1;

@@ -4,7 +4,8 @@
 //! other robots use, [`astar`] plans one robot around it (to its goal, or over one window),
 //! [`prioritized`] plans robots one after another, and [`cbs`] finds plans optimal in sum of
 //! costs for small instances. [`pibt`] moves every robot one step at once, and [`lacam`] searches
-//! over such steps: complete, and fast on hundreds of robots.
+//! over such steps: complete, and fast on hundreds of robots. [`ordered`] carries a plan out in
+//! its order rather than its timing, for robots that may be late.
 //!
 //! Paths are `Vec<Pos>` indexed by tick from the path's start time. A robot's cost is the lacam3
 //! one: the tick after which it stays at its goal for good.
@@ -12,6 +13,7 @@
 pub mod astar;
 pub mod cbs;
 pub mod lacam;
+pub mod ordered;
 pub mod pibt;
 pub mod prioritized;
 pub mod reservation;
@@ -19,6 +21,7 @@ pub mod reservation;
 pub use astar::{SearchLimits, space_time_astar, space_time_astar_window};
 pub use cbs::{CbsLimits, CbsResult, CbsSolution, GiveUpReason, cbs, cbs_with_start_times};
 pub use lacam::{LacamLimits, LacamResult, LacamSolution, lacam, lacam_with_start_times};
+pub use ordered::OrderedPlan;
 pub use prioritized::{PlanResult, PriorityOrder, prioritized, prioritized_with_start_times};
 pub use reservation::ReservationTable;
 

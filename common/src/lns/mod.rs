@@ -678,7 +678,8 @@ mod tests {
         b.shuffle(&mut rng);
         let starts: Vec<Pos> = a[..n].iter().map(|&c| grid.pos(c)).collect();
         let goals: Vec<Pos> = b[..n].iter().map(|&c| grid.pos(c)).collect();
-        let limits = LacamLimits { time_limit: None, max_nodes: Some(1_000_000), seed, swap: true };
+        let limits =
+            LacamLimits { time_limit: None, max_nodes: Some(1_000_000), seed, swap: true, rotations: true };
         let LacamResult::Solved(first) = lacam(&grid, &DistanceCache::new(), &starts, &goals, &limits) else {
             panic!("LaCAM did not solve the test instance");
         };

@@ -53,8 +53,13 @@ pub fn plan_anytime(
     let started = Instant::now();
     let deadline = started + cfg.time_limit;
     let distances = DistanceCache::new();
-    let limits =
-        LacamLimits { time_limit: Some(cfg.time_limit), max_nodes: None, seed: cfg.seed, swap: cfg.swap };
+    let limits = LacamLimits {
+        time_limit: Some(cfg.time_limit),
+        max_nodes: None,
+        seed: cfg.seed,
+        swap: cfg.swap,
+        rotations: true,
+    };
     let unsolved = |reason: String, nodes: usize| AnytimePlan {
         paths: Vec::new(),
         solved: false,

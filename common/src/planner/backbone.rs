@@ -5,10 +5,16 @@
 //! Every window asks the backbone for its next W steps. They are the QUBO's warm start and the
 //! plan the window commits whenever the QUBO's answer is not strictly better (see
 //! [`super::window`]). The LaCAM solution is computed from the window's configuration and kept;
-//! the next window looks its configuration up in the kept plan (robots that followed it are
-//! found a few steps further on) and only searches again when the robots left it (the QUBO's
-//! window was committed instead), the robot set or goals changed, or the static obstacles did.
-//! Static obstacles are walls for the search.
+//! the next window looks its configuration up among the last window's steps (robots that
+//! followed it are found a few steps further on) and only searches again when the robots left
+//! it (the QUBO's window was committed instead), the robot set or goals changed, or the static
+//! obstacles did. Static obstacles are walls for the search.
+//!
+//! Cautious robots (a fleet's: none enters a cell occupied at the tick before) get a
+//! rotation-free plan, refined by [`REFINE_ITERATIONS`] of the LNS, and its steps in its order
+//! rather than its timing ([`OrderedPlan`]), so the steps they commit are the steps they can
+//! carry out and they stay on the plan. For them a QUBO window is committed only with a
+//! [`Completion`] that beats the rest of the kept plan ([`Backbone::remaining_cost`]).
 //!
 //! When LaCAM finds no plan (unsolvable, or out of budget), the backbone steps are W steps of
 //! PIBT (each one collision-free on its own), and the outcome says why, so a whole-scenario run
@@ -22,10 +28,13 @@
 
 use super::config::PlannerConfig;
 use super::request::WindowRequest;
+use crate::checker::check;
+use crate::classical::ordered::has_rotation;
 use crate::classical::pibt::{Adjacency, NONE, Pibt};
-use crate::classical::{LacamLimits, LacamResult, lacam};
+use crate::classical::{LacamLimits, LacamResult, OrderedPlan, lacam, path_cost};
 use crate::distance::{DistanceCache, DistanceTable, UNREACHABLE};
 use crate::grid::{Grid, Pos};
+use crate::lns::{Instance, LnsConfig, refine};
 use rand::SeedableRng;
 use rand_xoshiro::Xoshiro256PlusPlus;
 use std::sync::Arc;
@@ -76,14 +85,23 @@ pub struct BackboneWindow {
     pub forced: bool,
 }
 
+/// A complete plan from the end of a window's first steps (see [`Backbone::completion`]).
+#[derive(Clone, Debug)]
+pub struct Completion {
+    /// The plan from where the steps end (LaCAM's, refined).
+    pub plan: OrderedPlan,
+    /// Sum of costs of the steps and this plan joined, carried out in its order.
+    pub cost: u64,
+}
+
 /// A LaCAM plan kept for the robots (in request order) it was computed for.
 #[derive(Debug)]
 struct KeptPlan {
     ids: Vec<u32>,
     goals: Vec<Pos>,
     statics: Vec<Pos>,
-    /// `paths[r][t]`, all of one length, ending on the goals.
-    paths: Vec<Vec<Pos>>,
+    /// The plan, ending on the goals, carried out in its order (robots never follow closely).
+    plan: OrderedPlan,
 }
 
 /// The livelock detector's memory.
@@ -111,10 +129,11 @@ struct Walled {
 #[derive(Clone, Debug, Default)]
 pub struct Backbone {
     plan: Option<Arc<KeptPlan>>,
-    /// Index in the kept plan where the last window started.
-    at: usize,
+    /// The robots' indices on the kept plan at each step of the last window's backbone steps
+    /// (where the next window may start).
+    progress: Vec<Vec<usize>>,
     walled: Option<Arc<Walled>>,
-    progress: Progress,
+    livelock: Progress,
     /// LaCAM searches run so far.
     pub lacam_runs: usize,
 }
@@ -122,13 +141,13 @@ pub struct Backbone {
 impl Backbone {
     /// Livelocks detected so far (each one forced windows onto the backbone until progress).
     pub fn livelock_breaks(&self) -> usize {
-        self.progress.breaks
+        self.livelock.breaks
     }
 
     /// Feed the window's start configuration to the livelock detector (once per window index)
     /// and say whether this window must commit the backbone's steps.
     pub fn observe(&mut self, req: &WindowRequest, livelock_windows: usize) -> bool {
-        let p = &mut self.progress;
+        let p = &mut self.livelock;
         if p.last_window == Some(req.window_index) {
             return p.forced;
         }
@@ -169,18 +188,21 @@ impl Backbone {
 
     /// The backbone's next `horizon` steps for the window's robots. `deadline` bounds a new
     /// LaCAM search (with `cfg.backbone_time_limit`).
+    /// With `cautious`, the robots enter no cell that was occupied at the tick before (the
+    /// fleet's rule): the plan is rotation-free and its steps are carried out in its order (see
+    /// [`OrderedPlan`]); else they follow its timing.
     pub fn window(
         &mut self,
         req: &WindowRequest,
         horizon: usize,
         cfg: &PlannerConfig,
         deadline: Option<Instant>,
+        cautious: bool,
     ) -> BackboneWindow {
-        let forced = self.progress.forced && self.progress.last_window == Some(req.window_index);
-        if let Some(t) = self.find(req) {
-            self.at = t;
-            let plan = self.plan.as_deref().map(|p| slice(&p.paths, t, horizon)).unwrap_or_default();
-            return BackboneWindow { paths: plan, source: BackboneSource::Cached, failure: None, forced };
+        let forced = self.livelock.forced && self.livelock.last_window == Some(req.window_index);
+        if let Some(at) = self.find(req) {
+            let paths = self.follow(at, horizon, cautious);
+            return BackboneWindow { paths, source: BackboneSource::Cached, failure: None, forced };
         }
         let walled = self.map_for(req);
         let (grid, distances) = match walled.as_deref() {
@@ -198,46 +220,142 @@ impl Backbone {
             max_nodes: None,
             seed: super::window::mix(cfg.seed, req.window_index, 0x1aca),
             swap: true,
+            // Cautious robots carry the plan out in its order (see `follow`): a rotation would
+            // stop them.
+            rotations: !cautious,
         };
         self.lacam_runs += 1;
         let failure = match lacam(grid, distances, &starts, &goals, &limits) {
             LacamResult::Solved(s) => {
+                let paths = if cautious {
+                    refined(grid, distances, &starts, &goals, s.paths, limits.seed, deadline, cfg)
+                } else {
+                    s.paths
+                };
                 let kept = KeptPlan {
                     ids: req.robots.iter().map(|r| r.id).collect(),
                     goals,
                     statics: req.static_obstacles.to_vec(),
-                    paths: s.paths,
+                    plan: OrderedPlan::new(paths),
                 };
-                let paths = slice(&kept.paths, 0, horizon);
                 self.plan = Some(Arc::new(kept));
-                self.at = 0;
+                let paths = self.follow(vec![0; starts.len()], horizon, cautious);
                 return BackboneWindow { paths, source: BackboneSource::Lacam, failure: None, forced };
             }
             LacamResult::Unsolvable { reason, .. } => BackboneFailure::Unsolvable(reason),
             LacamResult::GaveUp { nodes } => BackboneFailure::GaveUp { nodes, budget },
         };
         self.plan = None;
+        self.progress.clear();
         let paths = pibt_steps(req, grid, horizon, cfg.seed);
         BackboneWindow { paths, source: BackboneSource::Pibt, failure: Some(failure), forced }
     }
 
-    /// The step of the kept plan where every robot of `req` stands now, if the plan is for
-    /// these robots, goals and static obstacles. Looks from the last window's step on first.
-    fn find(&self, req: &WindowRequest) -> Option<usize> {
-        let plan = self.plan.as_deref()?;
-        let same = plan.ids.len() == req.robots.len()
+    /// What is left of the kept plan from where this window starts: its sum of costs as the
+    /// robots carry it out in its order (see [`OrderedPlan::executed_costs`]), which a plan
+    /// whose robots follow each other closely takes longer to do than its timing says. `None`
+    /// when no plan is kept.
+    pub fn remaining_cost(&self) -> Option<u64> {
+        let kept = self.plan.as_deref()?;
+        let at = self.progress.first()?;
+        Some(kept.plan.executed_costs(at, &kept.goals)?.iter().sum())
+    }
+
+    /// A complete plan that starts with `executed` (the robots' first steps of another window,
+    /// every path as long, from the request's cells): LaCAM from where `executed` ends, found
+    /// within `deadline`, and the sum of costs of the two joined. `None` when LaCAM finds none.
+    pub fn completion(
+        &mut self,
+        req: &WindowRequest,
+        executed: &[Vec<Pos>],
+        cfg: &PlannerConfig,
+        deadline: Option<Instant>,
+    ) -> Option<Completion> {
+        let walled = self.map_for(req);
+        let (grid, distances) = match walled.as_deref() {
+            Some(w) => (&w.grid, &w.distances),
+            None => (req.grid, req.distances),
+        };
+        let starts: Vec<Pos> = executed.iter().map(|p| p.last().copied()).collect::<Option<_>>()?;
+        let goals: Vec<Pos> = req.robots.iter().map(|r| r.goal).collect();
+        let mut budget = cfg.backbone_time_limit;
+        if let Some(d) = deadline {
+            budget = budget.min(d.saturating_duration_since(Instant::now()));
+        }
+        let limits = LacamLimits {
+            time_limit: Some(budget),
+            max_nodes: None,
+            seed: super::window::mix(cfg.seed, req.window_index, 0xc0de),
+            swap: true,
+            rotations: false,
+        };
+        self.lacam_runs += 1;
+        let LacamResult::Solved(s) = lacam(grid, distances, &starts, &goals, &limits) else { return None };
+        let paths = refined(grid, distances, &starts, &goals, s.paths, limits.seed, deadline, cfg);
+        let plan = OrderedPlan::new(paths);
+        let rest = plan.executed_costs(&vec![0; goals.len()], &goals)?;
+        let steps = executed.first().map_or(0, |p| p.len() as u64 - 1);
+        let cost = executed
+            .iter()
+            .zip(&rest)
+            .zip(&goals)
+            .map(|((done, &rest), &g)| if rest > 0 { steps + rest } else { path_cost(done, g) })
+            .sum();
+        Some(Completion { plan, cost })
+    }
+
+    /// Keep `completion` as the plan, for robots that will stand on its first cells when the
+    /// next window starts.
+    pub fn adopt(&mut self, req: &WindowRequest, completion: Completion) {
+        self.plan = Some(Arc::new(KeptPlan {
+            ids: req.robots.iter().map(|r| r.id).collect(),
+            goals: req.robots.iter().map(|r| r.goal).collect(),
+            statics: req.static_obstacles.to_vec(),
+            plan: completion.plan,
+        }));
+        self.progress = vec![vec![0; req.robots.len()]];
+    }
+
+    /// `horizon` steps of the kept plan from the indices `at`, carried out in its order
+    /// (`cautious`) or in its timing, remembering the indices after each step for the next
+    /// window.
+    fn follow(&mut self, mut at: Vec<usize>, horizon: usize, cautious: bool) -> Vec<Vec<Pos>> {
+        let Some(kept) = self.plan.clone() else { return Vec::new() };
+        let mut paths: Vec<Vec<Pos>> = (0..at.len()).map(|r| vec![kept.plan.cell(r, at[r])]).collect();
+        self.progress.clear();
+        self.progress.push(at.clone());
+        for _ in 0..horizon {
+            if cautious {
+                kept.plan.tick(&mut at);
+            } else {
+                at.iter_mut().for_each(|i| *i += 1);
+            }
+            for (r, path) in paths.iter_mut().enumerate() {
+                path.push(kept.plan.cell(r, at[r]));
+            }
+            self.progress.push(at.clone());
+        }
+        paths
+    }
+
+    /// The robots' indices on the kept plan where every robot of `req` stands now, if the plan
+    /// is for these robots, goals and static obstacles and the robots stand where one of the
+    /// last window's steps left them (they followed the backbone).
+    fn find(&self, req: &WindowRequest) -> Option<Vec<usize>> {
+        let kept = self.plan.as_deref()?;
+        let same = kept.ids.len() == req.robots.len()
             && req
                 .robots
                 .iter()
-                .zip(plan.ids.iter().zip(&plan.goals))
+                .zip(kept.ids.iter().zip(&kept.goals))
                 .all(|(r, (&id, &g))| r.id == id && r.goal == g)
-            && plan.statics == req.static_obstacles;
+            && kept.statics == req.static_obstacles;
         if !same {
             return None;
         }
-        let len = plan.paths.first().map_or(0, Vec::len);
-        let matches = |t: usize| req.robots.iter().zip(&plan.paths).all(|(r, p)| p[t] == r.pos);
-        (self.at..len).chain(0..self.at.min(len)).find(|&t| matches(t))
+        let matches =
+            |at: &&Vec<usize>| req.robots.iter().enumerate().all(|(r, w)| kept.plan.cell(r, at[r]) == w.pos);
+        self.progress.iter().rev().find(matches).cloned()
     }
 
     /// The grid with static obstacles walled in (kept while they stay the same) and its
@@ -267,10 +385,34 @@ impl Backbone {
     }
 }
 
-/// `horizon + 1` configurations of a plan from step `t` (the last one repeated past its end),
-/// as per-robot paths.
-fn slice(paths: &[Vec<Pos>], t: usize, horizon: usize) -> Vec<Vec<Pos>> {
-    paths.iter().map(|p| (0..=horizon).map(|k| p[(t + k).min(p.len() - 1)]).collect()).collect()
+/// LNS iterations spent improving each new plan of cautious robots (fewer when the window's
+/// budget runs out first). Cautious robots follow the kept plan far more than the QUBO's
+/// windows (see [`Backbone::completion`]), so its quality is the fleet's.
+pub const REFINE_ITERATIONS: usize = 100;
+
+/// `paths` (a LaCAM plan) improved by [`REFINE_ITERATIONS`] iterations of the LNS, within
+/// `deadline` and the backbone's time limit; the plan itself when the refined one has a
+/// rotation (which cautious robots cannot carry out) or fails the checker.
+#[allow(clippy::too_many_arguments)]
+fn refined(
+    grid: &Grid,
+    distances: &DistanceCache,
+    starts: &[Pos],
+    goals: &[Pos],
+    paths: Vec<Vec<Pos>>,
+    seed: u64,
+    deadline: Option<Instant>,
+    cfg: &PlannerConfig,
+) -> Vec<Vec<Pos>> {
+    let limit = Instant::now() + cfg.backbone_time_limit;
+    let deadline = deadline.map_or(limit, |d| d.min(limit));
+    let inst = Instance { grid, distances, starts, goals, start_times: &[] };
+    let lns = LnsConfig { seed, max_iterations: Some(REFINE_ITERATIONS), ..LnsConfig::default() };
+    let (better, _) = refine(&inst, &paths, &lns, deadline);
+    if has_rotation(grid, &better) || !check(grid, starts, goals, &better).feasible {
+        return paths;
+    }
+    better
 }
 
 /// `horizon` PIBT steps from the request's configuration on `grid` (static obstacles walled

@@ -20,7 +20,10 @@
 //!    its goal, each weighted by its parking cost, plus its goal distance at the window's end;
 //!    summed over robots, which is what the QUBO's objective measures); otherwise, on ties too,
 //!    the backbone's steps are committed, so the robots keep following the complete plan.
-//!    No invalid window is returned.
+//!    For cautious robots ([`WindowContext::cautious`], a fleet's) the QUBO's window must also
+//!    hold up beyond the window: a complete plan from where its committed steps end must cost
+//!    less, carried out in its order, than the rest of the kept plan; it then becomes the kept
+//!    plan. No invalid window is returned.
 
 use super::backbone::{Backbone, BackboneSource, BackboneWindow};
 use super::classical_window::classical_paths;
@@ -30,6 +33,7 @@ use super::repair::repair_offenders;
 use super::request::{PlanError, WindowPlan, WindowRequest, WindowStats};
 use super::solve::{ComponentInput, ComponentResult, paths_valid, solve_component, window_report_ok};
 use crate::checker::check_window_with_static;
+use crate::classical::ordered::without_following;
 use crate::distance::{DistanceTable, UNREACHABLE};
 use crate::grid::{CellId, Pos};
 use crate::mapf::{DomainLimits, EncodeRobot, EncodedWindow, Penalties, RobotDomain, robot_domain};
@@ -52,6 +56,12 @@ pub struct WindowContext {
     pub keep_encodings: bool,
     /// The backbone's kept plan and livelock detector, shared by the windows of one run.
     pub backbone: Arc<Mutex<Backbone>>,
+    /// The robots carry windows out cautiously, as a fleet's do: none enters a cell that was
+    /// occupied at the tick before, so one planned in right behind another waits a tick. The
+    /// backbone's plan is then rotation-free and followed in its order, and the QUBO's window
+    /// is committed only when a complete plan from where its first steps end costs less than
+    /// the rest of the kept plan (see the commit rule above).
+    pub cautious: bool,
 }
 
 /// A window plan together with the QUBOs it was solved from (when asked for).
@@ -262,7 +272,7 @@ pub fn plan_window_with(
     {
         let cells: Vec<Vec<CellId>> = q.iter().map(|p| p.iter().map(|&c| grid.index(c)).collect()).collect();
         let cost = window_cost(&cells, &tables, &off_goal);
-        if cost < backbone_cost - 1e-9 {
+        if cost < backbone_cost - 1e-9 && (!ctx.cautious || lasts(req, ctx, cfg, &q, deadline)) {
             stats.qubo_won = true;
             stats.backbone_committed = false;
             stats.committed_cost = cost;
@@ -272,6 +282,32 @@ pub fn plan_window_with(
     stats.total_ms = started.elapsed().as_secs_f64() * 1e3;
     let plan = checked(req, cfg, WindowPlan { paths: committed, stats })?;
     Ok(DetailedWindowPlan { plan, encodings })
+}
+
+/// Whether the QUBO's window `q` holds up beyond the window, for cautious robots: a complete
+/// plan from where its first `commit` steps (carried out cautiously) end must cost less than
+/// the rest of the kept plan. Then that plan becomes the kept one. When neither exists (LaCAM
+/// found no plan for either), the window cost decides alone. This makes the cost of what is
+/// left fall with every QUBO window committed, so the QUBO cannot undo the backbone's progress
+/// window after window.
+fn lasts(
+    req: &WindowRequest,
+    ctx: &WindowContext,
+    cfg: &PlannerConfig,
+    q: &[Vec<Pos>],
+    deadline: Option<Instant>,
+) -> bool {
+    let executed = without_following(q, cfg.commit.clamp(1, cfg.window));
+    let mut state = ctx.backbone.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+    let kept = state.remaining_cost();
+    match state.completion(req, &executed, cfg, deadline) {
+        Some(c) if kept.is_none_or(|k| c.cost < k) => {
+            state.adopt(req, c);
+            true
+        }
+        Some(_) => false,
+        None => kept.is_none(),
+    }
 }
 
 /// Plan one window with the backbone's steps only (no QUBO): the coordinator's fallback when
@@ -304,7 +340,7 @@ fn backbone_window(
     if observe {
         state.observe(req, cfg.livelock_windows);
     }
-    state.window(req, cfg.window, cfg, deadline)
+    state.window(req, cfg.window, cfg, deadline, ctx.cautious)
 }
 
 fn backbone_stats(b: &BackboneWindow) -> WindowStats {

@@ -10,7 +10,7 @@
 //! predicted cell at `s`, and must be published `lead` before tick `s` begins. Its first
 //! `commit` steps are sent; window `k + 1` starts at `s + commit`.
 //!
-//! Every window is sent as the robots can carry it out ([`follow_steps`]): an agent never
+//! Every window is sent as the robots can carry it out ([`without_following`]): an agent never
 //! enters a cell another robot stood on at the tick before, so a robot planned in right behind
 //! another waits a tick. When the windows make no progress for [`STALL_WINDOWS`] (the window
 //! planner sees a few ticks ahead and can lock robots in a corridor), the fleet follows a whole
@@ -26,7 +26,8 @@ use super::fleet::{Fleet, Rejected, SentPlan};
 use super::pipeline::{Outcome, WindowJob};
 use super::stats::Stats;
 use qfleet_common::checker::{check, check_window_with_static};
-use qfleet_common::classical::{LacamLimits, LacamResult, lacam};
+use qfleet_common::classical::ordered::without_following;
+use qfleet_common::classical::{LacamLimits, LacamResult, OrderedPlan, lacam};
 use qfleet_common::distance::DistanceCache;
 use qfleet_common::grid::{Grid, Pos};
 use qfleet_common::planner::WindowRobot;
@@ -206,8 +207,8 @@ pub const ROUTE_NODES: usize = 50_000;
 struct Route {
     ids: Vec<u32>,
     statics: Vec<Pos>,
-    /// `paths[r][t]`, all of one length.
-    paths: Vec<Vec<Pos>>,
+    /// The plan, carried out in its order (rotation-free, so it never stops short).
+    plan: OrderedPlan,
     /// How far along its path each robot is at `tick`.
     at: Vec<usize>,
     tick: u64,
@@ -215,11 +216,7 @@ struct Route {
 
 impl Route {
     fn cells(&self) -> Vec<Pos> {
-        self.paths.iter().zip(&self.at).filter_map(|(p, &i)| p.get(i).copied()).collect()
-    }
-
-    fn done(&self) -> bool {
-        self.paths.iter().zip(&self.at).all(|(p, &i)| i + 1 >= p.len())
+        self.at.iter().enumerate().map(|(r, &i)| self.plan.cell(r, i)).collect()
     }
 }
 
@@ -696,7 +693,13 @@ impl Coordinator {
         }
         let starts: Vec<Pos> = job.robots.iter().map(|r| r.pos).collect();
         let goals: Vec<Pos> = job.robots.iter().map(|r| r.goal).collect();
-        let limits = LacamLimits { time_limit: None, max_nodes: Some(ROUTE_NODES), seed: 0, swap: true };
+        let limits = LacamLimits {
+            time_limit: None,
+            max_nodes: Some(ROUTE_NODES),
+            seed: 0,
+            swap: true,
+            rotations: false,
+        };
         let solved = match lacam(&grid, &DistanceCache::new(), &starts, &goals, &limits) {
             LacamResult::Solved(s) if check(&grid, &starts, &goals, &s.paths).feasible => s,
             other => {
@@ -726,7 +729,7 @@ impl Coordinator {
             ids: job.robots.iter().map(|r| r.id).collect(),
             statics: job.statics.clone(),
             at: vec![0; solved.paths.len()],
-            paths: solved.paths,
+            plan: OrderedPlan::new(solved.paths),
             tick: job.start_tick,
         });
         true
@@ -755,10 +758,10 @@ impl Coordinator {
         }
         let steps = self.settings.commit.max(1);
         let before = route.at.clone();
-        let paths = follow_steps(&route.paths, &mut route.at, steps);
+        let paths = route.plan.steps(&mut route.at, steps);
         route.tick += steps as u64;
-        if route.at == before || route.done() {
-            // Done, or stuck (a rotation no robot may start): back to windows afterwards.
+        if route.at == before || route.plan.done(&route.at) {
+            // Done (or, which a rotation-free plan rules out, stuck): back to windows afterwards.
             self.route = None;
         }
         Some(paths)
@@ -768,7 +771,7 @@ impl Coordinator {
     fn publish(&mut self, job: &WindowJob, executable: Vec<Vec<Pos>>) {
         let report = check_window_with_static(&self.grid, &executable, &job.statics);
         if !report.feasible || executable.len() != job.robots.len() {
-            // Cannot happen (see `follow_steps`); never publish what was not checked.
+            // Cannot happen (see `without_following`); never publish what was not checked.
             self.log(Level::Warn, format!("window {} unexecutable: {}", job.window, report.summary(3)));
             self.stats.failed_windows += 1;
             self.next = Some(NextWindow { index: job.window, start_tick: job.start_tick + 1 });
@@ -802,45 +805,6 @@ impl Coordinator {
         );
         self.next = Some(NextWindow { index: job.window + 1, start_tick: job.start_tick + steps as u64 });
     }
-}
-
-/// The first `steps` moves of a window's `paths` as the robots can carry them out (see
-/// [`follow_steps`]). Every path is `steps + 1` cells.
-pub fn without_following(paths: &[Vec<Pos>], steps: usize) -> Vec<Vec<Pos>> {
-    follow_steps(paths, &mut vec![0; paths.len()], steps)
-}
-
-/// `steps` ticks of robots going along `paths` from `at` (each robot's index on its path,
-/// advanced), as robots that follow the coordinator can carry them out: such a robot never
-/// enters a cell another robot stood on at the tick before (that robot may not leave it: its
-/// plan may be lost or late), so a robot a plan sends in right behind another waits a tick,
-/// as do the robots behind it. A robot goes on along its path when its next cell was empty at
-/// the tick before and no robot less far along (then lower in the list) enters it at the same
-/// tick; else it stays. So nobody ever enters a cell anyone stood on at the tick before: no
-/// vertex conflict, no swap, no following, and only cells of the given (checked) paths. Less
-/// far along goes first because, the paths being conflict-free, a robot waits only for robots
-/// at most as far along as itself: only a rotation (robots entering each other's cells all at
-/// once) can stop them all. Every returned path is `steps + 1` cells.
-pub fn follow_steps(paths: &[Vec<Pos>], at: &mut [usize], steps: usize) -> Vec<Vec<Pos>> {
-    let mut out: Vec<Vec<Pos>> =
-        paths.iter().zip(at.iter()).map(|(p, &i)| p.get(i).copied().into_iter().collect()).collect();
-    let mut order: Vec<usize> = (0..paths.len()).collect();
-    for _ in 0..steps {
-        let here: Vec<Option<Pos>> = out.iter().map(|o| o.last().copied()).collect();
-        let occupied: HashSet<Pos> = here.iter().flatten().copied().collect();
-        let mut entered = HashSet::new();
-        order.sort_by_key(|&r| (at[r], r));
-        for &r in &order {
-            let Some(cur) = here[r] else { continue };
-            let next = paths[r].get(at[r] + 1).copied();
-            let goes = next.is_some_and(|c| c == cur || (!occupied.contains(&c) && entered.insert(c)));
-            if goes {
-                at[r] += 1;
-            }
-            out[r].push(if goes { next.unwrap_or(cur) } else { cur });
-        }
-    }
-    out
 }
 
 #[cfg(test)]

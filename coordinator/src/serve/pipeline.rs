@@ -58,6 +58,10 @@ pub struct Outcome {
     pub qubo_won: bool,
     /// The livelock detector handed the window to the backbone.
     pub forced_backbone: bool,
+    /// The robots were not on the backbone's kept plan: LaCAM searched again.
+    pub lacam_run: bool,
+    /// LaCAM found no plan: the backbone's steps were PIBT's.
+    pub pibt_backbone: bool,
     pub repairs: u64,
     pub invalid_rejected: bool,
     pub error: Option<String>,
@@ -72,6 +76,8 @@ impl Outcome {
             classical: false,
             qubo_won: false,
             forced_backbone: false,
+            lacam_run: false,
+            pibt_backbone: false,
             repairs: 0,
             invalid_rejected: false,
             error: None,
@@ -215,6 +221,8 @@ impl WindowPlanner {
             out.repairs = plan.stats.repairs as u64;
             out.qubo_won = plan.stats.qubo_won;
             out.forced_backbone = plan.stats.forced_backbone;
+            out.lacam_run = plan.stats.lacam_run;
+            out.pibt_backbone = plan.stats.pibt_backbone;
             match self.check(&out.job, &plan.paths) {
                 Ok(()) => out.paths = Some(plan.paths),
                 Err(why) => {
@@ -232,7 +240,8 @@ impl WindowPlanner {
     /// the shared window context.
     fn map_for(&self, job: &WindowJob) -> (Arc<Grid>, Arc<DistanceCache>, WindowContext) {
         let mut memory = self.walled.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
-        let context = memory.context.clone();
+        // The fleet's robots carry windows out cautiously (see `without_following`).
+        let context = WindowContext { cautious: true, ..memory.context.clone() };
         if job.statics.is_empty() {
             return (self.grid.clone(), self.distances.clone(), context);
         }

@@ -81,6 +81,16 @@ struct SimulateArgs {
     /// fallback (what the fallback's traffic is).
     #[arg(long, requires = "map")]
     kill_coordinator_at: Option<u64>,
+    /// With --map: the coordinator's window planner: classical (prioritised A* windows, the
+    /// protocol simulator's) or qubo (the fleet's default settings, with no time budget).
+    #[arg(long, value_enum, default_value = "classical", requires = "map")]
+    window_planner: qfleet_coordinator::serve::pipeline::PlannerKind,
+    /// With --map: ticks within which every robot must arrive.
+    #[arg(long, default_value_t = qfleet_tests::sim::SETTLE_TICKS, requires = "map")]
+    max_ticks: u64,
+    /// With --map: print the coordinator's log lines to stderr.
+    #[arg(long, requires = "map")]
+    log: bool,
 }
 
 #[derive(Args)]
@@ -381,7 +391,16 @@ fn simulate_cmd(args: SimulateArgs) -> Result<ExitCode, String> {
                 .map_err(|e| e.to_string())?;
         let sc = source.load().map_err(|e| e.to_string())?;
         let regions = qfleet_net::regions::RegionGrid::with_size(args.region_size);
-        let o = sim::run_fleet(args.first, sc.grid, sc.robots, regions, args.kill_coordinator_at);
+        let run = sim::FleetRun {
+            kill_at: args.kill_coordinator_at,
+            planner: args.window_planner,
+            settle_ticks: args.max_ticks,
+            log_coordinator: args.log,
+            ..sim::FleetRun::new(args.first, regions)
+        };
+        let o = sim::run_fleet(sc.grid, sc.robots, &run);
+        let soc: u64 = o.costs.iter().sum();
+        let makespan = o.costs.iter().copied().max().unwrap_or(0);
         let per_tick = |n: u64| if o.ticks == 0 { 0.0 } else { n as f64 / o.ticks as f64 };
         let summary = serde_json::json!({
             "robots": o.robots,
@@ -391,6 +410,11 @@ fn simulate_cmd(args: SimulateArgs) -> Result<ExitCode, String> {
             "kill_coordinator_at": args.kill_coordinator_at,
             "ticks": o.ticks,
             "arrived": o.arrived,
+            "at_goal": o.at_goal,
+            "soc": soc,
+            "makespan": makespan,
+            "window_planner": format!("{:?}", args.window_planner).to_lowercase(),
+            "windows": o.windows,
             "violations": o.violations.len(),
             "peer_deliveries": o.peer_deliveries,
             "peer_deliveries_per_tick": per_tick(o.peer_deliveries),
