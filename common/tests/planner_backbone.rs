@@ -27,6 +27,21 @@ fn robots(s: &Scenario) -> Vec<ScenarioRobot> {
         .collect()
 }
 
+/// `s`'s robots standing on `pos`.
+fn standing(s: &Scenario, pos: &[Pos]) -> Vec<WindowRobot> {
+    s.robots.iter().zip(pos).map(|(r, &p)| WindowRobot { id: r.id, pos: p, goal: r.goal }).collect()
+}
+
+/// Window `window` of `robots` on `s`'s map, no static obstacles.
+fn request<'a>(
+    s: &'a Scenario,
+    distances: &'a DistanceCache,
+    robots: &'a [WindowRobot],
+    window: u64,
+) -> WindowRequest<'a> {
+    WindowRequest { grid: &s.grid, distances, robots, static_obstacles: &[], window_index: window }
+}
+
 /// Plan with the window planner; the plan must be solved and pass the checker. Returns SoC.
 fn solve_checked(s: &Scenario, cfg: &PlannerConfig, what: &str) -> u64 {
     let plan = match plan_scenario(&s.grid, &robots(s), cfg) {
@@ -145,15 +160,8 @@ fn robots_that_follow_the_backbone_reuse_the_kept_plan() {
     let cfg = PlannerConfig::default();
     let mut pos: Vec<Pos> = s.robots.iter().map(|r| r.start).collect();
     for window in 0..3u64 {
-        let window_robots: Vec<WindowRobot> =
-            s.robots.iter().zip(&pos).map(|(r, &p)| WindowRobot { id: r.id, pos: p, goal: r.goal }).collect();
-        let req = WindowRequest {
-            grid: &s.grid,
-            distances: &distances,
-            robots: &window_robots,
-            static_obstacles: &[],
-            window_index: window,
-        };
+        let window_robots = standing(&s, &pos);
+        let req = request(&s, &distances, &window_robots, window);
         let plan = plan_window_backbone(&req, &ctx, &cfg).expect("plans");
         assert_eq!(plan.stats.lacam_run, window == 0, "window {window}");
         assert!(plan.stats.backbone_committed);
@@ -200,15 +208,8 @@ fn cautious_run(s: &Scenario, cfg: &PlannerConfig, max_windows: u64) -> (u64, us
         if s.robots.iter().zip(&pos).all(|(r, &p)| p == r.goal) {
             return (window, searches, true);
         }
-        let window_robots: Vec<WindowRobot> =
-            s.robots.iter().zip(&pos).map(|(r, &p)| WindowRobot { id: r.id, pos: p, goal: r.goal }).collect();
-        let req = WindowRequest {
-            grid: &s.grid,
-            distances: &distances,
-            robots: &window_robots,
-            static_obstacles: &[],
-            window_index: window,
-        };
+        let window_robots = standing(s, &pos);
+        let req = request(s, &distances, &window_robots, window);
         let plan = plan_window_with(&req, &ctx, cfg).expect("plans").plan;
         searches += usize::from(plan.stats.lacam_run);
         let done = without_following(&plan.paths, cfg.commit);

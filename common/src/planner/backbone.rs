@@ -211,19 +211,9 @@ impl Backbone {
         };
         let starts: Vec<Pos> = req.robots.iter().map(|r| r.pos).collect();
         let goals: Vec<Pos> = req.robots.iter().map(|r| r.goal).collect();
-        let mut budget = cfg.backbone_time_limit;
-        if let Some(d) = deadline {
-            budget = budget.min(d.saturating_duration_since(Instant::now()));
-        }
-        let limits = LacamLimits {
-            time_limit: Some(budget),
-            max_nodes: None,
-            seed: super::window::mix(cfg.seed, req.window_index, 0x1aca),
-            swap: true,
-            // Cautious robots carry the plan out in its order (see `follow`): a rotation would
-            // stop them.
-            rotations: !cautious,
-        };
+        // Cautious robots carry the plan out in its order (see `follow`): a rotation would
+        // stop them.
+        let limits = search_limits(cfg, req.window_index, 0x1aca, deadline, !cautious);
         self.lacam_runs += 1;
         let failure = match lacam(grid, distances, &starts, &goals, &limits) {
             LacamResult::Solved(s) => {
@@ -243,7 +233,9 @@ impl Backbone {
                 return BackboneWindow { paths, source: BackboneSource::Lacam, failure: None, forced };
             }
             LacamResult::Unsolvable { reason, .. } => BackboneFailure::Unsolvable(reason),
-            LacamResult::GaveUp { nodes } => BackboneFailure::GaveUp { nodes, budget },
+            LacamResult::GaveUp { nodes } => {
+                BackboneFailure::GaveUp { nodes, budget: limits.time_limit.unwrap_or_default() }
+            }
         };
         self.plan = None;
         self.progress.clear();
@@ -278,17 +270,7 @@ impl Backbone {
         };
         let starts: Vec<Pos> = executed.iter().map(|p| p.last().copied()).collect::<Option<_>>()?;
         let goals: Vec<Pos> = req.robots.iter().map(|r| r.goal).collect();
-        let mut budget = cfg.backbone_time_limit;
-        if let Some(d) = deadline {
-            budget = budget.min(d.saturating_duration_since(Instant::now()));
-        }
-        let limits = LacamLimits {
-            time_limit: Some(budget),
-            max_nodes: None,
-            seed: super::window::mix(cfg.seed, req.window_index, 0xc0de),
-            swap: true,
-            rotations: false,
-        };
+        let limits = search_limits(cfg, req.window_index, 0xc0de, deadline, false);
         self.lacam_runs += 1;
         let LacamResult::Solved(s) = lacam(grid, distances, &starts, &goals, &limits) else { return None };
         let paths = refined(grid, distances, &starts, &goals, s.paths, limits.seed, deadline, cfg);
@@ -382,6 +364,28 @@ impl Backbone {
         });
         self.walled = Some(w.clone());
         Some(w)
+    }
+}
+
+/// A LaCAM search's limits for window `window` (its seed salted by `salt`): the backbone's
+/// time limit, cut to `deadline`.
+fn search_limits(
+    cfg: &PlannerConfig,
+    window: u64,
+    salt: u64,
+    deadline: Option<Instant>,
+    rotations: bool,
+) -> LacamLimits {
+    let mut budget = cfg.backbone_time_limit;
+    if let Some(d) = deadline {
+        budget = budget.min(d.saturating_duration_since(Instant::now()));
+    }
+    LacamLimits {
+        time_limit: Some(budget),
+        max_nodes: None,
+        seed: super::window::mix(cfg.seed, window, salt),
+        swap: true,
+        rotations,
     }
 }
 
