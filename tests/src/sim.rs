@@ -1020,9 +1020,9 @@ impl World {
         }
         let ticks = self.history.last_tick();
         self.history.check_ticks(0, ticks);
-        let arrived = self.all_arrived();
         let missing: Vec<usize> =
             (0..self.robots.len()).filter(|&i| self.history.cell(i) != self.robots[i].goal).collect();
+        let arrived = missing.is_empty();
         let costs = (0..self.robots.len()).map(|i| self.history.cost(i, self.robots[i].goal)).collect();
         if !arrived {
             self.history.violations.push(Violation {

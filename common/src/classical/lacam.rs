@@ -168,7 +168,7 @@ pub fn lacam_with_start_times(
     }
     let mut open = vec![root];
     let mut next = vec![NONE; n];
-    let mut rotation = RotationCheck::new(grid.width() as usize * grid.height() as usize);
+    let mut rotation = RotationCheck::new(grid.cell_count());
     let deadline = limits.time_limit.map(|t| started + t);
     let mut iterations = 0u64;
     while let Some(&top) = open.last() {

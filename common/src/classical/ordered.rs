@@ -161,26 +161,20 @@ impl OrderedPlan {
     }
 }
 
-/// The first `steps` moves of a window's `paths` as the robots can carry them out (see
-/// [`follow_steps`]). Every path is `steps + 1` cells.
+/// The first `steps` moves of a window's `paths` as robots that follow the coordinator can
+/// carry them out: such a robot never enters a cell another robot stood on at the tick before
+/// (that robot may not leave it: its plan may be lost or late), so a robot a plan sends in
+/// right behind another waits a tick, as do the robots behind it. A robot goes on along its
+/// path when its next cell was empty at the tick before and no robot less far along (then
+/// lower in the list) enters it at the same tick; else it stays. So nobody ever enters a cell
+/// anyone stood on at the tick before: no vertex conflict, no swap, no following, and only
+/// cells of the given (checked) paths. Less far along goes first because, the paths being
+/// conflict-free, a robot waits only for robots at most as far along as itself: only a
+/// rotation (robots entering each other's cells all at once) can stop them all. Every returned
+/// path is `steps + 1` cells.
 pub fn without_following(paths: &[Vec<Pos>], steps: usize) -> Vec<Vec<Pos>> {
-    follow_steps(paths, &mut vec![0; paths.len()], steps)
-}
-
-/// `steps` ticks of robots going along `paths` from `at` (each robot's index on its path,
-/// advanced), as robots that follow the coordinator can carry them out: such a robot never
-/// enters a cell another robot stood on at the tick before (that robot may not leave it: its
-/// plan may be lost or late), so a robot a plan sends in right behind another waits a tick,
-/// as do the robots behind it. A robot goes on along its path when its next cell was empty at
-/// the tick before and no robot less far along (then lower in the list) enters it at the same
-/// tick; else it stays. So nobody ever enters a cell anyone stood on at the tick before: no
-/// vertex conflict, no swap, no following, and only cells of the given (checked) paths. Less
-/// far along goes first because, the paths being conflict-free, a robot waits only for robots
-/// at most as far along as itself: only a rotation (robots entering each other's cells all at
-/// once) can stop them all. Every returned path is `steps + 1` cells.
-fn follow_steps(paths: &[Vec<Pos>], at: &mut [usize], steps: usize) -> Vec<Vec<Pos>> {
-    let mut out: Vec<Vec<Pos>> =
-        paths.iter().zip(at.iter()).map(|(p, &i)| p.get(i).copied().into_iter().collect()).collect();
+    let mut at = vec![0; paths.len()];
+    let mut out: Vec<Vec<Pos>> = paths.iter().map(|p| p.first().copied().into_iter().collect()).collect();
     let mut order: Vec<usize> = (0..paths.len()).collect();
     for _ in 0..steps {
         let here: Vec<Option<Pos>> = out.iter().map(|o| o.last().copied()).collect();
@@ -260,9 +254,18 @@ impl RotationCheck {
 /// Whether some step of `paths` (a plan on `grid`, all paths of one length) is a rotation.
 pub fn has_rotation(grid: &Grid, paths: &[Vec<Pos>]) -> bool {
     let len = paths.iter().map(Vec::len).min().unwrap_or(0);
+    if len < 2 {
+        return false;
+    }
     let mut check = RotationCheck::new(grid.cell_count());
     let cells = |t: usize| -> Vec<u32> { paths.iter().map(|p| grid.index(p[t]) as u32).collect() };
-    (1..len).any(|t| check.found(&cells(t - 1), &cells(t)))
+    let mut before = cells(0);
+    (1..len).any(|t| {
+        let after = cells(t);
+        let found = check.found(&before, &after);
+        before = after;
+        found
+    })
 }
 
 #[cfg(test)]

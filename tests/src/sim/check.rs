@@ -83,13 +83,13 @@ impl History {
         self.cells[r].range(..=tick).next_back().map_or(self.starts[r], |(_, p)| *p)
     }
 
-    /// The last tick any robot executed.
     /// The tick after which robot `r` stayed on `goal` (its cost; 0 if it never left it).
     pub fn cost(&self, r: usize, goal: Pos) -> u64 {
         let away = self.cells[r].iter().rev().find(|&(_, &p)| p != goal).map(|(&t, _)| t + 1);
         away.unwrap_or(u64::from(self.starts[r] != goal))
     }
 
+    /// The last tick any robot executed.
     pub fn last_tick(&self) -> u64 {
         self.cells.iter().filter_map(|c| c.keys().next_back().copied()).max().unwrap_or(0)
     }
