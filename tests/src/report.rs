@@ -192,7 +192,8 @@ pub struct FallbackReport {
     pub agents_switched: usize,
     /// Longest time from a kill/freeze of the coordinator to an agent's first `fallback` state.
     pub detection_ms_max: Option<f64>,
-    /// Longest time from a coordinator restart to an agent's first `centralized` state again.
+    /// Longest time from a coordinator restart to the first state in which an agent that was in
+    /// fallback follows it again (`centralized`, or `arrived` when it waits at its goal).
     pub rejoin_ms_max: Option<f64>,
     /// The same as `detection_ms_max` in ticks, from what the robots did (the agents' own
     /// records): from the fleet tick the fault was applied at to the first tick a robot executed
@@ -338,19 +339,61 @@ fn conflicts(violations: &[Violation], executed: &Executed) -> Conflicts {
     out
 }
 
-/// For each fault that `selects`, and each robot in mode `from` just before it, the time of the
-/// robot's first `to` state after the fault.
+/// What a robot does after a fault: notice the coordinator is lost (kill, freeze), or follow
+/// it again (restart, resume).
+#[derive(Copy, Clone, Debug, PartialEq, Eq)]
+enum Reaction {
+    Detection,
+    Rejoin,
+}
+
+impl Reaction {
+    /// The faults it reacts to.
+    fn selects(self, action: &FaultAction) -> bool {
+        match self {
+            Reaction::Detection => {
+                matches!(action, FaultAction::KillCoordinator | FaultAction::FreezeCoordinator)
+            }
+            Reaction::Rejoin => {
+                matches!(action, FaultAction::RestartCoordinator | FaultAction::ResumeCoordinator)
+            }
+        }
+    }
+
+    /// The mode a robot must be in just before the fault to count: moving on the coordinator's
+    /// plans (arrived robots keep reporting `arrived`), or in fallback.
+    fn from(self) -> Mode {
+        match self {
+            Reaction::Detection => Mode::Centralized,
+            Reaction::Rejoin => Mode::Fallback,
+        }
+    }
+
+    /// The robot has reacted once it reports `mode`. A robot in fallback reports `fallback`
+    /// even at its goal, so one that follows the coordinator again reports `centralized`, or
+    /// `arrived` when it waits at its goal: counting `centralized` alone timed a robot that
+    /// rejoined at its goal by the later plan that moved it off, seconds later.
+    fn reached(self, mode: Mode) -> bool {
+        match self {
+            Reaction::Detection => mode == Mode::Fallback,
+            Reaction::Rejoin => mode != Mode::Fallback,
+        }
+    }
+}
+
+/// For each fault `reaction` answers, and each robot in its `from` mode just before it, the
+/// time from the fault to the robot's first state showing the reaction.
 fn reactions<'a>(
     faults: &'a [AppliedFault],
     timeline: &'a BTreeMap<u32, Vec<(f64, Mode)>>,
-    from: Mode,
-    to: Mode,
-    selects: impl Fn(&FaultAction) -> bool + 'a,
+    reaction: Reaction,
 ) -> impl Iterator<Item = f64> + 'a {
-    faults.iter().filter(move |f| selects(&f.action)).flat_map(move |f| {
+    faults.iter().filter(move |f| reaction.selects(&f.action)).flat_map(move |f| {
         let t_f = f.t_ms;
         timeline.values().filter_map(move |states| {
-            (mode_before(states, t_f) == Some(from)).then(|| first_after(states, t_f, to)).flatten()
+            (mode_before(states, t_f) == Some(reaction.from()))
+                .then(|| first_after(states, t_f, reaction))
+                .flatten()
         })
     })
 }
@@ -386,31 +429,19 @@ fn applied_faults(trace: &[TraceLine]) -> Vec<AppliedFault> {
         .collect()
 }
 
-/// A fault after which the agents should fall back.
-fn coordinator_lost(action: &FaultAction) -> bool {
-    matches!(action, FaultAction::KillCoordinator | FaultAction::FreezeCoordinator)
-}
-
-/// A fault after which the agents should rejoin.
-fn coordinator_back(action: &FaultAction) -> bool {
-    matches!(action, FaultAction::RestartCoordinator | FaultAction::ResumeCoordinator)
-}
-
-/// For each selected fault at tick `k`, and each robot in mode `from` at tick `k - 1` of the
-/// executed run: the ticks from `k` to the robot's first tick in mode `to`.
+/// For each fault `reaction` answers, at tick `k`, and each robot in its `from` mode at tick
+/// `k - 1` of the executed run: the ticks from `k` to the robot's first tick showing it.
 fn reaction_ticks<'a>(
     faults: &'a [AppliedFault],
     executed: &'a Executed,
-    from: Mode,
-    to: Mode,
-    selects: impl Fn(&FaultAction) -> bool + 'a,
+    reaction: Reaction,
 ) -> impl Iterator<Item = u64> + 'a {
-    faults.iter().filter(move |f| selects(&f.action)).flat_map(move |f| {
+    faults.iter().filter(move |f| reaction.selects(&f.action)).flat_map(move |f| {
         let at = usize::try_from(f.tick).unwrap_or(usize::MAX);
         executed.modes.iter().filter_map(move |modes| {
             let before = modes.get(at.saturating_sub(1)).copied();
-            let first = modes.iter().enumerate().skip(at).find(|(_, m)| **m == to);
-            (before == Some(from)).then_some(first).flatten().map(|(t, _)| (t - at) as u64)
+            let first = modes.iter().enumerate().skip(at).find(|(_, m)| reaction.reached(**m));
+            (before == Some(reaction.from())).then_some(first).flatten().map(|(t, _)| (t - at) as u64)
         })
     })
 }
@@ -420,9 +451,9 @@ fn mode_before(states: &[(f64, Mode)], t_ms: f64) -> Option<Mode> {
     states.iter().take_while(|(t, _)| *t < t_ms).last().map(|s| s.1)
 }
 
-/// How long after `t_ms` the robot first reported `mode`.
-fn first_after(states: &[(f64, Mode)], t_ms: f64, mode: Mode) -> Option<f64> {
-    states.iter().find(|(t, m)| *t >= t_ms && *m == mode).map(|(t, _)| t - t_ms)
+/// How long after `t_ms` the robot first reported a state showing `reaction`.
+fn first_after(states: &[(f64, Mode)], t_ms: f64, reaction: Reaction) -> Option<f64> {
+    states.iter().find(|(t, m)| *t >= t_ms && reaction.reached(*m)).map(|(t, _)| t - t_ms)
 }
 
 fn max_latency(values: impl Iterator<Item = f64>) -> Option<f64> {
@@ -435,11 +466,10 @@ fn max_latency(values: impl Iterator<Item = f64>) -> Option<f64> {
 fn fallback(trace: &[TraceLine], executed: &Executed, goals: &[Pos]) -> FallbackReport {
     let timeline = state_timeline(trace);
     let faults = applied_faults(trace);
-    let detections = reactions(&faults, &timeline, Mode::Centralized, Mode::Fallback, coordinator_lost);
-    let rejoins = reactions(&faults, &timeline, Mode::Fallback, Mode::Centralized, coordinator_back);
-    let detection_ticks =
-        reaction_ticks(&faults, executed, Mode::Centralized, Mode::Fallback, coordinator_lost);
-    let rejoin_ticks = reaction_ticks(&faults, executed, Mode::Fallback, Mode::Centralized, coordinator_back);
+    let detections = reactions(&faults, &timeline, Reaction::Detection);
+    let rejoins = reactions(&faults, &timeline, Reaction::Rejoin);
+    let detection_ticks = reaction_ticks(&faults, executed, Reaction::Detection);
+    let rejoin_ticks = reaction_ticks(&faults, executed, Reaction::Rejoin);
     FallbackReport {
         detection_ticks_max: detection_ticks.max(),
         rejoin_ticks_max: rejoin_ticks.max(),
@@ -617,7 +647,7 @@ mod tests {
             state(103.0, 0, 1, [1, 0], Fallback),
             state(130.0, 1, 1, [2, 1], Fallback),
             state(150.0, 0, 2, [1, 1], Fallback),
-            state(150.0, 1, 2, [2, 2], Arrived),
+            state(150.0, 1, 2, [2, 2], Fallback),
             fault(400.0, "restart-coordinator", 3),
             state(450.0, 0, 3, [1, 1], Fallback),
             state(450.0, 1, 3, [2, 2], Arrived),
@@ -647,11 +677,42 @@ mod tests {
         assert_eq!(report.fallback.detection_ms_max, Some(30.0));
         assert_eq!(report.fallback.rejoin_ms_max, Some(300.0));
         // Both robots executed the kill's tick 1 in fallback; robot 0 was back at tick 4, a tick
-        // after the restart's tick 3 (robot 1 had arrived by then and does not count).
+        // after the restart's tick 3, robot 1 (at its goal) at tick 3.
         assert_eq!(report.fallback.detection_ticks_max, Some(0));
         assert_eq!(report.fallback.rejoin_ticks_max, Some(1));
         // robot 0 is in fallback at ticks 1..=3, robot 1 at tick 1
         assert_eq!(report.fallback.ticks_in_fallback, 4);
+    }
+
+    /// A robot in fallback at its goal follows the restarted coordinator by waiting there: its
+    /// rejoin is its first `arrived` state, not the later plan that moves it off its goal.
+    #[test]
+    fn a_robot_that_rejoins_at_its_goal_rejoins_when_it_reports_arrived() {
+        use Mode::*;
+        let trace = vec![
+            state(0.0, 0, 0, [0, 0], Centralized),
+            state(50.0, 0, 1, [1, 0], Centralized),
+            fault(100.0, "kill-coordinator", 1),
+            state(130.0, 0, 1, [1, 0], Fallback),
+            fault(400.0, "restart-coordinator", 3),
+            state(450.0, 0, 3, [1, 0], Fallback),
+            state(480.0, 0, 4, [1, 0], Arrived),
+            state(900.0, 0, 8, [1, 1], Centralized),
+            state(1000.0, 0, 9, [1, 0], Arrived),
+        ];
+        let robots = [TrackedRobot { id: 0, start: Pos::new(0, 0) }];
+        let executed = rebuild(&trace, &robots);
+        let report = compute(&ReportInputs {
+            trace: &trace,
+            executed: &executed,
+            goals: &[Pos::new(1, 0)],
+            verdict: &Verdict { violations: vec![], soc: 9, makespan: 9, soc_lb: 1 },
+            coordinators: &[],
+            agents: &[],
+        });
+        assert_eq!(report.fallback.detection_ms_max, Some(30.0));
+        assert_eq!(report.fallback.rejoin_ms_max, Some(80.0));
+        assert_eq!(report.fallback.rejoin_ticks_max, Some(1));
     }
 
     fn violation(kind: ViolationKind, robots: Vec<usize>, time: usize) -> Violation {

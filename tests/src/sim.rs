@@ -30,7 +30,7 @@ use qfleet_net::regions::{Region, RegionGrid};
 use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use std::cmp::Reverse;
-use std::collections::{BTreeMap, BinaryHeap, VecDeque};
+use std::collections::{BTreeMap, BTreeSet, BinaryHeap, VecDeque};
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -103,6 +103,8 @@ pub struct SimOutcome {
     pub regions: RegionGrid,
     /// What the coordinator's planner did with its windows.
     pub windows: WindowCounts,
+    /// After the latest coordinator restart, if there was one.
+    pub rejoins: Option<RejoinCounts>,
     /// Peers' states and intents that reached an agent.
     pub peer_deliveries: u64,
     /// Of those, the ones on region keys.
@@ -270,6 +272,32 @@ pub struct World {
     /// Ticks after the last fault within which every robot must have arrived.
     settle_ticks: u64,
     windows: WindowCounts,
+    /// Since the latest coordinator restart: how its robots in fallback came back.
+    rejoins: Option<Rejoins>,
+}
+
+/// The robots in fallback when a coordinator restarted, and how long they took to follow its
+/// plans again (what the runner's `rejoin_ms_max` measures on real processes).
+#[derive(Clone, Debug, Default)]
+struct Rejoins {
+    at: Duration,
+    /// Robots in fallback at the restart.
+    in_fallback: usize,
+    /// Of those, the ones that have not taken a plan of it yet.
+    pending: BTreeSet<usize>,
+    /// The latest rejoin so far, after the restart.
+    latest: Duration,
+}
+
+/// Rejoins after a coordinator restart, in simulated time.
+#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
+pub struct RejoinCounts {
+    /// Robots in fallback at the restart.
+    pub in_fallback: usize,
+    /// Of those, the ones still in fallback at the end.
+    pub not_rejoined: usize,
+    /// The latest rejoin, in ms after the restart.
+    pub max_ms: u64,
 }
 
 fn ms(v: u64) -> Duration {
@@ -418,6 +446,7 @@ impl World {
             log_coordinator: false,
             settle_ticks: SETTLE_TICKS,
             windows: WindowCounts::default(),
+            rejoins: None,
         };
         if !faults {
             world.net = NetModel { base_ms: 5, jitter_ms: 0, loss: 0.0, duplicate: 0.0 };
@@ -696,6 +725,11 @@ impl World {
             }
             FaultAction::RestartCoordinator => {
                 self.count("restart-coordinator");
+                let pending: BTreeSet<usize> = (0..self.agents.len())
+                    .filter(|&i| self.agents[i].machine.as_ref().is_some_and(|m| m.in_fallback()))
+                    .collect();
+                let in_fallback = pending.len();
+                self.rejoins = Some(Rejoins { at: self.now, in_fallback, pending, latest: Duration::ZERO });
                 self.start_coordinator();
             }
             FaultAction::FreezeCoordinator => {
@@ -828,6 +862,12 @@ impl World {
                 let outputs = m.step(now, input);
                 let wake = m.next_wake(now);
                 let epoch = m.epoch();
+                if !m.in_fallback()
+                    && let Some(r) = self.rejoins.as_mut()
+                    && r.pending.remove(&i)
+                {
+                    r.latest = r.latest.max(now.saturating_sub(r.at));
+                }
                 if self.trace {
                     for o in &outputs {
                         eprintln!("{:>6} a{i} -> {o:?}", (now - T0).as_millis());
@@ -1044,6 +1084,11 @@ impl World {
             at_goal: self.robots.len() - missing.len(),
             costs,
             windows: self.windows,
+            rejoins: self.rejoins.map(|r| RejoinCounts {
+                in_fallback: r.in_fallback,
+                not_rejoined: r.pending.len(),
+                max_ms: r.latest.as_millis() as u64,
+            }),
             regions: self.regions,
             peer_deliveries: self.peer_deliveries,
             region_deliveries: self.region_deliveries,
@@ -1088,6 +1133,8 @@ pub struct FleetRun {
     pub regions: RegionGrid,
     /// Kill the coordinator at this tick, for good, so the robots finish in fallback.
     pub kill_at: Option<u64>,
+    /// Start a new coordinator at this tick (after `kill_at`).
+    pub restart_at: Option<u64>,
     /// The coordinator's window planner. With [`PlannerKind::Qubo`] it plans with the
     /// coordinator's default settings (`PlannerConfig::default()`), as `qfleet-coordinator serve`
     /// does, but with no time budget, so a run stays deterministic.
@@ -1104,6 +1151,7 @@ impl FleetRun {
             seed,
             regions,
             kill_at: None,
+            restart_at: None,
             planner: PlannerKind::Classical,
             settle_ticks: SETTLE_TICKS,
             log_coordinator: false,
@@ -1125,6 +1173,10 @@ pub fn run_fleet(grid: Grid, robots: Vec<RobotSpec>, run: &FleetRun) -> SimOutco
     if let Some(tick) = run.kill_at {
         world.push(world.tick_time(tick), Event::Fault(FaultAction::KillCoordinator));
         world.last_fault_tick = tick;
+    }
+    if let Some(tick) = run.restart_at {
+        world.push(world.tick_time(tick), Event::Fault(FaultAction::RestartCoordinator));
+        world.last_fault_tick = world.last_fault_tick.max(tick);
     }
     world.run(run.seed)
 }

@@ -81,6 +81,10 @@ struct SimulateArgs {
     /// fallback (what the fallback's traffic is).
     #[arg(long, requires = "map")]
     kill_coordinator_at: Option<u64>,
+    /// With --map: start a new coordinator at this tick (after --kill-coordinator-at); the
+    /// summary's `rejoins` say how long its robots in fallback took to follow it again.
+    #[arg(long, requires = "kill_coordinator_at")]
+    restart_coordinator_at: Option<u64>,
     /// With --map: the coordinator's window planner: classical (prioritised A* windows, the
     /// protocol simulator's) or qubo (the fleet's default settings, with no time budget).
     #[arg(long, value_enum, default_value = "classical", requires = "map")]
@@ -386,6 +390,13 @@ fn parse_robot_ids(text: &str) -> Result<Vec<u32>, String> {
 fn simulate_cmd(args: SimulateArgs) -> Result<ExitCode, String> {
     use qfleet_tests::sim;
     if let Some(map) = args.map {
+        if let (Some(kill), Some(restart)) = (args.kill_coordinator_at, args.restart_coordinator_at)
+            && restart <= kill
+        {
+            return Err(format!(
+                "--restart-coordinator-at {restart} must come after --kill-coordinator-at {kill}"
+            ));
+        }
         let source =
             qfleet_common::scenario::ScenarioSource::from_parts(None, Some(map), args.scen, args.agents)
                 .map_err(|e| e.to_string())?;
@@ -393,6 +404,7 @@ fn simulate_cmd(args: SimulateArgs) -> Result<ExitCode, String> {
         let regions = qfleet_net::regions::RegionGrid::with_size(args.region_size);
         let run = sim::FleetRun {
             kill_at: args.kill_coordinator_at,
+            restart_at: args.restart_coordinator_at,
             planner: args.window_planner,
             settle_ticks: args.max_ticks,
             log_coordinator: args.log,
@@ -408,6 +420,8 @@ fn simulate_cmd(args: SimulateArgs) -> Result<ExitCode, String> {
             "region_radius": regions.radius,
             "beacon_ticks": regions.beacon,
             "kill_coordinator_at": args.kill_coordinator_at,
+            "restart_coordinator_at": args.restart_coordinator_at,
+            "rejoins": o.rejoins,
             "ticks": o.ticks,
             "arrived": o.arrived,
             "at_goal": o.at_goal,
