@@ -53,8 +53,6 @@ pub struct Robot {
     pub last_seen: Duration,
     /// Latest intent published in fallback: `(start_tick, path)`.
     pub intent: Option<(u64, Vec<Pos>)>,
-    /// When the latest intent arrived.
-    pub intent_seen: Option<Duration>,
     /// The start tick of the intent its latest state says it follows (`None`: none, it waits).
     pub intent_start: Option<u64>,
     /// The coordinator's tick (plus one) when its last token went; `None` while one is up.
@@ -103,6 +101,14 @@ impl Robot {
         cells.sort();
         cells.dedup();
         cells
+    }
+
+    /// Its latest fallback intent keeps it on its cell, and its latest state follows it (an
+    /// agent in fallback holds so once the coordinator talks again).
+    pub fn holds(&self) -> bool {
+        self.intent
+            .as_ref()
+            .is_some_and(|(start, path)| self.follows_intent(*start) && path.iter().all(|c| *c == self.pos))
     }
 
     /// On a plan sent to it in fallback, or maybe on it, in a way its latest state does not
@@ -219,7 +225,6 @@ impl Fleet {
             encoding,
             last_seen: now,
             intent: None,
-            intent_seen: None,
             intent_start: msg.intent_start,
             lost_tick: None,
             plans: VecDeque::new(),
@@ -239,7 +244,7 @@ impl Fleet {
     }
 
     /// Take a robot's fallback intent.
-    pub fn observe_intent(&mut self, msg: &IntentMsg, grid: &Grid, now: Duration) -> Result<(), Rejected> {
+    pub fn observe_intent(&mut self, msg: &IntentMsg, grid: &Grid) -> Result<(), Rejected> {
         if !self.allowed.contains(&msg.robot) {
             return Err(Rejected::UnknownRobot(msg.robot));
         }
@@ -255,7 +260,6 @@ impl Fleet {
         }
         if let Some(robot) = self.robots.get_mut(&msg.robot) {
             robot.intent = Some((msg.start_tick, path));
-            robot.intent_seen = Some(now);
         }
         Ok(())
     }
@@ -409,7 +413,7 @@ mod tests {
             path: vec![[0, 1], [0, 2], [1, 2]],
             agent: "z".into(),
         };
-        f.observe_intent(&intent, &grid, now).unwrap();
+        f.observe_intent(&intent, &grid).unwrap();
         assert_eq!(f.get(0).unwrap().predicted(8), Pos::new(0, 2));
         assert_eq!(f.get(0).unwrap().predicted(20), Pos::new(1, 2));
         // A later state that names no intent (it waits, or the intent it follows was lost):

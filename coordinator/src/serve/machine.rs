@@ -19,7 +19,8 @@
 //!
 //! Recovery is stateless: a coordinator that starts while agents are running adopts their clock
 //! from their states, and one that wakes up from a freeze starts a new epoch; either way it
-//! gathers states for a few ticks and resumes at a window boundary just ahead. Heartbeats and
+//! beats at once, gathers states for a few ticks (until its robots in fallback hold where they
+//! stand) and resumes at a window boundary just ahead. Heartbeats and
 //! plans name this coordinator's session id, the one in its liveliness token.
 
 use super::fleet::{Fleet, Rejected, SentPlan};
@@ -327,7 +328,7 @@ impl Coordinator {
                 if source.is_some_and(|s| s != msg.agent) {
                     Some(Rejected::Untrusted(msg.robot))
                 } else {
-                    self.fleet.observe_intent(&msg, &self.grid, now).err()
+                    self.fleet.observe_intent(&msg, &self.grid).err()
                 }
             }
             Input::Token { robot, zid, alive } => {
@@ -392,8 +393,18 @@ impl Coordinator {
     }
 
     /// Publish the heartbeat when a new tick has begun; notice a freeze (a jump of ticks).
+    ///
+    /// A restarted coordinator beats from its first state on, on the clock its robots' states
+    /// imply, while it still gathers: its robots in fallback hold where they stand once they
+    /// hear it, so its first window starts where they really are. (Silent until ready, it
+    /// planned that window from their fallback intents, which their own checks make them leave
+    /// or which cross: robots were left out, or not where their plans began, for seconds.)
     fn heartbeat(&mut self, now: Duration) {
-        let Some(clock) = self.clock else { return };
+        let gathering_clock = || match self.phase {
+            Phase::Gathering { .. } => self.adopted_origin.map(|o| Clock::new(o, self.settings.tick)),
+            Phase::Running => None,
+        };
+        let Some(clock) = self.clock.or_else(gathering_clock) else { return };
         if now < clock.start_of(0) {
             return;
         }
@@ -485,14 +496,13 @@ impl Coordinator {
         if let Some(clock) = self.clock.or_else(|| self.adopted_origin.map(|o| Clock::new(o, tick))) {
             // Restart or resync: the clock runs already.
             let waited = now.saturating_sub(since);
-            // Robots in fallback are predicted from their intents, which they re-publish when
-            // they see us: wait for those too, so the first windows start where they will be.
-            let intents_in = self.fleet.active(now).all(|r| {
-                r.mode != Mode::Fallback || r.pos == r.goal || r.intent_seen.is_some_and(|t| t >= since)
-            });
+            // Robots in fallback hold where they stand once they hear our heartbeats, and say so
+            // by an intent: wait for those, so the first windows start where they are.
+            let holding =
+                self.fleet.active(now).all(|r| r.mode != Mode::Fallback || r.pos == r.goal || r.holds());
             let enough = active >= self.settings.expect.max(1)
                 && waited >= min_wait
-                && (intents_in || waited >= tick * 2);
+                && (holding || waited >= tick * 3);
             if !(enough || (active > 0 && waited >= tick * 4)) {
                 return;
             }
@@ -972,6 +982,52 @@ mod tests {
         c.step(first + ms(260), Input::Wake);
         assert!(c.next.is_some(), "the whole fleet is in: planning");
         assert_eq!(c.fleet.active(first + ms(260)).count(), 3);
+    }
+
+    fn fallback_state(robot: u32, tick: u64, pos: [u32; 2], intent_start: u64) -> Input {
+        let Input::State { mut msg, encoding, source } = state(robot, tick, pos, &format!("a{robot}")) else {
+            unreachable!("state() makes a state")
+        };
+        msg.mode = Mode::Fallback;
+        msg.intent_start = Some(intent_start);
+        Input::State { msg, encoding, source }
+    }
+
+    fn intent(robot: u32, start_tick: u64, path: &[[u32; 2]]) -> Input {
+        let msg =
+            IntentMsg { v: WIRE_VERSION, robot, start_tick, path: path.to_vec(), agent: format!("a{robot}") };
+        Input::Intent { msg, source: None }
+    }
+
+    /// A coordinator started beside a fleet in fallback beats on the fleet's clock while it
+    /// gathers, so its robots hold, and plans once they say they hold (not from the fallback
+    /// intents they had, which they leave once they hear it).
+    #[test]
+    fn a_restarted_coordinator_beats_while_gathering_and_plans_once_its_robots_hold() {
+        let mut c = coordinator(2);
+        let ms = Duration::from_millis;
+        for id in 0..2 {
+            c.step(T0, Input::Token { robot: id, zid: format!("a{id}"), alive: true });
+        }
+        let t = T0 + ms(1_000);
+        c.step(t, intent(0, 40, &[[3, 0], [4, 0], [5, 0]]));
+        c.step(t, intent(1, 40, &[[3, 1], [4, 1], [5, 1]]));
+        let mut out = c.step(t, fallback_state(0, 40, [3, 0], 40));
+        out.extend(c.step(t, fallback_state(1, 40, [3, 1], 40)));
+        let beat = out.iter().find_map(|o| match o {
+            Output::Heartbeat { msg, .. } => Some(msg.tick),
+            _ => None,
+        });
+        assert_eq!(beat, Some(40), "it beats on the fleet's clock from the first states on");
+        assert!(c.next.is_none(), "still gathering");
+        let t = t + ms(150);
+        c.step(t, Input::Wake);
+        assert!(c.next.is_none(), "the robots still go by their moving intents: it waits for their holds");
+        c.step(t, intent(0, 41, &[[4, 0], [4, 0]]));
+        c.step(t, fallback_state(0, 41, [4, 0], 41));
+        c.step(t, intent(1, 41, &[[4, 1], [4, 1]]));
+        c.step(t, fallback_state(1, 41, [4, 1], 41));
+        assert!(c.next.is_some(), "both robots hold: planning");
     }
 
     /// A window's planning gets at most [`planning_budget`] from its start, even when its
