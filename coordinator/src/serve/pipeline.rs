@@ -20,7 +20,6 @@ use qfleet_common::planner::{
 use qfleet_net::clock::Timebase;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
-use tokio::task::{JoinError, JoinHandle};
 
 /// Which planner plans the windows.
 #[derive(Copy, Clone, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -154,13 +153,6 @@ impl WindowPlanner {
 
     /// Plan `job`: QUBO against the backbone with a deadline, the backbone's steps alone if that
     /// fails, then the final check.
-    ///
-    /// The planner thread reads its budget off the job's deadline when it starts, so a thread
-    /// that starts late on a loaded machine still ends by the deadline. Past the deadline (and a
-    /// grace) the window counts as missed, and the same thread is awaited: everything it does is
-    /// bounded by the deadline, and its result holds the backbone's steps whenever the QUBO did
-    /// not win. (Starting the fallback beside it instead made the two threads share two cores
-    /// and the backbone's lock, and windows ended twice their budget late.)
     pub async fn plan(&self, job: WindowJob) -> Outcome {
         let mut out = Outcome::new(job);
         let mut result = None;
@@ -169,31 +161,25 @@ impl WindowPlanner {
             if budget.is_zero() {
                 out.missed_deadline = true;
             } else {
-                let mut task = self.spawn(&out.job, Step::Qubo);
-                let solved = match tokio::time::timeout(budget + RESERVE / 2, &mut task).await {
-                    Ok(solved) => solved,
-                    Err(_) => {
-                        out.missed_deadline = true;
-                        task.await
-                    }
-                };
-                match joined(solved) {
-                    Ok(plan) => result = Some(plan),
-                    Err(e) => out.error = Some(format!("QUBO window {}: {e}", out.job.window)),
+                match tokio::time::timeout(
+                    budget + RESERVE / 2,
+                    self.solve(&out.job, Step::Qubo, Some(budget)),
+                )
+                .await
+                {
+                    Ok(Ok(plan)) => result = Some(plan),
+                    Ok(Err(e)) => out.error = Some(format!("QUBO window {}: {e}", out.job.window)),
+                    Err(_) => out.missed_deadline = true,
                 }
             }
         }
         if result.is_none() {
             out.classical = true;
-            let step = if self.kind == PlannerKind::Qubo { Step::Backbone } else { Step::Classical };
-            match joined(self.spawn(&out.job, step).await) {
+            let (step, budget) = self.fallback(&out.job);
+            match self.solve(&out.job, step, budget).await {
                 Ok(plan) => result = Some(plan),
                 Err(e) => out.error = Some(format!("fallback window {}: {e}", out.job.window)),
             }
-        }
-        if out.missed_deadline && result.as_ref().is_some_and(|plan| !plan.stats.qubo_won) {
-            // Late, the QUBO's thread committed the backbone's steps: a fallback window.
-            out.classical = true;
         }
         self.finish(out, result)
     }
@@ -218,6 +204,16 @@ impl WindowPlanner {
             }
         }
         self.finish(out, result)
+    }
+
+    /// The fallback planner and its budget: the backbone for the QUBO planner (bounded by the
+    /// time left to the deadline), the prioritised window plan for the classical one.
+    fn fallback(&self, job: &WindowJob) -> (Step, Option<Duration>) {
+        if self.kind == PlannerKind::Classical {
+            return (Step::Classical, None);
+        }
+        let left = job.deadline.saturating_sub(self.time.now()).saturating_sub(RESERVE);
+        (Step::Backbone, Some(left.max(FALLBACK_FLOOR)))
     }
 
     fn finish(&self, mut out: Outcome, result: Option<WindowPlan>) -> Outcome {
@@ -298,20 +294,17 @@ impl WindowPlanner {
         step.run(&req, &context, &cfg).map_err(|e| e.to_string())
     }
 
-    /// Run `step` for `job` on a blocking thread. The backbone and QUBO steps get the time left
-    /// to the job's deadline as their budget, read when the thread starts (at least
-    /// [`FALLBACK_FLOOR`]); the classical step runs unbudgeted.
-    fn spawn(&self, job: &WindowJob, step: Step) -> JoinHandle<Result<WindowPlan, PlanError>> {
+    async fn solve(
+        &self,
+        job: &WindowJob,
+        step: Step,
+        budget: Option<Duration>,
+    ) -> Result<WindowPlan, String> {
         let (grid, distances, context) = self.map_for(job);
         let mut cfg = self.cfg.clone();
-        let (robots, statics, window, deadline) =
-            (job.robots.clone(), job.statics.clone(), job.window, job.deadline);
-        let time = self.time;
-        tokio::task::spawn_blocking(move || -> Result<WindowPlan, PlanError> {
-            if step != Step::Classical {
-                let left = deadline.saturating_sub(time.now()).saturating_sub(RESERVE);
-                cfg.time_budget = Some(left.max(FALLBACK_FLOOR));
-            }
+        cfg.time_budget = budget;
+        let (robots, statics, window) = (job.robots.clone(), job.statics.clone(), job.window);
+        let task = tokio::task::spawn_blocking(move || -> Result<WindowPlan, PlanError> {
             let req = WindowRequest {
                 grid: &grid,
                 distances: &distances,
@@ -320,7 +313,11 @@ impl WindowPlanner {
                 window_index: window,
             };
             step.run(&req, &context, &cfg)
-        })
+        });
+        match task.await {
+            Ok(r) => r.map_err(|e| e.to_string()),
+            Err(e) => Err(format!("planner thread failed: {e}")),
+        }
     }
 
     /// The coordinator's own check of a plan before it leaves: cheap, and independent of the
@@ -339,14 +336,6 @@ impl WindowPlanner {
         }
         let report = check_window_with_static(&self.grid, paths, &job.statics);
         if report.feasible { Ok(()) } else { Err(report.summary(3)) }
-    }
-}
-
-/// A planner thread's result, with its failure to run as an error.
-fn joined(r: Result<Result<WindowPlan, PlanError>, JoinError>) -> Result<WindowPlan, String> {
-    match r {
-        Ok(r) => r.map_err(|e| e.to_string()),
-        Err(e) => Err(format!("planner thread failed: {e}")),
     }
 }
 
