@@ -11,6 +11,8 @@ use qfleet_common::planner::{
 };
 use qfleet_common::scenario::Scenario;
 use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
 
 fn movingai(map: &str, scen: &str, n: usize) -> Scenario {
     let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join("data/mapf");
@@ -195,29 +197,45 @@ fn windows_are_forced_onto_the_backbone_when_progress_stops() {
     assert_eq!(forced, [false, false, true, true]);
 }
 
+/// What [`cautious_run`] saw.
+struct CautiousRun {
+    windows: u64,
+    /// LaCAM searches the windows ran.
+    searches: usize,
+    /// Windows whose QUBO window was committed.
+    qubo_won: usize,
+    /// Every robot arrived.
+    home: bool,
+}
+
 /// Windows carried out the way a fleet's robots do (none enters a cell occupied at the tick
-/// before), from `s`'s starts, until every robot is home or `max_windows` windows: returns
-/// the windows taken, the LaCAM searches the windows ran, and whether every robot arrived.
-fn cautious_run(s: &Scenario, cfg: &PlannerConfig, max_windows: u64) -> (u64, usize, bool) {
+/// before), from `s`'s starts, until every robot is home or `max_windows` windows, each
+/// planned with `ctx`.
+fn cautious_run(s: &Scenario, cfg: &PlannerConfig, ctx: &WindowContext, max_windows: u64) -> CautiousRun {
     use qfleet_common::classical::ordered::without_following;
     let distances = DistanceCache::new();
-    let ctx = WindowContext { cautious: true, ..WindowContext::default() };
     let mut pos: Vec<Pos> = s.robots.iter().map(|r| r.start).collect();
-    let mut searches = 0;
+    let mut run = CautiousRun { windows: max_windows, searches: 0, qubo_won: 0, home: false };
     for window in 0..max_windows {
         if s.robots.iter().zip(&pos).all(|(r, &p)| p == r.goal) {
-            return (window, searches, true);
+            run.windows = window;
+            break;
         }
         let window_robots = standing(s, &pos);
         let req = request(s, &distances, &window_robots, window);
-        let plan = plan_window_with(&req, &ctx, cfg).expect("plans").plan;
-        searches += usize::from(plan.stats.lacam_run);
+        let plan = plan_window_with(&req, ctx, cfg).expect("plans").plan;
+        run.searches += usize::from(plan.stats.lacam_run);
+        run.qubo_won += usize::from(plan.stats.qubo_won);
         let done = without_following(&plan.paths, cfg.commit);
         assert!(check_window(&s.grid, &done).feasible, "window {window}");
         pos = done.iter().map(|p| p[cfg.commit]).collect();
     }
-    let home = s.robots.iter().zip(&pos).all(|(r, &p)| p == r.goal);
-    (max_windows, searches, home)
+    run.home = s.robots.iter().zip(&pos).all(|(r, &p)| p == r.goal);
+    run
+}
+
+fn cautious() -> WindowContext {
+    WindowContext { cautious: true, ..WindowContext::default() }
 }
 
 #[test]
@@ -226,7 +244,21 @@ fn cautious_robots_bring_a_dense_warehouse_home_on_one_kept_plan() {
     // other's way: the kept plan, carried out in its order, is followed to the end.
     let s = movingai("warehouse-10-20-10-2-1.map", "warehouse-10-20-10-2-1-even-1.scen", 60);
     let cfg = PlannerConfig { reads: 1, sweeps: 50, ..PlannerConfig::default() };
-    let (windows, searches, home) = cautious_run(&s, &cfg, 400);
-    assert!(home, "not home after {windows} windows");
-    assert_eq!(searches, 1, "the robots never left the kept plan but LaCAM searched again");
+    let run = cautious_run(&s, &cfg, &cautious(), 400);
+    assert!(run.home, "not home after {} windows", run.windows);
+    assert_eq!(run.searches, 1, "the robots never left the kept plan but LaCAM searched again");
+}
+
+#[test]
+fn an_abandoned_window_never_commits_the_qubo_or_replaces_the_kept_plan() {
+    // The coordinator gives up on a window at its deadline and commits the backbone's steps
+    // instead; the window's thread runs on and must not make its own QUBO window the kept plan.
+    let s = movingai("random-32-32-10.map", "random-32-32-10-random-1.scen", 40);
+    let cfg = PlannerConfig { reads: 1, sweeps: 50, ..PlannerConfig::default() };
+    let kept = cautious_run(&s, &cfg, &cautious(), 12);
+    assert!(kept.qubo_won > 0, "no QUBO window won: nothing to abandon");
+    let abandoned = WindowContext { abandoned: Arc::new(AtomicBool::new(true)), ..cautious() };
+    let given_up = cautious_run(&s, &cfg, &abandoned, 12);
+    assert_eq!(given_up.qubo_won, 0, "an abandoned window committed its QUBO window");
+    assert_eq!(given_up.searches, 1, "the robots stayed on the first kept plan");
 }

@@ -39,6 +39,7 @@ use crate::grid::{CellId, Pos};
 use crate::mapf::{DomainLimits, EncodeRobot, EncodedWindow, Penalties, RobotDomain, robot_domain};
 use rayon::prelude::*;
 use std::collections::{HashMap, HashSet};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
@@ -62,6 +63,18 @@ pub struct WindowContext {
     /// is committed only when a complete plan from where its first steps end costs less than
     /// the rest of the kept plan (see the commit rule above).
     pub cautious: bool,
+    /// Set by the caller once it has given up on this window (it ran past its deadline and
+    /// another window was committed in its place): the window then skips its remaining QUBO
+    /// attempts and its completion search, and never replaces the kept plan, which must stay
+    /// the plan of the window committed. A window's own flag: give each window a new one (a
+    /// clone of the context shares it).
+    pub abandoned: Arc<AtomicBool>,
+}
+
+impl WindowContext {
+    fn is_abandoned(&self) -> bool {
+        self.abandoned.load(Ordering::Relaxed)
+    }
 }
 
 /// A window plan together with the QUBOs it was solved from (when asked for).
@@ -249,7 +262,7 @@ pub fn plan_window_with(
             }
         }
         valid = window_report_ok(grid, &to_pos(req, &paths), req.static_obstacles);
-        if valid || deadline.is_some_and(|d| Instant::now() >= d) {
+        if valid || deadline.is_some_and(|d| Instant::now() >= d) || ctx.is_abandoned() {
             break;
         }
     }
@@ -297,10 +310,15 @@ fn lasts(
     q: &[Vec<Pos>],
     deadline: Option<Instant>,
 ) -> bool {
+    if ctx.is_abandoned() {
+        return false;
+    }
     let executed = without_following(q, cfg.commit.clamp(1, cfg.window));
     let mut state = ctx.backbone.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
     let kept = state.remaining_cost();
     match state.completion(req, &executed, cfg, deadline) {
+        // Checked again under the lock, where the caller's fallback waits for it.
+        _ if ctx.is_abandoned() => false,
         Some(c) if kept.is_none_or(|k| c.cost < k) => {
             state.adopt(req, c);
             true

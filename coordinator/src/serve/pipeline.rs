@@ -18,6 +18,7 @@ use qfleet_common::planner::{
     plan_window_classical, plan_window_with,
 };
 use qfleet_net::clock::Timebase;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
@@ -161,22 +162,29 @@ impl WindowPlanner {
             if budget.is_zero() {
                 out.missed_deadline = true;
             } else {
+                // Given up at the deadline, the QUBO's thread runs on (a thread cannot be
+                // stopped) but ends at its next check, and leaves the kept plan alone for the
+                // backbone's steps committed in its place.
+                let abandoned = Arc::new(AtomicBool::new(false));
                 match tokio::time::timeout(
                     budget + RESERVE / 2,
-                    self.solve(&out.job, Step::Qubo, Some(budget)),
+                    self.solve(&out.job, Step::Qubo, Some(budget), abandoned.clone()),
                 )
                 .await
                 {
                     Ok(Ok(plan)) => result = Some(plan),
                     Ok(Err(e)) => out.error = Some(format!("QUBO window {}: {e}", out.job.window)),
-                    Err(_) => out.missed_deadline = true,
+                    Err(_) => {
+                        abandoned.store(true, Ordering::Relaxed);
+                        out.missed_deadline = true;
+                    }
                 }
             }
         }
         if result.is_none() {
             out.classical = true;
             let (step, budget) = self.fallback(&out.job);
-            match self.solve(&out.job, step, budget).await {
+            match self.solve(&out.job, step, budget, Arc::default()).await {
                 Ok(plan) => result = Some(plan),
                 Err(e) => out.error = Some(format!("fallback window {}: {e}", out.job.window)),
             }
@@ -299,8 +307,10 @@ impl WindowPlanner {
         job: &WindowJob,
         step: Step,
         budget: Option<Duration>,
+        abandoned: Arc<AtomicBool>,
     ) -> Result<WindowPlan, String> {
         let (grid, distances, context) = self.map_for(job);
+        let context = WindowContext { abandoned, ..context };
         let mut cfg = self.cfg.clone();
         cfg.time_budget = budget;
         let (robots, statics, window) = (job.robots.clone(), job.statics.clone(), job.window);
