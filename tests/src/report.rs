@@ -657,20 +657,26 @@ mod tests {
         ]
     }
 
-    #[test]
-    fn detection_rejoin_and_fallback_ticks_come_from_the_trace() {
-        let trace = kill_and_restart_trace();
-        let robots =
-            [TrackedRobot { id: 0, start: Pos::new(0, 0) }, TrackedRobot { id: 1, start: Pos::new(2, 0) }];
-        let executed = rebuild(&trace, &robots);
-        let report = compute(&ReportInputs {
-            trace: &trace,
+    /// The report of `trace` for robots starting at `starts` (ids in order) with `goals`.
+    fn report_of(trace: &[TraceLine], starts: &[[u32; 2]], goals: &[Pos], verdict: Verdict) -> Report {
+        let robots: Vec<TrackedRobot> =
+            (0u32..).zip(starts).map(|(id, &[x, y])| TrackedRobot { id, start: Pos::new(x, y) }).collect();
+        let executed = rebuild(trace, &robots);
+        compute(&ReportInputs {
+            trace,
             executed: &executed,
-            goals: &[Pos::new(1, 2), Pos::new(2, 2)],
-            verdict: &Verdict { violations: vec![], soc: 7, makespan: 5, soc_lb: 5 },
+            goals,
+            verdict: &verdict,
             coordinators: &[],
             agents: &[],
-        });
+        })
+    }
+
+    #[test]
+    fn detection_rejoin_and_fallback_ticks_come_from_the_trace() {
+        let goals = [Pos::new(1, 2), Pos::new(2, 2)];
+        let verdict = Verdict { violations: vec![], soc: 7, makespan: 5, soc_lb: 5 };
+        let report = report_of(&kill_and_restart_trace(), &[[0, 0], [2, 0]], &goals, verdict);
         assert!(report.success);
         assert_eq!(report.arrived, 2);
         assert_eq!(report.fallback.agents_switched, 2);
@@ -700,16 +706,8 @@ mod tests {
             state(900.0, 0, 8, [1, 1], Centralized),
             state(1000.0, 0, 9, [1, 0], Arrived),
         ];
-        let robots = [TrackedRobot { id: 0, start: Pos::new(0, 0) }];
-        let executed = rebuild(&trace, &robots);
-        let report = compute(&ReportInputs {
-            trace: &trace,
-            executed: &executed,
-            goals: &[Pos::new(1, 0)],
-            verdict: &Verdict { violations: vec![], soc: 9, makespan: 9, soc_lb: 1 },
-            coordinators: &[],
-            agents: &[],
-        });
+        let verdict = Verdict { violations: vec![], soc: 9, makespan: 9, soc_lb: 1 };
+        let report = report_of(&trace, &[[0, 0]], &[Pos::new(1, 0)], verdict);
         assert_eq!(report.fallback.detection_ms_max, Some(30.0));
         assert_eq!(report.fallback.rejoin_ms_max, Some(80.0));
         assert_eq!(report.fallback.rejoin_ticks_max, Some(1));
@@ -721,24 +719,15 @@ mod tests {
 
     #[test]
     fn conflicts_are_split_by_mode_and_fail_the_run() {
-        let trace = kill_and_restart_trace();
-        let robots =
-            [TrackedRobot { id: 0, start: Pos::new(0, 0) }, TrackedRobot { id: 1, start: Pos::new(2, 0) }];
-        let executed = rebuild(&trace, &robots);
         let violations = vec![
             violation(ViolationKind::Vertex, vec![0, 1], 0),
             violation(ViolationKind::Swap, vec![0, 1], 2),
             violation(ViolationKind::Vertex, vec![0, 1], 2),
             violation(ViolationKind::Jump, vec![1], 2),
         ];
-        let report = compute(&ReportInputs {
-            trace: &trace,
-            executed: &executed,
-            goals: &[Pos::new(1, 2), Pos::new(2, 2)],
-            verdict: &Verdict { violations, soc: 7, makespan: 5, soc_lb: 5 },
-            coordinators: &[],
-            agents: &[],
-        });
+        let goals = [Pos::new(1, 2), Pos::new(2, 2)];
+        let verdict = Verdict { violations, soc: 7, makespan: 5, soc_lb: 5 };
+        let report = report_of(&kill_and_restart_trace(), &[[0, 0], [2, 0]], &goals, verdict);
         assert!(!report.success);
         assert_eq!((report.conflicts.vertex, report.conflicts.swap), (2, 1));
         assert_eq!(report.conflicts.by_mode.centralized, ConflictCount { vertex: 1, swap: 0 });
