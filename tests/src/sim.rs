@@ -278,7 +278,7 @@ pub struct World {
 
 /// The robots in fallback when a coordinator restarted, and how long they took to follow its
 /// plans again (what the runner's `rejoin_ms_max` measures on real processes).
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug)]
 struct Rejoins {
     at: Duration,
     /// Robots in fallback at the restart.

@@ -400,11 +400,7 @@ impl Coordinator {
     /// planned that window from their fallback intents, which their own checks make them leave
     /// or which cross: robots were left out, or not where their plans began, for seconds.)
     fn heartbeat(&mut self, now: Duration) {
-        let gathering_clock = || match self.phase {
-            Phase::Gathering { .. } => self.adopted_origin.map(|o| Clock::new(o, self.settings.tick)),
-            Phase::Running => None,
-        };
-        let Some(clock) = self.clock.or_else(gathering_clock) else { return };
+        let Some(clock) = self.clock_or_adopted() else { return };
         if now < clock.start_of(0) {
             return;
         }
@@ -489,11 +485,18 @@ impl Coordinator {
         self.phase = Phase::Gathering { since: now, min_wait: self.settings.tick, first_state: None };
     }
 
+    /// The fleet's clock: the one fixed when the fleet became ready, else (a restarted
+    /// coordinator still gathering) the one its robots' states imply. A running coordinator
+    /// always has the first.
+    fn clock_or_adopted(&self) -> Option<Clock> {
+        self.clock.or_else(|| self.adopted_origin.map(|o| Clock::new(o, self.settings.tick)))
+    }
+
     /// Decide whether the fleet is ready; fix the clock and the first window when it is.
     fn check_ready(&mut self, now: Duration, since: Duration, min_wait: Duration) {
         let active = self.fleet.active(now).count();
         let tick = self.settings.tick;
-        if let Some(clock) = self.clock.or_else(|| self.adopted_origin.map(|o| Clock::new(o, tick))) {
+        if let Some(clock) = self.clock_or_adopted() {
             // Restart or resync: the clock runs already.
             let waited = now.saturating_sub(since);
             // Robots in fallback hold where they stand once they hear our heartbeats, and say so
