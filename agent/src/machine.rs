@@ -323,6 +323,8 @@ pub struct Agent {
     last_heard: Option<Duration>,
     /// The robot is cut off (see [`ISOLATION_TICKS`]) as of the last wake-up.
     isolated: bool,
+    /// The tick whose step waits for a peer's state (see [`Agent::waits_for_news`]).
+    news_wait: Option<u64>,
     /// When the machine took its first input.
     started: Option<Duration>,
     last_idle_state: Option<Duration>,
@@ -373,6 +375,7 @@ impl Agent {
             last_relay: None,
             last_heard: None,
             isolated: false,
+            news_wait: None,
             started: None,
             last_idle_state: None,
             area: Vec::new(),
@@ -427,7 +430,11 @@ impl Agent {
         let mut wake = now + self.settings.tick / 4;
         if let Some(clock) = &self.clock {
             let next_tick = self.last_tick.map_or(0, |t| t + 1);
-            wake = wake.min(clock.start_of(next_tick).max(now));
+            let start = clock.start_of(next_tick);
+            let patience = start + self.news_patience();
+            // A tick begun and not taken waits for a peer's state, at most until `patience`.
+            let due = if (start..patience).contains(&now) { patience } else { start };
+            wake = wake.min(due.max(now));
         }
         if !self.in_fallback
             && let Some(hb) = self.last_heartbeat
@@ -544,8 +551,50 @@ impl Agent {
             return;
         };
         if self.last_tick.is_none_or(|t| tick > t) {
+            let patience = self.clock.map_or(now, |c| c.start_of(tick) + self.news_patience());
+            if now < patience && self.last_tick == tick.checked_sub(1) && self.waits_for_news(tick) {
+                if self.news_wait != Some(tick) {
+                    self.news_wait = Some(tick);
+                    self.stats.news_waits += 1;
+                }
+                return;
+            }
             self.on_tick(tick);
         }
+    }
+
+    /// How long into a tick its step may wait for a peer's state: half a tick, as long as the
+    /// coordinator waits for late states before it relays them once more.
+    fn news_patience(&self) -> Duration {
+        self.settings.tick / 2
+    }
+
+    /// Following the coordinator, the robot's step of `tick` is held up only by peers it has
+    /// not heard of since before the tick before. Their states may be on the way (a loaded
+    /// machine publishes late, and the coordinator relays late states once more): the step
+    /// waits a little into the tick for them, rather than being lost, and the rest of the
+    /// window with it (a robot off its plan's timing waits for the next window). The rule
+    /// is the same as at the tick's start, only decided later, on fresher news.
+    fn waits_for_news(&self, tick: u64) -> bool {
+        if self.in_fallback || self.isolated {
+            return false;
+        }
+        let Some(cell) = self.plans.iter().rev().find_map(|(_, t)| t.step(tick, self.pos)) else {
+            return false;
+        };
+        if cell == self.pos {
+            return false;
+        }
+        let mut stale = false;
+        for peer in self.peers.values() {
+            if self.peer_may_be_at(peer, tick, cell, false) {
+                if !peer.alive || peer.tick.is_none_or(|seen| seen + 1 >= tick) {
+                    return false;
+                }
+                stale = true;
+            }
+        }
+        stale
     }
 
     /// Before the clock runs: announce the robot once a tick so the coordinator can see it.
@@ -1728,6 +1777,10 @@ mod tests {
                     let beacon = peer_state(1, 3, [peer_x, 2], "p1");
                     out.extend(a.step(at(k, 2), Input::PeerState { msg: beacon, source: None }));
                 }
+                if k == 6 {
+                    // Near the stale peer, the step waits into the tick for its news (none comes).
+                    out.extend(a.step(at(k, 60_000), Input::Wake));
+                }
                 for o in out {
                     if let Output::Moved { tick: 6, from, to, .. } = o {
                         moved = Some(from != to);
@@ -1736,6 +1789,7 @@ mod tests {
             }
             assert_eq!(moved, Some(moves), "peer at {peer_x},2");
             assert_eq!(a.stats().blocked_moves, u64::from(!moves));
+            assert_eq!(a.stats().news_waits, u64::from(!moves));
         }
     }
 

@@ -17,6 +17,9 @@ pub struct Stats {
     pub late_ticks: u64,
     /// Moves not made because a peer might take the cell at that tick.
     pub blocked_moves: u64,
+    /// Ticks whose step waited into the tick for a peer's late state (see the agent's
+    /// `waits_for_news`).
+    pub news_waits: u64,
     /// Ticks the robot stood still because it heard nobody (cut off from the fleet).
     pub isolated_ticks: u64,
     /// Ticks spent in fallback.

@@ -172,6 +172,67 @@ fn robots_that_follow_the_backbone_reuse_the_kept_plan() {
 }
 
 #[test]
+fn a_late_robot_and_the_robots_behind_it_stay_on_the_kept_plan() {
+    // A fleet's robot can be late (it waits when it cannot tell whether its next cell is
+    // free): it stands a step behind the backbone's steps, and the plan goes on from there.
+    let s = movingai("random-32-32-10.map", "random-32-32-10-random-1.scen", 30);
+    let distances = DistanceCache::new();
+    let ctx = cautious();
+    let cfg = PlannerConfig::default();
+    let start: Vec<Pos> = s.robots.iter().map(|r| r.start).collect();
+    let first = standing(&s, &start);
+    let plan = plan_window_backbone(&request(&s, &distances, &first, 0), &ctx, &cfg).expect("plans");
+    assert!(plan.stats.lacam_run);
+    let c = cfg.commit;
+    let late = plan.paths.iter().position(|p| p[c - 1] != p[c]).expect("some robot moves");
+    let pos: Vec<Pos> =
+        plan.paths.iter().enumerate().map(|(r, p)| if r == late { p[c - 1] } else { p[c] }).collect();
+    let next = standing(&s, &pos);
+    let plan = plan_window_backbone(&request(&s, &distances, &next, 1), &ctx, &cfg).expect("plans");
+    assert!(!plan.stats.lacam_run, "LaCAM searched again for one late robot");
+    assert!(plan.paths.iter().zip(&pos).all(|(p, &at)| p[0] == at));
+    assert!(check_window(&s.grid, &plan.paths).feasible);
+}
+
+#[test]
+fn a_robot_a_step_short_of_the_plan_gets_that_step_back() {
+    // The window the kept plan was made for started a robot on a cell next to its own (the
+    // coordinator predicted a step its agent did not make): the plan goes on with that step.
+    let s = movingai("random-32-32-10.map", "random-32-32-10-random-1.scen", 30);
+    let distances = DistanceCache::new();
+    let ctx = cautious();
+    let cfg = PlannerConfig::default();
+    let starts: Vec<Pos> = s.robots.iter().map(|r| r.start).collect();
+    let grid = &s.grid;
+    let neighbours = |p: Pos| {
+        [(1i64, 0i64), (-1, 0), (0, 1), (0, -1)].into_iter().filter_map(move |(dx, dy)| {
+            let (x, y) = (i64::from(p.x) + dx, i64::from(p.y) + dy);
+            let q = Pos::new(u32::try_from(x).ok()?, u32::try_from(y).ok()?);
+            grid.is_free(q).then_some(q)
+        })
+    };
+    for (k, robot) in s.robots.iter().enumerate() {
+        for predicted in neighbours(robot.start).filter(|q| !starts.contains(q)) {
+            let mut planned_from = starts.clone();
+            planned_from[k] = predicted;
+            let ctx = WindowContext { backbone: Arc::default(), ..ctx.clone() };
+            let first = standing(&s, &planned_from);
+            let plan = plan_window_backbone(&request(&s, &distances, &first, 0), &ctx, &cfg).expect("plans");
+            if plan.paths[k].contains(&robot.start) {
+                continue; // its path comes back through its cell: not this case
+            }
+            let real = standing(&s, &starts);
+            let next = plan_window_backbone(&request(&s, &distances, &real, 1), &ctx, &cfg).expect("plans");
+            assert!(!next.stats.lacam_run, "LaCAM searched again for robot {k} a step short");
+            assert!(next.paths.iter().zip(&starts).all(|(p, &at)| p[0] == at));
+            assert!(check_window(&s.grid, &next.paths).feasible);
+            return;
+        }
+    }
+    panic!("no robot to put a step short of its plan");
+}
+
+#[test]
 fn windows_are_forced_onto_the_backbone_when_progress_stops() {
     // the same window asked again and again: no progress, so the detector hands it over
     let s = movingai("random-32-32-10.map", "random-32-32-10-random-1.scen", 10);

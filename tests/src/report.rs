@@ -34,6 +34,10 @@ pub struct Report {
     /// up): the robot waited instead, from the agents' statistics.
     #[serde(default)]
     pub late_ticks: u64,
+    /// Ticks whose step waited into the tick for a peer's late state instead of being lost,
+    /// from the agents' statistics.
+    #[serde(default)]
+    pub news_waits: u64,
     /// Agents frozen by `freeze-agent` faults, and for how many ticks each.
     #[serde(default)]
     pub freezes: FreezesReport,
@@ -213,6 +217,15 @@ pub struct WindowsReport {
     pub planned: u64,
     pub missed_deadline: u64,
     pub repaired: u64,
+    /// Windows whose robots were off the backbone's kept plan, so LaCAM searched again.
+    #[serde(default)]
+    pub lacam_searches: u64,
+    /// Windows that committed the QUBO's window.
+    #[serde(default)]
+    pub qubo_won: u64,
+    /// Robots left out of a window (two predicted on one cell), summed over windows.
+    #[serde(default)]
+    pub robots_left_out: u64,
     pub plan_ms_p50: Option<f64>,
     pub plan_ms_p99: Option<f64>,
 }
@@ -266,6 +279,7 @@ pub fn compute(inputs: &ReportInputs) -> Report {
         },
         stalls: inputs.agents.iter().map(|a| a.stalls).sum(),
         late_ticks: inputs.agents.iter().map(|a| a.late_ticks).sum(),
+        news_waits: inputs.agents.iter().map(|a| a.news_waits).sum(),
         freezes: freezes(inputs.trace, executed),
         network: NetworkReport::default(),
         secure: false,
@@ -505,6 +519,9 @@ fn windows(coordinators: &[CoordinatorStats]) -> WindowsReport {
         planned: coordinators.iter().map(|c| c.windows_planned).sum(),
         missed_deadline: coordinators.iter().map(|c| c.missed_deadline).sum(),
         repaired: coordinators.iter().map(|c| c.repaired).sum(),
+        lacam_searches: coordinators.iter().map(|c| c.lacam_searches).sum(),
+        qubo_won: coordinators.iter().map(|c| c.qubo_won).sum(),
+        robots_left_out: coordinators.iter().map(|c| c.robots_left_out).sum(),
         plan_ms_p50: percentile(&plan_ms, 50.0),
         plan_ms_p99: percentile(&plan_ms, 99.0),
     }
@@ -559,8 +576,13 @@ impl Report {
             (
                 "windows",
                 format!(
-                    "{} planned, {} missed deadline, {} repaired",
-                    self.windows.planned, self.windows.missed_deadline, self.windows.repaired
+                    "{} planned, {} missed deadline, {} repaired, {} QUBO won, {} LaCAM searches, {} robots left out",
+                    self.windows.planned,
+                    self.windows.missed_deadline,
+                    self.windows.repaired,
+                    self.windows.qubo_won,
+                    self.windows.lacam_searches,
+                    self.windows.robots_left_out
                 ),
             ),
             ("plan p50/p99", format!("{} / {}", ms(self.windows.plan_ms_p50), ms(self.windows.plan_ms_p99))),
@@ -570,6 +592,7 @@ impl Report {
             ),
             ("stalls", self.stalls.to_string()),
             ("late ticks", self.late_ticks.to_string()),
+            ("news waits", self.news_waits.to_string()),
         ];
         let mut rows = rows.to_vec();
         let p = &self.processes;
@@ -796,6 +819,7 @@ mod tests {
             "messages",
             "stalls",
             "late_ticks",
+            "news_waits",
             "freezes",
             "network",
             "secure",

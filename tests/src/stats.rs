@@ -16,6 +16,9 @@ pub struct CoordinatorStats {
     pub windows_planned: u64,
     pub missed_deadline: u64,
     pub repaired: u64,
+    pub lacam_searches: u64,
+    pub qubo_won: u64,
+    pub robots_left_out: u64,
     /// Plan latency of every window, in milliseconds.
     pub plan_ms: Vec<f64>,
     pub messages_sent: u64,
@@ -36,6 +39,7 @@ pub struct AgentStats {
     pub peer_messages_received: u64,
     pub plain_states_sent: u64,
     pub late_ticks: u64,
+    pub news_waits: u64,
     pub net_dropped: u64,
     pub net_delayed: u64,
 }
@@ -70,6 +74,9 @@ impl CoordinatorStats {
             windows_planned: s.windows_planned,
             missed_deadline: s.missed_deadlines,
             repaired: s.repairs,
+            lacam_searches: s.lacam_searches,
+            qubo_won: s.qubo_won,
+            robots_left_out: s.robots_left_out,
             plan_ms: s.plan_ms,
             messages_sent: s.messages_sent,
             malformed_dropped: s.malformed_dropped,
@@ -96,6 +103,7 @@ impl AgentStats {
             peer_messages_received: s.peer_messages_received,
             plain_states_sent: s.plain_states_sent,
             late_ticks: s.late_ticks,
+            news_waits: s.news_waits,
             net_dropped: s.net_samples_dropped,
             net_delayed: s.net_samples_delayed,
         }

@@ -93,6 +93,29 @@ impl OrderedPlan {
         p[i.min(p.len() - 1)]
     }
 
+    /// The latest index of robot `r`'s path, at most `up_to`, at which it stands on `cell`.
+    pub fn index_at(&self, r: usize, cell: Pos, up_to: usize) -> Option<usize> {
+        let p = self.paths.get(r)?;
+        (0..=up_to.min(p.len().saturating_sub(1))).rev().find(|&i| p[i] == cell)
+    }
+
+    /// Whether the robots can stand at the indices `at` by carrying the plan out in its order:
+    /// each entry into a new cell up to every robot's index came after the visit of that cell
+    /// before it had ended (that robot has moved past it). Robots that were late, and the ones
+    /// behind them, stand at such indices; from them the order goes on as from the start (no
+    /// two robots on one cell, no rotation to wait on). Robots that left the order (one went
+    /// through a cell before a late robot it should have let pass) do not.
+    pub fn reachable(&self, at: &[usize]) -> bool {
+        at.len() == self.paths.len()
+            && at.iter().enumerate().all(|(r, &i)| {
+                let end = i.min(self.paths[r].len().saturating_sub(1));
+                self.before[r].iter().take(end + 1).skip(1).flatten().all(|b| {
+                    let b_robot = b.robot as usize;
+                    b_robot == r || at[b_robot] > b.last as usize
+                })
+            })
+    }
+
     /// Every robot at the end of its path.
     pub fn done(&self, at: &[usize]) -> bool {
         at.iter().zip(&self.paths).all(|(&i, p)| i + 1 >= p.len())
@@ -309,6 +332,23 @@ mod tests {
         plan.tick(&mut at);
         assert_eq!(at, [3, 3]);
         assert!(plan.done(&at));
+    }
+
+    #[test]
+    fn late_robots_stand_where_the_order_can_take_them_and_others_do_not() {
+        // Robot 0 crosses (1,1) first (leaving it at index 1), robot 1 after it (entering at 3).
+        let plan = OrderedPlan::new(vec![
+            vec![p(0, 1), p(1, 1), p(2, 1), p(2, 1)],
+            vec![p(1, 0), p(1, 0), p(1, 0), p(1, 1)],
+        ]);
+        assert!(plan.reachable(&[0, 2]), "robot 0 late, robot 1 waiting for it");
+        assert!(plan.reachable(&[2, 3]), "robot 0 passed, robot 1 went in after it");
+        assert!(!plan.reachable(&[0, 3]), "robot 1 went in before robot 0 passed");
+        assert!(!plan.reachable(&[1, 3]), "robot 1 went in while robot 0 stood there");
+        assert!(!plan.reachable(&[0]), "one index per robot");
+        assert_eq!(plan.index_at(1, p(1, 0), 3), Some(2), "the latest index on the cell");
+        assert_eq!(plan.index_at(1, p(1, 0), 1), Some(1));
+        assert_eq!(plan.index_at(0, p(2, 1), 1), None, "not that far on");
     }
 
     #[test]

@@ -6,9 +6,9 @@
 //! plan the window commits whenever the QUBO's answer is not strictly better (see
 //! [`super::window`]). The LaCAM solution is computed from the window's configuration and kept;
 //! the next window looks its configuration up among the last window's steps (robots that
-//! followed it are found a few steps further on) and only searches again when the robots left
-//! it (the QUBO's window was committed instead), the robot set or goals changed, or the static
-//! obstacles did. Static obstacles are walls for the search.
+//! followed it are found a few steps further on, late ones a few steps behind) and only
+//! searches again when the robots left it (the QUBO's window was committed instead), the robot
+//! set or goals changed, or the static obstacles did. Static obstacles are walls for the search.
 //!
 //! Cautious robots (a fleet's: none enters a cell occupied at the tick before) get a
 //! rotation-free plan, refined by [`REFINE_ITERATIONS`] of the LNS, and its steps in its order
@@ -92,6 +92,28 @@ pub struct Completion {
     pub plan: OrderedPlan,
     /// Sum of costs of the steps and this plan joined, carried out in its order.
     pub cost: u64,
+}
+
+/// Why the kept plan does not fit a window's robots.
+#[derive(Debug)]
+enum Miss {
+    NoPlan,
+    Changed(&'static str),
+    /// A robot (id, cell) stands on no cell of its path the robots could have reached.
+    OffPath(u32, Pos),
+    /// The robots stand where carrying the plan out in its order cannot leave them.
+    OutOfOrder,
+}
+
+impl std::fmt::Display for Miss {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Miss::NoPlan => write!(f, "no plan kept"),
+            Miss::Changed(what) => write!(f, "{what} changed"),
+            Miss::OffPath(id, pos) => write!(f, "robot {id} on {pos} is not on its path"),
+            Miss::OutOfOrder => write!(f, "the robots left the plan's order"),
+        }
+    }
 }
 
 /// A LaCAM plan kept for the robots (in request order) it was computed for.
@@ -200,9 +222,15 @@ impl Backbone {
         cautious: bool,
     ) -> BackboneWindow {
         let forced = self.livelock.forced && self.livelock.last_window == Some(req.window_index);
-        if let Some(at) = self.find(req) {
-            let paths = self.follow(at, horizon, cautious);
-            return BackboneWindow { paths, source: BackboneSource::Cached, failure: None, forced };
+        match self.find(req, cautious).or_else(|miss| match miss {
+            Miss::OffPath(..) if cautious => self.step_back(req).ok_or(miss),
+            miss => Err(miss),
+        }) {
+            Ok(at) => {
+                let paths = self.follow(at, horizon, cautious);
+                return BackboneWindow { paths, source: BackboneSource::Cached, failure: None, forced };
+            }
+            Err(why) => tracing::debug!("window {}: LaCAM searches again: {why}", req.window_index),
         }
         let walled = self.map_for(req);
         let (grid, distances) = match walled.as_deref() {
@@ -322,22 +350,85 @@ impl Backbone {
 
     /// The robots' indices on the kept plan where every robot of `req` stands now, if the plan
     /// is for these robots, goals and static obstacles and the robots stand where one of the
-    /// last window's steps left them (they followed the backbone).
-    fn find(&self, req: &WindowRequest) -> Option<Vec<usize>> {
-        let kept = self.plan.as_deref()?;
+    /// last window's steps left them (they followed the backbone), or where some of them,
+    /// late, waited on the way (`cautious` robots, which carry the plan out in its order: see
+    /// [`OrderedPlan::reachable`]).
+    fn find(&self, req: &WindowRequest, cautious: bool) -> Result<Vec<usize>, Miss> {
+        let kept = self.plan.as_deref().ok_or(Miss::NoPlan)?;
         let same = kept.ids.len() == req.robots.len()
             && req
                 .robots
                 .iter()
                 .zip(kept.ids.iter().zip(&kept.goals))
-                .all(|(r, (&id, &g))| r.id == id && r.goal == g)
-            && kept.statics == req.static_obstacles;
+                .all(|(r, (&id, &g))| r.id == id && r.goal == g);
         if !same {
-            return None;
+            return Err(Miss::Changed("the robots or their goals"));
+        }
+        if kept.statics != req.static_obstacles {
+            return Err(Miss::Changed("the static obstacles"));
         }
         let matches =
             |at: &&Vec<usize>| req.robots.iter().enumerate().all(|(r, w)| kept.plan.cell(r, at[r]) == w.pos);
-        self.progress.iter().rev().find(matches).cloned()
+        if let Some(at) = self.progress.iter().rev().find(matches) {
+            return Ok(at.clone());
+        }
+        if !cautious {
+            return Err(Miss::OutOfOrder);
+        }
+        // Some robots are behind the steps (a late robot waits, and so do the robots the plan
+        // sends through its cell after it): each is looked up on its own path, no further on
+        // than the last window's steps took it, and the plan is followed from there when
+        // carrying it out in its order can leave the robots so.
+        let furthest = self.progress.last().ok_or(Miss::NoPlan)?;
+        let at: Vec<usize> = req
+            .robots
+            .iter()
+            .enumerate()
+            .map(|(r, w)| kept.plan.index_at(r, w.pos, furthest[r]).ok_or(Miss::OffPath(w.id, w.pos)))
+            .collect::<Result<_, _>>()?;
+        if kept.plan.reachable(&at) { Ok(at) } else { Err(Miss::OutOfOrder) }
+    }
+
+    /// Robots a step short of their path's first cell: the window the plan was made for was
+    /// planned from where they were predicted to be, and their agents did not make that step
+    /// (they waited for a peer that might still be there). The kept plan gets that step back
+    /// in front (a wait for every other robot) and is kept when carrying it out in its order
+    /// can leave the robots where they are. None of those cells may be a first cell of the plan:
+    /// a robot would then wait there for another that waits for it.
+    fn step_back(&mut self, req: &WindowRequest) -> Option<Vec<usize>> {
+        let kept = self.plan.as_deref()?;
+        let furthest = self.progress.last()?;
+        let firsts: Vec<Pos> = (0..kept.plan.len()).map(|r| kept.plan.cell(r, 0)).collect();
+        let mut at = Vec::with_capacity(req.robots.len());
+        let mut back: Vec<Option<Pos>> = vec![None; req.robots.len()];
+        for (r, w) in req.robots.iter().enumerate() {
+            match kept.plan.index_at(r, w.pos, furthest[r]) {
+                Some(i) => at.push(i + 1),
+                None if w.pos.manhattan(firsts[r]) == 1 && !firsts.contains(&w.pos) => {
+                    back[r] = Some(w.pos);
+                    at.push(0);
+                }
+                None => return None,
+            }
+        }
+        let paths: Vec<Vec<Pos>> = kept
+            .plan
+            .paths()
+            .iter()
+            .zip(&back)
+            .map(|(p, b)| b.or_else(|| p.first().copied()).into_iter().chain(p.iter().copied()).collect())
+            .collect();
+        let plan = OrderedPlan::new(paths);
+        if !plan.reachable(&at) {
+            return None;
+        }
+        self.plan = Some(Arc::new(KeptPlan {
+            ids: kept.ids.clone(),
+            goals: kept.goals.clone(),
+            statics: kept.statics.clone(),
+            plan,
+        }));
+        Some(at)
     }
 
     /// The grid with static obstacles walled in (kept while they stay the same) and its

@@ -101,7 +101,7 @@ pub fn plan_window_with(
     validate_request(req)?;
     check_config(cfg)?;
     let deadline = cfg.time_budget.map(|b| started + b);
-    let backbone = backbone_window(req, ctx, cfg, deadline, true);
+    let backbone = backbone_window(req, ctx, cfg, deadline);
     let mut stats = backbone_stats(&backbone);
     if backbone.forced {
         return commit_backbone(req, ctx, cfg, backbone, stats, started);
@@ -328,9 +328,10 @@ fn lasts(
     }
 }
 
-/// Plan one window with the backbone's steps only (no QUBO): the coordinator's fallback when
-/// the QUBO misses its deadline or fails. Uses and updates the kept plan of `ctx` without
-/// feeding the livelock detector again for a window it has already seen. Validated.
+/// Plan one window with the backbone's steps only (no QUBO): what the coordinator commits when
+/// the QUBO misses its deadline or fails. Uses and updates the kept plan of `ctx` and feeds the
+/// livelock detector (once per window index, so the QUBO's window of the same index gets the
+/// same verdict: see `forced_backbone`). Validated.
 pub fn plan_window_backbone(
     req: &WindowRequest,
     ctx: &WindowContext,
@@ -340,24 +341,21 @@ pub fn plan_window_backbone(
     validate_request(req)?;
     check_config(cfg)?;
     let deadline = cfg.time_budget.map(|b| started + b);
-    let backbone = backbone_window(req, ctx, cfg, deadline, false);
+    let backbone = backbone_window(req, ctx, cfg, deadline);
     let stats = backbone_stats(&backbone);
     commit_backbone(req, ctx, cfg, backbone, stats, started).map(|d| d.plan)
 }
 
-/// The backbone's steps for this window from the context's kept state (the livelock detector
-/// is fed when `observe`).
+/// The backbone's steps for this window from the context's kept state, with the livelock
+/// detector fed this window's start (once per window index).
 fn backbone_window(
     req: &WindowRequest,
     ctx: &WindowContext,
     cfg: &PlannerConfig,
     deadline: Option<Instant>,
-    observe: bool,
 ) -> BackboneWindow {
     let mut state = ctx.backbone.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
-    if observe {
-        state.observe(req, cfg.livelock_windows);
-    }
+    state.observe(req, cfg.livelock_windows);
     state.window(req, cfg.window, cfg, deadline, ctx.cautious)
 }
 

@@ -9,7 +9,7 @@
 use qfleet_common::distance::DistanceCache;
 use qfleet_common::grid::{Grid, Pos};
 use qfleet_common::wire::{Encoding, IntentMsg, Mode, StateMsg, from_wire_pos};
-use std::collections::{BTreeMap, BTreeSet, HashSet, VecDeque};
+use std::collections::{BTreeMap, BTreeSet, HashMap, HashSet, VecDeque};
 use std::time::Duration;
 
 /// A window plan published to one robot.
@@ -306,6 +306,35 @@ impl Fleet {
         self.robots.get(&id)
     }
 
+    /// Where every active robot will be at `tick`, by id: [`Robot::predicted`], tick by tick
+    /// from its latest state, except that a robot predicted to enter a cell some other robot
+    /// stands on at the tick before waits where it is from then on. Its agent never enters such
+    /// a cell (that robot may not leave it) and, off its plan's timing, follows the plan no
+    /// more: so a robot planned in behind a late one stays, and its next window must start it
+    /// there. Stopped robots stand where they were seen last.
+    pub fn predicted_at(&self, tick: u64, now: Duration) -> BTreeMap<u32, Pos> {
+        let robots: Vec<&Robot> = self.robots.values().collect();
+        let active: Vec<bool> = robots.iter().map(|r| self.is_active(r, now)).collect();
+        let mut cells: Vec<Pos> = robots.iter().map(|r| r.pos).collect();
+        let mut waiting = vec![false; robots.len()];
+        let oldest = robots.iter().zip(&active).filter(|(_, a)| **a).map(|(r, _)| r.tick).min();
+        for t in oldest.map_or(tick, |o| o + 1)..=tick {
+            let occupied: HashMap<Pos, usize> = cells.iter().enumerate().map(|(i, &c)| (c, i)).collect();
+            for (i, r) in robots.iter().enumerate() {
+                if !active[i] || waiting[i] || r.tick >= t {
+                    continue;
+                }
+                let next = r.predicted(t);
+                if next != cells[i] && occupied.get(&next).is_some_and(|&o| o != i) {
+                    waiting[i] = true;
+                } else {
+                    cells[i] = next;
+                }
+            }
+        }
+        robots.iter().zip(cells).zip(active).filter(|(_, a)| *a).map(|((r, c), _)| (r.id, c)).collect()
+    }
+
     /// Active robots, by id.
     pub fn active(&self, now: Duration) -> impl Iterator<Item = &Robot> {
         self.robots.values().filter(move |r| self.is_active(r, now))
@@ -421,6 +450,40 @@ mod tests {
         f.observe_state(&state(0, 8, Pos::new(0, 1), Mode::Fallback), Encoding::Bincode, now, &grid, &d)
             .unwrap();
         assert_eq!(f.get(0).unwrap().predicted(9), Pos::new(0, 1));
+    }
+
+    #[test]
+    fn a_robot_planned_in_behind_a_late_one_is_predicted_to_wait() {
+        let grid = Grid::open(4, 4);
+        let d = DistanceCache::new();
+        let mut f = Fleet::new([0, 1], Duration::from_secs(1));
+        let now = Duration::from_secs(100);
+        let p = |x| Pos::new(x, 0);
+        for id in [0, 1] {
+            f.set_token(id, "z", true).unwrap();
+            f.observe_state(&state(id, 4, p(id), Mode::Centralized), Encoding::Bincode, now, &grid, &d)
+                .unwrap();
+        }
+        // Robot 1 should leave (1,0) at tick 5 and robot 0 enter it at tick 6.
+        f.record_plan(0, SentPlan::new(4, vec![p(0), p(0), p(1)]));
+        f.record_plan(1, SentPlan::new(4, vec![p(1), p(2), p(3)]));
+        f.observe_state(&state(0, 5, p(0), Mode::Centralized), Encoding::Bincode, now, &grid, &d).unwrap();
+        f.observe_state(&state(1, 5, p(2), Mode::Centralized), Encoding::Bincode, now, &grid, &d).unwrap();
+        let on_time = f.predicted_at(6, now);
+        assert_eq!((on_time[&0], on_time[&1]), (p(1), p(3)));
+        // Robot 1 was late: it is still on (1,0) at tick 5, so robot 0 waits too.
+        f.observe_state(&state(1, 5, p(1), Mode::Centralized), Encoding::Bincode, now, &grid, &d).unwrap();
+        let late = f.predicted_at(6, now);
+        assert_eq!((late[&0], late[&1]), (p(0), p(1)));
+        // Two ticks ahead: robot 0 is planned into (1,0) at tick 7 right behind robot 1, so it
+        // waits then, off its plan's timing, and still stands on (0,0) at tick 8.
+        f.record_plan(0, SentPlan::new(6, vec![p(0), p(1), p(2)]));
+        f.record_plan(1, SentPlan::new(6, vec![p(1), p(2), p(3)]));
+        f.observe_state(&state(0, 6, p(0), Mode::Centralized), Encoding::Bincode, now, &grid, &d).unwrap();
+        f.observe_state(&state(1, 6, p(1), Mode::Centralized), Encoding::Bincode, now, &grid, &d).unwrap();
+        let ahead = f.predicted_at(8, now);
+        assert_eq!(ahead[&0], p(0), "robot 0 waits behind robot 1 at tick 7 and stays");
+        assert_eq!(ahead[&1], p(3));
     }
 
     #[test]

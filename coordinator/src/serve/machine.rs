@@ -23,7 +23,7 @@
 //! stand) and resumes at a window boundary just ahead. Heartbeats and
 //! plans name this coordinator's session id, the one in its liveliness token.
 
-use super::fleet::{Fleet, Rejected, SentPlan};
+use super::fleet::{Fleet, Rejected, Robot, SentPlan};
 use super::pipeline::{Outcome, WindowJob};
 use super::stats::Stats;
 use qfleet_common::checker::{check, check_window_with_static};
@@ -37,7 +37,7 @@ use qfleet_common::wire::{
     Encoding, FleetStatesMsg, HeartbeatMsg, IntentMsg, Mode, PlanMsg, StateMsg, WIRE_VERSION, to_wire_pos,
 };
 use qfleet_net::clock::Clock;
-use std::collections::HashSet;
+use std::collections::{HashMap, HashSet};
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -165,6 +165,8 @@ pub struct Coordinator {
     last_heartbeat: Option<u64>,
     /// The tick of the last state relay sent.
     last_relay: Option<u64>,
+    /// Robots whose state of the last relay's tick was not in when it went out.
+    relay_behind: Vec<u32>,
     warned_unknown: HashSet<u32>,
     /// Progress of the windows: the robots planned, the least summed distance to their goals
     /// seen, and how many windows since it last fell.
@@ -245,6 +247,7 @@ impl Coordinator {
             planning: None,
             last_heartbeat: None,
             last_relay: None,
+            relay_behind: Vec::new(),
             warned_unknown: HashSet::new(),
             progress: None,
             route: None,
@@ -443,6 +446,7 @@ impl Coordinator {
     fn relay(&mut self, now: Duration) {
         let (Some(clock), Some(tick)) = (self.clock, self.last_heartbeat) else { return };
         if self.last_relay.is_some_and(|r| r >= tick) {
+            self.relay_late_states(now, clock, tick);
             return;
         }
         let all_in = self.fleet.active(now).all(|r| r.tick >= tick);
@@ -450,12 +454,43 @@ impl Coordinator {
             return;
         }
         self.last_relay = Some(tick);
+        self.relay_behind = self.fleet.active(now).filter(|r| r.tick < tick).map(|r| r.id).collect();
+        let states = self.fleet.relayed_states();
+        self.send_relay(now, tick, states);
+    }
+
+    /// The states of the relay's tick that came in after it went out, relayed once more when
+    /// they are all in, or half a tick in with those that are. A robot whose next cell is near
+    /// a late one waits into the tick for its state rather than losing its step (see the
+    /// agent's `waits_for_news`), and the relay is how it hears.
+    fn relay_late_states(&mut self, now: Duration, clock: Clock, tick: u64) {
+        if self.relay_behind.is_empty() || self.last_relay != Some(tick) {
+            return;
+        }
+        let late: Vec<&Robot> = self
+            .relay_behind
+            .iter()
+            .filter_map(|&id| self.fleet.get(id))
+            .filter(|r| self.fleet.is_active(r, now))
+            .collect();
+        let arrived: Vec<StateMsg> =
+            late.iter().filter(|r| r.tick >= tick).map(|r| r.last_state.clone()).collect();
+        if arrived.len() < late.len() && now < clock.start_of(tick) + self.settings.tick / 2 {
+            return;
+        }
+        self.relay_behind.clear();
+        if !arrived.is_empty() {
+            self.send_relay(now, tick, arrived);
+        }
+    }
+
+    fn send_relay(&mut self, now: Duration, tick: u64, states: Vec<StateMsg>) {
         let msg = FleetStatesMsg {
             v: WIRE_VERSION,
             tick,
             epoch: self.epoch,
             coordinator: self.settings.zid.clone(),
-            states: self.fleet.relayed_states(),
+            states,
         };
         let encodings = self.broadcast_encodings(now);
         self.stats.messages_sent += encodings.len() as u64;
@@ -573,13 +608,14 @@ impl Coordinator {
 
     fn build_job(&mut self, now: Duration, next: NextWindow, deadline: Duration) -> WindowJob {
         let s = next.start_tick;
-        let mut taken = HashSet::new();
+        let mut taken = HashMap::new();
         let mut robots = Vec::new();
         let mut left_out = Vec::new();
         // Cells a robot left out of this window may be on: it gets no plan and waits wherever it
         // really is (a prediction can be wrong: a robot refuses to enter a cell a peer may still
         // hold), so the others are planned around all of them.
         let mut held: Vec<Pos> = Vec::new();
+        let predicted = self.fleet.predicted_at(s, now);
         for r in self.fleet.active(now) {
             if r.may_be_rejoining(s) {
                 // On the plan sent to it or holding: it gets no plan this window, and every
@@ -587,18 +623,26 @@ impl Coordinator {
                 held.extend(r.possible_cells());
                 continue;
             }
-            let pos = r.predicted(s);
-            if taken.insert(pos) {
-                robots.push(WindowRobot { id: r.id, pos, goal: r.goal });
-            } else {
-                left_out.push((r.id, pos));
+            let pos = predicted.get(&r.id).copied().unwrap_or(r.pos);
+            if let Some(&first) = taken.get(&pos) {
+                left_out.push((r.id, pos, first));
                 held.extend(r.possible_cells());
+            } else {
+                taken.insert(pos, r.id);
+                robots.push(WindowRobot { id: r.id, pos, goal: r.goal });
             }
         }
-        for (id, pos) in left_out {
+        self.stats.robots_left_out += left_out.len() as u64;
+        for (id, pos, first) in left_out {
+            let seen =
+                |id| self.fleet.get(id).map_or(String::new(), |r| format!("{} at tick {}", r.pos, r.tick));
             self.log(
                 Level::Warn,
-                format!("robot {id}: two robots predicted on {pos}; left out of this window"),
+                format!(
+                    "robot {id}: predicted on {pos} with robot {first} (last seen {} and {}); left out of this window",
+                    seen(id),
+                    seen(first)
+                ),
             );
         }
         // A stopped robot may have moved on after its last state (which was lost, or it was cut
@@ -609,14 +653,14 @@ impl Coordinator {
             .stopped(now)
             .flat_map(|r| r.possible_cells())
             .chain(held)
-            .filter(|p| !taken.contains(p))
+            .filter(|p| !taken.contains_key(p))
             .collect();
         let horizon = s + self.settings.window as u64;
         for spec in &self.settings.scenario_robots {
             if spec.start_time > 0
                 && spec.start_time <= horizon
                 && self.fleet.get(spec.id).is_none()
-                && !taken.contains(&spec.start)
+                && !taken.contains_key(&spec.start)
             {
                 statics.push(spec.start);
             }
@@ -635,6 +679,8 @@ impl Coordinator {
         self.stats.missed_deadlines += u64::from(outcome.missed_deadline);
         self.stats.classical_windows += u64::from(outcome.classical && outcome.paths.is_some());
         self.stats.repairs += outcome.repairs;
+        self.stats.lacam_searches += u64::from(outcome.lacam_run);
+        self.stats.qubo_won += u64::from(outcome.qubo_won && outcome.paths.is_some());
         self.stats.invalid_rejected += u64::from(outcome.invalid_rejected);
         if let Some(e) = &outcome.error {
             self.log(Level::Warn, e.clone());
@@ -658,7 +704,24 @@ impl Coordinator {
         let commit = self.settings.commit.max(1);
         let steps = paths.iter().map(|p| p.len().saturating_sub(1)).min().unwrap_or(commit).clamp(1, commit);
         if let Some(since) = since {
-            self.stats.plan_ms.push(now.saturating_sub(since).as_secs_f64() * 1000.0);
+            let ms = now.saturating_sub(since).as_secs_f64() * 1000.0;
+            self.stats.plan_ms.push(ms);
+            self.log(
+                Level::Debug,
+                format!(
+                    "window {}: {ms:.1} ms, {} robots, QUBO {}, LaCAM searched {}",
+                    job.window,
+                    job.robots.len(),
+                    if outcome.qubo_won {
+                        "won"
+                    } else if outcome.missed_deadline {
+                        "missed its deadline"
+                    } else {
+                        "lost"
+                    },
+                    outcome.lacam_run
+                ),
+            );
         }
         let job = outcome.job.clone();
         let executable =
@@ -941,6 +1004,37 @@ mod tests {
         let ids: Vec<(u32, u64)> = sent[0].states.iter().map(|s| (s.robot, s.tick)).collect();
         assert_eq!(ids, vec![(0, 1)]);
         assert_eq!(c.stats().states_relayed, 3);
+        // Robot 0's state of tick 2 comes in late: it is relayed once more, alone, at once.
+        let out = c.step(begin(2) + tick * 3 / 10, state(0, 2, [1, 0], "a0"));
+        let sent = relays(&out);
+        assert_eq!(sent.len(), 1, "{out:?}");
+        let ids: Vec<(u32, u64)> = sent[0].states.iter().map(|s| (s.robot, s.tick)).collect();
+        assert_eq!((sent[0].tick, ids), (2, vec![(0, 2)]));
+        let out = c.step(begin(2) + tick * 6 / 10, Input::Wake);
+        assert!(relays(&out).is_empty(), "once only");
+    }
+
+    /// A state still missing half a tick in is not waited for: the late states there are go.
+    #[test]
+    fn late_states_are_relayed_once_more_by_half_a_tick() {
+        let mut c = coordinator(3);
+        for id in 0..3 {
+            let zid = format!("a{id}");
+            c.step(T0, Input::Token { robot: id, zid: zid.clone(), alive: true });
+            c.step(T0, state(id, 0, [0, id], &zid));
+        }
+        let clock = c.clock.expect("the fleet is in: the clock runs");
+        let begin = clock.start_of(1);
+        c.step(begin + Duration::from_millis(1), state(0, 1, [0, 0], "a0"));
+        let out = c.step(begin + TICK / 4, Input::Wake);
+        assert_eq!(relays(&out).len(), 1, "a quarter tick in, without robots 1 and 2");
+        let out = c.step(begin + TICK * 3 / 10, state(1, 1, [0, 1], "a1"));
+        assert!(relays(&out).is_empty(), "robot 2 may still come");
+        let out = c.step(begin + TICK / 2, Input::Wake);
+        let sent = relays(&out);
+        assert_eq!(sent.len(), 1);
+        let ids: Vec<u32> = sent[0].states.iter().map(|s| s.robot).collect();
+        assert_eq!(ids, vec![1]);
     }
 
     /// A loop that stood still for less than the agents hold out (a starved process) keeps its

@@ -1,10 +1,10 @@
 //! Planning one window off the event loop, against a deadline, with the backbone as safety net.
 //!
-//! The QUBO planner runs on a blocking thread with a time budget taken from the time left
-//! before the window must be published. Every window first takes the backbone's next steps
-//! along a complete LaCAM plan (kept across windows, with the livelock detector, in the
-//! planner's shared memory) and commits the QUBO's window only when it is strictly cheaper.
-//! If the QUBO planner misses the deadline or fails, the backbone's steps for the same window are
+//! Every window first takes the backbone's next steps along a complete LaCAM plan (kept across
+//! windows, with the livelock detector, in the planner's shared memory) on a blocking thread.
+//! The QUBO planner then runs on another, with a time budget taken from the time left before
+//! the window must be published, and its window is committed only when it is strictly cheaper.
+//! If the QUBO planner misses the deadline or fails, the backbone's steps already in hand are
 //! committed instead (counted as a fallback window). Whatever comes back is checked once more
 //! before it may be published: right length, right first cells, and the window checker.
 //! [`WindowPlanner::plan`] is the async form the Zenoh driver uses; [`WindowPlanner::plan_blocking`]
@@ -117,8 +117,8 @@ pub struct WalledMap {
 /// Time kept back from the QUBO budget for the fallback and publishing.
 const RESERVE: Duration = Duration::from_millis(3);
 
-/// Budget of the fallback's LaCAM search when the robots left the kept plan and the deadline
-/// has already passed (PIBT steps are used when it finds nothing in time).
+/// Least budget of the backbone's LaCAM search when the robots left the kept plan, even with
+/// the deadline passed (PIBT steps are used when it finds nothing in time).
 const FALLBACK_FLOOR: Duration = Duration::from_millis(2);
 
 impl WindowPlanner {
@@ -152,44 +152,77 @@ impl WindowPlanner {
         }
     }
 
-    /// Plan `job`: QUBO against the backbone with a deadline, the backbone's steps alone if that
-    /// fails, then the final check.
+    /// Plan `job`: the backbone's steps first, then the QUBO against them with what is left of
+    /// the budget, then the final check.
+    ///
+    /// The backbone's steps are cheap while the robots keep to the kept plan, and once they are
+    /// in hand a QUBO that misses its deadline costs nothing more: they are committed at once.
+    /// (Planned after the QUBO gave up, they waited for the backbone's lock, which the QUBO's
+    /// thread may hold in its completion search until its next deadline check; on a loaded
+    /// machine that put windows past half a tick.)
     pub async fn plan(&self, job: WindowJob) -> Outcome {
         let mut out = Outcome::new(job);
-        let mut result = None;
-        if self.kind == PlannerKind::Qubo {
-            let budget = out.job.deadline.saturating_sub(self.time.now()).saturating_sub(RESERVE);
-            if budget.is_zero() {
-                out.missed_deadline = true;
-            } else {
-                // Given up at the deadline, the QUBO's thread runs on (a thread cannot be
-                // stopped) but ends at its next check, and leaves the kept plan alone for the
-                // backbone's steps committed in its place.
-                let abandoned = Arc::new(AtomicBool::new(false));
-                match tokio::time::timeout(
-                    budget + RESERVE / 2,
-                    self.solve(&out.job, Step::Qubo, Some(budget), abandoned.clone()),
-                )
-                .await
-                {
-                    Ok(Ok(plan)) => result = Some(plan),
-                    Ok(Err(e)) => out.error = Some(format!("QUBO window {}: {e}", out.job.window)),
-                    Err(_) => {
-                        abandoned.store(true, Ordering::Relaxed);
-                        out.missed_deadline = true;
-                    }
-                }
-            }
-        }
-        if result.is_none() {
+        if self.kind == PlannerKind::Classical {
             out.classical = true;
-            let (step, budget) = self.fallback(&out.job);
-            match self.solve(&out.job, step, budget, Arc::default()).await {
-                Ok(plan) => result = Some(plan),
-                Err(e) => out.error = Some(format!("fallback window {}: {e}", out.job.window)),
-            }
+            let result = match self.solve(&out.job, Step::Classical, None, Arc::default()).await {
+                Ok(plan) => Some(plan),
+                Err(e) => {
+                    out.error = Some(format!("fallback window {}: {e}", out.job.window));
+                    None
+                }
+            };
+            return self.finish(out, result);
         }
-        self.finish(out, result)
+        let budget = self.time_left(&out.job).max(FALLBACK_FLOOR);
+        let backbone = match self.solve(&out.job, Step::Backbone, Some(budget), Arc::default()).await {
+            Ok(plan) => plan,
+            Err(e) => {
+                out.error = Some(format!("backbone window {}: {e}", out.job.window));
+                out.classical = true;
+                return self.finish(out, None);
+            }
+        };
+        if backbone.stats.forced_backbone {
+            // The livelock detector hands this window to the backbone: no QUBO.
+            return self.finish(out, Some(backbone));
+        }
+        let budget = self.time_left(&out.job);
+        if budget < RESERVE {
+            out.missed_deadline = true;
+            out.classical = true;
+            return self.finish(out, Some(backbone));
+        }
+        // Given up at the deadline, the QUBO's thread runs on (a thread cannot be stopped) but
+        // ends at its next check, and leaves the kept plan alone for the backbone's steps
+        // committed in its place.
+        let abandoned = Arc::new(AtomicBool::new(false));
+        let qubo = tokio::time::timeout(
+            budget + RESERVE / 2,
+            self.solve(&out.job, Step::Qubo, Some(budget), abandoned.clone()),
+        )
+        .await;
+        let lacam_run = backbone.stats.lacam_run;
+        let mut plan = match qubo {
+            Ok(Ok(plan)) => plan,
+            Ok(Err(e)) => {
+                out.error = Some(format!("QUBO window {}: {e}", out.job.window));
+                out.classical = true;
+                backbone
+            }
+            Err(_) => {
+                abandoned.store(true, Ordering::Relaxed);
+                out.missed_deadline = true;
+                out.classical = true;
+                backbone
+            }
+        };
+        plan.stats.lacam_run |= lacam_run;
+        self.finish(out, Some(plan))
+    }
+
+    /// Time left for planning before `job`'s deadline, less what publishing needs.
+    fn time_left(&self, job: &WindowJob) -> Duration {
+        job.deadline.saturating_sub(self.time.now()).saturating_sub(RESERVE)
     }
 
     /// Plan `job` in this thread with no time budget: the chosen planner, the fallback if it
@@ -212,16 +245,6 @@ impl WindowPlanner {
             }
         }
         self.finish(out, result)
-    }
-
-    /// The fallback planner and its budget: the backbone for the QUBO planner (bounded by the
-    /// time left to the deadline), the prioritised window plan for the classical one.
-    fn fallback(&self, job: &WindowJob) -> (Step, Option<Duration>) {
-        if self.kind == PlannerKind::Classical {
-            return (Step::Classical, None);
-        }
-        let left = job.deadline.saturating_sub(self.time.now()).saturating_sub(RESERVE);
-        (Step::Backbone, Some(left.max(FALLBACK_FLOOR)))
     }
 
     fn finish(&self, mut out: Outcome, result: Option<WindowPlan>) -> Outcome {

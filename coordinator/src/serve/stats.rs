@@ -20,6 +20,12 @@ pub struct Stats {
     pub failed_windows: u64,
     /// Planned windows rejected by the coordinator's own check before publishing (should be 0).
     pub invalid_rejected: u64,
+    /// Windows whose robots were not on the backbone's kept plan, so LaCAM searched again.
+    pub lacam_searches: u64,
+    /// Windows that committed the QUBO's window (it beat the backbone's steps).
+    pub qubo_won: u64,
+    /// Robots left out of a window (two predicted on one cell), summed over windows.
+    pub robots_left_out: u64,
     /// Per window: milliseconds from the fleet snapshot (latest states in) to the last plan out.
     pub plan_ms: Vec<f64>,
     /// Zenoh messages published (plans, heartbeats, state relays, map replies).
