@@ -311,7 +311,10 @@ impl Fleet {
     /// stands on at the tick before waits where it is from then on. Its agent never enters such
     /// a cell (that robot may not leave it) and, off its plan's timing, follows the plan no
     /// more: so a robot planned in behind a late one stays, and its next window must start it
-    /// there. Stopped robots stand where they were seen last.
+    /// there. Stopped robots stand where they were seen last; a robot whose latest state is
+    /// of a later tick than the one a step starts from blocks nobody at that step (where it
+    /// was then is not known, and a wrong wait predicted from its later cell would start every
+    /// window of a robot whose states come late at a cell it is not on).
     pub fn predicted_at(&self, tick: u64, now: Duration) -> BTreeMap<u32, Pos> {
         let robots: Vec<&Robot> = self.robots.values().collect();
         let active: Vec<bool> = robots.iter().map(|r| self.is_active(r, now)).collect();
@@ -319,7 +322,15 @@ impl Fleet {
         let mut waiting = vec![false; robots.len()];
         let oldest = robots.iter().zip(&active).filter(|(_, a)| **a).map(|(r, _)| r.tick).min();
         for t in oldest.map_or(tick, |o| o + 1)..=tick {
-            let occupied: HashMap<Pos, usize> = cells.iter().enumerate().map(|(i, &c)| (c, i)).collect();
+            // Where each robot stood at `t - 1`, as far as that is known: a robot seen last
+            // at a later tick may have been anywhere then (it blocks no one), and one that
+            // stopped stands where it was seen.
+            let occupied: HashMap<Pos, usize> = cells
+                .iter()
+                .enumerate()
+                .filter(|&(i, _)| robots[i].tick < t || !active[i])
+                .map(|(i, &c)| (c, i))
+                .collect();
             for (i, r) in robots.iter().enumerate() {
                 if !active[i] || waiting[i] || r.tick >= t {
                     continue;
