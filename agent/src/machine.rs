@@ -1437,10 +1437,30 @@ impl Agent {
                 continue;
             }
             if state.robot != self.settings.id {
+                self.revive_if_relayed_past_its_loss(state);
                 self.stats.relayed_states_taken += 1;
                 self.on_peer_state(now, state, None, true);
             }
         }
+    }
+
+    /// A peer taken for gone whose state the coordinator relays from two ticks or more after
+    /// the loss was not gone: the token's removal reached this agent after its return (a
+    /// partition heals, and the two liveliness messages cross), and the coordinator relays only
+    /// robots whose token it sees. A crashed robot publishes nothing after its loss, so this
+    /// never revives one. Without it the peer stayed gone for good, and the cells it might have
+    /// reached were avoided for the rest of the run.
+    fn revive_if_relayed_past_its_loss(&mut self, state: &StateMsg) {
+        let Some(peer) = self.peers.get_mut(&state.robot) else { return };
+        let past_loss = peer.lost_tick.is_some_and(|lost| state.tick > lost + 1);
+        if peer.alive || !past_loss || state.agent.is_empty() {
+            return;
+        }
+        peer.tokens.insert(state.agent.clone());
+        peer.alive = true;
+        peer.lost_tick = None;
+        let robot = state.robot;
+        self.log(Level::Info, format!("robot {robot}'s agent is back: the coordinator relays its states"));
     }
 
     fn on_peer_intent(&mut self, msg: IntentMsg, source: Option<String>) {
@@ -1816,6 +1836,33 @@ mod tests {
             states,
         };
         Input::RelayedStates { msg: Arc::new(msg), source: None }
+    }
+
+    /// A peer's token removal that reaches the agent after the token came back leaves the peer
+    /// gone; the coordinator's relay of its states from well after the loss brings it back. A
+    /// relayed state from before the loss (what a crashed robot leaves) does not.
+    #[test]
+    fn a_peer_taken_for_gone_is_back_once_the_coordinator_relays_its_later_states() {
+        let mut a = agent(RegionGrid::new(4, 5, 3).unwrap());
+        a.step(T0, Input::CoordinatorToken { zid: "c".into(), alive: true });
+        a.step(T0, Input::PeerToken { robot: 1, zid: "p1".into(), alive: true });
+        for k in 1..=3 {
+            a.step(at(k, 1), heartbeat(k));
+        }
+        // The partition's removal, arriving late: robot 1 is taken for gone at tick 3.
+        a.step(at(3, 2), Input::PeerToken { robot: 1, zid: "p1".into(), alive: false });
+        assert!(!a.peers[&1].alive);
+        let lost = a.peers[&1].lost_tick.expect("the loss is dated");
+        for k in 4..=lost + 1 {
+            a.step(at(k, 1), heartbeat(k));
+            a.step(at(k, 2), relay(k, "c", vec![peer_state(1, k - 1, [9, 9], "p1")]));
+        }
+        assert!(!a.peers[&1].alive, "states up to a tick after the loss prove nothing");
+        let k = lost + 2;
+        a.step(at(k, 1), heartbeat(k));
+        a.step(at(k, 2), relay(k, "c", vec![peer_state(1, k, [9, 8], "p1")]));
+        assert!(a.peers[&1].alive, "relayed two ticks after the loss: back");
+        assert_eq!((a.peers[&1].tick, a.peers[&1].pos), (Some(k), Pos::new(9, 8)));
     }
 
     /// While the coordinator's relays come, a robot sends no beacon (its states stay on its
