@@ -171,14 +171,17 @@ fn robots_that_follow_the_backbone_reuse_the_kept_plan() {
     }
 }
 
+/// 30 robots on random-32-32-10, carried out cautiously, with the default settings.
+fn thirty_cautious_robots() -> (Scenario, DistanceCache, WindowContext, PlannerConfig) {
+    let s = movingai("random-32-32-10.map", "random-32-32-10-random-1.scen", 30);
+    (s, DistanceCache::new(), cautious(), PlannerConfig::default())
+}
+
 #[test]
 fn a_late_robot_and_the_robots_behind_it_stay_on_the_kept_plan() {
     // A fleet's robot can be late (it waits when it cannot tell whether its next cell is
     // free): it stands a step behind the backbone's steps, and the plan goes on from there.
-    let s = movingai("random-32-32-10.map", "random-32-32-10-random-1.scen", 30);
-    let distances = DistanceCache::new();
-    let ctx = cautious();
-    let cfg = PlannerConfig::default();
+    let (s, distances, ctx, cfg) = thirty_cautious_robots();
     let start: Vec<Pos> = s.robots.iter().map(|r| r.start).collect();
     let first = standing(&s, &start);
     let plan = plan_window_backbone(&request(&s, &distances, &first, 0), &ctx, &cfg).expect("plans");
@@ -198,19 +201,10 @@ fn a_late_robot_and_the_robots_behind_it_stay_on_the_kept_plan() {
 fn a_robot_a_step_short_of_the_plan_gets_that_step_back() {
     // The window the kept plan was made for started a robot on a cell next to its own (the
     // coordinator predicted a step its agent did not make): the plan goes on with that step.
-    let s = movingai("random-32-32-10.map", "random-32-32-10-random-1.scen", 30);
-    let distances = DistanceCache::new();
-    let ctx = cautious();
-    let cfg = PlannerConfig::default();
+    let (s, distances, ctx, cfg) = thirty_cautious_robots();
     let starts: Vec<Pos> = s.robots.iter().map(|r| r.start).collect();
     let grid = &s.grid;
-    let neighbours = |p: Pos| {
-        [(1i64, 0i64), (-1, 0), (0, 1), (0, -1)].into_iter().filter_map(move |(dx, dy)| {
-            let (x, y) = (i64::from(p.x) + dx, i64::from(p.y) + dy);
-            let q = Pos::new(u32::try_from(x).ok()?, u32::try_from(y).ok()?);
-            grid.is_free(q).then_some(q)
-        })
-    };
+    let neighbours = |p: Pos| grid.neighbors(grid.index(p)).map(|c| grid.pos(c));
     for (k, robot) in s.robots.iter().enumerate() {
         for predicted in neighbours(robot.start).filter(|q| !starts.contains(q)) {
             let mut planned_from = starts.clone();
