@@ -174,16 +174,21 @@ impl WindowPlanner {
             return self.finish(out, result);
         }
         let budget = self.time_left(&out.job).max(FALLBACK_FLOOR);
-        let backbone = match self.solve(&out.job, Step::Backbone, Some(budget), Arc::default()).await {
-            Ok(plan) => plan,
+        match self.solve(&out.job, Step::Backbone, Some(budget), Arc::default()).await {
+            Ok(backbone) => self.qubo_against(out, backbone).await,
             Err(e) => {
                 out.error = Some(format!("backbone window {}: {e}", out.job.window));
                 out.classical = true;
-                return self.finish(out, None);
+                self.finish(out, None)
             }
-        };
+        }
+    }
+
+    /// The QUBO's window against the backbone's steps in hand, with the time left: those steps
+    /// when the QUBO misses its deadline, fails, or is not to run (the livelock detector handed
+    /// the window to the backbone).
+    async fn qubo_against(&self, mut out: Outcome, backbone: WindowPlan) -> Outcome {
         if backbone.stats.forced_backbone {
-            // The livelock detector hands this window to the backbone: no QUBO.
             return self.finish(out, Some(backbone));
         }
         let budget = self.time_left(&out.job);
