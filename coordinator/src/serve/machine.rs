@@ -460,7 +460,8 @@ impl Coordinator {
     }
 
     /// The states of the relay's tick that came in after it went out, relayed once more when
-    /// they are all in, or half a tick in with those that are. A robot whose next cell is near
+    /// they are all in, or half a tick in with those that are (only robots still holding the
+    /// token their state names, as in every relay). A robot whose next cell is near
     /// a late one waits into the tick for its state rather than losing its step (see the
     /// agent's `waits_for_news`), and the relay is how it hears.
     fn relay_late_states(&mut self, now: Duration, clock: Clock, tick: u64) {
@@ -471,7 +472,7 @@ impl Coordinator {
             .relay_behind
             .iter()
             .filter_map(|&id| self.fleet.get(id))
-            .filter(|r| self.fleet.is_active(r, now))
+            .filter(|r| self.fleet.is_active(r, now) && self.fleet.holds_token(r.id, &r.last_state.agent))
             .collect();
         let arrived: Vec<StateMsg> =
             late.iter().filter(|r| r.tick >= tick).map(|r| r.last_state.clone()).collect();
