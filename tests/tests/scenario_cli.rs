@@ -63,6 +63,7 @@ fn a_scenario_file_with_a_kill_fault_runs_end_to_end() {
             "makespan",
             "messages",
             "network",
+            "news_waits",
             "secure",
             "soc",
             "soc_lb",
@@ -82,7 +83,16 @@ fn a_scenario_file_with_a_kill_fault_runs_end_to_end() {
     for key in ["centralized", "fallback"] {
         assert!(json["conflicts"]["by_mode"][key]["vertex"].is_u64());
     }
-    for key in ["planned", "missed_deadline", "repaired", "plan_ms_p50", "plan_ms_p99"] {
+    for key in [
+        "planned",
+        "missed_deadline",
+        "repaired",
+        "qubo_won",
+        "lacam_searches",
+        "robots_left_out",
+        "plan_ms_p50",
+        "plan_ms_p99",
+    ] {
         assert!(json["windows"].get(key).is_some(), "windows.{key} missing");
     }
 
