@@ -579,9 +579,7 @@ impl Agent {
         if self.in_fallback || self.isolated {
             return false;
         }
-        let Some(cell) = self.plans.iter().rev().find_map(|(_, t)| t.step(tick, self.pos)) else {
-            return false;
-        };
+        let Some((_, cell)) = self.planned_step(tick) else { return false };
         if cell == self.pos {
             return false;
         }
@@ -790,6 +788,12 @@ impl Agent {
         self.peers.iter().find(|(_, p)| self.peer_may_be_at(p, tick, cell, all_peers)).map(|(id, _)| *id)
     }
 
+    /// The coordinator's step for `tick` from where the robot stands, and the window it is of:
+    /// the newest plan the robot is on.
+    fn planned_step(&self, tick: u64) -> Option<(u64, Pos)> {
+        self.plans.iter().rev().find_map(|(w, t)| t.step(tick, self.pos).map(|c| (*w, c)))
+    }
+
     /// Move for `tick` along whatever the robot follows; true when something covered the move.
     fn take_step(&mut self, tick: u64) -> bool {
         if self.isolated {
@@ -797,7 +801,7 @@ impl Agent {
             return self.in_fallback && self.take_pending(tick);
         }
         if !self.in_fallback {
-            let next = self.plans.iter().rev().find_map(|(w, t)| t.step(tick, self.pos).map(|c| (*w, c)));
+            let next = self.planned_step(tick);
             let Some((window, cell)) = next else { return false };
             if cell != self.pos
                 && let Some(peer) = self.blocker(cell, tick, false)
