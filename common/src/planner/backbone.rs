@@ -103,6 +103,8 @@ enum Miss {
     OffPath(u32, Pos),
     /// The robots stand where carrying the plan out in its order cannot leave them.
     OutOfOrder,
+    /// Robots following the plan's timing stand where none of its last steps left them.
+    LeftSteps,
 }
 
 impl std::fmt::Display for Miss {
@@ -112,6 +114,7 @@ impl std::fmt::Display for Miss {
             Miss::Changed(what) => write!(f, "{what} changed"),
             Miss::OffPath(id, pos) => write!(f, "robot {id} on {pos} is not on its path"),
             Miss::OutOfOrder => write!(f, "the robots left the plan's order"),
+            Miss::LeftSteps => write!(f, "the robots left the plan's steps"),
         }
     }
 }
@@ -222,10 +225,7 @@ impl Backbone {
         cautious: bool,
     ) -> BackboneWindow {
         let forced = self.livelock.forced && self.livelock.last_window == Some(req.window_index);
-        match self.find(req, cautious).or_else(|miss| match miss {
-            Miss::OffPath(..) if cautious => self.step_back(req).ok_or(miss),
-            miss => Err(miss),
-        }) {
+        match self.find(req, cautious) {
             Ok(at) => {
                 let paths = self.follow(at, horizon, cautious);
                 return BackboneWindow { paths, source: BackboneSource::Cached, failure: None, forced };
@@ -353,7 +353,14 @@ impl Backbone {
     /// last window's steps left them (they followed the backbone), or where some of them,
     /// late, waited on the way (`cautious` robots, which carry the plan out in its order: see
     /// [`OrderedPlan::reachable`]).
-    fn find(&self, req: &WindowRequest, cautious: bool) -> Result<Vec<usize>, Miss> {
+    ///
+    /// A cautious robot a step short of its path's first cell gets that step back: the window
+    /// the plan was made for was planned from where it was predicted to be, and its agent did
+    /// not make that step (it waited for a peer that might still be there). The kept plan then
+    /// starts one step earlier, with that step for such robots and a wait for every other one.
+    /// None of those cells may be a first cell of the plan: a robot would then wait there for
+    /// another that waits for it.
+    fn find(&mut self, req: &WindowRequest, cautious: bool) -> Result<Vec<usize>, Miss> {
         let kept = self.plan.as_deref().ok_or(Miss::NoPlan)?;
         let same = kept.ids.len() == req.robots.len()
             && req
@@ -373,44 +380,31 @@ impl Backbone {
             return Ok(at.clone());
         }
         if !cautious {
-            return Err(Miss::OutOfOrder);
+            return Err(Miss::LeftSteps);
         }
         // Some robots are behind the steps (a late robot waits, and so do the robots the plan
         // sends through its cell after it): each is looked up on its own path, no further on
         // than the last window's steps took it, and the plan is followed from there when
         // carrying it out in its order can leave the robots so.
         let furthest = self.progress.last().ok_or(Miss::NoPlan)?;
-        let at: Vec<usize> = req
-            .robots
-            .iter()
-            .enumerate()
-            .map(|(r, w)| kept.plan.index_at(r, w.pos, furthest[r]).ok_or(Miss::OffPath(w.id, w.pos)))
-            .collect::<Result<_, _>>()?;
-        if kept.plan.reachable(&at) { Ok(at) } else { Err(Miss::OutOfOrder) }
-    }
-
-    /// Robots a step short of their path's first cell: the window the plan was made for was
-    /// planned from where they were predicted to be, and their agents did not make that step
-    /// (they waited for a peer that might still be there). The kept plan gets that step back
-    /// in front (a wait for every other robot) and is kept when carrying it out in its order
-    /// can leave the robots where they are. None of those cells may be a first cell of the plan:
-    /// a robot would then wait there for another that waits for it.
-    fn step_back(&mut self, req: &WindowRequest) -> Option<Vec<usize>> {
-        let kept = self.plan.as_deref()?;
-        let furthest = self.progress.last()?;
         let firsts: Vec<Pos> = (0..kept.plan.len()).map(|r| kept.plan.cell(r, 0)).collect();
         let mut at = Vec::with_capacity(req.robots.len());
         let mut back: Vec<Option<Pos>> = vec![None; req.robots.len()];
         for (r, w) in req.robots.iter().enumerate() {
             match kept.plan.index_at(r, w.pos, furthest[r]) {
-                Some(i) => at.push(i + 1),
-                None if w.pos.manhattan(firsts[r]) == 1 && !firsts.contains(&w.pos) => {
-                    back[r] = Some(w.pos);
-                    at.push(0);
-                }
-                None => return None,
+                Some(i) => at.push(i),
+                None if w.pos.manhattan(firsts[r]) == 1 && !firsts.contains(&w.pos) => back[r] = Some(w.pos),
+                None => return Err(Miss::OffPath(w.id, w.pos)),
             }
         }
+        if back.iter().all(Option::is_none) {
+            return if kept.plan.reachable(&at) { Ok(at) } else { Err(Miss::OutOfOrder) };
+        }
+        // On the plan one step longer: a robot given its step back at its start, every other
+        // one a step further on.
+        let mut on_track = at.into_iter();
+        let at: Vec<usize> =
+            back.iter().map(|b| if b.is_some() { 0 } else { on_track.next().map_or(0, |i| i + 1) }).collect();
         let paths: Vec<Vec<Pos>> = kept
             .plan
             .paths()
@@ -420,7 +414,7 @@ impl Backbone {
             .collect();
         let plan = OrderedPlan::new(paths);
         if !plan.reachable(&at) {
-            return None;
+            return Err(Miss::OutOfOrder);
         }
         self.plan = Some(Arc::new(KeptPlan {
             ids: kept.ids.clone(),
@@ -428,7 +422,7 @@ impl Backbone {
             statics: kept.statics.clone(),
             plan,
         }));
-        Some(at)
+        Ok(at)
     }
 
     /// The grid with static obstacles walled in (kept while they stay the same) and its
