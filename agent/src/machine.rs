@@ -325,6 +325,9 @@ pub struct Agent {
     isolated: bool,
     /// The tick whose step waits for a peer's state (see [`Agent::waits_for_news`]).
     news_wait: Option<u64>,
+    /// Fallback began with nothing committed left: the first local plan is made at the next
+    /// step, right after the mode change went out (see [`Agent::enter_fallback`]).
+    local_plan_due: bool,
     /// When the machine took its first input.
     started: Option<Duration>,
     last_idle_state: Option<Duration>,
@@ -376,6 +379,7 @@ impl Agent {
             last_heard: None,
             isolated: false,
             news_wait: None,
+            local_plan_due: false,
             started: None,
             last_idle_state: None,
             area: Vec::new(),
@@ -427,6 +431,9 @@ impl Agent {
 
     /// When the machine wants to be woken next, at the latest (it may be woken earlier).
     pub fn next_wake(&self, now: Duration) -> Duration {
+        if self.local_plan_due {
+            return now;
+        }
         let mut wake = now + self.settings.tick / 4;
         if let Some(clock) = &self.clock {
             let next_tick = self.last_tick.map_or(0, |t| t + 1);
@@ -451,6 +458,7 @@ impl Agent {
 
     /// Take one input at `now`; return what to do.
     pub fn step(&mut self, now: Duration, input: Input) -> Vec<Output> {
+        self.plan_if_due();
         self.on_input(now, input);
         self.advance(now);
         self.update_area();
@@ -877,16 +885,28 @@ impl Agent {
         }
         self.plans.clear();
         self.pending = None;
-        if self.intent.is_none()
-            && self.last_tick.is_some()
+        // Nothing committed left: plan at once, so the next tick is not a stall, but only
+        // after this step's outputs went out. A local plan takes a while (a whole fleet plans
+        // at the same moment on a loaded machine), and the peers and the recorder learn of the
+        // fallback from the mode change, which must not wait for it.
+        self.local_plan_due = self.intent.is_none();
+        self.publish_mode_change();
+        self.publish_intent();
+    }
+
+    /// The first local plan deferred by [`Agent::enter_fallback`], if it is still wanted.
+    fn plan_if_due(&mut self) {
+        if !std::mem::take(&mut self.local_plan_due) {
+            return;
+        }
+        if let Some(tick) = self.last_tick
+            && self.in_fallback
+            && self.intent.is_none()
             && self.appeared()
             && self.pos != self.settings.goal
         {
-            // Nothing committed is left: plan at once, so the next tick is not a stall.
             self.replan(tick);
         }
-        self.publish_mode_change();
-        self.publish_intent();
     }
 
     /// The rest of the coordinator's plans from `tick`, chained, if the robot is on them.
@@ -1637,6 +1657,31 @@ mod tests {
         assert!(!a.in_fallback(), "the silence counts from the last heartbeat's tick");
         a.step(at(40, 0) + limit + TICK, Input::Wake);
         assert!(a.in_fallback(), "the last word, of tick 40, is now older than the silence allows");
+    }
+
+    #[test]
+    fn the_fallback_is_announced_before_the_first_local_plan_is_made() {
+        let mut a = led_for(3);
+        // The coordinator's token goes with nothing committed: the step that sees it says so
+        // and plans nothing yet.
+        let out = a.step(at(3, 500), Input::CoordinatorToken { zid: "c".into(), alive: false });
+        let modes: Vec<Mode> = out
+            .iter()
+            .filter_map(|o| match o {
+                Output::State(s, _) => Some(s.mode),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(modes, vec![Mode::Fallback]);
+        assert!(!out.iter().any(|o| matches!(o, Output::Intent(..))), "no plan in that step");
+        assert_eq!(a.stats().local_plans, 0);
+        // It asks to be woken at once, and that wake-up makes and publishes the plan.
+        let now = at(3, 600);
+        assert_eq!(a.next_wake(now), now);
+        let out = a.step(now, Input::Wake);
+        assert_eq!(a.stats().local_plans, 1);
+        assert!(out.iter().any(|o| matches!(o, Output::Intent(..))), "the plan goes out");
+        assert!(a.next_wake(now) > now, "one plan, once");
     }
 
     #[test]

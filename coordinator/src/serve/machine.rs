@@ -537,14 +537,25 @@ impl Coordinator {
             let waited = now.saturating_sub(since);
             // Robots in fallback hold where they stand once they hear our heartbeats, and say so
             // by an intent: wait for those, so the first windows start where they are.
-            let holding =
-                self.fleet.active(now).all(|r| r.mode != Mode::Fallback || r.pos == r.goal || r.holds());
+            let moving = self
+                .fleet
+                .active(now)
+                .filter(|r| r.mode == Mode::Fallback && r.pos != r.goal && !r.holds())
+                .count();
             let enough = active >= self.settings.expect.max(1)
                 && waited >= min_wait
-                && (holding || waited >= tick * 3);
+                && (moving == 0 || waited >= tick * 3);
             if !(enough || (active > 0 && waited >= tick * 4)) {
                 return;
             }
+            self.log(
+                Level::Debug,
+                format!(
+                    "gathered in {} ms: {active} of {} robots active, {moving} in fallback not yet holding",
+                    waited.as_millis(),
+                    self.settings.expect
+                ),
+            );
             if self.clock.is_none() {
                 self.log(
                     Level::Info,
