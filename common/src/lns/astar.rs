@@ -10,6 +10,7 @@ use crate::distance::{DistanceTable, UNREACHABLE};
 use std::cmp::Reverse;
 use std::collections::{BinaryHeap, HashMap, HashSet};
 use std::hash::{BuildHasherDefault, Hasher};
+use std::time::Instant;
 
 /// A multiplicative hasher for the `u64` state keys (std's default is far slower here).
 #[derive(Clone, Default)]
@@ -42,6 +43,21 @@ pub struct Query<'a> {
     pub t0: u32,
     /// Give up after this many expansions.
     pub max_expansions: usize,
+    /// Give up at this instant (checked every [`DEADLINE_EVERY`] expansions): a search that
+    /// fails explores up to `max_expansions` nodes, and a group's worth of them made one
+    /// refinement iteration outlast the window's budget by tens of milliseconds.
+    pub deadline: Option<Instant>,
+}
+
+/// Expansions between two looks at the clock.
+pub const DEADLINE_EVERY: usize = 512;
+
+impl Query<'_> {
+    /// Out of expansions or out of time after `expansions` of them.
+    fn exhausted(&self, expansions: usize) -> bool {
+        expansions > self.max_expansions
+            || (expansions % DEADLINE_EVERY == 0 && self.deadline.is_some_and(|d| Instant::now() >= d))
+    }
 }
 
 /// Flag of SIPP's open-list markers that stand for the later intervals of a neighbour.
@@ -125,7 +141,7 @@ impl Searcher {
                 return Some(path);
             }
             self.expansions += 1;
-            if self.expansions > q.max_expansions {
+            if q.exhausted(self.expansions) {
                 return None;
             }
             if t >= max_t {
@@ -194,7 +210,7 @@ impl Searcher {
                 return Some(self.interval_path(id));
             }
             self.expansions += 1;
-            if self.expansions > q.max_expansions {
+            if q.exhausted(self.expansions) {
                 return None;
             }
             for &next in q.adj.of(cell) {
@@ -283,6 +299,45 @@ mod tests {
     use rand::{Rng, SeedableRng};
     use rand_xoshiro::Xoshiro256PlusPlus;
 
+    /// Robots parked for good on a ring round the start shut it in, so the search explores
+    /// everything inside before it fails; with its deadline passed, it gives up at its first
+    /// look at the clock.
+    #[test]
+    fn a_search_past_its_deadline_gives_up_at_once() {
+        let grid = Grid::open(64, 64);
+        let adj = Adjacency::new(&grid);
+        let (start, goal) = (0, 64 * 64 - 1);
+        let mut table = PathTable::new(64 * 64);
+        let ring = (0..=30).map(|k| (30, k)).chain((0..30).map(|k| (k, 30)));
+        for (robot, (x, y)) in ring.enumerate() {
+            table.add(robot as u32, &[y * 64 + x], true);
+        }
+        let dist = DistanceTable::from_target(&grid, goal as usize);
+        let query = |deadline| Query {
+            table: &table,
+            adj: &adj,
+            dist: &dist,
+            start,
+            goal,
+            t0: 0,
+            max_expansions: 20_000,
+            deadline,
+        };
+        for sipp in [false, true] {
+            let run = |q: &Query| {
+                let mut s = Searcher::default();
+                let found = if sipp { s.plan_sipp(q) } else { s.plan(q) };
+                (found, s.expansions)
+            };
+            let (found, all) = run(&query(None));
+            assert!(found.is_none());
+            assert!(all >= 900, "sipp {sipp}: every cell inside is expanded ({all})");
+            let (found, cut) = run(&query(Some(Instant::now())));
+            assert!(found.is_none());
+            assert_eq!(cut, DEADLINE_EVERY, "sipp {sipp}: one look at the clock");
+        }
+    }
+
     /// Random walkers in the table (they need not avoid each other: only the searched robot
     /// must avoid them), then many start/goal queries: SIPP and space-time A* agree on whether a
     /// path exists and on its cost, and SIPP's path is a valid one against the table.
@@ -323,6 +378,7 @@ mod tests {
                     goal,
                     t0,
                     max_expansions: 1_000_000,
+                    deadline: None,
                 };
                 let mut s = Searcher::default();
                 let a = s.plan(&q);

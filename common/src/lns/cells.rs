@@ -246,6 +246,7 @@ fn tails(
             goal: state.goals[r],
             t0: te,
             max_expansions: state.max_expansions,
+            deadline: state.deadline,
         });
         state.searches += 1;
         state.expansions += state.searcher.expansions as u64;

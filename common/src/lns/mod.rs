@@ -199,6 +199,8 @@ struct State<'a> {
     paths: Vec<Vec<u32>>,
     table: PathTable,
     max_expansions: usize,
+    /// The refinement's deadline: a search still running then gives up (its iteration fails).
+    deadline: Option<Instant>,
     searcher: Searcher,
     searches: u64,
     searches_failed: u64,
@@ -250,6 +252,7 @@ impl State<'_> {
             goal: self.goals[r],
             t0,
             max_expansions: self.max_expansions,
+            deadline: self.deadline,
         });
         self.pin(r);
         self.searches += 1;
@@ -456,6 +459,7 @@ pub fn refine(
         paths: Vec::with_capacity(n),
         table: PathTable::new(grid.cell_count()),
         max_expansions: 8 * grid.free_count() + 10_000,
+        deadline: Some(deadline),
         searcher: Searcher::default(),
         searches: 0,
         searches_failed: 0,

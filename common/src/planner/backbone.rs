@@ -243,13 +243,21 @@ impl Backbone {
         // stop them.
         let limits = search_limits(cfg, req.window_index, 0x1aca, deadline, !cautious);
         self.lacam_runs += 1;
+        let searched = Instant::now();
         let failure = match lacam(grid, distances, &starts, &goals, &limits) {
             LacamResult::Solved(s) => {
+                let found = Instant::now();
                 let paths = if cautious {
                     refined(grid, distances, &starts, &goals, s.paths, limits.seed, deadline, cfg)
                 } else {
                     s.paths
                 };
+                tracing::debug!(
+                    "window {}: LaCAM found a plan in {:.1} ms, refined in {:.1} ms",
+                    req.window_index,
+                    (found - searched).as_secs_f64() * 1e3,
+                    found.elapsed().as_secs_f64() * 1e3
+                );
                 let kept = KeptPlan {
                     ids: req.robots.iter().map(|r| r.id).collect(),
                     goals,
@@ -265,6 +273,11 @@ impl Backbone {
                 BackboneFailure::GaveUp { nodes, budget: limits.time_limit.unwrap_or_default() }
             }
         };
+        tracing::debug!(
+            "window {}: {failure} after {:.1} ms; PIBT steps",
+            req.window_index,
+            searched.elapsed().as_secs_f64() * 1e3
+        );
         self.plan = None;
         self.progress.clear();
         let paths = pibt_steps(req, grid, horizon, cfg.seed);
