@@ -1242,13 +1242,27 @@ impl Agent {
         }
         if new_epoch {
             self.take_epoch(hb.epoch, &hb.coordinator);
-            if self.in_fallback {
-                self.publish_intent();
-            }
         }
         self.last_heartbeat = Some(now);
         self.last_heard = Some(now);
         self.clock_from_origin = false;
+        if self.in_fallback && !self.hold_at_once() && new_epoch {
+            self.publish_intent();
+        }
+    }
+
+    /// In fallback, a coordinator heard: hold from the next tick on and say so now, rather
+    /// than at the next tick, so a restarted coordinator sees the fleet held and plans a tick
+    /// sooner (it takes an intent made after a robot's latest state as the one it follows).
+    /// Staying put is always safe: no peer enters a cell the robot was seen on last. True when
+    /// it published a hold.
+    fn hold_at_once(&mut self) -> bool {
+        let Some(tick) = self.last_tick else { return false };
+        if !self.appeared() || !self.coordinator_talking() || self.pending.is_some() || self.holding() {
+            return false;
+        }
+        self.hold(tick + 1);
+        true
     }
 
     /// Take the clock a heartbeat implies, within bounds, and say what the heartbeat shows.
@@ -1682,6 +1696,35 @@ mod tests {
         assert_eq!(a.stats().local_plans, 1);
         assert!(out.iter().any(|o| matches!(o, Output::Intent(..))), "the plan goes out");
         assert!(a.next_wake(now) > now, "one plan, once");
+    }
+
+    #[test]
+    fn a_robot_in_fallback_holds_as_soon_as_it_hears_a_coordinator() {
+        let mut a = led_for(3);
+        a.step(at(3, 500), Input::CoordinatorToken { zid: "c".into(), alive: false });
+        for k in 4..=6 {
+            a.step(at(k, 1), Input::Wake);
+        }
+        assert!(a.in_fallback());
+        let epoch = EPOCH + 1_000;
+        a.step(at(6, 20_000), Input::CoordinatorToken { zid: "c2".into(), alive: true });
+        // Its first heartbeat comes in the middle of tick 6: the hold goes out with it, from
+        // tick 7 on, where the robot stands.
+        let out = a.step(at(6, 40_000), beat(6, epoch, "c2"));
+        let holds: Vec<&IntentMsg> = out
+            .iter()
+            .filter_map(|o| match o {
+                Output::Intent(i, _) => Some(i),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(holds.len(), 1, "one intent: the hold");
+        let here = to_wire_pos(a.pos());
+        assert_eq!(holds[0].start_tick, 7);
+        assert!(holds[0].path.iter().all(|c| *c == here), "it stays where it is");
+        let before = a.pos();
+        a.step(at(7, 1), beat(7, epoch, "c2"));
+        assert_eq!(a.pos(), before, "and it does");
     }
 
     #[test]
