@@ -56,7 +56,8 @@ impl Query<'_> {
     /// Out of expansions or out of time after `expansions` of them.
     fn exhausted(&self, expansions: usize) -> bool {
         expansions > self.max_expansions
-            || (expansions % DEADLINE_EVERY == 0 && self.deadline.is_some_and(|d| Instant::now() >= d))
+            || (expansions.is_multiple_of(DEADLINE_EVERY)
+                && self.deadline.is_some_and(|d| Instant::now() >= d))
     }
 }
 
