@@ -553,6 +553,11 @@ impl Agent {
             && let Some(why) = self.coordinator_silence(now)
         {
             self.enter_fallback(&why);
+            if self.local_plan_due {
+                // A tick due now waits for the first local plan, made at the wake-up right
+                // after this step's outputs went out, so the robot moves by it this tick.
+                return;
+            }
         }
         let Some(tick) = self.clock.and_then(|c| c.tick_at(now)) else {
             self.idle_state(now);
@@ -1696,6 +1701,21 @@ mod tests {
         assert_eq!(a.stats().local_plans, 1);
         assert!(out.iter().any(|o| matches!(o, Output::Intent(..))), "the plan goes out");
         assert!(a.next_wake(now) > now, "one plan, once");
+    }
+
+    #[test]
+    fn a_fallback_that_begins_with_a_tick_loses_no_step_to_the_deferred_plan() {
+        let mut a = led_for(3);
+        let (before, stalls) = (a.pos(), a.stats().stalls);
+        // The token goes just as tick 4 begins: the step announces the fallback and leaves
+        // the tick to the wake-up that plans.
+        a.step(at(4, 1), Input::CoordinatorToken { zid: "c".into(), alive: false });
+        assert!(a.in_fallback());
+        assert_eq!(a.pos(), before, "no step before the plan");
+        a.step(at(4, 2), Input::Wake);
+        assert_eq!(a.stats().local_plans, 1);
+        assert_eq!(a.pos().manhattan(before), 1, "tick 4's step is taken along the new plan");
+        assert_eq!(a.stats().stalls, stalls, "tick 4 is no stall");
     }
 
     #[test]
