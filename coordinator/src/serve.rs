@@ -115,17 +115,7 @@ fn serve(args: ServeArgs) -> Result<(), String> {
         .map(|r| WindowRobot { id: r.id, pos: r.start, goal: r.goal })
         .collect();
     first.sort_by_key(|r| r.id);
-    // Warmed up beside the session's start, not before it: a restarted coordinator then beats
-    // as soon as it can (the warm-up plans from the scenario's starts, where its robots no
-    // longer are, and cost a loaded restart a tenth of a second). A window planned while it
-    // still runs waits for the backbone's lock, which the warm-up holds while it searches.
-    let warm_up = {
-        let planner = planner.clone();
-        std::thread::Builder::new()
-            .name("warm-up".into())
-            .spawn(move || planner.warm_up(&first))
-            .map_err(|e| format!("cannot start the planner's warm-up: {e}"))?
-    };
+    planner.warm_up(&first);
     let stale = Duration::from_millis(tick_ms * 10).max(Duration::from_secs(1));
     let fleet = fleet::Fleet::new(scenario.robots.iter().map(|r| r.id), stale);
     let keys = FleetKeys::new(&args.fleet);
@@ -158,9 +148,6 @@ fn serve(args: ServeArgs) -> Result<(), String> {
         driver.run(&mut coordinator, rx, qfleet_net::process::shutdown_signal()).await;
         drop(subs);
         let _ = session.close().await;
-        if warm_up.join().is_err() {
-            tracing::warn!("the planner's warm-up panicked");
-        }
         Ok::<_, String>(coordinator.stats().clone())
     })?;
     stats.net_samples_dropped = net.dropped.load(std::sync::atomic::Ordering::Relaxed);
