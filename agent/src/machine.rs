@@ -1251,8 +1251,12 @@ impl Agent {
         self.last_heartbeat = Some(now);
         self.last_heard = Some(now);
         self.clock_from_origin = false;
-        if self.in_fallback && !self.hold_at_once() && new_epoch {
-            self.publish_intent();
+        if self.in_fallback {
+            // A new coordinator learns the robot's intent either way: the hold, or the old one.
+            let held = self.hold_at_once();
+            if new_epoch && !held {
+                self.publish_intent();
+            }
         }
     }
 

@@ -44,8 +44,9 @@ pub struct Query<'a> {
     /// Give up after this many expansions.
     pub max_expansions: usize,
     /// Give up at this instant (checked every [`DEADLINE_EVERY`] expansions): a search that
-    /// fails explores up to `max_expansions` nodes, and a group's worth of them made one
-    /// refinement iteration outlast the window's budget by tens of milliseconds.
+    /// fails explores up to `max_expansions` nodes, so without it a refinement iteration could
+    /// run on past the window's deadline (by a few milliseconds at 100 robots: bench
+    /// `refine_deadline`).
     pub deadline: Option<Instant>,
 }
 
