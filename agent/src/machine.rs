@@ -330,6 +330,8 @@ pub struct Agent {
     local_plan_due: bool,
     /// When the machine took its first input.
     started: Option<Duration>,
+    /// The time of the step being taken, for the statistics' stamps.
+    now: Duration,
     last_idle_state: Option<Duration>,
     /// The regions the agent listens to (as last output in [`Output::Area`]).
     area: Vec<Region>,
@@ -381,6 +383,7 @@ impl Agent {
             news_wait: None,
             local_plan_due: false,
             started: None,
+            now: Duration::ZERO,
             last_idle_state: None,
             area: Vec::new(),
             stats,
@@ -458,6 +461,7 @@ impl Agent {
 
     /// Take one input at `now`; return what to do.
     pub fn step(&mut self, now: Duration, input: Input) -> Vec<Output> {
+        self.now = now;
         self.plan_if_due();
         self.on_input(now, input);
         self.advance(now);
@@ -860,7 +864,7 @@ impl Agent {
             self.followed_epoch = Some(epoch);
             self.intent = None;
             self.pending = None;
-            self.stats.rejoins += 1;
+            self.count_rejoin();
             return true;
         }
         if plan.start_tick <= tick || self.epoch != Some(epoch) {
@@ -870,10 +874,16 @@ impl Agent {
         false
     }
 
+    fn count_rejoin(&mut self) {
+        self.stats.rejoins += 1;
+        self.stats.rejoined_unix_ms.push(unix_ms(self.now));
+    }
+
     /// The coordinator went silent: report fallback, publish the committed rest as intent.
     fn enter_fallback(&mut self, why: &str) {
         self.in_fallback = true;
         self.stats.fallback_entries += 1;
+        self.stats.fallback_entered_unix_ms.push(unix_ms(self.now));
         let tick = self.last_tick.unwrap_or(0);
         self.log(Level::Warn, format!("tick {tick}: coordinator silent ({why}): fallback"));
         self.intent = self.committed_rest(tick).map(|t| (t, true));
@@ -1088,7 +1098,7 @@ impl Agent {
         if self.pos == self.settings.goal && idle && self.pending.is_none() && talking {
             self.in_fallback = false;
             self.intent = None;
-            self.stats.rejoins += 1;
+            self.count_rejoin();
             self.log(Level::Info, format!("tick {tick}: at goal and the coordinator is back: centralized"));
         }
     }
@@ -1560,6 +1570,11 @@ impl Agent {
     }
 }
 
+/// A machine time (time since the unix epoch, see [`qfleet_net::clock`]) in whole ms.
+fn unix_ms(t: Duration) -> u64 {
+    u64::try_from(t.as_millis()).unwrap_or(u64::MAX)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1757,6 +1772,7 @@ mod tests {
         // The coordinator's token goes: fallback at once.
         a.step(at(3, 500), Input::CoordinatorToken { zid: "c".into(), alive: false });
         assert!(a.in_fallback());
+        assert_eq!(a.stats().fallback_entered_unix_ms, vec![unix_ms(at(3, 500))], "stamped when seen");
         // A new coordinator talks: the robot holds where it stands.
         let epoch = EPOCH + 1_000;
         let new_beat = |k: u64| beat(k, epoch, "c2");
@@ -1785,6 +1801,7 @@ mod tests {
         // Tick 9: back to centralized where it held; tick 10: the plan's first move.
         a.step(at(9, 1), new_beat(9));
         assert!(!a.in_fallback());
+        assert_eq!(a.stats().rejoined_unix_ms, vec![unix_ms(at(9, 1))], "stamped at the tick it follows");
         assert_eq!(a.pos(), held);
         a.step(at(10, 1), new_beat(10));
         assert_eq!(a.pos(), next);

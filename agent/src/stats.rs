@@ -28,6 +28,14 @@ pub struct Stats {
     pub fallback_entries: u64,
     /// Times it switched back to the coordinator's plans.
     pub rejoins: u64,
+    /// When each switch to fallback was made, in ms since the unix epoch on the agent's clock:
+    /// the moment the silence was seen, before the fleet's transport carried the news. With the
+    /// runner's fault times (same machine, same wall clock) it gives the detection as the robots
+    /// had it, apart from a loaded recorder.
+    pub fallback_entered_unix_ms: Vec<u64>,
+    /// When each switch back was made (the tick the robot first moved on the coordinator's plan
+    /// again, or it took itself back at its goal), in ms since the unix epoch.
+    pub rejoined_unix_ms: Vec<u64>,
     /// Local plans made in fallback.
     pub local_plans: u64,
     /// Local plans that failed (the robot waited).

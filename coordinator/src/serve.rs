@@ -115,7 +115,9 @@ fn serve(args: ServeArgs) -> Result<(), String> {
         .map(|r| WindowRobot { id: r.id, pos: r.start, goal: r.goal })
         .collect();
     first.sort_by_key(|r| r.id);
-    planner.warm_up(&first);
+    // A tick a pass: enough to start the solver's threads and fill the caches, and what a
+    // restarted coordinator's robots, waiting in fallback, can spare.
+    planner.warm_up(&first, Duration::from_millis(tick_ms));
     let stale = Duration::from_millis(tick_ms * 10).max(Duration::from_secs(1));
     let fleet = fleet::Fleet::new(scenario.robots.iter().map(|r| r.id), stale);
     let keys = FleetKeys::new(&args.fleet);

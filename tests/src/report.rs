@@ -208,6 +208,17 @@ pub struct FallbackReport {
     /// The same as `rejoin_ms_max` in ticks, from what the robots did.
     #[serde(default)]
     pub rejoin_ticks_max: Option<u64>,
+    /// The same as `detection_ms_max` on the agents' own clocks: from the runner's wall-clock
+    /// stamp of the fault to each robot's own switch to fallback (the first after the fault and
+    /// before the next coordinator fault), from the agents' statistics. The runner and the
+    /// agents share the machine's wall clock. Unlike `detection_ms_max`, it leaves out the way
+    /// to the recorder, which a loaded machine makes the larger part.
+    #[serde(default)]
+    pub detection_ms_agents_max: Option<f64>,
+    /// The same as `rejoin_ms_max` on the agents' own clocks: from the restart to the tick each
+    /// robot first moved on the new coordinator's plan (or took itself back at its goal).
+    #[serde(default)]
+    pub rejoin_ms_agents_max: Option<f64>,
     /// Robot-ticks spent in `fallback` before arriving, summed over robots.
     pub ticks_in_fallback: usize,
 }
@@ -269,7 +280,7 @@ pub fn compute(inputs: &ReportInputs) -> Report {
         soc: inputs.verdict.soc,
         soc_lb: inputs.verdict.soc_lb,
         conflicts: conflicts(&inputs.verdict.violations, executed),
-        fallback: fallback(inputs.trace, executed, inputs.goals),
+        fallback: fallback(inputs.trace, executed, inputs.goals, inputs.agents),
         windows: windows(inputs.coordinators),
         messages: MessagesReport {
             sent: inputs.coordinators.iter().map(|c| c.messages_sent).sum::<u64>()
@@ -303,7 +314,7 @@ fn freezes(trace: &[TraceLine], executed: &Executed) -> FreezesReport {
         *out.ticks_by_robot.entry(id).or_insert(0) += ticks;
     };
     let faults = trace.iter().filter_map(|line| match &line.event {
-        TraceEvent::Fault { action, tick } => action.parse::<FaultAction>().ok().map(|a| (a, *tick)),
+        TraceEvent::Fault { action, tick, .. } => action.parse::<FaultAction>().ok().map(|a| (a, *tick)),
         _ => None,
     });
     for (action, tick) in faults {
@@ -427,6 +438,8 @@ fn state_timeline(trace: &[TraceLine]) -> BTreeMap<u32, Vec<(f64, Mode)>> {
 struct AppliedFault {
     t_ms: f64,
     tick: u64,
+    /// The runner's wall-clock stamp (absent in traces written before it was kept).
+    unix_ms: Option<u64>,
     action: FaultAction,
 }
 
@@ -435,9 +448,12 @@ fn applied_faults(trace: &[TraceLine]) -> Vec<AppliedFault> {
     trace
         .iter()
         .filter_map(|line| match &line.event {
-            TraceEvent::Fault { action, tick } => {
-                action.parse().ok().map(|action| AppliedFault { t_ms: line.t_ms, tick: *tick, action })
-            }
+            TraceEvent::Fault { action, tick, unix_ms } => action.parse().ok().map(|action| AppliedFault {
+                t_ms: line.t_ms,
+                tick: *tick,
+                unix_ms: *unix_ms,
+                action,
+            }),
             _ => None,
         })
         .collect()
@@ -460,6 +476,31 @@ fn reaction_ticks<'a>(
     })
 }
 
+/// For each fault `reaction` answers, and each robot that reacted to it by its own record
+/// (before the next coordinator fault): the ms from the runner's stamp of the fault to the
+/// robot's stamp of the reaction.
+fn agent_reactions<'a>(
+    faults: &'a [AppliedFault],
+    agents: &'a [AgentStats],
+    reaction: Reaction,
+) -> impl Iterator<Item = f64> + 'a {
+    let coordinator_fault =
+        |f: &AppliedFault| Reaction::Detection.selects(&f.action) || Reaction::Rejoin.selects(&f.action);
+    faults.iter().enumerate().filter(move |(_, f)| reaction.selects(&f.action)).flat_map(move |(i, f)| {
+        let from = f.unix_ms;
+        let until = faults[i + 1..].iter().filter(|g| coordinator_fault(g)).find_map(|g| g.unix_ms);
+        agents.iter().filter_map(move |a| {
+            let from = from?;
+            let stamps = match reaction {
+                Reaction::Detection => &a.fallback_entered_unix_ms,
+                Reaction::Rejoin => &a.rejoined_unix_ms,
+            };
+            let first = stamps.iter().find(|&&s| s >= from && until.is_none_or(|u| s < u))?;
+            Some((first - from) as f64)
+        })
+    })
+}
+
 /// The mode of a robot's last state received before `t_ms`.
 fn mode_before(states: &[(f64, Mode)], t_ms: f64) -> Option<Mode> {
     states.iter().take_while(|(t, _)| *t < t_ms).last().map(|s| s.1)
@@ -477,7 +518,12 @@ fn max_latency(values: impl Iterator<Item = f64>) -> Option<f64> {
 /// Fallback metrics: detection after each kill/freeze for robots that were still moving
 /// (arrived robots keep reporting `arrived`), rejoin after each restart for robots that were in
 /// fallback at the restart.
-fn fallback(trace: &[TraceLine], executed: &Executed, goals: &[Pos]) -> FallbackReport {
+fn fallback(
+    trace: &[TraceLine],
+    executed: &Executed,
+    goals: &[Pos],
+    agents: &[AgentStats],
+) -> FallbackReport {
     let timeline = state_timeline(trace);
     let faults = applied_faults(trace);
     let detections = reactions(&faults, &timeline, Reaction::Detection);
@@ -493,6 +539,8 @@ fn fallback(trace: &[TraceLine], executed: &Executed, goals: &[Pos]) -> Fallback
             .count(),
         detection_ms_max: max_latency(detections),
         rejoin_ms_max: max_latency(rejoins),
+        detection_ms_agents_max: max_latency(agent_reactions(&faults, agents, Reaction::Detection)),
+        rejoin_ms_agents_max: max_latency(agent_reactions(&faults, agents, Reaction::Rejoin)),
         ticks_in_fallback: ticks_in_fallback(executed, goals),
     }
 }
@@ -565,6 +613,14 @@ impl Report {
             ),
             ("detection max", ms(self.fallback.detection_ms_max)),
             ("rejoin max", ms(self.fallback.rejoin_ms_max)),
+            (
+                "at the agents",
+                format!(
+                    "detection {}, rejoin {}",
+                    ms(self.fallback.detection_ms_agents_max),
+                    ms(self.fallback.rejoin_ms_agents_max)
+                ),
+            ),
             (
                 "in ticks (robots)",
                 format!(
@@ -655,8 +711,12 @@ mod tests {
     use crate::trace::{TrackedRobot, rebuild};
 
     fn fault(t_ms: f64, action: &str, tick: u64) -> TraceLine {
-        TraceLine { t_ms, event: TraceEvent::Fault { action: action.into(), tick } }
+        let unix_ms = Some(WALL + t_ms as u64);
+        TraceLine { t_ms, event: TraceEvent::Fault { action: action.into(), tick, unix_ms } }
     }
+
+    /// The wall clock at the runner's start in the traces of these tests.
+    const WALL: u64 = 1_700_000_000_000;
 
     /// Two robots; the coordinator is killed at 100 ms and restarted at 400 ms.
     fn kill_and_restart_trace() -> Vec<TraceLine> {
@@ -711,6 +771,48 @@ mod tests {
         assert_eq!(report.fallback.rejoin_ticks_max, Some(1));
         // robot 0 is in fallback at ticks 1..=3, robot 1 at tick 1
         assert_eq!(report.fallback.ticks_in_fallback, 4);
+    }
+
+    /// The agents' own stamps give detection and rejoin without the way to the recorder: each
+    /// robot's first switch after the fault and before the next coordinator fault counts.
+    #[test]
+    fn detection_and_rejoin_on_the_agents_clocks_come_from_their_stamps() {
+        let robots: Vec<TrackedRobot> = [[0, 0], [2, 0]]
+            .iter()
+            .zip(0u32..)
+            .map(|(&[x, y], id)| TrackedRobot { id, start: Pos::new(x, y) })
+            .collect();
+        let trace = kill_and_restart_trace();
+        let executed = rebuild(&trace, &robots);
+        let agents = [
+            // An earlier false alarm (before the kill) is not the kill's detection; the
+            // fallback after the restart is not either.
+            AgentStats {
+                fallback_entered_unix_ms: vec![WALL + 20, WALL + 104, WALL + 420],
+                rejoined_unix_ms: vec![WALL + 40, WALL + 690],
+                ..Default::default()
+            },
+            AgentStats {
+                fallback_entered_unix_ms: vec![WALL + 111],
+                rejoined_unix_ms: vec![WALL + 445],
+                ..Default::default()
+            },
+        ];
+        let verdict = Verdict { violations: vec![], soc: 7, makespan: 5, soc_lb: 5 };
+        let goals = [Pos::new(1, 2), Pos::new(2, 2)];
+        let report = compute(&ReportInputs {
+            trace: &trace,
+            executed: &executed,
+            goals: &goals,
+            verdict: &verdict,
+            coordinators: &[],
+            agents: &agents,
+        });
+        assert_eq!(report.fallback.detection_ms_agents_max, Some(11.0));
+        assert_eq!(report.fallback.rejoin_ms_agents_max, Some(290.0));
+        // without stamps (an older agent, or a run with no fault) there is no figure
+        let json = serde_json::to_value(report_of(&trace, &[[0, 0], [2, 0]], &goals, verdict)).unwrap();
+        assert!(json["fallback"]["detection_ms_agents_max"].is_null());
     }
 
     /// A robot in fallback at its goal follows the restarted coordinator by waiting there: its

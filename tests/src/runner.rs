@@ -556,7 +556,11 @@ impl Fleet {
             self.clock_origin_ms = Some(unix_ms() + warmup);
             let fault = TraceLine {
                 t_ms: 0.0,
-                event: TraceEvent::Fault { action: FaultAction::NoCoordinator.to_string(), tick: 0 },
+                event: TraceEvent::Fault {
+                    action: FaultAction::NoCoordinator.to_string(),
+                    tick: 0,
+                    unix_ms: Some(unix_ms()),
+                },
             };
             writer.write(&fault).map_err(|e| e.to_string())?;
             trace.push(fault);
@@ -673,7 +677,7 @@ impl Fleet {
     fn apply(&mut self, fault: &FaultSection, live: &LiveView) -> Result<TraceLine, String> {
         // Stamped before the signal: reaping a killed process takes a moment, and an agent may
         // already have reacted (and been recorded) by the time `kill` returns.
-        let at = Instant::now();
+        let (at, at_unix) = (Instant::now(), unix_ms());
         tracing::info!("tick {:?}: {fault}", self.current_tick(live));
         match fault.action {
             FaultAction::KillCoordinator => self.signal_coordinator(Signal::SIGKILL),
@@ -718,7 +722,11 @@ impl Fleet {
         }
         Ok(TraceLine {
             t_ms: self.ms_since_start(at),
-            event: TraceEvent::Fault { action: fault.action.to_string(), tick: fault.tick },
+            event: TraceEvent::Fault {
+                action: fault.action.to_string(),
+                tick: fault.tick,
+                unix_ms: Some(at_unix),
+            },
         })
     }
 

@@ -42,6 +42,10 @@ pub struct AgentStats {
     pub news_waits: u64,
     pub net_dropped: u64,
     pub net_delayed: u64,
+    /// When the robot switched to fallback, and back, on its own clock (ms since the unix
+    /// epoch).
+    pub fallback_entered_unix_ms: Vec<u64>,
+    pub rejoined_unix_ms: Vec<u64>,
 }
 
 /// Reads a stats file; `None` (with a warning) when it is missing or not JSON.
@@ -106,6 +110,8 @@ impl AgentStats {
             news_waits: s.news_waits,
             net_dropped: s.net_samples_dropped,
             net_delayed: s.net_samples_delayed,
+            fallback_entered_unix_ms: s.fallback_entered_unix_ms,
+            rejoined_unix_ms: s.rejoined_unix_ms,
         }
     }
 }

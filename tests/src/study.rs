@@ -169,6 +169,9 @@ pub struct Cell {
     pub detection_ms: Option<Spread>,
     /// A run's longest restart-to-centralized time (runs where robots rejoined).
     pub rejoin_ms: Option<Spread>,
+    /// The same two on the agents' own clocks (without the way to the recorder).
+    pub detection_agents_ms: Option<Spread>,
+    pub rejoin_agents_ms: Option<Spread>,
     /// A run's window plan p99 over the coordinators that wrote statistics.
     pub plan_ms_p99: Option<Spread>,
     pub stalls: Option<Spread>,
@@ -212,6 +215,8 @@ pub fn aggregate(runs: &[StudyRun]) -> Vec<Cell> {
                 fallback_ticks: spread(&|r| Some(r.fallback.ticks_in_fallback as f64)),
                 detection_ms: spread(&|r| r.fallback.detection_ms_max),
                 rejoin_ms: spread(&|r| r.fallback.rejoin_ms_max),
+                detection_agents_ms: spread(&|r| r.fallback.detection_ms_agents_max),
+                rejoin_agents_ms: spread(&|r| r.fallback.rejoin_ms_agents_max),
                 plan_ms_p99: spread(&|r| r.windows.plan_ms_p99),
                 stalls: spread(&|r| Some(r.stalls as f64)),
             }
@@ -224,14 +229,15 @@ pub fn aggregate(runs: &[StudyRun]) -> Vec<Cell> {
 pub fn markdown(runs: &[StudyRun]) -> String {
     let mut out = String::from(
         "| scenario | mode | success | SoC/LB | makespan | conflicts per run | conflicts centr./fallback (all seeds) \
-         | fallback robot-ticks | detection ms | rejoin ms | plan p99 ms | stalls |\n\
-         |---|---|---|---|---|---|---|---|---|---|---|---|\n",
+         | fallback robot-ticks | detection ms | rejoin ms | detection ms (agents) | rejoin ms (agents) \
+         | plan p99 ms | stalls |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for c in aggregate(runs) {
         let errors = if c.errors > 0 { format!(" ({} errors)", c.errors) } else { String::new() };
         let _ = writeln!(
             out,
-            "| {} | {} | {}/{}{} | {} | {} | {} | {}/{} | {} | {} | {} | {} | {} |",
+            "| {} | {} | {}/{}{} | {} | {} | {} | {}/{} | {} | {} | {} | {} | {} | {} | {} |",
             c.scenario,
             c.mode,
             c.successes,
@@ -245,6 +251,8 @@ pub fn markdown(runs: &[StudyRun]) -> String {
             text_or_dash(&c.fallback_ticks, 0),
             text_or_dash(&c.detection_ms, 0),
             text_or_dash(&c.rejoin_ms, 0),
+            text_or_dash(&c.detection_agents_ms, 0),
+            text_or_dash(&c.rejoin_agents_ms, 0),
             text_or_dash(&c.plan_ms_p99, 1),
             text_or_dash(&c.stalls, 0),
         );
@@ -257,13 +265,15 @@ type CellMeasure = fn(&Cell) -> &Option<Spread>;
 
 /// One row of `cells.csv`: a cell's counts and, per measure, n, min, q1, median, q3, max.
 pub fn cells_csv(runs: &[StudyRun]) -> String {
-    let measures: [(&str, CellMeasure); 8] = [
+    let measures: [(&str, CellMeasure); 10] = [
         ("soc_ratio", |c| &c.soc_ratio),
         ("makespan", |c| &c.makespan),
         ("conflicts", |c| &c.conflicts),
         ("fallback_ticks", |c| &c.fallback_ticks),
         ("detection_ms", |c| &c.detection_ms),
         ("rejoin_ms", |c| &c.rejoin_ms),
+        ("detection_agents_ms", |c| &c.detection_agents_ms),
+        ("rejoin_agents_ms", |c| &c.rejoin_agents_ms),
         ("plan_ms_p99", |c| &c.plan_ms_p99),
         ("stalls", |c| &c.stalls),
     ];
@@ -320,6 +330,8 @@ struct CsvRow<'a> {
     agents_switched: Option<usize>,
     detection_ms_max: Option<f64>,
     rejoin_ms_max: Option<f64>,
+    detection_ms_agents_max: Option<f64>,
+    rejoin_ms_agents_max: Option<f64>,
     ticks_in_fallback: Option<usize>,
     windows_planned: Option<u64>,
     missed_deadline: Option<u64>,
@@ -363,6 +375,8 @@ pub fn csv(runs: &[StudyRun]) -> String {
                     agents_switched: Some(r.fallback.agents_switched),
                     detection_ms_max: round(r.fallback.detection_ms_max),
                     rejoin_ms_max: round(r.fallback.rejoin_ms_max),
+                    detection_ms_agents_max: round(r.fallback.detection_ms_agents_max),
+                    rejoin_ms_agents_max: round(r.fallback.rejoin_ms_agents_max),
                     ticks_in_fallback: Some(r.fallback.ticks_in_fallback),
                     windows_planned: Some(r.windows.planned),
                     missed_deadline: Some(r.windows.missed_deadline),
@@ -763,6 +777,8 @@ mod tests {
                 rejoin_ms_max: None,
                 detection_ticks_max: Some(0),
                 rejoin_ticks_max: None,
+                detection_ms_agents_max: Some(7.0),
+                rejoin_ms_agents_max: None,
                 ticks_in_fallback: 8,
             },
             windows: WindowsReport { planned: 3, plan_ms_p99: Some(4.5), ..Default::default() },
@@ -804,6 +820,7 @@ mod tests {
         assert!((soc.min - 1.1).abs() < 1e-9 && (soc.max - 1.5).abs() < 1e-9, "{soc:?}");
         assert_eq!(c.conflicts.unwrap().max, 0.0);
         assert_eq!(c.detection_ms.unwrap().median, 12.0);
+        assert_eq!(c.detection_agents_ms.unwrap().median, 7.0);
         assert_eq!(c.rejoin_ms, None);
         let k = &cells[1];
         assert_eq!((k.runs, k.errors, k.successes), (2, 1, 0));

@@ -32,8 +32,14 @@ pub enum TraceEvent {
     Intent(IntentMsg),
     /// A coordinator heartbeat.
     Heartbeat(HeartbeatMsg),
-    /// A fault the runner applied (`action` in the scenario spelling).
-    Fault { action: String, tick: u64 },
+    /// A fault the runner applied (`action` in the scenario spelling), and when on the wall
+    /// clock (ms since the unix epoch), to set against the agents' own stamps.
+    Fault {
+        action: String,
+        tick: u64,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        unix_ms: Option<u64>,
+    },
     /// A message under the fleet prefix that did not decode.
     Malformed { key: String, reason: String },
 }
@@ -167,7 +173,10 @@ pub(crate) mod tests {
     fn lines_round_trip_through_jsonl() {
         let lines = vec![
             state(1.5, 0, 0, [0, 0], Mode::Centralized),
-            TraceLine { t_ms: 2.0, event: TraceEvent::Fault { action: "kill-coordinator".into(), tick: 3 } },
+            TraceLine {
+                t_ms: 2.0,
+                event: TraceEvent::Fault { action: "kill-coordinator".into(), tick: 3, unix_ms: None },
+            },
             TraceLine {
                 t_ms: 2.5,
                 event: TraceEvent::Heartbeat(HeartbeatMsg {

@@ -104,7 +104,7 @@ fn a_scenario_file_with_a_kill_fault_runs_end_to_end() {
 
     // The trace has the fault and states from every robot.
     let lines = read_trace(&trace).unwrap();
-    assert!(lines.iter().any(|l| matches!(&l.event, qfleet_tests::trace::TraceEvent::Fault { action, tick: 4 } if action == "kill-coordinator")));
+    assert!(lines.iter().any(|l| matches!(&l.event, qfleet_tests::trace::TraceEvent::Fault { action, tick: 4, .. } if action == "kill-coordinator")));
     for r in &sc.robots {
         assert!(
             lines

@@ -125,7 +125,13 @@ impl WindowPlanner {
     /// Plan the window of `robots` (in id order, on their cells) once before the run and drop
     /// the result: the backbone's LaCAM plan is then kept for the first window, and the solver
     /// threads and caches are warm when the first deadline runs.
-    pub fn warm_up(&self, robots: &[WindowRobot]) {
+    ///
+    /// Each of its two passes is bounded by `budget`: unbounded, a 200-robot fleet's warm-up
+    /// took half a minute and a 100-robot one 0.8 s on a loaded machine, and a restarted
+    /// coordinator's robots wait in fallback for all of it (its plan from the scenario's starts
+    /// is of no use to them, only the warm threads are). A LaCAM plan it does not finish in
+    /// time is searched for by the first window, within that window's budget.
+    pub fn warm_up(&self, robots: &[WindowRobot], budget: Duration) {
         if robots.is_empty() || self.kind != PlannerKind::Qubo {
             return;
         }
@@ -144,9 +150,18 @@ impl WindowPlanner {
             static_obstacles: &[],
             window_index: 0,
         };
+        let cfg = PlannerConfig { time_budget: Some(budget), ..self.cfg.clone() };
+        let started = std::time::Instant::now();
         // a fresh context for the QUBO pass, so the livelock detector does not see this window
-        let qubo = Step::Qubo.run(&req, &WindowContext::default(), &self.cfg);
-        let backbone = Step::Backbone.run(&req, &context, &self.cfg);
+        let qubo = Step::Qubo.run(&req, &WindowContext::default(), &cfg);
+        let qubo_ms = started.elapsed().as_secs_f64() * 1e3;
+        let backbone = Step::Backbone.run(&req, &context, &cfg);
+        let total_ms = started.elapsed().as_secs_f64() * 1e3;
+        tracing::debug!(
+            "planner warm-up of {} robots: {total_ms:.0} ms (QUBO {qubo_ms:.0} ms, backbone {:.0} ms)",
+            robots.len(),
+            total_ms - qubo_ms
+        );
         if let Err(e) = qubo.and(backbone) {
             tracing::warn!("planner warm-up failed: {e}");
         }
@@ -433,7 +448,7 @@ mod tests {
             WindowRobot { id: 0, pos: Pos::new(0, 0), goal: goals[0] },
             WindowRobot { id: 1, pos: Pos::new(6, 0), goal: goals[1] },
         ];
-        p.warm_up(&robots);
+        p.warm_up(&robots, Duration::from_secs(1));
         let mut windows = 0;
         while robots.iter().any(|r| r.pos != r.goal) {
             assert!(windows < 40, "not home after {windows} windows: {robots:?}");
