@@ -42,6 +42,28 @@ impl SpaceTimeObstacles {
         self
     }
 
+    /// Another robot's path that it leaves again: as [`SpaceTimeObstacles::add_path`], but its
+    /// last cell stays taken only `linger` ticks after the path ends. For a robot that gets
+    /// out of the way of others once it stands idle, rather than parks for good.
+    pub fn add_path_then_leave(&mut self, start_offset: u32, path: &[Pos], linger: u32) -> &mut Self {
+        for (i, &p) in path.iter().enumerate() {
+            let tick = start_offset + i as u32;
+            self.cells.insert((tick, p));
+            if let Some(&next) = path.get(i + 1)
+                && next != p
+            {
+                self.moves.insert((tick, p, next));
+            }
+        }
+        if let Some(&last) = path.last() {
+            let end = start_offset + path.len() as u32 - 1;
+            for tick in end + 1..=end + linger {
+                self.cells.insert((tick, last));
+            }
+        }
+        self
+    }
+
     /// A cell blocked at every tick.
     pub fn add_static(&mut self, pos: Pos) -> &mut Self {
         self.statics.insert(pos);
@@ -123,5 +145,15 @@ mod tests {
         assert!(o.blocks_move(1, Pos::new(1, 0), Pos::new(0, 0)) || o.blocks_cell(2, Pos::new(0, 0)));
         assert!(o.blocks_move(1, Pos::new(1, 0), Pos::new(0, 0)), "swap is blocked");
         assert!(!o.blocks_move(0, Pos::new(0, 1), Pos::new(0, 2)));
+    }
+
+    #[test]
+    fn a_path_then_left_blocks_its_last_cell_only_while_it_lingers() {
+        let mut o = SpaceTimeObstacles::new();
+        o.add_path_then_leave(1, &[Pos::new(0, 0), Pos::new(1, 0)], 2);
+        assert!(o.blocks_cell(1, Pos::new(0, 0)));
+        assert!(o.blocks_move(1, Pos::new(1, 0), Pos::new(0, 0)), "swap is blocked");
+        assert!(o.blocks_cell(4, Pos::new(1, 0)), "lingers two ticks after its path ends");
+        assert!(!o.blocks_cell(5, Pos::new(1, 0)), "then it is gone");
     }
 }
