@@ -129,6 +129,7 @@ mod tests {
             start_tick: 4,
             path: vec![[0, 1], [0, 2]],
             agent: "a".into(),
+            priority: 0,
         };
         let bytes = wire::encode(&intent, Encoding::Bincode);
         for key in ["robot/1/intent", "robot/1/intent/0_0"] {

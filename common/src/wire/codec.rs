@@ -154,6 +154,7 @@ mod tests {
             start_tick: 9,
             path: vec![[0, 0], [0, 1], [1, 1]],
             agent: "a2".into(),
+            priority: 7,
         };
         let hb = HeartbeatMsg { v: 1, tick: 7, epoch: 99, robots: 4, coordinator: "c1".into() };
         let map = MapMsg { v: 1, width: 2, height: 1, rows: vec![".@".into()] };

@@ -82,6 +82,10 @@ pub struct IntentMsg {
     /// The agent's Zenoh session id, as in its liveliness token.
     #[serde(default)]
     pub agent: String,
+    /// How much the intent counts against its peers' when they conflict (higher wins): the
+    /// robots in fallback give way by it. 0, the least, for a robot at its goal.
+    #[serde(default)]
+    pub priority: u64,
 }
 
 /// `coordinator/heartbeat`: the coordinator's clock, published every tick.

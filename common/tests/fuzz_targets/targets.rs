@@ -233,6 +233,7 @@ fn wire_generate(r: &mut Xoshiro256PlusPlus, enc: Encoding) -> Vec<u8> {
                 start_tick: pick_u64(r),
                 path: path(r),
                 agent: String::new(),
+                priority: pick_u64(r),
             },
             enc,
         ),
@@ -283,7 +284,8 @@ fn wire_seeds(enc: Encoding) -> Vec<Vec<u8>> {
         start_tick: 40,
         path: path.clone(),
     };
-    let intent = IntentMsg { v: WIRE_VERSION, robot: 2, start_tick: 9, path, agent: "a2".into() };
+    let intent =
+        IntentMsg { v: WIRE_VERSION, robot: 2, start_tick: 9, path, agent: "a2".into(), priority: 3 };
     let hb = HeartbeatMsg { v: WIRE_VERSION, tick: 7, epoch: 99, robots: 4, coordinator: "c1".into() };
     let map = MapMsg { v: WIRE_VERSION, width, height: rows.len() as u32, rows };
     vec![

@@ -452,6 +452,7 @@ mod tests {
             start_tick: 7,
             path: vec![[0, 1], [0, 2], [1, 2]],
             agent: "z".into(),
+            priority: 0,
         };
         f.observe_intent(&intent, &grid).unwrap();
         assert_eq!(f.get(0).unwrap().predicted(8), Pos::new(0, 2));

@@ -1103,8 +1103,14 @@ mod tests {
     }
 
     fn intent(robot: u32, start_tick: u64, path: &[[u32; 2]]) -> Input {
-        let msg =
-            IntentMsg { v: WIRE_VERSION, robot, start_tick, path: path.to_vec(), agent: format!("a{robot}") };
+        let msg = IntentMsg {
+            v: WIRE_VERSION,
+            robot,
+            start_tick,
+            path: path.to_vec(),
+            agent: format!("a{robot}"),
+            priority: 0,
+        };
         Input::Intent { msg, source: None }
     }
 
