@@ -60,7 +60,8 @@
 //!   phase: in a smaller one every state is a beacon, as with regions off. So the traffic of a
 //!   fleet in fallback grows with the neighbourhoods plus `n / beacon` per robot, not `n`.
 
-use crate::fallback::{PeerView, must_yield, obstacles, plan_intent};
+use crate::fallback::{Passing, PeerView, intent_needs, obstacles, plan_intent};
+use crate::priority::{Claim, Priority, must_yield};
 use crate::stats::Stats;
 use crate::track::Track;
 use qfleet_common::distance::DistanceCache;
@@ -82,6 +83,9 @@ pub const EPOCH_AHEAD: Duration = Duration::from_secs(60);
 pub const MAX_CLOCK_STEP_TICKS: u32 = 2;
 /// Ticks between two publications of an unchanged fallback intent.
 pub const INTENT_REPEAT_TICKS: u64 = 4;
+/// How late, in ticks, a robot giving way takes the higher intents to be when no plan clears
+/// them on time, tried in turn (see [`Agent::plan_local`]).
+pub const HELD_UP_TICKS: [u32; 4] = [0, 2, 4, 8];
 /// Ticks in a row a held-up fallback intent is carried on before the robot plans afresh.
 pub const MAX_INTENT_DELAYS: u32 = 3;
 /// Heartbeats in a row, agreeing with each other, that must say the clock is behind by more
@@ -246,6 +250,8 @@ struct Peer {
     /// The intent its latest state names.
     intent_start: Option<u64>,
     intent: Option<Track>,
+    /// The priority its intent was made with.
+    intent_priority: Priority,
     /// Its live liveliness tokens' session ids.
     tokens: BTreeSet<String>,
     /// False once every token of it is gone: it stays where it stopped.
@@ -265,6 +271,7 @@ impl Peer {
             mode: Mode::Centralized,
             intent_start: None,
             intent: None,
+            intent_priority: Priority::AT_GOAL,
             tokens: BTreeSet::new(),
             alive: true,
             lost_tick: None,
@@ -303,11 +310,19 @@ pub struct Agent {
     followed_epoch: Option<u64>,
     /// The intent followed in fallback, and whether it is the committed rest of a window.
     intent: Option<(Track, bool)>,
+    /// The priority the intent was made with (see [`crate::priority`]).
+    intent_priority: Priority,
+    /// The last tick the robot stood on its goal (0 if it never did): it has been away since.
+    last_at_goal: u64,
     /// Start tick of the last intent made: every new intent starts later, so a start tick
     /// names one intent.
     last_intent_start: Option<u64>,
     /// The intent last published, by its start tick, and the tick it went out at.
     intent_sent: Option<(u64, u64)>,
+    /// The higher intents the robot's own intent was planned around, by robot and start tick: a
+    /// conflict with one of them was accepted when the plan was made (see
+    /// [`Agent::plan_local`]) and is no reason to plan again.
+    planned_around: BTreeMap<u32, u64>,
     /// Times in a row the fallback intent was carried on a tick later instead of re-planned.
     intent_delays: u32,
     /// A peer's intent this robot must yield to came after it had already re-planned in this
@@ -368,8 +383,11 @@ impl Agent {
             window: None,
             followed_epoch: None,
             intent: None,
+            intent_priority: Priority::AT_GOAL,
+            last_at_goal: 0,
             last_intent_start: None,
             intent_delays: 0,
+            planned_around: BTreeMap::new(),
             yield_due: false,
             intent_sent: None,
             pending: None,
@@ -675,6 +693,7 @@ impl Agent {
             start_tick: track.start_tick,
             path: track.path.iter().copied().map(to_wire_pos).collect(),
             agent: self.settings.zid.clone(),
+            priority: self.intent_priority.0,
         };
         self.intent_sent = Some((track.start_tick, self.last_tick.unwrap_or(0)));
         self.stats.messages_sent += 1;
@@ -722,6 +741,9 @@ impl Agent {
         self.last_tick = Some(tick);
         let from = self.pos;
         let covered = if late { false } else { self.take_step(tick) };
+        if self.pos == self.settings.goal {
+            self.last_at_goal = tick;
+        }
         if late && self.in_fallback {
             self.take_pending(tick);
         }
@@ -877,6 +899,7 @@ impl Agent {
         let tick = self.last_tick.unwrap_or(0);
         self.log(Level::Warn, format!("tick {tick}: coordinator silent ({why}): fallback"));
         self.intent = self.committed_rest(tick).map(|t| (t, true));
+        self.intent_priority = Priority::COMMITTED;
         if let Some((t, _)) = &mut self.intent {
             if self.last_intent_start.is_some_and(|s| s >= t.start_tick) {
                 // A start tick names one intent: this one starts a tick later, where it stands.
@@ -910,7 +933,7 @@ impl Agent {
             && self.appeared()
             && self.pos != self.settings.goal
         {
-            self.replan(tick);
+            self.replan(tick, self.own_priority());
         }
     }
 
@@ -929,10 +952,43 @@ impl Agent {
     }
 
     fn peer_views(&self) -> Vec<PeerView> {
+        let now = self.last_tick.unwrap_or(0);
         self.peers
             .values()
-            .map(|p| PeerView { pos: p.pos, intent: p.intent.clone().filter(|_| p.mode == Mode::Fallback) })
+            .map(|p| {
+                let fallback = p.mode == Mode::Fallback;
+                let fresh = p.tick.is_some_and(|seen| seen + ISOLATION_TICKS >= now);
+                PeerView {
+                    pos: p.pos,
+                    intent: p.intent.clone().filter(|_| fallback),
+                    priority: p.intent_priority,
+                    makes_way: fallback && p.alive && fresh,
+                    pushes: false,
+                }
+            })
             .collect()
+    }
+
+    /// The highest priority of the peers' intents that take the robot's cell within the next
+    /// window, if any: the robot, idle there, steps aside for them (peers plan through an idle
+    /// robot's cell, see [`PeerView::makes_way`]) and pushes on with that priority.
+    fn pushed_by(&self, tick: u64) -> Option<Priority> {
+        let horizon = self.cfg.window.max(1) as u64;
+        self.peers
+            .values()
+            .filter(|p| p.mode == Mode::Fallback)
+            .filter(|p| p.intent.as_ref().is_some_and(|t| intent_needs(t, self.pos, tick, horizon)))
+            .map(|p| p.intent_priority)
+            .max()
+    }
+
+    /// The robot's own priority: last at its goal, else by how long it has been away from it.
+    fn own_priority(&self) -> Priority {
+        if self.pos == self.settings.goal {
+            Priority::AT_GOAL
+        } else {
+            Priority::away_since(self.last_at_goal, self.settings.id)
+        }
     }
 
     /// In fallback: plan a new local intent when the current one has run out, the robot is off
@@ -941,9 +997,9 @@ impl Agent {
         if self.pending.is_some() {
             return;
         }
-        if yield_due && self.must_yield_to_a_peer(tick) {
+        if yield_due && let Some(higher) = self.must_yield_to(tick) {
             self.intent = None;
-            self.replan(tick);
+            self.replan(tick, self.own_priority().inherit(higher));
             return;
         }
         let running = self.intent.as_ref().is_some_and(|(t, _)| {
@@ -961,20 +1017,28 @@ impl Agent {
             return;
         }
         self.intent = None;
-        if self.pos != self.settings.goal {
-            self.replan(tick);
+        let pushed = self.pushed_by(tick);
+        if self.pos != self.settings.goal || pushed.is_some() {
+            self.replan(tick, self.own_priority().inherit(pushed.unwrap_or_default()));
         }
     }
 
-    /// The robot's own intent conflicts with a fallback peer's that wins (see [`must_yield`]).
-    fn must_yield_to_a_peer(&self, tick: u64) -> bool {
-        let Some((mine, false)) = &self.intent else { return false };
-        self.peers.iter().any(|(id, p)| {
-            p.mode == Mode::Fallback
-                && p.intent.as_ref().is_some_and(|t| {
-                    mine.conflicts_with(t, tick) && must_yield(mine, self.settings.id, t, *id)
-                })
-        })
+    /// The highest priority of the fallback peers' intents the robot's own intent conflicts
+    /// with and must yield to (see [`must_yield`]), if any.
+    fn must_yield_to(&self, tick: u64) -> Option<Priority> {
+        let Some((mine, false)) = &self.intent else { return None };
+        let mine = Claim { track: mine, priority: self.intent_priority, robot: self.settings.id };
+        self.peers
+            .iter()
+            .filter(|(_, p)| p.mode == Mode::Fallback)
+            .filter_map(|(id, p)| {
+                let theirs = Claim { track: p.intent.as_ref()?, priority: p.intent_priority, robot: *id };
+                let yields = !self.planned_around(*id, theirs.track)
+                    && mine.track.conflicts_with(theirs.track, tick)
+                    && must_yield(mine, theirs);
+                yields.then_some(p.intent_priority)
+            })
+            .max()
     }
 
     /// The intent the robot was held up on, carried on from where it waited and starting now,
@@ -994,7 +1058,7 @@ impl Agent {
         let track = Track { start_tick: tick, path: intent.path[waited_on..].to_vec() };
         let clear = track.path.len() > 1
             && track.path.iter().any(|c| *c != self.pos)
-            && obstacles(&self.peer_views(), tick).path_is_clear(&track.path);
+            && obstacles(&self.peer_views(), tick, Passing::Around).path_is_clear(&track.path);
         clear.then_some(track)
     }
 
@@ -1020,6 +1084,7 @@ impl Agent {
         let start = tick.max(self.last_intent_start.map_or(0, |s| s + 1));
         self.last_intent_start = Some(start);
         self.intent = Some((Track { start_tick: start, path: vec![self.pos, self.pos] }, false));
+        self.intent_priority = self.own_priority();
         self.log(Level::Debug, format!("tick {tick}: the coordinator is back: holding on {}", self.pos));
         self.publish_intent();
     }
@@ -1057,19 +1122,21 @@ impl Agent {
         }
     }
 
-    fn replan(&mut self, tick: u64) {
+    /// Plan a new local intent of `priority` from tick `tick` (or the first tick after the
+    /// last intent's start).
+    fn replan(&mut self, tick: u64, priority: Priority) {
         self.window = None;
         self.intent_delays = 0;
         // A start tick names one intent: a second plan within a tick starts a tick later.
         let tick = tick.max(self.last_intent_start.map_or(0, |s| s + 1));
-        let peers = self.peer_views();
         self.refresh_walls();
-        let (grid, distances) = self.planning_map();
-        match plan_intent(grid, distances, self.pos, self.settings.goal, &peers, tick, &self.cfg) {
+        match self.plan_local(tick, priority) {
             Ok(track) => {
                 self.stats.local_plans += 1;
                 self.last_intent_start = Some(track.start_tick);
                 self.intent = Some((track, false));
+                self.intent_priority = priority;
+                self.planned_around = self.higher_intents(priority);
                 self.publish_intent();
             }
             Err(e) => {
@@ -1078,6 +1145,77 @@ impl Agent {
                 self.log(Level::Debug, format!("tick {tick}: no local plan, waiting: {e}"));
             }
         }
+    }
+
+    /// A local plan of `priority` from `tick`: around every peer if that brings the robot at
+    /// least half a window nearer its goal (or keeps it there), else through the peers that
+    /// give way to it (a parked robot in a corridor, a queue in the way), if that works. One
+    /// that gives way to a higher intent and finds no way clear of it on that intent's timing
+    /// takes the higher intents as held up a few ticks: in a queue the robots in front have to
+    /// move first, and the robot that pushes cannot come on faster than they do anyway (it
+    /// never enters a cell that was taken at the tick before).
+    fn plan_local(&self, tick: u64, priority: Priority) -> Result<Track, String> {
+        let yielding = priority > self.own_priority();
+        let mut peers = self.peer_views();
+        if yielding {
+            for (view, id) in peers.iter_mut().zip(self.peers.keys()) {
+                view.pushes = self.gives_way_to(*id, tick);
+            }
+        }
+        let map = self.planning_map();
+        let plan = |passing| {
+            plan_intent(map, self.pos, self.settings.goal, &obstacles(&peers, tick, passing), tick, &self.cfg)
+        };
+        let around = plan(Passing::Around);
+        if around.as_ref().is_ok_and(|track| self.gets_on(track)) {
+            return around;
+        }
+        let delays: &[u32] = if yielding { &HELD_UP_TICKS } else { &HELD_UP_TICKS[..1] };
+        let mut failure = None;
+        for &held_up in delays {
+            match plan(Passing::Through { priority, held_up }) {
+                Ok(track) => return Ok(track),
+                Err(e) => failure = failure.or(Some(e)),
+            }
+        }
+        around.map_err(|e| failure.unwrap_or(e))
+    }
+
+    /// Peer `robot` has an intent of a higher priority than the robot's own that needs its cell
+    /// within the next window or conflicts with its intent: the robot gives way to it.
+    fn gives_way_to(&self, robot: u32, tick: u64) -> bool {
+        let Some(peer) = self.peers.get(&robot) else { return false };
+        let Some(theirs) = peer.intent.as_ref().filter(|_| peer.mode == Mode::Fallback) else { return false };
+        let horizon = self.cfg.window.max(1) as u64;
+        let in_the_way = intent_needs(theirs, self.pos, tick, horizon)
+            || self.intent.as_ref().is_some_and(|(mine, _)| mine.conflicts_with(theirs, tick));
+        peer.intent_priority > self.own_priority() && in_the_way
+    }
+
+    /// The track ends at least half a window nearer the robot's goal than it starts, or at the
+    /// goal.
+    fn gets_on(&self, track: &Track) -> bool {
+        let (grid, distances) = self.planning_map();
+        let to_goal = distances.to_goal(grid, self.settings.goal);
+        let distance = |p: &Pos| to_goal.distance(grid.index(*p)).map_or(u64::MAX, u64::from);
+        let (Some(first), Some(last)) = (track.path.first(), track.path.last()) else { return false };
+        let half = (track.path.len() as u64 / 2).max(1);
+        distance(last) == 0 || distance(last).saturating_add(half) <= distance(first)
+    }
+
+    /// The intents a plan of `priority` keeps clear of (or of them held up): those of peers in
+    /// fallback that do not give way to it, by robot and start tick.
+    fn higher_intents(&self, priority: Priority) -> BTreeMap<u32, u64> {
+        self.peers
+            .iter()
+            .filter(|(_, p)| p.mode == Mode::Fallback && p.intent_priority >= priority)
+            .filter_map(|(id, p)| Some((*id, p.intent.as_ref()?.start_tick)))
+            .collect()
+    }
+
+    /// The robot's plan was made around this intent of `robot` (see [`Agent::plan_local`]).
+    fn planned_around(&self, robot: u32, intent: &Track) -> bool {
+        self.planned_around.get(&robot) == Some(&intent.start_tick)
     }
 
     /// In fallback at the goal with nothing left to do while the coordinator talks again: the
@@ -1533,14 +1671,22 @@ impl Agent {
         }
         peer.mode = Mode::Fallback;
         peer.intent = Some(theirs.clone());
+        peer.intent_priority = Priority(msg.priority);
         let Some(tick) = self.last_tick else { return };
-        if !self.in_fallback || self.pending.is_some() || self.holding() {
+        // A robot holding for a coordinator that talks again stays put; any other waits only
+        // as long as no higher intent needs its cell.
+        if !self.in_fallback || self.pending.is_some() || self.coordinator_talking() {
             return;
         }
+        let theirs_claim = Claim { track: &theirs, priority: Priority(msg.priority), robot: msg.robot };
         if let Some((mine, committed)) = &self.intent
             && !committed
+            && !self.planned_around(msg.robot, &theirs)
             && mine.conflicts_with(&theirs, tick)
-            && must_yield(mine, self.settings.id, &theirs, msg.robot)
+            && must_yield(
+                Claim { track: mine, priority: self.intent_priority, robot: self.settings.id },
+                theirs_claim,
+            )
         {
             if self.last_intent_start.is_some_and(|s| s > tick) {
                 // Re-planned already in this tick: once more at the next tick, not once per
@@ -1555,7 +1701,7 @@ impl Agent {
                 format!("tick {tick}: intent conflicts with robot {}'s: re-planning", msg.robot),
             );
             // The state of `tick` is out and names the old intent: the new one starts next tick.
-            self.replan(tick + 1);
+            self.replan(tick + 1, self.own_priority().inherit(theirs_claim.priority));
         }
     }
 }
@@ -2083,6 +2229,8 @@ mod tests {
                 start_tick: 3,
                 path: vec![cell, cell],
                 agent: format!("p{id}"),
+                // Higher than the robot's own: the committed rest of a coordinator window.
+                priority: Priority::COMMITTED.0,
             };
             conflicts += 1;
             let out = a.step(at(4, 100 + u64::from(id)), Input::PeerIntent { msg: theirs, source: None });
@@ -2094,5 +2242,123 @@ mod tests {
         assert_eq!(solves(&a) - before, 1, "one plan in tick 4");
         a.step(at(5, 1), Input::Wake);
         assert!(solves(&a) - before <= 2, "at most one more at tick 5");
+    }
+
+    /// A corridor along row 1 of a `width` x 2 map, with one pocket above it at `pocket`.
+    fn corridor(width: u32, pocket: u32) -> Grid {
+        let mut grid = Grid::open(width, 2);
+        for x in (0..width).filter(|&x| x != pocket) {
+            grid.set_free(Pos::new(x, 0), false);
+        }
+        grid
+    }
+
+    /// Robots `(start, goal)` with no coordinator on a shared clock: they fall back and plan
+    /// among themselves from the start.
+    fn fleet_without_coordinator(grid: Grid, robots: &[(Pos, Pos)]) -> Vec<Agent> {
+        let grid = Arc::new(grid);
+        let fleet: Vec<Sighting> = robots
+            .iter()
+            .enumerate()
+            .map(|(i, &(start, _))| Sighting { robot: i as u32, cell: start, tick: 0 })
+            .collect();
+        let mut agents: Vec<Agent> = robots
+            .iter()
+            .enumerate()
+            .map(|(i, &(start, goal))| {
+                let settings = Settings {
+                    id: i as u32,
+                    start,
+                    goal,
+                    start_time: 0,
+                    tick: TICK,
+                    silence: TICK * 3,
+                    clock_origin_ms: Some(EPOCH),
+                    zid: format!("a{i}"),
+                    fleet: fleet.clone(),
+                    regions: RegionGrid::off(),
+                };
+                Agent::new(settings, grid.clone(), PlannerConfig::default())
+            })
+            .collect();
+        for (i, a) in agents.iter_mut().enumerate() {
+            for j in (0..robots.len()).filter(|&j| j != i) {
+                a.step(T0, Input::PeerToken { robot: j as u32, zid: format!("a{j}"), alive: true });
+            }
+        }
+        agents
+    }
+
+    /// Run `agents` for `ticks` ticks, every message reaching every other agent at once; the
+    /// cells of every robot at every tick.
+    fn run_fleet(agents: &mut [Agent], ticks: u64) -> Vec<Vec<Pos>> {
+        let mut cells: Vec<Vec<Pos>> = agents.iter().map(|a| vec![a.pos()]).collect();
+        for k in 0..=ticks {
+            for micros in [1, 10_000, 20_000, 30_000] {
+                let now = at(k, micros);
+                let mut mail: Vec<(usize, Input)> = (0..agents.len()).map(|i| (i, Input::Wake)).collect();
+                while let Some((i, input)) = mail.pop() {
+                    for out in agents[i].step(now, input) {
+                        let message = |j: usize| {
+                            match &out {
+                                Output::State(m, _) => {
+                                    Some(Input::PeerState { msg: m.clone(), source: None })
+                                }
+                                Output::Intent(m, _) => {
+                                    Some(Input::PeerIntent { msg: m.clone(), source: None })
+                                }
+                                _ => None,
+                            }
+                            .map(|input| (j, input))
+                        };
+                        mail.extend((0..agents.len()).filter(|&j| j != i).filter_map(message));
+                    }
+                }
+            }
+            for (i, a) in agents.iter().enumerate() {
+                cells[i].push(a.pos());
+            }
+        }
+        cells
+    }
+
+    /// No two robots on one cell at one tick, none swapping cells, one cell a tick at most.
+    fn assert_safe(cells: &[Vec<Pos>]) {
+        for t in 1..cells[0].len() {
+            for (i, a) in cells.iter().enumerate() {
+                assert!(a[t - 1] == a[t] || a[t - 1].is_step_to(a[t]), "robot {i} jumped at tick {t}");
+                for (j, b) in cells.iter().enumerate().skip(i + 1) {
+                    assert_ne!(a[t], b[t], "robots {i} and {j} on one cell at tick {t}");
+                    assert!(!(a[t] == b[t - 1] && b[t] == a[t - 1]), "robots {i} and {j} swap at tick {t}");
+                }
+            }
+        }
+    }
+
+    /// A robot parked on its goal in a corridor steps into the pocket beside it for a peer that
+    /// has to pass, and comes back.
+    #[test]
+    fn a_parked_robot_steps_aside_for_a_peer_that_has_to_pass() {
+        let parked = Pos::new(3, 1);
+        let robots = [(Pos::new(0, 1), Pos::new(6, 1)), (parked, parked)];
+        let mut agents = fleet_without_coordinator(corridor(7, 3), &robots);
+        let cells = run_fleet(&mut agents, 40);
+        assert_safe(&cells);
+        assert!(cells[1].contains(&Pos::new(3, 0)), "the parked robot stepped aside: {:?}", cells[1]);
+        assert_eq!(agents[0].pos(), Pos::new(6, 1), "the peer passed: {:?}", cells[0]);
+        assert_eq!(agents[1].pos(), parked, "the parked robot is back on its goal");
+    }
+
+    /// Two robots face each other in a corridor, each waiting for the other to get out of the
+    /// way: the one that gives way (the higher id) backs off into the pocket behind it.
+    #[test]
+    fn a_head_on_wait_in_a_corridor_resolves() {
+        let robots = [(Pos::new(2, 1), Pos::new(8, 1)), (Pos::new(3, 1), Pos::new(0, 1))];
+        let mut agents = fleet_without_coordinator(corridor(9, 6), &robots);
+        let cells = run_fleet(&mut agents, 60);
+        assert_safe(&cells);
+        assert_eq!(agents[0].pos(), Pos::new(8, 1), "{:?}", cells[0]);
+        assert_eq!(agents[1].pos(), Pos::new(0, 1), "{:?}", cells[1]);
+        assert!(cells[1].contains(&Pos::new(6, 0)), "robot 1 gave way in the pocket: {:?}", cells[1]);
     }
 }
