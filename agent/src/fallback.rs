@@ -14,10 +14,9 @@ use qfleet_common::distance::DistanceCache;
 use qfleet_common::grid::{Grid, Pos};
 use qfleet_common::planner::{PlannerConfig, SpaceTimeObstacles, plan_single};
 
-/// Ticks a peer that gives way is still counted where it stands, or where its lower intent
-/// takes it: the time it takes to hear the intent that needs its cell, plan a way out and step
-/// aside (it hears the intent in the tick it was made, plans at its next tick and moves at the
-/// one after).
+/// Ticks a peer that gives way is still counted where it stands: the time it takes to hear the
+/// intent that needs its cell, plan a way out and step aside (it hears the intent in the tick
+/// it was made, plans at its next tick and moves at the one after).
 pub const MAKE_WAY_TICKS: u32 = 2;
 
 /// What an agent knows about one peer.

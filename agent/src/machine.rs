@@ -17,6 +17,10 @@
 //!   is made except that centralised peers are trusted to go where the plan sends them: a robot
 //!   still never enters a cell a peer stood on at the tick before (it might not leave it, e.g.
 //!   when a plan was lost), so a late or lost message costs a wait, not a collision.
+//! - **Fallback gives way by priority, and parked robots too.** Conflicting intents are settled
+//!   by [`crate::priority`] (PIBT's order, inherited by a robot that gives way); a robot idle at
+//!   its goal steps aside for an intent through its cell. This only decides who plans around
+//!   whom: the rule above still decides every step.
 //! - **Cut off, it stops.** With no word from any peer or coordinator for [`ISOLATION_TICKS`]
 //!   ticks (a partition) the robot stays where it is; a peer whose token vanishes is avoided, in
 //!   either mode, within the cells it could have reached from where it was last seen until its
