@@ -25,15 +25,7 @@ impl SpaceTimeObstacles {
     /// Another robot's path: `path[i]` is occupied at tick `start_offset + i`, the move
     /// `path[i] -> path[i+1]` happens between those ticks, and the last cell stays occupied.
     pub fn add_path(&mut self, start_offset: u32, path: &[Pos]) -> &mut Self {
-        for (i, &p) in path.iter().enumerate() {
-            let tick = start_offset + i as u32;
-            self.cells.insert((tick, p));
-            if let Some(&next) = path.get(i + 1)
-                && next != p
-            {
-                self.moves.insert((tick, p, next));
-            }
-        }
+        self.add_cells_and_moves(start_offset, path);
         if let Some(&last) = path.last() {
             let from = start_offset + path.len() as u32 - 1;
             let entry = self.parked_from.entry(last).or_insert(from);
@@ -42,10 +34,8 @@ impl SpaceTimeObstacles {
         self
     }
 
-    /// Another robot's path that it leaves again: as [`SpaceTimeObstacles::add_path`], but its
-    /// last cell stays taken only `linger` ticks after the path ends. For a robot that gets
-    /// out of the way of others once it stands idle, rather than parks for good.
-    pub fn add_path_then_leave(&mut self, start_offset: u32, path: &[Pos], linger: u32) -> &mut Self {
+    /// The cells and moves of `path` from `start_offset`, its end left to the caller.
+    fn add_cells_and_moves(&mut self, start_offset: u32, path: &[Pos]) {
         for (i, &p) in path.iter().enumerate() {
             let tick = start_offset + i as u32;
             self.cells.insert((tick, p));
@@ -55,6 +45,13 @@ impl SpaceTimeObstacles {
                 self.moves.insert((tick, p, next));
             }
         }
+    }
+
+    /// Another robot's path that it leaves again: as [`SpaceTimeObstacles::add_path`], but its
+    /// last cell stays taken only `linger` ticks after the path ends. For a robot that gets
+    /// out of the way of others once it stands idle, rather than parks for good.
+    pub fn add_path_then_leave(&mut self, start_offset: u32, path: &[Pos], linger: u32) -> &mut Self {
+        self.add_cells_and_moves(start_offset, path);
         if let Some(&last) = path.last() {
             let end = start_offset + path.len() as u32 - 1;
             for tick in end + 1..=end + linger {
