@@ -79,9 +79,7 @@ pub fn obstacles(peers: &[PeerView], tick: u64, passing: Passing) -> SpaceTimeOb
                 }
             }
             _ if leaves => {
-                for t in 0..=MAKE_WAY_TICKS {
-                    obs.add_cell(t, peer.pos);
-                }
+                obs.add_path_then_leave(0, &[peer.pos], MAKE_WAY_TICKS);
             }
             _ => {
                 obs.add_path(0, &[peer.pos]);

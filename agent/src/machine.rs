@@ -987,13 +987,17 @@ impl Agent {
     /// window, if any: the robot, idle there, steps aside for them (peers plan through an idle
     /// robot's cell, see [`PeerView::makes_way`]) and pushes on with that priority.
     fn pushed_by(&self, tick: u64) -> Option<Priority> {
-        let horizon = self.cfg.window.max(1) as u64;
         self.peers
             .values()
             .filter(|p| p.mode == Mode::Fallback)
-            .filter(|p| p.intent.as_ref().is_some_and(|t| intent_needs(t, self.pos, tick, horizon)))
+            .filter(|p| p.intent.as_ref().is_some_and(|t| self.needs_my_cell(t, tick)))
             .map(|p| p.intent_priority)
             .max()
+    }
+
+    /// A peer's intent takes the robot's cell within the next window.
+    fn needs_my_cell(&self, intent: &Track, tick: u64) -> bool {
+        intent_needs(intent, self.pos, tick, self.cfg.window.max(1) as u64)
     }
 
     /// The robot's own priority: last at its goal, else by how long it has been away from it.
@@ -1200,8 +1204,7 @@ impl Agent {
     fn gives_way_to(&self, robot: u32, tick: u64) -> bool {
         let Some(peer) = self.peers.get(&robot) else { return false };
         let Some(theirs) = peer.intent.as_ref().filter(|_| peer.mode == Mode::Fallback) else { return false };
-        let horizon = self.cfg.window.max(1) as u64;
-        let in_the_way = intent_needs(theirs, self.pos, tick, horizon)
+        let in_the_way = self.needs_my_cell(theirs, tick)
             || self.intent.as_ref().is_some_and(|(mine, _)| mine.conflicts_with(theirs, tick));
         peer.intent_priority > self.own_priority() && in_the_way
     }
@@ -2343,17 +2346,11 @@ mod tests {
         cells
     }
 
-    /// No two robots on one cell at one tick, none swapping cells, one cell a tick at most.
-    fn assert_safe(cells: &[Vec<Pos>]) {
-        for t in 1..cells[0].len() {
-            for (i, a) in cells.iter().enumerate() {
-                assert!(a[t - 1] == a[t] || a[t - 1].is_step_to(a[t]), "robot {i} jumped at tick {t}");
-                for (j, b) in cells.iter().enumerate().skip(i + 1) {
-                    assert_ne!(a[t], b[t], "robots {i} and {j} on one cell at tick {t}");
-                    assert!(!(a[t] == b[t - 1] && b[t] == a[t - 1]), "robots {i} and {j} swap at tick {t}");
-                }
-            }
-        }
+    /// The executed cells pass the plan checker: no two robots on one cell at one tick, none
+    /// swapping cells, one cell a tick at most, never an obstacle.
+    fn assert_safe(grid: &Grid, cells: &[Vec<Pos>]) {
+        let report = qfleet_common::checker::check_window(grid, cells);
+        assert!(report.feasible, "{}", report.summary(5));
     }
 
     /// A robot parked on its goal in a corridor steps into the pocket beside it for a peer that
@@ -2364,7 +2361,7 @@ mod tests {
         let robots = [(Pos::new(0, 1), Pos::new(6, 1)), (parked, parked)];
         let mut agents = fleet_without_coordinator(corridor(7, 3), &robots);
         let cells = run_fleet(&mut agents, 40);
-        assert_safe(&cells);
+        assert_safe(&corridor(7, 3), &cells);
         assert!(cells[1].contains(&Pos::new(3, 0)), "the parked robot stepped aside: {:?}", cells[1]);
         assert_eq!(agents[0].pos(), Pos::new(6, 1), "the peer passed: {:?}", cells[0]);
         assert_eq!(agents[1].pos(), parked, "the parked robot is back on its goal");
@@ -2377,7 +2374,7 @@ mod tests {
         let robots = [(Pos::new(2, 1), Pos::new(8, 1)), (Pos::new(3, 1), Pos::new(0, 1))];
         let mut agents = fleet_without_coordinator(corridor(9, 6), &robots);
         let cells = run_fleet(&mut agents, 60);
-        assert_safe(&cells);
+        assert_safe(&corridor(9, 6), &cells);
         assert_eq!(agents[0].pos(), Pos::new(8, 1), "{:?}", cells[0]);
         assert_eq!(agents[1].pos(), Pos::new(0, 1), "{:?}", cells[1]);
         assert!(cells[1].contains(&Pos::new(6, 0)), "robot 1 gave way in the pocket: {:?}", cells[1]);
