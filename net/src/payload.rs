@@ -74,19 +74,22 @@ impl Urgency {
     }
 }
 
-/// The publishers of one process, declared on a key's first put and kept: states, intents,
-/// heartbeats and plans go out every tick on the same few keys, and a declared publisher lets
-/// Zenoh resolve the key and its matching once instead of on every put. The keys a process
-/// writes are its own robot's, or one per robot of the fleet for the coordinator, so the map
-/// stays as small as the fleet.
+/// The publishers of one process, declared on a key's first put and kept while the key is in
+/// use: states, intents, heartbeats and plans go out every tick on the same few keys, and a
+/// declared publisher lets Zenoh resolve the key and its matching once instead of on every put.
+///
+/// A robot's region keys change as it moves, so publishers that are never used again are
+/// undeclared ([`RecentKeys`]). Kept for good, a 50-robot process on the warehouse map held
+/// thousands of them after a few hundred ticks, each a subscriber interest at the router and a
+/// resource in the routing tables that every received sample's key is matched against.
 pub struct Publishers {
     session: zenoh::Session,
-    declared: tokio::sync::Mutex<HashMap<String, Publisher<'static>>>,
+    declared: tokio::sync::Mutex<RecentKeys<Publisher<'static>>>,
 }
 
 impl Publishers {
     pub fn new(session: zenoh::Session) -> Self {
-        Publishers { session, declared: tokio::sync::Mutex::new(HashMap::new()) }
+        Publishers { session, declared: tokio::sync::Mutex::new(RecentKeys::default()) }
     }
 
     /// Publish `msg` on `key` in encoding `enc` through the key's declared publisher, which is
@@ -99,19 +102,68 @@ impl Publishers {
         urgency: Urgency,
     ) -> zenoh::Result<()> {
         let mut declared = self.declared.lock().await;
-        if !declared.contains_key(key) {
+        if declared.touch(key).is_none() {
             let publisher = self
                 .session
                 .declare_publisher(key.to_owned())
                 .priority(urgency.priority())
                 .express(urgency == Urgency::Liveness)
                 .await?;
-            declared.insert(key.to_owned(), publisher);
+            declared.insert(key, publisher);
         }
-        match declared.get(key) {
+        match declared.touch(key) {
             Some(publisher) => publisher.put(wire::encode(msg, enc)).encoding(zenoh_encoding(enc)).await,
             None => Ok(()),
         }
+    }
+}
+
+/// Puts between two sweeps of [`RecentKeys`], at least.
+const MIN_SWEEP_PUTS: u64 = 256;
+
+/// Values by key, each dropped once a whole sweep interval passed without its key being used.
+/// A sweep comes every `max(MIN_SWEEP_PUTS, 2 * len)` uses, so a key used once a tick stays,
+/// and the map holds about the keys of the last few ticks however long the process runs.
+pub struct RecentKeys<V> {
+    entries: HashMap<String, (V, u64)>,
+    uses: u64,
+    last_sweep: u64,
+    next_sweep: u64,
+}
+
+impl<V> Default for RecentKeys<V> {
+    fn default() -> Self {
+        RecentKeys { entries: HashMap::new(), uses: 0, last_sweep: 0, next_sweep: MIN_SWEEP_PUTS }
+    }
+}
+
+impl<V> RecentKeys<V> {
+    /// The value of `key`, marked used; a due sweep runs first.
+    pub fn touch(&mut self, key: &str) -> Option<&V> {
+        self.uses += 1;
+        if self.uses >= self.next_sweep {
+            let since = self.last_sweep;
+            self.entries.retain(|k, (_, used)| *used > since || k == key);
+            self.last_sweep = self.uses;
+            self.next_sweep = self.uses + MIN_SWEEP_PUTS.max(2 * self.entries.len() as u64);
+        }
+        let uses = self.uses;
+        self.entries.get_mut(key).map(|(value, used)| {
+            *used = uses;
+            &*value
+        })
+    }
+
+    pub fn insert(&mut self, key: &str, value: V) {
+        self.entries.insert(key.to_owned(), (value, self.uses));
+    }
+
+    pub fn len(&self) -> usize {
+        self.entries.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.entries.is_empty()
     }
 }
 
@@ -126,5 +178,25 @@ mod tests {
         }
         assert_eq!(wire_encoding(&ZEncoding::TEXT_JSON), Encoding::Json);
         assert_eq!(wire_encoding(&ZEncoding::ZENOH_BYTES), Encoding::Bincode);
+    }
+
+    /// A robot walking through regions: its old region keys go, the keys used every round stay.
+    #[test]
+    fn keys_out_of_use_are_dropped_and_keys_in_use_kept() {
+        let mut keys = RecentKeys::default();
+        let mut declared = 0;
+        for round in 0..2_000u32 {
+            for key in ["heartbeat".to_string(), format!("robot/1/state/{}", round / 10)] {
+                if keys.touch(&key).is_none() {
+                    keys.insert(&key, round);
+                    declared += 1;
+                }
+            }
+            assert!(keys.touch("heartbeat").is_some(), "round {round}: a key used every round stays");
+            assert!(keys.len() <= 3 * MIN_SWEEP_PUTS as usize, "round {round}: {} keys kept", keys.len());
+        }
+        assert_eq!(declared, 1 + 200, "each key declared once while in use");
+        assert!(keys.len() < 100, "{} keys kept of 201 used", keys.len());
+        assert_eq!(keys.touch("heartbeat"), Some(&0));
     }
 }
