@@ -9,6 +9,10 @@ use qfleet_net::clock::Timebase;
 use qfleet_net::payload::{Publishers, Urgency};
 use tokio::sync::mpsc::UnboundedReceiver;
 
+/// Inputs taken in one machine step at most: a backlog that a starved process finds is read
+/// in a few steps, and a flood cannot hold its ticks off for long.
+const MAX_BATCH: usize = 4096;
+
 /// Publishes what the machine says, in this agent's encoding.
 pub struct Driver {
     /// The state and intent keys' declared publishers.
@@ -42,9 +46,16 @@ impl Driver {
                 },
                 _ = tokio::time::sleep_until(wake.into()) => (self.time.now(), Input::Wake),
             };
+            // Everything else already in goes in the same step ([`Agent::step_all`]).
+            let mut batch = vec![input];
+            while batch.len() < MAX_BATCH
+                && let Ok((_, more)) = events.try_recv()
+            {
+                batch.push(more);
+            }
             // The machine sees time move forward only, even when an event was stamped earlier.
             let now = at.max(self.time.now());
-            for output in agent.step(now, input) {
+            for output in agent.step_all(now, batch) {
                 self.carry_out(agent.settings().id, output).await;
             }
         }

@@ -483,9 +483,23 @@ impl Agent {
 
     /// Take one input at `now`; return what to do.
     pub fn step(&mut self, now: Duration, input: Input) -> Vec<Output> {
+        self.step_all(now, std::iter::once(input))
+    }
+
+    /// One step over every input that is in by `now`: all of them are taken before the
+    /// robot's ticks and plans come due, so those are decided on everything heard.
+    ///
+    /// An agent whose process was starved finds a backlog of peers' news, heartbeats and
+    /// tokens. Stepped one input at a time, the first of them brought each missed tick due,
+    /// with a local plan made on news a second old, and while that plan ran on the starved
+    /// machine more news came in behind: at 100 processes on 2 cores a robot in fallback read
+    /// its restarted coordinator's heartbeat 12 s late, replanning all the while.
+    pub fn step_all(&mut self, now: Duration, inputs: impl IntoIterator<Item = Input>) -> Vec<Output> {
         self.now = now;
         self.plan_if_due();
-        self.on_input(now, input);
+        for input in inputs {
+            self.on_input(now, input);
+        }
         self.advance(now);
         self.update_area();
         std::mem::take(&mut self.out)
@@ -658,8 +672,11 @@ impl Agent {
 
     fn publish_state(&mut self, tick: u64) {
         let mode = self.mode();
+        // A hold that has run its course still holds: naming it, the robot tells peers and the
+        // coordinator it stays (they predict a robot on an ended intent at its last cell).
         let intent_start = match (&self.intent, self.in_fallback) {
             (Some((t, _)), true) if t.cell_at(tick) == Some(self.pos) => Some(t.start_tick),
+            (Some((t, _)), true) if tick > t.end_tick() && self.holding() => Some(t.start_tick),
             _ => None,
         };
         let msg = StateMsg {
@@ -1633,17 +1650,44 @@ impl Agent {
             return;
         }
         self.last_relay = Some(self.last_relay.map_or(msg.tick, |r| r.max(msg.tick)));
+        self.last_heard = Some(now);
         for state in &msg.states {
             if state.tick > msg.tick {
                 self.stats.messages_dropped += 1;
                 continue;
             }
             if state.robot != self.settings.id {
+                if self.far_beyond_doubt(state.robot, msg.tick) {
+                    self.stats.relayed_states_skipped += 1;
+                    continue;
+                }
                 self.revive_if_relayed_past_its_loss(state);
                 self.stats.relayed_states_taken += 1;
                 self.on_peer_state(now, state, None, true);
             }
         }
+    }
+
+    /// The live peer `robot`, as last heard, cannot come near this robot for a while: the
+    /// cells it may have reached by `tick` (all within its staleness of where it was seen) stay
+    /// more than [`Agent::relay_margin`] cells away. Its relayed state is then left unread: the
+    /// gap shrinks by two cells a tick at most (each robot one step), so the peer's state is
+    /// read again well before its region of doubt could reach anything this robot plans or
+    /// checks, and an older state only ever makes that region larger. A process of 50 robots
+    /// on the warehouse map read 22 500 relayed states a tick this way, a fifth of the machine.
+    fn far_beyond_doubt(&self, robot: u32, tick: u64) -> bool {
+        let Some(peer) = self.peers.get(&robot) else { return false };
+        let Some(seen) = peer.tick else { return false };
+        let reach = tick.saturating_sub(seen);
+        peer.alive && u64::from(peer.pos.manhattan(self.pos)) > reach + self.relay_margin()
+    }
+
+    /// Cells between this robot and the region of doubt of a peer whose relayed states it
+    /// skips: both robots' moves over a planning window, and the ticks until the peer's beacons
+    /// take over from the relay if the coordinator stops.
+    fn relay_margin(&self) -> u64 {
+        let window = self.cfg.window.max(1) as u64;
+        2 * (window + 1) + RELAY_FRESH_TICKS + self.settings.regions.beacon.max(1) + ISOLATION_TICKS
     }
 
     /// A peer taken for gone whose state the coordinator relays from two ticks or more after
@@ -1915,8 +1959,20 @@ mod tests {
         assert_eq!(holds[0].start_tick, 7);
         assert!(holds[0].path.iter().all(|c| *c == here), "it stays where it is");
         let before = a.pos();
-        a.step(at(7, 1), beat(7, epoch, "c2"));
-        assert_eq!(a.pos(), before, "and it does");
+        // It holds past the hold intent's two cells, and its states keep naming that intent, so
+        // the coordinator, gathering, still counts it as holding.
+        for k in 7..=12 {
+            let out = a.step(at(k, 1), beat(k, epoch, "c2"));
+            assert_eq!(a.pos(), before, "tick {k}: it stays");
+            let named: Vec<Option<u64>> = out
+                .iter()
+                .filter_map(|o| match o {
+                    Output::State(s, _) => Some(s.intent_start),
+                    _ => None,
+                })
+                .collect();
+            assert_eq!(named, vec![Some(7)], "tick {k}");
+        }
     }
 
     #[test]
@@ -2199,6 +2255,37 @@ mod tests {
         let beacons: Vec<u64> = later.iter().filter(|(_, r)| r.is_none()).map(|(t, _)| *t).collect();
         let expected: Vec<u64> = (12..=16).filter(|&t| regions.beacon_at(0, t)).collect();
         assert_eq!(beacons, expected, "{later:?}");
+    }
+
+    /// On a long map, the relayed states of a peer far down the map are read only as often as
+    /// its region of doubt needs to stay clear of the robot; a near peer's are read every tick.
+    #[test]
+    fn relayed_states_of_far_peers_are_read_only_when_they_could_matter() {
+        let settings = Settings { fleet: Vec::new(), ..agent(RegionGrid::new(4, 5, 3).unwrap()).settings };
+        let mut a = Agent::new(settings, Arc::new(Grid::open(60, 5)), PlannerConfig::default());
+        a.step(T0, Input::CoordinatorToken { zid: "c".into(), alive: true });
+        for (robot, zid) in [(1, "p1"), (2, "p2")] {
+            a.step(T0, Input::PeerToken { robot, zid: zid.into(), alive: true });
+        }
+        let (far, near) = (Pos::new(50, 2), Pos::new(6, 2));
+        let margin = a.relay_margin();
+        let mut far_read = Vec::new();
+        for k in 1..=60 {
+            a.step(at(k, 1), heartbeat(k));
+            let states = vec![peer_state(1, k - 1, [50, 2], "p1"), peer_state(2, k - 1, [6, 2], "p2")];
+            a.step(at(k, 2), relay(k, "c", states));
+            assert_eq!(a.peers[&2].tick, Some(k - 1), "the near peer is read every tick");
+            let seen = a.peers[&1].tick.expect("read at the first relay");
+            if seen == k - 1 {
+                far_read.push(k);
+            }
+            let doubt = k - seen;
+            assert!(u64::from(far.manhattan(a.pos())) >= doubt + margin, "tick {k}: doubt {doubt}");
+        }
+        assert!(near.manhattan(a.pos()) < 10);
+        assert!(far_read.len() > 1 && far_read.len() < 10, "far peer read at {far_read:?}");
+        assert_eq!(a.stats().relayed_states_taken, 60 + far_read.len() as u64);
+        assert_eq!(a.stats().relayed_states_skipped, 60 - far_read.len() as u64);
     }
 
     /// Heartbeats read early but not agreeing with each other (a clock taken from a late one,

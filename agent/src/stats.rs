@@ -52,6 +52,8 @@ pub struct Stats {
     pub plain_states_sent: u64,
     /// Peers' states taken from the coordinator's relays (each checked like a state heard).
     pub relayed_states_taken: u64,
+    /// Peers' relayed states left unread: the peer was too far off to matter yet.
+    pub relayed_states_skipped: u64,
     /// Messages that reached the agent: plans, heartbeats, peers' states and intents, and
     /// payloads dropped as malformed (not liveliness changes).
     pub messages_received: u64,

@@ -16,8 +16,8 @@ pub mod stats;
 use pipeline::{PlannerKind, WindowPlanner};
 use qfleet_common::distance::DistanceCache;
 use qfleet_common::fleet::FleetName;
+use qfleet_common::planner::PlannerConfig;
 use qfleet_common::planner::config::PlannerOverrides;
-use qfleet_common::planner::{PlannerConfig, WindowRobot};
 use qfleet_common::scenario::PlannerSection;
 use qfleet_net::{FleetKeys, Role, ZenohArgs};
 use std::path::PathBuf;
@@ -108,16 +108,6 @@ fn serve(args: ServeArgs) -> Result<(), String> {
         walled: Arc::default(),
         time,
     };
-    let mut first: Vec<WindowRobot> = scenario
-        .robots
-        .iter()
-        .filter(|r| r.start_time == 0)
-        .map(|r| WindowRobot { id: r.id, pos: r.start, goal: r.goal })
-        .collect();
-    first.sort_by_key(|r| r.id);
-    // A tick a pass: enough to start the solver's threads and fill the caches, and what a
-    // restarted coordinator's robots, waiting in fallback, can spare.
-    planner.warm_up(&first, Duration::from_millis(tick_ms));
     let stale = Duration::from_millis(tick_ms * 10).max(Duration::from_secs(1));
     let fleet = fleet::Fleet::new(scenario.robots.iter().map(|r| r.id), stale);
     let keys = FleetKeys::new(&args.fleet);

@@ -42,7 +42,7 @@ pub const SETTLE_TICKS: u64 = 400;
 
 /// The kinds of fault the simulator injects, as counted in [`SimOutcome::faults`], and one
 /// condition beside them: "qubo-windows", the seeds whose coordinator plans QUBO windows.
-pub const FAULT_KINDS: [&str; 11] = [
+pub const FAULT_KINDS: [&str; 12] = [
     "delay",
     "loss",
     "duplicate",
@@ -52,6 +52,7 @@ pub const FAULT_KINDS: [&str; 11] = [
     "freeze-coordinator",
     "restart-coordinator",
     "crash-agent",
+    "stall-agent",
     "slow-planner",
     "qubo-windows",
 ];
@@ -139,6 +140,10 @@ enum FaultAction {
     RestartAgent(usize),
     Partition(usize),
     Heal(usize),
+    /// The agent's process gets no CPU: its robot stands still, its tokens stay up, and what
+    /// reaches it waits until it runs again, when it reads all of it in one step.
+    StallAgent(usize),
+    ResumeAgent(usize),
 }
 
 #[derive(Clone, Debug)]
@@ -223,6 +228,8 @@ struct AgentSlot {
     routed: (u64, Vec<Region>),
     /// Versions of the areas the agent declared.
     area_versions: u64,
+    /// Stalled ([`FaultAction::StallAgent`]): what reached it since.
+    stalled: Option<Vec<agent::Input>>,
 }
 
 impl AgentSlot {
@@ -235,6 +242,7 @@ impl AgentSlot {
             area: Vec::new(),
             routed: (0, Vec::new()),
             area_versions: 0,
+            stalled: None,
         }
     }
 }
@@ -492,7 +500,7 @@ impl World {
         for _ in 0..faults {
             let at = self.rng.random_range(2..40u64);
             let dur = self.rng.random_range(2..15u64);
-            let kind = self.rng.random_range(0..5);
+            let kind = self.rng.random_range(0..6);
             let (a, b) = (self.tick_time(at) + ms(self.rng.random_range(0..100)), self.tick_time(at + dur));
             match kind {
                 0 if !coordinator_down => {
@@ -509,6 +517,11 @@ impl World {
                     let r = self.rng.random_range(0..n);
                     self.push(a, Event::Fault(FaultAction::CrashAgent(r)));
                     self.push(b, Event::Fault(FaultAction::RestartAgent(r)));
+                }
+                5 => {
+                    let r = self.rng.random_range(0..n);
+                    self.push(a, Event::Fault(FaultAction::StallAgent(r)));
+                    self.push(b, Event::Fault(FaultAction::ResumeAgent(r)));
                 }
                 _ => {
                     let r = self.rng.random_range(0..n);
@@ -746,9 +759,21 @@ impl World {
                 }
                 self.step_node(Node::Coordinator, None);
             }
+            FaultAction::StallAgent(i) => {
+                if self.agents[i].machine.is_some() && self.agents[i].stalled.is_none() {
+                    self.count("stall-agent");
+                    self.agents[i].stalled = Some(Vec::new());
+                }
+            }
+            FaultAction::ResumeAgent(i) => {
+                if let Some(backlog) = self.agents[i].stalled.take() {
+                    self.step_agent(i, backlog);
+                }
+            }
             FaultAction::CrashAgent(i) => {
                 if self.agents[i].machine.is_some() {
                     self.count("crash-agent");
+                    self.agents[i].stalled = None;
                     self.agents[i].machine = None;
                     self.agents[i].wake_at = None;
                     self.tokens_lost(i, false);
@@ -854,32 +879,45 @@ impl World {
                     Some(Payload::Coordinator(_)) => return,
                     None => agent::Input::Wake,
                 };
-                let now = self.now;
-                let Some(m) = self.agents[i].machine.as_mut() else { return };
-                if self.trace {
-                    eprintln!("{:>6} a{i} <- {input:?}", (now - T0).as_millis());
-                }
-                let outputs = m.step(now, input);
-                let wake = m.next_wake(now);
-                let epoch = m.epoch();
-                if !m.in_fallback()
-                    && let Some(r) = self.rejoins.as_mut()
-                    && r.pending.remove(&i)
-                {
-                    r.latest = r.latest.max(now.saturating_sub(r.at));
-                }
-                if self.trace {
-                    for o in &outputs {
-                        eprintln!("{:>6} a{i} -> {o:?}", (now - T0).as_millis());
+                if let Some(backlog) = self.agents[i].stalled.as_mut() {
+                    if !matches!(input, agent::Input::Wake) {
+                        backlog.push(input);
                     }
+                    return;
                 }
-                self.schedule_wake(Node::Agent(i), wake);
-                for o in outputs {
-                    self.agent_output(i, o);
-                }
-                self.history.accepted(i, epoch);
+                self.step_agent(i, vec![input]);
             }
         }
+    }
+
+    /// Step agent `i` over `inputs` (all in by now), then carry out what it says.
+    fn step_agent(&mut self, i: usize, inputs: Vec<agent::Input>) {
+        let now = self.now;
+        let Some(m) = self.agents[i].machine.as_mut() else { return };
+        if self.trace {
+            for input in &inputs {
+                eprintln!("{:>6} a{i} <- {input:?}", (now - T0).as_millis());
+            }
+        }
+        let outputs = m.step_all(now, inputs);
+        let wake = m.next_wake(now);
+        let epoch = m.epoch();
+        if !m.in_fallback()
+            && let Some(r) = self.rejoins.as_mut()
+            && r.pending.remove(&i)
+        {
+            r.latest = r.latest.max(now.saturating_sub(r.at));
+        }
+        if self.trace {
+            for o in &outputs {
+                eprintln!("{:>6} a{i} -> {o:?}", (now - T0).as_millis());
+            }
+        }
+        self.schedule_wake(Node::Agent(i), wake);
+        for o in outputs {
+            self.agent_output(i, o);
+        }
+        self.history.accepted(i, epoch);
     }
 
     fn schedule_wake(&mut self, node: Node, at: Duration) {
@@ -930,6 +968,14 @@ impl World {
                 }
             }
             coord::Output::CancelPlanning => {}
+            // The simulated planner needs no warming: the fleet's start goes on at once.
+            coord::Output::WarmUp { .. } => {
+                let payload = Payload::Coordinator(coord::Input::WarmedUp);
+                self.push(
+                    self.now,
+                    Event::Deliver { to: Node::Coordinator, payload, incarnation: None, region: None },
+                );
+            }
         }
     }
 

@@ -86,6 +86,8 @@ pub enum Input {
     },
     /// A window asked for with [`Output::Plan`] has been planned.
     Planned(Box<Outcome>),
+    /// The warm-up asked for with [`Output::WarmUp`] is done.
+    WarmedUp,
 }
 
 /// Log levels of [`Output::Log`].
@@ -118,6 +120,13 @@ pub enum Output {
     Plan(WindowJob),
     /// Forget the window being planned (a resync): its outcome is ignored.
     CancelPlanning,
+    /// Plan these robots' first window once, within `budget` a pass, and answer with
+    /// [`Input::WarmedUp`]: a fresh fleet's planner starts warm, with the backbone's plan from
+    /// where its robots stand in hand for window 0.
+    WarmUp {
+        robots: Vec<WindowRobot>,
+        budget: Duration,
+    },
     Log {
         level: Level,
         message: String,
@@ -146,6 +155,11 @@ enum Phase {
 struct NextWindow {
     index: u64,
     start_tick: u64,
+    /// Its inputs are in already: the first window after a restart's gathering, whose robots
+    /// all hold where their states say. It is planned at once, not from its input tick's
+    /// states on: waiting for those left a 100-robot window 0 on a loaded machine finishing
+    /// after its start, and its robots a tick late onto it.
+    inputs_in: bool,
 }
 
 pub struct Coordinator {
@@ -173,7 +187,20 @@ pub struct Coordinator {
     progress: Option<(Vec<u32>, u64, u32)>,
     /// A whole plan being carried out because the window planner stalled.
     route: Option<Route>,
+    /// Where the fresh start's warm-up is ([`Output::WarmUp`]).
+    warm_up: WarmUp,
     out: Vec<Output>,
+}
+
+/// The planner's warm-up, which only a fresh fleet waits for: it runs once the whole fleet is
+/// in, before tick 0 is set. A restarted coordinator's robots wait in fallback, so it starts
+/// cold; warmed up before it opened its session, it came up a tick or two later for a plan
+/// from the scenario's starts, which no robot of a running fleet stands on.
+#[derive(Copy, Clone, Debug, PartialEq, Eq)]
+enum WarmUp {
+    Cold,
+    Asked,
+    Done,
 }
 
 /// Windows without progress (the summed distance to the goals not falling) after which the
@@ -251,6 +278,7 @@ impl Coordinator {
             warned_unknown: HashSet::new(),
             progress: None,
             route: None,
+            warm_up: WarmUp::Cold,
             out: Vec::new(),
         }
     }
@@ -298,6 +326,10 @@ impl Coordinator {
     fn on_input(&mut self, now: Duration, input: Input) {
         let rejected = match input {
             Input::Wake | Input::Planned(_) => None,
+            Input::WarmedUp => {
+                self.warm_up = WarmUp::Done;
+                None
+            }
             Input::State { msg, encoding, source } => {
                 if source.is_some_and(|s| s != msg.agent) {
                     Some(Rejected::Untrusted(msg.robot))
@@ -537,11 +569,13 @@ impl Coordinator {
             let waited = now.saturating_sub(since);
             // Robots in fallback hold where they stand once they hear our heartbeats, and say so
             // by an intent: wait for those, so the first windows start where they are.
-            let moving = self
+            let movers: Vec<u32> = self
                 .fleet
                 .active(now)
                 .filter(|r| r.mode == Mode::Fallback && r.pos != r.goal && !r.holds())
-                .count();
+                .map(|r| r.id)
+                .collect();
+            let moving = movers.len();
             let enough = active >= self.settings.expect.max(1)
                 && waited >= min_wait
                 && (moving == 0 || waited >= tick * 3);
@@ -551,9 +585,10 @@ impl Coordinator {
             self.log(
                 Level::Debug,
                 format!(
-                    "gathered in {} ms: {active} of {} robots active, {moving} in fallback not yet holding",
+                    "gathered in {} ms: {active} of {} robots active, {moving} in fallback not yet holding {:?}",
                     waited.as_millis(),
-                    self.settings.expect
+                    self.settings.expect,
+                    &movers[..moving.min(10)]
                 ),
             );
             if self.clock.is_none() {
@@ -564,23 +599,41 @@ impl Coordinator {
                 self.clock = Some(clock);
             }
             let start = clock.tick_at_or_zero(now) + 2 + self.lead_ticks();
-            self.start_running(start, active);
+            // Every robot holds or is home: where it stands now is where the window starts.
+            let settled =
+                self.fleet.active(now).all(|r| r.pos == r.goal || (r.mode == Mode::Fallback && r.holds()));
+            self.start_running(start, active, settled);
         } else if active >= self.settings.expect.max(1) {
+            match self.warm_up {
+                WarmUp::Cold => {
+                    let mut robots: Vec<WindowRobot> = self
+                        .fleet
+                        .active(now)
+                        .map(|r| WindowRobot { id: r.id, pos: r.pos, goal: r.goal })
+                        .collect();
+                    robots.sort_by_key(|r| r.id);
+                    self.out.push(Output::WarmUp { robots, budget: tick });
+                    self.warm_up = WarmUp::Asked;
+                    return;
+                }
+                WarmUp::Asked => return,
+                WarmUp::Done => {}
+            }
             // Fresh start: tick 0 begins once the first window has had time to be planned.
             let startup = (tick * 3).max(Duration::from_millis(300)) + self.settings.lead;
             self.clock = Some(Clock::new(now + startup, tick));
-            self.start_running(0, active);
+            self.start_running(0, active, false);
         }
     }
 
-    fn start_running(&mut self, start_tick: u64, robots: usize) {
+    fn start_running(&mut self, start_tick: u64, robots: usize, inputs_in: bool) {
         self.log(
             Level::Info,
             format!("fleet ready ({robots} robots, epoch {}): planning from tick {start_tick}", self.epoch),
         );
         self.phase = Phase::Running;
         let index = self.next.map_or(0, |n| n.index);
-        self.next = Some(NextWindow { index, start_tick });
+        self.next = Some(NextWindow { index, start_tick, inputs_in });
     }
 
     /// The next window's job, when its inputs are in and it is due.
@@ -595,10 +648,10 @@ impl Coordinator {
                 Level::Warn,
                 format!("window {}: start passed before planning; moved to {start_tick}", next.index),
             );
-            self.next = Some(NextWindow { start_tick, ..next });
+            self.next = Some(NextWindow { start_tick, inputs_in: false, ..next });
             return None;
         }
-        if next.start_tick > 0 {
+        if next.start_tick > 0 && !next.inputs_in {
             let input_tick = next.start_tick.saturating_sub(1 + self.lead_ticks());
             let input_begins = clock.start_of(input_tick);
             if now < input_begins {
@@ -612,7 +665,7 @@ impl Coordinator {
         let job = self.build_job(now, next, deadline.min(now + planning_budget(self.settings.tick)));
         if job.robots.iter().all(|r| r.pos == r.goal) {
             // Nobody needs to move: look again next tick.
-            self.next = Some(NextWindow { start_tick: next.start_tick + 1, ..next });
+            self.next = Some(NextWindow { start_tick: next.start_tick + 1, inputs_in: false, ..next });
             return None;
         }
         Some(job)
@@ -700,7 +753,7 @@ impl Coordinator {
         let (Some(clock), Some(paths)) = (self.clock, outcome.paths.as_ref()) else {
             self.stats.failed_windows += 1;
             let start_tick = job.start_tick + 1;
-            self.next = Some(NextWindow { index: job.window, start_tick });
+            self.next = Some(NextWindow { index: job.window, start_tick, inputs_in: false });
             return;
         };
         // Usable while the first move (start -> start + 1) has not begun.
@@ -710,6 +763,7 @@ impl Coordinator {
             self.next = Some(NextWindow {
                 index: job.window,
                 start_tick: clock.tick_at_or_zero(now) + 2 + self.lead_ticks(),
+                inputs_in: false,
             });
             return;
         }
@@ -862,7 +916,8 @@ impl Coordinator {
             // Cannot happen (see `without_following`); never publish what was not checked.
             self.log(Level::Warn, format!("window {} unexecutable: {}", job.window, report.summary(3)));
             self.stats.failed_windows += 1;
-            self.next = Some(NextWindow { index: job.window, start_tick: job.start_tick + 1 });
+            self.next =
+                Some(NextWindow { index: job.window, start_tick: job.start_tick + 1, inputs_in: false });
             return;
         }
         let steps = executable.iter().map(|p| p.len().saturating_sub(1)).min().unwrap_or(1).max(1);
@@ -891,7 +946,11 @@ impl Coordinator {
                 job.robots.len()
             ),
         );
-        self.next = Some(NextWindow { index: job.window + 1, start_tick: job.start_tick + steps as u64 });
+        self.next = Some(NextWindow {
+            index: job.window + 1,
+            start_tick: job.start_tick + steps as u64,
+            inputs_in: false,
+        });
     }
 }
 
@@ -965,7 +1024,59 @@ mod tests {
         };
         let grid = Arc::new(Grid::open(10, n));
         let fleet = Fleet::new(0..n, Duration::from_secs(1));
-        Coordinator::new(T0, grid, Arc::new(DistanceCache::new()), fleet, settings)
+        let mut c = Coordinator::new(T0, grid, Arc::new(DistanceCache::new()), fleet, settings);
+        // As after the fresh start's warm-up (tested on its own below).
+        c.warm_up = WarmUp::Done;
+        c
+    }
+
+    /// A fresh fleet's coordinator asks for the planner's warm-up once every robot is in, from
+    /// where they stand, and sets tick 0 only once it is done; a restarted one, adopting a
+    /// running fleet's clock, never asks (its robots wait in fallback).
+    #[test]
+    fn only_a_fresh_fleet_waits_for_the_planners_warm_up() {
+        let mut c = coordinator(2);
+        c.warm_up = WarmUp::Cold;
+        for id in 0..2 {
+            c.step(T0, Input::Token { robot: id, zid: format!("a{id}"), alive: true });
+        }
+        let mut out = c.step(T0, state(0, 0, [0, 0], "a0"));
+        out.extend(c.step(T0, state(1, 0, [3, 1], "a1")));
+        let asked: Vec<&Vec<WindowRobot>> = out
+            .iter()
+            .filter_map(|o| match o {
+                Output::WarmUp { robots, budget } if *budget == TICK => Some(robots),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(asked.len(), 1, "one warm-up, a tick a pass");
+        assert_eq!(
+            asked[0].iter().map(|r| (r.id, r.pos)).collect::<Vec<_>>(),
+            [(0, Pos::new(0, 0)), (1, Pos::new(3, 1))]
+        );
+        let out = c.step(T0 + TICK, Input::Wake);
+        assert!(
+            c.clock.is_none() && !out.iter().any(|o| matches!(o, Output::WarmUp { .. })),
+            "waiting for it"
+        );
+        let done = T0 + TICK * 2;
+        c.step(done, Input::WarmedUp);
+        let clock = c.clock.expect("warm: the clock is set");
+        assert!(
+            clock.start_of(0) >= done + TICK * 3,
+            "tick 0 leaves the first window its time after the warm-up"
+        );
+
+        let mut restarted = coordinator(2);
+        restarted.warm_up = WarmUp::Cold;
+        let mut out = Vec::new();
+        for id in 0..2 {
+            out.extend(restarted.step(T0, Input::Token { robot: id, zid: format!("a{id}"), alive: true }));
+            out.extend(restarted.step(T0, state(id, 40, [0, id], &format!("a{id}"))));
+        }
+        out.extend(restarted.step(T0 + TICK * 2, Input::Wake));
+        assert!(restarted.next.is_some(), "the running fleet is gathered");
+        assert!(!out.iter().any(|o| matches!(o, Output::WarmUp { .. })), "no warm-up after a restart");
     }
 
     fn relays(out: &[Output]) -> Vec<&FleetStatesMsg> {
@@ -1141,8 +1252,16 @@ mod tests {
         c.step(t, intent(0, 41, &[[4, 0], [4, 0]]));
         c.step(t, fallback_state(0, 41, [4, 0], 41));
         c.step(t, intent(1, 41, &[[4, 1], [4, 1]]));
-        c.step(t, fallback_state(1, 41, [4, 1], 41));
+        let out = c.step(t, fallback_state(1, 41, [4, 1], 41));
         assert!(c.next.is_some(), "both robots hold: planning");
+        // Their cells are known and they stay there: window 0 is planned at once, not once
+        // its input tick's states are in (its start is two ticks off).
+        let job = out.iter().find_map(|o| match o {
+            Output::Plan(job) => Some(job),
+            _ => None,
+        });
+        let job = job.expect("window 0 planned at once");
+        assert!(job.start_tick >= 43, "start {}", job.start_tick);
     }
 
     /// A window's planning gets at most [`planning_budget`] from its start, even when its

@@ -59,9 +59,13 @@ impl Driver {
                 },
                 _ = tokio::time::sleep_until(wake.into()) => (self.time.now(), Input::Wake),
             };
-            let now = at.max(self.time.now());
-            for output in machine.step(now, input) {
-                self.carry_out(output, &mut planning).await;
+            let mut input = Some((at.max(self.time.now()), input));
+            while let Some((now, next)) = input.take() {
+                for output in machine.step(now, next) {
+                    if let Some(answer) = self.carry_out(output, &mut planning).await {
+                        input = Some((self.time.now(), answer));
+                    }
+                }
             }
         }
         if let Some(h) = planning {
@@ -84,7 +88,8 @@ impl Driver {
         }
     }
 
-    async fn carry_out(&self, output: Output, planning: &mut Option<JoinHandle<Outcome>>) {
+    /// Carry out one output; the input it answers with at once, if any.
+    async fn carry_out(&self, output: Output, planning: &mut Option<JoinHandle<Outcome>>) -> Option<Input> {
         match output {
             Output::Heartbeat { msg, encodings } => {
                 self.broadcast(&self.keys.heartbeat(), &msg, encodings, Urgency::Liveness).await;
@@ -110,11 +115,17 @@ impl Driver {
                     h.abort();
                 }
             }
+            Output::WarmUp { robots, budget } => {
+                // Nothing else is due before tick 0 is set, which waits for this.
+                tokio::task::block_in_place(|| self.planner.warm_up(&robots, budget));
+                return Some(Input::WarmedUp);
+            }
             Output::Log { level, message } => match level {
                 Level::Debug => tracing::debug!("{message}"),
                 Level::Info => tracing::info!("{message}"),
                 Level::Warn => tracing::warn!("{message}"),
             },
         }
+        None
     }
 }
