@@ -56,10 +56,11 @@ pub enum Urgency {
     Command,
     /// A fallback intent: what peers in fallback may move by.
     Intent,
-    /// A robot's state.
+    /// A robot's state, and the coordinator's relay of them all. The relay went at the lowest
+    /// priority once (the largest message, a lost one only costs waits); behind the states it
+    /// reached a 450-robot fleet two or three ticks late, and robots whose last relay was that
+    /// old beaconed to the whole fleet on the plain key, which made the queues longer still.
     State,
-    /// The coordinator's state relay: the largest message, and a lost one only costs waits.
-    Bulk,
 }
 
 impl Urgency {
@@ -69,7 +70,6 @@ impl Urgency {
             Urgency::Command => Priority::InteractiveLow,
             Urgency::Intent => Priority::DataHigh,
             Urgency::State => Priority::Data,
-            Urgency::Bulk => Priority::DataLow,
         }
     }
 }

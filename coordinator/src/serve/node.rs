@@ -95,7 +95,7 @@ impl Driver {
                 self.broadcast(&self.keys.heartbeat(), &msg, encodings, Urgency::Liveness).await;
             }
             Output::Relay { msg, encodings } => {
-                self.broadcast(&self.keys.relayed_states(), &msg, encodings, Urgency::Bulk).await;
+                self.broadcast(&self.keys.relayed_states(), &msg, encodings, Urgency::State).await;
             }
             Output::Send { msg, encoding } => {
                 if let Err(e) =
