@@ -189,6 +189,9 @@ pub struct Coordinator {
     route: Option<Route>,
     /// Where the fresh start's warm-up is ([`Output::WarmUp`]).
     warm_up: WarmUp,
+    /// After a restart's gathering: windows starting before this tick commit one step each
+    /// while robots are still missing ([`JOINING_TICKS`]).
+    joining_until: Option<u64>,
     out: Vec<Output>,
 }
 
@@ -207,6 +210,12 @@ enum WarmUp {
 /// windows come from a whole plan of a complete solver: the windowed planner sees only a few
 /// ticks ahead and can lock robots that must pass each other in a corridor.
 pub const STALL_WINDOWS: u32 = 4;
+
+/// Ticks after a restarted coordinator's first window during which, while fewer robots are
+/// active than it expects, each window commits a single step: a robot heard after the
+/// gathering then gets its plan at the next tick's window, not two ticks on (its rejoin, at
+/// 100 processes, took about 1.1 s for the robots that missed window 0, against 0.8 s).
+pub const JOINING_TICKS: u64 = 10;
 
 /// How long its agents keep following a coordinator whose heartbeats have stopped while its
 /// token stays up, with their default settings: a silence of three ticks plus a grace of three
@@ -279,6 +288,7 @@ impl Coordinator {
             progress: None,
             route: None,
             warm_up: WarmUp::Cold,
+            joining_until: None,
             out: Vec::new(),
         }
     }
@@ -599,6 +609,7 @@ impl Coordinator {
                 self.clock = Some(clock);
             }
             let start = clock.tick_at_or_zero(now) + 2 + self.lead_ticks();
+            self.joining_until = Some(start + JOINING_TICKS);
             // Every robot holds or is home: where it stands now is where the window starts.
             let settled =
                 self.fleet.active(now).all(|r| r.pos == r.goal || (r.mode == Mode::Fallback && r.holds()));
@@ -767,7 +778,9 @@ impl Coordinator {
             });
             return;
         }
-        let commit = self.settings.commit.max(1);
+        let joining = self.joining_until.is_some_and(|until| job.start_tick < until)
+            && self.fleet.active(now).count() < self.settings.expect;
+        let commit = if joining { 1 } else { self.settings.commit.max(1) };
         let steps = paths.iter().map(|p| p.len().saturating_sub(1)).min().unwrap_or(commit).clamp(1, commit);
         if let Some(since) = since {
             let ms = now.saturating_sub(since).as_secs_f64() * 1000.0;
@@ -1262,6 +1275,55 @@ mod tests {
         });
         let job = job.expect("window 0 planned at once");
         assert!(job.start_tick >= 43, "start {}", job.start_tick);
+    }
+
+    /// After a restart, while a robot is still missing, each window commits one step, so the
+    /// next window (with the robot once it is heard) starts a tick later, not `commit` ticks.
+    #[test]
+    fn while_robots_are_missing_after_a_restart_windows_commit_one_step() {
+        let mut c = coordinator(3);
+        let ms = Duration::from_millis;
+        for id in 0..3 {
+            c.step(T0, Input::Token { robot: id, zid: format!("a{id}"), alive: true });
+        }
+        let t = T0 + ms(1_000);
+        for id in 0..2 {
+            c.step(t, state(id, 40, [0, id], &format!("a{id}")));
+        }
+        let mut job = None;
+        for k in 1..=6 {
+            let now = t + TICK * k;
+            let mut out = Vec::new();
+            for id in 0..2 {
+                out.extend(c.step(now, state(id, 40 + u64::from(k), [0, id], &format!("a{id}"))));
+            }
+            out.extend(c.step(now, Input::Wake));
+            job = job.or_else(|| {
+                out.into_iter().find_map(|o| if let Output::Plan(j) = o { Some(j) } else { None })
+            });
+        }
+        let job = job.expect("two of three robots in after the patience: window 0 is planned");
+        assert_eq!(job.robots.len(), 2);
+        let start = job.start_tick;
+        let paths: Vec<Vec<Pos>> =
+            job.robots.iter().map(|r| (0..=4).map(|x| Pos::new(r.pos.x + x, r.pos.y)).collect()).collect();
+        let outcome = Outcome {
+            job,
+            paths: Some(paths),
+            missed_deadline: false,
+            classical: false,
+            qubo_won: false,
+            forced_backbone: false,
+            lacam_run: false,
+            pibt_backbone: false,
+            repairs: 0,
+            invalid_rejected: false,
+            error: None,
+        };
+        let clock = c.clock.expect("the fleet's clock");
+        c.step(clock.start_of(start) - TICK / 2, Input::Planned(Box::new(outcome)));
+        let next = c.next.expect("the next window");
+        assert_eq!(next.start_tick, start + 1, "robot 2 is still missing: one step committed (commit is 2)");
     }
 
     /// A window's planning gets at most [`planning_budget`] from its start, even when its
