@@ -1651,13 +1651,14 @@ impl Agent {
         }
         self.last_relay = Some(self.last_relay.map_or(msg.tick, |r| r.max(msg.tick)));
         self.last_heard = Some(now);
+        let margin = self.relay_margin();
         for state in &msg.states {
             if state.tick > msg.tick {
                 self.stats.messages_dropped += 1;
                 continue;
             }
             if state.robot != self.settings.id {
-                if self.far_beyond_doubt(state.robot, msg.tick) {
+                if self.far_beyond_doubt(state.robot, msg.tick, margin) {
                     self.stats.relayed_states_skipped += 1;
                     continue;
                 }
@@ -1670,16 +1671,16 @@ impl Agent {
 
     /// The live peer `robot`, as last heard, cannot come near this robot for a while: the
     /// cells it may have reached by `tick` (all within its staleness of where it was seen) stay
-    /// more than [`Agent::relay_margin`] cells away. Its relayed state is then left unread: the
+    /// more than `margin` ([`Agent::relay_margin`]) cells away. Its relayed state is then left unread: the
     /// gap shrinks by two cells a tick at most (each robot one step), so the peer's state is
     /// read again well before its region of doubt could reach anything this robot plans or
     /// checks, and an older state only ever makes that region larger. A process of 50 robots
     /// on the warehouse map read 22 500 relayed states a tick this way, a fifth of the machine.
-    fn far_beyond_doubt(&self, robot: u32, tick: u64) -> bool {
+    fn far_beyond_doubt(&self, robot: u32, tick: u64, margin: u64) -> bool {
         let Some(peer) = self.peers.get(&robot) else { return false };
         let Some(seen) = peer.tick else { return false };
         let reach = tick.saturating_sub(seen);
-        peer.alive && u64::from(peer.pos.manhattan(self.pos)) > reach + self.relay_margin()
+        peer.alive && u64::from(peer.pos.manhattan(self.pos)) > reach + margin
     }
 
     /// Cells between this robot and the region of doubt of a peer whose relayed states it

@@ -111,7 +111,7 @@ impl Publishers {
                 .await?;
             declared.insert(key, publisher);
         }
-        match declared.touch(key) {
+        match declared.get(key) {
             Some(publisher) => publisher.put(wire::encode(msg, enc)).encoding(zenoh_encoding(enc)).await,
             None => Ok(()),
         }
@@ -152,6 +152,11 @@ impl<V> RecentKeys<V> {
             *used = uses;
             &*value
         })
+    }
+
+    /// The value of `key`, not counted as a use.
+    pub fn get(&self, key: &str) -> Option<&V> {
+        self.entries.get(key).map(|(value, _)| value)
     }
 
     pub fn insert(&mut self, key: &str, value: V) {

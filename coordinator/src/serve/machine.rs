@@ -1092,6 +1092,11 @@ mod tests {
         assert!(!out.iter().any(|o| matches!(o, Output::WarmUp { .. })), "no warm-up after a restart");
     }
 
+    /// The window job among `out`, if the machine asked for one.
+    fn planned_job(out: Vec<Output>) -> Option<WindowJob> {
+        out.into_iter().find_map(|o| if let Output::Plan(job) = o { Some(job) } else { None })
+    }
+
     fn relays(out: &[Output]) -> Vec<&FleetStatesMsg> {
         out.iter()
             .filter_map(|o| match o {
@@ -1269,11 +1274,7 @@ mod tests {
         assert!(c.next.is_some(), "both robots hold: planning");
         // Their cells are known and they stay there: window 0 is planned at once, not once
         // its input tick's states are in (its start is two ticks off).
-        let job = out.iter().find_map(|o| match o {
-            Output::Plan(job) => Some(job),
-            _ => None,
-        });
-        let job = job.expect("window 0 planned at once");
+        let job = planned_job(out).expect("window 0 planned at once");
         assert!(job.start_tick >= 43, "start {}", job.start_tick);
     }
 
@@ -1298,28 +1299,14 @@ mod tests {
                 out.extend(c.step(now, state(id, 40 + u64::from(k), [0, id], &format!("a{id}"))));
             }
             out.extend(c.step(now, Input::Wake));
-            job = job.or_else(|| {
-                out.into_iter().find_map(|o| if let Output::Plan(j) = o { Some(j) } else { None })
-            });
+            job = job.or_else(|| planned_job(out));
         }
         let job = job.expect("two of three robots in after the patience: window 0 is planned");
         assert_eq!(job.robots.len(), 2);
         let start = job.start_tick;
         let paths: Vec<Vec<Pos>> =
             job.robots.iter().map(|r| (0..=4).map(|x| Pos::new(r.pos.x + x, r.pos.y)).collect()).collect();
-        let outcome = Outcome {
-            job,
-            paths: Some(paths),
-            missed_deadline: false,
-            classical: false,
-            qubo_won: false,
-            forced_backbone: false,
-            lacam_run: false,
-            pibt_backbone: false,
-            repairs: 0,
-            invalid_rejected: false,
-            error: None,
-        };
+        let outcome = Outcome { paths: Some(paths), ..Outcome::new(job) };
         let clock = c.clock.expect("the fleet's clock");
         c.step(clock.start_of(start) - TICK / 2, Input::Planned(Box::new(outcome)));
         let next = c.next.expect("the next window");

@@ -69,7 +69,8 @@ pub struct Outcome {
 }
 
 impl Outcome {
-    fn new(job: WindowJob) -> Self {
+    /// The outcome of `job` before anything is planned: no paths, nothing happened.
+    pub(crate) fn new(job: WindowJob) -> Self {
         Outcome {
             job,
             paths: None,
