@@ -79,9 +79,9 @@ impl Urgency {
 /// declared publisher lets Zenoh resolve the key and its matching once instead of on every put.
 ///
 /// A robot's region keys change as it moves, so publishers that are never used again are
-/// undeclared ([`RecentKeys`]). Kept for good, a 50-robot process on the warehouse map held
-/// thousands of them after a few hundred ticks, each a subscriber interest at the router and a
-/// resource in the routing tables that every received sample's key is matched against.
+/// undeclared ([`RecentKeys`]). Kept for good, they would grow with the distance a process's
+/// robots travel (a state and an intent key for every region passed), each declaration a
+/// subscriber interest at the router.
 pub struct Publishers {
     session: zenoh::Session,
     declared: tokio::sync::Mutex<RecentKeys<Publisher<'static>>>,
