@@ -2,7 +2,7 @@
 //! Zenoh session and runs each robot's machine under its own driver task.
 
 use crate::robots::{self, RobotList};
-use crate::{driver, io, machine, stats};
+use crate::{batch, driver, io, machine, stats};
 use clap::Parser;
 use qfleet_common::fleet::FleetName;
 use qfleet_common::grid::{Grid, Pos};
@@ -344,10 +344,10 @@ fn run(args: Args) -> Result<(), String> {
             inboxes.push((impaired, rx));
         }
         let everyone = robots.iter().zip(&inboxes).map(|(r, (impaired, _))| (r.id, impaired.clone())).collect();
-        let shared = io::declare_shared(&session, &keys, regions, time, everyone)
+        let region_hub = io::RegionHub::new(&session, &keys, time, robots.len());
+        let shared = io::declare_shared(&session, &keys, regions, time, everyone, region_hub.listeners())
             .await
             .map_err(|e| format!("cannot subscribe to the coordinator and the peers: {e}"))?;
-        let region_hub = io::RegionHub::new(&session, &keys, time, robots.len());
         let grid = match grid {
             Some(g) => g,
             None => {
@@ -360,6 +360,19 @@ fn run(args: Args) -> Result<(), String> {
         let zid = session.zid().to_string();
         let (stop, stopped) = tokio::sync::watch::channel(false);
         let mut tasks = Vec::with_capacity(robots.len());
+        let outbox = (robots.len() >= io::WHOLE_TRAFFIC_FROM_ROBOTS).then(|| Arc::new(batch::Outbox::default()));
+        // The sender stops after the robots, so their last states go out too.
+        let (robots_done, done) = tokio::sync::oneshot::channel::<()>();
+        let sender = outbox.clone().map(|outbox| {
+            let (publishers, key) = (qfleet_net::payload::Publishers::new(session.clone()), keys.traffic(&zid));
+            let (agent, encoding) = (zid.clone(), args.encoding);
+            tokio::spawn(async move {
+                let shutdown = async move {
+                    let _ = done.await;
+                };
+                outbox.run(&publishers, &key, &agent, encoding, shutdown).await;
+            })
+        });
         for ((robot, files), (impaired, events)) in robots.iter().zip(files).zip(inboxes) {
             let settings = machine::Settings {
                 id: robot.id,
@@ -382,6 +395,7 @@ fn run(args: Args) -> Result<(), String> {
                 encoding: args.encoding,
                 time,
                 area: tokio::sync::Mutex::new(io::AreaSubscriptions::new(region_hub.clone(), robot.id, impaired)),
+                outbox: outbox.clone(),
             };
             let mut stopped = stopped.clone();
             let shutdown = async move {
@@ -398,6 +412,11 @@ fn run(args: Args) -> Result<(), String> {
         let mut stats = Vec::with_capacity(tasks.len());
         for task in tasks {
             stats.push(task.await.map_err(|e| format!("a robot's task failed: {e}"))?);
+        }
+        // The robots' last states are in the outbox by now; its task sends them and ends.
+        drop(robots_done);
+        if let Some(sender) = sender {
+            sender.await.map_err(|e| format!("the batch sender failed: {e}"))?;
         }
         drop(subs);
         drop(shared);

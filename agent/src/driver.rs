@@ -1,6 +1,7 @@
 //! The agent's Zenoh and tokio side: feeds the [`Agent`] machine with what arrives and with
 //! wake-ups, and carries out what it returns (publishing, logging).
 
+use crate::batch::Outbox;
 use crate::io::{AreaSubscriptions, Event};
 use crate::machine::{Agent, Input, Level, Output};
 use qfleet_common::wire::Encoding;
@@ -24,6 +25,8 @@ pub struct Driver {
     pub time: Timebase,
     /// The region subscribers, re-declared on each [`Output::Area`].
     pub area: tokio::sync::Mutex<AreaSubscriptions>,
+    /// In a process of many robots, where states and intents go instead of their own keys.
+    pub outbox: Option<std::sync::Arc<Outbox>>,
 }
 
 impl Driver {
@@ -80,6 +83,9 @@ impl Driver {
         match output {
             Output::State(msg, region) => {
                 self.record(&msg);
+                if let Some(outbox) = &self.outbox {
+                    return outbox.state(msg, region);
+                }
                 let key = region.map_or_else(|| self.keys.state(id), |r| self.keys.state_in(id, r));
                 if let Err(e) = self.publishers.put(&key, &msg, self.encoding, Urgency::State).await {
                     tracing::warn!(robot = id, "state not sent: {e}");
@@ -93,6 +99,9 @@ impl Driver {
                 }
             }
             Output::Intent(msg, region) => {
+                if let Some(outbox) = &self.outbox {
+                    return outbox.intent(msg, region);
+                }
                 let key = region.map_or_else(|| self.keys.intent(id), |r| self.keys.intent_in(id, r));
                 if let Err(e) = self.publishers.put(&key, &msg, self.encoding, Urgency::Intent).await {
                     tracing::warn!(robot = id, "intent not sent: {e}");

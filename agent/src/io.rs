@@ -19,7 +19,9 @@ use crate::machine::Input;
 use qfleet_common::error::Location;
 use qfleet_common::grid::Grid;
 use qfleet_common::mapfile::grid_from_rows;
-use qfleet_common::wire::{FleetStatesMsg, HeartbeatMsg, IntentMsg, MapMsg, PlanMsg, StateMsg, WireMessage};
+use qfleet_common::wire::{
+    FleetStatesMsg, HeartbeatMsg, IntentMsg, MapMsg, PlanMsg, Routed, StateMsg, TrafficMsg, WireMessage,
+};
 use qfleet_net::FleetKeys;
 use qfleet_net::clock::Timebase;
 use qfleet_net::payload::decode_sample;
@@ -102,22 +104,32 @@ fn decode_traffic(s: &Sample, keys: &FleetKeys) -> Input {
     }
 }
 
+/// The robots of a process that listen to each region, shared by its region subscribers and
+/// its batched-traffic subscriber, which dispatch by it.
+pub type RegionListeners = Arc<RwLock<BTreeMap<Region, Listeners>>>;
+
+/// Send `input` to the robots listening to `region`.
+fn to_region(by_region: &RegionListeners, region: Region, at: Duration, input: &Input) {
+    if let Some(listeners) = by_region.read().unwrap_or_else(PoisonError::into_inner).get(&region) {
+        fan_out(listeners, at, input);
+    }
+}
+
 /// One subscriber for a region's states and intents (told apart by their keys), heard by the
-/// robots of the process in `listeners`.
+/// robots of the process that listen to the region.
 async fn region_subscriber(
     session: &Session,
     region: Region,
     keys: &FleetKeys,
     time: Timebase,
-    listeners: Arc<RwLock<Listeners>>,
+    by_region: RegionListeners,
 ) -> zenoh::Result<zenoh::pubsub::Subscriber<()>> {
     let k = keys.clone();
     session
         .declare_subscriber(keys.region_traffic(region))
         .callback(move |s: Sample| {
             let at = time.now();
-            let input = decode_traffic(&s, &k);
-            fan_out(&listeners.read().unwrap_or_else(PoisonError::into_inner), at, &input);
+            to_region(&by_region, region, at, &decode_traffic(&s, &k));
         })
         .await
 }
@@ -128,7 +140,7 @@ async fn whole_subscriber(
     session: &Session,
     keys: &FleetKeys,
     time: Timebase,
-    by_region: Arc<RwLock<BTreeMap<Region, Listeners>>>,
+    by_region: RegionListeners,
 ) -> zenoh::Result<zenoh::pubsub::Subscriber<()>> {
     let k = keys.clone();
     session
@@ -139,6 +151,60 @@ async fn whole_subscriber(
             let by_region = by_region.read().unwrap_or_else(PoisonError::into_inner);
             if let Some(listeners) = by_region.get(&region) {
                 fan_out(listeners, at, &decode_traffic(&s, &k));
+            }
+        })
+        .await
+}
+
+/// The batched traffic of processes of many robots (`traffic/*`), each entry handed on as if
+/// it had come alone on its key: a region's to the robots of `by_region` that listen to it, a
+/// plain-key one to every robot of `everyone`. An entry that names another agent than its
+/// batch is dropped and counted, as is a batch that does not decode or whose key names
+/// another session than its body.
+async fn batched_traffic_subscriber(
+    session: &Session,
+    keys: &FleetKeys,
+    time: Timebase,
+    everyone: Arc<Listeners>,
+    by_region: RegionListeners,
+) -> zenoh::Result<zenoh::pubsub::Subscriber<()>> {
+    let k = keys.clone();
+    session
+        .declare_subscriber(keys.all_traffic())
+        .callback(move |s: Sample| {
+            let at = time.now();
+            let key = s.key_expr().as_str();
+            let traffic = match decode_sample::<TrafficMsg>(&s) {
+                Ok((msg, _)) if k.traffic_agent(key) == Some(msg.agent.as_str()) => msg,
+                Ok((msg, _)) => {
+                    let reason = format!("the batch names agent `{}`, not its key's", msg.agent);
+                    return fan_out(&everyone, at, &Input::Dropped { key: key.to_string(), reason });
+                }
+                Err(e) => {
+                    return fan_out(
+                        &everyone,
+                        at,
+                        &Input::Dropped { key: key.to_string(), reason: e.to_string() },
+                    );
+                }
+            };
+            let route = |region: Option<[u32; 2]>, named: &str, input: Input| {
+                let input = if named == traffic.agent {
+                    input
+                } else {
+                    let reason = format!("an entry names agent `{named}` in a batch of `{}`", traffic.agent);
+                    Input::Dropped { key: key.to_string(), reason }
+                };
+                match region {
+                    Some([rx, ry]) => to_region(&by_region, Region { rx, ry }, at, &input),
+                    None => fan_out(&everyone, at, &input),
+                }
+            };
+            for Routed { region, msg } in &traffic.states {
+                route(*region, &msg.agent, Input::PeerState { msg: msg.clone(), source: None });
+            }
+            for Routed { region, msg } in &traffic.intents {
+                route(*region, &msg.agent, Input::PeerIntent { msg: msg.clone(), source: None });
             }
         })
         .await
@@ -157,22 +223,17 @@ fn leave(listeners: &mut Listeners, robot: u32) -> bool {
     !listeners.is_empty()
 }
 
-/// A declared region subscriber and the robots of the process that listen to it.
-type RegionEntry = (zenoh::pubsub::Subscriber<()>, Arc<RwLock<Listeners>>);
-
 /// From this many robots a process takes every region's traffic on one subscription
-/// ([`RegionHub::new`]).
+/// ([`RegionHub::new`]) and sends its robots' states and intents batched
+/// (`crate::batch::Outbox`).
 pub const WHOLE_TRAFFIC_FROM_ROBOTS: usize = 8;
 
 /// How a [`RegionHub`] subscribes.
 enum Subscribing {
     /// One subscriber per region some robot of the process listens to.
-    PerRegion(BTreeMap<Region, RegionEntry>),
-    /// One subscriber on every region's traffic (declared on first use), dispatched by region.
-    Whole {
-        subscriber: Option<zenoh::pubsub::Subscriber<()>>,
-        by_region: Arc<RwLock<BTreeMap<Region, Listeners>>>,
-    },
+    PerRegion(BTreeMap<Region, zenoh::pubsub::Subscriber<()>>),
+    /// One subscriber on every region's traffic, declared on first use.
+    Whole(Option<zenoh::pubsub::Subscriber<()>>),
 }
 
 /// The region subscriptions of one process, shared by its robots: each sample decoded once,
@@ -190,14 +251,15 @@ pub struct RegionHub {
     session: Session,
     keys: FleetKeys,
     time: Timebase,
-    regions: tokio::sync::Mutex<Subscribing>,
+    by_region: RegionListeners,
+    subscribing: tokio::sync::Mutex<Subscribing>,
 }
 
 impl RegionHub {
     /// The hub of a process that runs `robots` robots.
     pub fn new(session: &Session, keys: &FleetKeys, time: Timebase, robots: usize) -> Arc<Self> {
         let subscribing = if robots >= WHOLE_TRAFFIC_FROM_ROBOTS {
-            Subscribing::Whole { subscriber: None, by_region: Arc::default() }
+            Subscribing::Whole(None)
         } else {
             Subscribing::PerRegion(BTreeMap::new())
         };
@@ -205,54 +267,49 @@ impl RegionHub {
             session: session.clone(),
             keys: keys.clone(),
             time,
-            regions: tokio::sync::Mutex::new(subscribing),
+            by_region: Arc::default(),
+            subscribing: tokio::sync::Mutex::new(subscribing),
         })
     }
 
-    /// Robot `robot` (inbox `tx`) listens to exactly the regions of `area`: new ones are
-    /// joined before old ones are left, so a robot moving on hears its neighbourhood
-    /// throughout; a region no robot listens to any more is undeclared.
-    async fn set(&self, robot: u32, tx: &UnboundedSender<Event>, area: &[Region]) -> zenoh::Result<()> {
-        let mut regions = self.regions.lock().await;
-        match &mut *regions {
-            Subscribing::PerRegion(regions) => self.set_per_region(regions, robot, tx, area).await,
-            Subscribing::Whole { subscriber, by_region } => {
-                if subscriber.is_none() {
-                    *subscriber = Some(
-                        whole_subscriber(&self.session, &self.keys, self.time, by_region.clone()).await?,
-                    );
-                }
-                let mut by_region = by_region.write().unwrap_or_else(PoisonError::into_inner);
-                for &region in area {
-                    join(by_region.entry(region).or_default(), robot, tx);
-                }
-                by_region.retain(|region, listeners| area.contains(region) || leave(listeners, robot));
-                Ok(())
-            }
-        }
+    /// Which robots listen to which region (what batched traffic is dispatched by).
+    pub fn listeners(&self) -> RegionListeners {
+        self.by_region.clone()
     }
 
-    async fn set_per_region(
-        &self,
-        regions: &mut BTreeMap<Region, RegionEntry>,
-        robot: u32,
-        tx: &UnboundedSender<Event>,
-        area: &[Region],
-    ) -> zenoh::Result<()> {
-        for &region in area {
-            if let Some((_, listeners)) = regions.get(&region) {
-                join(&mut listeners.write().unwrap_or_else(PoisonError::into_inner), robot, tx);
-                continue;
+    /// Robot `robot` (inbox `tx`) listens to exactly the regions of `area`: new ones are
+    /// subscribed and joined before old ones are left, so a robot moving on hears its
+    /// neighbourhood throughout; a region no robot listens to any more is undeclared.
+    async fn set(&self, robot: u32, tx: &UnboundedSender<Event>, area: &[Region]) -> zenoh::Result<()> {
+        let mut subscribing = self.subscribing.lock().await;
+        match &mut *subscribing {
+            Subscribing::PerRegion(subscribers) => {
+                for &region in area {
+                    if let std::collections::btree_map::Entry::Vacant(entry) = subscribers.entry(region) {
+                        let by_region = self.by_region.clone();
+                        entry.insert(
+                            region_subscriber(&self.session, region, &self.keys, self.time, by_region)
+                                .await?,
+                        );
+                    }
+                }
             }
-            let listeners = Arc::new(RwLock::new(vec![(robot, tx.clone())]));
-            let sub =
-                region_subscriber(&self.session, region, &self.keys, self.time, listeners.clone()).await?;
-            regions.insert(region, (sub, listeners));
+            Subscribing::Whole(subscriber) => {
+                if subscriber.is_none() {
+                    let by_region = self.by_region.clone();
+                    *subscriber =
+                        Some(whole_subscriber(&self.session, &self.keys, self.time, by_region).await?);
+                }
+            }
         }
-        regions.retain(|region, (_, listeners)| {
-            area.contains(region)
-                || leave(&mut listeners.write().unwrap_or_else(PoisonError::into_inner), robot)
-        });
+        let mut by_region = self.by_region.write().unwrap_or_else(PoisonError::into_inner);
+        for &region in area {
+            join(by_region.entry(region).or_default(), robot, tx);
+        }
+        by_region.retain(|region, listeners| area.contains(region) || leave(listeners, robot));
+        if let Subscribing::PerRegion(subscribers) = &mut *subscribing {
+            subscribers.retain(|region, _| by_region.contains_key(region));
+        }
         Ok(())
     }
 
@@ -260,13 +317,12 @@ impl RegionHub {
     /// hub holds for them.
     #[cfg(test)]
     async fn listened(&self) -> (Vec<Region>, usize) {
-        match &*self.regions.lock().await {
-            Subscribing::PerRegion(regions) => (regions.keys().copied().collect(), regions.len()),
-            Subscribing::Whole { subscriber, by_region } => {
-                let by_region = by_region.read().unwrap_or_else(PoisonError::into_inner);
-                (by_region.keys().copied().collect(), usize::from(subscriber.is_some()))
-            }
-        }
+        let regions = self.by_region.read().unwrap_or_else(PoisonError::into_inner).keys().copied().collect();
+        let subscribers = match &*self.subscribing.lock().await {
+            Subscribing::PerRegion(subscribers) => subscribers.len(),
+            Subscribing::Whole(subscriber) => usize::from(subscriber.is_some()),
+        };
+        (regions, subscribers)
     }
 }
 
@@ -311,16 +367,19 @@ pub async fn declare(
 /// on; without, every state and intent key), and the coordinator's and robots' liveliness
 /// tokens (a robot is not told of its own). Each sample is decoded once and sent to each
 /// robot's machine through its own channel; the relay carries the whole fleet's states, and a
-/// process may host hundreds of robots.
+/// process may host hundreds of robots. The batched traffic of processes of many robots is
+/// heard here too, each entry by the robots its key would have reached (`by_region`, the
+/// process's [`RegionHub::listeners`], for region keys).
 pub async fn declare_shared(
     session: &Session,
     keys: &FleetKeys,
     regions: RegionGrid,
     time: Timebase,
     robots: Listeners,
+    by_region: RegionListeners,
 ) -> zenoh::Result<Vec<zenoh::pubsub::Subscriber<()>>> {
     let robots = Arc::new(robots);
-    let mut subs = Vec::new();
+    let mut subs = vec![batched_traffic_subscriber(session, keys, time, robots.clone(), by_region).await?];
     let heartbeat = |msg| Input::Heartbeat { msg, source: None };
     subs.push(
         shared_subscriber::<HeartbeatMsg>(
@@ -504,6 +563,47 @@ mod tests {
         assert_eq!(heard(&mut b_rx).await, [8]);
         let _ = session.close().await;
         subscribers
+    }
+
+    /// A batch's entries reach the robots their keys would have: a region's its listeners, a
+    /// plain-key one every robot, and an entry naming another agent than its batch none.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn batched_traffic_is_heard_as_if_each_entry_came_on_its_key() {
+        let args = ZenohArgs { listen: vec!["tcp/127.0.0.1:0".into()], ..ZenohArgs::default() };
+        let session = qfleet_net::config::open(&args, Role::Coordinator).await.unwrap();
+        let (keys, time) = (FleetKeys::new("batch-test"), Timebase::new());
+        let hub = RegionHub::new(&session, &keys, time, WHOLE_TRAFFIC_FROM_ROBOTS);
+        let (a_tx, mut a_rx) = tokio::sync::mpsc::unbounded_channel();
+        let (b_tx, mut b_rx) = tokio::sync::mpsc::unbounded_channel();
+        let everyone = Arc::new(vec![(1, a_tx.clone()), (2, b_tx.clone())]);
+        let _sub =
+            batched_traffic_subscriber(&session, &keys, time, everyone, hub.listeners()).await.unwrap();
+        let (r1, r2) = (Region { rx: 0, ry: 0 }, Region { rx: 1, ry: 0 });
+        AreaSubscriptions::new(hub.clone(), 1, a_tx).set(&[r1, r2]).await.unwrap();
+        AreaSubscriptions::new(hub.clone(), 2, b_tx).set(&[r2]).await.unwrap();
+        let named = |robot: u32, agent: &str| StateMsg { agent: agent.into(), ..state(robot) };
+        let entry = |robot, region: Option<Region>, agent| Routed {
+            region: region.map(|r| [r.rx, r.ry]),
+            msg: named(robot, agent),
+        };
+        let batch = TrafficMsg {
+            v: WIRE_VERSION,
+            agent: "z1".into(),
+            states: vec![
+                entry(7, Some(r1), "z1"),
+                entry(8, Some(r2), "z1"),
+                entry(9, None, "z1"),
+                entry(6, None, "z2"),
+            ],
+            intents: Vec::new(),
+        };
+        qfleet_net::payload::put(&session, &keys.traffic("z1"), &batch, Encoding::Bincode).await.unwrap();
+        assert_eq!(heard(&mut a_rx).await, [7, 8, 9]);
+        assert_eq!(heard(&mut b_rx).await, [8, 9]);
+        // A batch on another session's key is dropped whole.
+        qfleet_net::payload::put(&session, &keys.traffic("z2"), &batch, Encoding::Bincode).await.unwrap();
+        assert_eq!(heard(&mut a_rx).await, Vec::<u32>::new());
+        let _ = session.close().await;
     }
 
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -9,6 +9,7 @@
 //! liveliness token, map query) and [`driver`] (the event loop that feeds the machine);
 //! [`cli`] is the command line, [`robots`] the `--robots` list and per-robot output paths.
 
+pub mod batch;
 pub mod cli;
 pub mod driver;
 pub mod fallback;

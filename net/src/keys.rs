@@ -182,6 +182,23 @@ impl FleetKeys {
         (!zid.is_empty() && !zid.contains('/')).then_some((id.parse().ok()?, zid))
     }
 
+    /// `traffic/{zid}`: the batched states and intents of the agent process of session `zid`
+    /// (one of many robots; see `qfleet_common::wire::TrafficMsg`).
+    pub fn traffic(&self, zid: &str) -> String {
+        format!("{}/traffic/{zid}", self.prefix)
+    }
+
+    /// `traffic/*`: every process's batched traffic.
+    pub fn all_traffic(&self) -> String {
+        format!("{}/traffic/*", self.prefix)
+    }
+
+    /// The session id a [`Self::traffic`] key names, if `key` is one.
+    pub fn traffic_agent<'a>(&self, key: &'a str) -> Option<&'a str> {
+        let zid = key.strip_prefix(&self.prefix)?.strip_prefix("/traffic/")?;
+        (!zid.is_empty() && !zid.contains('/')).then_some(zid)
+    }
+
     /// Queryable `map`: the fleet's grid.
     pub fn map(&self) -> String {
         format!("{}/map", self.prefix)
@@ -221,6 +238,11 @@ mod tests {
         assert_eq!(k.robot_id("qfleet/demo/robot/x/intent"), None);
         assert_eq!(k.robot_id("qfleet/other/robot/1/state"), None);
         assert_eq!(k.robot_id("qfleet/demo/coordinator/heartbeat"), None);
+        assert_eq!(k.traffic("ab12"), "qfleet/demo/traffic/ab12");
+        assert_eq!(k.traffic_agent(&k.traffic("ab12")), Some("ab12"));
+        for other in ["qfleet/demo/traffic/", "qfleet/demo/traffic/a/b", "qfleet/other/traffic/ab12"] {
+            assert_eq!(k.traffic_agent(other), None, "{other}");
+        }
     }
 
     #[test]

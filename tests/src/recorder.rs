@@ -5,7 +5,9 @@
 //! coordinator) and connects to the coordinator's endpoint, retrying across restarts.
 
 use crate::trace::TraceEvent;
-use qfleet_common::wire::{self, Encoding, HeartbeatMsg, IntentMsg, PlanMsg, StateMsg, WireMessage};
+use qfleet_common::wire::{
+    self, Encoding, HeartbeatMsg, IntentMsg, PlanMsg, StateMsg, TrafficMsg, WireMessage,
+};
 use qfleet_net::config::build_config;
 use qfleet_net::{Role, ZenohArgs};
 use std::path::Path;
@@ -54,7 +56,7 @@ impl Recorder {
                     Encoding::Bincode
                 };
                 let rest = key.strip_prefix(&prefix).unwrap_or(key);
-                if let Some(event) = decode(rest, key, &sample.payload().to_bytes(), encoding) {
+                for event in decode(rest, key, &sample.payload().to_bytes(), encoding) {
                     // The run loop may be gone while the session shuts down.
                     let _ = events.send((at, event));
                 }
@@ -73,9 +75,10 @@ impl Recorder {
 }
 
 /// Decodes one message by the last part of its key (`robot/{id}/state[/{region}]`,
-/// `coordinator/heartbeat`, ...); keys the trace does not record give `None`, undecodable
-/// payloads a `Malformed` event.
-pub fn decode(rest: &str, key: &str, bytes: &[u8], encoding: Encoding) -> Option<TraceEvent> {
+/// `coordinator/heartbeat`, ...): a process's batch (`traffic/{zid}`) gives each of its states
+/// and intents, keys the trace does not record nothing, undecodable payloads a `Malformed`
+/// event.
+pub fn decode(rest: &str, key: &str, bytes: &[u8], encoding: Encoding) -> Vec<TraceEvent> {
     fn parse<T: WireMessage>(
         bytes: &[u8],
         encoding: Encoding,
@@ -95,9 +98,16 @@ pub fn decode(rest: &str, key: &str, bytes: &[u8], encoding: Encoding) -> Option
             parse::<IntentMsg>(bytes, encoding, TraceEvent::Intent)
         }
         ["coordinator", "heartbeat"] => parse::<HeartbeatMsg>(bytes, encoding, TraceEvent::Heartbeat),
-        _ => return None,
+        ["traffic", _] => match wire::decode::<TrafficMsg>(bytes, encoding) {
+            Ok(batch) => {
+                let states = batch.states.into_iter().map(|s| TraceEvent::State(s.msg));
+                return states.chain(batch.intents.into_iter().map(|i| TraceEvent::Intent(i.msg))).collect();
+            }
+            Err(e) => Err(e.to_string()),
+        },
+        _ => return Vec::new(),
     };
-    Some(decoded.unwrap_or_else(|reason| TraceEvent::Malformed { key: key.to_string(), reason }))
+    vec![decoded.unwrap_or_else(|reason| TraceEvent::Malformed { key: key.to_string(), reason })]
 }
 
 #[cfg(test)]
@@ -120,8 +130,8 @@ mod tests {
         };
         for enc in [Encoding::Bincode, Encoding::Json] {
             let bytes = wire::encode(&state, enc);
-            assert_eq!(decode("robot/1/state", "k", &bytes, enc), Some(TraceEvent::State(state.clone())));
-            assert_eq!(decode("robot/1/state/0_2", "k", &bytes, enc), Some(TraceEvent::State(state.clone())));
+            assert_eq!(decode("robot/1/state", "k", &bytes, enc), [TraceEvent::State(state.clone())]);
+            assert_eq!(decode("robot/1/state/0_2", "k", &bytes, enc), [TraceEvent::State(state.clone())]);
         }
         let intent = IntentMsg {
             v: WIRE_VERSION,
@@ -133,17 +143,33 @@ mod tests {
         };
         let bytes = wire::encode(&intent, Encoding::Bincode);
         for key in ["robot/1/intent", "robot/1/intent/0_0"] {
-            assert_eq!(decode(key, "k", &bytes, Encoding::Bincode), Some(TraceEvent::Intent(intent.clone())));
+            assert_eq!(decode(key, "k", &bytes, Encoding::Bincode), [TraceEvent::Intent(intent.clone())]);
         }
         let got = decode("robot/1/state", "qfleet/f/robot/1/state", b"\xff\x00", Encoding::Bincode);
-        assert!(matches!(got, Some(TraceEvent::Malformed { key, .. }) if key == "qfleet/f/robot/1/state"));
-        assert_eq!(decode("alive/robot/1/ab", "k", b"", Encoding::Bincode), None);
+        assert!(
+            matches!(got.as_slice(), [TraceEvent::Malformed { key, .. }] if key == "qfleet/f/robot/1/state")
+        );
+        assert_eq!(decode("alive/robot/1/ab", "k", b"", Encoding::Bincode), []);
         let hb = HeartbeatMsg { v: WIRE_VERSION, tick: 3, epoch: 1, robots: 4, coordinator: String::new() };
         let bytes = wire::encode(&hb, Encoding::Bincode);
         assert_eq!(
             decode("coordinator/heartbeat", "k", &bytes, Encoding::Bincode),
-            Some(TraceEvent::Heartbeat(hb))
+            [TraceEvent::Heartbeat(hb)]
         );
+        let batch = TrafficMsg {
+            v: WIRE_VERSION,
+            agent: "a".into(),
+            states: vec![wire::Routed { region: Some([0, 2]), msg: state.clone() }],
+            intents: vec![wire::Routed { region: None, msg: intent.clone() }],
+        };
+        let bytes = wire::encode(&batch, Encoding::Bincode);
+        assert_eq!(
+            decode("traffic/a", "k", &bytes, Encoding::Bincode),
+            [TraceEvent::State(state), TraceEvent::Intent(intent)],
+            "a batch gives each of its messages"
+        );
+        let got = decode("traffic/a", "k", b"\xff", Encoding::Bincode);
+        assert!(matches!(got.as_slice(), [TraceEvent::Malformed { .. }]), "{got:?}");
     }
 
     #[test]

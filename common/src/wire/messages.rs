@@ -121,6 +121,32 @@ pub struct FleetStatesMsg {
     pub states: Vec<StateMsg>,
 }
 
+/// `traffic/{zid}`: the states and intents that the robots of one agent process (Zenoh
+/// session `zid`) sent within a few milliseconds of each other, in one message. A process that
+/// runs many robots sends these instead of one message per robot and key: every receiver pays
+/// Zenoh's per-message cost once per process instead of once per robot (450 robots in nine
+/// processes made about 5 000 deliveries a tick, most of the machine). Each entry keeps the
+/// region key it stands for, so a receiver hands it to the robots that listen to that region
+/// (`None`: the plain key, every robot), and is trusted, or not, as if it came on that key.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+pub struct TrafficMsg {
+    pub v: u32,
+    /// The sending agent's Zenoh session id; every entry names it as its `agent`.
+    pub agent: String,
+    #[serde(default)]
+    pub states: Vec<Routed<StateMsg>>,
+    #[serde(default)]
+    pub intents: Vec<Routed<IntentMsg>>,
+}
+
+/// One message of a [`TrafficMsg`] and the region key it would have gone on alone.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+pub struct Routed<T> {
+    /// `[rx, ry]` of the region key, `None` for the plain key.
+    pub region: Option<[u32; 2]>,
+    pub msg: T,
+}
+
 /// The reply of the `map` queryable: the grid as MovingAI rows (`.` free, `@` blocked).
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct MapMsg {
@@ -147,6 +173,7 @@ wire_message!(IntentMsg, "intent");
 wire_message!(HeartbeatMsg, "heartbeat");
 wire_message!(FleetStatesMsg, "fleet-states");
 wire_message!(MapMsg, "map");
+wire_message!(TrafficMsg, "traffic");
 
 /// A grid position as the wire's `[x, y]`.
 pub fn to_wire_pos(p: Pos) -> [u32; 2] {

@@ -2,7 +2,9 @@
 //! files in the repo's `schemas/` folder (for clients in other languages) cannot drift from
 //! what the fleet sends: a test regenerates them and compares.
 
-use super::messages::{FleetStatesMsg, HeartbeatMsg, IntentMsg, MapMsg, PlanMsg, StateMsg, WireMessage};
+use super::messages::{
+    FleetStatesMsg, HeartbeatMsg, IntentMsg, MapMsg, PlanMsg, StateMsg, TrafficMsg, WireMessage,
+};
 use serde_json::Value;
 
 /// `(file name, schema)` for every message, e.g. `("state.schema.json", {...})`.
@@ -14,6 +16,7 @@ pub fn all() -> Vec<(String, Value)> {
         of::<HeartbeatMsg>("coordinator/heartbeat"),
         of::<FleetStatesMsg>("coordinator/states"),
         of::<MapMsg>("map (queryable reply)"),
+        of::<TrafficMsg>("traffic/{zid} (the states and intents of a process of many robots)"),
     ]
 }
 

@@ -9,7 +9,9 @@
 
 use super::machine::Input;
 use qfleet_common::grid::Grid;
-use qfleet_common::wire::{self, Encoding, IntentMsg, MapMsg, StateMsg, WIRE_VERSION, WireMessage};
+use qfleet_common::wire::{
+    self, Encoding, IntentMsg, MapMsg, Routed, StateMsg, TrafficMsg, WIRE_VERSION, WireMessage,
+};
 use qfleet_net::FleetKeys;
 use qfleet_net::clock::Timebase;
 use qfleet_net::payload::{decode_sample, wire_encoding, zenoh_encoding};
@@ -25,6 +27,7 @@ pub type Event = (Duration, Input);
 pub struct Subscriptions {
     _states: zenoh::pubsub::Subscriber<()>,
     _intents: zenoh::pubsub::Subscriber<()>,
+    _traffic: zenoh::pubsub::Subscriber<()>,
     _tokens: zenoh::pubsub::Subscriber<()>,
     _alive: zenoh::liveliness::LivelinessToken,
     _map: tokio::task::JoinHandle<()>,
@@ -76,6 +79,7 @@ pub async fn declare(
             let _ = tx.send((time.now(), input));
         })
         .await?;
+    let traffic = batched_traffic(session, keys, time, events.clone()).await?;
     let tx = events;
     let k = keys.clone();
     let tokens = session
@@ -92,7 +96,64 @@ pub async fn declare(
     let zid = session.zid().to_string();
     let alive = session.liveliness().declare_token(keys.coordinator_alive(&zid)).await?;
     let map = serve_map(session, keys, grid).await?;
-    Ok(Subscriptions { _states: states, _intents: intents, _tokens: tokens, _alive: alive, _map: map })
+    Ok(Subscriptions {
+        _states: states,
+        _intents: intents,
+        _traffic: traffic,
+        _tokens: tokens,
+        _alive: alive,
+        _map: map,
+    })
+}
+
+/// The batched states and intents of processes of many robots (`traffic/*`), each entry an
+/// input as if it had come on its own key. A batch that does not decode, or whose key names
+/// another session than its body, and an entry that names another agent than its batch are
+/// dropped and counted.
+async fn batched_traffic(
+    session: &Session,
+    keys: &FleetKeys,
+    time: Timebase,
+    tx: UnboundedSender<Event>,
+) -> zenoh::Result<zenoh::pubsub::Subscriber<()>> {
+    let k = keys.clone();
+    session
+        .declare_subscriber(keys.all_traffic())
+        .callback(move |sample: Sample| {
+            let (at, key) = (time.now(), sample.key_expr().to_string());
+            let dropped = |reason: String| Input::Dropped { key: key.clone(), reason };
+            let (traffic, encoding) = match decode_sample::<TrafficMsg>(&sample) {
+                Ok((msg, enc)) if k.traffic_agent(&key) == Some(msg.agent.as_str()) => (msg, enc),
+                Ok((msg, _)) => {
+                    let _ = tx
+                        .send((at, dropped(format!("the batch names agent `{}`, not its key's", msg.agent))));
+                    return;
+                }
+                Err(e) => {
+                    let _ = tx.send((at, dropped(e.to_string())));
+                    return;
+                }
+            };
+            let named = |agent: &str| {
+                (agent != traffic.agent).then(|| {
+                    dropped(format!("an entry names agent `{agent}` in a batch of `{}`", traffic.agent))
+                })
+            };
+            for Routed { msg, .. } in traffic.states.iter() {
+                let input = named(&msg.agent).unwrap_or_else(|| Input::State {
+                    msg: msg.clone(),
+                    encoding,
+                    source: None,
+                });
+                let _ = tx.send((at, input));
+            }
+            for Routed { msg, .. } in traffic.intents.iter() {
+                let input =
+                    named(&msg.agent).unwrap_or_else(|| Input::Intent { msg: msg.clone(), source: None });
+                let _ = tx.send((at, input));
+            }
+        })
+        .await
 }
 
 /// Answer `map` queries with the grid: JSON when the query asks for it (`?encoding=json`, or a
