@@ -11,7 +11,9 @@ use std::collections::BTreeMap;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use qfleet_common::wire::{self, Encoding, HeartbeatMsg, Mode, PlanMsg, StateMsg, WIRE_VERSION};
+use qfleet_common::wire::{
+    self, Encoding, HeartbeatMsg, Mode, PlanMsg, Routed, StateMsg, TrafficMsg, WIRE_VERSION,
+};
 use qfleet_net::config::build_config;
 use qfleet_net::{FleetKeys, Role, ZenohArgs};
 use serde::Serialize;
@@ -83,6 +85,8 @@ impl Stranger {
         };
         self.put(&self.keys.heartbeat(), &heartbeat);
         let robots: Vec<(u32, [u32; 2])> = cells.iter().map(|(&id, &pos)| (id, pos)).collect();
+        let mut batch =
+            TrafficMsg { v: WIRE_VERSION, agent: me.clone(), states: Vec::new(), intents: Vec::new() };
         for (i, &(id, pos)) in robots.iter().enumerate() {
             let (_, target) = robots[(i + 1) % robots.len()];
             let plan = PlanMsg {
@@ -107,7 +111,10 @@ impl Stranger {
                 intent_start: None,
             };
             self.put(&self.keys.state(id), &state);
+            batch.states.push(Routed { region: None, msg: state });
         }
+        // The same states again, batched as a process of many robots sends them.
+        self.put(&self.keys.traffic(&me), &batch);
     }
 
     fn put<M: wire::WireMessage>(&mut self, key: &str, message: &M) {

@@ -75,7 +75,8 @@ fn twelve_robots_in_three_processes_ride_out_a_coordinator_restart() {
 }
 
 /// Processes of [`WHOLE_TRAFFIC_FROM_ROBOTS`] robots, which take every region's traffic on one
-/// subscriber and dispatch it themselves, the restarted one too.
+/// subscriber and dispatch it themselves and send their robots' states and intents batched,
+/// the restarted one too.
 #[test]
 fn restarting_one_robot_restarts_its_whole_process() {
     let k = qfleet_agent::io::WHOLE_TRAFFIC_FROM_ROBOTS;
