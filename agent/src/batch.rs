@@ -116,20 +116,9 @@ impl Outbox {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use qfleet_common::wire::Mode;
 
     fn state(robot: u32) -> StateMsg {
-        StateMsg {
-            v: WIRE_VERSION,
-            robot,
-            tick: 3,
-            pos: [1, 2],
-            goal: [4, 5],
-            mode: Mode::Centralized,
-            plan_window: None,
-            agent: "a1".into(),
-            intent_start: None,
-        }
+        StateMsg { agent: "a1".into(), ..crate::io::tests::state(robot) }
     }
 
     #[test]

@@ -489,13 +489,14 @@ pub async fn fetch_map(session: &Session, keys: &FleetKeys, give_up: Duration) -
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use qfleet_common::wire::{Encoding, Mode, WIRE_VERSION};
     use qfleet_net::{Role, ZenohArgs};
     use tokio::sync::mpsc::UnboundedReceiver;
 
-    fn state(robot: u32) -> StateMsg {
+    /// A state of `robot` at tick 0 on cell (0, 0), naming no agent.
+    pub(crate) fn state(robot: u32) -> StateMsg {
         StateMsg {
             v: WIRE_VERSION,
             robot,
