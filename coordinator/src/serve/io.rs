@@ -107,9 +107,7 @@ pub async fn declare(
 }
 
 /// The batched states and intents of processes of many robots (`traffic/*`), each entry an
-/// input as if it had come on its own key. A batch that does not decode, or whose key names
-/// another session than its body, and an entry that names another agent than its batch are
-/// dropped and counted.
+/// input as if it had come on its own key ([`traffic_inputs`]).
 async fn batched_traffic(
     session: &Session,
     keys: &FleetKeys,
@@ -120,40 +118,42 @@ async fn batched_traffic(
     session
         .declare_subscriber(keys.all_traffic())
         .callback(move |sample: Sample| {
-            let (at, key) = (time.now(), sample.key_expr().to_string());
-            let dropped = |reason: String| Input::Dropped { key: key.clone(), reason };
-            let (traffic, encoding) = match decode_sample::<TrafficMsg>(&sample) {
-                Ok((msg, enc)) if k.traffic_agent(&key) == Some(msg.agent.as_str()) => (msg, enc),
-                Ok((msg, _)) => {
-                    let _ = tx
-                        .send((at, dropped(format!("the batch names agent `{}`, not its key's", msg.agent))));
-                    return;
-                }
-                Err(e) => {
-                    let _ = tx.send((at, dropped(e.to_string())));
-                    return;
-                }
-            };
-            let named = |agent: &str| {
-                (agent != traffic.agent).then(|| {
-                    dropped(format!("an entry names agent `{agent}` in a batch of `{}`", traffic.agent))
-                })
-            };
-            for Routed { msg, .. } in traffic.states.iter() {
-                let input = named(&msg.agent).unwrap_or_else(|| Input::State {
-                    msg: msg.clone(),
-                    encoding,
-                    source: None,
-                });
-                let _ = tx.send((at, input));
-            }
-            for Routed { msg, .. } in traffic.intents.iter() {
-                let input =
-                    named(&msg.agent).unwrap_or_else(|| Input::Intent { msg: msg.clone(), source: None });
+            let at = time.now();
+            let decoded = decode_sample::<TrafficMsg>(&sample).map_err(|e| e.to_string());
+            for input in traffic_inputs(&k, sample.key_expr().as_str(), decoded) {
                 let _ = tx.send((at, input));
             }
         })
         .await
+}
+
+/// A batch received on `key` as the machine's inputs: a state or intent per entry. A batch
+/// that did not decode, or whose key names another session than its body, is one
+/// [`Input::Dropped`]; so is each entry that names another agent than its batch.
+fn traffic_inputs(
+    keys: &FleetKeys,
+    key: &str,
+    decoded: Result<(TrafficMsg, Encoding), String>,
+) -> Vec<Input> {
+    let dropped = |reason: String| Input::Dropped { key: key.to_string(), reason };
+    let (traffic, encoding) = match decoded {
+        Ok((msg, enc)) if keys.traffic_agent(key) == Some(msg.agent.as_str()) => (msg, enc),
+        Ok((msg, _)) => {
+            return vec![dropped(format!("the batch names agent `{}`, not its key's", msg.agent))];
+        }
+        Err(reason) => return vec![dropped(reason)],
+    };
+    let named = |agent: &str| {
+        (agent != traffic.agent)
+            .then(|| dropped(format!("an entry names agent `{agent}` in a batch of `{}`", traffic.agent)))
+    };
+    let states = traffic.states.iter().map(|Routed { msg, .. }| {
+        named(&msg.agent).unwrap_or_else(|| Input::State { msg: msg.clone(), encoding, source: None })
+    });
+    let intents = traffic.intents.iter().map(|Routed { msg, .. }| {
+        named(&msg.agent).unwrap_or_else(|| Input::Intent { msg: msg.clone(), source: None })
+    });
+    states.chain(intents).collect()
 }
 
 /// Answer `map` queries with the grid: JSON when the query asks for it (`?encoding=json`, or a
@@ -178,4 +178,60 @@ async fn serve_map(
             }
         }
     }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use qfleet_common::wire::Mode;
+
+    fn state(robot: u32, agent: &str) -> Routed<StateMsg> {
+        let msg = StateMsg {
+            v: WIRE_VERSION,
+            robot,
+            tick: 1,
+            pos: [0, 0],
+            goal: [1, 1],
+            mode: Mode::Centralized,
+            plan_window: None,
+            agent: agent.into(),
+            intent_start: None,
+        };
+        Routed { region: Some([0, 0]), msg }
+    }
+
+    #[test]
+    fn a_batch_is_its_entries_and_what_does_not_add_up_is_dropped() {
+        let keys = FleetKeys::new("f");
+        let intent = IntentMsg {
+            v: WIRE_VERSION,
+            robot: 3,
+            start_tick: 1,
+            path: vec![[0, 0]],
+            agent: "z1".into(),
+            priority: 1,
+        };
+        let batch = TrafficMsg {
+            v: WIRE_VERSION,
+            agent: "z1".into(),
+            states: vec![state(1, "z1"), state(2, "z2")],
+            intents: vec![Routed { region: None, msg: intent }],
+        };
+        let inputs = traffic_inputs(&keys, &keys.traffic("z1"), Ok((batch.clone(), Encoding::Json)));
+        assert!(
+            matches!(inputs.as_slice(), [
+                Input::State { msg, encoding: Encoding::Json, .. },
+                Input::Dropped { reason, .. },
+                Input::Intent { msg: intent, .. },
+            ] if msg.robot == 1 && reason.contains("`z2`") && intent.robot == 3),
+            "{inputs:?}"
+        );
+        let on_another_key = traffic_inputs(&keys, &keys.traffic("z9"), Ok((batch, Encoding::Bincode)));
+        assert!(matches!(on_another_key.as_slice(), [Input::Dropped { .. }]), "{on_another_key:?}");
+        let garbage = traffic_inputs(&keys, &keys.traffic("z1"), Err("bad bytes".into()));
+        assert!(
+            matches!(garbage.as_slice(), [Input::Dropped { reason, .. }] if reason == "bad bytes"),
+            "{garbage:?}"
+        );
+    }
 }
