@@ -118,8 +118,13 @@ impl Publishers {
     }
 }
 
-/// Puts between two sweeps of [`RecentKeys`], at least.
-const MIN_SWEEP_PUTS: u64 = 256;
+/// Puts between two sweeps of [`RecentKeys`], at least. Small, because every declared
+/// publisher is an interest at the router, and the router checks each subscriber that any
+/// session declares (a robot's area moving on by a region) against every interest of every
+/// session. At 256 a one-robot agent, which puts once or twice a tick, kept the publishers of
+/// the regions of its last hundred ticks or more, and those checks were about a tenth of the
+/// router's CPU in a 100-process run.
+const MIN_SWEEP_PUTS: u64 = 16;
 
 /// Values by key, each dropped once a whole sweep interval passed without its key being used.
 /// A sweep comes every `max(MIN_SWEEP_PUTS, 2 * len)` uses, so a key used once a tick stays,
