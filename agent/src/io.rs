@@ -174,37 +174,31 @@ async fn batched_traffic_subscriber(
         .callback(move |s: Sample| {
             let at = time.now();
             let key = s.key_expr().as_str();
+            let dropped = |reason: String| Input::Dropped { key: key.to_string(), reason };
             let traffic = match decode_sample::<TrafficMsg>(&s) {
-                Ok((msg, _)) if k.traffic_agent(key) == Some(msg.agent.as_str()) => msg,
-                Ok((msg, _)) => {
-                    let reason = format!("the batch names agent `{}`, not its key's", msg.agent);
-                    return fan_out(&everyone, at, &Input::Dropped { key: key.to_string(), reason });
-                }
-                Err(e) => {
-                    return fan_out(
-                        &everyone,
-                        at,
-                        &Input::Dropped { key: key.to_string(), reason: e.to_string() },
-                    );
-                }
+                Ok((msg, _)) => match msg.refusal(k.traffic_agent(key)) {
+                    None => msg,
+                    Some(reason) => return fan_out(&everyone, at, &dropped(reason)),
+                },
+                Err(e) => return fan_out(&everyone, at, &dropped(e.to_string())),
             };
-            let route = |region: Option<[u32; 2]>, named: &str, input: Input| {
-                let input = if named == traffic.agent {
-                    input
-                } else {
-                    let reason = format!("an entry names agent `{named}` in a batch of `{}`", traffic.agent);
-                    Input::Dropped { key: key.to_string(), reason }
-                };
-                match region {
-                    Some([rx, ry]) => to_region(&by_region, Region { rx, ry }, at, &input),
-                    None => fan_out(&everyone, at, &input),
-                }
+            let route = |region: Option<[u32; 2]>, input: &Input| match region {
+                Some([rx, ry]) => to_region(&by_region, Region { rx, ry }, at, input),
+                None => fan_out(&everyone, at, input),
             };
             for Routed { region, msg } in &traffic.states {
-                route(*region, &msg.agent, Input::PeerState { msg: msg.clone(), source: None });
+                let input = match traffic.entry_refusal(&msg.agent) {
+                    None => Input::PeerState { msg: msg.clone(), source: None },
+                    Some(reason) => dropped(reason),
+                };
+                route(*region, &input);
             }
             for Routed { region, msg } in &traffic.intents {
-                route(*region, &msg.agent, Input::PeerIntent { msg: msg.clone(), source: None });
+                let input = match traffic.entry_refusal(&msg.agent) {
+                    None => Input::PeerIntent { msg: msg.clone(), source: None },
+                    Some(reason) => dropped(reason),
+                };
+                route(*region, &input);
             }
         })
         .await

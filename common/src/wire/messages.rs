@@ -139,6 +139,22 @@ pub struct TrafficMsg {
     pub intents: Vec<Routed<IntentMsg>>,
 }
 
+impl TrafficMsg {
+    /// Why this batch, received on a key naming session `keyed`, is dropped whole, if it is:
+    /// its body names another agent than its key.
+    pub fn refusal(&self, keyed: Option<&str>) -> Option<String> {
+        (keyed != Some(self.agent.as_str()))
+            .then(|| format!("the batch names agent `{}`, not its key's", self.agent))
+    }
+
+    /// Why an entry naming agent `named` is dropped from this batch, if it is: every entry
+    /// names the batch's own agent.
+    pub fn entry_refusal(&self, named: &str) -> Option<String> {
+        (named != self.agent)
+            .then(|| format!("an entry names agent `{named}` in a batch of `{}`", self.agent))
+    }
+}
+
 /// One message of a [`TrafficMsg`] and the region key it would have gone on alone.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Routed<T> {

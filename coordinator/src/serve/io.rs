@@ -137,21 +137,19 @@ fn traffic_inputs(
 ) -> Vec<Input> {
     let dropped = |reason: String| Input::Dropped { key: key.to_string(), reason };
     let (traffic, encoding) = match decoded {
-        Ok((msg, enc)) if keys.traffic_agent(key) == Some(msg.agent.as_str()) => (msg, enc),
-        Ok((msg, _)) => {
-            return vec![dropped(format!("the batch names agent `{}`, not its key's", msg.agent))];
-        }
+        Ok((msg, enc)) => match msg.refusal(keys.traffic_agent(key)) {
+            None => (msg, enc),
+            Some(reason) => return vec![dropped(reason)],
+        },
         Err(reason) => return vec![dropped(reason)],
     };
-    let named = |agent: &str| {
-        (agent != traffic.agent)
-            .then(|| dropped(format!("an entry names agent `{agent}` in a batch of `{}`", traffic.agent)))
-    };
-    let states = traffic.states.iter().map(|Routed { msg, .. }| {
-        named(&msg.agent).unwrap_or_else(|| Input::State { msg: msg.clone(), encoding, source: None })
+    let states = traffic.states.iter().map(|Routed { msg, .. }| match traffic.entry_refusal(&msg.agent) {
+        None => Input::State { msg: msg.clone(), encoding, source: None },
+        Some(reason) => dropped(reason),
     });
-    let intents = traffic.intents.iter().map(|Routed { msg, .. }| {
-        named(&msg.agent).unwrap_or_else(|| Input::Intent { msg: msg.clone(), source: None })
+    let intents = traffic.intents.iter().map(|Routed { msg, .. }| match traffic.entry_refusal(&msg.agent) {
+        None => Input::Intent { msg: msg.clone(), source: None },
+        Some(reason) => dropped(reason),
     });
     states.chain(intents).collect()
 }
