@@ -187,14 +187,14 @@ async fn batched_traffic_subscriber(
                 None => fan_out(&everyone, at, input),
             };
             for Routed { region, msg } in &traffic.states {
-                let input = match traffic.entry_refusal(&msg.agent) {
+                let input = match traffic.entry_refusal(&msg.agent, msg.v) {
                     None => Input::PeerState { msg: msg.clone(), source: None },
                     Some(reason) => dropped(reason),
                 };
                 route(*region, &input);
             }
             for Routed { region, msg } in &traffic.intents {
-                let input = match traffic.entry_refusal(&msg.agent) {
+                let input = match traffic.entry_refusal(&msg.agent, msg.v) {
                     None => Input::PeerIntent { msg: msg.clone(), source: None },
                     Some(reason) => dropped(reason),
                 };

@@ -147,9 +147,13 @@ impl TrafficMsg {
             .then(|| format!("the batch names agent `{}`, not its key's", self.agent))
     }
 
-    /// Why an entry naming agent `named` is dropped from this batch, if it is: every entry
-    /// names the batch's own agent.
-    pub fn entry_refusal(&self, named: &str) -> Option<String> {
+    /// Why an entry of schema version `v` naming agent `named` is dropped from this batch, if
+    /// it is: every entry names the batch's own agent and, like a message on its own key, has
+    /// the wire's version (the codec checks only the batch's own `v`).
+    pub fn entry_refusal(&self, named: &str, v: u32) -> Option<String> {
+        if v != WIRE_VERSION {
+            return Some(format!("an entry of schema version {v} in a batch of version {WIRE_VERSION}"));
+        }
         (named != self.agent)
             .then(|| format!("an entry names agent `{named}` in a batch of `{}`", self.agent))
     }

@@ -143,14 +143,16 @@ fn traffic_inputs(
         },
         Err(reason) => return vec![dropped(reason)],
     };
-    let states = traffic.states.iter().map(|Routed { msg, .. }| match traffic.entry_refusal(&msg.agent) {
-        None => Input::State { msg: msg.clone(), encoding, source: None },
-        Some(reason) => dropped(reason),
-    });
-    let intents = traffic.intents.iter().map(|Routed { msg, .. }| match traffic.entry_refusal(&msg.agent) {
-        None => Input::Intent { msg: msg.clone(), source: None },
-        Some(reason) => dropped(reason),
-    });
+    let states =
+        traffic.states.iter().map(|Routed { msg, .. }| match traffic.entry_refusal(&msg.agent, msg.v) {
+            None => Input::State { msg: msg.clone(), encoding, source: None },
+            Some(reason) => dropped(reason),
+        });
+    let intents =
+        traffic.intents.iter().map(|Routed { msg, .. }| match traffic.entry_refusal(&msg.agent, msg.v) {
+            None => Input::Intent { msg: msg.clone(), source: None },
+            Some(reason) => dropped(reason),
+        });
     states.chain(intents).collect()
 }
 
@@ -223,6 +225,13 @@ mod tests {
                 Input::Intent { msg: intent, .. },
             ] if msg.robot == 1 && reason.contains("`z2`") && intent.robot == 3),
             "{inputs:?}"
+        );
+        let mut newer = batch.clone();
+        newer.states[0].msg.v = WIRE_VERSION + 1;
+        let inputs = traffic_inputs(&keys, &keys.traffic("z1"), Ok((newer, Encoding::Json)));
+        assert!(
+            matches!(inputs.first(), Some(Input::Dropped { reason, .. }) if reason.contains("schema version")),
+            "an entry of another version is dropped as on its own key: {inputs:?}"
         );
         let on_another_key = traffic_inputs(&keys, &keys.traffic("z9"), Ok((batch, Encoding::Bincode)));
         assert!(matches!(on_another_key.as_slice(), [Input::Dropped { .. }]), "{on_another_key:?}");
