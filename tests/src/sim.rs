@@ -18,7 +18,7 @@ pub mod check;
 
 use check::{History, Violation};
 use qfleet_agent::machine::{self as agent, Agent};
-use qfleet_common::distance::DistanceCache;
+use qfleet_common::distance::{DistanceCache, DistanceTable};
 use qfleet_common::grid::{Grid, Pos};
 use qfleet_common::planner::PlannerConfig;
 use qfleet_common::scenario::RobotSpec;
@@ -37,8 +37,25 @@ use std::time::Duration;
 /// Simulated time starts here (a plausible unix time, so epochs look like the real ones).
 const T0: Duration = Duration::from_millis(1_700_000_000_000);
 const TICK: Duration = Duration::from_millis(100);
-/// Ticks after the last fault within which every robot must have arrived.
+/// Ticks after the last fault within which every robot must have arrived (the least bound; a
+/// map's own is [`settle_ticks_for`]).
 pub const SETTLE_TICKS: u64 = 400;
+
+/// How many times its longest route a fleet may take to come home after its last fault.
+const SETTLE_ROUTE_FACTOR: u64 = 4;
+
+/// The settle bound of a fleet on a map: [`SETTLE_TICKS`], or four times the longest of its
+/// robots' shortest routes when that is longer. A fixed bound judged big maps by small ones: the
+/// warehouse's 450 robots need over 500 ticks after a restart, and a fleet that took four times
+/// its longest route would be stuck, not slow.
+pub fn settle_ticks_for(grid: &Grid, robots: &[RobotSpec]) -> u64 {
+    let longest = robots
+        .iter()
+        .filter_map(|r| DistanceTable::from_target(grid, grid.index(r.goal)).distance(grid.index(r.start)))
+        .max()
+        .unwrap_or(0);
+    SETTLE_TICKS.max(u64::from(longest) * SETTLE_ROUTE_FACTOR)
+}
 
 /// The kinds of fault the simulator injects, as counted in [`SimOutcome::faults`], and one
 /// condition beside them: "qubo-windows", the seeds whose coordinator plans QUBO windows.

@@ -82,3 +82,20 @@ fn a_seed_replays_exactly() {
         assert_eq!(a.violations, b.violations);
     }
 }
+
+#[test]
+fn the_settle_bound_grows_with_the_longest_route() {
+    use qfleet_common::grid::{Grid, Pos};
+    use qfleet_common::scenario::RobotSpec;
+    let robot = |id, start: (u32, u32), goal: (u32, u32)| RobotSpec {
+        id,
+        start: Pos::new(start.0, start.1),
+        goal: Pos::new(goal.0, goal.1),
+        start_time: 0,
+    };
+    let small = Grid::open(10, 10);
+    assert_eq!(sim::settle_ticks_for(&small, &[robot(0, (0, 0), (9, 9))]), sim::SETTLE_TICKS);
+    let corridor = Grid::open(300, 1);
+    let robots = [robot(0, (0, 0), (10, 0)), robot(1, (299, 0), (50, 0))];
+    assert_eq!(sim::settle_ticks_for(&corridor, &robots), 4 * 249, "four times the longest route");
+}

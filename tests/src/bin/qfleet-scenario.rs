@@ -89,9 +89,10 @@ struct SimulateArgs {
     /// protocol simulator's) or qubo (the fleet's default settings, with no time budget).
     #[arg(long, value_enum, default_value = "classical", requires = "map")]
     window_planner: qfleet_coordinator::serve::pipeline::PlannerKind,
-    /// With --map: ticks within which every robot must arrive.
-    #[arg(long, default_value_t = qfleet_tests::sim::SETTLE_TICKS, requires = "map")]
-    max_ticks: u64,
+    /// With --map: ticks after the last fault within which every robot must arrive (default:
+    /// 400, or four times the longest of the robots' shortest routes when that is longer).
+    #[arg(long, requires = "map")]
+    max_ticks: Option<u64>,
     /// With --map: print the coordinator's log lines to stderr.
     #[arg(long, requires = "map")]
     log: bool,
@@ -402,11 +403,12 @@ fn simulate_cmd(args: SimulateArgs) -> Result<ExitCode, String> {
                 .map_err(|e| e.to_string())?;
         let sc = source.load().map_err(|e| e.to_string())?;
         let regions = qfleet_net::regions::RegionGrid::with_size(args.region_size);
+        let settle = args.max_ticks.unwrap_or_else(|| sim::settle_ticks_for(&sc.grid, &sc.robots));
         let run = sim::FleetRun {
             kill_at: args.kill_coordinator_at,
             restart_at: args.restart_coordinator_at,
             planner: args.window_planner,
-            settle_ticks: args.max_ticks,
+            settle_ticks: settle,
             log_coordinator: args.log,
             ..sim::FleetRun::new(args.first, regions)
         };
@@ -422,6 +424,7 @@ fn simulate_cmd(args: SimulateArgs) -> Result<ExitCode, String> {
             "kill_coordinator_at": args.kill_coordinator_at,
             "restart_coordinator_at": args.restart_coordinator_at,
             "rejoins": o.rejoins,
+            "settle_ticks": settle,
             "ticks": o.ticks,
             "arrived": o.arrived,
             "at_goal": o.at_goal,
