@@ -567,7 +567,7 @@ impl Agent {
             (Some(_), _) if !self.token_up() => Some("its liveliness token is gone".into()),
             (Some(hb), _) => {
                 let quiet = now.saturating_sub(hb);
-                (quiet > self.settings.silence + self.settings.grace())
+                (quiet > self.settings.silence + self.settings.grace() && self.hears_the_fleet(now))
                     .then(|| format!("no heartbeat for {} ms", quiet.as_millis()))
             }
             (None, Some(clock)) if self.clock_from_origin => {
@@ -577,6 +577,18 @@ impl Agent {
             }
             _ => None,
         }
+    }
+
+    /// With the coordinator's token up, its silence counts only while this agent hears the rest
+    /// of the fleet: a word from anyone within `silence`, or no live peer to hear. An agent that
+    /// hears no one cannot tell a frozen coordinator from its own deafness (its process starved,
+    /// the router's link to it backed up), and falling back would not move it: isolated, it
+    /// stands either way. At 100 processes on 2 cores the runner's router held every message up
+    /// for 1.2-2.9 s at a time in one run, and all 100 robots fell back with no fault; a frozen
+    /// coordinator still leaves the peers' states and beacons coming, so it is found as before.
+    fn hears_the_fleet(&self, now: Duration) -> bool {
+        let live_peer = self.peers.values().any(|p| p.alive && !p.tokens.is_empty());
+        !live_peer || self.last_heard.is_some_and(|t| now.saturating_sub(t) <= self.settings.silence)
     }
 
     fn advance(&mut self, now: Duration) {
@@ -1893,6 +1905,47 @@ mod tests {
         assert!(!a.in_fallback(), "the silence counts from the last heartbeat's tick");
         a.step(at(40, 0) + limit + TICK, Input::Wake);
         assert!(a.in_fallback(), "the last word, of tick 40, is now older than the silence allows");
+    }
+
+    /// With its coordinator's token up, an agent that hears no one at all (its process starved,
+    /// the router backed up) does not take the coordinator's silence for a freeze; it falls back
+    /// as soon as it hears a peer while the coordinator stays silent.
+    #[test]
+    fn the_coordinator_s_silence_counts_only_while_the_fleet_is_heard() {
+        let mut a = agent(RegionGrid::off());
+        a.step(T0, Input::CoordinatorToken { zid: "c".into(), alive: true });
+        a.step(T0, Input::PeerToken { robot: 1, zid: "p1".into(), alive: true });
+        for k in 1..=4 {
+            a.step(at(k, 1), heartbeat(k));
+            a.step(at(k, 2), Input::PeerState { msg: peer_state(1, k, [9, 9], "p1"), source: None });
+        }
+        let limit = a.settings().silence + a.settings().grace();
+        for k in 5..=40 {
+            a.step(at(k, 3), Input::Wake);
+        }
+        assert!(at(40, 3) > at(4, 2) + limit);
+        assert!(!a.in_fallback(), "deaf to everyone: the silence says nothing of the coordinator");
+        a.step(at(41, 2), Input::PeerState { msg: peer_state(1, 41, [9, 9], "p1"), source: None });
+        a.step(at(41, 3), Input::Wake);
+        assert!(a.in_fallback(), "the fleet is heard again and the coordinator is still silent");
+
+        // A frozen coordinator among peers that keep talking is found as before.
+        let mut b = agent(RegionGrid::off());
+        b.step(T0, Input::CoordinatorToken { zid: "c".into(), alive: true });
+        b.step(T0, Input::PeerToken { robot: 1, zid: "p1".into(), alive: true });
+        for k in 1..=4 {
+            b.step(at(k, 1), heartbeat(k));
+        }
+        let mut fell_back_at = None;
+        for k in 1..=40 {
+            b.step(at(k, 2), Input::PeerState { msg: peer_state(1, k, [9, 9], "p1"), source: None });
+            b.step(at(k, 3), Input::Wake);
+            if b.in_fallback() && fell_back_at.is_none() {
+                fell_back_at = Some(at(k, 3));
+            }
+        }
+        let fell_back_at = fell_back_at.expect("a frozen coordinator is found");
+        assert!(fell_back_at > at(4, 1) + limit && fell_back_at <= at(4, 1) + limit + TICK * 2);
     }
 
     #[test]
