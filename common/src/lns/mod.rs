@@ -41,7 +41,7 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 use rayon::prelude::*;
 use std::collections::HashSet;
 use std::sync::Arc;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 use table::PathTable;
 
 /// How a freed group is re-planned.
@@ -493,12 +493,18 @@ pub fn refine(
     let batch = cfg.batch.max(1);
     // one copy of the state per neighbourhood of a round, kept equal between rounds
     let mut workers: Vec<State> = (1..batch).map(|_| state.clone()).collect();
+    // The longest round so far: one that would not end by the deadline is not begun. A round
+    // begun just before it ran on past it by its whole length (searches give up at the
+    // deadline, a QUBO selection does not), and on a loaded machine a round is tens of ms: the
+    // fleet's windows went up to half a tick past their budget in the backbone's refinement.
+    let mut longest_round = Duration::ZERO;
     while cfg.refiner != Refiner::None
         && n > 0
         && soc > lb
-        && Instant::now() < deadline
+        && Instant::now() + longest_round < deadline
         && cfg.max_iterations.is_none_or(|m| stats.iterations < m as u64)
     {
+        let round_began = Instant::now();
         let room = cfg.max_iterations.map_or(batch as u64, |m| m as u64 - stats.iterations);
         let jobs: Vec<Job> = (0..batch.min(room as usize))
             .map(|_| {
@@ -566,6 +572,7 @@ pub fn refine(
                 }
             }
         }
+        longest_round = longest_round.max(round_began.elapsed());
     }
     for w in &workers {
         state.searches += w.searches;
