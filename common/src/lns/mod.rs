@@ -448,6 +448,7 @@ pub fn refine(
     cfg: &LnsConfig,
     deadline: Instant,
 ) -> (Vec<Vec<Pos>>, LnsStats) {
+    let began = Instant::now();
     let grid = inst.grid;
     let n = inst.starts.len();
     let mut state = State {
@@ -498,6 +499,7 @@ pub fn refine(
     // deadline, a QUBO selection does not), and on a loaded machine a round is tens of ms: the
     // fleet's windows went up to half a tick past their budget in the backbone's refinement.
     let mut longest_round = Duration::ZERO;
+    let setup_done = Instant::now();
     while cfg.refiner != Refiner::None
         && n > 0
         && soc > lb
@@ -574,6 +576,7 @@ pub fn refine(
         }
         longest_round = longest_round.max(round_began.elapsed());
     }
+    let rounds_done = Instant::now();
     for w in &workers {
         state.searches += w.searches;
         state.searches_failed += w.searches_failed;
@@ -586,6 +589,16 @@ pub fn refine(
     let mut out: Vec<Vec<Pos>> =
         state.paths.iter().map(|p| p.iter().map(|&c| state.grid.pos(c as usize)).collect()).collect();
     crate::classical::pad_paths(&mut out);
+    let ms = |d: Duration| d.as_secs_f64() * 1e3;
+    tracing::debug!(
+        "refine: setup {:.1} ms, {} iterations (longest round {:.1} ms), ended {:.1} ms before the deadline, finished in {:.1} ms",
+        ms(setup_done - began),
+        stats.iterations,
+        ms(longest_round),
+        ms(deadline.saturating_duration_since(rounds_done))
+            - ms(rounds_done.saturating_duration_since(deadline)),
+        ms(rounds_done.elapsed())
+    );
     (out, stats)
 }
 

@@ -511,7 +511,10 @@ fn refined(
     let inst = Instance { grid, distances, starts, goals, start_times: &[] };
     let lns = LnsConfig { seed, max_iterations: Some(REFINE_ITERATIONS), ..LnsConfig::default() };
     let (better, _) = refine(&inst, &paths, &lns, deadline);
-    if has_rotation(grid, &better) || !check(grid, starts, goals, &better).feasible {
+    let checked = Instant::now();
+    let keep = has_rotation(grid, &better) || !check(grid, starts, goals, &better).feasible;
+    tracing::debug!("refined plan checked in {:.1} ms", checked.elapsed().as_secs_f64() * 1e3);
+    if keep {
         return paths;
     }
     better
