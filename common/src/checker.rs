@@ -112,6 +112,15 @@ impl CheckReport {
 
 /// Check a whole plan: `paths[r]` for the robot with `starts[r]`, `goals[r]`.
 pub fn check(grid: &Grid, starts: &[Pos], goals: &[Pos], paths: &[Vec<Pos>]) -> CheckReport {
+    let mut report = check_feasibility(grid, starts, goals, paths);
+    report.metrics = Some(metrics(grid, starts, goals, paths));
+    report
+}
+
+/// [`check`] without the metrics, for a planner that only needs to know its plan may leave:
+/// the metrics' lower bounds are a breadth-first search of the map per robot (450 of a
+/// 10 000-cell map in the warehouse), which a window's deadline has no time for.
+pub fn check_feasibility(grid: &Grid, starts: &[Pos], goals: &[Pos], paths: &[Vec<Pos>]) -> CheckReport {
     let mut found = Found::default();
     if paths.len() != starts.len() || goals.len() != starts.len() {
         let message = format!("{} paths for {} starts and {} goals", paths.len(), starts.len(), goals.len());
@@ -121,9 +130,7 @@ pub fn check(grid: &Grid, starts: &[Pos], goals: &[Pos], paths: &[Vec<Pos>]) -> 
         endpoint_violations(r, path, starts.get(r), goals.get(r), &mut found);
     }
     motion_and_conflicts(grid, paths, &[], &mut found);
-    let mut report = found.into_report(paths);
-    report.metrics = Some(metrics(grid, starts, goals, paths));
-    report
+    found.into_report(paths)
 }
 
 /// Check a planning window: motion, map and conflicts only.
@@ -353,5 +360,24 @@ mod tests {
         let report = check_window(&g, &paths);
         assert_eq!(report.counts.vertex, 1);
         assert_eq!(report.violations[0].time, Some(2));
+    }
+
+    #[test]
+    fn the_feasibility_check_finds_what_the_full_check_finds_without_the_metrics() {
+        let g = Grid::open(4, 1);
+        let (starts, goals) = (vec![p(0, 0), p(3, 0)], vec![p(1, 0), p(2, 0)]);
+        let good = vec![vec![p(0, 0), p(1, 0)], vec![p(3, 0), p(2, 0)]];
+        let swap = vec![vec![p(0, 0), p(1, 0), p(2, 0), p(1, 0)], vec![p(3, 0), p(2, 0), p(1, 0), p(2, 0)]];
+        let late_goal = vec![vec![p(0, 0), p(0, 0)], vec![p(3, 0), p(2, 0)]];
+        for paths in [good, swap, late_goal] {
+            let (full, light) =
+                (check(&g, &starts, &goals, &paths), check_feasibility(&g, &starts, &goals, &paths));
+            assert_eq!((full.feasible, &full.counts), (light.feasible, &light.counts));
+            assert!(full.metrics.is_some() && light.metrics.is_none());
+        }
+        assert!(
+            !check_feasibility(&g, &starts, &goals, &[vec![p(0, 0), p(0, 0)], vec![p(3, 0), p(2, 0)]])
+                .feasible
+        );
     }
 }

@@ -82,10 +82,10 @@ pub fn plan_anytime(
     let (refined, stats) = lns::refine(&inst, &first.paths, &lns_cfg, deadline);
     // the refined plan is the one that leaves; LaCAM's is checked (after the budget, so the
     // check costs no refinement time) only when the refined one fails
-    let paths = if checker::check(grid, starts, goals, &refined).feasible {
+    let paths = if checker::check_feasibility(grid, starts, goals, &refined).feasible {
         refined
     } else {
-        let report = checker::check(grid, starts, goals, &first.paths);
+        let report = checker::check_feasibility(grid, starts, goals, &first.paths);
         if !report.feasible {
             return unsolved(format!("LaCAM's plan failed the checker: {}", report.summary(3)), first.nodes);
         }

@@ -28,7 +28,7 @@
 
 use super::config::PlannerConfig;
 use super::request::WindowRequest;
-use crate::checker::check;
+use crate::checker::check_feasibility;
 use crate::classical::ordered::has_rotation;
 use crate::classical::pibt::{Adjacency, NONE, Pibt};
 use crate::classical::{LacamLimits, LacamResult, OrderedPlan, lacam, path_cost};
@@ -512,7 +512,7 @@ fn refined(
     let lns = LnsConfig { seed, max_iterations: Some(REFINE_ITERATIONS), ..LnsConfig::default() };
     let (better, _) = refine(&inst, &paths, &lns, deadline);
     let checked = Instant::now();
-    let keep = has_rotation(grid, &better) || !check(grid, starts, goals, &better).feasible;
+    let keep = has_rotation(grid, &better) || !check_feasibility(grid, starts, goals, &better).feasible;
     tracing::debug!("refined plan checked in {:.1} ms", checked.elapsed().as_secs_f64() * 1e3);
     if keep {
         return paths;

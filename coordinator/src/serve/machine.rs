@@ -26,7 +26,7 @@
 use super::fleet::{Fleet, Rejected, Robot, SentPlan};
 use super::pipeline::{Outcome, WindowJob};
 use super::stats::Stats;
-use qfleet_common::checker::{check, check_window_with_static};
+use qfleet_common::checker::{check_feasibility, check_window_with_static};
 use qfleet_common::classical::ordered::without_following;
 use qfleet_common::classical::{LacamLimits, LacamResult, OrderedPlan, lacam};
 use qfleet_common::distance::DistanceCache;
@@ -856,7 +856,7 @@ impl Coordinator {
             rotations: false,
         };
         let solved = match lacam(&grid, &DistanceCache::new(), &starts, &goals, &limits) {
-            LacamResult::Solved(s) if check(&grid, &starts, &goals, &s.paths).feasible => s,
+            LacamResult::Solved(s) if check_feasibility(&grid, &starts, &goals, &s.paths).feasible => s,
             other => {
                 let why = match other {
                     LacamResult::Solved(_) => "its plan failed the checker".to_string(),
