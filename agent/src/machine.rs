@@ -32,8 +32,9 @@
 //!   tick, so one lost message does not leave peers and coordinator predicting an old one.
 //! - **Silence.** The coordinator counts as gone as soon as its liveliness token is (its process
 //!   or its link is gone, and nothing it sends is trusted any more), or when heartbeats have
-//!   stopped for `silence` plus a bounded grace while the token stays (a frozen process). A
-//!   loaded machine that delays heartbeats therefore causes no fallback.
+//!   stopped for `silence` plus a bounded grace while the token stays (a frozen process), and
+//!   only while the agent hears someone else (a deaf agent stands). A loaded machine that
+//!   delays heartbeats therefore causes no fallback.
 //! - **Trust.** A heartbeat or plan counts only when it names a coordinator whose liveliness
 //!   token `coordinator/alive/{zid}` is up (and, where the transport reports the sender's session
 //!   id, it is that one). A new epoch must be newer than the last and not further than
