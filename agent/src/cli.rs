@@ -80,7 +80,8 @@ pub struct Args {
     /// Coordinator silence before falling back, in milliseconds (default: three ticks).
     #[arg(long)]
     silence_ms: Option<u64>,
-    /// Seed of the local planner.
+    /// Seed of the local planner (default: the scenario's [planner] seed, else 1) and of the
+    /// injected network impairment (default: 1).
     #[arg(long)]
     seed: Option<u64>,
     /// Side in cells of the fleet's regions: states go on region keys and the agent hears only

@@ -20,6 +20,6 @@ if [ ! -x "$venv/bin/python" ]; then
 fi
 
 coo=$work/random-2000.coo
-"$bin" qubo random --variables 2000 --degree 10 --seed 1 --out "$coo"
+"$bin" qubo random --variables 2000 --degree 10 --seed 1 --qubo-out "$coo"
 "$venv/bin/python" "$here/compare.py" --coo "$coo" --bin "$bin" --reads 100 --sweeps 1000 \
     --repeats "$repeats" --work "$work"

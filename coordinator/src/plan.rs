@@ -91,7 +91,7 @@ pub struct PlanArgs {
     /// Robot order for --solver pp (default: input).
     #[arg(long, value_enum)]
     pub order: Option<OrderKind>,
-    /// Random seed (default: the scenario's [planner] seed, else 0); recorded in the solution.
+    /// Random seed (default: the scenario's [planner] seed, else 1); recorded in the solution.
     #[arg(long)]
     pub seed: Option<u64>,
     /// Write the solution file here (lacam3 format, as `run --solution-out`).

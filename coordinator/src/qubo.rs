@@ -42,6 +42,7 @@ pub struct SolveArgs {
     reads: usize,
     #[arg(long, default_value_t = 1000)]
     sweeps: usize,
+    /// Sampler seed.
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Worker threads (default: all cores). Never changes the result.
@@ -62,6 +63,7 @@ pub struct RandomArgs {
     /// Couplings per variable on average.
     #[arg(long, default_value_t = 10)]
     degree: usize,
+    /// Seed of the random couplings.
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Write the QUBO here (dimod COO).

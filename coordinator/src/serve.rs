@@ -44,7 +44,7 @@ pub struct ServeArgs {
     /// How long before its start a window must be published, in milliseconds (default: tick/5).
     #[arg(long)]
     pub lead_ms: Option<u64>,
-    /// Planner seed (default: the scenario's, else the planner's).
+    /// Planner seed (default: the scenario's [planner] seed, else 1).
     #[arg(long)]
     pub seed: Option<u64>,
     /// How the windows are planned (`[run] window_planner`).

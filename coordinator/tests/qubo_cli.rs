@@ -119,7 +119,7 @@ fn bad_input_exits_2_with_a_clear_message() {
 fn random_writes_a_loadable_model() {
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("r.coo").display().to_string();
-    let out = qubo(&["random", "--variables", "50", "--degree", "4", "--out", &file]);
+    let out = qubo(&["random", "--variables", "50", "--degree", "4", "--qubo-out", &file]);
     assert!(out.status.success());
     let out = qubo(&["solve", &file, "--reads", "4", "--sweeps", "20"]);
     assert!(out.status.success());

@@ -12,7 +12,8 @@ pub struct Stats {
     pub windows_planned: u64,
     /// Windows whose QUBO solve missed its deadline and were planned classically instead.
     pub missed_deadlines: u64,
-    /// Windows planned classically for any reason (deadline, planner error, `--planner classical`).
+    /// Windows planned classically for any reason (deadline, planner error,
+    /// `--window-planner classical`).
     pub classical_windows: u64,
     /// Robots repaired by space-time A* inside the planner, summed over windows.
     pub repairs: u64,

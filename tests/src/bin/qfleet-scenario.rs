@@ -116,7 +116,7 @@ struct FleetArgs {
     /// planner, classical on a missed deadline) or classical.
     #[arg(long = "window-planner", alias = "planner", value_parser = PossibleValuesParser::new(FleetPlanner::NAMES).try_map(|s| s.parse::<FleetPlanner>()))]
     planner: Option<FleetPlanner>,
-    /// Seed for the coordinator and agents.
+    /// Seed for the coordinator and agents (default: the scenario's [run] seed, else 1).
     #[arg(long)]
     seed: Option<u64>,
     /// Robots per agent process (`[run] agents_per_process`): ceil(n / K) `qfleet-agent
