@@ -33,11 +33,32 @@ fn the_state_schema_describes_the_json_a_client_sends() {
     let (_, state) = schema::all().into_iter().find(|(n, _)| n == "state.schema.json").unwrap();
     let required: Vec<&str> =
         state["required"].as_array().unwrap().iter().filter_map(|v| v.as_str()).collect();
-    for field in ["v", "robot", "tick", "pos", "goal", "mode"] {
+    // `agent` too: the coordinator and the agents drop a state that names no live token.
+    for field in ["v", "robot", "tick", "pos", "goal", "mode", "agent"] {
         assert!(required.contains(&field), "{field} missing from {required:?}");
     }
     let modes = serde_json::to_string(&state).unwrap();
     for mode in ["centralized", "fallback", "arrived"] {
         assert!(modes.contains(mode), "mode {mode} not in the schema");
     }
+}
+
+/// Every field the decoder needs is required in the schema, and so is every session id the
+/// trust rules check; what a client may leave out decodes without it.
+#[test]
+fn required_is_what_the_fleet_takes_a_message_with() {
+    let required = |name: &str| -> Vec<String> {
+        let (_, schema) = schema::all().into_iter().find(|(n, _)| n == name).unwrap();
+        schema["required"].as_array().unwrap().iter().filter_map(|v| v.as_str().map(String::from)).collect()
+    };
+    assert!(required("plan.schema.json").contains(&"coordinator".to_string()));
+    assert!(required("heartbeat.schema.json").contains(&"coordinator".to_string()));
+    assert!(required("intent.schema.json").contains(&"agent".to_string()));
+    assert!(required("fleet-states.schema.json").contains(&"coordinator".to_string()));
+    assert!(required("traffic.schema.json").contains(&"agent".to_string()));
+    // The optional ones: a state without its intent, an intent without its priority, a batch
+    // without intents.
+    assert!(!required("state.schema.json").contains(&"intent_start".to_string()));
+    assert!(!required("intent.schema.json").contains(&"priority".to_string()));
+    assert!(!required("traffic.schema.json").contains(&"intents".to_string()));
 }

@@ -230,13 +230,15 @@ fn unsecured_config(args: &ZenohArgs, role: Role) -> Result<zenoh::Config, NetEr
 }
 
 /// The configuration of a Zenoh router for a fleet of clients: listens on `listen`, connects to
-/// nothing, no multicast scouting, the clients' lease [`ROUTER_LEASE_MS`] (a killed client's
-/// tokens are withdrawn as soon as its link closes, a frozen one's within the lease).
-pub fn router_config(listen: &[String]) -> Result<zenoh::Config, NetError> {
+/// the fleet's other routers at `peers` (none for a lone router; a router per host links to the
+/// others, and the routers route between their clients), no multicast scouting, the clients'
+/// lease [`ROUTER_LEASE_MS`] (a killed client's tokens are withdrawn as soon as its link closes,
+/// a frozen one's within the lease).
+pub fn router_config(listen: &[String], peers: &[String]) -> Result<zenoh::Config, NetError> {
     let mut config = zenoh::Config::default();
     set(&mut config, "mode", "\"router\"")?;
     set(&mut config, "listen/endpoints", &json_list(listen))?;
-    set(&mut config, "connect/endpoints", "[]")?;
+    set(&mut config, "connect/endpoints", &json_list(peers))?;
     set(&mut config, "scouting/multicast/enabled", "false")?;
     set(&mut config, "transport/link/tx/lease", &ROUTER_LEASE_MS.to_string())?;
     set(&mut config, "transport/link/tx/keep_alive", "4")?;
@@ -339,7 +341,7 @@ mod tests {
         // The default stays the peer mesh.
         let peer = build_config(&ZenohArgs::default(), Role::Agent).unwrap();
         assert_eq!(peer.get_json("mode").unwrap(), "\"peer\"");
-        let router = router_config(&["tcp/127.0.0.1:7998".into()]).unwrap();
+        let router = router_config(&["tcp/127.0.0.1:7998".into()], &[]).unwrap();
         assert_eq!(router.get_json("mode").unwrap(), "\"router\"");
     }
 
@@ -359,8 +361,8 @@ mod tests {
         }
         seen.sort();
         let names: Vec<&str> = seen.iter().map(|(n, _)| n.as_str()).collect();
-        assert_eq!(names, ["client", "peer-to-router", "router"], "{seen:?}");
+        assert_eq!(names, ["client", "peer-to-router", "router", "router-per-host"], "{seen:?}");
         let modes: Vec<&str> = seen.iter().map(|(_, m)| m.as_str()).collect();
-        assert_eq!(modes, ["\"client\"", "\"peer\"", "\"router\""]);
+        assert_eq!(modes, ["\"client\"", "\"peer\"", "\"router\"", "\"router\""]);
     }
 }

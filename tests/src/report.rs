@@ -47,10 +47,20 @@ pub struct Report {
     /// The run's members authenticated each other over mutual TLS under the access policy.
     #[serde(default)]
     pub secure: bool,
-    /// How the fleet's processes reached each other: `mesh` (Zenoh peers) or `router` (Zenoh
-    /// clients of the run's router).
+    /// How the fleet's processes reached each other: `mesh` (Zenoh peers), `router` (Zenoh
+    /// clients of the run's router) or `routers:K` (clients of K linked routers).
     #[serde(default)]
     pub topology: String,
+    /// Why: `as given`, or what `auto` went by.
+    #[serde(default)]
+    pub topology_reason: String,
+    /// The run's tick cap.
+    #[serde(default)]
+    pub max_ticks: u64,
+    /// Where the tick cap came from: `--max-ticks`, `[run] max_ticks` or the instance (the
+    /// settle bound of its map and routes after the last fault).
+    #[serde(default)]
+    pub max_ticks_reason: String,
     /// How much lower than the runner's (its router's and recorder's) the fleet processes'
     /// CPU priority was, as `nice -n`.
     #[serde(default)]
@@ -295,6 +305,9 @@ pub fn compute(inputs: &ReportInputs) -> Report {
         network: NetworkReport::default(),
         secure: false,
         topology: String::new(),
+        topology_reason: String::new(),
+        max_ticks: 0,
+        max_ticks_reason: String::new(),
         fleet_nice: 0,
         coordinator_nice: 0,
         stranger: None,
@@ -679,7 +692,15 @@ impl Report {
             ));
         }
         if !self.topology.is_empty() {
-            rows.push(("topology", self.topology.clone()));
+            let why = if self.topology_reason.is_empty() {
+                String::new()
+            } else {
+                format!(" ({})", self.topology_reason)
+            };
+            rows.push(("topology", format!("{}{why}", self.topology)));
+        }
+        if self.max_ticks > 0 {
+            rows.push(("tick cap", format!("{} ({})", self.max_ticks, self.max_ticks_reason)));
         }
         if self.fleet_nice != 0 || self.coordinator_nice != 0 {
             rows.push((
@@ -926,6 +947,9 @@ mod tests {
             "network",
             "secure",
             "topology",
+            "topology_reason",
+            "max_ticks",
+            "max_ticks_reason",
             "fleet_nice",
             "coordinator_nice",
             "trajectories",

@@ -63,9 +63,10 @@ pub struct RunOptions {
     /// Secured mode: credentials are created in the run directory and every member runs over
     /// mutual TLS with the fleet's access-control policy.
     pub secure: bool,
-    /// How the processes reach each other (default: the scenario's, else the mesh).
+    /// How the processes reach each other (default: the scenario's, else `auto`: see
+    /// [`crate::topology::choose`]).
     pub topology: Option<Topology>,
-    /// With the router topology: a `zenohd` to run as the router instead of the in-process one.
+    /// With a router topology: a `zenohd` to run as each router instead of the in-process ones.
     pub router_bin: Option<PathBuf>,
     /// Robots per agent process (`[run] agents_per_process`, default 1).
     pub agents_per_process: Option<usize>,
@@ -93,8 +94,6 @@ pub const DEFAULT_FLEET_NICE: i32 = 10;
 /// crawled (37 of 100 robots arrived after a restart at the agents' priority, 100 of 100 in
 /// each of four seeds at the runner's). On a real deployment it has a host of its own.
 pub const DEFAULT_COORDINATOR_NICE: i32 = 0;
-/// Default tick limit.
-pub const DEFAULT_MAX_TICKS: u64 = 400;
 /// How long the fleet may take to reach tick 0.
 const STARTUP_TIMEOUT: Duration = Duration::from_secs(60);
 /// How long a stopping process may take to flush its statistics.
@@ -105,7 +104,10 @@ const STOP_GRACE: Duration = Duration::from_secs(5);
 pub struct Settings {
     pub fleet: String,
     pub tick_ms: u64,
+    /// The tick cap: `--max-ticks`, else `[run] max_ticks`, else [`instance_max_ticks`].
     pub max_ticks: u64,
+    /// Where the tick cap came from, for the report.
+    pub max_ticks_reason: String,
     pub silence_ms: Option<u64>,
     pub lead_ms: Option<u64>,
     pub planner: Option<FleetPlanner>,
@@ -114,7 +116,10 @@ pub struct Settings {
     /// ceil(n / K) `qfleet-agent --robots` processes; 1 is one `--robot` process per robot.
     pub agents_per_process: usize,
     pub region_size: u32,
+    /// Resolved: never [`Topology::Auto`].
     pub topology: Topology,
+    /// Why the run uses that topology, for the report.
+    pub topology_reason: String,
     /// The injected network impairment every fleet process applies to what it receives.
     pub impairment: Impairment,
     /// `--nice` of every agent process.
@@ -124,8 +129,19 @@ pub struct Settings {
 }
 
 impl Settings {
-    fn resolve(opts: &RunOptions, scenario: &Scenario) -> Self {
+    fn resolve(opts: &RunOptions, scenario: &Scenario, faults: &[FaultSection]) -> Self {
         let run = &scenario.run;
+        let (max_ticks, max_ticks_reason) = match (opts.max_ticks, run.max_ticks) {
+            (Some(n), _) => (n, "--max-ticks".to_string()),
+            (None, Some(n)) => (n, "[run] max_ticks".to_string()),
+            (None, None) => instance_max_ticks(scenario, faults),
+        };
+        let agents_per_process =
+            opts.agents_per_process.or(run.agents_per_process.map(std::num::NonZeroUsize::get)).unwrap_or(1);
+        let agent_processes = scenario.robots.len().div_ceil(agents_per_process.max(1));
+        let requested = opts.topology.or(run.topology).unwrap_or_default();
+        let topology =
+            crate::topology::choose(requested, agent_processes, opts.secure, opts.router_bin.is_some());
         Settings {
             fleet: opts
                 .fleet
@@ -133,17 +149,16 @@ impl Settings {
                 .or_else(|| run.fleet.as_ref().map(|f| f.to_string()))
                 .unwrap_or_else(unique_fleet_name),
             tick_ms: opts.tick_ms.or(run.tick_ms).unwrap_or(DEFAULT_TICK_MS).max(1),
-            max_ticks: opts.max_ticks.or(run.max_ticks).unwrap_or(DEFAULT_MAX_TICKS),
+            max_ticks,
+            max_ticks_reason,
             silence_ms: opts.silence_ms.or(run.silence_ms),
             lead_ms: opts.lead_ms.or(run.lead_ms),
             planner: opts.planner.or(run.planner),
             seed: opts.seed.or(run.seed).unwrap_or(1),
-            agents_per_process: opts
-                .agents_per_process
-                .or(run.agents_per_process.map(std::num::NonZeroUsize::get))
-                .unwrap_or(1),
+            agents_per_process,
             region_size: opts.region_size.or(run.region_size).unwrap_or(qfleet_net::regions::DEFAULT_SIZE),
-            topology: opts.topology.or(run.topology).unwrap_or_default(),
+            topology: topology.topology,
+            topology_reason: topology.reason,
             impairment: Impairment {
                 delay_ms: opts.net_delay.map(|d| d.0).or(run.net_delay_ms).unwrap_or(0),
                 jitter_ms: opts.net_delay.map(|d| d.1).or(run.net_jitter_ms).unwrap_or(0),
@@ -153,6 +168,21 @@ impl Settings {
             coordinator_nice: opts.coordinator_nice.unwrap_or(DEFAULT_COORDINATOR_NICE),
         }
     }
+}
+
+/// The tick cap of a run that names none, and why: the simulator's settle bound on this map
+/// ([`crate::sim::settle_ticks_for`]) after the last scripted fault and the last robot's
+/// appearance, so that a big map gets the ticks its routes need and a stuck fleet still ends.
+pub fn instance_max_ticks(scenario: &Scenario, faults: &[FaultSection]) -> (u64, String) {
+    let settle = crate::sim::settle_ticks_for(&scenario.grid, &scenario.robots);
+    let last_fault = faults.iter().map(|f| f.tick).max().unwrap_or(0);
+    let last_start = scenario.robots.iter().map(|r| r.start_time).max().unwrap_or(0);
+    let after = last_fault.max(last_start);
+    let reason = match after {
+        0 => format!("the instance: settle bound {settle}"),
+        t => format!("the instance: settle bound {settle} after tick {t}"),
+    };
+    (after.saturating_add(settle), reason)
 }
 
 /// Remove what an earlier run left in `work_dir` (logs, statistics, trajectories, the trace).
@@ -224,7 +254,8 @@ pub fn run(source: &Source, opts: &RunOptions) -> Result<RunOutcome, String> {
     let scenario = source.load().map_err(|e| e.to_string())?;
     // The coordinator and agents resolve the same settings; a bad value fails here, with its line.
     PlannerConfig::resolve(&scenario.planner, &PlannerOverrides::default()).map_err(|e| e.to_string())?;
-    let settings = Settings::resolve(opts, &scenario);
+    let faults = opts.faults.clone().unwrap_or_else(|| scenario.faults.clone());
+    let settings = Settings::resolve(opts, &scenario, &faults);
     FleetName::new(settings.fleet.as_str()).map_err(|e| e.to_string())?;
     if settings.agents_per_process == 0 {
         return Err("--agents-per-process must be at least 1".into());
@@ -236,7 +267,6 @@ pub fn run(source: &Source, opts: &RunOptions) -> Result<RunOutcome, String> {
             settings.agents_per_process
         ));
     }
-    let faults = opts.faults.clone().unwrap_or_else(|| scenario.faults.clone());
     let schedule = FaultSchedule::new(&faults);
     for id in schedule.robots() {
         if scenario.robot(id).is_none() {
@@ -253,16 +283,19 @@ pub fn run(source: &Source, opts: &RunOptions) -> Result<RunOutcome, String> {
         Some(b) => b.clone(),
         None => Binaries::locate().map_err(|e| e.to_string())?,
     };
-    if opts.secure && settings.topology == Topology::Router {
-        return Err("--secure with the router topology is not supported: the router would need its own \
+    if opts.secure && settings.topology != Topology::Mesh {
+        return Err(format!(
+            "--secure with the topology {} is not supported: a router would need its own \
              certificate, and the members' access control checks the last hop (the router), not the \
-             sender; run a secured fleet as a mesh (--topology mesh)"
-            .into());
+             sender; run a secured fleet as a mesh (--topology mesh)",
+            settings.topology
+        ));
     }
     Impairment::check_loss(settings.impairment.loss).map_err(|e| format!("[run] net_loss: {e}"))?;
-    if opts.router_bin.is_some() && settings.topology != Topology::Router {
-        return Err("--router-bin needs --topology router".into());
+    if opts.router_bin.is_some() && settings.topology.routers() == 0 {
+        return Err("--router-bin needs --topology router or routers:K".into());
     }
+    tracing::info!("topology {} ({})", settings.topology, settings.topology_reason);
     let network = Network::start(settings.topology, opts.router_bin.as_deref(), &work_dir)?;
     let credentials =
         if opts.secure { Some(create_credentials(&scenario, &settings, &work_dir)?) } else { None };
@@ -516,7 +549,7 @@ impl Fleet {
         if let Some(id) = single {
             args.extend(self.secure_args(&Member::Robot(id)));
         }
-        args.extend(self.network_ref().agent_args());
+        args.extend(self.network_ref().agent_args(g));
         args.extend(self.impairment_args());
         args.extend(Self::priority_args(self.settings.fleet_nice));
         if let Some(silence) = self.settings.silence_ms {
@@ -661,9 +694,9 @@ impl Fleet {
                 failed.push((agent.guard.name().to_string(), agent.log.clone()));
             }
         }
-        if let Some(name) = self.network.as_mut().and_then(Network::failed_router) {
-            let log = self.work_dir.join("zenohd.log");
-            failed.push((name, log));
+        let work_dir = self.work_dir.clone();
+        if let Some(router) = self.network.as_mut().and_then(|n| n.failed_router(&work_dir)) {
+            failed.push(router);
         }
         match failed.first() {
             None => Ok(()),
@@ -917,6 +950,9 @@ fn finish(
     };
     report.traffic.region_size = settings.region_size;
     report.topology = settings.topology.to_string();
+    report.topology_reason = settings.topology_reason.clone();
+    report.max_ticks = settings.max_ticks;
+    report.max_ticks_reason = settings.max_ticks_reason.clone();
     report.fleet_nice = settings.fleet_nice;
     report.coordinator_nice = settings.coordinator_nice;
     let imp = settings.impairment;
@@ -1029,6 +1065,35 @@ mod tests {
             .collect();
         left.sort();
         assert_eq!(left, ["credentials", "map.map", "notes.txt"]);
+    }
+
+    fn movingai(map: &str, scen: &str, agents: usize) -> Scenario {
+        let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/mapf");
+        let source = Source::MovingAi { map: data.join(map), scen: data.join(scen), agents };
+        source.load().unwrap()
+    }
+
+    /// Without a cap given, a run gets the simulator's settle bound after its last fault: 400
+    /// ticks on a small map, more where the routes are long.
+    #[test]
+    fn the_tick_cap_follows_the_instance_unless_one_is_given() {
+        let small = movingai("random-32-32-10.map", "random-32-32-10-random-1.scen", 10);
+        assert_eq!(instance_max_ticks(&small, &[]).0, crate::sim::SETTLE_TICKS);
+        let kill = FaultSection { action: FaultAction::KillCoordinator, tick: 30 };
+        let (cap, why) = instance_max_ticks(&small, std::slice::from_ref(&kill));
+        assert_eq!(cap, crate::sim::SETTLE_TICKS + 30);
+        assert!(why.contains("after tick 30"), "{why}");
+        let warehouse = movingai("warehouse-10-20-10-2-1.map", "warehouse-10-20-10-2-1-even-1.scen", 450);
+        let (cap, _) = instance_max_ticks(&warehouse, &[]);
+        assert!(cap > crate::sim::SETTLE_TICKS, "the warehouse's long routes get more ticks: {cap}");
+        assert_eq!(cap, crate::sim::settle_ticks_for(&warehouse.grid, &warehouse.robots));
+        let given = RunOptions { max_ticks: Some(77), ..RunOptions::default() };
+        let settings = Settings::resolve(&given, &warehouse, &[]);
+        assert_eq!((settings.max_ticks, settings.max_ticks_reason.as_str()), (77, "--max-ticks"));
+        // 450 robots, 50 a process: nine agent processes, a mesh; one a robot: the router.
+        let hosted = RunOptions { agents_per_process: Some(50), ..RunOptions::default() };
+        assert_eq!(Settings::resolve(&hosted, &warehouse, &[]).topology, Topology::Mesh);
+        assert_eq!(Settings::resolve(&RunOptions::default(), &warehouse, &[]).topology, Topology::Router);
     }
 
     fn heartbeat(tick: u64) -> TraceEvent {

@@ -61,6 +61,8 @@ fn a_scenario_file_with_a_kill_fault_runs_end_to_end() {
             "freezes",
             "late_ticks",
             "makespan",
+            "max_ticks",
+            "max_ticks_reason",
             "messages",
             "network",
             "news_waits",
@@ -70,12 +72,21 @@ fn a_scenario_file_with_a_kill_fault_runs_end_to_end() {
             "stalls",
             "success",
             "topology",
+            "topology_reason",
             "traffic",
             "trajectories",
             "windows"
         ]
     );
     assert_eq!(json["success"], true);
+    // Four agent processes: `auto` runs them as a mesh, and says so.
+    assert_eq!(json["topology"], "mesh");
+    assert!(json["topology_reason"].as_str().is_some_and(|r| r.starts_with("auto")), "{json}");
+    assert_eq!(
+        (json["max_ticks"].as_u64(), json["max_ticks_reason"].as_str()),
+        (Some(150), Some("--max-ticks"))
+    );
+    assert!(stdout.contains("tick cap") && stdout.contains("topology"), "{stdout}");
     assert_eq!(json["fleet_nice"], qfleet_tests::runner::DEFAULT_FLEET_NICE);
     assert_eq!(json["coordinator_nice"], qfleet_tests::runner::DEFAULT_COORDINATOR_NICE);
     assert_eq!(json["fallback"]["agents_switched"], 4);

@@ -8,6 +8,7 @@
 
 use serde::{Deserialize, Serialize};
 use std::fmt;
+use std::num::NonZeroUsize;
 use std::str::FromStr;
 
 /// Generates `NAMES`, `name()`, `Display` and `FromStr` from one table of spellings.
@@ -104,17 +105,80 @@ pub enum PenaltyPreset {
 }
 choice!(PenaltyPreset, "penalty set", { Qfleet => "qfleet", Paper => "paper" });
 
-/// How the processes of a `qfleet-scenario run` fleet reach each other (`[run] topology`).
+/// How the processes of a `qfleet-scenario run` fleet reach each other (`[run] topology`):
+/// `auto`, `mesh`, `router` or `routers:K`.
 #[derive(Copy, Clone, Debug, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
+#[serde(try_from = "String", into = "String")]
 pub enum Topology {
-    /// Every process a Zenoh peer, linked to every other by gossip (a full mesh).
+    /// The runner picks by the size of the fleet: the mesh for a few processes, its router
+    /// beyond (see `qfleet_tests::topology::choose`).
     #[default]
+    Auto,
+    /// Every process a Zenoh peer, linked to every other by gossip (a full mesh).
     Mesh,
     /// Every process a Zenoh client of one router the runner keeps up for the whole run.
     Router,
+    /// K Zenoh routers linked to each other, a router per host: the robots' processes are
+    /// spread over them, the coordinator a client of the first.
+    Routers(NonZeroUsize),
 }
-choice!(Topology, "topology", { Mesh => "mesh", Router => "router" });
+
+impl Topology {
+    /// Every accepted spelling, in the order `--help` lists them (`K` a whole number >= 1).
+    pub const NAMES: &'static [&'static str] = &["auto", "mesh", "router", "routers:K"];
+
+    /// How many routers the run keeps up.
+    pub fn routers(self) -> usize {
+        match self {
+            Topology::Auto | Topology::Mesh => 0,
+            Topology::Router => 1,
+            Topology::Routers(k) => k.get(),
+        }
+    }
+}
+
+impl fmt::Display for Topology {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Topology::Auto => f.write_str("auto"),
+            Topology::Mesh => f.write_str("mesh"),
+            Topology::Router => f.write_str("router"),
+            Topology::Routers(k) => write!(f, "routers:{k}"),
+        }
+    }
+}
+
+impl FromStr for Topology {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "auto" => Ok(Topology::Auto),
+            "mesh" => Ok(Topology::Mesh),
+            "router" => Ok(Topology::Router),
+            other => match other.strip_prefix("routers:") {
+                Some(k) => k.parse::<NonZeroUsize>().map(Topology::Routers).map_err(|_| {
+                    format!("topology `{other}`: the number of routers must be a whole number of at least 1")
+                }),
+                None => Err(format!("unknown topology `{other}`; use one of: {}", Self::NAMES.join(", "))),
+            },
+        }
+    }
+}
+
+impl TryFrom<String> for Topology {
+    type Error = String;
+
+    fn try_from(s: String) -> Result<Self, String> {
+        s.parse()
+    }
+}
+
+impl From<Topology> for String {
+    fn from(t: Topology) -> String {
+        t.to_string()
+    }
+}
 
 #[cfg(test)]
 mod tests {
@@ -133,8 +197,16 @@ mod tests {
         for name in FleetPlanner::NAMES {
             assert_eq!(name.parse::<FleetPlanner>().unwrap().to_string(), *name);
         }
-        for name in Topology::NAMES {
-            assert_eq!(name.parse::<Topology>().unwrap().to_string(), *name);
+        for name in ["auto", "mesh", "router", "routers:1", "routers:3"] {
+            let t: Topology = name.parse().unwrap();
+            assert_eq!(t.to_string(), name);
+            assert_eq!(serde_json::to_string(&t).unwrap(), format!("\"{name}\""));
+            assert_eq!(serde_json::from_str::<Topology>(&format!("\"{name}\"")).unwrap(), t);
+        }
+        assert_eq!("routers:3".parse::<Topology>().unwrap().routers(), 3);
+        for bad in ["routers:0", "routers:", "routers:x", "star"] {
+            let err = bad.parse::<Topology>().unwrap_err();
+            assert!(err.contains(bad), "{err}");
         }
         for name in PenaltyPreset::NAMES {
             assert_eq!(name.parse::<PenaltyPreset>().unwrap().to_string(), *name);

@@ -34,8 +34,9 @@ pub struct RunSection {
     /// Side in cells of the regions robots' states are partitioned by, so an agent hears only
     /// the robots around it (and every robot's beacon now and then); 0 turns regions off.
     pub region_size: Option<u32>,
-    /// How the fleet's processes reach each other: `mesh` (Zenoh peers) or `router` (Zenoh
-    /// clients of a router the runner keeps up).
+    /// How the fleet's processes reach each other: `auto` (the default: the mesh for a few
+    /// processes, the router beyond), `mesh` (Zenoh peers), `router` (Zenoh clients of a router
+    /// the runner keeps up) or `routers:K` (K linked routers, the processes spread over them).
     pub topology: Option<super::Topology>,
     /// Mean delay injected into every sample each fleet process receives, in milliseconds.
     pub net_delay_ms: Option<u64>,
@@ -326,6 +327,8 @@ mod tests {
         assert_eq!(run.fleet.as_deref(), Some("a"));
         let run: RunSection = toml::from_str("topology = \"router\"\n").unwrap();
         assert_eq!(run.topology, Some(super::super::Topology::Router));
+        let run: RunSection = toml::from_str("topology = \"routers:2\"\n").unwrap();
+        assert_eq!(run.topology.map(super::super::Topology::routers), Some(2));
         let err = toml::from_str::<RunSection>("topology = \"star\"\n").unwrap_err().to_string();
         assert!(err.contains("topology") && err.contains("router"), "{err}");
     }

@@ -103,7 +103,9 @@ struct FleetArgs {
     /// Tick length in milliseconds (default: the scenario's [run] tick_ms, else 100).
     #[arg(long)]
     tick_ms: Option<u64>,
-    /// Stop after this many ticks (default: [run] max_ticks, else 400).
+    /// Stop after this many ticks (default: [run] max_ticks, else the instance's: 400, or four
+    /// times the longest of the robots' shortest routes when that is longer, after the last
+    /// fault; the simulator's settle bound).
     #[arg(long)]
     max_ticks: Option<u64>,
     /// Agents' coordinator-silence threshold in ms (default: theirs, three ticks).
@@ -177,12 +179,19 @@ struct RunArgs {
     /// with the fleet's access-control policy.
     #[arg(long)]
     secure: bool,
-    /// How the fleet's processes reach each other (`[run] topology`): mesh (Zenoh peers linked
-    /// by gossip) or router (Zenoh clients of a router this runner keeps up; scales to large
-    /// fleets).
-    #[arg(long, value_parser = PossibleValuesParser::new(Topology::NAMES).try_map(|s| s.parse::<Topology>()))]
+    /// How the fleet's processes reach each other (`[run] topology`; default auto): auto, mesh,
+    /// router or routers:K.
+    #[arg(long, value_name = "auto|mesh|router|routers:K", long_help = format!(
+        "How the fleet's processes reach each other (`[run] topology`; default auto): auto (a mesh \
+         up to {} agent processes, the router beyond; the report says which and why), mesh (Zenoh \
+         peers linked by gossip), router (Zenoh clients of a router this runner keeps up; scales \
+         to large fleets) or routers:K (K routers linked to each other, a router per host, the \
+         agent processes spread over them and the coordinator on the first)",
+        qfleet_tests::topology::MESH_MAX_AGENT_PROCESSES
+    ))]
     topology: Option<Topology>,
-    /// With --topology router: run this `zenohd` as the router instead of the runner's own.
+    /// With --topology router or routers:K: run this `zenohd` as each router instead of the
+    /// runner's own.
     #[arg(long, value_name = "ZENOHD")]
     router_bin: Option<PathBuf>,
     /// Delay every sample each fleet process receives by MEAN ms ± JITTER ms (uniform, so samples

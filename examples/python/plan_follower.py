@@ -1,19 +1,26 @@
 #!/usr/bin/env python3
-"""A qfleet robot written with nothing but the Zenoh Python library (eclipse-zenoh on PyPI).
+"""A qfleet plan-following robot written with nothing but the Zenoh Python library (eclipse-zenoh).
 
 It joins a running fleet as robot ROBOT: it holds the robot's liveliness token, publishes its
 state as JSON once a tick, takes the coordinator's window plans (which come back as JSON because
 its states are JSON) and follows them one cell per tick, using the coordinator's heartbeat as
 its clock. It trusts a heartbeat or plan only when it names the session id of a live
 coordinator liveliness token, and names its own session id in its token and states, as the
-fleet's trust rules require (README, "Trust and timing rules"). It exits 0 once it has reported `arrived` at its goal for a few ticks, and 1 if it
-has not arrived within --timeout-s.
+fleet's trust rules require. It exits 0 once it has reported `arrived` at its goal for a few
+ticks, and 1 if it has not arrived within --timeout-s.
+
+It is a plan follower, not a full qfleet agent: it has no fallback. When the coordinator goes
+silent its clock (the heartbeat) stops, so it holds its cell and publishes nothing new until the
+coordinator is back; it never plans locally and never publishes intents. That is safe under any
+timing (it only ever moves along a plan the coordinator checked, and a Rust agent in fallback
+keeps out of every cell a silent peer could have reached), but a fleet of such robots waits out
+a coordinator outage instead of going on. See README.md beside this file.
 
 The message shapes are in the repository's schemas/ folder (JSON Schema, generated from the
-Rust types) and in the README's "Fleet over Zenoh" section. Example:
+Rust types). Example:
 
     qfleet-coordinator serve scenarios/paper/5x5-easy-1.toml --fleet demo &
-    python3 examples/python/agent.py --fleet demo --robot 1 --start 0,0 --goal 4,4
+    python3 examples/python/plan_follower.py --fleet demo --robot 1 --start 0,0 --goal 4,4
 """
 
 import argparse
