@@ -140,8 +140,13 @@ impl Settings {
             opts.agents_per_process.or(run.agents_per_process.map(std::num::NonZeroUsize::get)).unwrap_or(1);
         let agent_processes = scenario.robots.len().div_ceil(agents_per_process.max(1));
         let requested = opts.topology.or(run.topology).unwrap_or_default();
-        let topology =
-            crate::topology::choose(requested, agent_processes, opts.secure, opts.router_bin.is_some());
+        let topology = crate::topology::choose(
+            requested,
+            scenario.robots.len(),
+            agent_processes,
+            opts.secure,
+            opts.router_bin.is_some(),
+        );
         Settings {
             fleet: opts
                 .fleet
@@ -1090,9 +1095,9 @@ mod tests {
         let given = RunOptions { max_ticks: Some(77), ..RunOptions::default() };
         let settings = Settings::resolve(&given, &warehouse, &[]);
         assert_eq!((settings.max_ticks, settings.max_ticks_reason.as_str()), (77, "--max-ticks"));
-        // 450 robots, 50 a process: nine agent processes, a mesh; one a robot: the router.
+        // 450 robots: the router, in 450 processes or in nine of 50.
         let hosted = RunOptions { agents_per_process: Some(50), ..RunOptions::default() };
-        assert_eq!(Settings::resolve(&hosted, &warehouse, &[]).topology, Topology::Mesh);
+        assert_eq!(Settings::resolve(&hosted, &warehouse, &[]).topology, Topology::Router);
         assert_eq!(Settings::resolve(&RunOptions::default(), &warehouse, &[]).topology, Topology::Router);
     }
 

@@ -23,6 +23,11 @@ const ROUTER_STARTUP: Duration = Duration::from_secs(10);
 /// router topologies"). A mesh holds a link per pair of processes, a router one per process.
 pub const MESH_MAX_AGENT_PROCESSES: usize = 20;
 
+/// The most robots `auto` runs as a mesh: the largest fleet measured to start as one (200 robots
+/// in 4 processes); 450 in 9 processes did not reach tick 0 as a mesh, and did as clients of a
+/// router (BENCHMARKS.md).
+pub const MESH_MAX_ROBOTS: usize = 200;
+
 /// The topology a run uses, and why.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Choice {
@@ -31,24 +36,28 @@ pub struct Choice {
     pub reason: String,
 }
 
-/// Resolves `requested` for a fleet of `agent_processes` robot processes. `auto` is the mesh up
-/// to [`MESH_MAX_AGENT_PROCESSES`], the router beyond; a secured run is always a mesh (the only
-/// topology its access control supports), and `--router-bin` asks for a router.
-pub fn choose(requested: Topology, agent_processes: usize, secure: bool, router_bin: bool) -> Choice {
-    let max = MESH_MAX_AGENT_PROCESSES;
+/// Resolves `requested` for a fleet of `robots` in `agent_processes` processes. `auto` is the
+/// mesh up to [`MESH_MAX_AGENT_PROCESSES`] processes and [`MESH_MAX_ROBOTS`] robots, the router
+/// beyond; a secured run is always a mesh (the only topology its access control supports), and
+/// `--router-bin` asks for a router.
+pub fn choose(
+    requested: Topology,
+    robots: usize,
+    agent_processes: usize,
+    secure: bool,
+    router_bin: bool,
+) -> Choice {
+    let (max, max_robots) = (MESH_MAX_AGENT_PROCESSES, MESH_MAX_ROBOTS);
+    let fleet = format!("{robots} robots in {agent_processes} agent processes");
     let (topology, reason) = match requested {
-        Topology::Auto if secure => {
-            (Topology::Mesh, format!("auto: a secured run is a mesh ({agent_processes} agent processes)"))
-        }
+        Topology::Auto if secure => (Topology::Mesh, format!("auto: a secured run is a mesh ({fleet})")),
         Topology::Auto if router_bin => (Topology::Router, "auto: --router-bin names the router".to_string()),
-        Topology::Auto if agent_processes <= max => {
-            (Topology::Mesh, format!("auto: {agent_processes} agent processes, a mesh up to {max}"))
+        Topology::Auto if agent_processes <= max && robots <= max_robots => {
+            (Topology::Mesh, format!("auto: {fleet}, a mesh up to {max} processes and {max_robots} robots"))
         }
         Topology::Auto => (
             Topology::Router,
-            format!(
-                "auto: {agent_processes} agent processes, more than a mesh of {max} carries on a few cores"
-            ),
+            format!("auto: {fleet}, more than a mesh of {max} processes and {max_robots} robots carries"),
         ),
         given => (given, "as given".to_string()),
     };
@@ -265,16 +274,19 @@ mod tests {
 
     #[test]
     fn auto_is_a_mesh_for_a_few_processes_and_a_router_beyond() {
-        let auto = |n, secure, bin| choose(Topology::Auto, n, secure, bin).topology;
+        let auto = |n, secure, bin| choose(Topology::Auto, n, n, secure, bin).topology;
         assert_eq!(auto(1, false, false), Topology::Mesh);
         assert_eq!(auto(MESH_MAX_AGENT_PROCESSES, false, false), Topology::Mesh);
         assert_eq!(auto(MESH_MAX_AGENT_PROCESSES + 1, false, false), Topology::Router);
         assert_eq!(auto(100, false, false), Topology::Router);
         assert_eq!(auto(100, true, false), Topology::Mesh, "a secured run has no router");
         assert_eq!(auto(4, false, true), Topology::Router, "--router-bin asks for one");
-        let c = choose(Topology::Auto, 100, false, false);
+        let hosted = |robots, processes| choose(Topology::Auto, robots, processes, false, false).topology;
+        assert_eq!(hosted(MESH_MAX_ROBOTS, 4), Topology::Mesh);
+        assert_eq!(hosted(450, 9), Topology::Router, "many robots in few processes");
+        let c = choose(Topology::Auto, 100, 100, false, false);
         assert!(c.reason.contains("100 agent processes"), "{}", c.reason);
         let given = Topology::Routers(std::num::NonZeroUsize::new(2).unwrap());
-        assert_eq!(choose(given, 3, false, false), Choice { topology: given, reason: "as given".into() });
+        assert_eq!(choose(given, 3, 3, false, false), Choice { topology: given, reason: "as given".into() });
     }
 }

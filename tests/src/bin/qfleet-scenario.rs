@@ -183,11 +183,12 @@ struct RunArgs {
     /// router or routers:K.
     #[arg(long, value_name = "auto|mesh|router|routers:K", long_help = format!(
         "How the fleet's processes reach each other (`[run] topology`; default auto): auto (a mesh \
-         up to {} agent processes, the router beyond; the report says which and why), mesh (Zenoh \
+         up to {} agent processes and {} robots, the router beyond; the report says which and why), mesh (Zenoh \
          peers linked by gossip), router (Zenoh clients of a router this runner keeps up; scales \
          to large fleets) or routers:K (K routers linked to each other, a router per host, the \
          agent processes spread over them and the coordinator on the first)",
-        qfleet_tests::topology::MESH_MAX_AGENT_PROCESSES
+        qfleet_tests::topology::MESH_MAX_AGENT_PROCESSES,
+        qfleet_tests::topology::MESH_MAX_ROBOTS
     ))]
     topology: Option<Topology>,
     /// With --topology router or routers:K: run this `zenohd` as each router instead of the
