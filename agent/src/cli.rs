@@ -9,6 +9,7 @@ use qfleet_common::grid::{Grid, Pos};
 use qfleet_common::mapfile::load_map;
 use qfleet_common::planner::PlannerConfig;
 use qfleet_common::planner::config::PlannerOverrides;
+use qfleet_common::protocol::{FleetTiming, TimingFlags};
 use qfleet_common::scenario::{Scenario, ScenarioSource};
 use qfleet_common::wire::Encoding;
 use qfleet_net::regions::{DEFAULT_SIZE, RegionGrid};
@@ -77,7 +78,10 @@ pub struct Args {
     /// Tick length in milliseconds (default: the scenario's [run] tick_ms, else 100).
     #[arg(long)]
     tick_ms: Option<u64>,
-    /// Coordinator silence before falling back, in milliseconds (default: three ticks).
+    /// Coordinator silence before falling back, in milliseconds (default: the scenario's [run]
+    /// silence_ms, else three ticks); with the coordinator's token still up it falls back after
+    /// the silence plus a grace of three silences (at most 2 s). Fleet-wide: give the
+    /// coordinator the same.
     #[arg(long)]
     silence_ms: Option<u64>,
     /// Seed of the local planner.
@@ -298,11 +302,8 @@ fn run(args: Args) -> Result<(), String> {
     }
     let source = robot_source(&args, &ids)?;
     let regions = region_grid(&args, &source)?;
-    let tick_ms =
-        args.tick_ms.or_else(|| source.scenario.as_ref().and_then(|s| s.run.tick_ms)).unwrap_or(100);
-    if tick_ms == 0 {
-        return Err("--tick-ms must be at least 1".into());
-    }
+    let flags = TimingFlags { tick_ms: args.tick_ms, lead_ms: None, silence_ms: args.silence_ms };
+    let timing = FleetTiming::resolve(source.scenario.as_ref(), &flags).map_err(|e| e.to_string())?;
     let mut cfg = planner_config(&source, args.seed)?;
     cfg.reads = usize::try_from(args.fallback_reads).unwrap_or(usize::MAX);
     if let Some(grid) = &source.grid {
@@ -379,14 +380,13 @@ fn run(args: Args) -> Result<(), String> {
                 start: robot.start,
                 goal: robot.goal,
                 start_time: robot.start_time,
-                tick: Duration::from_millis(tick_ms),
-                silence: Duration::from_millis(args.silence_ms.unwrap_or(3 * tick_ms)),
+                timing,
                 clock_origin_ms: args.clock_origin_ms,
                 zid: zid.clone(),
                 regions,
                 fleet: fleet.clone(),
             };
-            tracing::info!(robot = robot.id, start = %robot.start, goal = %robot.goal, tick_ms, encoding = %args.encoding, zid = %settings.zid, "agent up");
+            tracing::info!(robot = robot.id, start = %robot.start, goal = %robot.goal, tick_ms = timing.tick.as_millis(), silence_ms = timing.silence.as_millis(), encoding = %args.encoding, zid = %settings.zid, "agent up");
             let mut agent = machine::Agent::new(settings, grid.clone(), cfg.clone());
             let driver = driver::Driver {
                 trajectory: std::sync::Mutex::new(files.trajectory),

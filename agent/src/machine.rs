@@ -72,6 +72,7 @@ use crate::track::Track;
 use qfleet_common::distance::DistanceCache;
 use qfleet_common::grid::{Grid, Pos};
 use qfleet_common::planner::PlannerConfig;
+use qfleet_common::protocol::FleetTiming;
 use qfleet_common::wire::{
     FleetStatesMsg, HeartbeatMsg, IntentMsg, Mode, PlanMsg, StateMsg, WIRE_VERSION, from_wire_pos,
     to_wire_pos,
@@ -96,8 +97,6 @@ pub const MAX_INTENT_DELAYS: u32 = 3;
 /// Heartbeats in a row, agreeing with each other, that must say the clock is behind by more
 /// than [`MAX_CLOCK_STEP_TICKS`] before the agent takes theirs.
 pub const AHEAD_TO_RESYNC: u32 = 3;
-/// Upper bound of the extra silence tolerated while the coordinator's token stays up.
-pub const MAX_GRACE: Duration = Duration::from_secs(2);
 /// A robot publishes no beacon while it took a state relay of the coordinator's tick this many
 /// ticks ago or later: the relay tells the fleet where it is.
 pub const RELAY_FRESH_TICKS: u64 = 2;
@@ -127,10 +126,10 @@ pub struct Settings {
     pub goal: Pos,
     /// The robot appears (publishes states) from this tick on.
     pub start_time: u64,
-    pub tick: Duration,
-    /// Heartbeat silence that, plus [`Settings::grace`] while the coordinator's token stays up,
-    /// means the coordinator is frozen (with its token gone it counts as gone at once).
-    pub silence: Duration,
+    /// The fleet's tick and silence: heartbeats stopped for [`FleetTiming::hold_out`] while
+    /// the coordinator's token stays up mean it is frozen (with its token gone it counts as
+    /// gone at once).
+    pub timing: FleetTiming,
     /// Wall-clock time (unix ms) of tick 0, for runs without a coordinator.
     pub clock_origin_ms: Option<u64>,
     /// This agent's Zenoh session id, named in its states and intents.
@@ -151,19 +150,6 @@ pub struct Sighting {
     pub robot: u32,
     pub cell: Pos,
     pub tick: u64,
-}
-
-impl Settings {
-    /// The extra silence tolerated while the coordinator's token is still up: three times
-    /// `silence`, at most [`MAX_GRACE`]. With the token up the coordinator's process is linked
-    /// and at work as far as Zenoh can tell, so a long silence there is a loaded machine far
-    /// more often than a frozen process (100 processes on 2 cores held heartbeats up for more
-    /// than 600 ms, and with a grace of one `silence` every agent fell back with no fault,
-    /// whose traffic then sank the fleet); a frozen process still loses its token within a
-    /// link lease, which ends the wait at once.
-    pub fn grace(&self) -> Duration {
-        (self.silence * 3).min(MAX_GRACE)
-    }
 }
 
 /// Something the agent learns.
@@ -212,13 +198,8 @@ pub enum Input {
     },
 }
 
-/// Log levels of [`Output::Log`].
-#[derive(Copy, Clone, Debug, PartialEq, Eq)]
-pub enum Level {
-    Debug,
-    Info,
-    Warn,
-}
+/// Log levels of [`Output::Log`] (the fleet's, shared by both machines).
+pub use qfleet_common::protocol::Level;
 
 /// Something the agent does.
 #[derive(Clone, Debug, PartialEq)]
@@ -361,7 +342,7 @@ pub struct Agent {
 
 impl Agent {
     pub fn new(settings: Settings, grid: Arc<Grid>, cfg: PlannerConfig) -> Self {
-        let clock = settings.clock_origin_ms.map(|ms| Clock::from_unix_origin(ms, settings.tick));
+        let clock = settings.clock_origin_ms.map(|ms| Clock::from_unix_origin(ms, settings.timing.tick));
         let stats = Stats { robot: settings.id, ..Stats::default() };
         let peers = settings
             .fleet
@@ -460,7 +441,7 @@ impl Agent {
         if self.local_plan_due {
             return now;
         }
-        let mut wake = now + self.settings.tick / 4;
+        let mut wake = now + self.settings.timing.tick / 4;
         if let Some(clock) = &self.clock {
             let next_tick = self.last_tick.map_or(0, |t| t + 1);
             let start = clock.start_of(next_tick);
@@ -472,7 +453,7 @@ impl Agent {
         if !self.in_fallback
             && let Some(hb) = self.last_heartbeat
         {
-            wake = wake.min((hb + self.settings.silence).max(now));
+            wake = wake.min((hb + self.settings.timing.silence).max(now));
         }
         wake
     }
@@ -568,11 +549,11 @@ impl Agent {
             (Some(_), _) if !self.token_up() => Some("its liveliness token is gone".into()),
             (Some(hb), _) => {
                 let quiet = now.saturating_sub(hb);
-                (quiet > self.settings.silence + self.settings.grace() && self.hears_the_fleet(now))
+                (quiet > self.settings.timing.hold_out() && self.hears_the_fleet(now))
                     .then(|| format!("no heartbeat for {} ms", quiet.as_millis()))
             }
             (None, Some(clock)) if self.clock_from_origin => {
-                let silent = now.saturating_sub(clock.start_of(0)) > self.settings.silence
+                let silent = now.saturating_sub(clock.start_of(0)) > self.settings.timing.silence
                     && clock.tick_at(now).is_some();
                 silent.then(|| "no heartbeat since the clock's origin".into())
             }
@@ -589,19 +570,19 @@ impl Agent {
     /// coordinator still leaves the peers' states and beacons coming, so it is found as before.
     fn hears_the_fleet(&self, now: Duration) -> bool {
         let live_peer = self.peers.values().any(|p| p.alive && !p.tokens.is_empty());
-        !live_peer || self.last_heard.is_some_and(|t| now.saturating_sub(t) <= self.settings.silence)
+        !live_peer || self.last_heard.is_some_and(|t| now.saturating_sub(t) <= self.settings.timing.silence)
     }
 
     fn advance(&mut self, now: Duration) {
-        let limit = self.settings.tick * ISOLATION_TICKS as u32;
+        let limit = self.settings.timing.tick * ISOLATION_TICKS as u32;
         let started = *self.started.get_or_insert(now);
         // Not a word from anyone since it started (a restarted agent that has not yet heard
         // where its peers are): it waits, unless it has been alone for long (a fleet of one).
         let unheard = self.last_heard.is_none()
-            && now.saturating_sub(started) <= self.settings.silence + self.settings.tick * 2;
+            && now.saturating_sub(started) <= self.settings.timing.silence + self.settings.timing.tick * 2;
         self.isolated = unheard
             || (!self.peers.is_empty()
-                && self.last_heard.is_some_and(|t| now.saturating_sub(t) > limit + self.settings.tick / 2));
+                && self.last_heard.is_some_and(|t| now.saturating_sub(t) > limit + self.settings.timing.tick / 2));
         if !self.in_fallback
             && let Some(why) = self.coordinator_silence(now)
         {
@@ -632,7 +613,7 @@ impl Agent {
     /// How long into a tick its step may wait for a peer's state: half a tick, as long as the
     /// coordinator waits for late states before it relays them once more.
     fn news_patience(&self) -> Duration {
-        self.settings.tick / 2
+        self.settings.timing.tick / 2
     }
 
     /// Following the coordinator, the robot's step of `tick` is held up only by peers it has
@@ -666,7 +647,7 @@ impl Agent {
         if self.settings.start_time > 0 {
             return;
         }
-        if self.last_idle_state.is_some_and(|t| now.saturating_sub(t) < self.settings.tick) {
+        if self.last_idle_state.is_some_and(|t| now.saturating_sub(t) < self.settings.timing.tick) {
             return;
         }
         self.last_idle_state = Some(now);
@@ -1290,7 +1271,7 @@ impl Agent {
     /// A heartbeat came within the last two ticks (as of the last wake-up).
     fn heartbeat_fresh(&self) -> bool {
         match (self.last_heartbeat, self.clock, self.last_tick) {
-            (Some(hb), Some(clock), Some(t)) => clock.start_of(t) <= hb + self.settings.tick * 2,
+            (Some(hb), Some(clock), Some(t)) => clock.start_of(t) <= hb + self.settings.timing.tick * 2,
             _ => false,
         }
     }
@@ -1390,7 +1371,7 @@ impl Agent {
             self.log(Level::Warn, format!("heartbeat epoch {} refused (current {:?})", hb.epoch, self.epoch));
             return;
         }
-        let origin = Clock::origin_from(now, hb.tick, self.settings.tick);
+        let origin = Clock::origin_from(now, hb.tick, self.settings.timing.tick);
         let new_epoch = self.epoch != Some(hb.epoch);
         // The word of the coordinator this agent already follows, in its epoch.
         let followed = !new_epoch && self.coordinator.as_deref() == Some(hb.coordinator.as_str());
@@ -1467,7 +1448,7 @@ impl Agent {
     /// kept an agent whose loop lagged in fallback for good, refusing every heartbeat of the
     /// coordinator it was waiting for.
     fn observe_clock(&mut self, origin: Duration, epoch: u64, new_epoch: bool) -> ClockEvidence {
-        let tick = self.settings.tick;
+        let tick = self.settings.timing.tick;
         let bound = tick * MAX_CLOCK_STEP_TICKS;
         let (Some(clock), Some(anchor)) = (self.clock, self.anchor) else {
             self.clock = Some(Clock::new(origin, tick));
@@ -1490,7 +1471,7 @@ impl Agent {
         self.ahead = None;
         if origin > current + bound {
             let lateness = origin - current;
-            return if lateness > self.settings.silence { ClockEvidence::Stale } else { ClockEvidence::Late };
+            return if lateness > self.settings.timing.silence { ClockEvidence::Stale } else { ClockEvidence::Late };
         }
         if new_epoch {
             // A new coordinator: its clock, within the bound, becomes the reference.
@@ -1800,8 +1781,7 @@ mod tests {
             start: Pos::new(2, 2),
             goal: Pos::new(12, 2),
             start_time: 0,
-            tick: TICK,
-            silence: TICK * 3,
+            timing: FleetTiming::with_tick(TICK),
             clock_origin_ms: None,
             zid: "a0".into(),
             fleet: Vec::new(),
@@ -1901,7 +1881,7 @@ mod tests {
         }
         assert!(a.stats().stale_heartbeats > 30, "each one is read too late to be fresh");
         assert!(!a.in_fallback(), "half a second behind is not silence");
-        let limit = a.settings().silence + a.settings().grace();
+        let limit = a.settings().timing.hold_out();
         a.step(at(40, 0) + limit - TICK, Input::Wake);
         assert!(!a.in_fallback(), "the silence counts from the last heartbeat's tick");
         a.step(at(40, 0) + limit + TICK, Input::Wake);
@@ -1920,7 +1900,7 @@ mod tests {
             a.step(at(k, 1), heartbeat(k));
             a.step(at(k, 2), Input::PeerState { msg: peer_state(1, k, [9, 9], "p1"), source: None });
         }
-        let limit = a.settings().silence + a.settings().grace();
+        let limit = a.settings().timing.hold_out();
         for k in 5..=40 {
             a.step(at(k, 3), Input::Wake);
         }
@@ -2437,8 +2417,7 @@ mod tests {
                     start,
                     goal,
                     start_time: 0,
-                    tick: TICK,
-                    silence: TICK * 3,
+                    timing: FleetTiming::with_tick(TICK),
                     clock_origin_ms: Some(EPOCH),
                     zid: format!("a{i}"),
                     fleet: fleet.clone(),

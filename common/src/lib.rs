@@ -5,7 +5,8 @@
 //! scenario ([`scenario`], [`mapfile`]) -> map ([`grid`], [`distance`]) -> window encoding
 //! ([`mapf`]) -> QUBO ([`qubo`]) -> solver ([`solver`]) -> decode/repair and the windowed
 //! planner ([`planner`], with the classical planners of [`classical`] as yardstick and safety
-//! net) -> validated plan ([`solution`], [`checker`]) -> wire messages ([`wire`]).
+//! net) -> validated plan ([`solution`], [`checker`]) -> wire messages ([`wire`]); [`protocol`] holds
+//! the rules the fleet's machines share (timing, drop reports).
 
 pub mod checker;
 pub mod classical;
@@ -17,6 +18,7 @@ pub mod lns;
 pub mod mapf;
 pub mod mapfile;
 pub mod planner;
+pub mod protocol;
 pub mod qubo;
 pub mod render;
 pub mod scenario;

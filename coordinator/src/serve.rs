@@ -18,12 +18,12 @@ use qfleet_common::distance::DistanceCache;
 use qfleet_common::fleet::FleetName;
 use qfleet_common::planner::PlannerConfig;
 use qfleet_common::planner::config::PlannerOverrides;
+use qfleet_common::protocol::{FleetTiming, TimingFlags};
 use qfleet_common::scenario::PlannerSection;
 use qfleet_net::{FleetKeys, Role, ZenohArgs};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::Arc;
-use std::time::Duration;
 
 #[derive(clap::Args, Debug)]
 pub struct ServeArgs {
@@ -41,9 +41,16 @@ pub struct ServeArgs {
     /// Tick length in milliseconds (default: the scenario's [run] tick_ms, else 100).
     #[arg(long)]
     pub tick_ms: Option<u64>,
-    /// How long before its start a window must be published, in milliseconds (default: tick/5).
+    /// How long before its start a window must be published, in milliseconds (default: the
+    /// scenario's [run] lead_ms, else tick/5).
     #[arg(long)]
     pub lead_ms: Option<u64>,
+    /// The agents' `--silence-ms`, the coordinator silence after which they start to give up on
+    /// it (default: the scenario's [run] silence_ms, else three ticks). Give the coordinator the
+    /// agents' value: a stall of its loop longer than their hold-out (silence plus grace) was a
+    /// freeze for them, and it then starts a new epoch.
+    #[arg(long)]
+    pub silence_ms: Option<u64>,
     /// Planner seed (default: the scenario's, else the planner's).
     #[arg(long)]
     pub seed: Option<u64>,
@@ -83,11 +90,8 @@ fn serve(args: ServeArgs) -> Result<(), String> {
     args.priority.apply()?;
     let scenario = args.source.load().map_err(|e| e.to_string())?;
     let cfg = planner_config(&scenario.planner, args.seed)?;
-    let tick_ms = args.tick_ms.or(scenario.run.tick_ms).unwrap_or(100);
-    if tick_ms == 0 {
-        return Err("--tick-ms must be at least 1".into());
-    }
-    let lead_ms = args.lead_ms.unwrap_or(tick_ms / 5);
+    let flags = TimingFlags { tick_ms: args.tick_ms, lead_ms: args.lead_ms, silence_ms: args.silence_ms };
+    let timing = FleetTiming::resolve(Some(&scenario), &flags).map_err(|e| e.to_string())?;
     let expect = args.expect.unwrap_or_else(|| scenario.robots.iter().filter(|r| r.start_time == 0).count());
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
@@ -108,8 +112,7 @@ fn serve(args: ServeArgs) -> Result<(), String> {
         walled: Arc::default(),
         time,
     };
-    let stale = Duration::from_millis(tick_ms * 10).max(Duration::from_secs(1));
-    let fleet = fleet::Fleet::new(scenario.robots.iter().map(|r| r.id), stale);
+    let fleet = fleet::Fleet::new(scenario.robots.iter().map(|r| r.id), timing.staleness());
     let keys = FleetKeys::new(&args.fleet);
     let net = Arc::new(qfleet_net::impair::Counters::default());
     let mut stats = runtime.block_on(async {
@@ -122,8 +125,7 @@ fn serve(args: ServeArgs) -> Result<(), String> {
         let subs =
             io::declare(&session, &keys, &grid, time, tx).await.map_err(|e| format!("cannot declare: {e}"))?;
         let settings = machine::Settings {
-            tick: Duration::from_millis(tick_ms),
-            lead: Duration::from_millis(lead_ms),
+            timing,
             expect,
             epoch: args.epoch.unwrap_or_else(qfleet_net::clock::unix_ms_now),
             commit: cfg.commit,
@@ -132,7 +134,8 @@ fn serve(args: ServeArgs) -> Result<(), String> {
             zid: session.zid().to_string(),
         };
         tracing::info!(
-            fleet = %args.fleet, robots = scenario.robots.len(), expect, tick_ms, lead_ms, planner = ?args.planner,
+            fleet = %args.fleet, robots = scenario.robots.len(), expect, tick_ms = timing.tick.as_millis(), lead_ms = timing.lead.as_millis(),
+            silence_ms = timing.silence.as_millis(), planner = ?args.planner,
             zid = %settings.zid, "coordinator up: {}", scenario.name
         );
         let mut coordinator = machine::Coordinator::new(time.now(), grid.clone(), distances, fleet, settings);

@@ -21,6 +21,7 @@ use qfleet_common::checker::{self, CheckReport};
 use qfleet_common::fleet::FleetName;
 use qfleet_common::mapfile::to_movingai;
 use qfleet_common::planner::config::{PlannerConfig, PlannerOverrides};
+use qfleet_common::protocol::{FleetTiming, TimingFlags};
 use qfleet_common::scenario::run::{FaultAction, FaultSection, Impairment};
 use qfleet_common::scenario::{FleetPlanner, Scenario, Topology};
 use qfleet_common::solution::Solution;
@@ -80,8 +81,6 @@ pub struct RunOptions {
     pub coordinator_nice: Option<i32>,
 }
 
-/// Default tick length when neither the flags nor the scenario give one.
-pub const DEFAULT_TICK_MS: u64 = 100;
 /// Default priority gap between the runner and its fleet (`nice -n 10` is a ninth of the CPU
 /// weight per thread). The runner hosts the router and the recorder: a starved router holds
 /// up every message of the fleet, and a starved recorder mis-measures the run and applies its
@@ -104,10 +103,10 @@ const STOP_GRACE: Duration = Duration::from_secs(5);
 #[derive(Clone, Debug, PartialEq)]
 pub struct Settings {
     pub fleet: String,
-    pub tick_ms: u64,
+    /// Tick, lead and silence, handed to every process of the fleet alike (so the coordinator
+    /// knows when its agents give up on it).
+    pub timing: FleetTiming,
     pub max_ticks: u64,
-    pub silence_ms: Option<u64>,
-    pub lead_ms: Option<u64>,
     pub planner: Option<FleetPlanner>,
     pub seed: u64,
     /// Robots per agent process: the robots, in scenario order, go K at a time into
@@ -124,18 +123,18 @@ pub struct Settings {
 }
 
 impl Settings {
-    fn resolve(opts: &RunOptions, scenario: &Scenario) -> Self {
+    fn resolve(opts: &RunOptions, scenario: &Scenario) -> Result<Self, String> {
         let run = &scenario.run;
-        Settings {
+        let flags = TimingFlags { tick_ms: opts.tick_ms, lead_ms: opts.lead_ms, silence_ms: opts.silence_ms };
+        let timing = FleetTiming::resolve(Some(scenario), &flags).map_err(|e| e.to_string())?;
+        Ok(Settings {
             fleet: opts
                 .fleet
                 .clone()
                 .or_else(|| run.fleet.as_ref().map(|f| f.to_string()))
                 .unwrap_or_else(unique_fleet_name),
-            tick_ms: opts.tick_ms.or(run.tick_ms).unwrap_or(DEFAULT_TICK_MS).max(1),
+            timing,
             max_ticks: opts.max_ticks.or(run.max_ticks).unwrap_or(DEFAULT_MAX_TICKS),
-            silence_ms: opts.silence_ms.or(run.silence_ms),
-            lead_ms: opts.lead_ms.or(run.lead_ms),
             planner: opts.planner.or(run.planner),
             seed: opts.seed.or(run.seed).unwrap_or(1),
             agents_per_process: opts
@@ -151,7 +150,18 @@ impl Settings {
             },
             fleet_nice: opts.fleet_nice.unwrap_or(DEFAULT_FLEET_NICE),
             coordinator_nice: opts.coordinator_nice.unwrap_or(DEFAULT_COORDINATOR_NICE),
+        })
+    }
+
+    /// The timing flags every fleet process gets: the same numbers for all (the agents take
+    /// no lead).
+    fn timing_args(&self, with_lead: bool) -> Vec<String> {
+        let ms = |d: Duration| d.as_millis().to_string();
+        let mut args = vec!["--tick-ms".into(), ms(self.timing.tick), "--silence-ms".into(), ms(self.timing.silence)];
+        if with_lead {
+            args.extend(["--lead-ms".into(), ms(self.timing.lead)]);
         }
+        args
     }
 }
 
@@ -224,7 +234,7 @@ pub fn run(source: &Source, opts: &RunOptions) -> Result<RunOutcome, String> {
     let scenario = source.load().map_err(|e| e.to_string())?;
     // The coordinator and agents resolve the same settings; a bad value fails here, with its line.
     PlannerConfig::resolve(&scenario.planner, &PlannerOverrides::default()).map_err(|e| e.to_string())?;
-    let settings = Settings::resolve(opts, &scenario);
+    let settings = Settings::resolve(opts, &scenario)?;
     FleetName::new(settings.fleet.as_str()).map_err(|e| e.to_string())?;
     if settings.agents_per_process == 0 {
         return Err("--agents-per-process must be at least 1".into());
@@ -437,8 +447,6 @@ impl Fleet {
         args.extend([
             "--fleet".into(),
             self.settings.fleet.clone(),
-            "--tick-ms".into(),
-            self.settings.tick_ms.to_string(),
             "--seed".into(),
             self.settings.seed.to_string(),
             "--expect".into(),
@@ -448,13 +456,11 @@ impl Fleet {
             "--stats-out".into(),
             stats.display().to_string(),
         ]);
+        args.extend(self.settings.timing_args(true));
         args.extend(self.network_ref().coordinator_args());
         args.extend(self.impairment_args());
         args.extend(Self::priority_args(self.settings.coordinator_nice));
         args.extend(self.secure_args(&Member::Coordinator));
-        if let Some(lead) = self.settings.lead_ms {
-            args.extend(["--lead-ms".into(), lead.to_string()]);
-        }
         if let Some(planner) = &self.settings.planner {
             args.extend(["--window-planner".into(), planner.to_string()]);
         }
@@ -495,8 +501,6 @@ impl Fleet {
         args.extend([
             "--fleet".into(),
             self.settings.fleet.clone(),
-            "--tick-ms".into(),
-            self.settings.tick_ms.to_string(),
             "--seed".into(),
             self.settings.seed.to_string(),
             "--region-size".into(),
@@ -519,9 +523,7 @@ impl Fleet {
         args.extend(self.network_ref().agent_args());
         args.extend(self.impairment_args());
         args.extend(Self::priority_args(self.settings.fleet_nice));
-        if let Some(silence) = self.settings.silence_ms {
-            args.extend(["--silence-ms".into(), silence.to_string()]);
-        }
+        args.extend(self.settings.timing_args(false));
         if let Some(origin) = self.clock_origin_ms {
             args.extend(["--clock-origin-ms".into(), origin.to_string()]);
         }
@@ -572,7 +574,7 @@ impl Fleet {
             self.start_group(g, None)?;
         }
         let startup_deadline = Instant::now() + STARTUP_TIMEOUT;
-        let run_limit = Duration::from_millis(self.settings.tick_ms * (self.settings.max_ticks + 20));
+        let run_limit = Duration::from_millis(self.settings.timing.tick_ms() * (self.settings.max_ticks + 20));
         let mut run_deadline: Option<Instant> = None;
         let mut last_health_check = Instant::now();
         let ended = loop {
@@ -580,7 +582,7 @@ impl Fleet {
                 return Err("interrupted".into());
             }
             for (at, event) in self.poll_events() {
-                live.observe(at, &event, self.settings.tick_ms);
+                live.observe(at, &event, self.settings.timing.tick_ms());
                 let line = TraceLine { t_ms: self.ms_since_start(at), event };
                 writer.write(&line).map_err(|e| format!("{}: {e}", trace_path.display()))?;
                 trace.push(line);
@@ -635,8 +637,8 @@ impl Fleet {
     /// clock origin when there is no coordinator. `None` before tick 0.
     fn current_tick(&self, live: &LiveView) -> Option<u64> {
         match self.clock_origin_ms {
-            Some(origin) => unix_ms().checked_sub(origin).map(|ms| ms / self.settings.tick_ms),
-            None => live.tick_at(Instant::now(), self.settings.tick_ms),
+            Some(origin) => unix_ms().checked_sub(origin).map(|ms| ms / self.settings.timing.tick_ms()),
+            None => live.tick_at(Instant::now(), self.settings.timing.tick_ms()),
         }
     }
 

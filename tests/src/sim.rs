@@ -21,6 +21,7 @@ use qfleet_agent::machine::{self as agent, Agent};
 use qfleet_common::distance::{DistanceCache, DistanceTable};
 use qfleet_common::grid::{Grid, Pos};
 use qfleet_common::planner::PlannerConfig;
+use qfleet_common::protocol::FleetTiming;
 use qfleet_common::scenario::RobotSpec;
 use qfleet_common::wire::Encoding;
 use qfleet_coordinator::machine::{self as coord, Coordinator};
@@ -598,9 +599,9 @@ impl World {
     fn start_coordinator(&mut self) {
         self.coordinator.incarnation += 1;
         self.coordinator.zid = format!("c{}", self.coordinator.incarnation);
+        let timing = FleetTiming::with_tick(TICK);
         let settings = coord::Settings {
-            tick: TICK,
-            lead: TICK / 5,
+            timing,
             expect: self.robots.len(),
             epoch: self.now.as_millis() as u64,
             commit: self.planner.cfg.commit,
@@ -608,7 +609,7 @@ impl World {
             scenario_robots: self.robots.clone(),
             zid: self.coordinator.zid.clone(),
         };
-        let fleet = Fleet::new(self.robots.iter().map(|r| r.id), (TICK * 10).max(Duration::from_secs(1)));
+        let fleet = Fleet::new(self.robots.iter().map(|r| r.id), timing.staleness());
         self.coordinator.machine =
             Some(Coordinator::new(self.now, self.grid.clone(), self.distances.clone(), fleet, settings));
         self.coordinator.frozen = false;
@@ -644,8 +645,7 @@ impl World {
             start: at,
             goal: spec.goal,
             start_time: 0,
-            tick: TICK,
-            silence: TICK * 3,
+            timing: FleetTiming::with_tick(TICK),
             clock_origin_ms: if slot.incarnation > 1 {
                 self.fleet_origin.map(|o| o.as_millis() as u64)
             } else {

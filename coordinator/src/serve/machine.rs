@@ -32,6 +32,7 @@ use qfleet_common::classical::{LacamLimits, LacamResult, OrderedPlan, lacam};
 use qfleet_common::distance::DistanceCache;
 use qfleet_common::grid::{Grid, Pos};
 use qfleet_common::planner::WindowRobot;
+use qfleet_common::protocol::FleetTiming;
 use qfleet_common::scenario::RobotSpec;
 use qfleet_common::wire::{
     Encoding, FleetStatesMsg, HeartbeatMsg, IntentMsg, Mode, PlanMsg, StateMsg, WIRE_VERSION, to_wire_pos,
@@ -44,8 +45,9 @@ use std::time::Duration;
 /// Fixed settings of a coordinator.
 #[derive(Clone, Debug)]
 pub struct Settings {
-    pub tick: Duration,
-    pub lead: Duration,
+    /// The fleet's tick, lead and silence (the agents' hold-out decides when a stall of this
+    /// coordinator's loop was a freeze).
+    pub timing: FleetTiming,
     /// Robots that must be seen before tick 0.
     pub expect: usize,
     pub epoch: u64,
@@ -90,13 +92,8 @@ pub enum Input {
     WarmedUp,
 }
 
-/// Log levels of [`Output::Log`].
-#[derive(Copy, Clone, Debug, PartialEq, Eq)]
-pub enum Level {
-    Debug,
-    Info,
-    Warn,
-}
+/// Log levels of [`Output::Log`] (the fleet's, shared by both machines).
+pub use qfleet_common::protocol::Level;
 
 /// Something the coordinator does.
 #[derive(Clone, Debug)]
@@ -217,18 +214,6 @@ pub const STALL_WINDOWS: u32 = 4;
 /// 100 processes, took about 1.1 s for the robots that missed window 0, against 0.8 s).
 pub const JOINING_TICKS: u64 = 10;
 
-/// How long its agents keep following a coordinator whose heartbeats have stopped while its
-/// token stays up, with their default settings: a silence of three ticks plus a grace of three
-/// silences, at most 2 s (`qfleet_agent::machine::Settings::grace`). A coordinator whose loop
-/// stood still for longer was frozen: its robots have fallen back and moved on, so it starts a
-/// new epoch and gathers them afresh. A shorter stall (a loaded machine) left them following its
-/// plans, and resynchronising then only threw those plans away and made every robot wait for a
-/// new epoch: at 100 processes on 2 cores a restarted coordinator did that six times in a run.
-pub fn agents_hold_out(tick: Duration) -> Duration {
-    let silence = tick * 3;
-    silence + (silence * 3).min(Duration::from_secs(2))
-}
-
 /// The most of a tick one window's planning may take (its deadline is the earlier of this and
 /// the time it must be published by). The QUBO anneals until its deadline, so the window time
 /// followed the publish deadline, up to most of a tick; a cap well under half a tick leaves
@@ -268,7 +253,7 @@ impl Coordinator {
         settings: Settings,
     ) -> Self {
         let epoch = settings.epoch;
-        let min_wait = settings.tick;
+        let min_wait = settings.timing.tick;
         Coordinator {
             grid,
             distances,
@@ -310,12 +295,12 @@ impl Coordinator {
     }
 
     fn lead_ticks(&self) -> u64 {
-        (self.settings.lead.as_nanos() / self.settings.tick.as_nanos().max(1)) as u64
+        self.settings.timing.lead_ticks()
     }
 
     /// When the machine wants to be woken next, at the latest.
     pub fn next_wake(&self, now: Duration) -> Duration {
-        let housekeeping = now + self.settings.tick / 4;
+        let housekeeping = now + self.settings.timing.tick / 4;
         match (&self.clock, self.last_heartbeat) {
             (Some(clock), Some(h)) => clock.start_of(h + 1).min(housekeeping),
             (Some(clock), None) => clock.start_of(0).max(now).min(housekeeping),
@@ -349,7 +334,7 @@ impl Coordinator {
                         first_state.get_or_insert(now);
                     }
                     if msg.tick > 0 && self.clock.is_none() && seen.is_ok() {
-                        let origin = Clock::origin_from(now, msg.tick, self.settings.tick);
+                        let origin = Clock::origin_from(now, msg.tick, self.settings.timing.tick);
                         self.adopted_origin = Some(self.adopted_origin.map_or(origin, |o| o.min(origin)));
                     }
                     match seen {
@@ -454,7 +439,7 @@ impl Coordinator {
             return;
         }
         if let Some(h) = self.last_heartbeat
-            && now.saturating_sub(clock.start_of(h + 1)) > agents_hold_out(self.settings.tick)
+            && now.saturating_sub(clock.start_of(h + 1)) > self.settings.timing.hold_out()
         {
             self.resync(now, tick);
         }
@@ -492,7 +477,7 @@ impl Coordinator {
             return;
         }
         let all_in = self.fleet.active(now).all(|r| r.tick >= tick);
-        if !all_in && now < clock.start_of(tick) + self.settings.tick / 4 {
+        if !all_in && now < clock.start_of(tick) + self.settings.timing.tick / 4 {
             return;
         }
         self.last_relay = Some(tick);
@@ -518,7 +503,7 @@ impl Coordinator {
             .collect();
         let arrived: Vec<StateMsg> =
             late.iter().filter(|r| r.tick >= tick).map(|r| r.last_state.clone()).collect();
-        if arrived.len() < late.len() && now < clock.start_of(tick) + self.settings.tick / 2 {
+        if arrived.len() < late.len() && now < clock.start_of(tick) + self.settings.timing.tick / 2 {
             return;
         }
         self.relay_behind.clear();
@@ -560,20 +545,20 @@ impl Coordinator {
         self.progress = None;
         self.route = None;
         self.next = None;
-        self.phase = Phase::Gathering { since: now, min_wait: self.settings.tick, first_state: None };
+        self.phase = Phase::Gathering { since: now, min_wait: self.settings.timing.tick, first_state: None };
     }
 
     /// The fleet's clock: the one fixed when the fleet became ready, else (a restarted
     /// coordinator still gathering) the one its robots' states imply. A running coordinator
     /// always has the first.
     fn clock_or_adopted(&self) -> Option<Clock> {
-        self.clock.or_else(|| self.adopted_origin.map(|o| Clock::new(o, self.settings.tick)))
+        self.clock.or_else(|| self.adopted_origin.map(|o| Clock::new(o, self.settings.timing.tick)))
     }
 
     /// Decide whether the fleet is ready; fix the clock and the first window when it is.
     fn check_ready(&mut self, now: Duration, since: Duration, min_wait: Duration) {
         let active = self.fleet.active(now).count();
-        let tick = self.settings.tick;
+        let tick = self.settings.timing.tick;
         if let Some(clock) = self.clock_or_adopted() {
             // Restart or resync: the clock runs already.
             let waited = now.saturating_sub(since);
@@ -631,7 +616,7 @@ impl Coordinator {
                 WarmUp::Done => {}
             }
             // Fresh start: tick 0 begins once the first window has had time to be planned.
-            let startup = (tick * 3).max(Duration::from_millis(300)) + self.settings.lead;
+            let startup = (tick * 3).max(Duration::from_millis(300)) + self.settings.timing.lead;
             self.clock = Some(Clock::new(now + startup, tick));
             self.start_running(0, active, false);
         }
@@ -651,7 +636,7 @@ impl Coordinator {
     fn due_window(&mut self, now: Duration) -> Option<WindowJob> {
         let clock = self.clock?;
         let next = self.next?;
-        let deadline = clock.start_of(next.start_tick).checked_sub(self.settings.lead)?;
+        let deadline = clock.start_of(next.start_tick).checked_sub(self.settings.timing.lead)?;
         if now >= deadline {
             // Too late for this start: move to a boundary just ahead.
             let start_tick = clock.tick_at_or_zero(now) + 2 + self.lead_ticks();
@@ -669,11 +654,11 @@ impl Coordinator {
                 return None;
             }
             let all_in = self.fleet.active(now).all(|r| r.tick >= input_tick);
-            if !all_in && now < input_begins + self.settings.tick / 4 {
+            if !all_in && now < input_begins + self.settings.timing.tick / 4 {
                 return None;
             }
         }
-        let job = self.build_job(now, next, deadline.min(now + planning_budget(self.settings.tick)));
+        let job = self.build_job(now, next, deadline.min(now + planning_budget(self.settings.timing.tick)));
         if job.robots.iter().all(|r| r.pos == r.goal) {
             // Nobody needs to move: look again next tick.
             self.next = Some(NextWindow { start_tick: next.start_tick + 1, inputs_in: false, ..next });
@@ -1022,12 +1007,16 @@ mod tests {
     /// A coordinator of `n` robots (robot `id` from `(0, id)` to `(9, id)` on a 10 x n grid),
     /// started at [`T0`], that expects all of them.
     fn coordinator(n: u32) -> Coordinator {
+        coordinator_with(n, FleetTiming::with_tick(TICK))
+    }
+
+    /// The same on the given timing.
+    fn coordinator_with(n: u32, timing: FleetTiming) -> Coordinator {
         let robots: Vec<RobotSpec> = (0..n)
             .map(|id| RobotSpec { id, start: Pos::new(0, id), goal: Pos::new(9, id), start_time: 0 })
             .collect();
         let settings = Settings {
-            tick: TICK,
-            lead: TICK / 5,
+            timing,
             expect: n as usize,
             epoch: 1,
             commit: 2,
@@ -1036,7 +1025,7 @@ mod tests {
             zid: "c".into(),
         };
         let grid = Arc::new(Grid::open(10, n));
-        let fleet = Fleet::new(0..n, Duration::from_secs(1));
+        let fleet = Fleet::new(0..n, timing.staleness());
         let mut c = Coordinator::new(T0, grid, Arc::new(DistanceCache::new()), fleet, settings);
         // As after the fresh start's warm-up (tested on its own below).
         c.warm_up = WarmUp::Done;
@@ -1182,9 +1171,8 @@ mod tests {
     /// epoch and plans; one that stood still for longer (a frozen process) starts a new epoch.
     #[test]
     fn only_a_stall_longer_than_the_agents_hold_out_starts_a_new_epoch() {
-        assert_eq!(agents_hold_out(TICK), TICK * 12);
-        assert_eq!(agents_hold_out(Duration::from_secs(1)), Duration::from_secs(5));
         let mut c = coordinator(1);
+        assert_eq!(c.settings.timing.hold_out(), TICK * 12);
         c.step(T0, Input::Token { robot: 0, zid: "a0".into(), alive: true });
         c.step(T0, state(0, 0, [0, 0], "a0"));
         let clock = c.clock.expect("the fleet is in: the clock runs");
@@ -1196,6 +1184,26 @@ mod tests {
         // Frozen: 20 ticks without a wake-up.
         c.step(clock.start_of(31), Input::Wake);
         assert!(c.epoch > epoch, "a frozen loop starts a new epoch");
+        assert_eq!(c.stats.epochs, epochs + 1);
+    }
+
+    /// The hold-out is the agents' own, of the fleet's silence: with a silence of 150 ms the
+    /// agents give up after 600 ms, so a loop that stood still for 8 ticks was frozen for them
+    /// and starts a new epoch (with the default silence it would keep its epoch, above).
+    #[test]
+    fn the_hold_out_follows_the_fleet_s_silence() {
+        let timing = FleetTiming { silence: TICK * 3 / 2, ..FleetTiming::with_tick(TICK) };
+        let mut c = coordinator_with(1, timing);
+        assert_eq!(c.settings.timing.hold_out(), TICK * 6);
+        c.step(T0, Input::Token { robot: 0, zid: "a0".into(), alive: true });
+        c.step(T0, state(0, 0, [0, 0], "a0"));
+        let clock = c.clock.expect("the fleet is in: the clock runs");
+        c.step(clock.start_of(1), Input::Wake);
+        let (epoch, epochs) = (c.epoch, c.stats.epochs);
+        c.step(clock.start_of(4), Input::Wake);
+        assert_eq!((c.epoch, c.stats.epochs), (epoch, epochs), "3 ticks are within the hold-out");
+        c.step(clock.start_of(13), Input::Wake);
+        assert!(c.epoch > epoch, "8 ticks are beyond the agents' hold-out");
         assert_eq!(c.stats.epochs, epochs + 1);
     }
 
@@ -1334,7 +1342,7 @@ mod tests {
             }
         }
         let (asked, job) = jobs.first().expect("a window to plan");
-        let publish_by = c.clock.expect("running").start_of(job.start_tick) - c.settings.lead;
+        let publish_by = c.clock.expect("running").start_of(job.start_tick) - c.settings.timing.lead;
         assert!(publish_by > *asked + planning_budget(TICK), "the publish deadline is further off");
         assert_eq!(job.deadline, *asked + planning_budget(TICK));
     }

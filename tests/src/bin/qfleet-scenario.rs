@@ -106,7 +106,8 @@ struct FleetArgs {
     /// Stop after this many ticks (default: [run] max_ticks, else 400).
     #[arg(long)]
     max_ticks: Option<u64>,
-    /// Agents' coordinator-silence threshold in ms (default: theirs, three ticks).
+    /// Coordinator silence after which agents give up on it, in ms, given to the coordinator and
+    /// every agent alike (default: the scenario's [run] silence_ms, else three ticks).
     #[arg(long)]
     silence_ms: Option<u64>,
     /// Coordinator's plan lead time in ms.
