@@ -72,7 +72,7 @@ use crate::track::Track;
 use qfleet_common::distance::DistanceCache;
 use qfleet_common::grid::{Grid, Pos};
 use qfleet_common::planner::PlannerConfig;
-use qfleet_common::protocol::FleetTiming;
+use qfleet_common::protocol::{DropLog, FleetTiming};
 use qfleet_common::wire::{
     FleetStatesMsg, HeartbeatMsg, IntentMsg, Mode, PlanMsg, StateMsg, WIRE_VERSION, from_wire_pos,
     to_wire_pos,
@@ -337,6 +337,8 @@ pub struct Agent {
     /// The regions the agent listens to (as last output in [`Output::Area`]).
     area: Vec<Region>,
     stats: Stats,
+    /// The log lines of dropped messages, at most one per kind per interval.
+    drops: DropLog,
     out: Vec<Output>,
 }
 
@@ -391,6 +393,7 @@ impl Agent {
             last_idle_state: None,
             area: Vec::new(),
             stats,
+            drops: DropLog::default(),
             out: Vec::new(),
         }
     }
@@ -434,6 +437,14 @@ impl Agent {
 
     fn log(&mut self, level: Level, message: String) {
         self.out.push(Output::Log { level, message });
+    }
+
+    /// A message of `kind` was dropped (and counted by the caller): its line goes out only if
+    /// that kind's interval allows ([`DropLog`]), so a flood costs counters, not logs.
+    fn log_drop(&mut self, level: Level, kind: &'static str, detail: impl FnOnce() -> String) {
+        if let Some((level, message)) = self.drops.note(self.now, level, kind, detail) {
+            self.log(level, message);
+        }
     }
 
     /// When the machine wants to be woken next, at the latest (it may be woken earlier).
@@ -484,6 +495,9 @@ impl Agent {
         }
         self.advance(now);
         self.update_area();
+        for (level, message) in self.drops.flush(now) {
+            self.log(level, message);
+        }
         std::mem::take(&mut self.out)
     }
 
@@ -1355,7 +1369,7 @@ impl Agent {
             }
             Input::Dropped { key, reason } => {
                 self.stats.messages_dropped += 1;
-                self.log(Level::Warn, format!("dropped a message on {key}: {reason}"));
+                self.log_drop(Level::Warn, "malformed messages", || format!("dropped a message on {key}: {reason}"));
             }
         }
     }
@@ -1363,12 +1377,17 @@ impl Agent {
     fn on_heartbeat(&mut self, now: Duration, hb: HeartbeatMsg, source: Option<String>) {
         if !self.trusted(&hb.coordinator, source.as_deref()) {
             self.stats.untrusted_dropped += 1;
-            self.log(Level::Debug, "heartbeat from a coordinator without a live token: ignored".into());
+            self.log_drop(Level::Debug, "untrusted heartbeats", || {
+                format!("heartbeat naming coordinator `{}`, which has no live token: ignored", hb.coordinator)
+            });
             return;
         }
         if !self.epoch_acceptable(now, hb.epoch) {
             self.stats.epochs_refused += 1;
-            self.log(Level::Warn, format!("heartbeat epoch {} refused (current {:?})", hb.epoch, self.epoch));
+            let current = self.epoch;
+            self.log_drop(Level::Warn, "heartbeats of a refused epoch", || {
+                format!("heartbeat epoch {} refused (current {current:?})", hb.epoch)
+            });
             return;
         }
         let origin = Clock::origin_from(now, hb.tick, self.settings.timing.tick);
@@ -1396,10 +1415,9 @@ impl Agent {
             }
             ClockEvidence::Ahead => {
                 self.stats.clock_jumps_refused += 1;
-                self.log(
-                    Level::Warn,
-                    format!("heartbeat tick {} would move the clock too far: ignored", hb.tick),
-                );
+                self.log_drop(Level::Warn, "heartbeats moving the clock too far", || {
+                    format!("heartbeat tick {} would move the clock too far: ignored", hb.tick)
+                });
                 // Still the word of the coordinator followed, with its token up: it is at work,
                 // whatever the clock says, so it does not count as silent while the clock
                 // re-syncs (under load, a clock taken from a late heartbeat made every on-time
@@ -1528,7 +1546,9 @@ impl Agent {
             && path.windows(2).all(|w| w[0].is_step_to(w[1]));
         if !legal || msg.robot != self.settings.id {
             self.stats.messages_dropped += 1;
-            self.log(Level::Warn, format!("dropped plan {}: not a legal path for this robot", msg.window));
+            self.log_drop(Level::Warn, "illegal plans", || {
+                format!("dropped plan {}: not a legal path for this robot", msg.window)
+            });
             return;
         }
         if self.epoch != Some(msg.epoch) {
@@ -1822,6 +1842,53 @@ mod tests {
                 _ => None,
             })
             .collect()
+    }
+
+    fn logs(out: &[Output]) -> Vec<String> {
+        out.iter()
+            .filter_map(|o| match o {
+                Output::Log { message, .. } => Some(message.clone()),
+                _ => None,
+            })
+            .collect()
+    }
+
+    /// 20 000 garbage payloads and forged heartbeats over 30 s, 660 a tick, while the agent
+    /// follows its coordinator: every one is counted, a handful of log lines say so, and the
+    /// robot stays with the coordinator.
+    #[test]
+    fn a_flood_of_garbage_costs_counters_not_log_lines() {
+        let mut a = led_for(4);
+        let mut lines = Vec::new();
+        let n = 20_000u64;
+        let mut beaten = 4;
+        for i in 0..n {
+            let now = at(5, 0) + Duration::from_micros(i * 30_000_000 / n);
+            let k = ((now - T0).as_micros() / TICK.as_micros()) as u64;
+            if k > beaten {
+                beaten = k;
+                lines.extend(logs(&a.step(now, heartbeat(k))));
+            }
+            let input = match i % 4 {
+                0 => Input::Dropped { key: "qfleet/f/robot/1/state".into(), reason: format!("garbage {i}") },
+                // A heartbeat of a stranger without a token.
+                1 => beat(k, EPOCH, "stranger"),
+                // A forged heartbeat naming the live coordinator, of an epoch an hour ahead.
+                2 => beat(k, EPOCH + 3_600_000, "c"),
+                _ => Input::Dropped { key: "qfleet/f/coordinator/heartbeat".into(), reason: "truncated".into() },
+            };
+            lines.extend(logs(&a.step(now, input)));
+        }
+        lines.extend(logs(&a.step(at(400, 0), Input::Wake)));
+        let stats = a.stats();
+        assert_eq!(stats.messages_dropped, n / 2);
+        assert_eq!(stats.untrusted_dropped, n / 4);
+        assert_eq!(stats.epochs_refused, n / 4);
+        let dropped: Vec<&String> =
+            lines.iter().filter(|l| l.contains("dropped") || l.contains("refused") || l.contains("ignored")).collect();
+        // One line per kind at once, then one per kind per 10 s: 3 kinds over 30 s and the tail.
+        assert!(dropped.len() <= 3 * 5, "{} lines: {dropped:#?}", dropped.len());
+        assert!(!a.in_fallback(), "the coordinator was heard all along");
     }
 
     #[test]

@@ -32,7 +32,7 @@ use qfleet_common::classical::{LacamLimits, LacamResult, OrderedPlan, lacam};
 use qfleet_common::distance::DistanceCache;
 use qfleet_common::grid::{Grid, Pos};
 use qfleet_common::planner::WindowRobot;
-use qfleet_common::protocol::FleetTiming;
+use qfleet_common::protocol::{DropLog, FleetTiming};
 use qfleet_common::scenario::RobotSpec;
 use qfleet_common::wire::{
     Encoding, FleetStatesMsg, HeartbeatMsg, IntentMsg, Mode, PlanMsg, StateMsg, WIRE_VERSION, to_wire_pos,
@@ -179,6 +179,8 @@ pub struct Coordinator {
     /// Robots whose state of the last relay's tick was not in when it went out.
     relay_behind: Vec<u32>,
     warned_unknown: HashSet<u32>,
+    /// The log lines of dropped messages, at most one per kind per interval.
+    drops: DropLog,
     /// Progress of the windows: the robots planned, the least summed distance to their goals
     /// seen, and how many windows since it last fell.
     progress: Option<(Vec<u32>, u64, u32)>,
@@ -270,6 +272,7 @@ impl Coordinator {
             last_relay: None,
             relay_behind: Vec::new(),
             warned_unknown: HashSet::new(),
+            drops: DropLog::default(),
             progress: None,
             route: None,
             warm_up: WarmUp::Cold,
@@ -294,6 +297,14 @@ impl Coordinator {
         self.out.push(Output::Log { level, message });
     }
 
+    /// A message of `kind` was dropped at `now` (and counted by the caller): its line goes out
+    /// only if that kind's interval allows ([`DropLog`]), so a flood costs counters, not logs.
+    fn log_drop(&mut self, now: Duration, level: Level, kind: &'static str, detail: impl FnOnce() -> String) {
+        if let Some((level, message)) = self.drops.note(now, level, kind, detail) {
+            self.log(level, message);
+        }
+    }
+
     fn lead_ticks(&self) -> u64 {
         self.settings.timing.lead_ticks()
     }
@@ -315,6 +326,9 @@ impl Coordinator {
             other => self.on_input(now, other),
         }
         self.advance(now);
+        for (level, message) in self.drops.flush(now) {
+            self.log(level, message);
+        }
         std::mem::take(&mut self.out)
     }
 
@@ -375,7 +389,9 @@ impl Coordinator {
             }
             Input::Dropped { key, reason } => {
                 self.stats.malformed_dropped += 1;
-                self.log(Level::Warn, format!("dropped a message on {key}: {reason}"));
+                self.log_drop(now, Level::Warn, "malformed messages", || {
+                    format!("dropped a message on {key}: {reason}")
+                });
                 None
             }
         };
@@ -391,11 +407,13 @@ impl Coordinator {
             }
             Some(Rejected::Inconsistent(why)) => {
                 self.stats.malformed_dropped += 1;
-                self.log(Level::Warn, format!("dropped a message: {why}"));
+                self.log_drop(now, Level::Warn, "inconsistent messages", || format!("dropped a message: {why}"));
             }
             Some(Rejected::Untrusted(id)) => {
                 self.stats.untrusted_dropped += 1;
-                self.log(Level::Debug, format!("robot {id}: a message naming no live token of it; dropped"));
+                self.log_drop(now, Level::Debug, "untrusted messages", || {
+                    format!("robot {id}: a message naming no live token of it; dropped")
+                });
             }
             None => {}
         }
@@ -1165,6 +1183,30 @@ mod tests {
         assert_eq!(sent.len(), 1);
         let ids: Vec<u32> = sent[0].states.iter().map(|s| s.robot).collect();
         assert_eq!(ids, vec![1]);
+    }
+
+    /// 20 000 garbage payloads and states naming no live token over 30 s: every one is
+    /// counted, and a handful of log lines say so.
+    #[test]
+    fn a_flood_of_garbage_costs_counters_not_log_lines() {
+        let mut c = coordinator(1);
+        c.step(T0, Input::Token { robot: 0, zid: "a0".into(), alive: true });
+        let n = 20_000u64;
+        let mut lines = 0;
+        for i in 0..n {
+            let now = T0 + Duration::from_millis(i * 30_000 / n);
+            let input = if i % 2 == 0 {
+                Input::Dropped { key: "qfleet/f/robot/0/state".into(), reason: format!("garbage {i}") }
+            } else {
+                state(0, 0, [0, 0], "forger")
+            };
+            lines += c.step(now, input).iter().filter(|o| matches!(o, Output::Log { .. })).count();
+        }
+        lines += c.step(T0 + Duration::from_secs(45), Input::Wake).iter().filter(|o| matches!(o, Output::Log { .. })).count();
+        assert_eq!(c.stats.malformed_dropped, n / 2);
+        assert_eq!(c.stats.untrusted_dropped, n / 2);
+        // Besides the drops' lines (2 kinds, one at once and one per 10 s), the fleet's own.
+        assert!(lines <= 2 * 5 + 10, "{lines} log lines");
     }
 
     /// A loop that stood still for less than the agents hold out (a starved process) keeps its
