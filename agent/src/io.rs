@@ -19,6 +19,7 @@ use crate::machine::Input;
 use qfleet_common::error::Location;
 use qfleet_common::grid::Grid;
 use qfleet_common::mapfile::grid_from_rows;
+use qfleet_common::protocol::Dropped;
 use qfleet_common::wire::{
     FleetStatesMsg, HeartbeatMsg, IntentMsg, MapMsg, PlanMsg, Routed, StateMsg, TrafficMsg, WireMessage,
 };
@@ -58,13 +59,13 @@ fn decode_input<T: WireMessage>(
     let key = sample.key_expr().as_str();
     match decode_sample::<T>(sample) {
         Ok((msg, _)) => match robot_of(&msg) {
-            Some(id) if keys.robot_id(key) != Some(id) => Input::Dropped {
+            Some(id) if keys.robot_id(key) != Some(id) => Input::Dropped(Dropped {
                 key: key.to_string(),
                 reason: format!("robot id {id} does not match the key"),
-            },
+            }),
             _ => wrap(msg),
         },
-        Err(e) => Input::Dropped { key: key.to_string(), reason: e.to_string() },
+        Err(e) => Input::Dropped(Dropped { key: key.to_string(), reason: e.to_string() }),
     }
 }
 
@@ -174,7 +175,7 @@ async fn batched_traffic_subscriber(
         .callback(move |s: Sample| {
             let at = time.now();
             let key = s.key_expr().as_str();
-            let dropped = |reason: String| Input::Dropped { key: key.to_string(), reason };
+            let dropped = |reason: String| Input::Dropped(Dropped { key: key.to_string(), reason });
             let traffic = match decode_sample::<TrafficMsg>(&s) {
                 Ok((msg, _)) => match msg.refusal(k.traffic_agent(key)) {
                     None => msg,

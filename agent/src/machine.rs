@@ -72,7 +72,8 @@ use crate::track::Track;
 use qfleet_common::distance::DistanceCache;
 use qfleet_common::grid::{Grid, Pos};
 use qfleet_common::planner::PlannerConfig;
-use qfleet_common::protocol::{DropLog, FleetTiming};
+use qfleet_common::protocol::peers::Change;
+use qfleet_common::protocol::{DropLog, Dropped, FleetTiming, Liveness};
 use qfleet_common::wire::{
     FleetStatesMsg, HeartbeatMsg, IntentMsg, Mode, PlanMsg, StateMsg, WIRE_VERSION, from_wire_pos,
     to_wire_pos,
@@ -191,11 +192,8 @@ pub enum Input {
         zid: String,
         alive: bool,
     },
-    /// A payload that could not be decoded (counted).
-    Dropped {
-        key: String,
-        reason: String,
-    },
+    /// A payload that could not be taken (counted, and logged within [`DropLog`]'s bounds).
+    Dropped(Dropped),
 }
 
 /// Log levels of [`Output::Log`] (the fleet's, shared by both machines).
@@ -238,15 +236,10 @@ struct Peer {
     intent: Option<Track>,
     /// The priority its intent was made with.
     intent_priority: Priority,
-    /// Its live liveliness tokens' session ids.
-    tokens: BTreeSet<String>,
-    /// False once every token of it is gone: it stays where it stopped.
-    alive: bool,
-    /// The tick (of this agent's clock, plus one for the peers' clock offsets) at which this
-    /// agent learnt that every token of it was gone: it had stopped moving by then (a crashed
-    /// agent at once, a cut-off one after [`ISOLATION_TICKS`], well within a liveliness lease).
-    /// `None` while alive, or when the loss came before this agent's clock ran.
-    lost_tick: Option<u64>,
+    /// Its liveliness tokens and, once every one is gone, the tick (of this agent's clock, plus
+    /// one for the peers' clock offsets) by which it had stopped moving: a crashed agent at
+    /// once, a cut-off one after [`ISOLATION_TICKS`], well within a liveliness lease.
+    live: Liveness,
 }
 
 impl Peer {
@@ -258,9 +251,7 @@ impl Peer {
             intent_start: None,
             intent: None,
             intent_priority: Priority::AT_GOAL,
-            tokens: BTreeSet::new(),
-            alive: true,
-            lost_tick: None,
+            live: Liveness::default(),
         }
     }
 }
@@ -287,8 +278,8 @@ pub struct Agent {
     epoch: Option<u64>,
     /// The coordinator the accepted epoch belongs to.
     coordinator: Option<String>,
-    /// Live coordinator tokens, by session id.
-    coordinator_tokens: BTreeSet<String>,
+    /// The coordinators' live tokens (any coordinator's session), by the trust rule.
+    coordinator_tokens: Liveness,
     /// Plans of the current epoch: `(window, track)`, oldest first.
     plans: Vec<(u64, Track)>,
     window: Option<u64>,
@@ -368,7 +359,7 @@ impl Agent {
             published_mode: None,
             epoch: None,
             coordinator: None,
-            coordinator_tokens: BTreeSet::new(),
+            coordinator_tokens: Liveness::default(),
             plans: Vec::new(),
             window: None,
             followed_epoch: None,
@@ -544,14 +535,14 @@ impl Agent {
             return false;
         }
         let mut per_phase: BTreeMap<u64, u32> = BTreeMap::new();
-        for (id, _) in self.peers.iter().filter(|(_, p)| p.alive && !p.tokens.is_empty()) {
+        for (id, _) in self.peers.iter().filter(|(_, p)| p.live.has_token()) {
             *per_phase.entry(u64::from(*id) % period).or_insert(0) += 1;
         }
         per_phase.len() as u64 == period && per_phase.values().all(|&n| n >= 2)
     }
 
     fn token_up(&self) -> bool {
-        self.coordinator.as_ref().is_some_and(|z| self.coordinator_tokens.contains(z))
+        self.coordinator.as_ref().is_some_and(|z| self.coordinator_tokens.holds(z))
     }
 
     /// Why the coordinator counts as silent now, if it does.
@@ -583,7 +574,7 @@ impl Agent {
     /// for 1.2-2.9 s at a time in one run, and all 100 robots fell back with no fault; a frozen
     /// coordinator still leaves the peers' states and beacons coming, so it is found as before.
     fn hears_the_fleet(&self, now: Duration) -> bool {
-        let live_peer = self.peers.values().any(|p| p.alive && !p.tokens.is_empty());
+        let live_peer = self.peers.values().any(|p| p.live.has_token());
         !live_peer || self.last_heard.is_some_and(|t| now.saturating_sub(t) <= self.settings.timing.silence)
     }
 
@@ -647,7 +638,7 @@ impl Agent {
         let mut stale = false;
         for peer in self.peers.values() {
             if self.peer_may_be_at(peer, tick, cell, false) {
-                if !peer.alive || peer.tick.is_none_or(|seen| seen + 1 >= tick) {
+                if !peer.live.alive() || peer.tick.is_none_or(|seen| seen + 1 >= tick) {
                     return false;
                 }
                 stale = true;
@@ -809,21 +800,18 @@ impl Agent {
         let Some(seen) = peer.tick else {
             // Never heard where it is (known from its token or an intent only): it may be
             // anywhere, unless it is gone.
-            return peer.alive;
+            return peer.live.alive();
         };
         if seen >= tick {
             return peer.pos == cell;
         }
-        let mut reach = tick - seen;
-        if !peer.alive {
+        if !peer.live.alive() {
             // Stopped (crashed) or cut off: it moved at most until its tokens were gone, by
             // whatever it followed, from where it was seen last (its last states may have been
             // lost: that can be more than ISOLATION_TICKS + 1 cells).
-            if let Some(lost) = peer.lost_tick {
-                reach = reach.min(lost.saturating_sub(seen));
-            }
-            return peer.pos.manhattan(cell) as u64 <= reach;
+            return peer.pos.manhattan(cell) as u64 <= peer.live.reach(seen, tick);
         }
+        let reach = tick - seen;
         if peer.pos.manhattan(cell) as u64 > reach {
             return false;
         }
@@ -1001,7 +989,7 @@ impl Agent {
                     pos: p.pos,
                     intent: p.intent.clone().filter(|_| fallback),
                     priority: p.intent_priority,
-                    makes_way: fallback && p.alive && fresh,
+                    makes_way: fallback && p.live.alive() && fresh,
                     pushes: false,
                 }
             })
@@ -1136,7 +1124,7 @@ impl Agent {
     /// unless that cuts the robot off from its goal.
     fn refresh_walls(&mut self) {
         let mut dead: Vec<Pos> =
-            self.peers.values().filter(|p| !p.alive && p.pos != self.pos).map(|p| p.pos).collect();
+            self.peers.values().filter(|p| !p.live.alive() && p.pos != self.pos).map(|p| p.pos).collect();
         dead.sort();
         dead.dedup();
         if dead.is_empty() {
@@ -1292,7 +1280,7 @@ impl Agent {
 
     /// A heartbeat or plan names a coordinator this agent can tie to a live token.
     fn trusted(&self, named: &str, source: Option<&str>) -> bool {
-        !named.is_empty() && self.coordinator_tokens.contains(named) && source.is_none_or(|s| s == named)
+        self.coordinator_tokens.vouches_for(named, source)
     }
 
     /// An epoch from a trusted coordinator: true when it may be taken (not older than the
@@ -1308,7 +1296,7 @@ impl Agent {
 
     fn on_input(&mut self, now: Duration, input: Input) {
         match &input {
-            Input::Plan { .. } | Input::Heartbeat { .. } | Input::Dropped { .. } => {
+            Input::Plan { .. } | Input::Heartbeat { .. } | Input::Dropped(_) => {
                 self.stats.messages_received += 1;
             }
             Input::PeerState { .. } | Input::PeerIntent { .. } | Input::RelayedStates { .. } => {
@@ -1324,14 +1312,10 @@ impl Agent {
             Input::CoordinatorToken { zid, alive } => {
                 let word = if alive { "up" } else { "gone" };
                 self.log(Level::Debug, format!("coordinator token {zid} {word}"));
-                if alive {
-                    self.coordinator_tokens.insert(zid);
-                    if self.in_fallback {
-                        // A (new) coordinator predicts robots in fallback from their intents.
-                        self.publish_intent();
-                    }
-                } else {
-                    self.coordinator_tokens.remove(&zid);
+                self.coordinator_tokens.set_token(&zid, alive, None);
+                if alive && self.in_fallback {
+                    // A (new) coordinator predicts robots in fallback from their intents.
+                    self.publish_intent();
                 }
             }
             Input::PeerState { msg, source } => self.on_peer_state(now, &msg, source.as_deref(), false),
@@ -1343,33 +1327,23 @@ impl Agent {
                 }
                 let now_tick = self.clock.and_then(|c| c.tick_at(now)).or(self.last_tick);
                 let peer = self.peers.entry(robot).or_insert_with(|| Peer::new(Pos::new(0, 0)));
-                if alive {
-                    peer.tokens.insert(zid);
-                } else {
-                    peer.tokens.remove(&zid);
-                }
-                let was_alive = peer.alive;
-                peer.alive = !peer.tokens.is_empty();
+                let change = peer.live.set_token(&zid, alive, now_tick);
                 let seen = peer.tick;
-                if !peer.alive {
+                if !peer.live.alive() {
                     peer.intent = None;
-                    if was_alive {
-                        peer.lost_tick = now_tick.map(|t| t + 1);
-                        self.log(
-                            Level::Info,
-                            format!("robot {robot}'s agent is gone (last state of tick {seen:?}): avoided"),
-                        );
-                    }
-                } else {
-                    peer.lost_tick = None;
-                    if !was_alive {
-                        self.log(Level::Info, format!("robot {robot}'s agent is back"));
-                    }
+                }
+                match change {
+                    Change::Lost => self.log(
+                        Level::Info,
+                        format!("robot {robot}'s agent is gone (last state of tick {seen:?}): avoided"),
+                    ),
+                    Change::Back => self.log(Level::Info, format!("robot {robot}'s agent is back")),
+                    Change::Same => {}
                 }
             }
-            Input::Dropped { key, reason } => {
+            Input::Dropped(dropped) => {
                 self.stats.messages_dropped += 1;
-                self.log_drop(Level::Warn, "malformed messages", || format!("dropped a message on {key}: {reason}"));
+                self.log_drop(Level::Warn, "malformed messages", || dropped.to_string());
             }
         }
     }
@@ -1596,11 +1570,10 @@ impl Agent {
         }
     }
 
-    /// A peer message names a live token of its robot (and its sender, where known).
+    /// A peer message names a live token of its robot (and its sender, where known): the
+    /// protocol's trust rule ([`Liveness::vouches_for`]).
     fn peer_trusted(&self, robot: u32, named: &str, source: Option<&str>) -> bool {
-        !named.is_empty()
-            && self.peers.get(&robot).is_some_and(|p| p.tokens.contains(named))
-            && source.is_none_or(|s| s == named)
+        self.peers.get(&robot).is_some_and(|p| p.live.vouches_for(named, source))
     }
 
     /// A peer's state, heard directly or (`relayed`) through the coordinator's relay. A relayed
@@ -1694,7 +1667,7 @@ impl Agent {
         let Some(peer) = self.peers.get(&robot) else { return false };
         let Some(seen) = peer.tick else { return false };
         let reach = tick.saturating_sub(seen);
-        peer.alive && u64::from(peer.pos.manhattan(self.pos)) > reach + margin
+        peer.live.alive() && u64::from(peer.pos.manhattan(self.pos)) > reach + margin
     }
 
     /// Cells between this robot and the region of doubt of a peer whose relayed states it
@@ -1713,13 +1686,11 @@ impl Agent {
     /// reached were avoided for the rest of the run.
     fn revive_if_relayed_past_its_loss(&mut self, state: &StateMsg) {
         let Some(peer) = self.peers.get_mut(&state.robot) else { return };
-        let past_loss = peer.lost_tick.is_some_and(|lost| state.tick > lost + 1);
-        if peer.alive || !past_loss || state.agent.is_empty() {
+        let past_loss = peer.live.lost_tick().is_some_and(|lost| state.tick > lost + 1);
+        if peer.live.alive() || !past_loss || state.agent.is_empty() {
             return;
         }
-        peer.tokens.insert(state.agent.clone());
-        peer.alive = true;
-        peer.lost_tick = None;
+        peer.live.revive(&state.agent);
         let robot = state.robot;
         self.log(Level::Info, format!("robot {robot}'s agent is back: the coordinator relays its states"));
     }
@@ -1870,12 +1841,12 @@ mod tests {
                 lines.extend(logs(&a.step(now, heartbeat(k))));
             }
             let input = match i % 4 {
-                0 => Input::Dropped { key: "qfleet/f/robot/1/state".into(), reason: format!("garbage {i}") },
+                0 => Input::Dropped(Dropped { key: "qfleet/f/robot/1/state".into(), reason: format!("garbage {i}") }),
                 // A heartbeat of a stranger without a token.
                 1 => beat(k, EPOCH, "stranger"),
                 // A forged heartbeat naming the live coordinator, of an epoch an hour ahead.
                 2 => beat(k, EPOCH + 3_600_000, "c"),
-                _ => Input::Dropped { key: "qfleet/f/coordinator/heartbeat".into(), reason: "truncated".into() },
+                _ => Input::Dropped(Dropped { key: "qfleet/f/coordinator/heartbeat".into(), reason: "truncated".into() }),
             };
             lines.extend(logs(&a.step(now, input)));
         }
@@ -2295,17 +2266,17 @@ mod tests {
         }
         // The partition's removal, arriving late: robot 1 is taken for gone at tick 3.
         a.step(at(3, 2), Input::PeerToken { robot: 1, zid: "p1".into(), alive: false });
-        assert!(!a.peers[&1].alive);
-        let lost = a.peers[&1].lost_tick.expect("the loss is dated");
+        assert!(!a.peers[&1].live.alive());
+        let lost = a.peers[&1].live.lost_tick().expect("the loss is dated");
         for k in 4..=lost + 1 {
             a.step(at(k, 1), heartbeat(k));
             a.step(at(k, 2), relay(k, "c", vec![peer_state(1, k - 1, [9, 9], "p1")]));
         }
-        assert!(!a.peers[&1].alive, "states up to a tick after the loss prove nothing");
+        assert!(!a.peers[&1].live.alive(), "states up to a tick after the loss prove nothing");
         let k = lost + 2;
         a.step(at(k, 1), heartbeat(k));
         a.step(at(k, 2), relay(k, "c", vec![peer_state(1, k, [9, 8], "p1")]));
-        assert!(a.peers[&1].alive, "relayed two ticks after the loss: back");
+        assert!(a.peers[&1].live.alive(), "relayed two ticks after the loss: back");
         assert_eq!((a.peers[&1].tick, a.peers[&1].pos), (Some(k), Pos::new(9, 8)));
     }
 

@@ -3,13 +3,15 @@
 //! Built only from what agents publish (states, intents, liveliness tokens), so a restarted
 //! coordinator rebuilds it from scratch. A state or intent counts only when it names a live
 //! liveliness token of its robot (`alive/robot/{id}/{zid}`), which ties it to the agent that
-//! holds the token. It also predicts where each robot will be at a future tick, which is what
+//! holds the token (the trust rule of [`qfleet_common::protocol::peers`], as the agents keep
+//! it). It also predicts where each robot will be at a future tick, which is what
 //! the next window is planned from. Times are [`Duration`]s on the machine's clock.
 
 use qfleet_common::distance::DistanceCache;
 use qfleet_common::grid::{Grid, Pos};
+use qfleet_common::protocol::{Liveness, PeerBook};
 use qfleet_common::wire::{Encoding, IntentMsg, Mode, StateMsg, from_wire_pos};
-use std::collections::{BTreeMap, BTreeSet, HashMap, HashSet, VecDeque};
+use std::collections::{BTreeMap, HashMap, HashSet, VecDeque};
 use std::time::Duration;
 
 /// A window plan published to one robot.
@@ -55,8 +57,6 @@ pub struct Robot {
     pub intent: Option<(u64, Vec<Pos>)>,
     /// The start tick of the intent its latest state says it follows (`None`: none, it waits).
     pub intent_start: Option<u64>,
-    /// The coordinator's tick (plus one) when its last token went; `None` while one is up.
-    pub lost_tick: Option<u64>,
     /// The last plans sent to it in this epoch, oldest first.
     pub plans: VecDeque<SentPlan>,
     /// Its latest state as it sent it, relayed to the fleet ([`Fleet::relayed_states`]).
@@ -79,14 +79,13 @@ impl Robot {
     /// Every cell the robot may be on from its latest state on, if it moves by nothing but what
     /// it was sent or announced (a stopped robot may have moved after its last state arrived,
     /// until it noticed it was cut off): its cell, the cells of the plans sent to it and of its
-    /// fallback intent from the tick of its latest state on.
-    /// Up to `lost_tick`, the tick its last token went (it had stopped by then), when known.
-    pub fn possible_cells(&self) -> Vec<Pos> {
+    /// fallback intent from the tick of its latest state on, until it stopped (`live`: see
+    /// [`Liveness::may_move_at`]).
+    pub fn possible_cells(&self, live: &Liveness) -> Vec<Pos> {
         let mut cells = vec![self.pos];
-        let until = self.lost_tick.unwrap_or(u64::MAX);
         let span = |start: u64, path: &[Pos]| -> Vec<Pos> {
             (0..path.len() as u64)
-                .filter(|i| (self.tick..=until).contains(&(start + i)))
+                .filter(|i| live.may_move_at(self.tick, start + i))
                 .filter_map(|i| path.get(i as usize).copied())
                 .collect()
         };
@@ -171,8 +170,8 @@ pub struct Fleet {
     robots: BTreeMap<u32, Robot>,
     /// Ids allowed to join (the scenario's robots).
     allowed: HashSet<u32>,
-    /// Live liveliness tokens' session ids, by robot.
-    tokens: BTreeMap<u32, BTreeSet<String>>,
+    /// Every robot's liveliness tokens, and when it was lost.
+    book: PeerBook,
     /// A robot with no state for this long counts as stopped.
     stale_after: Duration,
 }
@@ -182,7 +181,7 @@ impl Fleet {
         Fleet {
             robots: BTreeMap::new(),
             allowed: allowed.into_iter().collect(),
-            tokens: BTreeMap::new(),
+            book: PeerBook::default(),
             stale_after,
         }
     }
@@ -226,7 +225,6 @@ impl Fleet {
             last_seen: now,
             intent: None,
             intent_start: msg.intent_start,
-            lost_tick: None,
             plans: VecDeque::new(),
             last_state: msg.clone(),
         });
@@ -264,41 +262,30 @@ impl Fleet {
         Ok(())
     }
 
-    /// A robot's liveliness token (of session `zid`) appeared or went away.
-    pub fn set_token(&mut self, id: u32, zid: &str, alive: bool) -> Result<(), Rejected> {
+    /// A robot's liveliness token (of session `zid`) appeared or went away; `tick` is the
+    /// coordinator's running tick, if its clock runs (its last token gone, the robot had
+    /// stopped by the tick after: [`Robot::possible_cells`]).
+    pub fn set_token(&mut self, id: u32, zid: &str, alive: bool, tick: Option<u64>) -> Result<(), Rejected> {
         if !self.allowed.contains(&id) {
             return Err(Rejected::UnknownRobot(id));
         }
-        let tokens = self.tokens.entry(id).or_default();
-        if alive {
-            tokens.insert(zid.to_string());
-        } else {
-            tokens.remove(zid);
-        }
+        self.book.set_token(id, zid, alive, tick);
         Ok(())
-    }
-
-    /// The robot's last token went at `tick` (or one came back: `None`), see
-    /// [`Robot::possible_cells`].
-    pub fn set_lost_tick(&mut self, id: u32, tick: Option<u64>) {
-        let gone = self.tokens.get(&id).is_none_or(|t| t.is_empty());
-        if let Some(robot) = self.robots.get_mut(&id) {
-            if !gone {
-                robot.lost_tick = None;
-            } else if robot.lost_tick.is_none() {
-                robot.lost_tick = tick;
-            }
-        }
     }
 
     /// True when `zid` holds a live token of robot `id`.
     pub fn holds_token(&self, id: u32, zid: &str) -> bool {
-        !zid.is_empty() && self.tokens.get(&id).is_some_and(|t| t.contains(zid))
+        self.book.vouches_for(id, zid, None)
+    }
+
+    /// Every cell `robot` may be on (see [`Robot::possible_cells`]).
+    pub fn possible_cells(&self, robot: &Robot) -> Vec<Pos> {
+        robot.possible_cells(&self.book.get(robot.id))
     }
 
     /// True when the robot's agent is running: a token of it is up and it talks.
     pub fn is_active(&self, robot: &Robot, now: Duration) -> bool {
-        self.tokens.get(&robot.id).is_some_and(|t| !t.is_empty())
+        self.book.has_token(robot.id)
             && now.saturating_sub(robot.last_seen) <= self.stale_after
     }
 
@@ -410,7 +397,7 @@ mod tests {
         let grid = Grid::open(4, 4);
         let d = DistanceCache::new();
         let mut f = Fleet::new([0, 1], Duration::from_secs(1));
-        f.set_token(0, "z", true).unwrap();
+        f.set_token(0, "z", true, None).unwrap();
         let now = Duration::from_secs(100);
         let bad =
             f.observe_state(&state(7, 0, Pos::new(0, 0), Mode::Centralized), Encoding::Json, now, &grid, &d);
@@ -430,7 +417,7 @@ mod tests {
         let grid = Grid::open(4, 4);
         let d = DistanceCache::new();
         let mut f = Fleet::new([0], Duration::from_secs(1));
-        f.set_token(0, "z", true).unwrap();
+        f.set_token(0, "z", true, None).unwrap();
         let now = Duration::from_secs(100);
         f.observe_state(&state(0, 5, Pos::new(0, 0), Mode::Centralized), Encoding::Bincode, now, &grid, &d)
             .unwrap();
@@ -472,7 +459,7 @@ mod tests {
         let now = Duration::from_secs(100);
         let p = |x| Pos::new(x, 0);
         for id in [0, 1] {
-            f.set_token(id, "z", true).unwrap();
+            f.set_token(id, "z", true, None).unwrap();
             f.observe_state(&state(id, 4, p(id), Mode::Centralized), Encoding::Bincode, now, &grid, &d)
                 .unwrap();
         }
@@ -503,7 +490,7 @@ mod tests {
         let grid = Grid::open(4, 4);
         let d = DistanceCache::new();
         let mut f = Fleet::new([0], Duration::from_secs(1));
-        f.set_token(0, "z", true).unwrap();
+        f.set_token(0, "z", true, None).unwrap();
         let now = Duration::from_secs(100);
         let fallback = |tick| state(0, tick, Pos::new(0, 0), Mode::Fallback);
         f.observe_state(&fallback(5), Encoding::Bincode, now, &grid, &d).unwrap();
@@ -514,7 +501,7 @@ mod tests {
         let robot = f.get(0).unwrap();
         assert!(robot.may_be_rejoining(8) && robot.may_be_rejoining(10), "taken late, it ends at 10");
         assert!(!robot.may_be_rejoining(11));
-        assert!(robot.possible_cells().contains(&Pos::new(2, 0)));
+        assert!(f.possible_cells(robot).contains(&Pos::new(2, 0)));
         // Its state of tick 8, still in fallback: it did not take the plan.
         f.observe_state(&fallback(8), Encoding::Bincode, now, &grid, &d).unwrap();
         assert!(!f.get(0).unwrap().may_be_rejoining(9));
@@ -528,7 +515,7 @@ mod tests {
         let grid = Grid::open(4, 4);
         let d = DistanceCache::new();
         let mut f = Fleet::new([0], Duration::from_secs(1));
-        f.set_token(0, "z", true).unwrap();
+        f.set_token(0, "z", true, None).unwrap();
         let now = Duration::from_secs(100);
         let at = |tick, x| state(0, tick, Pos::new(x, 0), Mode::Centralized);
         f.observe_state(&state(0, 6, Pos::new(0, 0), Mode::Fallback), Encoding::Bincode, now, &grid, &d)
@@ -539,7 +526,7 @@ mod tests {
         let robot = f.get(0).unwrap();
         assert_eq!(robot.predicted(9), Pos::new(0, 0), "off its plan by the plan's timing");
         assert!(robot.may_be_rejoining(9), "but it may go on");
-        assert!(robot.possible_cells().contains(&Pos::new(2, 0)));
+        assert!(f.possible_cells(robot).contains(&Pos::new(2, 0)));
         f.observe_state(&at(9, 1), Encoding::Bincode, now, &grid, &d).unwrap();
         assert!(f.get(0).unwrap().may_be_rejoining(10));
         f.observe_state(&at(10, 2), Encoding::Bincode, now, &grid, &d).unwrap();
@@ -555,22 +542,20 @@ mod tests {
         let grid = Grid::open(4, 4);
         let d = DistanceCache::new();
         let mut f = Fleet::new([0], Duration::from_secs(1));
-        f.set_token(0, "z", true).unwrap();
+        f.set_token(0, "z", true, None).unwrap();
         let now = Duration::from_secs(100);
         f.observe_state(&state(0, 5, Pos::new(0, 0), Mode::Centralized), Encoding::Bincode, now, &grid, &d)
             .unwrap();
         let path = vec![Pos::new(0, 0), Pos::new(1, 0), Pos::new(2, 0)];
         f.record_plan(0, SentPlan::new(4, vec![Pos::new(0, 1), Pos::new(0, 0)]));
         f.record_plan(0, SentPlan::new(5, path));
-        let cells = f.get(0).unwrap().possible_cells();
+        let cells = f.possible_cells(f.get(0).unwrap());
         assert_eq!(cells, [Pos::new(0, 0), Pos::new(1, 0), Pos::new(2, 0)], "not the cell before its state");
-        // Its token went at tick 6: by then it had stopped, at most one cell on.
-        f.set_token(0, "z", false).unwrap();
-        f.set_lost_tick(0, Some(6));
-        assert_eq!(f.get(0).unwrap().possible_cells(), [Pos::new(0, 0), Pos::new(1, 0)]);
-        f.set_token(0, "z", true).unwrap();
-        f.set_lost_tick(0, Some(9));
-        assert_eq!(f.get(0).unwrap().lost_tick, None);
+        // Its token went during tick 5: by tick 6 it had stopped, at most one cell on.
+        f.set_token(0, "z", false, Some(5)).unwrap();
+        assert_eq!(f.possible_cells(f.get(0).unwrap()), [Pos::new(0, 0), Pos::new(1, 0)]);
+        f.set_token(0, "z", true, Some(8)).unwrap();
+        assert_eq!(f.possible_cells(f.get(0).unwrap()), cells, "back, it may be anywhere again");
     }
 
     #[test]
@@ -581,9 +566,9 @@ mod tests {
         let now = Duration::from_secs(100);
         let s = state(0, 0, Pos::new(0, 0), Mode::Centralized);
         assert_eq!(f.observe_state(&s, Encoding::Json, now, &grid, &d), Err(Rejected::Untrusted(0)));
-        f.set_token(0, "other", true).unwrap();
+        f.set_token(0, "other", true, None).unwrap();
         assert_eq!(f.observe_state(&s, Encoding::Json, now, &grid, &d), Err(Rejected::Untrusted(0)));
-        f.set_token(0, "z", true).unwrap();
+        f.set_token(0, "z", true, None).unwrap();
         assert_eq!(f.observe_state(&s, Encoding::Json, now, &grid, &d), Ok(true));
     }
 
@@ -592,15 +577,15 @@ mod tests {
         let grid = Grid::open(4, 4);
         let d = DistanceCache::new();
         let mut f = Fleet::new([0], Duration::from_secs(1));
-        f.set_token(0, "z", true).unwrap();
+        f.set_token(0, "z", true, None).unwrap();
         let now = Duration::from_secs(100);
         f.observe_state(&state(0, 0, Pos::new(0, 0), Mode::Centralized), Encoding::Bincode, now, &grid, &d)
             .unwrap();
         assert_eq!(f.active(now).count(), 1);
-        f.set_token(0, "z", false).unwrap();
+        f.set_token(0, "z", false, None).unwrap();
         assert_eq!(f.active(now).count(), 0);
         assert_eq!(f.stopped(now).count(), 1);
-        f.set_token(0, "z", true).unwrap();
+        f.set_token(0, "z", true, None).unwrap();
         assert_eq!(f.active(now).count(), 1);
     }
 }

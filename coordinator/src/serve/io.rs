@@ -9,6 +9,7 @@
 
 use super::machine::Input;
 use qfleet_common::grid::Grid;
+use qfleet_common::protocol::Dropped;
 use qfleet_common::wire::{
     self, Encoding, IntentMsg, MapMsg, Routed, StateMsg, TrafficMsg, WIRE_VERSION, WireMessage,
 };
@@ -62,7 +63,7 @@ pub async fn declare(
         .callback(move |sample: Sample| {
             let input = match robot_message::<StateMsg>(&k, &sample, |m| m.robot) {
                 Ok((msg, encoding)) => Input::State { msg, encoding, source: None },
-                Err(reason) => Input::Dropped { key: sample.key_expr().to_string(), reason },
+                Err(reason) => Input::Dropped(Dropped { key: sample.key_expr().to_string(), reason }),
             };
             let _ = tx.send((time.now(), input));
         })
@@ -74,7 +75,7 @@ pub async fn declare(
         .callback(move |sample: Sample| {
             let input = match robot_message::<IntentMsg>(&k, &sample, |m| m.robot) {
                 Ok((msg, _)) => Input::Intent { msg, source: None },
-                Err(reason) => Input::Dropped { key: sample.key_expr().to_string(), reason },
+                Err(reason) => Input::Dropped(Dropped { key: sample.key_expr().to_string(), reason }),
             };
             let _ = tx.send((time.now(), input));
         })
@@ -135,7 +136,7 @@ fn traffic_inputs(
     key: &str,
     decoded: Result<(TrafficMsg, Encoding), String>,
 ) -> Vec<Input> {
-    let dropped = |reason: String| Input::Dropped { key: key.to_string(), reason };
+    let dropped = |reason: String| Input::Dropped(Dropped { key: key.to_string(), reason });
     let (traffic, encoding) = match decoded {
         Ok((msg, enc)) => match msg.refusal(keys.traffic_agent(key)) {
             None => (msg, enc),
@@ -221,7 +222,7 @@ mod tests {
         assert!(
             matches!(inputs.as_slice(), [
                 Input::State { msg, encoding: Encoding::Json, .. },
-                Input::Dropped { reason, .. },
+                Input::Dropped(Dropped { reason, .. }),
                 Input::Intent { msg: intent, .. },
             ] if msg.robot == 1 && reason.contains("`z2`") && intent.robot == 3),
             "{inputs:?}"
@@ -230,14 +231,14 @@ mod tests {
         newer.states[0].msg.v = WIRE_VERSION + 1;
         let inputs = traffic_inputs(&keys, &keys.traffic("z1"), Ok((newer, Encoding::Json)));
         assert!(
-            matches!(inputs.first(), Some(Input::Dropped { reason, .. }) if reason.contains("schema version")),
+            matches!(inputs.first(), Some(Input::Dropped(Dropped { reason, .. })) if reason.contains("schema version")),
             "an entry of another version is dropped as on its own key: {inputs:?}"
         );
         let on_another_key = traffic_inputs(&keys, &keys.traffic("z9"), Ok((batch, Encoding::Bincode)));
-        assert!(matches!(on_another_key.as_slice(), [Input::Dropped { .. }]), "{on_another_key:?}");
+        assert!(matches!(on_another_key.as_slice(), [Input::Dropped(Dropped { .. })]), "{on_another_key:?}");
         let garbage = traffic_inputs(&keys, &keys.traffic("z1"), Err("bad bytes".into()));
         assert!(
-            matches!(garbage.as_slice(), [Input::Dropped { reason, .. }] if reason == "bad bytes"),
+            matches!(garbage.as_slice(), [Input::Dropped(Dropped { reason, .. })] if reason == "bad bytes"),
             "{garbage:?}"
         );
     }

@@ -32,7 +32,7 @@ use qfleet_common::classical::{LacamLimits, LacamResult, OrderedPlan, lacam};
 use qfleet_common::distance::DistanceCache;
 use qfleet_common::grid::{Grid, Pos};
 use qfleet_common::planner::WindowRobot;
-use qfleet_common::protocol::{DropLog, FleetTiming};
+use qfleet_common::protocol::{DropLog, Dropped, FleetTiming};
 use qfleet_common::scenario::RobotSpec;
 use qfleet_common::wire::{
     Encoding, FleetStatesMsg, HeartbeatMsg, IntentMsg, Mode, PlanMsg, StateMsg, WIRE_VERSION, to_wire_pos,
@@ -81,11 +81,8 @@ pub enum Input {
         zid: String,
         alive: bool,
     },
-    /// A payload that could not be decoded (counted).
-    Dropped {
-        key: String,
-        reason: String,
-    },
+    /// A payload that could not be taken (counted, and logged within [`DropLog`]'s bounds).
+    Dropped(Dropped),
     /// A window asked for with [`Output::Plan`] has been planned.
     Planned(Box<Outcome>),
     /// The warm-up asked for with [`Output::WarmUp`] is done.
@@ -382,16 +379,12 @@ impl Coordinator {
                         format!("robot {robot}'s agent is gone: an obstacle at its last cell"),
                     );
                 }
-                let rejected = self.fleet.set_token(robot, &zid, alive).err();
-                let tick = self.clock.and_then(|c| c.tick_at(now)).map(|t| t + 1);
-                self.fleet.set_lost_tick(robot, tick);
-                rejected
+                let tick = self.clock.and_then(|c| c.tick_at(now));
+                self.fleet.set_token(robot, &zid, alive, tick).err()
             }
-            Input::Dropped { key, reason } => {
+            Input::Dropped(dropped) => {
                 self.stats.malformed_dropped += 1;
-                self.log_drop(now, Level::Warn, "malformed messages", || {
-                    format!("dropped a message on {key}: {reason}")
-                });
+                self.log_drop(now, Level::Warn, "malformed messages", || dropped.to_string());
                 None
             }
         };
@@ -699,13 +692,13 @@ impl Coordinator {
             if r.may_be_rejoining(s) {
                 // On the plan sent to it or holding: it gets no plan this window, and every
                 // cell it may be on is kept free of the others.
-                held.extend(r.possible_cells());
+                held.extend(self.fleet.possible_cells(r));
                 continue;
             }
             let pos = predicted.get(&r.id).copied().unwrap_or(r.pos);
             if let Some(&first) = taken.get(&pos) {
                 left_out.push((r.id, pos, first));
-                held.extend(r.possible_cells());
+                held.extend(self.fleet.possible_cells(r));
             } else {
                 taken.insert(pos, r.id);
                 robots.push(WindowRobot { id: r.id, pos, goal: r.goal });
@@ -730,7 +723,7 @@ impl Coordinator {
         let mut statics: Vec<Pos> = self
             .fleet
             .stopped(now)
-            .flat_map(|r| r.possible_cells())
+            .flat_map(|r| self.fleet.possible_cells(r))
             .chain(held)
             .filter(|p| !taken.contains_key(p))
             .collect();
@@ -1196,7 +1189,7 @@ mod tests {
         for i in 0..n {
             let now = T0 + Duration::from_millis(i * 30_000 / n);
             let input = if i % 2 == 0 {
-                Input::Dropped { key: "qfleet/f/robot/0/state".into(), reason: format!("garbage {i}") }
+                Input::Dropped(Dropped { key: "qfleet/f/robot/0/state".into(), reason: format!("garbage {i}") })
             } else {
                 state(0, 0, [0, 0], "forger")
             };
