@@ -587,7 +587,9 @@ impl Agent {
             && now.saturating_sub(started) <= self.settings.timing.silence + self.settings.timing.tick * 2;
         self.isolated = unheard
             || (!self.peers.is_empty()
-                && self.last_heard.is_some_and(|t| now.saturating_sub(t) > limit + self.settings.timing.tick / 2));
+                && self
+                    .last_heard
+                    .is_some_and(|t| now.saturating_sub(t) > limit + self.settings.timing.tick / 2));
         if !self.in_fallback
             && let Some(why) = self.coordinator_silence(now)
         {
@@ -1463,7 +1465,11 @@ impl Agent {
         self.ahead = None;
         if origin > current + bound {
             let lateness = origin - current;
-            return if lateness > self.settings.timing.silence { ClockEvidence::Stale } else { ClockEvidence::Late };
+            return if lateness > self.settings.timing.silence {
+                ClockEvidence::Stale
+            } else {
+                ClockEvidence::Late
+            };
         }
         if new_epoch {
             // A new coordinator: its clock, within the bound, becomes the reference.
@@ -1841,25 +1847,34 @@ mod tests {
                 lines.extend(logs(&a.step(now, heartbeat(k))));
             }
             let input = match i % 4 {
-                0 => Input::Dropped(Dropped { key: "qfleet/f/robot/1/state".into(), reason: format!("garbage {i}") }),
+                0 => Input::Dropped(Dropped {
+                    key: "qfleet/f/robot/1/state".into(),
+                    reason: format!("garbage {i}"),
+                }),
                 // A heartbeat of a stranger without a token.
                 1 => beat(k, EPOCH, "stranger"),
                 // A forged heartbeat naming the live coordinator, of an epoch an hour ahead.
                 2 => beat(k, EPOCH + 3_600_000, "c"),
-                _ => Input::Dropped(Dropped { key: "qfleet/f/coordinator/heartbeat".into(), reason: "truncated".into() }),
+                _ => Input::Dropped(Dropped {
+                    key: "qfleet/f/coordinator/heartbeat".into(),
+                    reason: "truncated".into(),
+                }),
             };
             lines.extend(logs(&a.step(now, input)));
         }
+        assert!(!a.in_fallback(), "the coordinator was heard all along");
+        // Ten seconds on, the last summaries are due.
         lines.extend(logs(&a.step(at(400, 0), Input::Wake)));
         let stats = a.stats();
         assert_eq!(stats.messages_dropped, n / 2);
         assert_eq!(stats.untrusted_dropped, n / 4);
         assert_eq!(stats.epochs_refused, n / 4);
-        let dropped: Vec<&String> =
-            lines.iter().filter(|l| l.contains("dropped") || l.contains("refused") || l.contains("ignored")).collect();
+        let dropped: Vec<&String> = lines
+            .iter()
+            .filter(|l| l.contains("dropped") || l.contains("refused") || l.contains("ignored"))
+            .collect();
         // One line per kind at once, then one per kind per 10 s: 3 kinds over 30 s and the tail.
         assert!(dropped.len() <= 3 * 5, "{} lines: {dropped:#?}", dropped.len());
-        assert!(!a.in_fallback(), "the coordinator was heard all along");
     }
 
     #[test]

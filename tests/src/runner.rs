@@ -157,7 +157,8 @@ impl Settings {
     /// no lead).
     fn timing_args(&self, with_lead: bool) -> Vec<String> {
         let ms = |d: Duration| d.as_millis().to_string();
-        let mut args = vec!["--tick-ms".into(), ms(self.timing.tick), "--silence-ms".into(), ms(self.timing.silence)];
+        let mut args =
+            vec!["--tick-ms".into(), ms(self.timing.tick), "--silence-ms".into(), ms(self.timing.silence)];
         if with_lead {
             args.extend(["--lead-ms".into(), ms(self.timing.lead)]);
         }
@@ -574,7 +575,8 @@ impl Fleet {
             self.start_group(g, None)?;
         }
         let startup_deadline = Instant::now() + STARTUP_TIMEOUT;
-        let run_limit = Duration::from_millis(self.settings.timing.tick_ms() * (self.settings.max_ticks + 20));
+        let run_limit =
+            Duration::from_millis(self.settings.timing.tick_ms() * (self.settings.max_ticks + 20));
         let mut run_deadline: Option<Instant> = None;
         let mut last_health_check = Instant::now();
         let ended = loop {

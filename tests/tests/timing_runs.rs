@@ -40,7 +40,10 @@ fn fault_time(outcome: &RunOutcome, action: FaultAction) -> f64 {
 /// default would keep its epoch after it, as if they had.
 #[test]
 fn with_a_short_silence_a_frozen_coordinator_is_left_and_knows_it() {
-    let timing = FleetTiming { silence: Duration::from_millis(150), ..FleetTiming::with_tick(Duration::from_millis(100)) };
+    let timing = FleetTiming {
+        silence: Duration::from_millis(150),
+        ..FleetTiming::with_tick(Duration::from_millis(100))
+    };
     let freeze = Duration::from_millis(1000);
     assert!(timing.hold_out() < freeze && freeze < FleetTiming::with_tick(timing.tick).hold_out());
     let dir = tempfile::tempdir().expect("temp dir");
@@ -64,7 +67,11 @@ fn with_a_short_silence_a_frozen_coordinator_is_left_and_knows_it() {
     assert_eq!(outcome.settings.timing, timing, "the runner resolved the fleet's timing");
     assert_eq!((r.agents, r.arrived), (4, 4), "report: {r:?}\nrun dir {run_dir}");
     for v in &outcome.check.violations {
-        assert!(v.kind == ViolationKind::GoalNotReached, "executed run has a violation: {}\nrun dir {run_dir}", v.message);
+        assert!(
+            v.kind == ViolationKind::GoalNotReached,
+            "executed run has a violation: {}\nrun dir {run_dir}",
+            v.message
+        );
     }
     // The agents fell back, each by the heartbeats' silence: the coordinator's token was up.
     assert_eq!(r.fallback.agents_switched, 4, "report: {r:?}\nrun dir {run_dir}");

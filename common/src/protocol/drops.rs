@@ -122,7 +122,10 @@ mod tests {
         assert_eq!(due, vec![(Level::Warn, "1 more a in the last 10 s; the latest: a1".to_string())]);
         // "b" was quiet for an interval: forgotten, so its next drop goes out at once.
         assert!(log.flush(ms(10_002)).is_empty());
-        assert_eq!(log.note(ms(10_003), Level::Debug, "b", || "b1".into()), Some((Level::Debug, "b1".into())));
+        assert_eq!(
+            log.note(ms(10_003), Level::Debug, "b", || "b1".into()),
+            Some((Level::Debug, "b1".into()))
+        );
         // "a" logged at 10 001: held again until 20 001.
         assert!(log.note(ms(10_004), Level::Warn, "a", || "a2".into()).is_none());
         assert!(log.flush(ms(20_000)).is_empty());

@@ -285,8 +285,7 @@ impl Fleet {
 
     /// True when the robot's agent is running: a token of it is up and it talks.
     pub fn is_active(&self, robot: &Robot, now: Duration) -> bool {
-        self.book.has_token(robot.id)
-            && now.saturating_sub(robot.last_seen) <= self.stale_after
+        self.book.has_token(robot.id) && now.saturating_sub(robot.last_seen) <= self.stale_after
     }
 
     pub fn get(&self, id: u32) -> Option<&Robot> {

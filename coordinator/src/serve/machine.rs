@@ -400,7 +400,9 @@ impl Coordinator {
             }
             Some(Rejected::Inconsistent(why)) => {
                 self.stats.malformed_dropped += 1;
-                self.log_drop(now, Level::Warn, "inconsistent messages", || format!("dropped a message: {why}"));
+                self.log_drop(now, Level::Warn, "inconsistent messages", || {
+                    format!("dropped a message: {why}")
+                });
             }
             Some(Rejected::Untrusted(id)) => {
                 self.stats.untrusted_dropped += 1;
@@ -1189,57 +1191,64 @@ mod tests {
         for i in 0..n {
             let now = T0 + Duration::from_millis(i * 30_000 / n);
             let input = if i % 2 == 0 {
-                Input::Dropped(Dropped { key: "qfleet/f/robot/0/state".into(), reason: format!("garbage {i}") })
+                Input::Dropped(Dropped {
+                    key: "qfleet/f/robot/0/state".into(),
+                    reason: format!("garbage {i}"),
+                })
             } else {
                 state(0, 0, [0, 0], "forger")
             };
             lines += c.step(now, input).iter().filter(|o| matches!(o, Output::Log { .. })).count();
         }
-        lines += c.step(T0 + Duration::from_secs(45), Input::Wake).iter().filter(|o| matches!(o, Output::Log { .. })).count();
+        lines += c
+            .step(T0 + Duration::from_secs(45), Input::Wake)
+            .iter()
+            .filter(|o| matches!(o, Output::Log { .. }))
+            .count();
         assert_eq!(c.stats.malformed_dropped, n / 2);
         assert_eq!(c.stats.untrusted_dropped, n / 2);
         // Besides the drops' lines (2 kinds, one at once and one per 10 s), the fleet's own.
         assert!(lines <= 2 * 5 + 10, "{lines} log lines");
     }
 
+    /// For each stall in turn (ticks without a wake-up), whether the coordinator of one robot
+    /// on `timing` started a new epoch after it.
+    fn new_epoch_after_stalls(timing: FleetTiming, stalls: &[u64]) -> Vec<bool> {
+        let mut c = coordinator_with(1, timing);
+        c.step(T0, Input::Token { robot: 0, zid: "a0".into(), alive: true });
+        c.step(T0, state(0, 0, [0, 0], "a0"));
+        let clock = c.clock.expect("the fleet is in: the clock runs");
+        let mut tick = 1;
+        c.step(clock.start_of(tick), Input::Wake);
+        let mut started = Vec::new();
+        for stall in stalls {
+            let (epoch, epochs) = (c.epoch, c.stats.epochs);
+            tick += stall + 1;
+            c.step(clock.start_of(tick), Input::Wake);
+            started.push(c.epoch > epoch);
+            assert_eq!(c.stats.epochs, epochs + u64::from(c.epoch > epoch));
+        }
+        started
+    }
+
     /// A loop that stood still for less than the agents hold out (a starved process) keeps its
     /// epoch and plans; one that stood still for longer (a frozen process) starts a new epoch.
     #[test]
     fn only_a_stall_longer_than_the_agents_hold_out_starts_a_new_epoch() {
-        let mut c = coordinator(1);
-        assert_eq!(c.settings.timing.hold_out(), TICK * 12);
-        c.step(T0, Input::Token { robot: 0, zid: "a0".into(), alive: true });
-        c.step(T0, state(0, 0, [0, 0], "a0"));
-        let clock = c.clock.expect("the fleet is in: the clock runs");
-        c.step(clock.start_of(1), Input::Wake);
-        let (epoch, epochs) = (c.epoch, c.stats.epochs);
-        // Starved: the loop wakes 8 ticks late.
-        c.step(clock.start_of(10), Input::Wake);
-        assert_eq!((c.epoch, c.stats.epochs), (epoch, epochs), "a starved loop keeps its epoch");
-        // Frozen: 20 ticks without a wake-up.
-        c.step(clock.start_of(31), Input::Wake);
-        assert!(c.epoch > epoch, "a frozen loop starts a new epoch");
-        assert_eq!(c.stats.epochs, epochs + 1);
+        let timing = FleetTiming::with_tick(TICK);
+        assert_eq!(timing.hold_out(), TICK * 12);
+        // Starved: the loop wakes 8 ticks late; then frozen: 20 ticks without a wake-up.
+        assert_eq!(new_epoch_after_stalls(timing, &[8, 20]), [false, true]);
     }
 
     /// The hold-out is the agents' own, of the fleet's silence: with a silence of 150 ms the
     /// agents give up after 600 ms, so a loop that stood still for 8 ticks was frozen for them
-    /// and starts a new epoch (with the default silence it would keep its epoch, above).
+    /// and starts a new epoch (with the default silence it keeps its epoch, above).
     #[test]
     fn the_hold_out_follows_the_fleet_s_silence() {
         let timing = FleetTiming { silence: TICK * 3 / 2, ..FleetTiming::with_tick(TICK) };
-        let mut c = coordinator_with(1, timing);
-        assert_eq!(c.settings.timing.hold_out(), TICK * 6);
-        c.step(T0, Input::Token { robot: 0, zid: "a0".into(), alive: true });
-        c.step(T0, state(0, 0, [0, 0], "a0"));
-        let clock = c.clock.expect("the fleet is in: the clock runs");
-        c.step(clock.start_of(1), Input::Wake);
-        let (epoch, epochs) = (c.epoch, c.stats.epochs);
-        c.step(clock.start_of(4), Input::Wake);
-        assert_eq!((c.epoch, c.stats.epochs), (epoch, epochs), "3 ticks are within the hold-out");
-        c.step(clock.start_of(13), Input::Wake);
-        assert!(c.epoch > epoch, "8 ticks are beyond the agents' hold-out");
-        assert_eq!(c.stats.epochs, epochs + 1);
+        assert_eq!(timing.hold_out(), TICK * 6);
+        assert_eq!(new_epoch_after_stalls(timing, &[3, 8]), [false, true]);
     }
 
     /// A coordinator started while the fleet runs waits for the fleet from its first state on,
