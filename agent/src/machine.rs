@@ -80,7 +80,7 @@ use qfleet_common::wire::{
 };
 use qfleet_net::clock::Clock;
 use qfleet_net::regions::{Region, RegionGrid};
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::BTreeMap;
 use std::sync::Arc;
 use std::time::Duration;
 
