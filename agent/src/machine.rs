@@ -72,13 +72,15 @@ use crate::track::Track;
 use qfleet_common::distance::DistanceCache;
 use qfleet_common::grid::{Grid, Pos};
 use qfleet_common::planner::PlannerConfig;
+use qfleet_common::protocol::peers::Change;
+use qfleet_common::protocol::{DropLog, Dropped, FleetTiming, Liveness};
 use qfleet_common::wire::{
     FleetStatesMsg, HeartbeatMsg, IntentMsg, Mode, PlanMsg, StateMsg, WIRE_VERSION, from_wire_pos,
     to_wire_pos,
 };
 use qfleet_net::clock::Clock;
 use qfleet_net::regions::{Region, RegionGrid};
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::BTreeMap;
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -96,8 +98,6 @@ pub const MAX_INTENT_DELAYS: u32 = 3;
 /// Heartbeats in a row, agreeing with each other, that must say the clock is behind by more
 /// than [`MAX_CLOCK_STEP_TICKS`] before the agent takes theirs.
 pub const AHEAD_TO_RESYNC: u32 = 3;
-/// Upper bound of the extra silence tolerated while the coordinator's token stays up.
-pub const MAX_GRACE: Duration = Duration::from_secs(2);
 /// A robot publishes no beacon while it took a state relay of the coordinator's tick this many
 /// ticks ago or later: the relay tells the fleet where it is.
 pub const RELAY_FRESH_TICKS: u64 = 2;
@@ -127,10 +127,10 @@ pub struct Settings {
     pub goal: Pos,
     /// The robot appears (publishes states) from this tick on.
     pub start_time: u64,
-    pub tick: Duration,
-    /// Heartbeat silence that, plus [`Settings::grace`] while the coordinator's token stays up,
-    /// means the coordinator is frozen (with its token gone it counts as gone at once).
-    pub silence: Duration,
+    /// The fleet's tick and silence: heartbeats stopped for [`FleetTiming::hold_out`] while
+    /// the coordinator's token stays up mean it is frozen (with its token gone it counts as
+    /// gone at once).
+    pub timing: FleetTiming,
     /// Wall-clock time (unix ms) of tick 0, for runs without a coordinator.
     pub clock_origin_ms: Option<u64>,
     /// This agent's Zenoh session id, named in its states and intents.
@@ -151,19 +151,6 @@ pub struct Sighting {
     pub robot: u32,
     pub cell: Pos,
     pub tick: u64,
-}
-
-impl Settings {
-    /// The extra silence tolerated while the coordinator's token is still up: three times
-    /// `silence`, at most [`MAX_GRACE`]. With the token up the coordinator's process is linked
-    /// and at work as far as Zenoh can tell, so a long silence there is a loaded machine far
-    /// more often than a frozen process (100 processes on 2 cores held heartbeats up for more
-    /// than 600 ms, and with a grace of one `silence` every agent fell back with no fault,
-    /// whose traffic then sank the fleet); a frozen process still loses its token within a
-    /// link lease, which ends the wait at once.
-    pub fn grace(&self) -> Duration {
-        (self.silence * 3).min(MAX_GRACE)
-    }
 }
 
 /// Something the agent learns.
@@ -205,20 +192,12 @@ pub enum Input {
         zid: String,
         alive: bool,
     },
-    /// A payload that could not be decoded (counted).
-    Dropped {
-        key: String,
-        reason: String,
-    },
+    /// A payload that could not be taken (counted, and logged within [`DropLog`]'s bounds).
+    Dropped(Dropped),
 }
 
-/// Log levels of [`Output::Log`].
-#[derive(Copy, Clone, Debug, PartialEq, Eq)]
-pub enum Level {
-    Debug,
-    Info,
-    Warn,
-}
+/// Log levels of [`Output::Log`] (the fleet's, shared by both machines).
+pub use qfleet_common::protocol::Level;
 
 /// Something the agent does.
 #[derive(Clone, Debug, PartialEq)]
@@ -257,15 +236,10 @@ struct Peer {
     intent: Option<Track>,
     /// The priority its intent was made with.
     intent_priority: Priority,
-    /// Its live liveliness tokens' session ids.
-    tokens: BTreeSet<String>,
-    /// False once every token of it is gone: it stays where it stopped.
-    alive: bool,
-    /// The tick (of this agent's clock, plus one for the peers' clock offsets) at which this
-    /// agent learnt that every token of it was gone: it had stopped moving by then (a crashed
-    /// agent at once, a cut-off one after [`ISOLATION_TICKS`], well within a liveliness lease).
-    /// `None` while alive, or when the loss came before this agent's clock ran.
-    lost_tick: Option<u64>,
+    /// Its liveliness tokens and, once every one is gone, the tick (of this agent's clock, plus
+    /// one for the peers' clock offsets) by which it had stopped moving: a crashed agent at
+    /// once, a cut-off one after [`ISOLATION_TICKS`], well within a liveliness lease.
+    live: Liveness,
 }
 
 impl Peer {
@@ -277,9 +251,7 @@ impl Peer {
             intent_start: None,
             intent: None,
             intent_priority: Priority::AT_GOAL,
-            tokens: BTreeSet::new(),
-            alive: true,
-            lost_tick: None,
+            live: Liveness::default(),
         }
     }
 }
@@ -306,8 +278,8 @@ pub struct Agent {
     epoch: Option<u64>,
     /// The coordinator the accepted epoch belongs to.
     coordinator: Option<String>,
-    /// Live coordinator tokens, by session id.
-    coordinator_tokens: BTreeSet<String>,
+    /// The coordinators' live tokens (any coordinator's session), by the trust rule.
+    coordinator_tokens: Liveness,
     /// Plans of the current epoch: `(window, track)`, oldest first.
     plans: Vec<(u64, Track)>,
     window: Option<u64>,
@@ -356,12 +328,14 @@ pub struct Agent {
     /// The regions the agent listens to (as last output in [`Output::Area`]).
     area: Vec<Region>,
     stats: Stats,
+    /// The log lines of dropped messages, at most one per kind per interval.
+    drops: DropLog,
     out: Vec<Output>,
 }
 
 impl Agent {
     pub fn new(settings: Settings, grid: Arc<Grid>, cfg: PlannerConfig) -> Self {
-        let clock = settings.clock_origin_ms.map(|ms| Clock::from_unix_origin(ms, settings.tick));
+        let clock = settings.clock_origin_ms.map(|ms| Clock::from_unix_origin(ms, settings.timing.tick));
         let stats = Stats { robot: settings.id, ..Stats::default() };
         let peers = settings
             .fleet
@@ -385,7 +359,7 @@ impl Agent {
             published_mode: None,
             epoch: None,
             coordinator: None,
-            coordinator_tokens: BTreeSet::new(),
+            coordinator_tokens: Liveness::default(),
             plans: Vec::new(),
             window: None,
             followed_epoch: None,
@@ -410,6 +384,7 @@ impl Agent {
             last_idle_state: None,
             area: Vec::new(),
             stats,
+            drops: DropLog::default(),
             out: Vec::new(),
         }
     }
@@ -455,12 +430,20 @@ impl Agent {
         self.out.push(Output::Log { level, message });
     }
 
+    /// A message of `kind` was dropped (and counted by the caller): its line goes out only if
+    /// that kind's interval allows ([`DropLog`]), so a flood costs counters, not logs.
+    fn log_drop(&mut self, level: Level, kind: &'static str, detail: impl FnOnce() -> String) {
+        if let Some((level, message)) = self.drops.note(self.now, level, kind, detail) {
+            self.log(level, message);
+        }
+    }
+
     /// When the machine wants to be woken next, at the latest (it may be woken earlier).
     pub fn next_wake(&self, now: Duration) -> Duration {
         if self.local_plan_due {
             return now;
         }
-        let mut wake = now + self.settings.tick / 4;
+        let mut wake = now + self.settings.timing.tick / 4;
         if let Some(clock) = &self.clock {
             let next_tick = self.last_tick.map_or(0, |t| t + 1);
             let start = clock.start_of(next_tick);
@@ -472,7 +455,7 @@ impl Agent {
         if !self.in_fallback
             && let Some(hb) = self.last_heartbeat
         {
-            wake = wake.min((hb + self.settings.silence).max(now));
+            wake = wake.min((hb + self.settings.timing.silence).max(now));
         }
         wake
     }
@@ -503,6 +486,9 @@ impl Agent {
         }
         self.advance(now);
         self.update_area();
+        for (level, message) in self.drops.flush(now) {
+            self.log(level, message);
+        }
         std::mem::take(&mut self.out)
     }
 
@@ -549,14 +535,14 @@ impl Agent {
             return false;
         }
         let mut per_phase: BTreeMap<u64, u32> = BTreeMap::new();
-        for (id, _) in self.peers.iter().filter(|(_, p)| p.alive && !p.tokens.is_empty()) {
+        for (id, _) in self.peers.iter().filter(|(_, p)| p.live.has_token()) {
             *per_phase.entry(u64::from(*id) % period).or_insert(0) += 1;
         }
         per_phase.len() as u64 == period && per_phase.values().all(|&n| n >= 2)
     }
 
     fn token_up(&self) -> bool {
-        self.coordinator.as_ref().is_some_and(|z| self.coordinator_tokens.contains(z))
+        self.coordinator.as_ref().is_some_and(|z| self.coordinator_tokens.holds(z))
     }
 
     /// Why the coordinator counts as silent now, if it does.
@@ -568,11 +554,11 @@ impl Agent {
             (Some(_), _) if !self.token_up() => Some("its liveliness token is gone".into()),
             (Some(hb), _) => {
                 let quiet = now.saturating_sub(hb);
-                (quiet > self.settings.silence + self.settings.grace() && self.hears_the_fleet(now))
+                (quiet > self.settings.timing.hold_out() && self.hears_the_fleet(now))
                     .then(|| format!("no heartbeat for {} ms", quiet.as_millis()))
             }
             (None, Some(clock)) if self.clock_from_origin => {
-                let silent = now.saturating_sub(clock.start_of(0)) > self.settings.silence
+                let silent = now.saturating_sub(clock.start_of(0)) > self.settings.timing.silence
                     && clock.tick_at(now).is_some();
                 silent.then(|| "no heartbeat since the clock's origin".into())
             }
@@ -588,20 +574,22 @@ impl Agent {
     /// for 1.2-2.9 s at a time in one run, and all 100 robots fell back with no fault; a frozen
     /// coordinator still leaves the peers' states and beacons coming, so it is found as before.
     fn hears_the_fleet(&self, now: Duration) -> bool {
-        let live_peer = self.peers.values().any(|p| p.alive && !p.tokens.is_empty());
-        !live_peer || self.last_heard.is_some_and(|t| now.saturating_sub(t) <= self.settings.silence)
+        let live_peer = self.peers.values().any(|p| p.live.has_token());
+        !live_peer || self.last_heard.is_some_and(|t| now.saturating_sub(t) <= self.settings.timing.silence)
     }
 
     fn advance(&mut self, now: Duration) {
-        let limit = self.settings.tick * ISOLATION_TICKS as u32;
+        let limit = self.settings.timing.tick * ISOLATION_TICKS as u32;
         let started = *self.started.get_or_insert(now);
         // Not a word from anyone since it started (a restarted agent that has not yet heard
         // where its peers are): it waits, unless it has been alone for long (a fleet of one).
         let unheard = self.last_heard.is_none()
-            && now.saturating_sub(started) <= self.settings.silence + self.settings.tick * 2;
+            && now.saturating_sub(started) <= self.settings.timing.silence + self.settings.timing.tick * 2;
         self.isolated = unheard
             || (!self.peers.is_empty()
-                && self.last_heard.is_some_and(|t| now.saturating_sub(t) > limit + self.settings.tick / 2));
+                && self
+                    .last_heard
+                    .is_some_and(|t| now.saturating_sub(t) > limit + self.settings.timing.tick / 2));
         if !self.in_fallback
             && let Some(why) = self.coordinator_silence(now)
         {
@@ -632,7 +620,7 @@ impl Agent {
     /// How long into a tick its step may wait for a peer's state: half a tick, as long as the
     /// coordinator waits for late states before it relays them once more.
     fn news_patience(&self) -> Duration {
-        self.settings.tick / 2
+        self.settings.timing.tick / 2
     }
 
     /// Following the coordinator, the robot's step of `tick` is held up only by peers it has
@@ -652,7 +640,7 @@ impl Agent {
         let mut stale = false;
         for peer in self.peers.values() {
             if self.peer_may_be_at(peer, tick, cell, false) {
-                if !peer.alive || peer.tick.is_none_or(|seen| seen + 1 >= tick) {
+                if !peer.live.alive() || peer.tick.is_none_or(|seen| seen + 1 >= tick) {
                     return false;
                 }
                 stale = true;
@@ -666,7 +654,7 @@ impl Agent {
         if self.settings.start_time > 0 {
             return;
         }
-        if self.last_idle_state.is_some_and(|t| now.saturating_sub(t) < self.settings.tick) {
+        if self.last_idle_state.is_some_and(|t| now.saturating_sub(t) < self.settings.timing.tick) {
             return;
         }
         self.last_idle_state = Some(now);
@@ -814,21 +802,18 @@ impl Agent {
         let Some(seen) = peer.tick else {
             // Never heard where it is (known from its token or an intent only): it may be
             // anywhere, unless it is gone.
-            return peer.alive;
+            return peer.live.alive();
         };
         if seen >= tick {
             return peer.pos == cell;
         }
-        let mut reach = tick - seen;
-        if !peer.alive {
+        if !peer.live.alive() {
             // Stopped (crashed) or cut off: it moved at most until its tokens were gone, by
             // whatever it followed, from where it was seen last (its last states may have been
             // lost: that can be more than ISOLATION_TICKS + 1 cells).
-            if let Some(lost) = peer.lost_tick {
-                reach = reach.min(lost.saturating_sub(seen));
-            }
-            return peer.pos.manhattan(cell) as u64 <= reach;
+            return peer.pos.manhattan(cell) as u64 <= peer.live.reach(seen, tick);
         }
+        let reach = tick - seen;
         if peer.pos.manhattan(cell) as u64 > reach {
             return false;
         }
@@ -1006,7 +991,7 @@ impl Agent {
                     pos: p.pos,
                     intent: p.intent.clone().filter(|_| fallback),
                     priority: p.intent_priority,
-                    makes_way: fallback && p.alive && fresh,
+                    makes_way: fallback && p.live.alive() && fresh,
                     pushes: false,
                 }
             })
@@ -1141,7 +1126,7 @@ impl Agent {
     /// unless that cuts the robot off from its goal.
     fn refresh_walls(&mut self) {
         let mut dead: Vec<Pos> =
-            self.peers.values().filter(|p| !p.alive && p.pos != self.pos).map(|p| p.pos).collect();
+            self.peers.values().filter(|p| !p.live.alive() && p.pos != self.pos).map(|p| p.pos).collect();
         dead.sort();
         dead.dedup();
         if dead.is_empty() {
@@ -1290,14 +1275,14 @@ impl Agent {
     /// A heartbeat came within the last two ticks (as of the last wake-up).
     fn heartbeat_fresh(&self) -> bool {
         match (self.last_heartbeat, self.clock, self.last_tick) {
-            (Some(hb), Some(clock), Some(t)) => clock.start_of(t) <= hb + self.settings.tick * 2,
+            (Some(hb), Some(clock), Some(t)) => clock.start_of(t) <= hb + self.settings.timing.tick * 2,
             _ => false,
         }
     }
 
     /// A heartbeat or plan names a coordinator this agent can tie to a live token.
     fn trusted(&self, named: &str, source: Option<&str>) -> bool {
-        !named.is_empty() && self.coordinator_tokens.contains(named) && source.is_none_or(|s| s == named)
+        self.coordinator_tokens.vouches_for(named, source)
     }
 
     /// An epoch from a trusted coordinator: true when it may be taken (not older than the
@@ -1313,7 +1298,7 @@ impl Agent {
 
     fn on_input(&mut self, now: Duration, input: Input) {
         match &input {
-            Input::Plan { .. } | Input::Heartbeat { .. } | Input::Dropped { .. } => {
+            Input::Plan { .. } | Input::Heartbeat { .. } | Input::Dropped(_) => {
                 self.stats.messages_received += 1;
             }
             Input::PeerState { .. } | Input::PeerIntent { .. } | Input::RelayedStates { .. } => {
@@ -1329,14 +1314,10 @@ impl Agent {
             Input::CoordinatorToken { zid, alive } => {
                 let word = if alive { "up" } else { "gone" };
                 self.log(Level::Debug, format!("coordinator token {zid} {word}"));
-                if alive {
-                    self.coordinator_tokens.insert(zid);
-                    if self.in_fallback {
-                        // A (new) coordinator predicts robots in fallback from their intents.
-                        self.publish_intent();
-                    }
-                } else {
-                    self.coordinator_tokens.remove(&zid);
+                self.coordinator_tokens.set_token(&zid, alive, None);
+                if alive && self.in_fallback {
+                    // A (new) coordinator predicts robots in fallback from their intents.
+                    self.publish_intent();
                 }
             }
             Input::PeerState { msg, source } => self.on_peer_state(now, &msg, source.as_deref(), false),
@@ -1348,33 +1329,23 @@ impl Agent {
                 }
                 let now_tick = self.clock.and_then(|c| c.tick_at(now)).or(self.last_tick);
                 let peer = self.peers.entry(robot).or_insert_with(|| Peer::new(Pos::new(0, 0)));
-                if alive {
-                    peer.tokens.insert(zid);
-                } else {
-                    peer.tokens.remove(&zid);
-                }
-                let was_alive = peer.alive;
-                peer.alive = !peer.tokens.is_empty();
+                let change = peer.live.set_token(&zid, alive, now_tick);
                 let seen = peer.tick;
-                if !peer.alive {
+                if !peer.live.alive() {
                     peer.intent = None;
-                    if was_alive {
-                        peer.lost_tick = now_tick.map(|t| t + 1);
-                        self.log(
-                            Level::Info,
-                            format!("robot {robot}'s agent is gone (last state of tick {seen:?}): avoided"),
-                        );
-                    }
-                } else {
-                    peer.lost_tick = None;
-                    if !was_alive {
-                        self.log(Level::Info, format!("robot {robot}'s agent is back"));
-                    }
+                }
+                match change {
+                    Change::Lost => self.log(
+                        Level::Info,
+                        format!("robot {robot}'s agent is gone (last state of tick {seen:?}): avoided"),
+                    ),
+                    Change::Back => self.log(Level::Info, format!("robot {robot}'s agent is back")),
+                    Change::Same => {}
                 }
             }
-            Input::Dropped { key, reason } => {
+            Input::Dropped(dropped) => {
                 self.stats.messages_dropped += 1;
-                self.log(Level::Warn, format!("dropped a message on {key}: {reason}"));
+                self.log_drop(Level::Warn, "malformed messages", || dropped.to_string());
             }
         }
     }
@@ -1382,15 +1353,20 @@ impl Agent {
     fn on_heartbeat(&mut self, now: Duration, hb: HeartbeatMsg, source: Option<String>) {
         if !self.trusted(&hb.coordinator, source.as_deref()) {
             self.stats.untrusted_dropped += 1;
-            self.log(Level::Debug, "heartbeat from a coordinator without a live token: ignored".into());
+            self.log_drop(Level::Debug, "untrusted heartbeats", || {
+                format!("heartbeat naming coordinator `{}`, which has no live token: ignored", hb.coordinator)
+            });
             return;
         }
         if !self.epoch_acceptable(now, hb.epoch) {
             self.stats.epochs_refused += 1;
-            self.log(Level::Warn, format!("heartbeat epoch {} refused (current {:?})", hb.epoch, self.epoch));
+            let current = self.epoch;
+            self.log_drop(Level::Warn, "heartbeats of a refused epoch", || {
+                format!("heartbeat epoch {} refused (current {current:?})", hb.epoch)
+            });
             return;
         }
-        let origin = Clock::origin_from(now, hb.tick, self.settings.tick);
+        let origin = Clock::origin_from(now, hb.tick, self.settings.timing.tick);
         let new_epoch = self.epoch != Some(hb.epoch);
         // The word of the coordinator this agent already follows, in its epoch.
         let followed = !new_epoch && self.coordinator.as_deref() == Some(hb.coordinator.as_str());
@@ -1415,10 +1391,9 @@ impl Agent {
             }
             ClockEvidence::Ahead => {
                 self.stats.clock_jumps_refused += 1;
-                self.log(
-                    Level::Warn,
-                    format!("heartbeat tick {} would move the clock too far: ignored", hb.tick),
-                );
+                self.log_drop(Level::Warn, "heartbeats moving the clock too far", || {
+                    format!("heartbeat tick {} would move the clock too far: ignored", hb.tick)
+                });
                 // Still the word of the coordinator followed, with its token up: it is at work,
                 // whatever the clock says, so it does not count as silent while the clock
                 // re-syncs (under load, a clock taken from a late heartbeat made every on-time
@@ -1467,7 +1442,7 @@ impl Agent {
     /// kept an agent whose loop lagged in fallback for good, refusing every heartbeat of the
     /// coordinator it was waiting for.
     fn observe_clock(&mut self, origin: Duration, epoch: u64, new_epoch: bool) -> ClockEvidence {
-        let tick = self.settings.tick;
+        let tick = self.settings.timing.tick;
         let bound = tick * MAX_CLOCK_STEP_TICKS;
         let (Some(clock), Some(anchor)) = (self.clock, self.anchor) else {
             self.clock = Some(Clock::new(origin, tick));
@@ -1490,7 +1465,11 @@ impl Agent {
         self.ahead = None;
         if origin > current + bound {
             let lateness = origin - current;
-            return if lateness > self.settings.silence { ClockEvidence::Stale } else { ClockEvidence::Late };
+            return if lateness > self.settings.timing.silence {
+                ClockEvidence::Stale
+            } else {
+                ClockEvidence::Late
+            };
         }
         if new_epoch {
             // A new coordinator: its clock, within the bound, becomes the reference.
@@ -1547,7 +1526,9 @@ impl Agent {
             && path.windows(2).all(|w| w[0].is_step_to(w[1]));
         if !legal || msg.robot != self.settings.id {
             self.stats.messages_dropped += 1;
-            self.log(Level::Warn, format!("dropped plan {}: not a legal path for this robot", msg.window));
+            self.log_drop(Level::Warn, "illegal plans", || {
+                format!("dropped plan {}: not a legal path for this robot", msg.window)
+            });
             return;
         }
         if self.epoch != Some(msg.epoch) {
@@ -1595,11 +1576,10 @@ impl Agent {
         }
     }
 
-    /// A peer message names a live token of its robot (and its sender, where known).
+    /// A peer message names a live token of its robot (and its sender, where known): the
+    /// protocol's trust rule ([`Liveness::vouches_for`]).
     fn peer_trusted(&self, robot: u32, named: &str, source: Option<&str>) -> bool {
-        !named.is_empty()
-            && self.peers.get(&robot).is_some_and(|p| p.tokens.contains(named))
-            && source.is_none_or(|s| s == named)
+        self.peers.get(&robot).is_some_and(|p| p.live.vouches_for(named, source))
     }
 
     /// A peer's state, heard directly or (`relayed`) through the coordinator's relay. A relayed
@@ -1693,7 +1673,7 @@ impl Agent {
         let Some(peer) = self.peers.get(&robot) else { return false };
         let Some(seen) = peer.tick else { return false };
         let reach = tick.saturating_sub(seen);
-        peer.alive && u64::from(peer.pos.manhattan(self.pos)) > reach + margin
+        peer.live.alive() && u64::from(peer.pos.manhattan(self.pos)) > reach + margin
     }
 
     /// Cells between this robot and the region of doubt of a peer whose relayed states it
@@ -1712,13 +1692,11 @@ impl Agent {
     /// reached were avoided for the rest of the run.
     fn revive_if_relayed_past_its_loss(&mut self, state: &StateMsg) {
         let Some(peer) = self.peers.get_mut(&state.robot) else { return };
-        let past_loss = peer.lost_tick.is_some_and(|lost| state.tick > lost + 1);
-        if peer.alive || !past_loss || state.agent.is_empty() {
+        let past_loss = peer.live.lost_tick().is_some_and(|lost| state.tick > lost + 1);
+        if peer.live.alive() || !past_loss || state.agent.is_empty() {
             return;
         }
-        peer.tokens.insert(state.agent.clone());
-        peer.alive = true;
-        peer.lost_tick = None;
+        peer.live.revive(&state.agent);
         let robot = state.robot;
         self.log(Level::Info, format!("robot {robot}'s agent is back: the coordinator relays its states"));
     }
@@ -1800,8 +1778,7 @@ mod tests {
             start: Pos::new(2, 2),
             goal: Pos::new(12, 2),
             start_time: 0,
-            tick: TICK,
-            silence: TICK * 3,
+            timing: FleetTiming::with_tick(TICK),
             clock_origin_ms: None,
             zid: "a0".into(),
             fleet: Vec::new(),
@@ -1842,6 +1819,62 @@ mod tests {
                 _ => None,
             })
             .collect()
+    }
+
+    fn logs(out: &[Output]) -> Vec<String> {
+        out.iter()
+            .filter_map(|o| match o {
+                Output::Log { message, .. } => Some(message.clone()),
+                _ => None,
+            })
+            .collect()
+    }
+
+    /// 20 000 garbage payloads and forged heartbeats over 30 s, 660 a tick, while the agent
+    /// follows its coordinator: every one is counted, a handful of log lines say so, and the
+    /// robot stays with the coordinator.
+    #[test]
+    fn a_flood_of_garbage_costs_counters_not_log_lines() {
+        let mut a = led_for(4);
+        let mut lines = Vec::new();
+        let n = 20_000u64;
+        let mut beaten = 4;
+        for i in 0..n {
+            let now = at(5, 0) + Duration::from_micros(i * 30_000_000 / n);
+            let k = ((now - T0).as_micros() / TICK.as_micros()) as u64;
+            if k > beaten {
+                beaten = k;
+                lines.extend(logs(&a.step(now, heartbeat(k))));
+            }
+            let input = match i % 4 {
+                0 => Input::Dropped(Dropped {
+                    key: "qfleet/f/robot/1/state".into(),
+                    reason: format!("garbage {i}"),
+                }),
+                // A heartbeat of a stranger without a token.
+                1 => beat(k, EPOCH, "stranger"),
+                // A forged heartbeat naming the live coordinator, of an epoch an hour ahead.
+                2 => beat(k, EPOCH + 3_600_000, "c"),
+                _ => Input::Dropped(Dropped {
+                    key: "qfleet/f/coordinator/heartbeat".into(),
+                    reason: "truncated".into(),
+                }),
+            };
+            lines.extend(logs(&a.step(now, input)));
+        }
+        assert!(!a.in_fallback(), "the coordinator was heard all along");
+        // Ten seconds on, the last summaries are due.
+        lines.extend(logs(&a.step(at(400, 0), Input::Wake)));
+        let stats = a.stats();
+        assert_eq!(stats.messages_dropped, n / 2);
+        assert_eq!(stats.untrusted_dropped, n / 4);
+        assert_eq!(stats.epochs_refused, n / 4);
+        let dropped: Vec<&String> = lines
+            .iter()
+            .filter(|l| l.contains("dropped") || l.contains("refused") || l.contains("ignored"))
+            .collect();
+        // One line per kind at once, then one per kind per 10 s: 3 kinds over 30 s and the tail.
+        assert!(dropped.len() <= 3 * 5, "{} lines: {dropped:#?}", dropped.len());
     }
 
     #[test]
@@ -1901,7 +1934,7 @@ mod tests {
         }
         assert!(a.stats().stale_heartbeats > 30, "each one is read too late to be fresh");
         assert!(!a.in_fallback(), "half a second behind is not silence");
-        let limit = a.settings().silence + a.settings().grace();
+        let limit = a.settings().timing.hold_out();
         a.step(at(40, 0) + limit - TICK, Input::Wake);
         assert!(!a.in_fallback(), "the silence counts from the last heartbeat's tick");
         a.step(at(40, 0) + limit + TICK, Input::Wake);
@@ -1920,7 +1953,7 @@ mod tests {
             a.step(at(k, 1), heartbeat(k));
             a.step(at(k, 2), Input::PeerState { msg: peer_state(1, k, [9, 9], "p1"), source: None });
         }
-        let limit = a.settings().silence + a.settings().grace();
+        let limit = a.settings().timing.hold_out();
         for k in 5..=40 {
             a.step(at(k, 3), Input::Wake);
         }
@@ -2248,17 +2281,17 @@ mod tests {
         }
         // The partition's removal, arriving late: robot 1 is taken for gone at tick 3.
         a.step(at(3, 2), Input::PeerToken { robot: 1, zid: "p1".into(), alive: false });
-        assert!(!a.peers[&1].alive);
-        let lost = a.peers[&1].lost_tick.expect("the loss is dated");
+        assert!(!a.peers[&1].live.alive());
+        let lost = a.peers[&1].live.lost_tick().expect("the loss is dated");
         for k in 4..=lost + 1 {
             a.step(at(k, 1), heartbeat(k));
             a.step(at(k, 2), relay(k, "c", vec![peer_state(1, k - 1, [9, 9], "p1")]));
         }
-        assert!(!a.peers[&1].alive, "states up to a tick after the loss prove nothing");
+        assert!(!a.peers[&1].live.alive(), "states up to a tick after the loss prove nothing");
         let k = lost + 2;
         a.step(at(k, 1), heartbeat(k));
         a.step(at(k, 2), relay(k, "c", vec![peer_state(1, k, [9, 8], "p1")]));
-        assert!(a.peers[&1].alive, "relayed two ticks after the loss: back");
+        assert!(a.peers[&1].live.alive(), "relayed two ticks after the loss: back");
         assert_eq!((a.peers[&1].tick, a.peers[&1].pos), (Some(k), Pos::new(9, 8)));
     }
 
@@ -2437,8 +2470,7 @@ mod tests {
                     start,
                     goal,
                     start_time: 0,
-                    tick: TICK,
-                    silence: TICK * 3,
+                    timing: FleetTiming::with_tick(TICK),
                     clock_origin_ms: Some(EPOCH),
                     zid: format!("a{i}"),
                     fleet: fleet.clone(),

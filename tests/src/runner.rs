@@ -21,6 +21,7 @@ use qfleet_common::checker::{self, CheckReport};
 use qfleet_common::fleet::FleetName;
 use qfleet_common::mapfile::to_movingai;
 use qfleet_common::planner::config::{PlannerConfig, PlannerOverrides};
+use qfleet_common::protocol::{FleetTiming, TimingFlags};
 use qfleet_common::scenario::run::{FaultAction, FaultSection, Impairment};
 use qfleet_common::scenario::{FleetPlanner, Scenario, Topology};
 use qfleet_common::solution::Solution;
@@ -81,8 +82,6 @@ pub struct RunOptions {
     pub coordinator_nice: Option<i32>,
 }
 
-/// Default tick length when neither the flags nor the scenario give one.
-pub const DEFAULT_TICK_MS: u64 = 100;
 /// Default priority gap between the runner and its fleet (`nice -n 10` is a ninth of the CPU
 /// weight per thread). The runner hosts the router and the recorder: a starved router holds
 /// up every message of the fleet, and a starved recorder mis-measures the run and applies its
@@ -103,13 +102,13 @@ const STOP_GRACE: Duration = Duration::from_secs(5);
 #[derive(Clone, Debug, PartialEq)]
 pub struct Settings {
     pub fleet: String,
-    pub tick_ms: u64,
+    /// Tick, lead and silence, handed to every process of the fleet alike (so the coordinator
+    /// knows when its agents give up on it).
+    pub timing: FleetTiming,
     /// The tick cap: `--max-ticks`, else `[run] max_ticks`, else [`instance_max_ticks`].
     pub max_ticks: u64,
     /// Where the tick cap came from, for the report.
     pub max_ticks_reason: String,
-    pub silence_ms: Option<u64>,
-    pub lead_ms: Option<u64>,
     pub planner: Option<FleetPlanner>,
     pub seed: u64,
     /// Robots per agent process: the robots, in scenario order, go K at a time into
@@ -129,8 +128,10 @@ pub struct Settings {
 }
 
 impl Settings {
-    fn resolve(opts: &RunOptions, scenario: &Scenario, faults: &[FaultSection]) -> Self {
+    fn resolve(opts: &RunOptions, scenario: &Scenario, faults: &[FaultSection]) -> Result<Self, String> {
         let run = &scenario.run;
+        let flags = TimingFlags { tick_ms: opts.tick_ms, lead_ms: opts.lead_ms, silence_ms: opts.silence_ms };
+        let timing = FleetTiming::resolve(Some(scenario), &flags).map_err(|e| e.to_string())?;
         let (max_ticks, max_ticks_reason) = match (opts.max_ticks, run.max_ticks) {
             (Some(n), _) => (n, "--max-ticks".to_string()),
             (None, Some(n)) => (n, "[run] max_ticks".to_string()),
@@ -147,17 +148,15 @@ impl Settings {
             opts.secure,
             opts.router_bin.is_some(),
         );
-        Settings {
+        Ok(Settings {
             fleet: opts
                 .fleet
                 .clone()
                 .or_else(|| run.fleet.as_ref().map(|f| f.to_string()))
                 .unwrap_or_else(unique_fleet_name),
-            tick_ms: opts.tick_ms.or(run.tick_ms).unwrap_or(DEFAULT_TICK_MS).max(1),
+            timing,
             max_ticks,
             max_ticks_reason,
-            silence_ms: opts.silence_ms.or(run.silence_ms),
-            lead_ms: opts.lead_ms.or(run.lead_ms),
             planner: opts.planner.or(run.planner),
             seed: opts.seed.or(run.seed).unwrap_or(1),
             agents_per_process,
@@ -171,7 +170,19 @@ impl Settings {
             },
             fleet_nice: opts.fleet_nice.unwrap_or(DEFAULT_FLEET_NICE),
             coordinator_nice: opts.coordinator_nice.unwrap_or(DEFAULT_COORDINATOR_NICE),
+        })
+    }
+
+    /// The timing flags every fleet process gets: the same numbers for all (the agents take
+    /// no lead).
+    fn timing_args(&self, with_lead: bool) -> Vec<String> {
+        let ms = |d: Duration| d.as_millis().to_string();
+        let mut args =
+            vec!["--tick-ms".into(), ms(self.timing.tick), "--silence-ms".into(), ms(self.timing.silence)];
+        if with_lead {
+            args.extend(["--lead-ms".into(), ms(self.timing.lead)]);
         }
+        args
     }
 }
 
@@ -260,7 +271,7 @@ pub fn run(source: &Source, opts: &RunOptions) -> Result<RunOutcome, String> {
     // The coordinator and agents resolve the same settings; a bad value fails here, with its line.
     PlannerConfig::resolve(&scenario.planner, &PlannerOverrides::default()).map_err(|e| e.to_string())?;
     let faults = opts.faults.clone().unwrap_or_else(|| scenario.faults.clone());
-    let settings = Settings::resolve(opts, &scenario, &faults);
+    let settings = Settings::resolve(opts, &scenario, &faults)?;
     FleetName::new(settings.fleet.as_str()).map_err(|e| e.to_string())?;
     if settings.agents_per_process == 0 {
         return Err("--agents-per-process must be at least 1".into());
@@ -475,8 +486,6 @@ impl Fleet {
         args.extend([
             "--fleet".into(),
             self.settings.fleet.clone(),
-            "--tick-ms".into(),
-            self.settings.tick_ms.to_string(),
             "--seed".into(),
             self.settings.seed.to_string(),
             "--expect".into(),
@@ -486,13 +495,11 @@ impl Fleet {
             "--stats-out".into(),
             stats.display().to_string(),
         ]);
+        args.extend(self.settings.timing_args(true));
         args.extend(self.network_ref().coordinator_args());
         args.extend(self.impairment_args());
         args.extend(Self::priority_args(self.settings.coordinator_nice));
         args.extend(self.secure_args(&Member::Coordinator));
-        if let Some(lead) = self.settings.lead_ms {
-            args.extend(["--lead-ms".into(), lead.to_string()]);
-        }
         if let Some(planner) = &self.settings.planner {
             args.extend(["--window-planner".into(), planner.to_string()]);
         }
@@ -533,8 +540,6 @@ impl Fleet {
         args.extend([
             "--fleet".into(),
             self.settings.fleet.clone(),
-            "--tick-ms".into(),
-            self.settings.tick_ms.to_string(),
             "--seed".into(),
             self.settings.seed.to_string(),
             "--region-size".into(),
@@ -557,9 +562,7 @@ impl Fleet {
         args.extend(self.network_ref().agent_args(g));
         args.extend(self.impairment_args());
         args.extend(Self::priority_args(self.settings.fleet_nice));
-        if let Some(silence) = self.settings.silence_ms {
-            args.extend(["--silence-ms".into(), silence.to_string()]);
-        }
+        args.extend(self.settings.timing_args(false));
         if let Some(origin) = self.clock_origin_ms {
             args.extend(["--clock-origin-ms".into(), origin.to_string()]);
         }
@@ -610,7 +613,8 @@ impl Fleet {
             self.start_group(g, None)?;
         }
         let startup_deadline = Instant::now() + STARTUP_TIMEOUT;
-        let run_limit = Duration::from_millis(self.settings.tick_ms * (self.settings.max_ticks + 20));
+        let run_limit =
+            Duration::from_millis(self.settings.timing.tick_ms() * (self.settings.max_ticks + 20));
         let mut run_deadline: Option<Instant> = None;
         let mut last_health_check = Instant::now();
         let ended = loop {
@@ -618,7 +622,7 @@ impl Fleet {
                 return Err("interrupted".into());
             }
             for (at, event) in self.poll_events() {
-                live.observe(at, &event, self.settings.tick_ms);
+                live.observe(at, &event, self.settings.timing.tick_ms());
                 let line = TraceLine { t_ms: self.ms_since_start(at), event };
                 writer.write(&line).map_err(|e| format!("{}: {e}", trace_path.display()))?;
                 trace.push(line);
@@ -673,8 +677,8 @@ impl Fleet {
     /// clock origin when there is no coordinator. `None` before tick 0.
     fn current_tick(&self, live: &LiveView) -> Option<u64> {
         match self.clock_origin_ms {
-            Some(origin) => unix_ms().checked_sub(origin).map(|ms| ms / self.settings.tick_ms),
-            None => live.tick_at(Instant::now(), self.settings.tick_ms),
+            Some(origin) => unix_ms().checked_sub(origin).map(|ms| ms / self.settings.timing.tick_ms()),
+            None => live.tick_at(Instant::now(), self.settings.timing.tick_ms()),
         }
     }
 
@@ -1093,12 +1097,12 @@ mod tests {
         assert!(cap > crate::sim::SETTLE_TICKS, "the warehouse's long routes get more ticks: {cap}");
         assert_eq!(cap, crate::sim::settle_ticks_for(&warehouse.grid, &warehouse.robots));
         let given = RunOptions { max_ticks: Some(77), ..RunOptions::default() };
-        let settings = Settings::resolve(&given, &warehouse, &[]);
+        let settings = Settings::resolve(&given, &warehouse, &[]).expect("valid settings");
         assert_eq!((settings.max_ticks, settings.max_ticks_reason.as_str()), (77, "--max-ticks"));
         // 450 robots: the router, in 450 processes or in nine of 50.
         let hosted = RunOptions { agents_per_process: Some(50), ..RunOptions::default() };
-        assert_eq!(Settings::resolve(&hosted, &warehouse, &[]).topology, Topology::Router);
-        assert_eq!(Settings::resolve(&RunOptions::default(), &warehouse, &[]).topology, Topology::Router);
+        assert_eq!(Settings::resolve(&hosted, &warehouse, &[]).expect("valid settings").topology, Topology::Router);
+        assert_eq!(Settings::resolve(&RunOptions::default(), &warehouse, &[]).expect("valid settings").topology, Topology::Router);
     }
 
     fn heartbeat(tick: u64) -> TraceEvent {

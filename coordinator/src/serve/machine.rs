@@ -32,6 +32,7 @@ use qfleet_common::classical::{LacamLimits, LacamResult, OrderedPlan, lacam};
 use qfleet_common::distance::DistanceCache;
 use qfleet_common::grid::{Grid, Pos};
 use qfleet_common::planner::WindowRobot;
+use qfleet_common::protocol::{DropLog, Dropped, FleetTiming};
 use qfleet_common::scenario::RobotSpec;
 use qfleet_common::wire::{
     Encoding, FleetStatesMsg, HeartbeatMsg, IntentMsg, Mode, PlanMsg, StateMsg, WIRE_VERSION, to_wire_pos,
@@ -44,8 +45,9 @@ use std::time::Duration;
 /// Fixed settings of a coordinator.
 #[derive(Clone, Debug)]
 pub struct Settings {
-    pub tick: Duration,
-    pub lead: Duration,
+    /// The fleet's tick, lead and silence (the agents' hold-out decides when a stall of this
+    /// coordinator's loop was a freeze).
+    pub timing: FleetTiming,
     /// Robots that must be seen before tick 0.
     pub expect: usize,
     pub epoch: u64,
@@ -79,24 +81,16 @@ pub enum Input {
         zid: String,
         alive: bool,
     },
-    /// A payload that could not be decoded (counted).
-    Dropped {
-        key: String,
-        reason: String,
-    },
+    /// A payload that could not be taken (counted, and logged within [`DropLog`]'s bounds).
+    Dropped(Dropped),
     /// A window asked for with [`Output::Plan`] has been planned.
     Planned(Box<Outcome>),
     /// The warm-up asked for with [`Output::WarmUp`] is done.
     WarmedUp,
 }
 
-/// Log levels of [`Output::Log`].
-#[derive(Copy, Clone, Debug, PartialEq, Eq)]
-pub enum Level {
-    Debug,
-    Info,
-    Warn,
-}
+/// Log levels of [`Output::Log`] (the fleet's, shared by both machines).
+pub use qfleet_common::protocol::Level;
 
 /// Something the coordinator does.
 #[derive(Clone, Debug)]
@@ -182,6 +176,8 @@ pub struct Coordinator {
     /// Robots whose state of the last relay's tick was not in when it went out.
     relay_behind: Vec<u32>,
     warned_unknown: HashSet<u32>,
+    /// The log lines of dropped messages, at most one per kind per interval.
+    drops: DropLog,
     /// Progress of the windows: the robots planned, the least summed distance to their goals
     /// seen, and how many windows since it last fell.
     progress: Option<(Vec<u32>, u64, u32)>,
@@ -216,18 +212,6 @@ pub const STALL_WINDOWS: u32 = 4;
 /// gathering then gets its plan at the next tick's window, not two ticks on (its rejoin, at
 /// 100 processes, took about 1.1 s for the robots that missed window 0, against 0.8 s).
 pub const JOINING_TICKS: u64 = 10;
-
-/// How long its agents keep following a coordinator whose heartbeats have stopped while its
-/// token stays up, with their default settings: a silence of three ticks plus a grace of three
-/// silences, at most 2 s (`qfleet_agent::machine::Settings::grace`). A coordinator whose loop
-/// stood still for longer was frozen: its robots have fallen back and moved on, so it starts a
-/// new epoch and gathers them afresh. A shorter stall (a loaded machine) left them following its
-/// plans, and resynchronising then only threw those plans away and made every robot wait for a
-/// new epoch: at 100 processes on 2 cores a restarted coordinator did that six times in a run.
-pub fn agents_hold_out(tick: Duration) -> Duration {
-    let silence = tick * 3;
-    silence + (silence * 3).min(Duration::from_secs(2))
-}
 
 /// The most of a tick one window's planning may take (its deadline is the earlier of this and
 /// the time it must be published by). The QUBO anneals until its deadline, so the window time
@@ -268,7 +252,7 @@ impl Coordinator {
         settings: Settings,
     ) -> Self {
         let epoch = settings.epoch;
-        let min_wait = settings.tick;
+        let min_wait = settings.timing.tick;
         Coordinator {
             grid,
             distances,
@@ -285,6 +269,7 @@ impl Coordinator {
             last_relay: None,
             relay_behind: Vec::new(),
             warned_unknown: HashSet::new(),
+            drops: DropLog::default(),
             progress: None,
             route: None,
             warm_up: WarmUp::Cold,
@@ -309,13 +294,21 @@ impl Coordinator {
         self.out.push(Output::Log { level, message });
     }
 
+    /// A message of `kind` was dropped at `now` (and counted by the caller): its line goes out
+    /// only if that kind's interval allows ([`DropLog`]), so a flood costs counters, not logs.
+    fn log_drop(&mut self, now: Duration, level: Level, kind: &'static str, detail: impl FnOnce() -> String) {
+        if let Some((level, message)) = self.drops.note(now, level, kind, detail) {
+            self.log(level, message);
+        }
+    }
+
     fn lead_ticks(&self) -> u64 {
-        (self.settings.lead.as_nanos() / self.settings.tick.as_nanos().max(1)) as u64
+        self.settings.timing.lead_ticks()
     }
 
     /// When the machine wants to be woken next, at the latest.
     pub fn next_wake(&self, now: Duration) -> Duration {
-        let housekeeping = now + self.settings.tick / 4;
+        let housekeeping = now + self.settings.timing.tick / 4;
         match (&self.clock, self.last_heartbeat) {
             (Some(clock), Some(h)) => clock.start_of(h + 1).min(housekeeping),
             (Some(clock), None) => clock.start_of(0).max(now).min(housekeeping),
@@ -330,6 +323,9 @@ impl Coordinator {
             other => self.on_input(now, other),
         }
         self.advance(now);
+        for (level, message) in self.drops.flush(now) {
+            self.log(level, message);
+        }
         std::mem::take(&mut self.out)
     }
 
@@ -349,7 +345,7 @@ impl Coordinator {
                         first_state.get_or_insert(now);
                     }
                     if msg.tick > 0 && self.clock.is_none() && seen.is_ok() {
-                        let origin = Clock::origin_from(now, msg.tick, self.settings.tick);
+                        let origin = Clock::origin_from(now, msg.tick, self.settings.timing.tick);
                         self.adopted_origin = Some(self.adopted_origin.map_or(origin, |o| o.min(origin)));
                     }
                     match seen {
@@ -383,14 +379,12 @@ impl Coordinator {
                         format!("robot {robot}'s agent is gone: an obstacle at its last cell"),
                     );
                 }
-                let rejected = self.fleet.set_token(robot, &zid, alive).err();
-                let tick = self.clock.and_then(|c| c.tick_at(now)).map(|t| t + 1);
-                self.fleet.set_lost_tick(robot, tick);
-                rejected
+                let tick = self.clock.and_then(|c| c.tick_at(now));
+                self.fleet.set_token(robot, &zid, alive, tick).err()
             }
-            Input::Dropped { key, reason } => {
+            Input::Dropped(dropped) => {
                 self.stats.malformed_dropped += 1;
-                self.log(Level::Warn, format!("dropped a message on {key}: {reason}"));
+                self.log_drop(now, Level::Warn, "malformed messages", || dropped.to_string());
                 None
             }
         };
@@ -406,11 +400,15 @@ impl Coordinator {
             }
             Some(Rejected::Inconsistent(why)) => {
                 self.stats.malformed_dropped += 1;
-                self.log(Level::Warn, format!("dropped a message: {why}"));
+                self.log_drop(now, Level::Warn, "inconsistent messages", || {
+                    format!("dropped a message: {why}")
+                });
             }
             Some(Rejected::Untrusted(id)) => {
                 self.stats.untrusted_dropped += 1;
-                self.log(Level::Debug, format!("robot {id}: a message naming no live token of it; dropped"));
+                self.log_drop(now, Level::Debug, "untrusted messages", || {
+                    format!("robot {id}: a message naming no live token of it; dropped")
+                });
             }
             None => {}
         }
@@ -454,7 +452,7 @@ impl Coordinator {
             return;
         }
         if let Some(h) = self.last_heartbeat
-            && now.saturating_sub(clock.start_of(h + 1)) > agents_hold_out(self.settings.tick)
+            && now.saturating_sub(clock.start_of(h + 1)) > self.settings.timing.hold_out()
         {
             self.resync(now, tick);
         }
@@ -492,7 +490,7 @@ impl Coordinator {
             return;
         }
         let all_in = self.fleet.active(now).all(|r| r.tick >= tick);
-        if !all_in && now < clock.start_of(tick) + self.settings.tick / 4 {
+        if !all_in && now < clock.start_of(tick) + self.settings.timing.tick / 4 {
             return;
         }
         self.last_relay = Some(tick);
@@ -518,7 +516,7 @@ impl Coordinator {
             .collect();
         let arrived: Vec<StateMsg> =
             late.iter().filter(|r| r.tick >= tick).map(|r| r.last_state.clone()).collect();
-        if arrived.len() < late.len() && now < clock.start_of(tick) + self.settings.tick / 2 {
+        if arrived.len() < late.len() && now < clock.start_of(tick) + self.settings.timing.tick / 2 {
             return;
         }
         self.relay_behind.clear();
@@ -560,20 +558,20 @@ impl Coordinator {
         self.progress = None;
         self.route = None;
         self.next = None;
-        self.phase = Phase::Gathering { since: now, min_wait: self.settings.tick, first_state: None };
+        self.phase = Phase::Gathering { since: now, min_wait: self.settings.timing.tick, first_state: None };
     }
 
     /// The fleet's clock: the one fixed when the fleet became ready, else (a restarted
     /// coordinator still gathering) the one its robots' states imply. A running coordinator
     /// always has the first.
     fn clock_or_adopted(&self) -> Option<Clock> {
-        self.clock.or_else(|| self.adopted_origin.map(|o| Clock::new(o, self.settings.tick)))
+        self.clock.or_else(|| self.adopted_origin.map(|o| Clock::new(o, self.settings.timing.tick)))
     }
 
     /// Decide whether the fleet is ready; fix the clock and the first window when it is.
     fn check_ready(&mut self, now: Duration, since: Duration, min_wait: Duration) {
         let active = self.fleet.active(now).count();
-        let tick = self.settings.tick;
+        let tick = self.settings.timing.tick;
         if let Some(clock) = self.clock_or_adopted() {
             // Restart or resync: the clock runs already.
             let waited = now.saturating_sub(since);
@@ -631,7 +629,7 @@ impl Coordinator {
                 WarmUp::Done => {}
             }
             // Fresh start: tick 0 begins once the first window has had time to be planned.
-            let startup = (tick * 3).max(Duration::from_millis(300)) + self.settings.lead;
+            let startup = (tick * 3).max(Duration::from_millis(300)) + self.settings.timing.lead;
             self.clock = Some(Clock::new(now + startup, tick));
             self.start_running(0, active, false);
         }
@@ -651,7 +649,7 @@ impl Coordinator {
     fn due_window(&mut self, now: Duration) -> Option<WindowJob> {
         let clock = self.clock?;
         let next = self.next?;
-        let deadline = clock.start_of(next.start_tick).checked_sub(self.settings.lead)?;
+        let deadline = clock.start_of(next.start_tick).checked_sub(self.settings.timing.lead)?;
         if now >= deadline {
             // Too late for this start: move to a boundary just ahead.
             let start_tick = clock.tick_at_or_zero(now) + 2 + self.lead_ticks();
@@ -669,11 +667,11 @@ impl Coordinator {
                 return None;
             }
             let all_in = self.fleet.active(now).all(|r| r.tick >= input_tick);
-            if !all_in && now < input_begins + self.settings.tick / 4 {
+            if !all_in && now < input_begins + self.settings.timing.tick / 4 {
                 return None;
             }
         }
-        let job = self.build_job(now, next, deadline.min(now + planning_budget(self.settings.tick)));
+        let job = self.build_job(now, next, deadline.min(now + planning_budget(self.settings.timing.tick)));
         if job.robots.iter().all(|r| r.pos == r.goal) {
             // Nobody needs to move: look again next tick.
             self.next = Some(NextWindow { start_tick: next.start_tick + 1, inputs_in: false, ..next });
@@ -696,13 +694,13 @@ impl Coordinator {
             if r.may_be_rejoining(s) {
                 // On the plan sent to it or holding: it gets no plan this window, and every
                 // cell it may be on is kept free of the others.
-                held.extend(r.possible_cells());
+                held.extend(self.fleet.possible_cells(r));
                 continue;
             }
             let pos = predicted.get(&r.id).copied().unwrap_or(r.pos);
             if let Some(&first) = taken.get(&pos) {
                 left_out.push((r.id, pos, first));
-                held.extend(r.possible_cells());
+                held.extend(self.fleet.possible_cells(r));
             } else {
                 taken.insert(pos, r.id);
                 robots.push(WindowRobot { id: r.id, pos, goal: r.goal });
@@ -727,7 +725,7 @@ impl Coordinator {
         let mut statics: Vec<Pos> = self
             .fleet
             .stopped(now)
-            .flat_map(|r| r.possible_cells())
+            .flat_map(|r| self.fleet.possible_cells(r))
             .chain(held)
             .filter(|p| !taken.contains_key(p))
             .collect();
@@ -1022,12 +1020,16 @@ mod tests {
     /// A coordinator of `n` robots (robot `id` from `(0, id)` to `(9, id)` on a 10 x n grid),
     /// started at [`T0`], that expects all of them.
     fn coordinator(n: u32) -> Coordinator {
+        coordinator_with(n, FleetTiming::with_tick(TICK))
+    }
+
+    /// The same on the given timing.
+    fn coordinator_with(n: u32, timing: FleetTiming) -> Coordinator {
         let robots: Vec<RobotSpec> = (0..n)
             .map(|id| RobotSpec { id, start: Pos::new(0, id), goal: Pos::new(9, id), start_time: 0 })
             .collect();
         let settings = Settings {
-            tick: TICK,
-            lead: TICK / 5,
+            timing,
             expect: n as usize,
             epoch: 1,
             commit: 2,
@@ -1036,7 +1038,7 @@ mod tests {
             zid: "c".into(),
         };
         let grid = Arc::new(Grid::open(10, n));
-        let fleet = Fleet::new(0..n, Duration::from_secs(1));
+        let fleet = Fleet::new(0..n, timing.staleness());
         let mut c = Coordinator::new(T0, grid, Arc::new(DistanceCache::new()), fleet, settings);
         // As after the fresh start's warm-up (tested on its own below).
         c.warm_up = WarmUp::Done;
@@ -1178,25 +1180,75 @@ mod tests {
         assert_eq!(ids, vec![1]);
     }
 
+    /// 20 000 garbage payloads and states naming no live token over 30 s: every one is
+    /// counted, and a handful of log lines say so.
+    #[test]
+    fn a_flood_of_garbage_costs_counters_not_log_lines() {
+        let mut c = coordinator(1);
+        c.step(T0, Input::Token { robot: 0, zid: "a0".into(), alive: true });
+        let n = 20_000u64;
+        let mut lines = 0;
+        for i in 0..n {
+            let now = T0 + Duration::from_millis(i * 30_000 / n);
+            let input = if i % 2 == 0 {
+                Input::Dropped(Dropped {
+                    key: "qfleet/f/robot/0/state".into(),
+                    reason: format!("garbage {i}"),
+                })
+            } else {
+                state(0, 0, [0, 0], "forger")
+            };
+            lines += c.step(now, input).iter().filter(|o| matches!(o, Output::Log { .. })).count();
+        }
+        lines += c
+            .step(T0 + Duration::from_secs(45), Input::Wake)
+            .iter()
+            .filter(|o| matches!(o, Output::Log { .. }))
+            .count();
+        assert_eq!(c.stats.malformed_dropped, n / 2);
+        assert_eq!(c.stats.untrusted_dropped, n / 2);
+        // Besides the drops' lines (2 kinds, one at once and one per 10 s), the fleet's own.
+        assert!(lines <= 2 * 5 + 10, "{lines} log lines");
+    }
+
+    /// For each stall in turn (ticks without a wake-up), whether the coordinator of one robot
+    /// on `timing` started a new epoch after it.
+    fn new_epoch_after_stalls(timing: FleetTiming, stalls: &[u64]) -> Vec<bool> {
+        let mut c = coordinator_with(1, timing);
+        c.step(T0, Input::Token { robot: 0, zid: "a0".into(), alive: true });
+        c.step(T0, state(0, 0, [0, 0], "a0"));
+        let clock = c.clock.expect("the fleet is in: the clock runs");
+        let mut tick = 1;
+        c.step(clock.start_of(tick), Input::Wake);
+        let mut started = Vec::new();
+        for stall in stalls {
+            let (epoch, epochs) = (c.epoch, c.stats.epochs);
+            tick += stall + 1;
+            c.step(clock.start_of(tick), Input::Wake);
+            started.push(c.epoch > epoch);
+            assert_eq!(c.stats.epochs, epochs + u64::from(c.epoch > epoch));
+        }
+        started
+    }
+
     /// A loop that stood still for less than the agents hold out (a starved process) keeps its
     /// epoch and plans; one that stood still for longer (a frozen process) starts a new epoch.
     #[test]
     fn only_a_stall_longer_than_the_agents_hold_out_starts_a_new_epoch() {
-        assert_eq!(agents_hold_out(TICK), TICK * 12);
-        assert_eq!(agents_hold_out(Duration::from_secs(1)), Duration::from_secs(5));
-        let mut c = coordinator(1);
-        c.step(T0, Input::Token { robot: 0, zid: "a0".into(), alive: true });
-        c.step(T0, state(0, 0, [0, 0], "a0"));
-        let clock = c.clock.expect("the fleet is in: the clock runs");
-        c.step(clock.start_of(1), Input::Wake);
-        let (epoch, epochs) = (c.epoch, c.stats.epochs);
-        // Starved: the loop wakes 8 ticks late.
-        c.step(clock.start_of(10), Input::Wake);
-        assert_eq!((c.epoch, c.stats.epochs), (epoch, epochs), "a starved loop keeps its epoch");
-        // Frozen: 20 ticks without a wake-up.
-        c.step(clock.start_of(31), Input::Wake);
-        assert!(c.epoch > epoch, "a frozen loop starts a new epoch");
-        assert_eq!(c.stats.epochs, epochs + 1);
+        let timing = FleetTiming::with_tick(TICK);
+        assert_eq!(timing.hold_out(), TICK * 12);
+        // Starved: the loop wakes 8 ticks late; then frozen: 20 ticks without a wake-up.
+        assert_eq!(new_epoch_after_stalls(timing, &[8, 20]), [false, true]);
+    }
+
+    /// The hold-out is the agents' own, of the fleet's silence: with a silence of 150 ms the
+    /// agents give up after 600 ms, so a loop that stood still for 8 ticks was frozen for them
+    /// and starts a new epoch (with the default silence it keeps its epoch, above).
+    #[test]
+    fn the_hold_out_follows_the_fleet_s_silence() {
+        let timing = FleetTiming { silence: TICK * 3 / 2, ..FleetTiming::with_tick(TICK) };
+        assert_eq!(timing.hold_out(), TICK * 6);
+        assert_eq!(new_epoch_after_stalls(timing, &[3, 8]), [false, true]);
     }
 
     /// A coordinator started while the fleet runs waits for the fleet from its first state on,
@@ -1334,7 +1386,7 @@ mod tests {
             }
         }
         let (asked, job) = jobs.first().expect("a window to plan");
-        let publish_by = c.clock.expect("running").start_of(job.start_tick) - c.settings.lead;
+        let publish_by = c.clock.expect("running").start_of(job.start_tick) - c.settings.timing.lead;
         assert!(publish_by > *asked + planning_budget(TICK), "the publish deadline is further off");
         assert_eq!(job.deadline, *asked + planning_budget(TICK));
     }
