@@ -13,6 +13,7 @@ pub mod distance;
 pub mod error;
 pub mod fleet;
 pub mod grid;
+pub mod lifelong;
 pub mod lns;
 pub mod mapf;
 pub mod mapfile;

@@ -1,9 +1,10 @@
 //! qfleet-coordinator: offline planning, validation and QUBO tools, and the fleet coordinator.
 //!
-//! [`plan`], [`plan_qubo`], [`validate`] and [`qubo`] are the offline commands (with [`source`]
+//! [`plan`], [`plan_qubo`], [`lifelong`], [`validate`] and [`qubo`] are the offline commands (with [`source`]
 //! reading what they plan); [`serve`] is the fleet coordinator, whose decisions live in the pure
 //! state machine [`machine`] so the deterministic simulator can drive it without Zenoh.
 
+pub mod lifelong;
 pub mod plan;
 pub mod plan_qubo;
 pub mod qubo;

@@ -115,6 +115,8 @@ pub struct PlanArgs {
     pub svg: Option<PathBuf>,
     #[command(flatten)]
     pub qubo: crate::plan_qubo::QuboArgs,
+    #[command(flatten)]
+    pub lifelong: crate::lifelong::LifelongArgs,
 }
 
 /// What a solver hands back to this command.
@@ -129,6 +131,9 @@ pub struct SolverOutcome {
 }
 
 pub fn run(args: PlanArgs) -> ExitCode {
+    if let Some(steps) = args.lifelong.lifelong {
+        return crate::lifelong::run(&args, steps);
+    }
     let scenario = match args.source.load() {
         Ok(s) => s,
         Err(e) => {

@@ -13,11 +13,12 @@
 //! [planner]                          # optional, see PlannerSection
 //! [run]                              # optional, see run::RunSection
 //! [[faults]]                         # optional, see run::FaultSection
+//! [tasks]                            # optional, lifelong errands, see tasks::TasksSection
 //! ```
 
 use super::{
     Annealer, MapSource, MapfSolver, PenaltyPreset, PlannerSection, RobotSpec, Scenario, movingai, run,
-    validate,
+    tasks, validate,
 };
 use crate::error::{InputError, Location, display, line_of_offset, read_text};
 use crate::grid::{Grid, Pos};
@@ -39,6 +40,7 @@ struct ScenarioFile {
     run: run::RunSection,
     #[serde(default)]
     faults: Vec<run::FaultSection>,
+    tasks: Option<Spanned<tasks::TasksTable>>,
 }
 
 /// `[map]`: exactly one of `file` and `rows`; `scen` + `agents` take the robots from a
@@ -130,6 +132,7 @@ pub fn parse(text: &str, path: &Path) -> Result<Scenario, InputError> {
             robots
         }
     };
+    let tasks = raw.tasks.map(|t| tasks::section(t, folder, &at)).transpose()?;
     Ok(Scenario {
         name,
         grid,
@@ -138,6 +141,7 @@ pub fn parse(text: &str, path: &Path) -> Result<Scenario, InputError> {
         planner: planner_section(raw.planner, &|span, key| at(span, format!("planner.{key}"))),
         run: raw.run,
         faults: raw.faults,
+        tasks,
         source: path.to_path_buf(),
     })
 }

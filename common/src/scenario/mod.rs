@@ -12,6 +12,7 @@ pub mod file;
 pub mod movingai;
 pub mod run;
 pub mod source;
+pub mod tasks;
 pub mod validate;
 
 pub use choices::{Annealer, FleetPlanner, MapfSolver, PenaltyPreset, Topology};
@@ -95,6 +96,8 @@ pub struct Scenario {
     pub planner: PlannerSection,
     pub run: run::RunSection,
     pub faults: Vec<run::FaultSection>,
+    /// `[tasks]`: where a lifelong run's errands come from (`None`: not given).
+    pub tasks: Option<tasks::TasksSection>,
     /// The file the scenario was read from (the TOML file, or the `.scen` file).
     pub source: PathBuf,
 }
@@ -130,6 +133,7 @@ impl Scenario {
             planner: PlannerSection::default(),
             run: run::RunSection::default(),
             faults: Vec::new(),
+            tasks: None,
             source: PathBuf::from(name),
         })
     }

@@ -145,6 +145,7 @@ pub fn scenario(map_path: &Path, scen_path: &Path, n: usize) -> Result<Scenario,
         planner: PlannerSection::default(),
         run: run::RunSection::default(),
         faults: Vec::new(),
+        tasks: None,
         source: scen_path.to_path_buf(),
     })
 }
