@@ -61,7 +61,9 @@ fn inapplicable(args: &PlanArgs) -> Option<&'static str> {
 /// Run `plan --lifelong`.
 pub fn run(args: &PlanArgs, steps: u32) -> ExitCode {
     if let Some(flag) = inapplicable(args) {
-        eprintln!("error: {flag} does nothing with --lifelong (the lifelong planner is PIBT, one step a tick)");
+        eprintln!(
+            "error: {flag} does nothing with --lifelong (the lifelong planner is PIBT, one step a tick)"
+        );
         return ExitCode::from(2);
     }
     let scenario = match args.source.load() {
@@ -137,8 +139,13 @@ fn write_outputs(
     }
     if let Some(path) = &args.out {
         let finals: Vec<_> = executed.paths.iter().filter_map(|p| p.last().copied()).collect();
-        let mut solution =
-            Solution::new(&scenario.map_label(), "lifelong-pibt", scenario.starts(), finals, executed.paths.clone());
+        let mut solution = Solution::new(
+            &scenario.map_label(),
+            "lifelong-pibt",
+            scenario.starts(),
+            finals,
+            executed.paths.clone(),
+        );
         solution.comp_time_ms = run_ms.round();
         solution.seed = Some(seed);
         solution.write(path, &scenario.grid).map_err(|e| e.to_string())?;

@@ -334,7 +334,8 @@ mod tests {
                 grid.set_free(Pos::new(8, y), false);
             }
         }
-        let mut cells: Vec<Pos> = (0..grid.cell_count()).filter(|&c| grid.is_free_id(c)).map(|c| grid.pos(c)).collect();
+        let mut cells: Vec<Pos> =
+            (0..grid.cell_count()).filter(|&c| grid.is_free_id(c)).map(|c| grid.pos(c)).collect();
         cells.shuffle(&mut Xoshiro256PlusPlus::seed_from_u64(seed));
         cells.truncate(n);
         (grid, cells)
@@ -401,7 +402,8 @@ mod tests {
     #[test]
     fn a_dry_stream_leaves_robots_idle_out_of_the_way() {
         let (grid, starts) = fleet(6, 2);
-        let cells: Vec<Pos> = starts.iter().rev().copied().chain([Pos::new(0, 0), Pos::new(11, 11)]).collect();
+        let cells: Vec<Pos> =
+            starts.iter().rev().copied().chain([Pos::new(0, 0), Pos::new(11, 11)]).collect();
         let mut stream = TaskStream::from_cells(cells, "list");
         let run = run(&grid, &starts, &mut stream, &config(120, 2));
         verify(&grid, &starts, &run).unwrap_or_else(|e| panic!("{e}"));

@@ -51,7 +51,9 @@ impl TaskStream {
         let file = display(path);
         let rows = movingai::parse_scen(&read_text(path)?, &file)?;
         if rows.is_empty() {
-            let message = "the file has no rows, so no errands: add rows, or leave out the file for a random stream".into();
+            let message =
+                "the file has no rows, so no errands: add rows, or leave out the file for a random stream"
+                    .into();
             return Err(InputError::Scen { at: Location::file(file), message });
         }
         let mut cells = Vec::with_capacity(rows.len());

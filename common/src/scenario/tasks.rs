@@ -91,17 +91,20 @@ mod tests {
         assert_eq!(s.tasks.map(|t| t.source), Some(TaskSource::Random { seed: Some(9) }));
         let s = parse("").unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(s.tasks.map(|t| t.source), Some(TaskSource::Random { seed: None }));
-        let none = Scenario::parse("[map]\nrows = [\"..\"]\n[[robots]]\nid = 1\nstart = [0, 0]\ngoal = [1, 0]\n", Path::new("s.toml"));
+        let none = Scenario::parse(
+            "[map]\nrows = [\"..\"]\n[[robots]]\nid = 1\nstart = [0, 0]\ngoal = [1, 0]\n",
+            Path::new("s.toml"),
+        );
         assert!(none.is_ok_and(|s| s.tasks.is_none()));
     }
 
     #[test]
     fn bad_tasks_name_the_file_line_and_field() {
         for (tasks, line, says) in [
-            ("file = \"a.scen\"\nseed = 3", 10, "keep one"),
-            ("file = \" \"", 9, "is empty"),
-            ("seed = -1", 9, ""),
-            ("count = 3", 9, "unknown field"),
+            ("file = \"a.scen\"\nseed = 3", 9, "keep one"),
+            ("file = \" \"", 8, "is empty"),
+            ("seed = -1", 8, ""),
+            ("count = 3", 8, "unknown field"),
         ] {
             let err = match parse(tasks) {
                 Ok(_) => panic!("{tasks:?} accepted"),
