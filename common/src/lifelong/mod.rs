@@ -163,8 +163,8 @@ pub fn run(grid: &Grid, starts: &[Pos], stream: &mut TaskStream, cfg: &LifelongC
                 fleet.hand_out(grid, stream, r, 0);
             }
         }
-        for r in 0..n {
-            age[r] = if fleet.open[r].is_some() { t - fleet.handed_at[r] + 1 } else { 0 };
+        for (a, (open, &handed)) in age.iter_mut().zip(fleet.open.iter().zip(&fleet.handed_at)) {
+            *a = if open.is_some() { t - handed + 1 } else { 0 };
         }
         let next = planner.step(grid, &fleet.at, &fleet.target, &fleet.dist, &age);
         for r in 0..n {
