@@ -377,3 +377,66 @@ fn cell_encoding_refinement_gives_a_checked_plan() {
     assert_eq!((line["solved"].as_bool(), line["conflicts"].as_u64()), (Some(true), Some(0)), "{line}");
     assert!(line["soc"].as_u64() <= line["soc_first"].as_u64(), "{line}");
 }
+
+/// `plan --lifelong`: a checked run, its measures on stdout, every errand in --errands-out
+/// and the executed trajectories in --solution-out; a bad errand file is exit 2 naming its line.
+#[test]
+fn lifelong_runs_are_checked_measured_and_written() {
+    let dir = TempDir::new().expect("temp dir");
+    let (map, scen) = (mapf_data("random-32-32-10.map"), mapf_data("random-32-32-10-random-1.scen"));
+    let (errands, sol, report) =
+        (dir.path().join("e.jsonl"), dir.path().join("s.txt"), dir.path().join("r.json"));
+    let args = [
+        "plan",
+        "--map",
+        s(&map),
+        "--scen",
+        s(&scen),
+        "--agents",
+        "30",
+        "--lifelong",
+        "120",
+        "--seed",
+        "4",
+        "--errands-out",
+        s(&errands),
+        "--solution-out",
+        s(&sol),
+        "--report",
+        s(&report),
+    ];
+    let out = run(&args);
+    assert_eq!(code(&out), 0, "{}", stderr(&out));
+    let line = json_line(&out);
+    assert_eq!((line["conflicts"].as_u64(), line["steps"].as_u64()), (Some(0), Some(120)));
+    let done = line["errands_done"].as_u64().unwrap_or(0);
+    assert!(done > 0 && line["throughput"].as_f64().unwrap_or(0.0) > 0.0, "{line}");
+    let text = std::fs::read_to_string(&errands).expect("errands written");
+    let rows: Vec<Value> = text.lines().map(|l| serde_json::from_str(l).expect("a JSON line")).collect();
+    assert_eq!(rows.len() as u64, line["errands_handed"].as_u64().unwrap_or(0));
+    assert_eq!(rows.iter().filter(|r| !r["done_tick"].is_null()).count() as u64, done);
+    assert!(rows.iter().enumerate().all(|(i, r)| r["id"].as_u64() == Some(i as u64)));
+    let valid = run(&["validate", s(&map), s(&sol)]);
+    assert_eq!(code(&valid), 0, "{}", stderr(&valid));
+    let full: Value = serde_json::from_str(&std::fs::read_to_string(&report).expect("report")).expect("JSON");
+    assert_eq!(full["idle_ticks"].as_array().map(Vec::len), Some(30));
+    assert_eq!(code(&run(&args)), 0);
+    let again = std::fs::read_to_string(&errands).expect("errands written");
+    assert_eq!(again, text, "the same seed, the same run");
+
+    let bad = dir.path().join("bad.scen");
+    std::fs::write(&bad, "version 1\n0\tm\t32\t32\t0\t0\t1\t1\t2\n0\tm\t32\t32\t0\t0\t999\t1\t2\n")
+        .expect("write");
+    let bad_file = format!("{}:3", bad.display());
+    for (extra, says) in
+        [(["--tasks", s(&bad)], bad_file.as_str()), (["--solver", "cbs"], "--solver does nothing")]
+    {
+        let mut args =
+            vec!["plan", "--map", s(&map), "--scen", s(&scen), "--agents", "5", "--lifelong", "10"];
+        args.extend(extra);
+        let out = run(&args);
+        assert_eq!(code(&out), 2);
+        assert!(stderr(&out).contains(says), "{}", stderr(&out));
+        assert_no_panic(&out);
+    }
+}
