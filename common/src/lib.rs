@@ -14,6 +14,7 @@ pub mod distance;
 pub mod error;
 pub mod fleet;
 pub mod grid;
+pub mod lifelong;
 pub mod lns;
 pub mod mapf;
 pub mod mapfile;
