@@ -1,7 +1,8 @@
 //! The Python example client (`examples/python/plan_follower.py`, eclipse-zenoh from PyPI) joins
 //! a fleet of the real coordinator and follows its plans to its goal. The interpreter is
-//! `QFLEET_PYTHON` (default `python3`); without it or its `zenoh` module the test fails, saying
-//! how to install it, so that CI never passes it by skipping it.
+//! `QFLEET_PYTHON`, else `python3` when it imports zenoh, else a virtual environment it makes
+//! under target/ from examples/python/requirements.txt; when none can import zenoh the test
+//! fails, saying how to install it, so that CI never passes it by skipping it.
 
 use qfleet_net::{Role, ZenohArgs};
 use qfleet_tests::process::{Binaries, ChildGuard, free_port};
@@ -33,19 +34,64 @@ fn python_missing(python: &str) -> Option<String> {
     }
 }
 
-/// The interpreter to run the client with; panics, saying how to install it, when it cannot
-/// import zenoh.
+/// The virtual environment the test makes for itself when no interpreter is named and
+/// `python3` cannot import zenoh (the one `.ci/run` makes, too).
+fn venv_dir() -> PathBuf {
+    workspace().join("target/python-venv")
+}
+
+/// Makes [`venv_dir`] with examples/python/requirements.txt installed; the error says which step
+/// failed and how to do it by hand.
+fn make_venv() -> Result<String, String> {
+    let venv = venv_dir();
+    let python = venv.join("bin/python");
+    let run = |cmd: &mut Command, what: &str| -> Result<(), String> {
+        match cmd.output() {
+            Err(e) => Err(format!("{what}: {e}")),
+            Ok(out) if !out.status.success() => {
+                Err(format!("{what}: {}", String::from_utf8_lossy(&out.stderr).lines().last().unwrap_or("")))
+            }
+            Ok(_) => Ok(()),
+        }
+    };
+    if !python.exists() {
+        run(Command::new("python3").arg("-m").arg("venv").arg(&venv), "python3 -m venv")?;
+    }
+    let requirements = workspace().join("examples/python/requirements.txt");
+    run(
+        Command::new(&python)
+            .args(["-m", "pip", "install", "--quiet", "--disable-pip-version-check", "-r"])
+            .arg(&requirements),
+        "pip install -r examples/python/requirements.txt",
+    )?;
+    Ok(python.display().to_string())
+}
+
+/// The interpreter to run the client with: `QFLEET_PYTHON`, else `python3` when it imports zenoh,
+/// else a virtual environment made once under target/. Panics, saying how to install it by
+/// hand, when none of them can import zenoh: the test fails rather than skip.
 fn python_with_zenoh() -> String {
-    let python = python();
-    if let Some(reason) = python_missing(&python) {
-        panic!(
+    static CHOSEN: std::sync::OnceLock<Result<String, String>> = std::sync::OnceLock::new();
+    let chosen = CHOSEN.get_or_init(|| {
+        let named = std::env::var(PYTHON_VAR).is_ok();
+        let python = python();
+        match python_missing(&python) {
+            None => Ok(python),
+            Some(reason) if named => Err(reason),
+            Some(reason) => make_venv()
+                .and_then(|venv| python_missing(&venv).map_or(Ok(venv), Err))
+                .map_err(|e| format!("{reason}; and a virtual environment could not be made: {e}")),
+        }
+    });
+    match chosen {
+        Ok(python) => python.clone(),
+        Err(reason) => panic!(
             "the Python client test needs eclipse-zenoh: {reason}. Install it in a virtual \
              environment and name its interpreter in {PYTHON_VAR}:\n  python3 -m venv target/python-venv\n  \
              target/python-venv/bin/pip install -r examples/python/requirements.txt\n  \
              export {PYTHON_VAR}=$PWD/target/python-venv/bin/python"
-        );
+        ),
     }
-    python
 }
 
 /// A coordinator serving `scenario` (in `scenarios/paper/`) on `endpoint` for `fleet`.
