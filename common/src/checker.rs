@@ -133,6 +133,35 @@ pub fn check_feasibility(grid: &Grid, starts: &[Pos], goals: &[Pos], paths: &[Ve
     found.into_report(paths)
 }
 
+/// Moves of `paths` into a cell another robot stood on at the tick before, as `(tick, robot,
+/// robot it follows)`, paths staying on their last cells: what the fleet's rules forbid
+/// beyond the standard ones (a fleet's robot may be late, so none follows another closely).
+/// A plan with none is carried out by the fleet tick for tick.
+pub fn following(paths: &[Vec<Pos>]) -> Vec<(usize, usize, usize)> {
+    let len = paths.iter().map(Vec::len).max().unwrap_or(0);
+    let at = |p: &Vec<Pos>, t: usize| p.get(t.min(p.len().saturating_sub(1))).copied();
+    let mut found = Vec::new();
+    let mut before: std::collections::HashMap<Pos, usize> = std::collections::HashMap::new();
+    for t in 1..len {
+        before.clear();
+        for (r, p) in paths.iter().enumerate() {
+            if let Some(c) = at(p, t - 1) {
+                before.insert(c, r);
+            }
+        }
+        for (r, p) in paths.iter().enumerate() {
+            let (Some(from), Some(to)) = (at(p, t - 1), at(p, t)) else { continue };
+            if from != to
+                && let Some(&s) = before.get(&to)
+                && s != r
+            {
+                found.push((t, r, s));
+            }
+        }
+    }
+    found
+}
+
 /// Check a planning window: motion, map and conflicts only.
 pub fn check_window(grid: &Grid, paths: &[Vec<Pos>]) -> CheckReport {
     check_window_with_static(grid, paths, &[])

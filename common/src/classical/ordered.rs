@@ -116,6 +116,21 @@ impl OrderedPlan {
             })
     }
 
+    /// The robots that, standing at the indices `at`, entered a cell before the robot the plan
+    /// sends through it first had left it (they left the plan's order; see
+    /// [`OrderedPlan::reachable`]).
+    pub fn out_of_order(&self, at: &[usize]) -> Vec<usize> {
+        (0..at.len().min(self.paths.len()))
+            .filter(|&r| {
+                let end = at[r].min(self.paths[r].len().saturating_sub(1));
+                self.before[r].iter().take(end + 1).skip(1).flatten().any(|b| {
+                    let b_robot = b.robot as usize;
+                    b_robot != r && at.get(b_robot).is_some_and(|&i| i <= b.last as usize)
+                })
+            })
+            .collect()
+    }
+
     /// Every robot at the end of its path.
     pub fn done(&self, at: &[usize]) -> bool {
         at.iter().zip(&self.paths).all(|(&i, p)| i + 1 >= p.len())
@@ -168,6 +183,23 @@ impl OrderedPlan {
             }
         }
         any
+    }
+
+    /// The plan carried out in its order from the indices `at` until every robot is at the end
+    /// of its path: the robots' cells tick by tick, every path as long. No robot in it enters a
+    /// cell another stood on at the tick before. `None` when the robots stop short (a rotation).
+    pub fn carried_out(&self, at: &[usize]) -> Option<Vec<Vec<Pos>>> {
+        let mut at = at.to_vec();
+        let mut out: Vec<Vec<Pos>> = (0..at.len()).map(|r| vec![self.cell(r, at[r])]).collect();
+        while !self.done(&at) {
+            if !self.tick(&mut at) {
+                return None;
+            }
+            for (r, path) in out.iter_mut().enumerate() {
+                path.push(self.cell(r, at[r]));
+            }
+        }
+        Some(out)
     }
 
     /// `steps` ticks from `at` (advanced): the robots' cells at each tick, as per-robot paths

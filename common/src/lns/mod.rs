@@ -66,6 +66,28 @@ impl Refiner {
     }
 }
 
+/// Which plans are valid: the rules the refinement keeps.
+#[derive(Copy, Clone, Debug, PartialEq, Eq, Default)]
+pub enum Rules {
+    /// The standard MAPF rules: no two robots on one cell, no swaps.
+    #[default]
+    Standard,
+    /// The fleet's rules besides: no robot enters a cell another stood on at the tick before
+    /// (robots may be late, so none follows another closely). A plan valid under them is
+    /// carried out by the fleet tick for tick; its input plan must be valid under them too
+    /// (see [`crate::classical::OrderedPlan::carried_out`]). Only the path encoding keeps them.
+    NoFollowing,
+}
+
+impl Rules {
+    pub fn name(self) -> &'static str {
+        match self {
+            Rules::Standard => "standard",
+            Rules::NoFollowing => "fleet",
+        }
+    }
+}
+
 /// Which QUBO re-plans a freed group under [`Refiner::Qubo`].
 #[derive(Copy, Clone, Debug, PartialEq, Eq, Default)]
 pub enum Encoding {
@@ -122,6 +144,8 @@ pub struct LnsConfig {
     /// the plan as the round began); their results are merged in order, a later one only when
     /// it still fits the earlier ones. The plan depends on this number, never on the threads.
     pub batch: usize,
+    /// The rules every refined plan keeps.
+    pub rules: Rules,
 }
 
 impl Default for LnsConfig {
@@ -139,6 +163,7 @@ impl Default for LnsConfig {
             sweeps: 200,
             max_iterations: None,
             batch: 1,
+            rules: Rules::Standard,
         }
     }
 }
@@ -384,7 +409,7 @@ impl State<'_> {
                     out
                 })
             }
-            Refiner::Qubo if cfg.encoding == Encoding::Cells => {
+            Refiner::Qubo if cfg.encoding == Encoding::Cells && cfg.rules == Rules::Standard => {
                 let (new, o) = cells::cells_step(self, group, &old, &cfg.cells, &mut rng);
                 stats.qubo_vars_max = o.vars as u64;
                 match o.solver {
@@ -458,7 +483,10 @@ pub fn refine(
         goals: inst.goals.iter().map(|&p| grid.index(p) as u32).collect(),
         pinned: (0..n).map(|r| inst.start_times.get(r).copied().unwrap_or(0)).collect(),
         paths: Vec::with_capacity(n),
-        table: PathTable::new(grid.cell_count()),
+        table: match cfg.rules {
+            Rules::Standard => PathTable::new(grid.cell_count()),
+            Rules::NoFollowing => PathTable::no_following(grid.cell_count()),
+        },
         max_expansions: 8 * grid.free_count() + 10_000,
         deadline: Some(deadline),
         searcher: Searcher::default(),
@@ -658,8 +686,15 @@ fn qubo_step(
             }
         }
     }
-    let sel =
-        path_select::select(&candidates, &starts, cfg.solver, rand::Rng::random(rng), cfg.reads, cfg.sweeps);
+    let sel = path_select::select(
+        &candidates,
+        &starts,
+        cfg.rules,
+        cfg.solver,
+        rand::Rng::random(rng),
+        cfg.reads,
+        cfg.sweeps,
+    );
     stats.qubo_vars_max = stats.qubo_vars_max.max(sel.vars as u64);
     match sel.solver {
         Some("exact") => stats.qubo_solves[0] += 1,
@@ -801,6 +836,51 @@ mod tests {
             assert_eq!(one.0, two.0, "cells, batch {batch}");
             assert_eq!(one.1, two.1, "cells, batch {batch}");
         }
+    }
+
+    /// Under the fleet's rules: the plan in (LaCAM's, carried out in its order) follows nobody,
+    /// and neither does any refined plan, which still improves; the same plan refined under the
+    /// standard rules does follow.
+    #[test]
+    fn refinement_under_the_fleets_rules_never_follows_and_improves() {
+        let (grid, starts, goals, _) = instance(60, 7);
+        let limits = LacamLimits {
+            time_limit: None,
+            max_nodes: Some(1_000_000),
+            seed: 7,
+            swap: true,
+            rotations: false,
+        };
+        let LacamResult::Solved(first) = lacam(&grid, &DistanceCache::new(), &starts, &goals, &limits) else {
+            panic!("LaCAM did not solve the test instance");
+        };
+        let Some(carried) =
+            crate::classical::OrderedPlan::new(first.paths).carried_out(&vec![0; starts.len()])
+        else {
+            panic!("a rotation-free plan stopped");
+        };
+        assert!(checker::following(&carried).is_empty());
+        let distances = DistanceCache::new();
+        let inst =
+            Instance { grid: &grid, distances: &distances, starts: &starts, goals: &goals, start_times: &[] };
+        let far = Instant::now() + std::time::Duration::from_secs(3600);
+        for refiner in [Refiner::Pp, Refiner::Qubo] {
+            let cfg = LnsConfig {
+                refiner,
+                seed: 7,
+                max_iterations: Some(300),
+                rules: Rules::NoFollowing,
+                ..LnsConfig::default()
+            };
+            let (paths, stats) = refine(&inst, &carried, &cfg, far);
+            let report = checker::check(&grid, &starts, &goals, &paths);
+            assert!(report.feasible, "{}: {}", refiner.name(), report.summary(3));
+            assert_eq!(checker::following(&paths), vec![], "{}", refiner.name());
+            assert!(stats.soc_final < stats.soc_first, "{}: {stats:?}", refiner.name());
+        }
+        let standard = LnsConfig { seed: 7, max_iterations: Some(300), ..LnsConfig::default() };
+        let (paths, _) = refine(&inst, &carried, &standard, far);
+        assert!(!checker::following(&paths).is_empty(), "the standard rules let robots follow");
     }
 
     /// Rounds of several neighbourhoods planned side by side: the merged plan is valid (the

@@ -16,6 +16,7 @@
 //! whose remaining candidates collide with nobody else's takes its cheapest. The QUBO is built
 //! and solved over what is left: the robots whose choices interact.
 
+use super::Rules;
 use crate::qubo::{Qubo, QuboBuilder};
 use crate::solver::{ExactSolver, Qaoa, SimulatedAnnealing, SolveOptions, Solver};
 
@@ -25,6 +26,8 @@ pub struct Encoded {
     /// `(robot in group, candidate)` of each variable.
     pub vars: Vec<(usize, usize)>,
     pub penalty: f64,
+    /// The rules its conflicts were encoded by.
+    pub rules: Rules,
 }
 
 /// Which solver solves the selection QUBO.
@@ -55,12 +58,31 @@ pub fn conflict(p: &[u32], q: &[u32]) -> bool {
     false
 }
 
+/// One path enters a cell the other stood on at the tick before (either way round), the
+/// shorter one staying on its last cell: what the fleet's rules forbid beyond [`conflict`].
+pub fn follows(p: &[u32], q: &[u32]) -> bool {
+    let len = p.len().max(q.len());
+    (0..len.saturating_sub(1)).any(|t| at(p, t) == at(q, t + 1) || at(q, t) == at(p, t + 1))
+}
+
+impl Rules {
+    /// The two paths collide under these rules.
+    pub fn conflict(self, p: &[u32], q: &[u32]) -> bool {
+        conflict(p, q) || (self == Rules::NoFollowing && follows(p, q))
+    }
+}
+
 fn cost(p: &[u32]) -> f64 {
     (p.len() - 1) as f64
 }
 
 /// Encode the choice among `candidates[r]` for every robot `r` of the group.
 pub fn encode(candidates: &[Vec<Vec<u32>>]) -> Encoded {
+    encode_with(candidates, Rules::Standard)
+}
+
+/// [`encode`] with the conflicts of `rules`.
+pub fn encode_with(candidates: &[Vec<Vec<u32>>], rules: Rules) -> Encoded {
     let mut vars = Vec::new();
     let mut spread = 0.0;
     let mut base = Vec::new();
@@ -81,12 +103,12 @@ pub fn encode(candidates: &[Vec<Vec<u32>>]) -> Encoded {
         for (j, &(s, l)) in vars.iter().enumerate().skip(i + 1) {
             if s == r {
                 b.add_quadratic(i, j, 2.0 * penalty);
-            } else if conflict(&candidates[r][k], &candidates[s][l]) {
+            } else if rules.conflict(&candidates[r][k], &candidates[s][l]) {
                 b.add_quadratic(i, j, penalty);
             }
         }
     }
-    Encoded { qubo: b.build(), vars, penalty }
+    Encoded { qubo: b.build(), vars, penalty, rules }
 }
 
 /// The candidate index per robot a state selects, when it is one-hot and conflict-free.
@@ -105,7 +127,7 @@ pub fn decode(enc: &Encoded, candidates: &[Vec<Vec<u32>>], state: &[u8]) -> Opti
     }
     for r in 0..candidates.len() {
         for s in r + 1..candidates.len() {
-            if conflict(&candidates[r][choice[r]], &candidates[s][choice[s]]) {
+            if enc.rules.conflict(&candidates[r][choice[r]], &candidates[s][choice[s]]) {
                 return None;
             }
         }
@@ -176,10 +198,12 @@ pub struct Selection {
 
 /// Choose one candidate per robot: presolve, then the selection QUBO over the interacting
 /// rest. `starts` are conflict-free choices (at least one; the first is the current plan):
-/// the annealer's warm starts, and the fallback.
+/// the annealer's warm starts, and the fallback. Conflicts are those of `rules`.
+#[allow(clippy::too_many_arguments)]
 pub fn select(
     candidates: &[Vec<Vec<u32>>],
     starts: &[Vec<usize>],
+    rules: Rules,
     which: SelectSolver,
     seed: u64,
     reads: usize,
@@ -198,7 +222,7 @@ pub fn select(
     for i in 0..m {
         for j in i + 1..m {
             let ((r, k), (s, l)) = (flat[i], flat[j]);
-            if r != s && conflict(&candidates[r][k], &candidates[s][l]) {
+            if r != s && rules.conflict(&candidates[r][k], &candidates[s][l]) {
                 clash[i].push(j);
                 clash[j].push(i);
             }
@@ -271,7 +295,7 @@ pub fn select(
                 .collect()
         })
         .collect();
-    let enc = encode(&sub);
+    let enc = encode_with(&sub, rules);
     let (sub_choice, name) = solve(&enc, &sub, &sub_starts, which, seed, reads, sweeps);
     for (q, &r) in core.iter().enumerate() {
         choice[r] = map[q][sub_choice[q]];
@@ -309,7 +333,7 @@ mod tests {
             vec![vec![10, 11, 14, 12], vec![10, 13, 12]],
             vec![vec![20, 20, 20, 13], vec![20, 13]],
         ];
-        let sel = select(&candidates, &[vec![0, 0, 0]], SelectSolver::Auto, 3, 8, 100);
+        let sel = select(&candidates, &[vec![0, 0, 0]], Rules::Standard, SelectSolver::Auto, 3, 8, 100);
         assert_eq!(sel.choice, vec![1, 0, 1]);
         // robot 0 interacts with nobody: presolve decides it, the QUBO sees robots 1 and 2 only
         assert_eq!(sel.vars, 4);
@@ -320,7 +344,7 @@ mod tests {
     fn select_never_leaves_the_current_choice_for_a_costlier_one() {
         let candidates = vec![vec![vec![1, 2, 3]], vec![vec![5, 2, 6], vec![5, 7, 8, 9, 6]]];
         // robot 1's first candidate collides with robot 0's only one: presolve drops it
-        let sel = select(&candidates, &[vec![0, 1]], SelectSolver::Auto, 1, 8, 100);
+        let sel = select(&candidates, &[vec![0, 1]], Rules::Standard, SelectSolver::Auto, 1, 8, 100);
         assert_eq!(sel.choice, vec![0, 1]);
         assert_eq!(sel.solver, None, "decided by presolve");
     }

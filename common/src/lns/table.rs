@@ -7,6 +7,13 @@
 //! ends of free and taken stretches, which SIPP asks for all the time, are binary searches
 //! instead of scans over long waits). Size: the sum of the path lengths plus a few entries per
 //! cell.
+//!
+//! Under the fleet's rules ([`PathTable::no_following`]) a robot's record also holds each cell
+//! it leaves for the tick after it left (its *trail*): nobody may enter a cell that was occupied
+//! at the tick before, so a move into a cell whose tick is taken by a trail is blocked like one
+//! into an occupied cell, and a robot may leave a cell only when the tick after is free there.
+//! Plans made against such a table can be carried out tick for tick by robots that never
+//! follow each other closely.
 
 use crate::classical::pibt::NONE;
 
@@ -23,6 +30,8 @@ pub struct PathTable {
     lengths: Vec<u32>,
     /// The longest record.
     longest: usize,
+    /// Record trails and block moves that leave a cell onto someone's next tick there.
+    trail: bool,
 }
 
 impl PathTable {
@@ -33,7 +42,18 @@ impl PathTable {
             parked: vec![(NONE, NONE); cells],
             lengths: Vec::new(),
             longest: 0,
+            trail: false,
         }
+    }
+
+    /// A table under the fleet's rules: no robot enters a cell occupied at the tick before.
+    pub fn no_following(cells: usize) -> Self {
+        PathTable { trail: true, ..PathTable::new(cells) }
+    }
+
+    /// Whether this table keeps the fleet's rules (see [`PathTable::no_following`]).
+    pub fn keeps_trails(&self) -> bool {
+        self.trail
     }
 
     fn count(&mut self, from: usize, to: usize) {
@@ -55,46 +75,69 @@ impl PathTable {
         }
     }
 
+    /// The trail of `path`: `(tick, cell)` of each cell a move leaves, at the tick after it
+    /// left (nothing without trails).
+    fn trail_of<'p>(&self, path: &'p [u32]) -> impl Iterator<Item = (usize, u32)> + 'p {
+        let on = self.trail;
+        path.windows(2).enumerate().filter(move |(_, w)| on && w[0] != w[1]).map(|(t, w)| (t + 1, w[0]))
+    }
+
     /// Record `robot` on `path`; `park` keeps it on its last cell for good.
     pub fn add(&mut self, robot: u32, path: &[u32], park: bool) {
         for (t, &c) in path.iter().enumerate() {
-            let cell = &mut self.occupant[c as usize];
-            let before = cell.len();
-            if before <= t {
-                cell.resize(t + 1, NONE);
-            }
-            let was_free = cell[t] == NONE;
-            cell[t] = robot;
-            if was_free {
-                take(&mut self.runs[c as usize], t as u32);
-            }
-            self.count(before, before.max(t + 1));
+            self.record(robot, t, c);
+        }
+        let trail: Vec<(usize, u32)> = self.trail_of(path).collect();
+        for (t, c) in trail {
+            self.record(robot, t, c);
         }
         if park && let Some(&last) = path.last() {
             self.parked[last as usize] = (robot, path.len() as u32 - 1);
         }
     }
 
+    fn record(&mut self, robot: u32, t: usize, c: u32) {
+        let cell = &mut self.occupant[c as usize];
+        let before = cell.len();
+        if before <= t {
+            cell.resize(t + 1, NONE);
+        }
+        let was_free = cell[t] == NONE;
+        cell[t] = robot;
+        if was_free {
+            take(&mut self.runs[c as usize], t as u32);
+        }
+        self.count(before, before.max(t + 1));
+    }
+
     /// Take `robot`'s `path` out again.
     pub fn remove(&mut self, robot: u32, path: &[u32]) {
         for (t, &c) in path.iter().enumerate() {
-            let cell = &mut self.occupant[c as usize];
-            let before = cell.len();
-            if cell.get(t) == Some(&robot) {
-                cell[t] = NONE;
-                free(&mut self.runs[c as usize], t as u32);
-            }
-            while cell.last() == Some(&NONE) {
-                cell.pop();
-            }
-            let after = cell.len();
-            self.count(before, after);
+            self.erase(robot, t, c);
+        }
+        let trail: Vec<(usize, u32)> = self.trail_of(path).collect();
+        for (t, c) in trail {
+            self.erase(robot, t, c);
         }
         if let Some(&last) = path.last()
             && self.parked[last as usize].0 == robot
         {
             self.parked[last as usize] = (NONE, NONE);
         }
+    }
+
+    fn erase(&mut self, robot: u32, t: usize, c: u32) {
+        let cell = &mut self.occupant[c as usize];
+        let before = cell.len();
+        if cell.get(t) == Some(&robot) {
+            cell[t] = NONE;
+            free(&mut self.runs[c as usize], t as u32);
+        }
+        while cell.last() == Some(&NONE) {
+            cell.pop();
+        }
+        let after = cell.len();
+        self.count(before, after);
     }
 
     /// The robot on `cell` at tick `t`, or `NONE`.
@@ -109,7 +152,8 @@ impl PathTable {
         if r != NONE && t >= from { r } else { NONE }
     }
 
-    /// Moving `from -> to` between `t` and `t + 1` collides with a recorded robot.
+    /// Moving `from -> to` between `t` and `t + 1` collides with a recorded robot (with
+    /// trails: or follows one into `to`, or leaves `from` for one to follow into it).
     pub fn blocked(&self, from: u32, to: u32, t: u32) -> bool {
         let there = self.at(to, t + 1);
         if there != NONE {
@@ -117,6 +161,9 @@ impl PathTable {
         }
         if from == to {
             return false;
+        }
+        if self.trail {
+            return self.at(from, t + 1) != NONE;
         }
         let other = self.at(to, t);
         other != NONE && self.at(from, t + 1) == other
@@ -259,6 +306,25 @@ mod tests {
             }
         }
         assert!(checked > 10_000, "{checked}");
+    }
+
+    #[test]
+    fn trails_block_following_and_leaving_onto_a_visit() {
+        let mut t = PathTable::no_following(5);
+        // robot 0 goes 1 -> 2 -> 3 and parks there
+        t.add(0, &[1, 2, 3], true);
+        assert!(t.blocked(0, 1, 0), "robot 0 leaves cell 1 at tick 1: nobody enters it then");
+        assert!(!t.blocked(0, 1, 1), "a tick later it is free");
+        assert!(t.blocked(4, 2, 1), "entering 2 at tick 2 follows robot 0 out of it");
+        // robot 1 waits on cell 0 and enters cell 4 at tick 3
+        t.add(1, &[0, 0, 0, 4], false);
+        assert!(t.blocked(4, 1, 2), "leaving 4 at tick 3 lets robot 1 follow into it");
+        assert!(!t.blocked(4, 1, 3), "leaving 4 after robot 1 entered it is a vertex matter");
+        t.remove(1, &[0, 0, 0, 4]);
+        assert!(!t.blocked(4, 1, 2), "robot 1 is gone");
+        t.remove(0, &[1, 2, 3]);
+        assert_eq!((t.at(1, 1), t.at(2, 2), t.horizon()), (NONE, NONE, 0), "trails are taken out too");
+        assert!(!PathTable::new(5).keeps_trails() && t.keeps_trails());
     }
 
     #[test]

@@ -1,12 +1,16 @@
 //! The anytime whole-scenario planner: LaCAM's first solution as soon as it is found, then
 //! large-neighbourhood refinement (QUBO path selection, prioritised re-planning, or none) until
 //! the budget, and the best checked plan out.
+//!
+//! Under the fleet's rules ([`Rules::NoFollowing`] in the refinement settings) LaCAM's plan is
+//! made rotation-free and carried out in its order first (so no robot follows another), and
+//! the refinement keeps those rules: the plan out is one a fleet carries out tick for tick.
 
 use crate::checker;
-use crate::classical::{LacamLimits, LacamResult, Time, lacam_with_start_times};
+use crate::classical::{LacamLimits, LacamResult, OrderedPlan, Time, lacam_with_start_times, path_cost};
 use crate::distance::DistanceCache;
 use crate::grid::{Grid, Pos};
-use crate::lns::{self, LnsConfig, LnsStats};
+use crate::lns::{self, LnsConfig, LnsStats, Rules};
 use std::time::{Duration, Instant};
 
 /// Settings of [`plan_anytime`].
@@ -15,7 +19,8 @@ pub struct AnytimeConfig {
     /// The whole plan's budget: first solution and refinement together.
     pub time_limit: Duration,
     pub seed: u64,
-    /// Refinement settings (`lns.refiner` picks QUBO, prioritised or none).
+    /// Refinement settings (`lns.refiner` picks QUBO, prioritised or none; `lns.rules` the
+    /// rules every plan keeps).
     pub lns: LnsConfig,
     /// PIBT's swap technique inside LaCAM.
     pub swap: bool,
@@ -53,12 +58,13 @@ pub fn plan_anytime(
     let started = Instant::now();
     let deadline = started + cfg.time_limit;
     let distances = DistanceCache::new();
+    let fleet = cfg.lns.rules == Rules::NoFollowing;
     let limits = LacamLimits {
         time_limit: Some(cfg.time_limit),
         max_nodes: None,
         seed: cfg.seed,
         swap: cfg.swap,
-        rotations: true,
+        rotations: !fleet,
     };
     let unsolved = |reason: String, nodes: usize| AnytimePlan {
         paths: Vec::new(),
@@ -76,18 +82,37 @@ pub fn plan_anytime(
             return unsolved(format!("no solution found within {} ms", cfg.time_limit.as_millis()), nodes);
         }
     };
+    let mut first = first;
+    if fleet {
+        match OrderedPlan::new(first.paths).carried_out(&vec![0; starts.len()]) {
+            Some(paths) => {
+                first.soc = paths.iter().zip(goals).map(|(p, &g)| path_cost(p, g)).sum();
+                first.paths = paths;
+            }
+            None => return unsolved("LaCAM's plan has a rotation".into(), first.nodes),
+        }
+    }
     let first_solution_ms = started.elapsed().as_secs_f64() * 1000.0;
     let inst = lns::Instance { grid, distances: &distances, starts, goals, start_times };
     let lns_cfg = LnsConfig { seed: cfg.seed, ..cfg.lns.clone() };
     let (refined, stats) = lns::refine(&inst, &first.paths, &lns_cfg, deadline);
     // the refined plan is the one that leaves; LaCAM's is checked (after the budget, so the
     // check costs no refinement time) only when the refined one fails
-    let paths = if checker::check_feasibility(grid, starts, goals, &refined).feasible {
+    let valid = |paths: &[Vec<Pos>]| -> Result<(), String> {
+        let report = checker::check_feasibility(grid, starts, goals, paths);
+        if !report.feasible {
+            return Err(report.summary(3));
+        }
+        match checker::following(paths).first() {
+            Some((t, r, s)) if fleet => Err(format!("robot {r} follows robot {s} at tick {t}")),
+            _ => Ok(()),
+        }
+    };
+    let paths = if valid(&refined).is_ok() {
         refined
     } else {
-        let report = checker::check_feasibility(grid, starts, goals, &first.paths);
-        if !report.feasible {
-            return unsolved(format!("LaCAM's plan failed the checker: {}", report.summary(3)), first.nodes);
+        if let Err(why) = valid(&first.paths) {
+            return unsolved(format!("LaCAM's plan failed the checker: {why}"), first.nodes);
         }
         first.paths
     };

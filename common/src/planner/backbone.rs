@@ -34,6 +34,8 @@ use crate::classical::pibt::{Adjacency, NONE, Pibt};
 use crate::classical::{LacamLimits, LacamResult, OrderedPlan, lacam, path_cost};
 use crate::distance::{DistanceCache, DistanceTable, UNREACHABLE};
 use crate::grid::{Grid, Pos};
+use crate::lns::astar::{Query as SippQuery, Searcher};
+use crate::lns::table::PathTable;
 use crate::lns::{Instance, LnsConfig, refine};
 use rand::SeedableRng;
 use rand_xoshiro::Xoshiro256PlusPlus;
@@ -51,6 +53,8 @@ pub enum BackboneSource {
     Lacam,
     /// PIBT steps: LaCAM found no plan (see [`BackboneWindow::failure`]).
     Pibt,
+    /// The kept plan repaired: the robots that left it re-planned, the rest kept.
+    Repaired,
 }
 
 /// Why LaCAM gave no plan for a window.
@@ -107,6 +111,89 @@ enum Miss {
     LeftSteps,
 }
 
+impl Miss {
+    /// Whether a repair may fit the kept plan again (not when the static obstacles changed
+    /// or no plan is kept).
+    fn repairable(&self) -> bool {
+        match self {
+            Miss::Changed(what) => !what.contains("static"),
+            Miss::NoPlan => false,
+            _ => true,
+        }
+    }
+
+    /// The cause's index in [`LivingStats::replans`] (see [`REPLAN_CAUSES`]).
+    fn cause(&self) -> usize {
+        match self {
+            Miss::NoPlan => 0,
+            Miss::Changed(_) => 1,
+            Miss::OffPath(..) => 2,
+            Miss::OutOfOrder => 3,
+            Miss::LeftSteps => 4,
+        }
+    }
+}
+
+/// Why the kept plan was searched for again, as [`LivingStats::replans`] counts them: no plan
+/// kept (the start, a restart, LaCAM failed before), the robots, goals or static obstacles
+/// changed (a robot joined, left or rejoined from fallback), a robot off its path (it waited on
+/// a blocker or was moved), the robots out of the plan's order (a late robot passed), robots
+/// off the last window's steps (plans followed in their timing).
+pub const REPLAN_CAUSES: [&str; 5] = ["no_plan", "changed", "off_path", "out_of_order", "left_steps"];
+
+/// What the living plan did: its first sum of costs, what refinement took off it, and why it was
+/// searched for again.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct LivingStats {
+    /// Sum of costs of the first kept plan, carried out in its order (`None`: none yet).
+    pub soc_start: Option<u64>,
+    /// Sum of costs of the kept plan as it last changed, carried out in its order from where
+    /// it began (after refinements: the first plan less what they removed).
+    pub soc_end: Option<u64>,
+    /// Refined plans adopted, and refinements dropped because the robots had moved past
+    /// where they began (or the plan had been searched for again).
+    pub adopted: u64,
+    pub dropped: u64,
+    /// Sum of costs removed by adopted refinements, and the part their QUBO moves removed.
+    pub improved_soc: u64,
+    pub qubo_improved_soc: u64,
+    /// LaCAM searches for a new kept plan, by cause (see [`REPLAN_CAUSES`]).
+    pub replans: [u64; 5],
+    /// Repairs of the kept plan by cause (see [`REPLAN_CAUSES`]), and the robots re-planned.
+    pub repairs: [u64; 5],
+    pub repaired_robots: u64,
+}
+
+/// A stretch of the kept plan handed to the refiner: the plan carried out in its order from
+/// `lead` ticks past the last window's start, as a timed plan in which no robot follows
+/// another (see [`Backbone::living_job`]).
+#[derive(Clone, Debug)]
+pub struct LivingJob {
+    plan: Arc<KeptPlan>,
+    /// The robots' indices on the kept plan where the stretch begins.
+    at: Vec<usize>,
+    walled: Option<Arc<Walled>>,
+    pub starts: Vec<Pos>,
+    pub goals: Vec<Pos>,
+    /// The stretch, tick by tick, every path as long (at least one cell).
+    pub paths: Vec<Vec<Pos>>,
+}
+
+impl LivingJob {
+    /// The map the stretch lies on: `grid` with the plan's static obstacles walled in.
+    pub fn map<'a>(&'a self, grid: &'a Grid, distances: &'a DistanceCache) -> (&'a Grid, &'a DistanceCache) {
+        match self.walled.as_deref() {
+            Some(w) => (&w.grid, &w.distances),
+            None => (grid, distances),
+        }
+    }
+
+    /// Sum of costs of the stretch.
+    pub fn soc(&self) -> u64 {
+        self.paths.iter().zip(&self.goals).map(|(p, &g)| path_cost(p, g)).sum()
+    }
+}
+
 impl std::fmt::Display for Miss {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
@@ -161,6 +248,10 @@ pub struct Backbone {
     livelock: Progress,
     /// LaCAM searches run so far.
     pub lacam_runs: usize,
+    living: LivingStats,
+    /// Repair the kept plan when some robots left it (re-plan only them, the rest as
+    /// obstacles in time) before searching for a new one (cautious robots only).
+    pub repair: bool,
 }
 
 impl Backbone {
@@ -230,7 +321,22 @@ impl Backbone {
                 let paths = self.follow(at, horizon, cautious);
                 return BackboneWindow { paths, source: BackboneSource::Cached, failure: None, forced };
             }
-            Err(why) => tracing::debug!("window {}: LaCAM searches again: {why}", req.window_index),
+            Err(why) => {
+                if self.repair
+                    && cautious
+                    && why.repairable()
+                    && let Some(repaired) = self.repaired(req, cfg, deadline, &why)
+                {
+                    tracing::debug!("window {}: repaired {repaired} robots: {why}", req.window_index);
+                    self.living.repairs[why.cause()] += 1;
+                    self.living.repaired_robots += repaired as u64;
+                    self.note_new_plan();
+                    let paths = self.follow(vec![0; req.robots.len()], horizon, cautious);
+                    return BackboneWindow { paths, source: BackboneSource::Repaired, failure: None, forced };
+                }
+                tracing::debug!("window {}: LaCAM searches again: {why}", req.window_index);
+                self.living.replans[why.cause()] += 1;
+            }
         }
         let walled = self.map_for(req);
         let (grid, distances) = match walled.as_deref() {
@@ -265,6 +371,7 @@ impl Backbone {
                     plan: OrderedPlan::new(paths),
                 };
                 self.plan = Some(Arc::new(kept));
+                self.note_new_plan();
                 let paths = self.follow(vec![0; starts.len()], horizon, cautious);
                 return BackboneWindow { paths, source: BackboneSource::Lacam, failure: None, forced };
             }
@@ -282,6 +389,112 @@ impl Backbone {
         self.progress.clear();
         let paths = pibt_steps(req, grid, horizon, cfg.seed);
         BackboneWindow { paths, source: BackboneSource::Pibt, failure: Some(failure), forced }
+    }
+
+    /// What the living plan did so far.
+    pub fn living_stats(&self) -> &LivingStats {
+        &self.living
+    }
+
+    /// The kept plan's sum of costs carried out in its order from its start: the first one
+    /// is the living plan's start, every one its latest.
+    fn note_new_plan(&mut self) {
+        let Some(kept) = self.plan.as_deref() else { return };
+        let Some(costs) = kept.plan.executed_costs(&vec![0; kept.plan.len()], &kept.goals) else { return };
+        let soc = costs.iter().sum();
+        self.living.soc_start.get_or_insert(soc);
+        self.living.soc_end = Some(soc);
+    }
+
+    /// The stretch of the kept plan from `lead` ticks past the start of the last window's
+    /// steps (carried out in its order), for the refiner: `None` when no plan is kept or the
+    /// robots would stop short of their goals on it.
+    pub fn living_job(&self, lead: usize) -> Option<LivingJob> {
+        let kept = self.plan.clone()?;
+        let mut at = self.progress.first()?.clone();
+        for _ in 0..lead {
+            if !kept.plan.tick(&mut at) {
+                break;
+            }
+        }
+        let paths = kept.plan.carried_out(&at)?;
+        let starts = paths.iter().map(|p| p[0]).collect();
+        Some(LivingJob {
+            walled: if kept.statics.is_empty() { None } else { self.walled.clone() },
+            goals: kept.goals.clone(),
+            plan: kept,
+            at,
+            starts,
+            paths,
+        })
+    }
+
+    /// Take `refined` (a checked plan from `job.starts` to its goals under the fleet's rules,
+    /// cheaper than the job's stretch) into the kept plan: the kept plan as the robots carry
+    /// it out from the last window's start up to where the job began, then `refined`. Only
+    /// while the plan is the one the job was cut from and the last window's steps end no later
+    /// than where the job began (the robots may already be on their way along them); else the
+    /// refinement is dropped. `qubo_gain`: the part of the gain the QUBO's moves made.
+    pub fn adopt_refined(&mut self, job: &LivingJob, refined: &[Vec<Pos>], qubo_gain: u64) -> bool {
+        let taken = self.splice(job, refined);
+        match taken {
+            Some((plan, steps)) => {
+                let gain = job.soc().saturating_sub(
+                    refined.iter().zip(&job.goals).map(|(p, &g)| path_cost(p, g)).sum::<u64>(),
+                );
+                let n = plan.len();
+                self.plan = Some(Arc::new(KeptPlan {
+                    ids: job.plan.ids.clone(),
+                    goals: job.plan.goals.clone(),
+                    statics: job.plan.statics.clone(),
+                    plan,
+                }));
+                // the last window's steps are the first ones of the new plan, tick for tick
+                self.progress = (0..steps).map(|k| vec![k; n]).collect();
+                self.living.adopted += 1;
+                self.living.improved_soc += gain;
+                self.living.qubo_improved_soc += qubo_gain.min(gain);
+                self.living.soc_end = self.living.soc_end.map(|s| s.saturating_sub(gain));
+                true
+            }
+            None => {
+                self.living.dropped += 1;
+                false
+            }
+        }
+    }
+
+    /// The spliced plan of [`Backbone::adopt_refined`] and the number of the last window's
+    /// steps it starts with, or `None` when the job no longer fits.
+    fn splice(&self, job: &LivingJob, refined: &[Vec<Pos>]) -> Option<(OrderedPlan, usize)> {
+        let kept = self.plan.as_deref()?;
+        if !std::ptr::eq(kept, job.plan.as_ref()) || refined.len() != job.starts.len() {
+            return None;
+        }
+        let mut at = self.progress.first()?.clone();
+        let mut prefix: Vec<Vec<Pos>> = (0..at.len()).map(|r| vec![kept.plan.cell(r, at[r])]).collect();
+        // the job began at most `lead` ticks past a start of the last window's steps
+        let bound = self.progress.len() + job.paths.first().map_or(0, Vec::len) + 1;
+        while at != job.at {
+            if prefix[0].len() > bound || !kept.plan.tick(&mut at) {
+                return None;
+            }
+            for (r, p) in prefix.iter_mut().enumerate() {
+                p.push(kept.plan.cell(r, at[r]));
+            }
+        }
+        if prefix.first().map_or(0, Vec::len) < self.progress.len() {
+            return None;
+        }
+        let paths: Vec<Vec<Pos>> = prefix
+            .into_iter()
+            .zip(refined)
+            .map(|(mut p, tail)| {
+                p.extend(tail.iter().skip(1));
+                p
+            })
+            .collect();
+        Some((OrderedPlan::new(paths), self.progress.len()))
     }
 
     /// What is left of the kept plan from where this window starts: its sum of costs as the
@@ -438,6 +651,169 @@ impl Backbone {
         Ok(at)
     }
 
+    /// Repair the kept plan for the request's robots, which left it (`why`): the robots still
+    /// on their paths, with the same goals and in the plan's order, go on along the kept plan
+    /// carried out in its order (no robot following another); the others (off their paths,
+    /// out of order, new, or with new goals) are re-planned one by one by SIPP under the
+    /// fleet's rules, with the rest as obstacles in time. Kept as the new plan when it passes
+    /// the checker with no robot following another; returns the number of robots re-planned.
+    /// `None` when some robot finds no path, or the repair would re-plan most of the fleet (a
+    /// new LaCAM plan is then cheaper and better).
+    fn repaired(
+        &mut self,
+        req: &WindowRequest,
+        cfg: &PlannerConfig,
+        deadline: Option<Instant>,
+        why: &Miss,
+    ) -> Option<usize> {
+        let kept = self.plan.clone()?;
+        let furthest = self.progress.last()?.clone();
+        let walled = self.map_for(req);
+        let (grid, distances) = match walled.as_deref() {
+            Some(w) => (&w.grid, &w.distances),
+            None => (req.grid, req.distances),
+        };
+        // per request robot: its robot on the kept plan and its index there, when on its path
+        let mut on: Vec<Option<(usize, usize)>> = req
+            .robots
+            .iter()
+            .map(|w| {
+                let k = kept.ids.iter().position(|&id| id == w.id)?;
+                if kept.goals[k] != w.goal {
+                    return None;
+                }
+                kept.plan.index_at(k, w.pos, furthest.get(k).copied().unwrap_or(0)).map(|i| (k, i))
+            })
+            .collect();
+        let keep_order = |on: &[Option<(usize, usize)>]| -> (OrderedPlan, Vec<usize>, Vec<usize>) {
+            let members: Vec<usize> = (0..on.len()).filter(|&i| on[i].is_some()).collect();
+            let paths: Vec<Vec<Pos>> =
+                members.iter().filter_map(|&i| on[i]).map(|(k, _)| kept.plan.paths()[k].clone()).collect();
+            let at: Vec<usize> = members.iter().filter_map(|&i| on[i]).map(|(_, idx)| idx).collect();
+            (OrderedPlan::new(paths), at, members)
+        };
+        let n = req.robots.len();
+        let adj = Adjacency::new(grid);
+        let mut searcher = Searcher::default();
+        let limit = deadline.unwrap_or_else(|| Instant::now() + cfg.backbone_time_limit);
+        let mut timed: Vec<Vec<Pos>> = vec![Vec::new(); n];
+        let mut off: Vec<usize> = Vec::new();
+        // A robot that finds no path has robots of the rest in its way: those that pass its
+        // cell within the next two windows are re-planned with it on the next attempt.
+        let mut planned = false;
+        for _attempt in 0..REPAIR_ATTEMPTS {
+            // robots out of the order of the rest are re-planned too (the order of what is
+            // left is taken again, twice at most)
+            let (mut rest, mut at, mut members) = keep_order(&on);
+            for _ in 0..2 {
+                let late = rest.out_of_order(&at);
+                if late.is_empty() {
+                    break;
+                }
+                for l in late {
+                    on[members[l]] = None;
+                }
+                (rest, at, members) = keep_order(&on);
+            }
+            off = (0..n).filter(|&i| on[i].is_none()).collect();
+            if off.is_empty() || !rest.reachable(&at) || off.len() * 2 > n {
+                break;
+            }
+            let rest_paths = rest.carried_out(&at)?;
+            timed = vec![Vec::new(); n];
+            for (m, path) in members.iter().zip(rest_paths) {
+                timed[*m] = path;
+            }
+            let mut table = PathTable::no_following(grid.cell_count());
+            for &m in &members {
+                let g = req.robots[m].goal;
+                let cost = path_cost(&timed[m], g) as usize;
+                let cells: Vec<u32> =
+                    timed[m][..=cost.min(timed[m].len() - 1)].iter().map(|&p| grid.index(p) as u32).collect();
+                table.add(m as u32, &cells, true);
+            }
+            // the robots still to be planned hold their cells meanwhile, so the first ones
+            // planned do not run into them at once (the ticks nobody else has: the table
+            // keeps one robot per cell and tick)
+            let held: Vec<Vec<u32>> = off
+                .iter()
+                .map(|&r| {
+                    let c = grid.index(req.robots[r].pos) as u32;
+                    let free = |t: u32| table.at(c, t) == NONE;
+                    let ticks = if free(0) { if free(1) { 2 } else { 1 } } else { 0 };
+                    vec![c; ticks]
+                })
+                .collect();
+            for (&r, h) in off.iter().zip(&held) {
+                table.add(r as u32, h, false);
+            }
+            let mut stuck = None;
+            for (&r, h) in off.iter().zip(&held) {
+                table.remove(r as u32, h);
+                let robot = &req.robots[r];
+                let dist = distances.to_goal(grid, robot.goal);
+                let found = searcher.plan_sipp(&SippQuery {
+                    table: &table,
+                    adj: &adj,
+                    dist: &dist,
+                    start: grid.index(robot.pos) as u32,
+                    goal: grid.index(robot.goal) as u32,
+                    t0: 0,
+                    max_expansions: 8 * grid.free_count() + 10_000,
+                    deadline: Some(limit),
+                });
+                let Some(found) = found else {
+                    stuck = Some(r);
+                    break;
+                };
+                table.add(r as u32, &found, true);
+                timed[r] = found.iter().map(|&c| grid.pos(c as usize)).collect();
+            }
+            let Some(r) = stuck else {
+                planned = true;
+                break;
+            };
+            if Instant::now() >= limit {
+                break;
+            }
+            let cell = req.robots[r].pos;
+            let in_way: Vec<usize> = members
+                .iter()
+                .copied()
+                .filter(|&m| timed[m].iter().take(2 * cfg.window + 2).any(|&p| p == cell))
+                .collect();
+            if in_way.is_empty() {
+                break;
+            }
+            for m in in_way {
+                on[m] = None;
+            }
+        }
+        if !planned {
+            tracing::debug!(
+                "window {}: no repair for {why}: {} robots off the plan",
+                req.window_index,
+                off.len()
+            );
+            return None;
+        }
+        crate::classical::pad_paths(&mut timed);
+        let starts: Vec<Pos> = req.robots.iter().map(|r| r.pos).collect();
+        let goals: Vec<Pos> = req.robots.iter().map(|r| r.goal).collect();
+        let report = check_feasibility(grid, &starts, &goals, &timed);
+        if !report.feasible || !crate::checker::following(&timed).is_empty() {
+            tracing::warn!("window {}: repaired plan rejected: {}", req.window_index, report.summary(3));
+            return None;
+        }
+        self.plan = Some(Arc::new(KeptPlan {
+            ids: req.robots.iter().map(|r| r.id).collect(),
+            goals,
+            statics: req.static_obstacles.to_vec(),
+            plan: OrderedPlan::new(timed),
+        }));
+        Some(off.len())
+    }
+
     /// The grid with static obstacles walled in (kept while they stay the same) and its
     /// distances; `None` when there are none (the request's own grid is used).
     fn map_for(&mut self, req: &WindowRequest) -> Option<Arc<Walled>> {
@@ -464,6 +840,10 @@ impl Backbone {
         Some(w)
     }
 }
+
+/// Attempts of a repair, each re-planning the robots that found no path on the previous one
+/// together with those of the rest in their way.
+const REPAIR_ATTEMPTS: usize = 6;
 
 /// A LaCAM search's limits for window `window` (its seed salted by `salt`): the backbone's
 /// time limit, cut to `deadline`.

@@ -14,6 +14,7 @@ pub mod classical_window;
 pub mod config;
 pub mod decompose;
 pub mod horizon;
+pub mod living;
 pub mod obstacles;
 pub mod repair;
 pub mod request;
@@ -22,7 +23,7 @@ pub mod solve;
 pub mod window;
 
 pub use anytime::{AnytimeConfig, AnytimePlan, plan_anytime};
-pub use backbone::{Backbone, BackboneSource};
+pub use backbone::{Backbone, BackboneSource, LivingStats, REPLAN_CAUSES};
 pub use classical_window::plan_window_classical;
 pub use config::{Annealer, PenaltyPreset, PlannerConfig};
 pub use horizon::{PlanStats, ScenarioPlan, ScenarioRobot, plan_scenario, plan_scenario_with};

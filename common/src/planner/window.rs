@@ -63,6 +63,10 @@ pub struct WindowContext {
     /// is committed only when a complete plan from where its first steps end costs less than
     /// the rest of the kept plan (see the commit rule above).
     pub cautious: bool,
+    /// Robots that left the backbone's kept plan are re-planned alone, with the rest as
+    /// obstacles in time, before LaCAM searches for a new plan for everyone (the living plan's
+    /// repair; cautious robots only).
+    pub repair: bool,
     /// Set by the caller once it has given up on this window (it ran past its deadline and
     /// another window was committed in its place): the window then skips its remaining QUBO
     /// attempts and its completion search, and never replaces the kept plan, which must stay
@@ -356,6 +360,7 @@ fn backbone_window(
 ) -> BackboneWindow {
     let mut state = ctx.backbone.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
     state.observe(req, cfg.livelock_windows);
+    state.repair = ctx.repair;
     state.window(req, cfg.window, cfg, deadline, ctx.cautious)
 }
 
@@ -363,7 +368,7 @@ fn backbone_stats(b: &BackboneWindow) -> WindowStats {
     WindowStats {
         backbone_committed: true,
         forced_backbone: b.forced,
-        lacam_run: b.source != BackboneSource::Cached,
+        lacam_run: matches!(b.source, BackboneSource::Lacam | BackboneSource::Pibt),
         pibt_backbone: b.source == BackboneSource::Pibt,
         backbone_failure: b.failure.as_ref().map(ToString::to_string),
         ..WindowStats::default()
