@@ -7,7 +7,7 @@
 use crate::source::ScenarioSource;
 use qfleet_common::Pos;
 use qfleet_common::checker::{self, CheckReport};
-use qfleet_common::classical::{self, CbsLimits, CbsResult, PriorityOrder, SearchLimits};
+use qfleet_common::classical::{self, CbsLimits, CbsResult, OrderedPlan, PriorityOrder, SearchLimits};
 use qfleet_common::distance::DistanceCache;
 use qfleet_common::planner::PlannerConfig;
 use qfleet_common::scenario::{MapfSolver, Scenario};
@@ -81,6 +81,15 @@ pub enum LnsEncodingKind {
     Cells,
 }
 
+/// Which plans are valid (see `qfleet_common::lns::Rules`).
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RulesKind {
+    /// No two robots on one cell, no swaps.
+    Standard,
+    /// Also: no robot enters a cell occupied at the tick before; no rotations.
+    Fleet,
+}
+
 #[derive(clap::Args, Debug)]
 pub struct PlanArgs {
     #[command(flatten)]
@@ -109,6 +118,11 @@ pub struct PlanArgs {
     /// The QUBO of the refinement (qubo refinement only; default path).
     #[arg(long, value_enum)]
     pub lns_encoding: Option<LnsEncodingKind>,
+    /// The rules the plan keeps (lacam and qubo): standard MAPF rules, or the fleet's (no robot
+    /// enters a cell another stood on at the tick before, no rotations), which a fleet carries
+    /// out tick for tick (default standard).
+    #[arg(long, value_enum)]
+    pub rules: Option<RulesKind>,
     /// Draw the checked plan as an animated SVG: the map, every robot's path, robots moving
     /// tick by tick (any solver).
     #[arg(long, value_name = "FILE")]
@@ -205,6 +219,12 @@ fn inapplicable_flag(solver: SolverKind, args: &PlanArgs) -> Option<String> {
             "lacam and qubo",
         ),
         ("--lns-encoding", args.lns_encoding.is_some(), refines_by_qubo, "qubo refinement"),
+        (
+            "--rules",
+            args.rules.is_some(),
+            matches!(solver, SolverKind::Lacam | SolverKind::Qubo),
+            "lacam and qubo",
+        ),
         ("--annealer", q.annealer.is_some(), window || refines_by_qubo, "window, and qubo refinement"),
         ("--reads", q.reads.is_some(), window || refines_by_qubo, "window, and qubo refinement"),
         ("--sweeps", q.sweeps.is_some(), window || refines_by_qubo, "window, and qubo refinement"),
@@ -361,6 +381,17 @@ fn finish(
         "conflicts": report.as_ref().map_or(0, CheckReport::conflicts),
         "seed": seed,
     });
+    if valid && let Some(obj) = line.as_object_mut() {
+        // what the fleet's rules make of this plan: moves into a cell occupied at the tick
+        // before, and the sum of costs when carried out in its order without them (none when
+        // a rotation stops it)
+        let following = checker::following(&solution.paths).len();
+        let ordered = OrderedPlan::new(solution.paths.clone());
+        let goals = scenario.goals();
+        let fleet_soc = ordered.executed_costs(&vec![0; goals.len()], &goals).map(|c| c.iter().sum::<u64>());
+        obj.insert("following".into(), json!(following));
+        obj.insert("fleet_executed_soc".into(), json!(fleet_soc));
+    }
     if let Some(obj) = line.as_object_mut() {
         obj.extend(outcome.extra);
         if let Some(reason) = &outcome.reason {

@@ -7,7 +7,7 @@ use crate::plan::{PlanArgs, RefineKind, SolverKind, SolverOutcome};
 use clap::builder::{PossibleValuesParser, TypedValueParser};
 use qfleet_common::grid::Grid;
 use qfleet_common::lns::path_select::SelectSolver;
-use qfleet_common::lns::{Encoding, LnsConfig, Refiner};
+use qfleet_common::lns::{Encoding, LnsConfig, Refiner, Rules};
 use qfleet_common::mapf::encode::VarKind;
 use qfleet_common::planner::config::PlannerOverrides;
 use qfleet_common::planner::{
@@ -184,7 +184,14 @@ pub fn solve_anytime(
         Some(crate::plan::LnsEncodingKind::Cells) => Encoding::Cells,
         Some(crate::plan::LnsEncodingKind::Path) | None => Encoding::Path,
     };
-    let mut lns = LnsConfig { refiner, seed, encoding, ..LnsConfig::default() };
+    let rules = match args.rules {
+        Some(crate::plan::RulesKind::Fleet) => Rules::NoFollowing,
+        Some(crate::plan::RulesKind::Standard) | None => Rules::Standard,
+    };
+    if rules == Rules::NoFollowing && encoding == Encoding::Cells {
+        return failed("--rules fleet keeps to the path encoding: drop --lns-encoding cells".into());
+    }
+    let mut lns = LnsConfig { refiner, seed, encoding, rules, ..LnsConfig::default() };
     if args.qubo.annealer == Some(Annealer::Qaoa) {
         lns.solver = SelectSolver::Qaoa;
     }
@@ -203,6 +210,7 @@ pub fn solve_anytime(
     let mut extra = Map::new();
     for (k, v) in [
         ("refine", json!(refiner.name())),
+        ("rules", json!(rules.name())),
         ("lns_encoding", json!(encoding.name())),
         ("time_limit_ms", json!(budget)),
         ("first_solution_ms", json!(round(plan.first_solution_ms))),

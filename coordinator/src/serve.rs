@@ -136,11 +136,29 @@ fn serve(args: ServeArgs) -> Result<(), String> {
             zid = %settings.zid, "coordinator up: {}", scenario.name
         );
         let mut coordinator = machine::Coordinator::new(time.now(), grid.clone(), distances, fleet, settings);
+        let living = planner.clone();
+        let refiner = living.start_refiner(Duration::from_millis(tick_ms * cfg.commit.max(1) as u64));
         let driver = node::Driver { publishers: qfleet_net::payload::Publishers::new(session.clone()), keys, planner, time };
         driver.run(&mut coordinator, rx, qfleet_net::process::shutdown_signal()).await;
+        drop(refiner);
+        let mut stats = coordinator.stats().clone();
+        if let Some(l) = living.living_stats() {
+            let s = &mut stats;
+            s.living_soc_start = l.soc_start;
+            s.living_soc_end = l.soc_end;
+            s.living_adopted = l.adopted;
+            s.living_dropped = l.dropped;
+            s.living_improved_soc = l.improved_soc;
+            s.qubo_improved_soc = l.qubo_improved_soc;
+            s.replans = qfleet_common::planner::REPLAN_CAUSES
+                .iter()
+                .zip(l.replans)
+                .map(|(cause, n)| (cause.to_string(), n))
+                .collect();
+        }
         drop(subs);
         let _ = session.close().await;
-        Ok::<_, String>(coordinator.stats().clone())
+        Ok::<_, String>(stats)
     })?;
     stats.net_samples_dropped = net.dropped.load(std::sync::atomic::Ordering::Relaxed);
     stats.net_samples_delayed = net.delayed.load(std::sync::atomic::Ordering::Relaxed);

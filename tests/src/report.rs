@@ -237,8 +237,30 @@ pub struct WindowsReport {
     /// Robots left out of a window (two predicted on one cell), summed over windows.
     #[serde(default)]
     pub robots_left_out: u64,
+    /// Windows planned after the time they had to be published by (0 in a calm run).
+    #[serde(default)]
+    pub late: u64,
+    /// The living plan, when the coordinators kept one (`--window-planner living`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub living: Option<LivingReport>,
     pub plan_ms_p50: Option<f64>,
     pub plan_ms_p99: Option<f64>,
+}
+
+/// What the living plan did, over every coordinator of the run.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct LivingReport {
+    /// Sum of costs of the first coordinator's first plan, and of the last one's latest plan
+    /// (each carried out in its order from where it began).
+    pub soc_start: Option<u64>,
+    pub soc_end: Option<u64>,
+    /// Sum of costs the refinement removed, and the part accepted QUBO moves removed.
+    pub improved_soc: u64,
+    pub qubo_improved_soc: u64,
+    /// Refined stretches spliced into the plan.
+    pub refinements: u64,
+    /// Searches for a new plan (LaCAM from the robots' states), by cause.
+    pub repairs: std::collections::BTreeMap<String, u64>,
 }
 
 #[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -570,9 +592,31 @@ fn windows(coordinators: &[CoordinatorStats]) -> WindowsReport {
         lacam_searches: coordinators.iter().map(|c| c.lacam_searches).sum(),
         qubo_won: coordinators.iter().map(|c| c.qubo_won).sum(),
         robots_left_out: coordinators.iter().map(|c| c.robots_left_out).sum(),
+        late: coordinators.iter().map(|c| c.windows_late).sum(),
+        living: living(coordinators),
         plan_ms_p50: percentile(&plan_ms, 50.0),
         plan_ms_p99: percentile(&plan_ms, 99.0),
     }
+}
+
+/// The living plan over the coordinators that kept one, in the order they ran.
+fn living(coordinators: &[CoordinatorStats]) -> Option<LivingReport> {
+    let kept: Vec<&CoordinatorStats> = coordinators.iter().filter(|c| c.living_soc_start.is_some()).collect();
+    let first = kept.first()?;
+    let mut repairs = std::collections::BTreeMap::new();
+    for c in &kept {
+        for (cause, n) in &c.replans {
+            *repairs.entry(cause.clone()).or_insert(0) += n;
+        }
+    }
+    Some(LivingReport {
+        soc_start: first.living_soc_start,
+        soc_end: kept.last().and_then(|c| c.living_soc_end),
+        improved_soc: kept.iter().map(|c| c.living_improved_soc).sum(),
+        qubo_improved_soc: kept.iter().map(|c| c.qubo_improved_soc).sum(),
+        refinements: kept.iter().map(|c| c.living_adopted).sum(),
+        repairs,
+    })
 }
 
 fn ticks(value: Option<u64>) -> String {
@@ -641,6 +685,7 @@ impl Report {
                     self.windows.robots_left_out
                 ),
             ),
+            ("windows late", self.windows.late.to_string()),
             ("plan p50/p99", format!("{} / {}", ms(self.windows.plan_ms_p50), ms(self.windows.plan_ms_p99))),
             (
                 "messages",
@@ -660,6 +705,23 @@ impl Report {
         }
         for f in &p.process_faults {
             rows.push(("process fault", format!("{} stopped robots {:?}", f.fault, f.stopped)));
+        }
+        if let Some(l) = &self.windows.living {
+            let soc = |v: Option<u64>| v.map_or_else(|| "-".to_string(), |v| v.to_string());
+            let repairs: Vec<String> =
+                l.repairs.iter().filter(|(_, n)| **n > 0).map(|(c, n)| format!("{c} {n}")).collect();
+            rows.push((
+                "living plan",
+                format!(
+                    "SoC {} at start, {} at end; {} refinements removed {} (QUBO {}); re-plans: {}",
+                    soc(l.soc_start),
+                    soc(l.soc_end),
+                    l.refinements,
+                    l.improved_soc,
+                    l.qubo_improved_soc,
+                    if repairs.is_empty() { "none".to_string() } else { repairs.join(", ") }
+                ),
+            ));
         }
         if self.freezes.count > 0 {
             rows.push(("agent freezes", format!("{} ({} ticks)", self.freezes.count, self.freezes.ticks)));

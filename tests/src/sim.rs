@@ -1227,8 +1227,8 @@ impl FleetRun {
 /// kill), or whether the coordinator's windows bring a big fleet home.
 pub fn run_fleet(grid: Grid, robots: Vec<RobotSpec>, run: &FleetRun) -> SimOutcome {
     let mut world = World::fleet(run.seed, grid, robots, run.regions);
-    if run.planner == PlannerKind::Qubo {
-        world.planner.kind = PlannerKind::Qubo;
+    if run.planner != PlannerKind::Classical {
+        world.planner.kind = run.planner;
         world.planner.cfg = PlannerConfig { seed: run.seed, ..PlannerConfig::default() };
     }
     world.settle_ticks = run.settle_ticks;

@@ -8,6 +8,7 @@
 pub use qfleet_agent::stats::Stats as AgentSchema;
 pub use qfleet_coordinator::stats::Stats as CoordinatorSchema;
 use serde_json::Value;
+use std::collections::BTreeMap;
 use std::path::Path;
 
 /// What one coordinator process reports.
@@ -25,6 +26,16 @@ pub struct CoordinatorStats {
     pub malformed_dropped: u64,
     pub net_dropped: u64,
     pub net_delayed: u64,
+    /// Windows planned after the time they had to be published by.
+    pub windows_late: u64,
+    /// The living plan's first and latest sum of costs, the sum of costs its refinement
+    /// removed (and by QUBO moves), refinements spliced in, and re-plans by cause.
+    pub living_soc_start: Option<u64>,
+    pub living_soc_end: Option<u64>,
+    pub living_improved_soc: u64,
+    pub qubo_improved_soc: u64,
+    pub living_adopted: u64,
+    pub replans: BTreeMap<String, u64>,
 }
 
 /// What one agent process reports.
@@ -86,6 +97,13 @@ impl CoordinatorStats {
             malformed_dropped: s.malformed_dropped,
             net_dropped: s.net_samples_dropped,
             net_delayed: s.net_samples_delayed,
+            windows_late: s.windows_late,
+            living_soc_start: s.living_soc_start,
+            living_soc_end: s.living_soc_end,
+            living_improved_soc: s.living_improved_soc,
+            qubo_improved_soc: s.qubo_improved_soc,
+            living_adopted: s.living_adopted,
+            replans: s.replans,
         }
     }
 }

@@ -391,6 +391,17 @@ impl Backbone {
         BackboneWindow { paths, source: BackboneSource::Pibt, failure: Some(failure), forced }
     }
 
+    /// Whether a plan is kept.
+    pub fn has_plan(&self) -> bool {
+        self.plan.is_some()
+    }
+
+    /// Forget the steps the last window took along the kept plan, which were not published
+    /// (a warm-up): a refinement may then change the plan from its very start.
+    pub fn forget_steps(&mut self) {
+        self.progress.truncate(1);
+    }
+
     /// What the living plan did so far.
     pub fn living_stats(&self) -> &LivingStats {
         &self.living

@@ -75,8 +75,11 @@ pub enum FleetPlanner {
     Qubo,
     /// The classical window planner only.
     Classical,
+    /// The living plan: the kept plan of the whole fleet, refined continuously by QUBO-LNS
+    /// under the fleet's rules, each window its next steps.
+    Living,
 }
-choice!(FleetPlanner, "fleet planner", { Qubo => "qubo", Classical => "classical" });
+choice!(FleetPlanner, "fleet planner", { Qubo => "qubo", Classical => "classical", Living => "living" });
 
 /// Which QUBO solver handles components too large for exact enumeration (`[planner] annealer`).
 #[derive(Copy, Clone, Debug, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]

@@ -752,6 +752,11 @@ impl Coordinator {
             return; // cancelled by a resync
         }
         let since = self.planning.take().map(|(_, at)| at);
+        if let Some(clock) = self.clock
+            && now > clock.start_of(job.start_tick).saturating_sub(self.settings.lead)
+        {
+            self.stats.windows_late += 1;
+        }
         self.stats.missed_deadlines += u64::from(outcome.missed_deadline);
         self.stats.classical_windows += u64::from(outcome.classical && outcome.paths.is_some());
         self.stats.repairs += outcome.repairs;

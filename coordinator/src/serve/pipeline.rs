@@ -9,18 +9,26 @@
 //! before it may be published: right length, right first cells, and the window checker.
 //! [`WindowPlanner::plan`] is the async form the Zenoh driver uses; [`WindowPlanner::plan_blocking`]
 //! plans in the calling thread with no time budget (deterministic; the simulator uses it).
+//!
+//! With [`PlannerKind::Living`] a window is only the backbone's next steps (a lookup along the
+//! kept plan, LaCAM again when the robots left it), and the kept plan is the living plan: a
+//! [`LivingRefiner`] thread refines it between and during windows under the fleet's rules
+//! (see [`qfleet_common::planner::living`]); in [`WindowPlanner::plan_blocking`] one
+//! refinement step of [`SIM_REFINE_ITERATIONS`] runs before each window instead.
 
 use qfleet_common::checker::check_window_with_static;
 use qfleet_common::distance::DistanceCache;
 use qfleet_common::grid::{Grid, Pos};
+use qfleet_common::lns::LnsConfig;
+use qfleet_common::planner::living::{LivingConfig, StepOutcome, no_deadline, refine_once};
 use qfleet_common::planner::{
-    PlanError, PlannerConfig, WindowContext, WindowPlan, WindowRequest, WindowRobot, plan_window_backbone,
-    plan_window_classical, plan_window_with,
+    LivingStats, PlanError, PlannerConfig, WindowContext, WindowPlan, WindowRequest, WindowRobot,
+    plan_window_backbone, plan_window_classical, plan_window_with,
 };
 use qfleet_net::clock::Timebase;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 /// Which planner plans the windows.
 #[derive(Copy, Clone, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -30,6 +38,9 @@ pub enum PlannerKind {
     Qubo,
     /// Prioritised space-time A* for every window.
     Classical,
+    /// The living plan: each window the next steps of the kept plan of the whole fleet, which a
+    /// thread of its own refines continuously by QUBO-LNS under the fleet's rules.
+    Living,
 }
 
 /// One window to plan.
@@ -133,7 +144,7 @@ impl WindowPlanner {
     /// is of no use to them, only the warm threads are). A LaCAM plan it does not finish in
     /// time is searched for by the first window, within that window's budget.
     pub fn warm_up(&self, robots: &[WindowRobot], budget: Duration) {
-        if robots.is_empty() || self.kind != PlannerKind::Qubo {
+        if robots.is_empty() || self.kind == PlannerKind::Classical {
             return;
         }
         let job = WindowJob {
@@ -153,6 +164,17 @@ impl WindowPlanner {
         };
         let cfg = PlannerConfig { time_budget: Some(budget), ..self.cfg.clone() };
         let started = std::time::Instant::now();
+        if self.kind == PlannerKind::Living {
+            // the living plan's first solution, refined from its start for the second pass
+            match Step::Backbone.run(&req, &context, &cfg) {
+                Ok(_) => {
+                    let step = self.first_refinement(&LnsConfig::default(), Instant::now() + budget);
+                    tracing::debug!("living plan warm-up: {step:?}");
+                }
+                Err(e) => tracing::warn!("planner warm-up failed: {e}"),
+            }
+            return;
+        }
         // a fresh context for the QUBO pass, so the livelock detector does not see this window
         let qubo = Step::Qubo.run(&req, &WindowContext::default(), &cfg);
         let qubo_ms = started.elapsed().as_secs_f64() * 1e3;
@@ -191,6 +213,7 @@ impl WindowPlanner {
         }
         let budget = self.time_left(&out.job).max(FALLBACK_FLOOR);
         match self.solve(&out.job, Step::Backbone, Some(budget), Arc::default()).await {
+            Ok(backbone) if self.kind == PlannerKind::Living => self.finish(out, Some(backbone)),
             Ok(backbone) => self.qubo_against(out, backbone).await,
             Err(e) => {
                 out.error = Some(format!("backbone window {}: {e}", out.job.window));
@@ -251,6 +274,24 @@ impl WindowPlanner {
     pub fn plan_blocking(&self, job: WindowJob) -> Outcome {
         let mut out = Outcome::new(job);
         let mut result = None;
+        if self.kind == PlannerKind::Living {
+            if !self.backbone().lock().is_ok_and(|b| b.has_plan()) {
+                // the first solution, refined from its start before its first steps leave
+                if let Err(e) = self.solve_here(&out.job, Step::Backbone, None) {
+                    out.error = Some(format!("backbone window {}: {e}", out.job.window));
+                    return self.finish(out, None);
+                }
+                let lns = LnsConfig { max_iterations: Some(SIM_FIRST_ITERATIONS), ..LnsConfig::default() };
+                self.first_refinement(&lns, no_deadline());
+            }
+            let lns = LnsConfig { max_iterations: Some(SIM_REFINE_ITERATIONS), ..LnsConfig::default() };
+            self.refine_step(&lns, out.job.window, 0, no_deadline());
+            match self.solve_here(&out.job, Step::Backbone, None) {
+                Ok(plan) => result = Some(plan),
+                Err(e) => out.error = Some(format!("backbone window {}: {e}", out.job.window)),
+            }
+            return self.finish(out, result);
+        }
         if self.kind == PlannerKind::Qubo {
             match self.solve_here(&out.job, Step::Qubo, None) {
                 Ok(plan) => result = Some(plan),
@@ -266,6 +307,84 @@ impl WindowPlanner {
             }
         }
         self.finish(out, result)
+    }
+
+    /// The backbone the windows share.
+    fn backbone(&self) -> Arc<Mutex<qfleet_common::planner::Backbone>> {
+        let memory = self.walled.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        memory.context.backbone.clone()
+    }
+
+    /// Refine the kept plan just made (whose first steps were not published) from its start.
+    fn first_refinement(&self, lns: &LnsConfig, deadline: Instant) -> StepOutcome {
+        let backbone = self.backbone();
+        backbone.lock().unwrap_or_else(|poisoned| poisoned.into_inner()).forget_steps();
+        let cfg = LivingConfig { lead: 0, lns: LnsConfig { seed: self.cfg.seed, ..lns.clone() } };
+        refine_once(&backbone, &self.grid, &self.distances, &cfg, deadline)
+    }
+
+    /// One refinement step of the living plan (see [`refine_once`]), seeded by `round`, on a
+    /// stretch that begins `windows_ahead` commits past the window after the last one planned.
+    fn refine_step(
+        &self,
+        lns: &LnsConfig,
+        round: u64,
+        windows_ahead: usize,
+        deadline: Instant,
+    ) -> StepOutcome {
+        let backbone = self.backbone();
+        let cfg = LivingConfig {
+            lead: self.cfg.window + self.cfg.commit * (1 + windows_ahead),
+            lns: LnsConfig { seed: self.cfg.seed ^ round.wrapping_mul(0x9e37_79b9_7f4a_7c15), ..lns.clone() },
+        };
+        refine_once(&backbone, &self.grid, &self.distances, &cfg, deadline)
+    }
+
+    /// What the living plan did (`None` unless this planner is [`PlannerKind::Living`]).
+    pub fn living_stats(&self) -> Option<LivingStats> {
+        if self.kind != PlannerKind::Living {
+            return None;
+        }
+        let memory = self.walled.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        let backbone = memory.context.backbone.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        Some(backbone.living_stats().clone())
+    }
+
+    /// Start refining the living plan on a thread of its own (`None` unless this planner is
+    /// [`PlannerKind::Living`]), `period` being the time between two windows. The thread
+    /// refines for half of each period and sleeps the other half, so it takes at most half a
+    /// core from the heartbeats and windows beside it, and runs at a lower priority than they
+    /// do; it stops when the returned handle is dropped.
+    pub fn start_refiner(&self, period: Duration) -> Option<LivingRefiner> {
+        if self.kind != PlannerKind::Living {
+            return None;
+        }
+        let stop = Arc::new(AtomicBool::new(false));
+        let planner = self.clone();
+        let flag = stop.clone();
+        let busy = (period / 2).max(Duration::from_millis(5));
+        let thread = std::thread::Builder::new()
+            .name("living-plan".into())
+            .spawn(move || {
+                lower_priority();
+                let lns = LnsConfig::default();
+                let mut round = 0u64;
+                while !flag.load(Ordering::Relaxed) {
+                    let began = Instant::now();
+                    // one commit of slack: the step may run into the next window's planning
+                    let outcome = planner.refine_step(&lns, round, 1, began + busy);
+                    round += 1;
+                    let rest = if outcome == StepOutcome::Idle { period } else { busy };
+                    std::thread::sleep(rest.saturating_sub(began.elapsed().saturating_sub(busy)));
+                }
+            })
+            .ok();
+        if thread.is_none() {
+            tracing::warn!(
+                "cannot start the living plan's refiner thread; windows follow the plan unrefined"
+            );
+        }
+        Some(LivingRefiner { stop, thread })
     }
 
     fn finish(&self, mut out: Outcome, result: Option<WindowPlan>) -> Outcome {
@@ -293,7 +412,11 @@ impl WindowPlanner {
     fn map_for(&self, job: &WindowJob) -> (Arc<Grid>, Arc<DistanceCache>, WindowContext) {
         let mut memory = self.walled.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
         // The fleet's robots carry windows out cautiously (see `without_following`).
-        let context = WindowContext { cautious: true, ..memory.context.clone() };
+        let context = WindowContext {
+            cautious: true,
+            repair: self.kind == PlannerKind::Living,
+            ..memory.context.clone()
+        };
         if job.statics.is_empty() {
             return (self.grid.clone(), self.distances.clone(), context);
         }
@@ -390,6 +513,42 @@ impl WindowPlanner {
         }
         let report = check_window_with_static(&self.grid, paths, &job.statics);
         if report.feasible { Ok(()) } else { Err(report.summary(3)) }
+    }
+}
+
+/// LNS iterations of the living plan's refinement step before each window planned by
+/// [`WindowPlanner::plan_blocking`] (no time budget there, so a run stays deterministic).
+pub const SIM_REFINE_ITERATIONS: usize = 100;
+
+/// LNS iterations refining the first solution before its first steps leave, in
+/// [`WindowPlanner::plan_blocking`] (the fleet's warm-up refines for its second pass instead).
+pub const SIM_FIRST_ITERATIONS: usize = 1000;
+
+/// The living plan's refiner thread: stopped and joined when dropped.
+pub struct LivingRefiner {
+    stop: Arc<AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Drop for LivingRefiner {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// Lower the calling thread's scheduling priority (Linux: its nice value), so a refinement
+/// never takes the CPU from the threads that send heartbeats and windows.
+fn lower_priority() {
+    #[cfg(target_os = "linux")]
+    {
+        // SAFETY: setpriority on the calling thread's own id; no memory is touched.
+        let done = unsafe { libc::setpriority(libc::PRIO_PROCESS, libc::gettid() as libc::id_t, 10) };
+        if done != 0 {
+            tracing::debug!("cannot lower the refiner thread's priority");
+        }
     }
 }
 

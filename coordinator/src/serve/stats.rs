@@ -2,6 +2,7 @@
 //! scenario runner reads them with.
 
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use std::path::Path;
 
 /// Everything counted during a serve run.
@@ -22,6 +23,19 @@ pub struct Stats {
     pub invalid_rejected: u64,
     /// Windows whose robots were not on the backbone's kept plan, so LaCAM searched again.
     pub lacam_searches: u64,
+    /// Windows whose plan came after the time it had to be published by (0 in a calm run).
+    pub windows_late: u64,
+    /// The living plan (`--window-planner living`): its first sum of costs (carried out in
+    /// its order) and its latest, refinements spliced in and dropped (the robots had passed
+    /// where they began), the sum of costs refinement removed and the part QUBO moves did, and
+    /// the searches for a new plan by cause.
+    pub living_soc_start: Option<u64>,
+    pub living_soc_end: Option<u64>,
+    pub living_adopted: u64,
+    pub living_dropped: u64,
+    pub living_improved_soc: u64,
+    pub qubo_improved_soc: u64,
+    pub replans: BTreeMap<String, u64>,
     /// Windows that committed the QUBO's window (it beat the backbone's steps).
     pub qubo_won: u64,
     /// Robots left out of a window (two predicted on one cell), summed over windows.
