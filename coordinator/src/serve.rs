@@ -140,7 +140,7 @@ fn serve(args: ServeArgs) -> Result<(), String> {
         );
         let mut coordinator = machine::Coordinator::new(time.now(), grid.clone(), distances, fleet, settings);
         let living = planner.clone();
-        let refiner = living.start_refiner(Duration::from_millis(tick_ms * cfg.commit.max(1) as u64));
+        let refiner = living.start_refiner(timing.tick * cfg.commit.max(1) as u32);
         let driver = node::Driver { publishers: qfleet_net::payload::Publishers::new(session.clone()), keys, planner, time };
         driver.run(&mut coordinator, rx, qfleet_net::process::shutdown_signal()).await;
         drop(refiner);

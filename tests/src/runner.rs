@@ -1101,8 +1101,14 @@ mod tests {
         assert_eq!((settings.max_ticks, settings.max_ticks_reason.as_str()), (77, "--max-ticks"));
         // 450 robots: the router, in 450 processes or in nine of 50.
         let hosted = RunOptions { agents_per_process: Some(50), ..RunOptions::default() };
-        assert_eq!(Settings::resolve(&hosted, &warehouse, &[]).expect("valid settings").topology, Topology::Router);
-        assert_eq!(Settings::resolve(&RunOptions::default(), &warehouse, &[]).expect("valid settings").topology, Topology::Router);
+        assert_eq!(
+            Settings::resolve(&hosted, &warehouse, &[]).expect("valid settings").topology,
+            Topology::Router
+        );
+        assert_eq!(
+            Settings::resolve(&RunOptions::default(), &warehouse, &[]).expect("valid settings").topology,
+            Topology::Router
+        );
     }
 
     fn heartbeat(tick: u64) -> TraceEvent {

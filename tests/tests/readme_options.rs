@@ -114,7 +114,7 @@ fn every_listed_option_exists_with_the_default_the_table_gives() {
         for command in &row.commands {
             let help = helps.entry(command.as_str()).or_insert_with(|| help(command, &bins));
             for flag in &row.flags {
-                let para = paragraph(&help, flag).unwrap_or_else(|| {
+                let para = paragraph(help, flag).unwrap_or_else(|| {
                     panic!("docs/cli.md lists {flag} for `{command}`, --help does not:\n{help}")
                 });
                 if let Some(at) = para.find("[default: ") {

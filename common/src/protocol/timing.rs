@@ -150,6 +150,7 @@ mod tests {
             planner: Default::default(),
             run,
             faults: Vec::new(),
+            tasks: None,
             source: "fleet.toml".into(),
         }
     }

@@ -751,7 +751,7 @@ impl Coordinator {
         }
         let since = self.planning.take().map(|(_, at)| at);
         if let Some(clock) = self.clock
-            && now > clock.start_of(job.start_tick).saturating_sub(self.settings.lead)
+            && now > clock.start_of(job.start_tick).saturating_sub(self.settings.timing.lead)
         {
             self.stats.windows_late += 1;
         }
