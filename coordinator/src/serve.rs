@@ -55,7 +55,7 @@ pub struct ServeArgs {
     #[arg(long)]
     pub seed: Option<u64>,
     /// How the windows are planned (`[run] window_planner`).
-    #[arg(long = "window-planner", alias = "planner", value_enum, default_value = "qubo")]
+    #[arg(long = "window-planner", alias = "planner", value_enum, default_value = "living")]
     pub planner: PlannerKind,
     /// Robots that must be seen before tick 0 (default: the scenario's robots starting at 0).
     #[arg(long)]

@@ -72,12 +72,13 @@ choice!(MapfSolver, "solver", { Pp => "pp", Cbs => "cbs", Lacam => "lacam", Qubo
 #[serde(rename_all = "lowercase")]
 pub enum FleetPlanner {
     /// The windowed QUBO planner, with the classical window plan as fallback.
-    #[default]
     Qubo,
     /// The classical window planner only.
     Classical,
     /// The living plan: the kept plan of the whole fleet, refined continuously by QUBO-LNS
-    /// under the fleet's rules, each window its next steps.
+    /// under the fleet's rules, each window its next steps (the default: in real fleets it
+    /// plays far closer to the lower bound than planning every window anew).
+    #[default]
     Living,
 }
 choice!(FleetPlanner, "fleet planner", { Qubo => "qubo", Classical => "classical", Living => "living" });
