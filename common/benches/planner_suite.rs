@@ -35,7 +35,7 @@ fn data(file: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join("data").join("mapf").join(file)
 }
 
-/// LaCAM3's figures from `../shared/mapf/REFERENCE.md`: (scen, N) -> (3 s SoC, vanilla SoC).
+/// LaCAM3's figures from `bench/reference/lacam3.md`: (scen, N) -> (3 s SoC, vanilla SoC).
 const REFERENCE: &[(&str, usize, u64, Option<u64>)] = &[
     ("random-32-32-10", 100, 2386, Some(3243)),
     ("random-32-32-10", 200, 4976, Some(6894)),
