@@ -345,9 +345,9 @@ impl WindowPlanner {
         if self.kind != PlannerKind::Living {
             return None;
         }
-        let memory = self.walled.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
-        let backbone = memory.context.backbone.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
-        Some(backbone.living_stats().clone())
+        let backbone = self.backbone();
+        let stats = backbone.lock().unwrap_or_else(|poisoned| poisoned.into_inner()).living_stats().clone();
+        Some(stats)
     }
 
     /// Start refining the living plan on a thread of its own (`None` unless this planner is
@@ -539,16 +539,12 @@ impl Drop for LivingRefiner {
     }
 }
 
-/// Lower the calling thread's scheduling priority (Linux: its nice value), so a refinement
-/// never takes the CPU from the threads that send heartbeats and windows.
+/// Lower the calling thread's scheduling priority by 10 (Linux keeps a nice value per thread,
+/// as `--nice` relies on), so a refinement never takes the CPU from the threads that send
+/// heartbeats and windows.
 fn lower_priority() {
-    #[cfg(target_os = "linux")]
-    {
-        // SAFETY: setpriority on the calling thread's own id; no memory is touched.
-        let done = unsafe { libc::setpriority(libc::PRIO_PROCESS, libc::gettid() as libc::id_t, 10) };
-        if done != 0 {
-            tracing::debug!("cannot lower the refiner thread's priority");
-        }
+    if rustix::process::nice(10).is_err() {
+        tracing::debug!("cannot lower the refiner thread's priority");
     }
 }
 
