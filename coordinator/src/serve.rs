@@ -153,11 +153,17 @@ fn serve(args: ServeArgs) -> Result<(), String> {
             s.living_dropped = l.dropped;
             s.living_improved_soc = l.improved_soc;
             s.qubo_improved_soc = l.qubo_improved_soc;
-            s.replans = qfleet_common::planner::REPLAN_CAUSES
-                .iter()
-                .zip(l.replans)
-                .map(|(cause, n)| (cause.to_string(), n))
-                .collect();
+            let by_cause = |counts: [u64; 5]| {
+                qfleet_common::planner::REPLAN_CAUSES
+                    .iter()
+                    .zip(counts)
+                    .map(|(cause, n)| (cause.to_string(), n))
+                    .collect()
+            };
+            s.replans = by_cause(l.replans);
+            s.living_repairs = by_cause(l.repairs);
+            s.living_repaired_robots = l.repaired_robots;
+            s.living_repair_qubo_soc = l.repair_qubo_soc;
         }
         drop(subs);
         let _ = session.close().await;

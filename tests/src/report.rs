@@ -270,7 +270,13 @@ pub struct LivingReport {
     /// Refined stretches spliced into the plan.
     pub refinements: u64,
     /// Searches for a new plan (LaCAM from the robots' states), by cause.
+    pub replans: std::collections::BTreeMap<String, u64>,
+    /// Repairs by cause (the robots whose slice no longer fit re-planned with the rest as
+    /// obstacles in time), the robots re-planned, and the sum of costs the selection QUBO
+    /// removed deciding them together.
     pub repairs: std::collections::BTreeMap<String, u64>,
+    pub repaired_robots: u64,
+    pub repair_qubo_soc: u64,
 }
 
 #[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -616,19 +622,25 @@ fn windows(coordinators: &[CoordinatorStats]) -> WindowsReport {
 fn living(coordinators: &[CoordinatorStats]) -> Option<LivingReport> {
     let kept: Vec<&CoordinatorStats> = coordinators.iter().filter(|c| c.living_soc_start.is_some()).collect();
     let first = kept.first()?;
-    let mut repairs = std::collections::BTreeMap::new();
-    for c in &kept {
-        for (cause, n) in &c.replans {
-            *repairs.entry(cause.clone()).or_insert(0) += n;
+    let by_cause = |counts: fn(&CoordinatorStats) -> &std::collections::BTreeMap<String, u64>| {
+        let mut sum = std::collections::BTreeMap::new();
+        for c in &kept {
+            for (cause, n) in counts(c) {
+                *sum.entry(cause.clone()).or_insert(0) += n;
+            }
         }
-    }
+        sum
+    };
     Some(LivingReport {
         soc_start: first.living_soc_start,
         soc_end: kept.last().and_then(|c| c.living_soc_end),
         improved_soc: kept.iter().map(|c| c.living_improved_soc).sum(),
         qubo_improved_soc: kept.iter().map(|c| c.qubo_improved_soc).sum(),
         refinements: kept.iter().map(|c| c.living_adopted).sum(),
-        repairs,
+        replans: by_cause(|c| &c.replans),
+        repairs: by_cause(|c| &c.living_repairs),
+        repaired_robots: kept.iter().map(|c| c.living_repaired_robots).sum(),
+        repair_qubo_soc: kept.iter().map(|c| c.living_repair_qubo_soc).sum(),
     })
 }
 
@@ -721,18 +733,24 @@ impl Report {
         }
         if let Some(l) = &self.windows.living {
             let soc = |v: Option<u64>| v.map_or_else(|| "-".to_string(), |v| v.to_string());
-            let repairs: Vec<String> =
-                l.repairs.iter().filter(|(_, n)| **n > 0).map(|(c, n)| format!("{c} {n}")).collect();
+            let by_cause = |counts: &std::collections::BTreeMap<String, u64>| -> String {
+                let parts: Vec<String> =
+                    counts.iter().filter(|(_, n)| **n > 0).map(|(c, n)| format!("{c} {n}")).collect();
+                if parts.is_empty() { "none".to_string() } else { parts.join(", ") }
+            };
             rows.push((
                 "living plan",
                 format!(
-                    "SoC {} at start, {} at end; {} refinements removed {} (QUBO {}); re-plans: {}",
+                    "SoC {} at start, {} at end; {} refinements removed {} (QUBO {}); re-plans: {}; repairs: {} ({} robots, joint QUBO removed {})",
                     soc(l.soc_start),
                     soc(l.soc_end),
                     l.refinements,
                     l.improved_soc,
                     l.qubo_improved_soc,
-                    if repairs.is_empty() { "none".to_string() } else { repairs.join(", ") }
+                    by_cause(&l.replans),
+                    by_cause(&l.repairs),
+                    l.repaired_robots,
+                    l.repair_qubo_soc
                 ),
             ));
         }

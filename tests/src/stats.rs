@@ -36,6 +36,10 @@ pub struct CoordinatorStats {
     pub qubo_improved_soc: u64,
     pub living_adopted: u64,
     pub replans: BTreeMap<String, u64>,
+    /// Repairs by cause, the robots they re-planned, and what the joint QUBO removed.
+    pub living_repairs: BTreeMap<String, u64>,
+    pub living_repaired_robots: u64,
+    pub living_repair_qubo_soc: u64,
 }
 
 /// What one agent process reports.
@@ -104,6 +108,9 @@ impl CoordinatorStats {
             qubo_improved_soc: s.qubo_improved_soc,
             living_adopted: s.living_adopted,
             replans: s.replans,
+            living_repairs: s.living_repairs,
+            living_repaired_robots: s.living_repaired_robots,
+            living_repair_qubo_soc: s.living_repair_qubo_soc,
         }
     }
 }

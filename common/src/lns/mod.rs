@@ -146,6 +146,11 @@ pub struct LnsConfig {
     pub batch: usize,
     /// The rules every refined plan keeps.
     pub rules: Rules,
+    /// Robots re-optimised first, jointly: the first iterations free these robots (in groups
+    /// of the largest group size, in the order given) instead of a neighbourhood rule's pick,
+    /// so a repair's prioritised paths are decided again by one selection QUBO. Empty: the
+    /// rules pick every neighbourhood.
+    pub focus: Vec<usize>,
 }
 
 impl Default for LnsConfig {
@@ -164,6 +169,7 @@ impl Default for LnsConfig {
             max_iterations: None,
             batch: 1,
             rules: Rules::Standard,
+            focus: Vec::new(),
         }
     }
 }
@@ -519,6 +525,7 @@ pub fn refine(
     };
     let mut size_choice = Adaptive::new(sizes.len());
     let mut tabu = HashSet::new();
+    let mut focus = focus_groups(&cfg.focus, n, sizes.iter().copied().max().unwrap_or(8)).into_iter();
     let batch = cfg.batch.max(1);
     // one copy of the state per neighbourhood of a round, kept equal between rounds
     let mut workers: Vec<State> = (1..batch).map(|_| state.clone()).collect();
@@ -547,8 +554,9 @@ pub fn refine(
                     dist: &state.dist,
                     junctions: &junctions,
                 };
-                let group =
-                    neighbourhood::select(RULES[rule], &ctx, sizes[size_arm].max(1), &mut tabu, &mut rng);
+                let group = focus.next().unwrap_or_else(|| {
+                    neighbourhood::select(RULES[rule], &ctx, sizes[size_arm].max(1), &mut tabu, &mut rng)
+                });
                 Job { rule, size_arm, group, seed: rand::Rng::random(&mut rng) }
             })
             .collect();
@@ -628,6 +636,14 @@ pub fn refine(
         ms(rounds_done.elapsed())
     );
     (out, stats)
+}
+
+/// The neighbourhoods of `focus` (robots below `n`, each once, in the order given) in groups of
+/// at most `size`.
+fn focus_groups(focus: &[usize], n: usize, size: usize) -> Vec<Vec<usize>> {
+    let mut seen = HashSet::new();
+    let robots: Vec<usize> = focus.iter().copied().filter(|&r| r < n && seen.insert(r)).collect();
+    robots.chunks(size.max(1)).map(<[usize]>::to_vec).collect()
 }
 
 /// Candidates, selection QUBO, solve: the group's new paths in group order (never worse than
@@ -783,6 +799,36 @@ mod tests {
         assert!(report.feasible, "{}: {}", refiner.name(), report.summary(3));
         let soc = report.metrics.map_or(u64::MAX, |m| m.soc);
         (paths, stats, soc)
+    }
+
+    #[test]
+    fn a_focus_frees_exactly_its_robots_first() {
+        let (grid, starts, goals, first) = instance(60, 11);
+        let distances = DistanceCache::new();
+        let inst =
+            Instance { grid: &grid, distances: &distances, starts: &starts, goals: &goals, start_times: &[] };
+        // the robots whose paths are longest: the ones with the most to gain
+        let mut focus: Vec<usize> = (0..starts.len()).collect();
+        focus.sort_by_key(|&r| std::cmp::Reverse(path_cost(&first[r], goals[r])));
+        focus.truncate(6);
+        let cfg =
+            LnsConfig { seed: 11, max_iterations: Some(1), focus: focus.clone(), ..LnsConfig::default() };
+        let far = Instant::now() + std::time::Duration::from_secs(3600);
+        let (paths, stats) = refine(&inst, &first, &cfg, far);
+        assert_eq!(stats.iterations, 1);
+        let report = checker::check(&grid, &starts, &goals, &paths);
+        assert!(report.feasible, "{}", report.summary(3));
+        assert!(stats.soc_final <= stats.soc_first);
+        for r in (0..starts.len()).filter(|r| !focus.contains(r)) {
+            assert_eq!(
+                path_cost(&paths[r], goals[r]),
+                path_cost(&first[r], goals[r]),
+                "robot {r} outside the focus kept its path"
+            );
+            let cost = path_cost(&first[r], goals[r]) as usize;
+            assert_eq!(paths[r][..=cost], first[r][..=cost], "robot {r} outside the focus kept its path");
+        }
+        assert_eq!(focus_groups(&[3, 1, 3, 99, 2, 0], 10, 2), vec![vec![3, 1], vec![2, 0]]);
     }
 
     #[test]

@@ -36,7 +36,7 @@ use crate::distance::{DistanceCache, DistanceTable, UNREACHABLE};
 use crate::grid::{Grid, Pos};
 use crate::lns::astar::{Query as SippQuery, Searcher};
 use crate::lns::table::PathTable;
-use crate::lns::{Instance, LnsConfig, refine};
+use crate::lns::{Instance, LnsConfig, Rules, refine};
 use rand::SeedableRng;
 use rand_xoshiro::Xoshiro256PlusPlus;
 use std::sync::Arc;
@@ -162,6 +162,9 @@ pub struct LivingStats {
     /// Repairs of the kept plan by cause (see [`REPLAN_CAUSES`]), and the robots re-planned.
     pub repairs: [u64; 5],
     pub repaired_robots: u64,
+    /// Sum of costs the selection QUBO removed from repairs' prioritised paths, deciding the
+    /// re-planned robots together.
+    pub repair_qubo_soc: u64,
 }
 
 /// A stretch of the kept plan handed to the refiner: the plan carried out in its order from
@@ -811,6 +814,8 @@ impl Backbone {
         crate::classical::pad_paths(&mut timed);
         let starts: Vec<Pos> = req.robots.iter().map(|r| r.pos).collect();
         let goals: Vec<Pos> = req.robots.iter().map(|r| r.goal).collect();
+        let inst = Instance { grid, distances, starts: &starts, goals: &goals, start_times: &[] };
+        let (timed, qubo_gain) = jointly_repaired(&inst, timed, &off, req.window_index, limit);
         let report = check_feasibility(grid, &starts, &goals, &timed);
         if !report.feasible || !crate::checker::following(&timed).is_empty() {
             tracing::warn!("window {}: repaired plan rejected: {}", req.window_index, report.summary(3));
@@ -822,6 +827,7 @@ impl Backbone {
             statics: req.static_obstacles.to_vec(),
             plan: OrderedPlan::new(timed),
         }));
+        self.living.repair_qubo_soc += qubo_gain;
         Some(off.len())
     }
 
@@ -851,6 +857,41 @@ impl Backbone {
         Some(w)
     }
 }
+
+/// The re-planned robots `off` of a repaired plan `timed` decided again together: their
+/// prioritised paths (each planned with the earlier ones fixed) are the selection QUBO's
+/// starting choice, beside other priority orders and each one's shortest path, with every
+/// other robot an obstacle in time. Returns the plan (never costlier, under the fleet's rules)
+/// and the sum of costs the QUBO removed.
+fn jointly_repaired(
+    inst: &Instance,
+    timed: Vec<Vec<Pos>>,
+    off: &[usize],
+    window_index: u64,
+    deadline: Instant,
+) -> (Vec<Vec<Pos>>, u64) {
+    if off.len() < 2 {
+        return (timed, 0);
+    }
+    let cfg = LnsConfig {
+        seed: window_index ^ 0x7265_7061_6972,
+        rules: Rules::NoFollowing,
+        pp_orders: 2,
+        shortest_candidates: true,
+        focus: off.to_vec(),
+        max_iterations: Some(off.len().div_ceil(JOINT_REPAIR_GROUP)),
+        group_sizes: vec![JOINT_REPAIR_GROUP],
+        ..LnsConfig::default()
+    };
+    let (paths, stats) = refine(inst, &timed, &cfg, deadline);
+    if stats.soc_final >= stats.soc_first {
+        return (timed, 0);
+    }
+    (paths, stats.qubo_improved_soc)
+}
+
+/// Robots of a repair decided by one selection QUBO (a repair of more is decided in groups).
+const JOINT_REPAIR_GROUP: usize = 16;
 
 /// Attempts of a repair, each re-planning the robots that found no path on the previous one
 /// together with those of the rest in their way.

@@ -128,13 +128,15 @@ mod tests {
     use crate::planner::{PlannerConfig, WindowRequest, WindowRobot};
 
     /// `robots` random robots on an open 10x10 map, windows of the default length planned from the
-    /// kept plan with a refinement step before each; `displace` moves robot 0 to a free cell
-    /// far from it after that window (it was pushed, or comes back from fallback elsewhere).
+    /// kept plan with a refinement step before each; `displace` moves the first `displaced`
+    /// robots to free cells far from them after that window (they were pushed, or come back
+    /// from fallback elsewhere).
     /// Every window's steps are collision-free with no robot following another; returns the
     /// living plan's statistics, the refinements taken and whether every robot arrived.
     fn run_windows(
         robots: usize,
         displace: Option<u64>,
+        displaced: usize,
         repair: bool,
     ) -> (crate::planner::LivingStats, u64, bool) {
         use rand::SeedableRng;
@@ -181,13 +183,15 @@ mod tests {
                 r.pos = path[cfg.commit];
             }
             if displace == Some(window) {
-                let taken: Vec<Pos> = robots.iter().flat_map(|r| [r.pos, r.goal]).collect();
-                let here = robots[0].pos;
-                let far = (0..100)
-                    .map(|c| grid.pos(c))
-                    .filter(|p| !taken.contains(p))
-                    .max_by_key(|p| p.manhattan(here));
-                robots[0].pos = far.unwrap_or(here);
+                for moved in 0..displaced {
+                    let taken: Vec<Pos> = robots.iter().flat_map(|r| [r.pos, r.goal]).collect();
+                    let here = robots[moved].pos;
+                    let far = (0..100)
+                        .map(|c| grid.pos(c))
+                        .filter(|p| !taken.contains(p))
+                        .max_by_key(|p| p.manhattan(here));
+                    robots[moved].pos = far.unwrap_or(here);
+                }
             }
         }
         let stats = backbone.lock().map(|b| b.living_stats().clone()).unwrap_or_default();
@@ -198,7 +202,7 @@ mod tests {
     /// refinement steps between windows take cost off the kept plan, and every robot arrives.
     #[test]
     fn refinement_between_windows_lowers_the_kept_plan_and_everyone_arrives() {
-        let (stats, adopted, home) = run_windows(30, None, false);
+        let (stats, adopted, home) = run_windows(30, None, 0, false);
         assert!(home, "not home: {stats:?}");
         assert_eq!(stats.adopted, adopted);
         assert!(adopted > 0, "no refinement was taken: {stats:?}");
@@ -212,13 +216,27 @@ mod tests {
     /// searches again.
     #[test]
     fn a_robot_off_its_path_is_repaired_not_replanned() {
-        let (stats, _, home) = run_windows(15, Some(2), true);
+        let (stats, _, home) = run_windows(15, Some(2), 1, true);
         assert!(home, "not home: {stats:?}");
         assert_eq!(stats.repairs[2], 1, "{stats:?}");
         assert_eq!(stats.repaired_robots, 1, "{stats:?}");
         assert_eq!(stats.replans, [1, 0, 0, 0, 0], "{stats:?}");
-        let (stats, _, home) = run_windows(15, Some(2), false);
+        let (stats, _, home) = run_windows(15, Some(2), 1, false);
         assert!(home, "not home: {stats:?}");
         assert_eq!((stats.repairs, stats.replans[2]), ([0; 5], 1), "{stats:?}");
+    }
+
+    /// Several robots found off their paths at once are repaired together (their prioritised
+    /// paths decided again by one selection QUBO) and the windows stay safe.
+    #[test]
+    fn robots_off_their_paths_are_repaired_together() {
+        let (stats, _, home) = run_windows(20, Some(3), 5, true);
+        assert!(home, "not home: {stats:?}");
+        assert_eq!(stats.replans, [1, 0, 0, 0, 0], "no new LaCAM search: {stats:?}");
+        assert!(stats.repairs[2] >= 1 && stats.repaired_robots >= 5, "{stats:?}");
+        assert!(
+            stats.repair_qubo_soc > 0,
+            "the joint QUBO took nothing off the prioritised repair: {stats:?}"
+        );
     }
 }

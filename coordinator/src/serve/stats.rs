@@ -37,6 +37,12 @@ pub struct Stats {
     pub living_improved_soc: u64,
     pub qubo_improved_soc: u64,
     pub replans: BTreeMap<String, u64>,
+    /// Repairs of the living plan by cause (robots re-planned with the rest as obstacles in
+    /// time instead of a new search), the robots they re-planned, and the sum of costs the
+    /// selection QUBO removed deciding those robots together.
+    pub living_repairs: BTreeMap<String, u64>,
+    pub living_repaired_robots: u64,
+    pub living_repair_qubo_soc: u64,
     /// Windows that committed the QUBO's window (it beat the backbone's steps).
     pub qubo_won: u64,
     /// Robots left out of a window (two predicted on one cell), summed over windows.
