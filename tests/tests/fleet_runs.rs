@@ -7,9 +7,9 @@
 use qfleet_common::checker::ViolationKind;
 use qfleet_common::scenario::run::{FaultAction, FaultSection};
 use qfleet_common::wire::Mode;
-use qfleet_tests::process::Binaries;
-use qfleet_tests::runner::{self, Ended, RunOptions, RunOutcome, Source};
-use qfleet_tests::trace::TraceEvent;
+use qfleet_harness::process::Binaries;
+use qfleet_harness::runner::{self, Ended, RunOptions, RunOutcome, Source};
+use qfleet_harness::trace::TraceEvent;
 use std::path::PathBuf;
 
 fn workspace() -> PathBuf {

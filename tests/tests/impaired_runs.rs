@@ -4,8 +4,8 @@
 
 use qfleet_common::grid::Pos;
 use qfleet_common::scenario::run::{FaultAction, FaultSection};
-use qfleet_tests::process::Binaries;
-use qfleet_tests::runner::{self, Ended, RunOptions, Source};
+use qfleet_harness::process::Binaries;
+use qfleet_harness::runner::{self, Ended, RunOptions, Source};
 use std::collections::HashMap;
 use std::path::PathBuf;
 

@@ -3,8 +3,8 @@
 //! the outcome (arrivals, the executed trajectories from every robot's own file, conflicts).
 
 use qfleet_common::scenario::run::{FaultAction, FaultSection};
-use qfleet_tests::process::Binaries;
-use qfleet_tests::runner::{self, RunOptions, RunOutcome, Source};
+use qfleet_harness::process::Binaries;
+use qfleet_harness::runner::{self, RunOptions, RunOutcome, Source};
 use std::path::PathBuf;
 
 fn workspace() -> PathBuf {

@@ -4,8 +4,8 @@
 //! under target/ from examples/python/requirements.txt; when none can import zenoh the test
 //! fails, saying how to install it, so that CI never passes it by skipping it.
 
+use qfleet_harness::process::{Binaries, ChildGuard, free_port};
 use qfleet_net::{Role, ZenohArgs};
-use qfleet_tests::process::{Binaries, ChildGuard, free_port};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};

@@ -5,9 +5,9 @@
 use qfleet_common::scenario::Topology;
 use qfleet_common::scenario::run::{FaultAction, FaultSection};
 use qfleet_common::wire::Mode;
-use qfleet_tests::process::Binaries;
-use qfleet_tests::runner::{self, RunOptions, Source};
-use qfleet_tests::trace::{TraceEvent, TraceLine};
+use qfleet_harness::process::Binaries;
+use qfleet_harness::runner::{self, RunOptions, Source};
+use qfleet_harness::trace::{TraceEvent, TraceLine};
 use std::collections::BTreeSet;
 use std::path::PathBuf;
 

@@ -4,8 +4,8 @@
 //! not there, and the stranger must neither link to any member nor read any fleet message.
 
 use qfleet_common::scenario::run::{FaultAction, FaultSection};
-use qfleet_tests::process::Binaries;
-use qfleet_tests::runner::{self, RunOptions, Source};
+use qfleet_harness::process::Binaries;
+use qfleet_harness::runner::{self, RunOptions, Source};
 use std::path::PathBuf;
 
 #[test]

@@ -8,7 +8,7 @@
 //! `qfleet-scenario simulate --first SEED --seeds 1` (`QFLEET_SIM_TRACE=1` prints the map and
 //! every input and output).
 
-use qfleet_tests::sim;
+use qfleet_sim as sim;
 
 /// Seeds that once failed and were fixed: each a regression test.
 const FIXED: [u64; 48] = [

@@ -9,9 +9,9 @@ use qfleet_common::protocol::FleetTiming;
 use qfleet_common::scenario::Topology;
 use qfleet_common::scenario::run::{FaultAction, FaultSection};
 use qfleet_common::wire::Mode;
-use qfleet_tests::process::Binaries;
-use qfleet_tests::runner::{self, RunOptions, RunOutcome, Source};
-use qfleet_tests::trace::TraceEvent;
+use qfleet_harness::process::Binaries;
+use qfleet_harness::runner::{self, RunOptions, RunOutcome, Source};
+use qfleet_harness::trace::TraceEvent;
 use std::path::PathBuf;
 use std::time::Duration;
 

@@ -115,7 +115,7 @@ choice!(PenaltyPreset, "penalty set", { Qfleet => "qfleet", Paper => "paper" });
 #[serde(try_from = "String", into = "String")]
 pub enum Topology {
     /// The runner picks by the size of the fleet: the mesh for a few processes, its router
-    /// beyond (see `qfleet_tests::topology::choose`).
+    /// beyond (see `qfleet_harness::topology::choose`).
     #[default]
     Auto,
     /// Every process a Zenoh peer, linked to every other by gossip (a full mesh).

@@ -1,14 +1,14 @@
-//! The qfleet scenario runner: spawns real coordinator and agent processes, injects faults,
-//! records the trace and measures the run.
+//! The qfleet process harness: spawns real coordinator and agent processes, injects faults,
+//! records the trace and measures the run; the `qfleet-scenario` binary is its front end.
 //!
 //! [`runner`] drives one run from [`process`] (children and their guards), [`faults`] (the
 //! schedule), [`recorder`] (the Zenoh trace subscription) and [`trace`] (JSONL and executed
 //! trajectories); [`report`] and [`stats`] turn it into numbers, [`study`] into tables and
 //! plots (each seed's robots from [`instances`], medians and quartiles from [`summary`]),
-//! and [`progress`] shows it live. [`sim`] is the deterministic simulation of the protocol's
-//! state machines, without processes or Zenoh. [`stranger`] is the `forge` fault's
-//! uncredentialed session. [`topology`] is the run's network: a mesh of peers, or a router
-//! every process joins as a client.
+//! and [`progress`] shows it live. [`stranger`] is the `forge` fault's uncredentialed session.
+//! [`topology`] is the run's network: a mesh of peers, or a router every process joins as a
+//! client. The deterministic simulation of the protocol's state machines, without processes
+//! or Zenoh, is the `qfleet-sim` crate.
 
 pub mod faults;
 pub mod instances;
@@ -17,7 +17,6 @@ pub mod progress;
 pub mod recorder;
 pub mod report;
 pub mod runner;
-pub mod sim;
 pub mod stats;
 pub mod stranger;
 pub mod study;

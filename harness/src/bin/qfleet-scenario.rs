@@ -7,8 +7,8 @@ use qfleet_common::render::{RunDrawing, save_run};
 use qfleet_common::scenario::run::{FAULT_ACTIONS, FaultSection};
 use qfleet_common::scenario::{FleetPlanner, ScenarioArgs, Topology};
 use qfleet_common::wire::Mode;
-use qfleet_tests::runner::{self, INTERRUPTED, RunOptions};
-use qfleet_tests::study::{self, StudyOptions};
+use qfleet_harness::runner::{self, INTERRUPTED, RunOptions};
+use qfleet_harness::study::{self, StudyOptions};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::atomic::Ordering;
@@ -189,8 +189,8 @@ struct RunArgs {
          peers linked by gossip), router (Zenoh clients of a router this runner keeps up; scales \
          to large fleets) or routers:K (K routers linked to each other, a router per host, the \
          agent processes spread over them and the coordinator on the first)",
-        qfleet_tests::topology::MESH_MAX_AGENT_PROCESSES,
-        qfleet_tests::topology::MESH_MAX_ROBOTS
+        qfleet_harness::topology::MESH_MAX_AGENT_PROCESSES,
+        qfleet_harness::topology::MESH_MAX_ROBOTS
     ))]
     topology: Option<Topology>,
     /// With --topology router or routers:K: run this `zenohd` as each router instead of the
@@ -349,7 +349,7 @@ fn draw_run(path: &Path, outcome: &runner::RunOutcome, faults: &str) -> Result<(
 }
 
 fn study_cmd(args: StudyArgs) -> Result<ExitCode, String> {
-    let modes = qfleet_tests::faults::parse_modes(&args.modes).map_err(|e| format!("--modes: {e}"))?;
+    let modes = qfleet_harness::faults::parse_modes(&args.modes).map_err(|e| format!("--modes: {e}"))?;
     let opts = StudyOptions {
         scenarios: args.scenarios,
         modes,
@@ -401,7 +401,7 @@ fn parse_robot_ids(text: &str) -> Result<Vec<u32>, String> {
 /// Simulate seeds on a few threads; every failing seed is printed with its violations, and the
 /// last line is the JSON summary.
 fn simulate_cmd(args: SimulateArgs) -> Result<ExitCode, String> {
-    use qfleet_tests::sim;
+    use qfleet_sim as sim;
     if let Some(map) = args.map {
         if let (Some(kill), Some(restart)) = (args.kill_coordinator_at, args.restart_coordinator_at)
             && restart <= kill

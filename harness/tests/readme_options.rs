@@ -3,7 +3,7 @@
 //! the one the table gives, and the window planner's defaults are `PlannerConfig::default()`'s.
 
 use qfleet_common::planner::PlannerConfig;
-use qfleet_tests::process::Binaries;
+use qfleet_harness::process::Binaries;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;

@@ -187,10 +187,10 @@ impl Settings {
 }
 
 /// The tick cap of a run that names none, and why: the simulator's settle bound on this map
-/// ([`crate::sim::settle_ticks_for`]) after the last scripted fault and the last robot's
+/// ([`qfleet_sim::settle_ticks_for`]) after the last scripted fault and the last robot's
 /// appearance, so that a big map gets the ticks its routes need and a stuck fleet still ends.
 pub fn instance_max_ticks(scenario: &Scenario, faults: &[FaultSection]) -> (u64, String) {
-    let settle = crate::sim::settle_ticks_for(&scenario.grid, &scenario.robots);
+    let settle = qfleet_sim::settle_ticks_for(&scenario.grid, &scenario.robots);
     let last_fault = faults.iter().map(|f| f.tick).max().unwrap_or(0);
     let last_start = scenario.robots.iter().map(|r| r.start_time).max().unwrap_or(0);
     let after = last_fault.max(last_start);
@@ -1087,15 +1087,15 @@ mod tests {
     #[test]
     fn the_tick_cap_follows_the_instance_unless_one_is_given() {
         let small = movingai("random-32-32-10.map", "random-32-32-10-random-1.scen", 10);
-        assert_eq!(instance_max_ticks(&small, &[]).0, crate::sim::SETTLE_TICKS);
+        assert_eq!(instance_max_ticks(&small, &[]).0, qfleet_sim::SETTLE_TICKS);
         let kill = FaultSection { action: FaultAction::KillCoordinator, tick: 30 };
         let (cap, why) = instance_max_ticks(&small, std::slice::from_ref(&kill));
-        assert_eq!(cap, crate::sim::SETTLE_TICKS + 30);
+        assert_eq!(cap, qfleet_sim::SETTLE_TICKS + 30);
         assert!(why.contains("after tick 30"), "{why}");
         let warehouse = movingai("warehouse-10-20-10-2-1.map", "warehouse-10-20-10-2-1-even-1.scen", 450);
         let (cap, _) = instance_max_ticks(&warehouse, &[]);
-        assert!(cap > crate::sim::SETTLE_TICKS, "the warehouse's long routes get more ticks: {cap}");
-        assert_eq!(cap, crate::sim::settle_ticks_for(&warehouse.grid, &warehouse.robots));
+        assert!(cap > qfleet_sim::SETTLE_TICKS, "the warehouse's long routes get more ticks: {cap}");
+        assert_eq!(cap, qfleet_sim::settle_ticks_for(&warehouse.grid, &warehouse.robots));
         let given = RunOptions { max_ticks: Some(77), ..RunOptions::default() };
         let settings = Settings::resolve(&given, &warehouse, &[]).expect("valid settings");
         assert_eq!((settings.max_ticks, settings.max_ticks_reason.as_str()), (77, "--max-ticks"));

@@ -4,8 +4,8 @@
 use qfleet_common::checker;
 use qfleet_common::scenario::Scenario;
 use qfleet_common::solution::Solution;
-use qfleet_tests::process::Binaries;
-use qfleet_tests::trace::read_trace;
+use qfleet_harness::process::Binaries;
+use qfleet_harness::trace::read_trace;
 use std::path::PathBuf;
 use std::process::Command;
 
@@ -87,8 +87,8 @@ fn a_scenario_file_with_a_kill_fault_runs_end_to_end() {
         (Some(150), Some("--max-ticks"))
     );
     assert!(stdout.contains("tick cap") && stdout.contains("topology"), "{stdout}");
-    assert_eq!(json["fleet_nice"], qfleet_tests::runner::DEFAULT_FLEET_NICE);
-    assert_eq!(json["coordinator_nice"], qfleet_tests::runner::DEFAULT_COORDINATOR_NICE);
+    assert_eq!(json["fleet_nice"], qfleet_harness::runner::DEFAULT_FLEET_NICE);
+    assert_eq!(json["coordinator_nice"], qfleet_harness::runner::DEFAULT_COORDINATOR_NICE);
     assert_eq!(json["fallback"]["agents_switched"], 4);
     assert!(json["fallback"]["detection_ms_max"].as_f64().is_some());
     for key in ["centralized", "fallback"] {
@@ -115,12 +115,12 @@ fn a_scenario_file_with_a_kill_fault_runs_end_to_end() {
 
     // The trace has the fault and states from every robot.
     let lines = read_trace(&trace).unwrap();
-    assert!(lines.iter().any(|l| matches!(&l.event, qfleet_tests::trace::TraceEvent::Fault { action, tick: 4, .. } if action == "kill-coordinator")));
+    assert!(lines.iter().any(|l| matches!(&l.event, qfleet_harness::trace::TraceEvent::Fault { action, tick: 4, .. } if action == "kill-coordinator")));
     for r in &sc.robots {
         assert!(
             lines
                 .iter()
-                .any(|l| matches!(&l.event, qfleet_tests::trace::TraceEvent::State(s) if s.robot == r.id))
+                .any(|l| matches!(&l.event, qfleet_harness::trace::TraceEvent::State(s) if s.robot == r.id))
         );
     }
 }
