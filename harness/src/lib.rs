@@ -1,5 +1,6 @@
 //! The qfleet process harness: spawns real coordinator and agent processes, injects faults,
-//! records the trace and measures the run; the `qfleet-scenario` binary is its front end.
+//! records the trace and measures the run. The `qfleet-scenario` binary is a thin main over
+//! [`cli`].
 //!
 //! [`runner`] drives one run from [`process`] (children and their guards), [`faults`] (the
 //! schedule), [`recorder`] (the Zenoh trace subscription) and [`trace`] (JSONL and executed
@@ -10,6 +11,7 @@
 //! client. The deterministic simulation of the protocol's state machines, without processes
 //! or Zenoh, is the `qfleet-sim` crate.
 
+pub mod cli;
 pub mod faults;
 pub mod instances;
 pub mod process;
