@@ -17,40 +17,6 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
-/// Which planner plans the scenario.
-///
-/// To add a solver: add a variant here, its flags as a struct
-/// flattened into [`PlanArgs`] (`#[command(flatten)] pub qubo: crate::plan_qubo::QuboArgs`),
-/// and a match arm in [`solve`] returning a [`SolverOutcome`].
-#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
-pub enum SolverKind {
-    /// Prioritised planning with space-time A* (fast, incomplete).
-    Pp,
-    /// Conflict-based search (optimal sum of costs, small instances).
-    Cbs,
-    /// LaCAM: complete search over configurations with PIBT (first solution; refinement only
-    /// with --refine).
-    Lacam,
-    /// LaCAM's first solution refined by large-neighbourhood search whose groups are re-planned
-    /// as path-selection QUBOs, until --time-limit-ms (default 3000; --refine changes the
-    /// re-planner, --annealer qaoa uses simulated QAOA for tiny QUBOs).
-    Qubo,
-    /// The receding-horizon windowed QUBO planner (flags --window, --commit, --export-qubo, ...).
-    Window,
-}
-
-impl SolverKind {
-    fn name(self) -> &'static str {
-        match self {
-            SolverKind::Pp => "pp",
-            SolverKind::Cbs => "cbs",
-            SolverKind::Lacam => "lacam",
-            SolverKind::Qubo => "qubo",
-            SolverKind::Window => "window",
-        }
-    }
-}
-
 /// Robot order of prioritised planning.
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
 pub enum OrderKind {
@@ -96,7 +62,7 @@ pub struct PlanArgs {
     pub source: ScenarioSource,
     /// Planner to use (default: the scenario's [planner] solver, else pp).
     #[arg(long, value_enum)]
-    pub solver: Option<SolverKind>,
+    pub solver: Option<MapfSolver>,
     /// Robot order for --solver pp (default: input).
     #[arg(long, value_enum)]
     pub order: Option<OrderKind>,
@@ -155,13 +121,8 @@ pub fn run(args: PlanArgs) -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    let solver = match resolve_solver(&args, &scenario) {
-        Ok(s) => s,
-        Err(message) => {
-            eprintln!("error: {message}");
-            return ExitCode::from(2);
-        }
-    };
+    // `--solver`, else the scenario's `[planner] solver`, else pp.
+    let solver = args.solver.or(scenario.planner.solver).unwrap_or_default();
     if let Some(message) = inapplicable_flag(solver, &args) {
         eprintln!("error: {message}");
         return ExitCode::from(2);
@@ -175,7 +136,7 @@ pub fn run(args: PlanArgs) -> ExitCode {
         }
     };
     let seed = cfg.seed;
-    let qubo_cfg = (solver == SolverKind::Window).then_some(&cfg);
+    let qubo_cfg = (solver == MapfSolver::Window).then_some(&cfg);
     let started = Instant::now();
     let outcome = match qubo_cfg {
         Some(cfg) => crate::plan_qubo::solve(&args.qubo, cfg, &scenario),
@@ -185,49 +146,35 @@ pub fn run(args: PlanArgs) -> ExitCode {
     finish(&args, &scenario, solver, seed, outcome, planning_ms)
 }
 
-/// `--solver`, else the scenario's `[planner] solver`, else pp.
-fn resolve_solver(args: &PlanArgs, scenario: &Scenario) -> Result<SolverKind, String> {
-    if let Some(s) = args.solver {
-        return Ok(s);
-    }
-    Ok(match scenario.planner.solver {
-        None | Some(MapfSolver::Pp) => SolverKind::Pp,
-        Some(MapfSolver::Cbs) => SolverKind::Cbs,
-        Some(MapfSolver::Qubo) => SolverKind::Qubo,
-        Some(MapfSolver::Lacam) => SolverKind::Lacam,
-        Some(MapfSolver::Window) => SolverKind::Window,
-    })
-}
-
 /// A flag given that the chosen solver would ignore: an error, so a script never believes a
 /// setting took effect when it did not.
-fn inapplicable_flag(solver: SolverKind, args: &PlanArgs) -> Option<String> {
+fn inapplicable_flag(solver: MapfSolver, args: &PlanArgs) -> Option<String> {
     let q = &args.qubo;
     let refines_by_qubo = match solver {
-        SolverKind::Qubo => args.refine.is_none_or(|r| r == RefineKind::Qubo),
-        SolverKind::Lacam => args.refine == Some(RefineKind::Qubo),
+        MapfSolver::Qubo => args.refine.is_none_or(|r| r == RefineKind::Qubo),
+        MapfSolver::Lacam => args.refine == Some(RefineKind::Qubo),
         _ => false,
     };
-    let window = solver == SolverKind::Window;
+    let window = solver == MapfSolver::Window;
     let given = [
-        ("--order", args.order.is_some(), solver == SolverKind::Pp, "pp"),
+        ("--order", args.order.is_some(), solver == MapfSolver::Pp, "pp"),
         (
             "--time-limit-ms",
             args.time_limit_ms.is_some(),
-            solver != SolverKind::Pp,
+            solver != MapfSolver::Pp,
             "cbs, lacam, qubo and window",
         ),
         (
             "--refine",
             args.refine.is_some(),
-            matches!(solver, SolverKind::Lacam | SolverKind::Qubo),
+            matches!(solver, MapfSolver::Lacam | MapfSolver::Qubo),
             "lacam and qubo",
         ),
         ("--lns-encoding", args.lns_encoding.is_some(), refines_by_qubo, "qubo refinement"),
         (
             "--rules",
             args.rules.is_some(),
-            matches!(solver, SolverKind::Lacam | SolverKind::Qubo),
+            matches!(solver, MapfSolver::Lacam | MapfSolver::Qubo),
             "lacam and qubo",
         ),
         ("--annealer", q.annealer.is_some(), window || refines_by_qubo, "window, and qubo refinement"),
@@ -248,14 +195,14 @@ fn inapplicable_flag(solver: SolverKind, args: &PlanArgs) -> Option<String> {
 }
 
 /// Run the chosen planner on the scenario.
-fn solve(solver: SolverKind, args: &PlanArgs, cfg: &PlannerConfig, scenario: &Scenario) -> SolverOutcome {
+fn solve(solver: MapfSolver, args: &PlanArgs, cfg: &PlannerConfig, scenario: &Scenario) -> SolverOutcome {
     let distances = DistanceCache::new();
     let (starts, goals) = (scenario.starts(), scenario.goals());
     let start_times: Vec<u32> =
         scenario.robots.iter().map(|r| u32::try_from(r.start_time).unwrap_or(u32::MAX)).collect();
     let grid = &scenario.grid;
     match solver {
-        SolverKind::Pp => {
+        MapfSolver::Pp => {
             let order = match args.order.unwrap_or(OrderKind::Input) {
                 OrderKind::Input => PriorityOrder::Input,
                 OrderKind::Longest => PriorityOrder::LongestFirst,
@@ -280,9 +227,9 @@ fn solve(solver: SolverKind, args: &PlanArgs, cfg: &PlannerConfig, scenario: &Sc
                 extra,
             }
         }
-        SolverKind::Lacam | SolverKind::Qubo => crate::plan_qubo::solve_anytime(solver, args, cfg, scenario),
-        SolverKind::Window => unreachable_qubo(),
-        SolverKind::Cbs => {
+        MapfSolver::Lacam | MapfSolver::Qubo => crate::plan_qubo::solve_anytime(solver, args, cfg, scenario),
+        MapfSolver::Window => unreachable_qubo(),
+        MapfSolver::Cbs => {
             let limit = cfg.time_budget.unwrap_or(Duration::from_secs(60));
             let limits = CbsLimits { time_limit: Some(limit), ..CbsLimits::default() };
             let result =
@@ -336,7 +283,7 @@ fn cbs_outcome(result: CbsResult, scenario: &Scenario) -> SolverOutcome {
 fn finish(
     args: &PlanArgs,
     scenario: &Scenario,
-    solver: SolverKind,
+    solver: MapfSolver,
     seed: u64,
     outcome: SolverOutcome,
     planning_ms: f64,

@@ -3,7 +3,7 @@
 //! `--solver window` (the receding-horizon windowed planner with its per-window QUBO export),
 //! and their flags.
 
-use crate::plan::{PlanArgs, RefineKind, SolverKind, SolverOutcome};
+use crate::plan::{PlanArgs, RefineKind, SolverOutcome};
 use clap::builder::{PossibleValuesParser, TypedValueParser};
 use qfleet_common::grid::Grid;
 use qfleet_common::lns::path_select::SelectSolver;
@@ -16,7 +16,7 @@ use qfleet_common::planner::{
 };
 use qfleet_common::planner::{AnytimeConfig, plan_anytime};
 use qfleet_common::qubo::coo;
-use qfleet_common::scenario::Scenario;
+use qfleet_common::scenario::{MapfSolver, Scenario};
 use serde_json::{Map, Value, json};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -165,14 +165,14 @@ pub fn solve(args: &QuboArgs, cfg: &PlannerConfig, scenario: &Scenario) -> Solve
 
 /// `--solver lacam` and `--solver qubo`: LaCAM, then refinement until the budget.
 pub fn solve_anytime(
-    solver: SolverKind,
+    solver: MapfSolver,
     args: &PlanArgs,
     cfg: &PlannerConfig,
     scenario: &Scenario,
 ) -> SolverOutcome {
     let seed = cfg.seed;
     let refine =
-        args.refine.unwrap_or(if solver == SolverKind::Qubo { RefineKind::Qubo } else { RefineKind::None });
+        args.refine.unwrap_or(if solver == MapfSolver::Qubo { RefineKind::Qubo } else { RefineKind::None });
     let refiner = match refine {
         RefineKind::Qubo => Refiner::Qubo,
         RefineKind::Pp => Refiner::Pp,

@@ -4,7 +4,8 @@
 //!
 //! Each is a serde enum (so a bad value in a scenario file is a TOML error with its file, line
 //! and column) and parses from the same lowercase names on the command line ([`FromStr`]), with
-//! the accepted names in the error.
+//! the accepted names in the error. With the `cli` feature the ones a flag takes directly derive
+//! `clap::ValueEnum`, so the binaries need no mirror of them.
 
 use serde::{Deserialize, Serialize};
 use std::fmt;
@@ -49,8 +50,12 @@ macro_rules! choice {
     };
 }
 
-/// The whole-scenario MAPF solver of `qfleet-coordinator plan` (`[planner] solver`).
+/// The whole-scenario MAPF solver of `qfleet-coordinator plan` (`[planner] solver`, `--solver`).
+///
+/// To add a solver: add a variant here, its flags as a struct flattened into the coordinator's
+/// `PlanArgs`, and a match arm in its `solve` returning a `SolverOutcome`.
 #[derive(Copy, Clone, Debug, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum MapfSolver {
     /// Prioritised planning with space-time A* (fast, incomplete).
@@ -58,11 +63,14 @@ pub enum MapfSolver {
     Pp,
     /// Conflict-based search (optimal sum of costs, small instances).
     Cbs,
-    /// LaCAM (fast, complete), optionally refined.
+    /// LaCAM: complete search over configurations with PIBT (first solution; refinement only
+    /// with --refine).
     Lacam,
-    /// LaCAM's first solution refined by QUBO large-neighbourhood search.
+    /// LaCAM's first solution refined by large-neighbourhood search whose groups are re-planned
+    /// as path-selection QUBOs, until --time-limit-ms (default 3000; --refine changes the
+    /// re-planner, --annealer qaoa uses simulated QAOA for tiny QUBOs).
     Qubo,
-    /// The windowed QUBO planner.
+    /// The receding-horizon windowed QUBO planner (flags --window, --commit, --export-qubo, ...).
     Window,
 }
 choice!(MapfSolver, "solver", { Pp => "pp", Cbs => "cbs", Lacam => "lacam", Qubo => "qubo", Window => "window" });
