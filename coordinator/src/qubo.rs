@@ -1,7 +1,9 @@
 //! `qfleet-coordinator qubo`: solve, evaluate, draw and generate QUBO files (dimod COO text).
 
-use clap::{Args, Subcommand, ValueEnum};
+use clap::builder::{PossibleValuesParser, TypedValueParser};
+use clap::{Args, Subcommand};
 use qfleet_common::qubo::{Qubo, QuboBuilder, coo, spy};
+use qfleet_common::scenario::Annealer;
 use qfleet_common::solver::{ExactSolver, Qaoa, Sample, SimulatedAnnealing, SolveOptions, Solver};
 use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
@@ -25,19 +27,13 @@ pub enum QuboCommand {
     Random(RandomArgs),
 }
 
-#[derive(Clone, Copy, ValueEnum)]
-pub enum SolverKind {
-    Sa,
-    Exact,
-    Qaoa,
-}
-
 #[derive(Args)]
 pub struct SolveArgs {
     file: PathBuf,
     /// QUBO solver (the same word as `plan --annealer`).
-    #[arg(long = "annealer", alias = "solver", value_enum, default_value = "sa")]
-    solver: SolverKind,
+    #[arg(long, alias = "solver", default_value = "sa",
+        value_parser = PossibleValuesParser::new(Annealer::NAMES).try_map(|s| s.parse::<Annealer>()))]
+    annealer: Annealer,
     #[arg(long, default_value_t = 100)]
     reads: usize,
     #[arg(long, default_value_t = 1000)]
@@ -100,10 +96,10 @@ fn solve(args: &SolveArgs) -> Result<(), String> {
         threads: args.threads,
         ..SolveOptions::default()
     };
-    let solver: Box<dyn Solver> = match args.solver {
-        SolverKind::Sa => Box::new(SimulatedAnnealing::default()),
-        SolverKind::Exact => Box::new(ExactSolver::default()),
-        SolverKind::Qaoa => {
+    let solver: Box<dyn Solver> = match args.annealer {
+        Annealer::Sa => Box::new(SimulatedAnnealing::default()),
+        Annealer::Exact => Box::new(ExactSolver::default()),
+        Annealer::Qaoa => {
             let defaults = Qaoa::default();
             Box::new(Qaoa { layers: args.layers.unwrap_or(defaults.layers), ..defaults })
         }
@@ -118,7 +114,7 @@ fn solve(args: &SolveArgs) -> Result<(), String> {
     let best = samples.first().ok_or("the solver returned no sample")?;
     let mean = samples.iter().map(|s| s.energy).sum::<f64>() / samples.len() as f64;
     let updates = (stats.variables * args.sweeps * args.reads) as f64;
-    let ns_per_update = matches!(args.solver, SolverKind::Sa).then(|| seconds * 1e9 / updates.max(1.0));
+    let ns_per_update = (args.annealer == Annealer::Sa).then(|| seconds * 1e9 / updates.max(1.0));
     let line = serde_json::json!({
         "file": args.file.display().to_string(),
         "solver": solver.name(),
