@@ -13,12 +13,13 @@ pub mod node;
 pub mod pipeline;
 pub mod stats;
 
-use pipeline::{PlannerKind, WindowPlanner};
+use pipeline::WindowPlanner;
 use qfleet_common::distance::DistanceCache;
 use qfleet_common::fleet::FleetName;
 use qfleet_common::planner::PlannerConfig;
 use qfleet_common::planner::config::PlannerOverrides;
 use qfleet_common::protocol::{FleetTiming, TimingFlags};
+use qfleet_common::scenario::FleetPlanner;
 use qfleet_common::scenario::PlannerSection;
 use qfleet_net::{FleetKeys, Role, ZenohArgs};
 use std::path::PathBuf;
@@ -56,7 +57,7 @@ pub struct ServeArgs {
     pub seed: Option<u64>,
     /// How the windows are planned (`[run] window_planner`).
     #[arg(long = "window-planner", alias = "planner", value_enum, default_value = "living")]
-    pub planner: PlannerKind,
+    pub planner: FleetPlanner,
     /// Robots that must be seen before tick 0 (default: the scenario's robots starting at 0).
     #[arg(long)]
     pub expect: Option<usize>,

@@ -90,7 +90,7 @@ struct SimulateArgs {
     /// With --map: the coordinator's window planner: classical (prioritised A* windows, the
     /// protocol simulator's) or qubo (the fleet's default settings, with no time budget).
     #[arg(long, value_enum, default_value = "classical", requires = "map")]
-    window_planner: qfleet_coordinator::serve::pipeline::PlannerKind,
+    window_planner: FleetPlanner,
     /// With --map: ticks after the last fault within which every robot must arrive (default:
     /// 400, or four times the longest of the robots' shortest routes when that is longer).
     #[arg(long, requires = "map")]
@@ -444,7 +444,7 @@ fn simulate_cmd(args: SimulateArgs) -> Result<ExitCode, String> {
             "at_goal": o.at_goal,
             "soc": soc,
             "makespan": makespan,
-            "window_planner": format!("{:?}", args.window_planner).to_lowercase(),
+            "window_planner": args.window_planner.name(),
             "windows": o.windows,
             "violations": o.violations.len(),
             "peer_deliveries": o.peer_deliveries,

@@ -22,11 +22,11 @@ use qfleet_common::distance::{DistanceCache, DistanceTable};
 use qfleet_common::grid::{Grid, Pos};
 use qfleet_common::planner::PlannerConfig;
 use qfleet_common::protocol::FleetTiming;
-use qfleet_common::scenario::RobotSpec;
+use qfleet_common::scenario::{FleetPlanner, RobotSpec};
 use qfleet_common::wire::Encoding;
 use qfleet_coordinator::machine::{self as coord, Coordinator};
 use qfleet_coordinator::serve::fleet::Fleet;
-use qfleet_coordinator::serve::pipeline::{PlannerKind, WindowPlanner};
+use qfleet_coordinator::serve::pipeline::WindowPlanner;
 use qfleet_net::regions::{Region, RegionGrid};
 use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
@@ -350,14 +350,14 @@ fn random_regions(seed: u64) -> RegionGrid {
 /// other draws are those of a run with the classical windows): the fleet's default, QUBO
 /// windows against the cautious backbone, for half of the seeds (`QFLEET_SIM_PLANNER=classical`
 /// or `qubo` sets it for all).
-fn random_planner(seed: u64) -> PlannerKind {
+fn random_planner(seed: u64) -> FleetPlanner {
     match std::env::var("QFLEET_SIM_PLANNER").as_deref() {
-        Ok("classical") => return PlannerKind::Classical,
-        Ok("qubo") => return PlannerKind::Qubo,
+        Ok("classical") => return FleetPlanner::Classical,
+        Ok("qubo") => return FleetPlanner::Qubo,
         _ => {}
     }
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed ^ 0x706c_616e_6e65_7221);
-    if rng.random_bool(0.5) { PlannerKind::Qubo } else { PlannerKind::Classical }
+    if rng.random_bool(0.5) { FleetPlanner::Qubo } else { FleetPlanner::Classical }
 }
 
 /// A random map with `n` robots whose goals are reachable.
@@ -398,8 +398,8 @@ impl World {
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
         let (grid, robots) = random_fleet(&mut rng);
         let mut world = Self::build(rng, grid, robots, random_regions(seed), true);
-        if random_planner(seed) == PlannerKind::Qubo {
-            world.planner.kind = PlannerKind::Qubo;
+        if random_planner(seed) == FleetPlanner::Qubo {
+            world.planner.kind = FleetPlanner::Qubo;
             world.count("qubo-windows");
         }
         world
@@ -432,7 +432,7 @@ impl World {
             grid: grid.clone(),
             distances: distances.clone(),
             cfg: cfg.clone(),
-            kind: PlannerKind::Classical,
+            kind: FleetPlanner::Classical,
             walled: Arc::default(),
             time: qfleet_net::clock::Timebase::new(),
         };
@@ -1198,10 +1198,10 @@ pub struct FleetRun {
     pub kill_at: Option<u64>,
     /// Start a new coordinator at this tick (after `kill_at`).
     pub restart_at: Option<u64>,
-    /// The coordinator's window planner. With [`PlannerKind::Qubo`] it plans with the
+    /// The coordinator's window planner. With [`FleetPlanner::Qubo`] it plans with the
     /// coordinator's default settings (`PlannerConfig::default()`), as `qfleet-coordinator serve`
     /// does, but with no time budget, so a run stays deterministic.
-    pub planner: PlannerKind,
+    pub planner: FleetPlanner,
     /// Ticks after the last fault (or the start) within which every robot must arrive.
     pub settle_ticks: u64,
     /// Print the coordinator's log lines to stderr.
@@ -1215,7 +1215,7 @@ impl FleetRun {
             regions,
             kill_at: None,
             restart_at: None,
-            planner: PlannerKind::Classical,
+            planner: FleetPlanner::Classical,
             settle_ticks: SETTLE_TICKS,
             log_coordinator: false,
         }
@@ -1227,7 +1227,7 @@ impl FleetRun {
 /// kill), or whether the coordinator's windows bring a big fleet home.
 pub fn run_fleet(grid: Grid, robots: Vec<RobotSpec>, run: &FleetRun) -> SimOutcome {
     let mut world = World::fleet(run.seed, grid, robots, run.regions);
-    if run.planner != PlannerKind::Classical {
+    if run.planner != FleetPlanner::Classical {
         world.planner.kind = run.planner;
         world.planner.cfg = PlannerConfig { seed: run.seed, ..PlannerConfig::default() };
     }

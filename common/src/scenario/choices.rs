@@ -75,17 +75,20 @@ pub enum MapfSolver {
 }
 choice!(MapfSolver, "solver", { Pp => "pp", Cbs => "cbs", Lacam => "lacam", Qubo => "qubo", Window => "window" });
 
-/// What the fleet coordinator plans its windows with (`[run] planner`).
+/// What the fleet coordinator plans its windows with (`[run] window_planner`,
+/// `--window-planner`). The living plan is the default: in real fleets it plays far closer to
+/// the lower bound than planning every window anew.
 #[derive(Copy, Clone, Debug, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum FleetPlanner {
-    /// The windowed QUBO planner, with the classical window plan as fallback.
+    /// The windowed QUBO planner against the backbone's steps (the backbone's steps alone when
+    /// it misses its deadline or fails).
     Qubo,
-    /// The classical window planner only.
+    /// Prioritised space-time A* for every window.
     Classical,
-    /// The living plan: the kept plan of the whole fleet, refined continuously by QUBO-LNS
-    /// under the fleet's rules, each window its next steps (the default: in real fleets it
-    /// plays far closer to the lower bound than planning every window anew).
+    /// The living plan: each window the next steps of the kept plan of the whole fleet, which a
+    /// thread of its own refines continuously by QUBO-LNS under the fleet's rules.
     #[default]
     Living,
 }

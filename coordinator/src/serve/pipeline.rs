@@ -10,7 +10,7 @@
 //! [`WindowPlanner::plan`] is the async form the Zenoh driver uses; [`WindowPlanner::plan_blocking`]
 //! plans in the calling thread with no time budget (deterministic; the simulator uses it).
 //!
-//! With [`PlannerKind::Living`] a window is only the backbone's next steps (a lookup along the
+//! With [`FleetPlanner::Living`] a window is only the backbone's next steps (a lookup along the
 //! kept plan, LaCAM again when the robots left it), and the kept plan is the living plan: a
 //! [`LivingRefiner`] thread refines it between and during windows under the fleet's rules
 //! (see [`qfleet_common::planner::living`]); in [`WindowPlanner::plan_blocking`] one
@@ -25,23 +25,11 @@ use qfleet_common::planner::{
     LivingStats, PlanError, PlannerConfig, WindowContext, WindowPlan, WindowRequest, WindowRobot,
     plan_window_backbone, plan_window_classical, plan_window_with,
 };
+use qfleet_common::scenario::FleetPlanner;
 use qfleet_net::clock::Timebase;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
-
-/// Which planner plans the windows.
-#[derive(Copy, Clone, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum PlannerKind {
-    /// The windowed QUBO planner against the backbone's steps (the backbone's steps alone when
-    /// it misses its deadline or fails).
-    Qubo,
-    /// Prioritised space-time A* for every window.
-    Classical,
-    /// The living plan: each window the next steps of the kept plan of the whole fleet, which a
-    /// thread of its own refines continuously by QUBO-LNS under the fleet's rules.
-    Living,
-}
 
 /// One window to plan.
 #[derive(Clone, Debug)]
@@ -104,7 +92,7 @@ pub struct WindowPlanner {
     pub grid: Arc<Grid>,
     pub distances: Arc<DistanceCache>,
     pub cfg: PlannerConfig,
-    pub kind: PlannerKind,
+    pub kind: FleetPlanner,
     /// The map with stopped robots walled in (for the last set of them), and the window context
     /// every window shares: the backbone's kept plan and the livelock detector.
     pub walled: Arc<Mutex<PlannerMemory>>,
@@ -144,7 +132,7 @@ impl WindowPlanner {
     /// is of no use to them, only the warm threads are). A LaCAM plan it does not finish in
     /// time is searched for by the first window, within that window's budget.
     pub fn warm_up(&self, robots: &[WindowRobot], budget: Duration) {
-        if robots.is_empty() || self.kind == PlannerKind::Classical {
+        if robots.is_empty() || self.kind == FleetPlanner::Classical {
             return;
         }
         let job = WindowJob {
@@ -164,7 +152,7 @@ impl WindowPlanner {
         };
         let cfg = PlannerConfig { time_budget: Some(budget), ..self.cfg.clone() };
         let started = std::time::Instant::now();
-        if self.kind == PlannerKind::Living {
+        if self.kind == FleetPlanner::Living {
             // the living plan's first solution, refined from its start for the second pass
             match Step::Backbone.run(&req, &context, &cfg) {
                 Ok(_) => {
@@ -200,7 +188,7 @@ impl WindowPlanner {
     /// machine that put windows past half a tick.)
     pub async fn plan(&self, job: WindowJob) -> Outcome {
         let mut out = Outcome::new(job);
-        if self.kind == PlannerKind::Classical {
+        if self.kind == FleetPlanner::Classical {
             out.classical = true;
             let result = match self.solve(&out.job, Step::Classical, None, Arc::default()).await {
                 Ok(plan) => Some(plan),
@@ -213,7 +201,7 @@ impl WindowPlanner {
         }
         let budget = self.time_left(&out.job).max(FALLBACK_FLOOR);
         match self.solve(&out.job, Step::Backbone, Some(budget), Arc::default()).await {
-            Ok(backbone) if self.kind == PlannerKind::Living => self.finish(out, Some(backbone)),
+            Ok(backbone) if self.kind == FleetPlanner::Living => self.finish(out, Some(backbone)),
             Ok(backbone) => self.qubo_against(out, backbone).await,
             Err(e) => {
                 out.error = Some(format!("backbone window {}: {e}", out.job.window));
@@ -274,7 +262,7 @@ impl WindowPlanner {
     pub fn plan_blocking(&self, job: WindowJob) -> Outcome {
         let mut out = Outcome::new(job);
         let mut result = None;
-        if self.kind == PlannerKind::Living {
+        if self.kind == FleetPlanner::Living {
             if !self.backbone().lock().is_ok_and(|b| b.has_plan()) {
                 // the first solution, refined from its start before its first steps leave
                 if let Err(e) = self.solve_here(&out.job, Step::Backbone, None) {
@@ -292,7 +280,7 @@ impl WindowPlanner {
             }
             return self.finish(out, result);
         }
-        if self.kind == PlannerKind::Qubo {
+        if self.kind == FleetPlanner::Qubo {
             match self.solve_here(&out.job, Step::Qubo, None) {
                 Ok(plan) => result = Some(plan),
                 Err(e) => out.error = Some(format!("QUBO window {}: {e}", out.job.window)),
@@ -300,7 +288,7 @@ impl WindowPlanner {
         }
         if result.is_none() {
             out.classical = true;
-            let step = if self.kind == PlannerKind::Qubo { Step::Backbone } else { Step::Classical };
+            let step = if self.kind == FleetPlanner::Qubo { Step::Backbone } else { Step::Classical };
             match self.solve_here(&out.job, step, None) {
                 Ok(plan) => result = Some(plan),
                 Err(e) => out.error = Some(format!("fallback window {}: {e}", out.job.window)),
@@ -340,9 +328,9 @@ impl WindowPlanner {
         refine_once(&backbone, &self.grid, &self.distances, &cfg, deadline)
     }
 
-    /// What the living plan did (`None` unless this planner is [`PlannerKind::Living`]).
+    /// What the living plan did (`None` unless this planner is [`FleetPlanner::Living`]).
     pub fn living_stats(&self) -> Option<LivingStats> {
-        if self.kind != PlannerKind::Living {
+        if self.kind != FleetPlanner::Living {
             return None;
         }
         let backbone = self.backbone();
@@ -351,12 +339,12 @@ impl WindowPlanner {
     }
 
     /// Start refining the living plan on a thread of its own (`None` unless this planner is
-    /// [`PlannerKind::Living`]), `period` being the time between two windows. The thread
+    /// [`FleetPlanner::Living`]), `period` being the time between two windows. The thread
     /// refines for half of each period and sleeps the other half, so it takes at most half a
     /// core from the heartbeats and windows beside it, and runs at a lower priority than they
     /// do; it stops when the returned handle is dropped.
     pub fn start_refiner(&self, period: Duration) -> Option<LivingRefiner> {
-        if self.kind != PlannerKind::Living {
+        if self.kind != FleetPlanner::Living {
             return None;
         }
         let stop = Arc::new(AtomicBool::new(false));
@@ -414,7 +402,7 @@ impl WindowPlanner {
         // The fleet's robots carry windows out cautiously (see `without_following`).
         let context = WindowContext {
             cautious: true,
-            repair: self.kind == PlannerKind::Living,
+            repair: self.kind == FleetPlanner::Living,
             ..memory.context.clone()
         };
         if job.statics.is_empty() {
@@ -579,7 +567,7 @@ mod tests {
     use super::*;
     use qfleet_common::grid::Pos;
 
-    fn planner(grid: Grid, kind: PlannerKind) -> WindowPlanner {
+    fn planner(grid: Grid, kind: FleetPlanner) -> WindowPlanner {
         WindowPlanner {
             grid: Arc::new(grid),
             distances: Arc::new(DistanceCache::new()),
@@ -598,7 +586,7 @@ mod tests {
         for x in [0, 1, 2, 4, 5, 6] {
             grid.set_free(Pos::new(x, 1), false);
         }
-        let p = planner(grid, PlannerKind::Qubo);
+        let p = planner(grid, FleetPlanner::Qubo);
         let goals = [Pos::new(6, 0), Pos::new(0, 0)];
         let mut robots = vec![
             WindowRobot { id: 0, pos: Pos::new(0, 0), goal: goals[0] },
