@@ -9,6 +9,7 @@ use qfleet_common::Pos;
 use qfleet_common::checker::{self, CheckReport};
 use qfleet_common::classical::{self, CbsLimits, CbsResult, OrderedPlan, PriorityOrder, SearchLimits};
 use qfleet_common::distance::DistanceCache;
+use qfleet_common::lns::{Encoding, Refiner, Rules};
 use qfleet_common::planner::PlannerConfig;
 use qfleet_common::scenario::{MapfSolver, Scenario};
 use qfleet_common::solution::Solution;
@@ -16,45 +17,6 @@ use serde_json::{Map, Value, json};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
-
-/// Robot order of prioritised planning.
-#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
-pub enum OrderKind {
-    /// In the order the scenario lists the robots.
-    Input,
-    /// Longest BFS distance first.
-    Longest,
-}
-
-/// How the anytime planner refines its first solution.
-#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
-pub enum RefineKind {
-    /// Large-neighbourhood search, groups re-planned by a path-selection QUBO.
-    Qubo,
-    /// Large-neighbourhood search, groups re-planned by prioritised planning.
-    Pp,
-    /// Keep the first solution.
-    None,
-}
-
-/// Which QUBO re-plans a freed group when refining by QUBO.
-#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
-pub enum LnsEncodingKind {
-    /// Path selection: each robot of the group picks one of its candidate paths (default).
-    Path,
-    /// Space-time cells: the group's paths over a time window, as the windowed planner encodes
-    /// a window (others are obstacles in time), paths after the window re-planned.
-    Cells,
-}
-
-/// Which plans are valid (see `qfleet_common::lns::Rules`).
-#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
-pub enum RulesKind {
-    /// No two robots on one cell, no swaps.
-    Standard,
-    /// Also: no robot enters a cell occupied at the tick before; no rotations.
-    Fleet,
-}
 
 #[derive(clap::Args, Debug)]
 pub struct PlanArgs {
@@ -65,7 +27,7 @@ pub struct PlanArgs {
     pub solver: Option<MapfSolver>,
     /// Robot order for --solver pp (default: input).
     #[arg(long, value_enum)]
-    pub order: Option<OrderKind>,
+    pub order: Option<PriorityOrder>,
     /// Random seed (default: the scenario's [planner] seed, else 1); recorded in the solution.
     #[arg(long)]
     pub seed: Option<u64>,
@@ -80,15 +42,15 @@ pub struct PlanArgs {
     pub time_limit_ms: Option<u64>,
     /// Refinement after LaCAM's first solution (lacam: default none; qubo: default qubo).
     #[arg(long, value_enum)]
-    pub refine: Option<RefineKind>,
+    pub refine: Option<Refiner>,
     /// The QUBO of the refinement (qubo refinement only; default path).
     #[arg(long, value_enum)]
-    pub lns_encoding: Option<LnsEncodingKind>,
+    pub lns_encoding: Option<Encoding>,
     /// The rules the plan keeps (lacam and qubo): standard MAPF rules, or the fleet's (no robot
     /// enters a cell another stood on at the tick before, no rotations), which a fleet carries
     /// out tick for tick (default standard).
     #[arg(long, value_enum)]
-    pub rules: Option<RulesKind>,
+    pub rules: Option<Rules>,
     /// Draw the checked plan as an animated SVG: the map, every robot's path, robots moving
     /// tick by tick (any solver).
     #[arg(long, value_name = "FILE")]
@@ -151,8 +113,8 @@ pub fn run(args: PlanArgs) -> ExitCode {
 fn inapplicable_flag(solver: MapfSolver, args: &PlanArgs) -> Option<String> {
     let q = &args.qubo;
     let refines_by_qubo = match solver {
-        MapfSolver::Qubo => args.refine.is_none_or(|r| r == RefineKind::Qubo),
-        MapfSolver::Lacam => args.refine == Some(RefineKind::Qubo),
+        MapfSolver::Qubo => args.refine.is_none_or(|r| r == Refiner::Qubo),
+        MapfSolver::Lacam => args.refine == Some(Refiner::Qubo),
         _ => false,
     };
     let window = solver == MapfSolver::Window;
@@ -203,10 +165,7 @@ fn solve(solver: MapfSolver, args: &PlanArgs, cfg: &PlannerConfig, scenario: &Sc
     let grid = &scenario.grid;
     match solver {
         MapfSolver::Pp => {
-            let order = match args.order.unwrap_or(OrderKind::Input) {
-                OrderKind::Input => PriorityOrder::Input,
-                OrderKind::Longest => PriorityOrder::LongestFirst,
-            };
+            let order = args.order.unwrap_or_default();
             let limits = SearchLimits::default();
             let r = classical::prioritized_with_start_times(
                 grid,

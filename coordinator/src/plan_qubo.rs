@@ -3,7 +3,7 @@
 //! `--solver window` (the receding-horizon windowed planner with its per-window QUBO export),
 //! and their flags.
 
-use crate::plan::{PlanArgs, RefineKind, SolverOutcome};
+use crate::plan::{PlanArgs, SolverOutcome};
 use clap::builder::{PossibleValuesParser, TypedValueParser};
 use qfleet_common::grid::Grid;
 use qfleet_common::lns::path_select::SelectSolver;
@@ -171,23 +171,12 @@ pub fn solve_anytime(
     scenario: &Scenario,
 ) -> SolverOutcome {
     let seed = cfg.seed;
-    let refine =
-        args.refine.unwrap_or(if solver == MapfSolver::Qubo { RefineKind::Qubo } else { RefineKind::None });
-    let refiner = match refine {
-        RefineKind::Qubo => Refiner::Qubo,
-        RefineKind::Pp => Refiner::Pp,
-        RefineKind::None => Refiner::None,
-    };
+    let refiner =
+        args.refine.unwrap_or(if solver == MapfSolver::Qubo { Refiner::Qubo } else { Refiner::None });
     let default_ms = if refiner == Refiner::None { 60_000 } else { 3_000 };
     let budget = cfg.time_budget.map_or(default_ms, |d| u64::try_from(d.as_millis()).unwrap_or(u64::MAX));
-    let encoding = match args.lns_encoding {
-        Some(crate::plan::LnsEncodingKind::Cells) => Encoding::Cells,
-        Some(crate::plan::LnsEncodingKind::Path) | None => Encoding::Path,
-    };
-    let rules = match args.rules {
-        Some(crate::plan::RulesKind::Fleet) => Rules::NoFollowing,
-        Some(crate::plan::RulesKind::Standard) | None => Rules::Standard,
-    };
+    let encoding = args.lns_encoding.unwrap_or_default();
+    let rules = args.rules.unwrap_or_default();
     if rules == Rules::NoFollowing && encoding == Encoding::Cells {
         return failed("--rules fleet keeps to the path encoding: drop --lns-encoding cells".into());
     }

@@ -13,13 +13,16 @@ use crate::classical::{Time, pad_paths, sum_of_costs};
 use crate::distance::DistanceCache;
 use crate::grid::{CellId, Grid, Pos};
 
-/// Which robot is planned first.
+/// Which robot is planned first (`plan --order`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 pub enum PriorityOrder {
     /// Robots in the order given.
     #[default]
+    #[cfg_attr(feature = "cli", value(help = "In the order the scenario lists the robots"))]
     Input,
     /// Longest BFS distance from start to goal first (ties keep the input order).
+    #[cfg_attr(feature = "cli", value(name = "longest", help = "Longest BFS distance first"))]
     LongestFirst,
 }
 

@@ -44,16 +44,25 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 use table::PathTable;
 
-/// How a freed group is re-planned.
+/// How a freed group is re-planned (`plan --refine`).
 #[derive(Copy, Clone, Debug, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 pub enum Refiner {
-    /// Keep the first solution.
-    None,
-    /// Prioritised re-planning in a random order.
-    Pp,
     /// Path-selection QUBO over candidate paths.
     #[default]
+    #[cfg_attr(
+        feature = "cli",
+        value(help = "Large-neighbourhood search, groups re-planned by a path-selection QUBO")
+    )]
     Qubo,
+    /// Prioritised re-planning in a random order.
+    #[cfg_attr(
+        feature = "cli",
+        value(help = "Large-neighbourhood search, groups re-planned by prioritised planning")
+    )]
+    Pp,
+    /// Keep the first solution.
+    None,
 }
 
 impl Refiner {
@@ -66,16 +75,25 @@ impl Refiner {
     }
 }
 
-/// Which plans are valid: the rules the refinement keeps.
+/// Which plans are valid: the rules the refinement keeps (`plan --rules`).
 #[derive(Copy, Clone, Debug, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 pub enum Rules {
     /// The standard MAPF rules: no two robots on one cell, no swaps.
     #[default]
+    #[cfg_attr(feature = "cli", value(help = "No two robots on one cell, no swaps"))]
     Standard,
     /// The fleet's rules besides: no robot enters a cell another stood on at the tick before
     /// (robots may be late, so none follows another closely). A plan valid under them is
     /// carried out by the fleet tick for tick; its input plan must be valid under them too
     /// (see [`crate::classical::OrderedPlan::carried_out`]). Only the path encoding keeps them.
+    #[cfg_attr(
+        feature = "cli",
+        value(
+            name = "fleet",
+            help = "Also: no robot enters a cell occupied at the tick before; no rotations"
+        )
+    )]
     NoFollowing,
 }
 
@@ -88,13 +106,24 @@ impl Rules {
     }
 }
 
-/// Which QUBO re-plans a freed group under [`Refiner::Qubo`].
+/// Which QUBO re-plans a freed group under [`Refiner::Qubo`] (`plan --lns-encoding`).
 #[derive(Copy, Clone, Debug, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 pub enum Encoding {
     /// Path selection: each robot picks one of its candidate paths ([`path_select`]).
     #[default]
+    #[cfg_attr(
+        feature = "cli",
+        value(help = "Path selection: each robot of the group picks one of its candidate paths (default)")
+    )]
     Path,
     /// Space-time cells of a time window, the windowed planner's encoding ([`cells`]).
+    #[cfg_attr(
+        feature = "cli",
+        value(
+            help = "Space-time cells: the group's paths over a time window, as the windowed planner encodes a window (others are obstacles in time), paths after the window re-planned"
+        )
+    )]
     Cells,
 }
 
