@@ -28,6 +28,7 @@
 
 use super::config::PlannerConfig;
 use super::request::WindowRequest;
+use super::seed::mix;
 use crate::checker::check_feasibility;
 use crate::classical::ordered::has_rotation;
 use crate::classical::pibt::{Adjacency, NONE, Pibt};
@@ -872,7 +873,7 @@ fn search_limits(
     LacamLimits {
         time_limit: Some(budget),
         max_nodes: None,
-        seed: super::window::mix(cfg.seed, window, salt),
+        seed: mix(cfg.seed, window, salt),
         swap: true,
         rotations,
     }
@@ -920,7 +921,7 @@ fn pibt_steps(req: &WindowRequest, grid: &Grid, horizon: usize, seed: u64) -> Ve
         req.robots.iter().map(|r| req.distances.to_goal(req.grid, r.goal)).collect();
     let goals: Vec<u32> = req.robots.iter().map(|r| req.grid.index(r.goal) as u32).collect();
     let mut pibt = Pibt::new(grid, &adj, &dist, &goals);
-    let mut rng = Xoshiro256PlusPlus::seed_from_u64(super::window::mix(seed, req.window_index, 0x9b17));
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(mix(seed, req.window_index, 0x9b17));
     let mut config: Vec<u32> = req.robots.iter().map(|r| req.grid.index(r.pos) as u32).collect();
     let mut priority: Vec<f32> =
         (0..n).map(|r| dist[r].get(config[r] as usize).min(1 << 20) as f32 / (n.max(1) as f32)).collect();

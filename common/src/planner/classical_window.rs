@@ -9,7 +9,7 @@
 //! fails for a request whose robots stand on distinct free cells.
 
 use super::config::PlannerConfig;
-use super::request::{PlanError, WindowPlan, WindowRequest, WindowStats};
+use super::request::{PlanError, WindowPlan, WindowRequest, WindowStats, checked, validate_request};
 use crate::classical::{ReservationTable, SearchLimits, Time, space_time_astar_window};
 use crate::grid::Pos;
 use std::time::Instant;
@@ -20,14 +20,14 @@ const REORDER_ATTEMPTS: usize = 3;
 /// Plan one window with prioritised space-time A* (the classical safety net); validated.
 pub fn plan_window_classical(req: &WindowRequest, cfg: &PlannerConfig) -> Result<WindowPlan, PlanError> {
     let started = Instant::now();
-    super::window::validate_request(req)?;
+    validate_request(req)?;
     let paths = classical_paths(req, cfg.window);
     let stats = WindowStats {
         classical: true,
         total_ms: started.elapsed().as_secs_f64() * 1e3,
         ..WindowStats::default()
     };
-    super::window::checked(req, cfg, WindowPlan { paths, stats })
+    checked(req, cfg, WindowPlan { paths, stats })
 }
 
 /// Prioritised window paths for every robot (`horizon + 1` cells each).

@@ -18,6 +18,7 @@ pub mod living;
 pub mod obstacles;
 pub mod repair;
 pub mod request;
+pub(crate) mod seed;
 pub mod single;
 pub mod solve;
 pub mod window;

@@ -1,7 +1,12 @@
-//! The window request a caller hands to the planner, the validated plan it gets back, and errors.
+//! The window request a caller hands to the planner, the validated plan it gets back, errors,
+//! and the two gates every window planner passes: the request's validation before planning
+//! and the checker's verdict on the plan after it.
 
-use crate::distance::DistanceCache;
+use super::config::PlannerConfig;
+use crate::checker::check_window_with_static;
+use crate::distance::{DistanceCache, UNREACHABLE};
 use crate::grid::{Grid, Pos};
+use std::collections::HashMap;
 
 /// One robot taking part in a window: where it is now and where it must end up.
 #[derive(Copy, Clone, Debug, PartialEq, Eq)]
@@ -99,4 +104,44 @@ pub enum PlanError {
     NoPlan(String),
     #[error(transparent)]
     Solver(#[from] crate::solver::SolveError),
+}
+
+/// Reject requests no planner can serve: robots off the map, on walls, sharing a cell, or with
+/// unreachable goals.
+pub(crate) fn validate_request(req: &WindowRequest) -> Result<(), PlanError> {
+    let mut seen: HashMap<Pos, u32> = HashMap::new();
+    for r in req.robots {
+        if !req.grid.is_free(r.pos) {
+            return Err(PlanError::BadStart { id: r.id, pos: r.pos });
+        }
+        if !req.grid.is_free(r.goal) {
+            return Err(PlanError::BadGoal { id: r.id, pos: r.goal });
+        }
+        if let Some(&other) = seen.get(&r.pos) {
+            return Err(PlanError::SharedStart { a: other, b: r.id, pos: r.pos });
+        }
+        seen.insert(r.pos, r.id);
+        if req.distances.to_goal(req.grid, r.goal).get(req.grid.index(r.pos)) == UNREACHABLE {
+            return Err(PlanError::Unreachable { id: r.id, pos: r.pos, goal: r.goal });
+        }
+    }
+    Ok(())
+}
+
+/// The final gate: shape and checker verdict. Every plan leaving the planner passes here.
+pub(crate) fn checked(
+    req: &WindowRequest,
+    cfg: &PlannerConfig,
+    plan: WindowPlan,
+) -> Result<WindowPlan, PlanError> {
+    let shape_ok = plan.paths.len() == req.robots.len()
+        && plan.paths.iter().zip(req.robots).all(|(p, r)| p.len() == cfg.window + 1 && p[0] == r.pos);
+    if !shape_ok {
+        return Err(PlanError::NoPlan("window paths have the wrong shape".into()));
+    }
+    let report = check_window_with_static(req.grid, &plan.paths, req.static_obstacles);
+    if !report.feasible {
+        return Err(PlanError::NoPlan(format!("window failed validation: {}", report.summary(3))));
+    }
+    Ok(plan)
 }

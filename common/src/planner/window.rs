@@ -30,7 +30,8 @@ use super::classical_window::classical_paths;
 use super::config::{PenaltyPreset, PlannerConfig};
 use super::decompose::components;
 use super::repair::repair_offenders;
-use super::request::{PlanError, WindowPlan, WindowRequest, WindowStats};
+use super::request::{PlanError, WindowPlan, WindowRequest, WindowStats, checked, validate_request};
+use super::seed::mix;
 use super::solve::{ComponentInput, ComponentResult, paths_valid, solve_component, window_report_ok};
 use crate::checker::check_window_with_static;
 use crate::classical::ordered::without_following;
@@ -490,36 +491,6 @@ fn to_pos(req: &WindowRequest, paths: &[Vec<CellId>]) -> Vec<Vec<Pos>> {
     paths.iter().map(|p| p.iter().map(|&c| req.grid.pos(c)).collect()).collect()
 }
 
-/// A seed for one (window, attempt, component), independent of thread scheduling.
-pub(crate) fn mix(a: u64, b: u64, c: u64) -> u64 {
-    let mut z = a ^ b.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ c.wrapping_mul(0xC2B2_AE3D_27D4_EB4F);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
-
-/// Reject requests no planner can serve: robots off the map, on walls, sharing a cell, or with
-/// unreachable goals.
-pub(crate) fn validate_request(req: &WindowRequest) -> Result<(), PlanError> {
-    let mut seen: HashMap<Pos, u32> = HashMap::new();
-    for r in req.robots {
-        if !req.grid.is_free(r.pos) {
-            return Err(PlanError::BadStart { id: r.id, pos: r.pos });
-        }
-        if !req.grid.is_free(r.goal) {
-            return Err(PlanError::BadGoal { id: r.id, pos: r.goal });
-        }
-        if let Some(&other) = seen.get(&r.pos) {
-            return Err(PlanError::SharedStart { a: other, b: r.id, pos: r.pos });
-        }
-        seen.insert(r.pos, r.id);
-        if req.distances.to_goal(req.grid, r.goal).get(req.grid.index(r.pos)) == UNREACHABLE {
-            return Err(PlanError::Unreachable { id: r.id, pos: r.pos, goal: r.goal });
-        }
-    }
-    Ok(())
-}
-
 fn check_config(cfg: &PlannerConfig) -> Result<(), PlanError> {
     if cfg.window == 0 {
         return Err(PlanError::Config("window must be at least 1 step".into()));
@@ -531,22 +502,4 @@ fn check_config(cfg: &PlannerConfig) -> Result<(), PlanError> {
         )));
     }
     Ok(())
-}
-
-/// The final gate: shape and checker verdict. Every plan leaving the planner passes here.
-pub(crate) fn checked(
-    req: &WindowRequest,
-    cfg: &PlannerConfig,
-    plan: WindowPlan,
-) -> Result<WindowPlan, PlanError> {
-    let shape_ok = plan.paths.len() == req.robots.len()
-        && plan.paths.iter().zip(req.robots).all(|(p, r)| p.len() == cfg.window + 1 && p[0] == r.pos);
-    if !shape_ok {
-        return Err(PlanError::NoPlan("window paths have the wrong shape".into()));
-    }
-    let report = check_window_with_static(req.grid, &plan.paths, req.static_obstacles);
-    if !report.feasible {
-        return Err(PlanError::NoPlan(format!("window failed validation: {}", report.summary(3))));
-    }
-    Ok(plan)
 }
