@@ -23,13 +23,8 @@ use rcgen::{
     KeyUsagePurpose,
 };
 
+pub use crate::secure::{ACL_FILE, CA_FILE, CERT_FILE, KEY_FILE};
 use crate::secure::{FleetPolicy, Member};
-
-/// Files of one member folder.
-pub const CA_FILE: &str = "ca.pem";
-pub const CERT_FILE: &str = "cert.pem";
-pub const KEY_FILE: &str = "key.pem";
-pub const ACL_FILE: &str = "acl.json5";
 
 /// Why credentials could not be created.
 #[derive(Debug, thiserror::Error)]

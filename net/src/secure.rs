@@ -23,8 +23,14 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::credentials::{ACL_FILE, CA_FILE, CERT_FILE, KEY_FILE};
 use crate::keys::FleetKeys;
+
+/// Files of one member folder (written by [`crate::credentials::create`], read by
+/// [`apply`]).
+pub const CA_FILE: &str = "ca.pem";
+pub const CERT_FILE: &str = "cert.pem";
+pub const KEY_FILE: &str = "key.pem";
+pub const ACL_FILE: &str = "acl.json5";
 
 /// One member of a fleet, as its certificate names it.
 #[derive(Clone, Debug, PartialEq, Eq)]
