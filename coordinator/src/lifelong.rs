@@ -51,8 +51,8 @@ fn inapplicable(args: &PlanArgs) -> Option<&'static str> {
         ("--solver", args.solver.is_some()),
         ("--order", args.order.is_some()),
         ("--time-limit-ms", args.time_limit_ms.is_some()),
-        ("--refine", args.refine.is_some()),
-        ("--lns-encoding", args.lns_encoding.is_some()),
+        ("--refine", args.lns.refine.is_some()),
+        ("--lns-encoding", args.lns.lns_encoding.is_some()),
         ("--svg", args.svg.is_some()),
     ];
     given.iter().find(|(_, set)| *set).map(|(flag, _)| *flag)

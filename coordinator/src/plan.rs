@@ -4,16 +4,16 @@
 //! Exit codes: 0 solved with a valid plan, 1 not solved (or, never expected, a plan the
 //! checker rejects: it is then not written), 2 unreadable input.
 
+pub use crate::outcome::SolverOutcome;
 use crate::source::ScenarioSource;
-use qfleet_common::Pos;
 use qfleet_common::checker::{self, CheckReport};
 use qfleet_common::classical::{self, CbsLimits, CbsResult, OrderedPlan, PriorityOrder, SearchLimits};
 use qfleet_common::distance::DistanceCache;
-use qfleet_common::lns::{Encoding, Refiner, Rules};
+use qfleet_common::lns::Refiner;
 use qfleet_common::planner::PlannerConfig;
 use qfleet_common::scenario::{MapfSolver, Scenario};
 use qfleet_common::solution::Solution;
-use serde_json::{Map, Value, json};
+use serde_json::{Map, json};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
@@ -40,17 +40,8 @@ pub struct PlanArgs {
     /// without --refine: the limit of the search, default 60000).
     #[arg(long, value_name = "MS")]
     pub time_limit_ms: Option<u64>,
-    /// Refinement after LaCAM's first solution (lacam: default none; qubo: default qubo).
-    #[arg(long, value_enum)]
-    pub refine: Option<Refiner>,
-    /// The QUBO of the refinement (qubo refinement only; default path).
-    #[arg(long, value_enum)]
-    pub lns_encoding: Option<Encoding>,
-    /// The rules the plan keeps (lacam and qubo): standard MAPF rules, or the fleet's (no robot
-    /// enters a cell another stood on at the tick before, no rotations), which a fleet carries
-    /// out tick for tick (default standard).
-    #[arg(long, value_enum)]
-    pub rules: Option<Rules>,
+    #[command(flatten)]
+    pub lns: crate::plan_qubo::LnsArgs,
     /// Draw the checked plan as an animated SVG: the map, every robot's path, robots moving
     /// tick by tick (any solver).
     #[arg(long, value_name = "FILE")]
@@ -59,17 +50,6 @@ pub struct PlanArgs {
     pub qubo: crate::plan_qubo::QuboArgs,
     #[command(flatten)]
     pub lifelong: crate::lifelong::LifelongArgs,
-}
-
-/// What a solver hands back to this command.
-pub struct SolverOutcome {
-    /// `paths[r][t]` in scenario robot order; empty when not solved.
-    pub paths: Vec<Vec<Pos>>,
-    pub solved: bool,
-    /// Why it is not solved, when it is not.
-    pub reason: Option<String>,
-    /// Extra keys for the JSON line (solver statistics).
-    pub extra: Map<String, Value>,
 }
 
 pub fn run(args: PlanArgs) -> ExitCode {
@@ -113,8 +93,8 @@ pub fn run(args: PlanArgs) -> ExitCode {
 fn inapplicable_flag(solver: MapfSolver, args: &PlanArgs) -> Option<String> {
     let q = &args.qubo;
     let refines_by_qubo = match solver {
-        MapfSolver::Qubo => args.refine.is_none_or(|r| r == Refiner::Qubo),
-        MapfSolver::Lacam => args.refine == Some(Refiner::Qubo),
+        MapfSolver::Qubo => args.lns.refine.is_none_or(|r| r == Refiner::Qubo),
+        MapfSolver::Lacam => args.lns.refine == Some(Refiner::Qubo),
         _ => false,
     };
     let window = solver == MapfSolver::Window;
@@ -128,14 +108,14 @@ fn inapplicable_flag(solver: MapfSolver, args: &PlanArgs) -> Option<String> {
         ),
         (
             "--refine",
-            args.refine.is_some(),
+            args.lns.refine.is_some(),
             matches!(solver, MapfSolver::Lacam | MapfSolver::Qubo),
             "lacam and qubo",
         ),
-        ("--lns-encoding", args.lns_encoding.is_some(), refines_by_qubo, "qubo refinement"),
+        ("--lns-encoding", args.lns.lns_encoding.is_some(), refines_by_qubo, "qubo refinement"),
         (
             "--rules",
-            args.rules.is_some(),
+            args.lns.rules.is_some(),
             matches!(solver, MapfSolver::Lacam | MapfSolver::Qubo),
             "lacam and qubo",
         ),
@@ -186,7 +166,9 @@ fn solve(solver: MapfSolver, args: &PlanArgs, cfg: &PlannerConfig, scenario: &Sc
                 extra,
             }
         }
-        MapfSolver::Lacam | MapfSolver::Qubo => crate::plan_qubo::solve_anytime(solver, args, cfg, scenario),
+        MapfSolver::Lacam | MapfSolver::Qubo => {
+            crate::plan_qubo::solve_anytime(solver, &args.lns, &args.qubo, cfg, scenario)
+        }
         MapfSolver::Window => unreachable_qubo(),
         MapfSolver::Cbs => {
             let limit = cfg.time_budget.unwrap_or(Duration::from_secs(60));

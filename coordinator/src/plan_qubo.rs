@@ -3,7 +3,7 @@
 //! `--solver window` (the receding-horizon windowed planner with its per-window QUBO export),
 //! and their flags.
 
-use crate::plan::{PlanArgs, SolverOutcome};
+use crate::outcome::SolverOutcome;
 use clap::builder::{PossibleValuesParser, TypedValueParser};
 use qfleet_common::grid::Grid;
 use qfleet_common::lns::path_select::SelectSolver;
@@ -20,6 +20,22 @@ use qfleet_common::scenario::{MapfSolver, Scenario};
 use serde_json::{Map, Value, json};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
+
+/// Flags of the refinement after LaCAM's first solution (`--solver lacam` and `--solver qubo`).
+#[derive(clap::Args, Debug, Default)]
+pub struct LnsArgs {
+    /// Refinement after LaCAM's first solution (lacam: default none; qubo: default qubo).
+    #[arg(long, value_enum)]
+    pub refine: Option<Refiner>,
+    /// The QUBO of the refinement (qubo refinement only; default path).
+    #[arg(long, value_enum)]
+    pub lns_encoding: Option<Encoding>,
+    /// The rules the plan keeps (lacam and qubo): standard MAPF rules, or the fleet's (no robot
+    /// enters a cell another stood on at the tick before, no rotations), which a fleet carries
+    /// out tick for tick (default standard).
+    #[arg(long, value_enum)]
+    pub rules: Option<Rules>,
+}
 
 /// Flags of the QUBO planners (`--solver qubo`: --annealer, --reads, --sweeps; the rest
 /// are for `--solver window`).
@@ -166,28 +182,29 @@ pub fn solve(args: &QuboArgs, cfg: &PlannerConfig, scenario: &Scenario) -> Solve
 /// `--solver lacam` and `--solver qubo`: LaCAM, then refinement until the budget.
 pub fn solve_anytime(
     solver: MapfSolver,
-    args: &PlanArgs,
+    lns: &LnsArgs,
+    qubo: &QuboArgs,
     cfg: &PlannerConfig,
     scenario: &Scenario,
 ) -> SolverOutcome {
     let seed = cfg.seed;
     let refiner =
-        args.refine.unwrap_or(if solver == MapfSolver::Qubo { Refiner::Qubo } else { Refiner::None });
+        lns.refine.unwrap_or(if solver == MapfSolver::Qubo { Refiner::Qubo } else { Refiner::None });
     let default_ms = if refiner == Refiner::None { 60_000 } else { 3_000 };
     let budget = cfg.time_budget.map_or(default_ms, |d| u64::try_from(d.as_millis()).unwrap_or(u64::MAX));
-    let encoding = args.lns_encoding.unwrap_or_default();
-    let rules = args.rules.unwrap_or_default();
+    let encoding = lns.lns_encoding.unwrap_or_default();
+    let rules = lns.rules.unwrap_or_default();
     if rules == Rules::NoFollowing && encoding == Encoding::Cells {
         return failed("--rules fleet keeps to the path encoding: drop --lns-encoding cells".into());
     }
     let mut lns = LnsConfig { refiner, seed, encoding, rules, ..LnsConfig::default() };
-    if args.qubo.annealer == Some(Annealer::Qaoa) {
+    if qubo.annealer == Some(Annealer::Qaoa) {
         lns.solver = SelectSolver::Qaoa;
     }
-    if let Some(r) = args.qubo.reads {
+    if let Some(r) = qubo.reads {
         lns.reads = r.max(1);
     }
-    if let Some(s) = args.qubo.sweeps {
+    if let Some(s) = qubo.sweeps {
         lns.sweeps = s.max(1);
     }
     let anytime = AnytimeConfig { time_limit: Duration::from_millis(budget), seed, lns, swap: true };
