@@ -4,91 +4,19 @@
 //! Exit codes: 0 solved with a valid plan, 1 not solved (or, never expected, a plan the
 //! checker rejects: it is then not written), 2 unreadable input.
 
+pub use crate::outcome::SolverOutcome;
 use crate::source::ScenarioSource;
-use qfleet_common::Pos;
 use qfleet_common::checker::{self, CheckReport};
 use qfleet_common::classical::{self, CbsLimits, CbsResult, OrderedPlan, PriorityOrder, SearchLimits};
 use qfleet_common::distance::DistanceCache;
+use qfleet_common::lns::Refiner;
 use qfleet_common::planner::PlannerConfig;
 use qfleet_common::scenario::{MapfSolver, Scenario};
 use qfleet_common::solution::Solution;
-use serde_json::{Map, Value, json};
+use serde_json::{Map, json};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
-
-/// Which planner plans the scenario.
-///
-/// To add a solver: add a variant here, its flags as a struct
-/// flattened into [`PlanArgs`] (`#[command(flatten)] pub qubo: crate::plan_qubo::QuboArgs`),
-/// and a match arm in [`solve`] returning a [`SolverOutcome`].
-#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
-pub enum SolverKind {
-    /// Prioritised planning with space-time A* (fast, incomplete).
-    Pp,
-    /// Conflict-based search (optimal sum of costs, small instances).
-    Cbs,
-    /// LaCAM: complete search over configurations with PIBT (first solution; refinement only
-    /// with --refine).
-    Lacam,
-    /// LaCAM's first solution refined by large-neighbourhood search whose groups are re-planned
-    /// as path-selection QUBOs, until --time-limit-ms (default 3000; --refine changes the
-    /// re-planner, --annealer qaoa uses simulated QAOA for tiny QUBOs).
-    Qubo,
-    /// The receding-horizon windowed QUBO planner (flags --window, --commit, --export-qubo, ...).
-    Window,
-}
-
-impl SolverKind {
-    fn name(self) -> &'static str {
-        match self {
-            SolverKind::Pp => "pp",
-            SolverKind::Cbs => "cbs",
-            SolverKind::Lacam => "lacam",
-            SolverKind::Qubo => "qubo",
-            SolverKind::Window => "window",
-        }
-    }
-}
-
-/// Robot order of prioritised planning.
-#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
-pub enum OrderKind {
-    /// In the order the scenario lists the robots.
-    Input,
-    /// Longest BFS distance first.
-    Longest,
-}
-
-/// How the anytime planner refines its first solution.
-#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
-pub enum RefineKind {
-    /// Large-neighbourhood search, groups re-planned by a path-selection QUBO.
-    Qubo,
-    /// Large-neighbourhood search, groups re-planned by prioritised planning.
-    Pp,
-    /// Keep the first solution.
-    None,
-}
-
-/// Which QUBO re-plans a freed group when refining by QUBO.
-#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
-pub enum LnsEncodingKind {
-    /// Path selection: each robot of the group picks one of its candidate paths (default).
-    Path,
-    /// Space-time cells: the group's paths over a time window, as the windowed planner encodes
-    /// a window (others are obstacles in time), paths after the window re-planned.
-    Cells,
-}
-
-/// Which plans are valid (see `qfleet_common::lns::Rules`).
-#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
-pub enum RulesKind {
-    /// No two robots on one cell, no swaps.
-    Standard,
-    /// Also: no robot enters a cell occupied at the tick before; no rotations.
-    Fleet,
-}
 
 #[derive(clap::Args, Debug)]
 pub struct PlanArgs {
@@ -96,10 +24,10 @@ pub struct PlanArgs {
     pub source: ScenarioSource,
     /// Planner to use (default: the scenario's [planner] solver, else pp).
     #[arg(long, value_enum)]
-    pub solver: Option<SolverKind>,
+    pub solver: Option<MapfSolver>,
     /// Robot order for --solver pp (default: input).
     #[arg(long, value_enum)]
-    pub order: Option<OrderKind>,
+    pub order: Option<PriorityOrder>,
     /// Random seed (default: the scenario's [planner] seed, else 1); recorded in the solution.
     #[arg(long)]
     pub seed: Option<u64>,
@@ -112,17 +40,8 @@ pub struct PlanArgs {
     /// without --refine: the limit of the search, default 60000).
     #[arg(long, value_name = "MS")]
     pub time_limit_ms: Option<u64>,
-    /// Refinement after LaCAM's first solution (lacam: default none; qubo: default qubo).
-    #[arg(long, value_enum)]
-    pub refine: Option<RefineKind>,
-    /// The QUBO of the refinement (qubo refinement only; default path).
-    #[arg(long, value_enum)]
-    pub lns_encoding: Option<LnsEncodingKind>,
-    /// The rules the plan keeps (lacam and qubo): standard MAPF rules, or the fleet's (no robot
-    /// enters a cell another stood on at the tick before, no rotations), which a fleet carries
-    /// out tick for tick (default standard).
-    #[arg(long, value_enum)]
-    pub rules: Option<RulesKind>,
+    #[command(flatten)]
+    pub lns: crate::plan_qubo::LnsArgs,
     /// Draw the checked plan as an animated SVG: the map, every robot's path, robots moving
     /// tick by tick (any solver).
     #[arg(long, value_name = "FILE")]
@@ -131,17 +50,6 @@ pub struct PlanArgs {
     pub qubo: crate::plan_qubo::QuboArgs,
     #[command(flatten)]
     pub lifelong: crate::lifelong::LifelongArgs,
-}
-
-/// What a solver hands back to this command.
-pub struct SolverOutcome {
-    /// `paths[r][t]` in scenario robot order; empty when not solved.
-    pub paths: Vec<Vec<Pos>>,
-    pub solved: bool,
-    /// Why it is not solved, when it is not.
-    pub reason: Option<String>,
-    /// Extra keys for the JSON line (solver statistics).
-    pub extra: Map<String, Value>,
 }
 
 pub fn run(args: PlanArgs) -> ExitCode {
@@ -155,13 +63,8 @@ pub fn run(args: PlanArgs) -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    let solver = match resolve_solver(&args, &scenario) {
-        Ok(s) => s,
-        Err(message) => {
-            eprintln!("error: {message}");
-            return ExitCode::from(2);
-        }
-    };
+    // `--solver`, else the scenario's `[planner] solver`, else pp.
+    let solver = args.solver.or(scenario.planner.solver).unwrap_or_default();
     if let Some(message) = inapplicable_flag(solver, &args) {
         eprintln!("error: {message}");
         return ExitCode::from(2);
@@ -175,7 +78,7 @@ pub fn run(args: PlanArgs) -> ExitCode {
         }
     };
     let seed = cfg.seed;
-    let qubo_cfg = (solver == SolverKind::Window).then_some(&cfg);
+    let qubo_cfg = (solver == MapfSolver::Window).then_some(&cfg);
     let started = Instant::now();
     let outcome = match qubo_cfg {
         Some(cfg) => crate::plan_qubo::solve(&args.qubo, cfg, &scenario),
@@ -185,49 +88,35 @@ pub fn run(args: PlanArgs) -> ExitCode {
     finish(&args, &scenario, solver, seed, outcome, planning_ms)
 }
 
-/// `--solver`, else the scenario's `[planner] solver`, else pp.
-fn resolve_solver(args: &PlanArgs, scenario: &Scenario) -> Result<SolverKind, String> {
-    if let Some(s) = args.solver {
-        return Ok(s);
-    }
-    Ok(match scenario.planner.solver {
-        None | Some(MapfSolver::Pp) => SolverKind::Pp,
-        Some(MapfSolver::Cbs) => SolverKind::Cbs,
-        Some(MapfSolver::Qubo) => SolverKind::Qubo,
-        Some(MapfSolver::Lacam) => SolverKind::Lacam,
-        Some(MapfSolver::Window) => SolverKind::Window,
-    })
-}
-
 /// A flag given that the chosen solver would ignore: an error, so a script never believes a
 /// setting took effect when it did not.
-fn inapplicable_flag(solver: SolverKind, args: &PlanArgs) -> Option<String> {
+fn inapplicable_flag(solver: MapfSolver, args: &PlanArgs) -> Option<String> {
     let q = &args.qubo;
     let refines_by_qubo = match solver {
-        SolverKind::Qubo => args.refine.is_none_or(|r| r == RefineKind::Qubo),
-        SolverKind::Lacam => args.refine == Some(RefineKind::Qubo),
+        MapfSolver::Qubo => args.lns.refine.is_none_or(|r| r == Refiner::Qubo),
+        MapfSolver::Lacam => args.lns.refine == Some(Refiner::Qubo),
         _ => false,
     };
-    let window = solver == SolverKind::Window;
+    let window = solver == MapfSolver::Window;
     let given = [
-        ("--order", args.order.is_some(), solver == SolverKind::Pp, "pp"),
+        ("--order", args.order.is_some(), solver == MapfSolver::Pp, "pp"),
         (
             "--time-limit-ms",
             args.time_limit_ms.is_some(),
-            solver != SolverKind::Pp,
+            solver != MapfSolver::Pp,
             "cbs, lacam, qubo and window",
         ),
         (
             "--refine",
-            args.refine.is_some(),
-            matches!(solver, SolverKind::Lacam | SolverKind::Qubo),
+            args.lns.refine.is_some(),
+            matches!(solver, MapfSolver::Lacam | MapfSolver::Qubo),
             "lacam and qubo",
         ),
-        ("--lns-encoding", args.lns_encoding.is_some(), refines_by_qubo, "qubo refinement"),
+        ("--lns-encoding", args.lns.lns_encoding.is_some(), refines_by_qubo, "qubo refinement"),
         (
             "--rules",
-            args.rules.is_some(),
-            matches!(solver, SolverKind::Lacam | SolverKind::Qubo),
+            args.lns.rules.is_some(),
+            matches!(solver, MapfSolver::Lacam | MapfSolver::Qubo),
             "lacam and qubo",
         ),
         ("--annealer", q.annealer.is_some(), window || refines_by_qubo, "window, and qubo refinement"),
@@ -248,18 +137,15 @@ fn inapplicable_flag(solver: SolverKind, args: &PlanArgs) -> Option<String> {
 }
 
 /// Run the chosen planner on the scenario.
-fn solve(solver: SolverKind, args: &PlanArgs, cfg: &PlannerConfig, scenario: &Scenario) -> SolverOutcome {
+fn solve(solver: MapfSolver, args: &PlanArgs, cfg: &PlannerConfig, scenario: &Scenario) -> SolverOutcome {
     let distances = DistanceCache::new();
     let (starts, goals) = (scenario.starts(), scenario.goals());
     let start_times: Vec<u32> =
         scenario.robots.iter().map(|r| u32::try_from(r.start_time).unwrap_or(u32::MAX)).collect();
     let grid = &scenario.grid;
     match solver {
-        SolverKind::Pp => {
-            let order = match args.order.unwrap_or(OrderKind::Input) {
-                OrderKind::Input => PriorityOrder::Input,
-                OrderKind::Longest => PriorityOrder::LongestFirst,
-            };
+        MapfSolver::Pp => {
+            let order = args.order.unwrap_or_default();
             let limits = SearchLimits::default();
             let r = classical::prioritized_with_start_times(
                 grid,
@@ -280,9 +166,11 @@ fn solve(solver: SolverKind, args: &PlanArgs, cfg: &PlannerConfig, scenario: &Sc
                 extra,
             }
         }
-        SolverKind::Lacam | SolverKind::Qubo => crate::plan_qubo::solve_anytime(solver, args, cfg, scenario),
-        SolverKind::Window => unreachable_qubo(),
-        SolverKind::Cbs => {
+        MapfSolver::Lacam | MapfSolver::Qubo => {
+            crate::plan_qubo::solve_anytime(solver, &args.lns, &args.qubo, cfg, scenario)
+        }
+        MapfSolver::Window => unreachable_qubo(),
+        MapfSolver::Cbs => {
             let limit = cfg.time_budget.unwrap_or(Duration::from_secs(60));
             let limits = CbsLimits { time_limit: Some(limit), ..CbsLimits::default() };
             let result =
@@ -336,7 +224,7 @@ fn cbs_outcome(result: CbsResult, scenario: &Scenario) -> SolverOutcome {
 fn finish(
     args: &PlanArgs,
     scenario: &Scenario,
-    solver: SolverKind,
+    solver: MapfSolver,
     seed: u64,
     outcome: SolverOutcome,
     planning_ms: f64,

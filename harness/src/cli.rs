@@ -1,5 +1,9 @@
-//! `qfleet-scenario`: run scripted multi-process fleet scenarios and studies.
+//! The `qfleet-scenario` command line: run scripted multi-process fleet scenarios, studies and
+//! simulated seeds, parsed once here and handed to the [`crate::runner`], [`crate::study`] and
+//! the `qfleet_sim` simulator.
 
+use crate::runner::{self, INTERRUPTED, RunOptions};
+use crate::study::{self, StudyOptions};
 use clap::builder::{PossibleValuesParser, TypedValueParser};
 use clap::{Args, Parser, Subcommand};
 use qfleet_common::fleet::FleetName;
@@ -7,8 +11,6 @@ use qfleet_common::render::{RunDrawing, save_run};
 use qfleet_common::scenario::run::{FAULT_ACTIONS, FaultSection};
 use qfleet_common::scenario::{FleetPlanner, ScenarioArgs, Topology};
 use qfleet_common::wire::Mode;
-use qfleet_tests::runner::{self, INTERRUPTED, RunOptions};
-use qfleet_tests::study::{self, StudyOptions};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::atomic::Ordering;
@@ -88,7 +90,7 @@ struct SimulateArgs {
     /// With --map: the coordinator's window planner: classical (prioritised A* windows, the
     /// protocol simulator's) or qubo (the fleet's default settings, with no time budget).
     #[arg(long, value_enum, default_value = "classical", requires = "map")]
-    window_planner: qfleet_coordinator::serve::pipeline::PlannerKind,
+    window_planner: FleetPlanner,
     /// With --map: ticks after the last fault within which every robot must arrive (default:
     /// 400, or four times the longest of the robots' shortest routes when that is longer).
     #[arg(long, requires = "map")]
@@ -189,8 +191,8 @@ struct RunArgs {
          peers linked by gossip), router (Zenoh clients of a router this runner keeps up; scales \
          to large fleets) or routers:K (K routers linked to each other, a router per host, the \
          agent processes spread over them and the coordinator on the first)",
-        qfleet_tests::topology::MESH_MAX_AGENT_PROCESSES,
-        qfleet_tests::topology::MESH_MAX_ROBOTS
+        crate::topology::MESH_MAX_AGENT_PROCESSES,
+        crate::topology::MESH_MAX_ROBOTS
     ))]
     topology: Option<Topology>,
     /// With --topology router or routers:K: run this `zenohd` as each router instead of the
@@ -225,7 +227,7 @@ struct StudyArgs {
     out: PathBuf,
 }
 
-fn main() -> ExitCode {
+pub fn main() -> ExitCode {
     qfleet_net::process::init_logging();
     install_interrupt_handler();
     let cli = Cli::parse();
@@ -349,7 +351,7 @@ fn draw_run(path: &Path, outcome: &runner::RunOutcome, faults: &str) -> Result<(
 }
 
 fn study_cmd(args: StudyArgs) -> Result<ExitCode, String> {
-    let modes = qfleet_tests::faults::parse_modes(&args.modes).map_err(|e| format!("--modes: {e}"))?;
+    let modes = crate::faults::parse_modes(&args.modes).map_err(|e| format!("--modes: {e}"))?;
     let opts = StudyOptions {
         scenarios: args.scenarios,
         modes,
@@ -401,7 +403,7 @@ fn parse_robot_ids(text: &str) -> Result<Vec<u32>, String> {
 /// Simulate seeds on a few threads; every failing seed is printed with its violations, and the
 /// last line is the JSON summary.
 fn simulate_cmd(args: SimulateArgs) -> Result<ExitCode, String> {
-    use qfleet_tests::sim;
+    use qfleet_sim as sim;
     if let Some(map) = args.map {
         if let (Some(kill), Some(restart)) = (args.kill_coordinator_at, args.restart_coordinator_at)
             && restart <= kill
@@ -442,7 +444,7 @@ fn simulate_cmd(args: SimulateArgs) -> Result<ExitCode, String> {
             "at_goal": o.at_goal,
             "soc": soc,
             "makespan": makespan,
-            "window_planner": format!("{:?}", args.window_planner).to_lowercase(),
+            "window_planner": args.window_planner.name(),
             "windows": o.windows,
             "violations": o.violations.len(),
             "peer_deliveries": o.peer_deliveries,
