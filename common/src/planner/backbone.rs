@@ -256,6 +256,9 @@ pub struct Backbone {
     /// Repair the kept plan when some robots left it (re-plan only them, the rest as
     /// obstacles in time) before searching for a new one (cautious robots only).
     pub repair: bool,
+    /// The window of the last search that ran past its window's deadline (see
+    /// [`FIRST_SEARCH_LIMIT`]) and still found nothing.
+    long_search_failed: Option<u64>,
 }
 
 impl Backbone {
@@ -320,6 +323,7 @@ impl Backbone {
         cautious: bool,
     ) -> BackboneWindow {
         let forced = self.livelock.forced && self.livelock.last_window == Some(req.window_index);
+        let had_plan = self.plan.is_some();
         match self.find(req, cautious) {
             Ok(at) => {
                 let paths = self.follow(at, horizon, cautious);
@@ -351,7 +355,21 @@ impl Backbone {
         let goals: Vec<Pos> = req.robots.iter().map(|r| r.goal).collect();
         // Cautious robots carry the plan out in its order (see `follow`): a rotation would
         // stop them.
-        let limits = search_limits(cfg, req.window_index, 0x1aca, deadline, !cautious);
+        // With no plan kept (the first window, a restarted coordinator, or after a search
+        // that failed) the search may run past the window's deadline: the window is then
+        // dropped and the robots wait where they are, so the plan found still fits the next
+        // window. Cut at every deadline instead, a search that needs a little more than one
+        // window's budget (hundreds of robots on a loaded machine) never finishes, and the
+        // fleet moves by PIBT's steps for good.
+        // A long search that found nothing is not tried again for a while: the fleet moves by
+        // PIBT's steps meanwhile instead of waiting on searches that fail.
+        let may_search_long = !had_plan
+            && self.long_search_failed.is_none_or(|w| req.window_index >= w + LONG_SEARCH_RETRY_WINDOWS);
+        let search_deadline = match deadline {
+            Some(d) if may_search_long => Some(d.max(Instant::now() + FIRST_SEARCH_LIMIT)),
+            d => d,
+        };
+        let limits = search_limits(cfg, req.window_index, 0x1aca, search_deadline, !cautious);
         self.lacam_runs += 1;
         let searched = Instant::now();
         let failure = match lacam(grid, distances, &starts, &goals, &limits) {
@@ -384,6 +402,9 @@ impl Backbone {
                 BackboneFailure::GaveUp { nodes, budget: limits.time_limit.unwrap_or_default() }
             }
         };
+        if search_deadline != deadline {
+            self.long_search_failed = Some(req.window_index);
+        }
         tracing::debug!(
             "window {}: {failure} after {:.1} ms; PIBT steps",
             req.window_index,
@@ -890,6 +911,13 @@ fn jointly_repaired(
     }
     (paths, stats.qubo_improved_soc)
 }
+
+/// The least time a LaCAM search gets when no plan is kept, whatever the window's deadline.
+pub const FIRST_SEARCH_LIMIT: Duration = Duration::from_secs(2);
+
+/// Windows after a long search that failed before the next may run (see
+/// [`FIRST_SEARCH_LIMIT`]).
+pub const LONG_SEARCH_RETRY_WINDOWS: u64 = 10;
 
 /// Robots of a repair decided by one selection QUBO (a repair of more is decided in groups).
 const JOINT_REPAIR_GROUP: usize = 16;

@@ -239,4 +239,31 @@ mod tests {
             "the joint QUBO took nothing off the prioritised repair: {stats:?}"
         );
     }
+
+    /// With no plan kept, a window whose deadline has already passed still gets a LaCAM search
+    /// (its window is late, but the plan it finds is kept for the next): cut at every deadline,
+    /// a fleet whose search needs more than one window's budget would never get a plan.
+    #[test]
+    fn the_first_search_is_not_cut_at_a_passed_deadline() {
+        use crate::planner::BackboneSource;
+        let grid = Grid::open(10, 10);
+        let distances = DistanceCache::new();
+        let robots: Vec<WindowRobot> =
+            (0..10).map(|i| WindowRobot { id: i, pos: Pos::new(i, 0), goal: Pos::new(9 - i, 9) }).collect();
+        let cfg = PlannerConfig::default();
+        let mut backbone = Backbone::default();
+        let passed = Instant::now();
+        let req = WindowRequest {
+            grid: &grid,
+            distances: &distances,
+            robots: &robots,
+            static_obstacles: &[],
+            window_index: 0,
+        };
+        let first = backbone.window(&req, cfg.window, &cfg, Some(passed), true);
+        assert_eq!(first.source, BackboneSource::Lacam, "{:?}", first.failure);
+        assert!(backbone.has_plan());
+        let again = backbone.window(&req, cfg.window, &cfg, Some(passed), true);
+        assert_eq!(again.source, BackboneSource::Cached);
+    }
 }
