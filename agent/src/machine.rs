@@ -11,12 +11,15 @@
 //!   ticks (a loaded machine) waits, counts `late_ticks`, and its next state tells the
 //!   coordinator where it really is, so the coordinator re-plans from there.
 //! - **Fallback never races for a cell.** In fallback the robot enters a cell only when no peer
-//!   could be in it at that tick: every peer's latest state is fresh (of the tick before) and, if
-//!   the peer might move, the robot holds the very intent that state names; with stale or
-//!   missing information about a peer within reach it stays. In centralised mode the same check
-//!   is made except that centralised peers are trusted to go where the plan sends them: a robot
-//!   still never enters a cell a peer stood on at the tick before (it might not leave it, e.g.
-//!   when a plan was lost), so a late or lost message costs a wait, not a collision.
+//!   could be in it at that tick. A peer in fallback moves at the tick after its latest state
+//!   only along the intent that state names: when the robot holds that intent (or the state
+//!   names none) the peer is known up to that tick, and in doubt after it only by the cells it
+//!   could reach since (a peer whose clock runs a tick or more behind is always read a state
+//!   late); with stale or missing information about any other peer within reach it stays. In
+//!   centralised mode the same check is made except that centralised peers are trusted to go
+//!   where the plan sends them: a robot still never enters a cell a peer stood on at the tick
+//!   before (it might not leave it, e.g. when a plan was lost), so a late or lost message costs
+//!   a wait, not a collision.
 //! - **Fallback gives way by priority, and parked robots too.** Conflicting intents are settled
 //!   by [`crate::priority`] (PIBT's order, inherited by a robot that gives way); a robot idle at
 //!   its goal steps aside for an intent through its cell. This only decides who plans around
@@ -817,6 +820,12 @@ impl Agent {
         if peer.pos.manhattan(cell) as u64 > reach {
             return false;
         }
+        if let Some(next) = Self::named_step(peer, seen) {
+            // Known up to the tick after its state; from there it may go one cell a tick.
+            let doubt = reach - 1;
+            let near = |from: Pos| from.manhattan(cell) as u64 <= doubt;
+            return near(peer.pos) || next.is_some_and(near);
+        }
         if reach > 1 {
             return true; // stale
         }
@@ -824,17 +833,30 @@ impl Agent {
             return true;
         }
         match peer.mode {
-            Mode::Fallback => {
-                // It moves only along the intent its state names, if we hold that intent.
-                match (peer.intent_start, &peer.intent) {
-                    (None, _) => false,
-                    (Some(s), Some(i)) if i.start_tick == s => i.step(tick, peer.pos) == Some(cell),
-                    _ => true,
-                }
-            }
+            // In fallback, with the intent its state names unknown.
+            Mode::Fallback => true,
             // Following the coordinator itself, a robot trusts the plan about where its
             // centralised peers go; only that they might stay where they are is checked.
             Mode::Arrived | Mode::Centralized => fallback,
+        }
+    }
+
+    /// A peer in fallback moves at the tick after its state of `seen` only along the intent
+    /// that state names: `Some(step)` when that move is known (the cell the intent steps to,
+    /// `None` for no intent), `None` when it is not (not in fallback, or that intent unheard).
+    /// Either way it may also stay, held up. Its later moves are as unknown as any: a peer
+    /// read two ticks late is in doubt by one cell, not two, so a robot whose clock runs more
+    /// than a tick behind the reader's (its state of the tick before comes in during the
+    /// reader's tick) does not hold up every robot within two cells of it for as long as it
+    /// stays there.
+    fn named_step(peer: &Peer, seen: u64) -> Option<Option<Pos>> {
+        if peer.mode != Mode::Fallback {
+            return None;
+        }
+        match (peer.intent_start, &peer.intent) {
+            (None, _) => Some(None),
+            (Some(s), Some(i)) if i.start_tick == s => Some(i.step(seen + 1, peer.pos)),
+            _ => None,
         }
     }
 
@@ -2455,6 +2477,11 @@ mod tests {
     /// Robots `(start, goal)` with no coordinator on a shared clock: they fall back and plan
     /// among themselves from the start.
     fn fleet_without_coordinator(grid: Grid, robots: &[(Pos, Pos)]) -> Vec<Agent> {
+        fleet_with_clocks(grid, robots, &vec![0; robots.len()])
+    }
+
+    /// As [`fleet_without_coordinator`], robot `i`'s clock running `behind_ms[i]` behind.
+    fn fleet_with_clocks(grid: Grid, robots: &[(Pos, Pos)], behind_ms: &[u64]) -> Vec<Agent> {
         let grid = Arc::new(grid);
         let fleet: Vec<Sighting> = robots
             .iter()
@@ -2471,7 +2498,7 @@ mod tests {
                     goal,
                     start_time: 0,
                     timing: FleetTiming::with_tick(TICK),
-                    clock_origin_ms: Some(EPOCH),
+                    clock_origin_ms: Some(EPOCH + behind_ms[i]),
                     zid: format!("a{i}"),
                     fleet: fleet.clone(),
                     regions: RegionGrid::off(),
@@ -2552,5 +2579,43 @@ mod tests {
         assert_eq!(agents[0].pos(), Pos::new(8, 1), "{:?}", cells[0]);
         assert_eq!(agents[1].pos(), Pos::new(0, 1), "{:?}", cells[1]);
         assert!(cells[1].contains(&Pos::new(6, 0)), "robot 1 gave way in the pocket: {:?}", cells[1]);
+    }
+
+    /// A peer in fallback two ticks behind is in doubt by one cell past the move its state
+    /// names (none, or that of an intent the agent holds), by two when that intent is unheard.
+    #[test]
+    fn a_fallback_peer_seen_two_ticks_ago_is_in_doubt_past_its_named_step() {
+        let robots = [(Pos::new(0, 0), Pos::new(0, 0)), (Pos::new(4, 1), Pos::new(7, 1))];
+        let agents = fleet_without_coordinator(Grid::open(8, 3), &robots);
+        let may_be_at = |peer: &Peer, x: u32| agents[0].peer_may_be_at(peer, 12, Pos::new(x, 1), true);
+        let mut peer = Peer { tick: Some(10), mode: Mode::Fallback, ..Peer::new(Pos::new(4, 1)) };
+        assert!(may_be_at(&peer, 4) && may_be_at(&peer, 5), "it stands at tick 11");
+        assert!(!may_be_at(&peer, 6) && !may_be_at(&peer, 2), "no intent named: not two cells off");
+        let path = vec![Pos::new(4, 1), Pos::new(5, 1), Pos::new(6, 1)];
+        peer.intent = Some(Track { start_tick: 10, path });
+        peer.intent_start = Some(10);
+        assert!(may_be_at(&peer, 6) && may_be_at(&peer, 3), "on (5,1) or held up at tick 11");
+        assert!(!may_be_at(&peer, 2), "two cells back is not on the way it named");
+        peer.intent_start = Some(9);
+        assert!(may_be_at(&peer, 2) && may_be_at(&peer, 6), "the intent named is unheard");
+        peer.intent_start = None;
+        peer.mode = Mode::Centralized;
+        assert!(may_be_at(&peer, 2), "following a coordinator: stale");
+    }
+
+    /// A robot whose clock runs 1.4 ticks behind its peers' (the fleet's clocks may be two
+    /// apart) sends its state of the tick before during their tick: they read it two ticks
+    /// old. Parked on its goal beside a robot every step of which lies within two cells of
+    /// it, it held that robot up for as long as it stayed there.
+    #[test]
+    fn a_parked_robot_whose_clock_runs_behind_holds_no_one_up() {
+        let grid = Grid::open(6, 3);
+        let (start, goal, parked) = (Pos::new(3, 1), Pos::new(0, 1), Pos::new(3, 0));
+        let mut agents = fleet_with_clocks(grid.clone(), &[(start, goal), (parked, parked)], &[0, 140]);
+        let cells = run_fleet(&mut agents, 30);
+        assert_safe(&grid, &cells);
+        assert_eq!(agents[1].last_tick(), Some(28), "its clock runs behind");
+        assert_eq!(agents[0].pos(), goal, "{:?}", cells[0]);
+        assert_eq!(agents[1].pos(), parked);
     }
 }
