@@ -13,13 +13,13 @@
 //! - **Fallback never races for a cell.** In fallback the robot enters a cell only when no peer
 //!   could be in it at that tick. A peer in fallback moves at the tick after its latest state
 //!   only along the intent that state names: when the robot holds that intent (or the state
-//!   names none) the peer is known up to that tick, and in doubt after it only by the cells it
-//!   could reach since (a peer whose clock runs a tick or more behind is always read a state
-//!   late); with stale or missing information about any other peer within reach it stays. In
-//!   centralised mode the same check is made except that centralised peers are trusted to go
-//!   where the plan sends them: a robot still never enters a cell a peer stood on at the tick
-//!   before (it might not leave it, e.g. when a plan was lost), so a late or lost message costs
-//!   a wait, not a collision.
+//!   names none, and is not the first of its fallback) the peer is known up to that tick, and
+//!   in doubt after it only by the cells it could reach since (a peer whose clock runs a tick
+//!   or more behind is always read a state late); with stale or missing information about any
+//!   other peer within reach it stays. In centralised mode the same check is made except that
+//!   centralised peers are trusted to go where the plan sends them: a robot still never enters
+//!   a cell a peer stood on at the tick before (it might not leave it, e.g. when a plan was
+//!   lost), so a late or lost message costs a wait, not a collision.
 //! - **Fallback gives way by priority, and parked robots too.** Conflicting intents are settled
 //!   by [`crate::priority`] (PIBT's order, inherited by a robot that gives way); a robot idle at
 //!   its goal steps aside for an intent through its cell. This only decides who plans around
@@ -239,6 +239,9 @@ struct Peer {
     intent: Option<Track>,
     /// The priority its intent was made with.
     intent_priority: Priority,
+    /// The tick of the first state of its current fallback heard (`None`: not in fallback as
+    /// far as its states say).
+    fallback_since: Option<u64>,
     /// Its liveliness tokens and, once every one is gone, the tick (of this agent's clock, plus
     /// one for the peers' clock offsets) by which it had stopped moving: a crashed agent at
     /// once, a cut-off one after [`ISOLATION_TICKS`], well within a liveliness lease.
@@ -254,6 +257,7 @@ impl Peer {
             intent_start: None,
             intent: None,
             intent_priority: Priority::AT_GOAL,
+            fallback_since: None,
             live: Liveness::default(),
         }
     }
@@ -833,7 +837,7 @@ impl Agent {
             return true;
         }
         match peer.mode {
-            // In fallback, with the intent its state names unknown.
+            // In fallback, its next move unknown.
             Mode::Fallback => true,
             // Following the coordinator itself, a robot trusts the plan about where its
             // centralised peers go; only that they might stay where they are is checked.
@@ -843,7 +847,9 @@ impl Agent {
 
     /// A peer in fallback moves at the tick after its state of `seen` only along the intent
     /// that state names: `Some(step)` when that move is known (the cell the intent steps to,
-    /// `None` for no intent), `None` when it is not (not in fallback, or that intent unheard).
+    /// `None` for no intent), `None` when it is not (not in fallback, or that intent unheard,
+    /// or no intent named by the state that begins its fallback: the first local plan is made
+    /// after that state went out and may start at its tick, see [`Agent::plan_if_due`]).
     /// Either way it may also stay, held up. Its later moves are as unknown as any: a peer
     /// read two ticks late is in doubt by one cell, not two, so a robot whose clock runs more
     /// than a tick behind the reader's (its state of the tick before comes in during the
@@ -854,7 +860,7 @@ impl Agent {
             return None;
         }
         match (peer.intent_start, &peer.intent) {
-            (None, _) => Some(None),
+            (None, _) if peer.fallback_since.is_some_and(|since| since < seen) => Some(None),
             (Some(s), Some(i)) if i.start_tick == s => Some(i.step(seen + 1, peer.pos)),
             _ => None,
         }
@@ -1628,6 +1634,7 @@ impl Agent {
         peer.tick = Some(s.tick);
         peer.mode = s.mode;
         peer.intent_start = s.intent_start;
+        peer.fallback_since = (s.mode == Mode::Fallback).then(|| peer.fallback_since.unwrap_or(s.tick));
         if s.mode != Mode::Fallback {
             peer.intent = None;
         }
@@ -2588,7 +2595,17 @@ mod tests {
         let robots = [(Pos::new(0, 0), Pos::new(0, 0)), (Pos::new(4, 1), Pos::new(7, 1))];
         let agents = fleet_without_coordinator(Grid::open(8, 3), &robots);
         let may_be_at = |peer: &Peer, x: u32| agents[0].peer_may_be_at(peer, 12, Pos::new(x, 1), true);
-        let mut peer = Peer { tick: Some(10), mode: Mode::Fallback, ..Peer::new(Pos::new(4, 1)) };
+        let mut peer = Peer {
+            tick: Some(10),
+            mode: Mode::Fallback,
+            fallback_since: Some(10),
+            ..Peer::new(Pos::new(4, 1))
+        };
+        assert!(may_be_at(&peer, 2), "its first state in fallback: its first local plan may follow");
+        let next_tick = |peer: &Peer, x: u32| agents[0].peer_may_be_at(peer, 11, Pos::new(x, 1), true);
+        assert!(next_tick(&peer, 5), "in doubt at the tick after, too");
+        peer.fallback_since = Some(8);
+        assert!(!next_tick(&peer, 5), "no intent named: it stands");
         assert!(may_be_at(&peer, 4) && may_be_at(&peer, 5), "it stands at tick 11");
         assert!(!may_be_at(&peer, 6) && !may_be_at(&peer, 2), "no intent named: not two cells off");
         let path = vec![Pos::new(4, 1), Pos::new(5, 1), Pos::new(6, 1)];
