@@ -690,6 +690,8 @@ impl Agent {
             plan_window: self.window,
             agent: self.settings.zid.clone(),
             intent_start,
+            errand: None,
+            errand_done: None,
         };
         self.published_mode = Some(mode);
         self.stats.messages_sent += 1;
@@ -2254,6 +2256,8 @@ mod tests {
             plan_window: None,
             agent: agent.into(),
             intent_start: None,
+            errand: None,
+            errand_done: None,
         }
     }
 

@@ -99,6 +99,8 @@ fn arb_state() -> impl Strategy<Value = qfleet_common::wire::StateMsg> {
             plan_window,
             agent: String::new(),
             intent_start: None,
+            errand: None,
+            errand_done: None,
         })
 }
 

@@ -119,6 +119,8 @@ async fn bad_payloads_are_dropped_and_a_json_state_gets_a_json_plan() {
         plan_window: None,
         agent: String::new(),
         intent_start: None,
+        errand: None,
+        errand_done: None,
     };
     put_raw(&session, &keys.state(42), wire::encode(&stranger, Encoding::Json), Encoding::Json).await;
     tokio::time::sleep(Duration::from_millis(300)).await;

@@ -81,6 +81,11 @@ impl FleetKeys {
         format!("{}/robot/{id}/plan", self.prefix)
     }
 
+    /// `robot/{id}/errand`: coordinator -> agent, in a lifelong run.
+    pub fn errand(&self, id: u32) -> String {
+        format!("{}/robot/{id}/errand", self.prefix)
+    }
+
     /// `robot/{id}/intent`: an agent in fallback -> its peers.
     pub fn intent(&self, id: u32) -> String {
         format!("{}/robot/{id}/intent", self.prefix)
@@ -225,6 +230,7 @@ mod tests {
         let k = FleetKeys::new("demo");
         assert_eq!(k.state(3), "qfleet/demo/robot/3/state");
         assert_eq!(k.plan(0), "qfleet/demo/robot/0/plan");
+        assert_eq!(k.errand(0), "qfleet/demo/robot/0/errand");
         assert_eq!(k.coordinator_alive("ab12"), "qfleet/demo/coordinator/alive/ab12");
         assert_eq!(k.coordinator_zid("qfleet/demo/coordinator/alive/ab12"), Some("ab12"));
         assert_eq!(k.coordinator_zid("qfleet/demo/coordinator/alive"), None);

@@ -127,6 +127,8 @@ mod tests {
             plan_window: None,
             agent: String::new(),
             intent_start: None,
+            errand: None,
+            errand_done: None,
         };
         for enc in [Encoding::Bincode, Encoding::Json] {
             let bytes = wire::encode(&state, enc);

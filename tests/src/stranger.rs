@@ -109,6 +109,8 @@ impl Stranger {
                 plan_window: None,
                 agent: me.clone(),
                 intent_start: None,
+                errand: None,
+                errand_done: None,
             };
             self.put(&self.keys.state(id), &state);
             batch.states.push(Routed { region: None, msg: state });

@@ -165,6 +165,8 @@ pub(crate) mod tests {
                 plan_window: None,
                 agent: String::new(),
                 intent_start: None,
+                errand: None,
+                errand_done: None,
             }),
         }
     }

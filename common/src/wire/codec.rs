@@ -131,6 +131,8 @@ mod tests {
             plan_window: Some(5),
             agent: "a1".into(),
             intent_start: None,
+            errand: None,
+            errand_done: None,
         }
     }
 
@@ -146,6 +148,10 @@ mod tests {
         }
     }
 
+    fn errand() -> ErrandMsg {
+        ErrandMsg { v: 1, robot: 3, errand: 8, cell: [4, 5], tick: 40, epoch: 99, coordinator: "c1".into() }
+    }
+
     #[test]
     fn every_message_round_trips_in_both_encodings() {
         let intent = IntentMsg {
@@ -158,7 +164,11 @@ mod tests {
         };
         let hb = HeartbeatMsg { v: 1, tick: 7, epoch: 99, robots: 4, coordinator: "c1".into() };
         let map = MapMsg { v: 1, width: 2, height: 1, rows: vec![".@".into()] };
+        let errand = errand();
+        let on_errand = StateMsg { errand: Some(8), errand_done: Some(7), ..state() };
         for enc in [Encoding::Bincode, Encoding::Json] {
+            assert_eq!(decode::<ErrandMsg>(&encode(&errand, enc), enc), Ok(errand.clone()));
+            assert_eq!(decode::<StateMsg>(&encode(&on_errand, enc), enc), Ok(on_errand.clone()));
             assert_eq!(decode::<StateMsg>(&encode(&state(), enc), enc), Ok(state()));
             assert_eq!(decode::<PlanMsg>(&encode(&plan(), enc), enc), Ok(plan()));
             assert_eq!(decode::<IntentMsg>(&encode(&intent, enc), enc), Ok(intent.clone()));
@@ -172,7 +182,7 @@ mod tests {
         let json = String::from_utf8(encode(&state(), Encoding::Json)).unwrap();
         assert_eq!(
             json,
-            r#"{"v":1,"robot":3,"tick":42,"pos":[1,2],"goal":[7,9],"mode":"centralized","plan_window":5,"agent":"a1","intent_start":null}"#
+            r#"{"v":1,"robot":3,"tick":42,"pos":[1,2],"goal":[7,9],"mode":"centralized","plan_window":5,"agent":"a1","intent_start":null,"errand":null,"errand_done":null}"#
         );
         let mut s = state();
         s.plan_window = None;
@@ -189,6 +199,21 @@ mod tests {
             String::from_utf8(encode(&hb, Encoding::Json)).unwrap(),
             r#"{"v":1,"tick":7,"epoch":99,"robots":4,"coordinator":"c1"}"#
         );
+    }
+
+    #[test]
+    fn errand_json_has_the_documented_shape_and_a_state_of_an_older_client_has_no_errand() {
+        assert_eq!(
+            String::from_utf8(encode(&errand(), Encoding::Json)).unwrap(),
+            r#"{"v":1,"robot":3,"errand":8,"cell":[4,5],"tick":40,"epoch":99,"coordinator":"c1"}"#
+        );
+        let old = br#"{"v":1,"robot":3,"tick":42,"pos":[1,2],"goal":[7,9],"mode":"centralized","plan_window":5,"agent":"a1","intent_start":null}"#;
+        let s: StateMsg = decode(old, Encoding::Json).unwrap();
+        assert_eq!((s.errand, s.errand_done), (None, None));
+        // bincode is positional: a state without the errand fields is cut short, and refused.
+        let mut short = encode(&state(), Encoding::Bincode);
+        short.truncate(short.len() - 2);
+        assert!(decode::<StateMsg>(&short, Encoding::Bincode).is_err());
     }
 
     #[test]

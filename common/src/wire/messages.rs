@@ -52,6 +52,15 @@ pub struct StateMsg {
     /// In fallback: the `start_tick` of the intent the robot follows (`None`: none, it waits).
     #[serde(default)]
     pub intent_start: Option<u64>,
+    /// In a lifelong run: the errand the robot is on (its `goal` is the errand's cell), `None`
+    /// when it has none. A coordinator that starts while the fleet runs learns each robot's
+    /// errand from this.
+    #[serde(default)]
+    pub errand: Option<u64>,
+    /// In a lifelong run: the last errand the robot finished; the first state naming it is of
+    /// the tick the robot stood on the errand's cell.
+    #[serde(default)]
+    pub errand_done: Option<u64>,
 }
 
 /// `robot/{id}/plan`: one committed window for one robot, from the coordinator.
@@ -68,6 +77,29 @@ pub struct PlanMsg {
     /// The tick at which the robot is at `path[0]`; `path[i]` is its cell at `start_tick + i`.
     pub start_tick: u64,
     pub path: Vec<[u32; 2]>,
+}
+
+/// `robot/{id}/errand`: the coordinator sends a robot of a lifelong run its next errand, and
+/// sends it again every tick until the robot's state names it (a lost message costs a tick).
+/// Trusted as a plan is: it must name a coordinator with a live token, of an epoch the agent
+/// takes. An agent takes an errand only when it has none open and the id is newer than the
+/// last it finished, so a resent or replayed errand is never done twice.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+pub struct ErrandMsg {
+    pub v: u32,
+    pub robot: u32,
+    /// The errand's id: its index in the fleet's task stream, so errand `k` is the same cell
+    /// whichever coordinator hands it out.
+    pub errand: u64,
+    /// The cell to go to; it becomes the robot's goal.
+    pub cell: [u32; 2],
+    /// The coordinator's tick when it handed the errand out.
+    pub tick: u64,
+    /// The coordinator's epoch; agents ignore errands from an older epoch.
+    pub epoch: u64,
+    /// The coordinator's Zenoh session id, as in its token `coordinator/alive/{zid}`.
+    #[serde(default)]
+    pub coordinator: String,
 }
 
 /// `robot/{id}/intent` (or `robot/{id}/intent/{rx}_{ry}`, its region's key): the path an agent
@@ -189,6 +221,7 @@ macro_rules! wire_message {
 
 wire_message!(StateMsg, "state");
 wire_message!(PlanMsg, "plan");
+wire_message!(ErrandMsg, "errand");
 wire_message!(IntentMsg, "intent");
 wire_message!(HeartbeatMsg, "heartbeat");
 wire_message!(FleetStatesMsg, "fleet-states");

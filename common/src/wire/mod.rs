@@ -12,6 +12,6 @@ pub mod schema;
 
 pub use codec::{Encoding, MAX_MESSAGE_BYTES, WireError, decode, encode};
 pub use messages::{
-    FleetStatesMsg, HeartbeatMsg, IntentMsg, MapMsg, Mode, PlanMsg, Routed, StateMsg, TrafficMsg,
+    ErrandMsg, FleetStatesMsg, HeartbeatMsg, IntentMsg, MapMsg, Mode, PlanMsg, Routed, StateMsg, TrafficMsg,
     WIRE_VERSION, WireMessage, from_wire_pos, to_wire_pos,
 };

@@ -6,7 +6,7 @@
 //! untrusted rather than malformed, but it is dropped all the same).
 
 use super::messages::{
-    FleetStatesMsg, HeartbeatMsg, IntentMsg, MapMsg, PlanMsg, StateMsg, TrafficMsg, WireMessage,
+    ErrandMsg, FleetStatesMsg, HeartbeatMsg, IntentMsg, MapMsg, PlanMsg, StateMsg, TrafficMsg, WireMessage,
 };
 use serde_json::Value;
 
@@ -15,6 +15,7 @@ pub fn all() -> Vec<(String, Value)> {
     vec![
         of::<StateMsg>("robot/{id}/state (or robot/{id}/state/{rx}_{ry}, its region's key)", &["agent"]),
         of::<PlanMsg>("robot/{id}/plan", &["coordinator"]),
+        of::<ErrandMsg>("robot/{id}/errand", &["coordinator"]),
         of::<IntentMsg>("robot/{id}/intent (or robot/{id}/intent/{rx}_{ry}, its region's key)", &["agent"]),
         of::<HeartbeatMsg>("coordinator/heartbeat", &["coordinator"]),
         of::<FleetStatesMsg>("coordinator/states", &[]),

@@ -388,6 +388,8 @@ mod tests {
             plan_window: None,
             agent: "z".into(),
             intent_start: None,
+            errand: None,
+            errand_done: None,
         }
     }
 

@@ -197,6 +197,8 @@ mod tests {
             plan_window: None,
             agent: agent.into(),
             intent_start: None,
+            errand: None,
+            errand_done: None,
         };
         Routed { region: Some([0, 0]), msg }
     }

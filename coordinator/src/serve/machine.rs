@@ -1015,6 +1015,8 @@ mod tests {
             plan_window: None,
             agent: agent.into(),
             intent_start: None,
+            errand: None,
+            errand_done: None,
         };
         Input::State { msg, encoding: Encoding::Bincode, source: None }
     }
