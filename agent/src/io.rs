@@ -8,7 +8,7 @@
 //!
 //! The robots of one process share its subscriptions: what every robot hears is declared once
 //! ([`declare_shared`]), a region once however many of them listen ([`RegionHub`]); a robot
-//! has only its plan subscriber and its token to itself ([`declare`]).
+//! has only its plan and errand subscribers and its token to itself ([`declare`]).
 //!
 //! Callbacks only decode, stamp the arrival time and forward [`Input`]s; the machine decides.
 //! Payloads that fail to decode become [`Input::Dropped`] so they are counted. The sender's
@@ -21,7 +21,8 @@ use qfleet_common::grid::Grid;
 use qfleet_common::mapfile::grid_from_rows;
 use qfleet_common::protocol::Dropped;
 use qfleet_common::wire::{
-    FleetStatesMsg, HeartbeatMsg, IntentMsg, MapMsg, PlanMsg, Routed, StateMsg, TrafficMsg, WireMessage,
+    ErrandMsg, FleetStatesMsg, HeartbeatMsg, IntentMsg, MapMsg, PlanMsg, Routed, StateMsg, TrafficMsg,
+    WireMessage,
 };
 use qfleet_net::FleetKeys;
 use qfleet_net::clock::Timebase;
@@ -41,6 +42,7 @@ pub type Event = (Duration, Input);
 /// undeclares them.
 pub struct Subscriptions {
     _plan: zenoh::pubsub::Subscriber<()>,
+    _errand: zenoh::pubsub::Subscriber<()>,
     _token: zenoh::liveliness::LivelinessToken,
 }
 
@@ -350,11 +352,19 @@ pub async fn declare(
     let plan = |msg| Input::Plan { msg, source: None };
     let listeners = Arc::new(vec![(me, tx)]);
     let plan =
-        shared_subscriber::<PlanMsg>(session, keys.plan(me), keys, time, listeners, plan, |m| Some(m.robot))
-            .await?;
+        shared_subscriber::<PlanMsg>(session, keys.plan(me), keys, time, listeners.clone(), plan, |m| {
+            Some(m.robot)
+        })
+        .await?;
+    let errand = |msg| Input::Errand { msg, source: None };
+    let errand =
+        shared_subscriber::<ErrandMsg>(session, keys.errand(me), keys, time, listeners, errand, |m| {
+            Some(m.robot)
+        })
+        .await?;
     let zid = session.zid().to_string();
     let token = session.liveliness().declare_token(keys.robot_alive(me, &zid)).await?;
-    Ok(Subscriptions { _plan: plan, _token: token })
+    Ok(Subscriptions { _plan: plan, _errand: errand, _token: token })
 }
 
 /// The subscriptions every robot of the process hears, declared once for all of them: the

@@ -75,7 +75,7 @@ use qfleet_common::planner::PlannerConfig;
 use qfleet_common::protocol::peers::Change;
 use qfleet_common::protocol::{DropLog, Dropped, FleetTiming, Liveness};
 use qfleet_common::wire::{
-    FleetStatesMsg, HeartbeatMsg, IntentMsg, Mode, PlanMsg, StateMsg, WIRE_VERSION, from_wire_pos,
+    ErrandMsg, FleetStatesMsg, HeartbeatMsg, IntentMsg, Mode, PlanMsg, StateMsg, WIRE_VERSION, from_wire_pos,
     to_wire_pos,
 };
 use qfleet_net::clock::Clock;
@@ -165,6 +165,11 @@ pub enum Input {
     },
     Heartbeat {
         msg: HeartbeatMsg,
+        source: Option<String>,
+    },
+    /// An errand on this robot's errand key (a lifelong fleet).
+    Errand {
+        msg: ErrandMsg,
         source: Option<String>,
     },
     /// A coordinator's liveliness token appeared or vanished.
@@ -291,6 +296,10 @@ pub struct Agent {
     intent_priority: Priority,
     /// The last tick the robot stood on its goal (0 if it never did): it has been away since.
     last_at_goal: u64,
+    /// A lifelong fleet: the errand the robot is on (its goal is the errand's cell), and the
+    /// last one it finished.
+    errand: Option<u64>,
+    errand_done: Option<u64>,
     /// Start tick of the last intent made: every new intent starts later, so a start tick
     /// names one intent.
     last_intent_start: Option<u64>,
@@ -366,6 +375,8 @@ impl Agent {
             intent: None,
             intent_priority: Priority::AT_GOAL,
             last_at_goal: 0,
+            errand: None,
+            errand_done: None,
             last_intent_start: None,
             intent_delays: 0,
             planned_around: BTreeMap::new(),
@@ -690,8 +701,8 @@ impl Agent {
             plan_window: self.window,
             agent: self.settings.zid.clone(),
             intent_start,
-            errand: None,
-            errand_done: None,
+            errand: self.errand,
+            errand_done: self.errand_done,
         };
         self.published_mode = Some(mode);
         self.stats.messages_sent += 1;
@@ -771,6 +782,11 @@ impl Agent {
         let covered = if late { false } else { self.take_step(tick) };
         if self.pos == self.settings.goal {
             self.last_at_goal = tick;
+            if let Some(done) = self.errand.take() {
+                self.errand_done = Some(done);
+                self.stats.errands_done += 1;
+                self.log(Level::Debug, format!("tick {tick}: errand {done} done at {}", self.pos));
+            }
         }
         if late && self.in_fallback {
             self.take_pending(tick);
@@ -1300,7 +1316,7 @@ impl Agent {
 
     fn on_input(&mut self, now: Duration, input: Input) {
         match &input {
-            Input::Plan { .. } | Input::Heartbeat { .. } | Input::Dropped(_) => {
+            Input::Plan { .. } | Input::Heartbeat { .. } | Input::Errand { .. } | Input::Dropped(_) => {
                 self.stats.messages_received += 1;
             }
             Input::PeerState { .. } | Input::PeerIntent { .. } | Input::RelayedStates { .. } => {
@@ -1312,6 +1328,7 @@ impl Agent {
         match input {
             Input::Wake => {}
             Input::Plan { msg, source } => self.on_plan(now, msg, source),
+            Input::Errand { msg, source } => self.on_errand(now, msg, source),
             Input::Heartbeat { msg, source } => self.on_heartbeat(now, msg, source),
             Input::CoordinatorToken { zid, alive } => {
                 let word = if alive { "up" } else { "gone" };
@@ -1567,6 +1584,44 @@ impl Agent {
         }
     }
 
+    /// A lifelong fleet's errand, trusted as a plan is (a coordinator with a live token, an
+    /// epoch the agent takes). Taken only while following the coordinator (in fallback the
+    /// robot finishes the errand it has; the coordinator sends again every tick), with no
+    /// errand open, and newer than the last one done: an errand is never done twice. Its cell
+    /// becomes the robot's goal.
+    fn on_errand(&mut self, now: Duration, msg: ErrandMsg, source: Option<String>) {
+        if !self.trusted(&msg.coordinator, source.as_deref()) {
+            self.stats.untrusted_dropped += 1;
+            self.log_drop(Level::Debug, "untrusted errands", || {
+                format!("errand naming coordinator `{}`, which has no live token: ignored", msg.coordinator)
+            });
+            return;
+        }
+        if !self.epoch_acceptable(now, msg.epoch) {
+            self.stats.errands_ignored += 1;
+            return;
+        }
+        let cell = from_wire_pos(msg.cell);
+        let reachable = self.grid.is_free(cell)
+            && self.distances.to_goal(&self.grid, cell).distance(self.grid.index(self.pos)).is_some();
+        if !reachable || msg.robot != self.settings.id {
+            self.stats.messages_dropped += 1;
+            self.log_drop(Level::Warn, "illegal errands", || {
+                format!("dropped errand {}: cell {cell} is not a cell this robot can reach", msg.errand)
+            });
+            return;
+        }
+        let stale = self.errand_done.is_some_and(|d| msg.errand <= d);
+        if self.errand.is_some() || stale || self.in_fallback {
+            self.stats.errands_ignored += 1;
+            return;
+        }
+        self.errand = Some(msg.errand);
+        self.settings.goal = cell;
+        self.stats.errands_taken += 1;
+        self.log(Level::Debug, format!("errand {} to {cell} taken", msg.errand));
+    }
+
     /// Where the robot will be at `tick` following its intent (waiting at its end).
     fn expected_cell(&self, tick: u64) -> Pos {
         match &self.intent {
@@ -1802,6 +1857,51 @@ mod tests {
         let msg =
             HeartbeatMsg { v: WIRE_VERSION, tick: k, epoch, robots: 2, coordinator: coordinator.into() };
         Input::Heartbeat { msg, source: None }
+    }
+
+    fn errand(id: u64, cell: [u32; 2], coordinator: &str) -> Input {
+        let msg = ErrandMsg {
+            v: WIRE_VERSION,
+            robot: 0,
+            errand: id,
+            cell,
+            tick: 3,
+            epoch: EPOCH,
+            coordinator: coordinator.into(),
+        };
+        Input::Errand { msg, source: None }
+    }
+
+    fn last_state(out: &[Output]) -> Option<StateMsg> {
+        out.iter().rev().find_map(|o| match o {
+            Output::State(s, _) => Some(s.clone()),
+            _ => None,
+        })
+    }
+
+    #[test]
+    fn an_errand_is_taken_from_the_trusted_coordinator_only_done_on_its_cell_and_never_twice() {
+        let mut a = led_for(3);
+        a.step(at(3, 10), errand(5, [2, 3], "forger"));
+        assert_eq!((a.stats().untrusted_dropped, a.settings().goal), (1, Pos::new(12, 2)));
+        a.step(at(3, 20), errand(5, [25, 3], "c"));
+        assert_eq!(a.stats().messages_dropped, 1, "a cell off the map is dropped");
+        // An errand on the robot's own cell: taken, and done at the next tick it stands there.
+        a.step(at(3, 30), errand(5, [2, 2], "c"));
+        assert_eq!((a.errand, a.settings().goal), (Some(5), Pos::new(2, 2)));
+        a.step(at(3, 40), errand(6, [2, 3], "c"));
+        assert_eq!((a.errand, a.stats().errands_ignored), (Some(5), 1), "one errand at a time");
+        let out = a.step(at(4, 1), heartbeat(4));
+        let s = last_state(&out).unwrap_or_else(|| panic!("no state at tick 4: {out:?}"));
+        assert_eq!((s.tick, s.errand, s.errand_done, s.pos), (4, None, Some(5), [2, 2]));
+        a.step(at(4, 10), errand(5, [2, 2], "c"));
+        assert_eq!((a.errand, a.stats().errands_ignored), (None, 2), "an errand done is never taken again");
+        a.step(at(4, 20), errand(6, [2, 3], "c"));
+        assert_eq!((a.errand, a.settings().goal), (Some(6), Pos::new(2, 3)));
+        let out = a.step(at(5, 1), heartbeat(5));
+        let s = last_state(&out).unwrap_or_else(|| panic!("no state at tick 5: {out:?}"));
+        assert_eq!((s.errand, s.errand_done, s.goal), (Some(6), Some(5), [2, 3]));
+        assert_eq!((a.stats().errands_taken, a.stats().errands_done), (2, 1));
     }
 
     /// An agent with regions off that has heard coordinator "c" for ticks 1 to `k`.

@@ -46,6 +46,11 @@ pub struct Stats {
     pub late_plans_taken: u64,
     /// Plans ignored: older epoch, not starting where the robot will be, or too late.
     pub plans_ignored: u64,
+    /// A lifelong fleet: errands taken and done, and errands not taken (an errand open already,
+    /// one done already, in fallback, or of an older epoch).
+    pub errands_taken: u64,
+    pub errands_done: u64,
+    pub errands_ignored: u64,
     pub messages_sent: u64,
     /// States sent on the plain key (beacons, and all of them with regions off or while the
     /// coordinator's heartbeats are not fresh); the rest went on region keys.

@@ -59,6 +59,8 @@ fn required_is_what_the_fleet_takes_a_message_with() {
     // The optional ones: a state without its intent, an intent without its priority, a batch
     // without intents.
     assert!(!required("state.schema.json").contains(&"intent_start".to_string()));
+    assert!(!required("state.schema.json").contains(&"errand".to_string()));
+    assert!(required("errand.schema.json").contains(&"coordinator".to_string()));
     assert!(!required("intent.schema.json").contains(&"priority".to_string()));
     assert!(!required("traffic.schema.json").contains(&"intents".to_string()));
 }

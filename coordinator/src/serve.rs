@@ -2,10 +2,11 @@
 //!
 //! This file owns the command line and start-up; the coordinator itself is split by concern:
 //! [`machine`] (every decision, as a pure state machine), [`fleet`] (membership and
-//! prediction), [`pipeline`] (planning a window against a deadline), [`io`] (Zenoh
+//! prediction), [`errands`] (a lifelong fleet's errands), [`pipeline`] (planning a window against a deadline), [`io`] (Zenoh
 //! subscriptions and the map queryable), [`node`] (the driver that feeds the machine) and
 //! [`stats`] (what `--stats-out` records).
 
+pub mod errands;
 pub mod fleet;
 pub mod io;
 pub mod machine;
@@ -16,10 +17,12 @@ pub mod stats;
 use pipeline::{PlannerKind, WindowPlanner};
 use qfleet_common::distance::DistanceCache;
 use qfleet_common::fleet::FleetName;
+use qfleet_common::lifelong::{self, tasks::TaskStream};
 use qfleet_common::planner::PlannerConfig;
 use qfleet_common::planner::config::PlannerOverrides;
 use qfleet_common::protocol::{FleetTiming, TimingFlags};
 use qfleet_common::scenario::PlannerSection;
+use qfleet_common::scenario::tasks::TaskSource;
 use qfleet_net::{FleetKeys, Role, ZenohArgs};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -63,6 +66,14 @@ pub struct ServeArgs {
     /// Epoch of this coordinator (default: unix time in ms); agents ignore older epochs.
     #[arg(long)]
     pub epoch: Option<u64>,
+    /// A lifelong fleet: hand each robot its next errand when it finishes one (the scenario's
+    /// goals are only where the robots head before their first errand comes).
+    #[arg(long)]
+    pub lifelong: bool,
+    /// Errands from this MovingAI .scen file's goal columns, in order (default: the scenario's
+    /// [tasks], else uniformly random free cells seeded by --seed, as `plan --lifelong`).
+    #[arg(long, value_name = "FILE", requires = "lifelong")]
+    pub tasks: Option<PathBuf>,
     /// Write counters and per-window latencies as JSON here when stopping.
     #[arg(long)]
     pub stats_out: Option<PathBuf>,
@@ -73,6 +84,20 @@ pub struct ServeArgs {
 pub fn planner_config(section: &PlannerSection, seed: Option<u64>) -> Result<PlannerConfig, String> {
     PlannerConfig::resolve(section, &PlannerOverrides { seed, ..PlannerOverrides::default() })
         .map_err(|e| e.to_string())
+}
+
+/// The errands of `--lifelong`: `--tasks`, else the scenario's `[tasks]`, else random free
+/// cells seeded as `plan --lifelong` seeds them, so both runs hand out the same stream.
+fn task_stream(args: &ServeArgs, scenario: &qfleet_common::scenario::Scenario) -> Result<TaskStream, String> {
+    let region = lifelong::region(&scenario.grid, &scenario.starts())
+        .map_err(|e| format!("{}: {e}", scenario.source.display()))?;
+    let source = match (&args.tasks, &scenario.tasks) {
+        (Some(file), _) => TaskSource::Scen(file.clone()),
+        (None, Some(section)) => section.source.clone(),
+        (None, None) => TaskSource::Random { seed: None },
+    };
+    let seed = args.seed.or(scenario.planner.seed).unwrap_or(0);
+    TaskStream::from_source(&source, &scenario.grid, &region, seed).map_err(|e| e.to_string())
 }
 
 pub fn run(args: ServeArgs) -> ExitCode {
@@ -103,6 +128,7 @@ fn serve(args: ServeArgs) -> Result<(), String> {
     for robot in &scenario.robots {
         distances.to_goal(&grid, robot.goal);
     }
+    let tasks = if args.lifelong { Some(task_stream(&args, &scenario)?) } else { None };
     let time = qfleet_net::clock::Timebase::new();
     let planner = WindowPlanner {
         grid: grid.clone(),
@@ -139,6 +165,9 @@ fn serve(args: ServeArgs) -> Result<(), String> {
             zid = %settings.zid, "coordinator up: {}", scenario.name
         );
         let mut coordinator = machine::Coordinator::new(time.now(), grid.clone(), distances, fleet, settings);
+        if let Some(stream) = tasks {
+            coordinator.set_errands(errands::Errands::new(stream));
+        }
         let living = planner.clone();
         let refiner = living.start_refiner(timing.tick * cfg.commit.max(1) as u32);
         let driver = node::Driver { publishers: qfleet_net::payload::Publishers::new(session.clone()), keys, planner, time };

@@ -972,6 +972,10 @@ impl World {
                 let to = Node::Agent(msg.robot as usize);
                 self.send(Node::Coordinator, to, Payload::Agent(agent::Input::Plan { msg, source: None }));
             }
+            coord::Output::Errand { msg, .. } => {
+                let to = Node::Agent(msg.robot as usize);
+                self.send(Node::Coordinator, to, Payload::Agent(agent::Input::Errand { msg, source: None }));
+            }
             coord::Output::Plan(job) => {
                 let outcome = self.planner.plan_blocking(job);
                 self.windows.add(&outcome);

@@ -211,6 +211,8 @@ fn wire_generate(r: &mut Xoshiro256PlusPlus, enc: Encoding) -> Vec<u8> {
                 plan_window,
                 agent: String::new(),
                 intent_start: None,
+                errand: None,
+                errand_done: None,
             };
             wire::encode(&msg, enc)
         }
@@ -274,6 +276,8 @@ fn wire_seeds(enc: Encoding) -> Vec<Vec<u8>> {
         plan_window: Some(5),
         agent: "a1".into(),
         intent_start: None,
+        errand: Some(2),
+        errand_done: Some(1),
     };
     let plan = PlanMsg {
         v: WIRE_VERSION,

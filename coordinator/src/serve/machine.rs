@@ -23,6 +23,7 @@
 //! stand) and resumes at a window boundary just ahead. Heartbeats and
 //! plans name this coordinator's session id, the one in its liveliness token.
 
+use super::errands::Errands;
 use super::fleet::{Fleet, Rejected, Robot, SentPlan};
 use super::pipeline::{Outcome, WindowJob};
 use super::stats::Stats;
@@ -35,7 +36,8 @@ use qfleet_common::planner::WindowRobot;
 use qfleet_common::protocol::{DropLog, Dropped, FleetTiming};
 use qfleet_common::scenario::RobotSpec;
 use qfleet_common::wire::{
-    Encoding, FleetStatesMsg, HeartbeatMsg, IntentMsg, Mode, PlanMsg, StateMsg, WIRE_VERSION, to_wire_pos,
+    Encoding, ErrandMsg, FleetStatesMsg, HeartbeatMsg, IntentMsg, Mode, PlanMsg, StateMsg, WIRE_VERSION,
+    to_wire_pos,
 };
 use qfleet_net::clock::Clock;
 use std::collections::{HashMap, HashSet};
@@ -108,6 +110,11 @@ pub enum Output {
     /// Publish a plan to its robot.
     Send {
         msg: PlanMsg,
+        encoding: Encoding,
+    },
+    /// Publish an errand to its robot (a lifelong fleet).
+    Errand {
+        msg: ErrandMsg,
         encoding: Encoding,
     },
     /// Plan this window (off the loop) and answer with [`Input::Planned`].
@@ -188,6 +195,10 @@ pub struct Coordinator {
     /// After a restart's gathering: windows starting before this tick commit one step each
     /// while robots are still missing ([`JOINING_TICKS`]).
     joining_until: Option<u64>,
+    /// A lifelong fleet's errands, and the tick they were last sent at and the phase began.
+    errands: Option<Errands>,
+    errands_sent: Option<u64>,
+    running_since: Option<u64>,
     out: Vec<Output>,
 }
 
@@ -220,6 +231,10 @@ pub const JOINING_TICKS: u64 = 10;
 pub fn planning_budget(tick: Duration) -> Duration {
     tick * 3 / 10
 }
+
+/// Ticks of running after which a lifelong fleet's errands go out even though some robot
+/// expected was not heard (its agent is gone, or starts late).
+pub const ERRAND_LEARN_TICKS: u64 = 5;
 
 /// The search budget of that whole plan (LaCAM nodes; a node budget, not a time limit, so the
 /// same inputs give the same plan).
@@ -274,12 +289,24 @@ impl Coordinator {
             route: None,
             warm_up: WarmUp::Cold,
             joining_until: None,
+            errands: None,
+            errands_sent: None,
+            running_since: None,
             out: Vec::new(),
         }
     }
 
     pub fn stats(&self) -> &Stats {
         &self.stats
+    }
+
+    /// Make this a lifelong fleet's coordinator, handing out these errands.
+    pub fn set_errands(&mut self, errands: Errands) {
+        self.errands = Some(errands);
+    }
+
+    pub fn errands(&self) -> Option<&Errands> {
+        self.errands.as_ref()
     }
 
     pub fn epoch(&self) -> u64 {
@@ -347,6 +374,11 @@ impl Coordinator {
                     if msg.tick > 0 && self.clock.is_none() && seen.is_ok() {
                         let origin = Clock::origin_from(now, msg.tick, self.settings.timing.tick);
                         self.adopted_origin = Some(self.adopted_origin.map_or(origin, |o| o.min(origin)));
+                    }
+                    if seen.is_ok()
+                        && let (Some(errands), Some(robot)) = (&mut self.errands, self.fleet.get(msg.robot))
+                    {
+                        errands.observe(&robot.last_state);
                     }
                     match seen {
                         Ok(true) => {
@@ -422,6 +454,7 @@ impl Coordinator {
             let since = first_state.unwrap_or(since);
             self.check_ready(now, since, min_wait);
         }
+        self.send_errands(now);
         if self.phase == Phase::Running
             && self.planning.is_none()
             && let Some(job) = self.due_window(now)
@@ -468,6 +501,46 @@ impl Coordinator {
         let encodings = self.broadcast_encodings(now);
         self.stats.messages_sent += encodings.len() as u64;
         self.out.push(Output::Heartbeat { msg, encodings });
+    }
+
+    /// Once a tick while running, a lifelong fleet's errands: the next one to each robot that
+    /// has none, and again each one its robot's state does not name yet. Nothing goes out until
+    /// the errand book has heard every robot expected (or the fleet has run a few ticks
+    /// without some), so a restarted coordinator goes on after the ids its robots hold.
+    fn send_errands(&mut self, now: Duration) {
+        let (Some(tick), true) = (self.last_heartbeat, self.phase == Phase::Running) else { return };
+        if self.errands.is_none() || self.errands_sent.is_some_and(|t| t >= tick) {
+            return;
+        }
+        self.errands_sent = Some(tick);
+        let since = *self.running_since.get_or_insert(tick);
+        let mut active: Vec<(u32, Encoding)> = self.fleet.active(now).map(|r| (r.id, r.encoding)).collect();
+        active.sort_by_key(|a| a.0);
+        let expected: Vec<u32> =
+            self.settings.scenario_robots.iter().filter(|r| r.start_time <= tick).map(|r| r.id).collect();
+        let Some(errands) = &mut self.errands else { return };
+        if !errands.learn(&expected, tick >= since + ERRAND_LEARN_TICKS) {
+            return;
+        }
+        let ids: Vec<u32> = active.iter().map(|a| a.0).collect();
+        for (robot, sent) in errands.due(tick, &ids) {
+            let encoding = active.iter().find(|a| a.0 == robot).map_or(Encoding::Bincode, |a| a.1);
+            let msg = ErrandMsg {
+                v: WIRE_VERSION,
+                robot,
+                errand: sent.errand.id,
+                cell: to_wire_pos(sent.errand.cell),
+                tick: sent.tick,
+                epoch: self.epoch,
+                coordinator: self.settings.zid.clone(),
+            };
+            self.stats.messages_sent += 1;
+            self.out.push(Output::Errand { msg, encoding });
+        }
+        self.stats.errands_handed = errands.handed;
+        self.stats.errands_sent = errands.sends;
+        self.stats.errands_returned = errands.returned_count;
+        self.stats.errands_skipped_at_start = errands.skipped_at_start;
     }
 
     /// The encodings of a message to the whole fleet: bincode, and JSON too while a robot

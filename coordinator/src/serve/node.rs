@@ -104,6 +104,13 @@ impl Driver {
                     tracing::warn!(robot = msg.robot, "plan not sent: {e}");
                 }
             }
+            Output::Errand { msg, encoding } => {
+                if let Err(e) =
+                    self.publishers.put(&self.keys.errand(msg.robot), &msg, encoding, Urgency::Command).await
+                {
+                    tracing::warn!(robot = msg.robot, "errand not sent: {e}");
+                }
+            }
             Output::Plan(job) => {
                 let planner = self.planner.clone();
                 if let Some(old) = planning.replace(tokio::spawn(async move { planner.plan(job).await })) {

@@ -55,6 +55,13 @@ pub struct Stats {
     pub untrusted_dropped: u64,
     /// Epochs started (1 + resynchronisations after a freeze).
     pub epochs: u64,
+    /// A lifelong fleet: errands handed out, sends of them in all (one a tick until the
+    /// robot's state names it), errands sent back because their robot turned out to be on
+    /// another, and ids the stream moved past at start (handed out before this coordinator).
+    pub errands_handed: u64,
+    pub errands_sent: u64,
+    pub errands_returned: u64,
+    pub errands_skipped_at_start: u64,
     /// Robots ever seen.
     pub robots_seen: u64,
     /// Received samples the injected impairment (`--net-loss`) dropped.

@@ -1,0 +1,239 @@
+//! The errands of a lifelong fleet: which robot is on which errand, and the next one to hand
+//! out, learned from nothing but the robots' states, so a restarted coordinator picks up where
+//! the last one stopped.
+//!
+//! Ids are deterministic: errand `k` is the `k`-th errand of the task stream (a seeded stream
+//! or a `.scen` file's goal column), whoever hands it out. A coordinator hands out nothing
+//! until it has heard, since it started, a state of every robot it expects (or a few ticks of
+//! them); it then fast-forwards the stream past the highest id any robot names (in `errand` or
+//! `errand_done`), so it never hands out an id that a robot took from an earlier coordinator.
+//! An errand sent and never taken (its robot turned out to be on another one) goes back to the
+//! front of the queue under its own id. An id an earlier coordinator sent and no robot took,
+//! below one that a robot did take, cannot be known here and is skipped; the run's checker
+//! counts such ids.
+
+use qfleet_common::lifelong::tasks::{Errand, TaskStream};
+use qfleet_common::wire::StateMsg;
+use std::collections::{BTreeMap, BTreeSet};
+
+/// An errand sent to a robot and not yet named by its state.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Sent {
+    pub errand: Errand,
+    /// The coordinator's tick when it was first sent.
+    pub tick: u64,
+}
+
+/// What a robot's latest state says about its errands.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+struct Known {
+    on: Option<u64>,
+    done: Option<u64>,
+}
+
+/// The coordinator's errand book.
+pub struct Errands {
+    stream: TaskStream,
+    /// Errands sent back (never taken), handed out before the stream's next ones.
+    returned: BTreeMap<u64, Errand>,
+    /// The stream's next id: every lower one was handed out by this coordinator or an earlier.
+    next_id: u64,
+    robots: BTreeMap<u32, Known>,
+    sent: BTreeMap<u32, Sent>,
+    /// Robots heard since this coordinator started.
+    heard: BTreeSet<u32>,
+    /// The robots' states have been heard and the stream moved past their ids.
+    learned: bool,
+    /// Errands handed out (first sends), and sends in all.
+    pub handed: u64,
+    pub sends: u64,
+    /// Errands sent that the robot never took and that went back to the queue.
+    pub returned_count: u64,
+    /// Ids the stream was moved past at start (handed out by an earlier coordinator).
+    pub skipped_at_start: u64,
+}
+
+impl Errands {
+    pub fn new(stream: TaskStream) -> Self {
+        Errands {
+            stream,
+            returned: BTreeMap::new(),
+            next_id: 0,
+            robots: BTreeMap::new(),
+            sent: BTreeMap::new(),
+            heard: BTreeSet::new(),
+            learned: false,
+            handed: 0,
+            sends: 0,
+            returned_count: 0,
+            skipped_at_start: 0,
+        }
+    }
+
+    /// Take a robot's state (one the fleet accepted, the newest it has of that robot).
+    pub fn observe(&mut self, state: &StateMsg) {
+        self.heard.insert(state.robot);
+        let known = Known { on: state.errand, done: state.errand_done };
+        self.robots.insert(state.robot, known);
+        let highest = known.on.max(known.done);
+        if let Some(h) = highest {
+            self.next_id = self.next_id.max(h + 1);
+        }
+        let Some(sent) = self.sent.get(&state.robot).copied() else { return };
+        let id = sent.errand.id;
+        if known.on == Some(id) || known.done.is_some_and(|d| d >= id) {
+            // Taken (and maybe finished already).
+            self.sent.remove(&state.robot);
+        } else if known.on.is_some() {
+            // The robot is on another errand: ours was never taken; it goes back.
+            self.sent.remove(&state.robot);
+            self.give_back(sent.errand);
+        }
+    }
+
+    fn give_back(&mut self, errand: Errand) {
+        if self.robots.values().any(|k| k.on == Some(errand.id) || k.done == Some(errand.id)) {
+            return;
+        }
+        self.returned_count += 1;
+        self.returned.insert(errand.id, errand);
+    }
+
+    /// Ready to hand out: every expected robot heard since this coordinator started, or
+    /// `force` (the fleet runs without some of them). The stream then moves past every id the
+    /// robots name.
+    pub fn learn(&mut self, expected: &[u32], force: bool) -> bool {
+        if self.learned {
+            return true;
+        }
+        if !force && !expected.iter().all(|r| self.heard.contains(r)) {
+            return false;
+        }
+        while self.stream.handed() < self.next_id {
+            if self.stream.next().is_none() {
+                break;
+            }
+            self.skipped_at_start += 1;
+        }
+        self.learned = true;
+        true
+    }
+
+    /// The errands to send at `tick` to `robots` (active, in id order): a robot with none open
+    /// and none in flight gets the next one; one in flight is sent again.
+    pub fn due(&mut self, tick: u64, robots: &[u32]) -> Vec<(u32, Sent)> {
+        if !self.learned {
+            return Vec::new();
+        }
+        let mut out = Vec::new();
+        for &r in robots {
+            if let Some(sent) = self.sent.get(&r) {
+                out.push((r, *sent));
+                continue;
+            }
+            let free = self.robots.get(&r).is_some_and(|k| k.on.is_none());
+            if !free {
+                continue;
+            }
+            let Some(errand) = self.next_errand() else { break };
+            let sent = Sent { errand, tick };
+            self.handed += 1;
+            self.sent.insert(r, sent);
+            out.push((r, sent));
+        }
+        self.sends += out.len() as u64;
+        out
+    }
+
+    fn next_errand(&mut self) -> Option<Errand> {
+        if let Some((_, e)) = self.returned.pop_first() {
+            return Some(e);
+        }
+        let e = self.stream.next()?;
+        self.next_id = self.next_id.max(e.id + 1);
+        Some(e)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use qfleet_common::Pos;
+    use qfleet_common::wire::{Mode, WIRE_VERSION};
+
+    fn stream() -> TaskStream {
+        TaskStream::from_cells((0..50).map(|i| Pos::new(i, 0)).collect(), "list")
+    }
+
+    fn state(robot: u32, on: Option<u64>, done: Option<u64>) -> StateMsg {
+        StateMsg {
+            v: WIRE_VERSION,
+            robot,
+            tick: 1,
+            pos: [0, 0],
+            goal: [0, 0],
+            mode: Mode::Centralized,
+            plan_window: None,
+            agent: "a".into(),
+            intent_start: None,
+            errand: on,
+            errand_done: done,
+        }
+    }
+
+    fn ids(out: &[(u32, Sent)]) -> Vec<(u32, u64)> {
+        out.iter().map(|(r, s)| (*r, s.errand.id)).collect()
+    }
+
+    #[test]
+    fn a_free_robot_gets_the_next_errand_and_it_is_resent_until_taken() {
+        let mut e = Errands::new(stream());
+        e.observe(&state(0, None, None));
+        e.observe(&state(1, None, None));
+        assert!(!e.learn(&[0, 1, 2], false), "robot 2 not heard yet");
+        assert!(e.learn(&[0, 1], false));
+        assert_eq!(ids(&e.due(5, &[0, 1])), [(0, 0), (1, 1)]);
+        assert_eq!(ids(&e.due(6, &[0, 1])), [(0, 0), (1, 1)], "resent until the states name them");
+        e.observe(&state(0, Some(0), None));
+        e.observe(&state(1, None, Some(1)));
+        assert_eq!(ids(&e.due(7, &[0, 1])), [(1, 2)], "robot 1 took and finished 1 at once");
+        assert_eq!(e.handed, 3);
+    }
+
+    #[test]
+    fn a_restarted_coordinator_goes_on_after_the_highest_id_it_hears() {
+        let mut e = Errands::new(stream());
+        e.observe(&state(0, Some(7), Some(3)));
+        e.observe(&state(1, None, Some(9)));
+        assert!(e.learn(&[0, 1], false));
+        assert_eq!(e.skipped_at_start, 10);
+        let out = e.due(40, &[0, 1]);
+        assert_eq!(ids(&out), [(1, 10)]);
+        assert_eq!(out[0].1.errand.cell, Pos::new(10, 0), "errand k is the stream's k-th cell");
+    }
+
+    #[test]
+    fn an_errand_its_robot_never_took_goes_to_the_next_free_robot_under_its_id() {
+        let mut e = Errands::new(stream());
+        e.observe(&state(0, None, None));
+        e.observe(&state(1, Some(5), None));
+        e.learn(&[0, 1], false);
+        assert_eq!(ids(&e.due(1, &[0, 1])), [(0, 6)]);
+        // Robot 0 turns out to be on an errand of an earlier coordinator.
+        e.observe(&state(0, Some(4), None));
+        e.observe(&state(1, None, Some(5)));
+        assert_eq!(ids(&e.due(2, &[0, 1])), [(1, 6)]);
+        assert_eq!(e.returned_count, 1);
+    }
+
+    #[test]
+    fn a_dry_stream_hands_out_nothing_more() {
+        let mut e = Errands::new(TaskStream::from_cells(vec![Pos::new(1, 1)], "one"));
+        e.observe(&state(0, None, None));
+        e.observe(&state(1, None, None));
+        e.learn(&[0, 1], false);
+        assert_eq!(ids(&e.due(1, &[0, 1])), [(0, 0)]);
+        e.observe(&state(0, None, Some(0)));
+        assert!(e.due(2, &[0, 1]).is_empty());
+    }
+}
