@@ -3,13 +3,15 @@
 //!
 //! [`runner`] drives one run from [`process`] (children and their guards), [`faults`] (the
 //! schedule), [`recorder`] (the Zenoh trace subscription) and [`trace`] (JSONL and executed
-//! trajectories); [`report`] and [`stats`] turn it into numbers, [`study`] into tables and
+//! trajectories); [`report`] and [`stats`] turn it into numbers ([`errands`] those of a
+//! lifelong run), [`study`] into tables and
 //! plots (each seed's robots from [`instances`], medians and quartiles from [`summary`]),
 //! and [`progress`] shows it live. [`sim`] is the deterministic simulation of the protocol's
 //! state machines, without processes or Zenoh. [`stranger`] is the `forge` fault's
 //! uncredentialed session. [`topology`] is the run's network: a mesh of peers, or a router
 //! every process joins as a client.
 
+pub mod errands;
 pub mod faults;
 pub mod instances;
 pub mod process;

@@ -77,6 +77,10 @@ pub struct Report {
     /// What the agents received, per tick: what regions cut down.
     #[serde(default)]
     pub traffic: TrafficReport,
+    /// A lifelong run (`--lifelong T`): its errands, checked against the trajectories, and
+    /// their measures.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lifelong: Option<crate::errands::LifelongReport>,
     /// How the robots were spread over agent processes (flat keys in the JSON).
     #[serde(flatten)]
     pub processes: ProcessesReport,
@@ -334,6 +338,7 @@ pub fn compute(inputs: &ReportInputs) -> Report {
         coordinator_nice: 0,
         stranger: None,
         trajectories: TrajectoriesReport::default(),
+        lifelong: None,
         processes: ProcessesReport::default(),
         traffic: TrafficReport::of(inputs.agents),
     }
@@ -709,6 +714,27 @@ impl Report {
             ("news waits", self.news_waits.to_string()),
         ];
         let mut rows = rows.to_vec();
+        if let Some(l) = &self.lifelong {
+            let m = &l.measures;
+            rows.push((
+                "errands",
+                format!(
+                    "{} done of {} handed out in {} ticks, {} skipped",
+                    m.errands_done, m.errands_handed, l.ticks, l.errands_skipped
+                ),
+            ));
+            rows.push((
+                "throughput",
+                format!(
+                    "{} per tick, free-flow bound {} ({:.3} of it)",
+                    m.throughput, m.free_flow_bound, m.throughput_over_bound
+                ),
+            ));
+            rows.push(("idle ticks", format!("{} in all, {} at most", m.idle_ticks_total, m.idle_ticks_max)));
+            if let Some(v) = &l.errand_violation {
+                rows.push(("errand check", v.clone()));
+            }
+        }
         let p = &self.processes;
         if p.agents_per_process > 1 {
             rows.push((

@@ -19,6 +19,7 @@ use qfleet_agent::robots;
 use qfleet_common::Pos;
 use qfleet_common::checker::{self, CheckReport};
 use qfleet_common::fleet::FleetName;
+use qfleet_common::lifelong::ErrandRecord;
 use qfleet_common::mapfile::to_movingai;
 use qfleet_common::planner::config::{PlannerConfig, PlannerOverrides};
 use qfleet_common::protocol::{FleetTiming, TimingFlags};
@@ -80,6 +81,12 @@ pub struct RunOptions {
     pub fleet_nice: Option<i32>,
     /// The same for the coordinator (default [`DEFAULT_COORDINATOR_NICE`]).
     pub coordinator_nice: Option<i32>,
+    /// A lifelong run of this many ticks (`[run] lifelong`): robots get their next errand on
+    /// arrival, and the run ends at that tick.
+    pub lifelong: Option<u64>,
+    /// The errands of a lifelong run from this `.scen` file's goal column (default: the
+    /// scenario's `[tasks]`, else random free cells seeded by the run's seed).
+    pub tasks: Option<PathBuf>,
 }
 
 /// Default priority gap between the runner and its fleet (`nice -n 10` is a ninth of the CPU
@@ -125,6 +132,9 @@ pub struct Settings {
     pub fleet_nice: i32,
     /// `--nice` of the coordinator.
     pub coordinator_nice: i32,
+    /// A lifelong run's ticks, and its errands' `.scen` file if not the scenario's.
+    pub lifelong: Option<u64>,
+    pub tasks: Option<PathBuf>,
 }
 
 impl Settings {
@@ -132,7 +142,9 @@ impl Settings {
         let run = &scenario.run;
         let flags = TimingFlags { tick_ms: opts.tick_ms, lead_ms: opts.lead_ms, silence_ms: opts.silence_ms };
         let timing = FleetTiming::resolve(Some(scenario), &flags).map_err(|e| e.to_string())?;
+        let lifelong = opts.lifelong.or(run.lifelong);
         let (max_ticks, max_ticks_reason) = match (opts.max_ticks, run.max_ticks) {
+            _ if lifelong.is_some() => (lifelong.unwrap_or_default(), "the lifelong run's ticks".to_string()),
             (Some(n), _) => (n, "--max-ticks".to_string()),
             (None, Some(n)) => (n, "[run] max_ticks".to_string()),
             (None, None) => instance_max_ticks(scenario, faults),
@@ -170,6 +182,8 @@ impl Settings {
             },
             fleet_nice: opts.fleet_nice.unwrap_or(DEFAULT_FLEET_NICE),
             coordinator_nice: opts.coordinator_nice.unwrap_or(DEFAULT_COORDINATOR_NICE),
+            lifelong,
+            tasks: opts.tasks.clone(),
         })
     }
 
@@ -254,6 +268,9 @@ pub struct RunOutcome {
     pub work_dir: PathBuf,
     /// Why the run ended.
     pub ended: Ended,
+    /// A lifelong run's errands as the robots did them, in id order (robots by index in the
+    /// scenario).
+    pub errands: Vec<ErrandRecord>,
 }
 
 /// Why the run loop stopped.
@@ -503,6 +520,12 @@ impl Fleet {
         if let Some(planner) = &self.settings.planner {
             args.extend(["--window-planner".into(), planner.to_string()]);
         }
+        if self.settings.lifelong.is_some() {
+            args.push("--lifelong".into());
+            if let Some(tasks) = &self.settings.tasks {
+                args.extend(["--tasks".into(), tasks.display().to_string()]);
+            }
+        }
         let log = self.work_dir.join(format!("coordinator-{n}.log"));
         let child = ChildGuard::spawn(&format!("coordinator-{n}"), &self.binaries.coordinator, &args, &log)
             .map_err(|e| e.to_string())?;
@@ -642,7 +665,7 @@ impl Fleet {
                 }
                 let live_ids: Vec<u32> =
                     self.goals.keys().filter(|id| !self.dead.contains(id)).copied().collect();
-                if live.finished(&live_ids, tick) {
+                if self.settings.lifelong.is_none() && live.finished(&live_ids, tick) {
                     break Ended::AllArrived;
                 }
                 if tick >= self.settings.max_ticks {
@@ -933,7 +956,15 @@ fn finish(
         );
     }
     let (starts, goals) = (scenario.starts(), scenario.goals());
-    let check = checker::check(&scenario.grid, &starts, &goals, &executed.paths);
+    let check = match settings.lifelong {
+        // A lifelong fleet's goals are wherever its robots are when the run ends.
+        Some(_) => {
+            let finals: Vec<Pos> =
+                executed.paths.iter().zip(&starts).map(|(p, &s)| p.last().copied().unwrap_or(s)).collect();
+            checker::check(&scenario.grid, &starts, &finals, &executed.paths)
+        }
+        None => checker::check(&scenario.grid, &starts, &goals, &executed.paths),
+    };
     let verdict = verdict(&check);
     let coordinators: Vec<CoordinatorStats> = fleet
         .coordinator_stats
@@ -985,6 +1016,13 @@ fn finish(
             .collect(),
     };
     report.stranger = fleet.stranger.as_ref().map(Stranger::report);
+    let mut errands = Vec::new();
+    if let Some(ticks) = settings.lifelong {
+        let (lifelong, records) = lifelong_errands(&scenario, &states, &executed, ticks);
+        report.success = verdict.violations.is_empty() && lifelong.errand_violation.is_none();
+        report.lifelong = Some(lifelong);
+        errands = records;
+    }
     let mut solution =
         Solution::new(&scenario.map_label(), "qfleet-fleet", starts, goals, executed.paths.clone());
     solution.solved = report.success;
@@ -1000,7 +1038,39 @@ fn finish(
         unapplied,
         work_dir,
         ended,
+        errands,
     })
+}
+
+/// A lifelong run's errands over its first `ticks` ticks, from the robots' states, checked
+/// against the executed trajectories; an errand taken or done after that tick does not count.
+fn lifelong_errands(
+    scenario: &Scenario,
+    states: &[TraceLine],
+    executed: &Executed,
+    ticks: u64,
+) -> (crate::errands::LifelongReport, Vec<ErrandRecord>) {
+    let ids: Vec<u32> = scenario.robots.iter().map(|r| r.id).collect();
+    let msgs: Vec<StateMsg> = states
+        .iter()
+        .filter_map(|l| match &l.event {
+            TraceEvent::State(s) if s.tick <= ticks => Some(s.clone()),
+            _ => None,
+        })
+        .collect();
+    let paths: Vec<Vec<Pos>> =
+        executed.paths.iter().map(|p| p.iter().take(ticks as usize + 1).copied().collect()).collect();
+    match crate::errands::from_states(&scenario.grid, &ids, &scenario.starts(), &msgs) {
+        Ok(records) => (crate::errands::report(&ids, &paths, &records, ticks), records),
+        Err(violation) => {
+            let report = crate::errands::LifelongReport {
+                ticks,
+                errand_violation: Some(violation),
+                ..Default::default()
+            };
+            (report, Vec::new())
+        }
+    }
 }
 
 /// The states the executed run is rebuilt from: each robot's own trajectory file where its

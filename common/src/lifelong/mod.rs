@@ -199,20 +199,38 @@ pub fn run(grid: &Grid, starts: &[Pos], stream: &mut TaskStream, cfg: &LifelongC
 }
 
 /// Check an executed run: the trajectories by the repo's checker (starts, map, single steps,
-/// vertex and swap conflicts), then every errand against them (ids in order, each handed out
-/// once, one open errand per robot at a time, a done errand's robot on its cell that tick).
+/// vertex and swap conflicts), then every errand against them ([`verify_errands`]), with ids
+/// handed out in order from 0 and none skipped.
 pub fn verify(grid: &Grid, starts: &[Pos], run: &LifelongRun) -> Result<CheckReport, String> {
-    let finals: Vec<Pos> =
-        run.paths.iter().zip(starts).map(|(p, &s)| p.last().copied().unwrap_or(s)).collect();
-    let report = checker::check_feasibility(grid, starts, &finals, &run.paths);
+    let report = check_trajectories(grid, starts, &run.paths)?;
+    if let Some((k, e)) = run.errands.iter().enumerate().find(|(k, e)| e.id != *k as u64) {
+        return Err(format!("errand {} is record {k}: an id was skipped or handed out twice", e.id));
+    }
+    verify_errands(&run.paths, &run.errands)?;
+    Ok(report)
+}
+
+/// The repo's checker on lifelong trajectories (their goals are wherever they end).
+pub fn check_trajectories(grid: &Grid, starts: &[Pos], paths: &[Vec<Pos>]) -> Result<CheckReport, String> {
+    let finals: Vec<Pos> = paths.iter().zip(starts).map(|(p, &s)| p.last().copied().unwrap_or(s)).collect();
+    let report = checker::check_feasibility(grid, starts, &finals, paths);
     if !report.feasible {
         return Err(format!("the executed trajectories fail the checker:\n{}", report.summary(10)));
     }
-    let mut busy_until: Vec<Option<u32>> = vec![Some(0); starts.len()];
-    for (k, e) in run.errands.iter().enumerate() {
-        if e.id != k as u64 {
-            return Err(format!("errand {} is record {k}: an id was skipped or handed out twice", e.id));
+    Ok(report)
+}
+
+/// Check errands (in id order) against the trajectories `paths[robot][tick]`: no id twice, each
+/// to a robot that exists, a robot's next errand handed out only once it finished the one
+/// before, and a done errand's robot on its cell at its done tick.
+pub fn verify_errands(paths: &[Vec<Pos>], errands: &[ErrandRecord]) -> Result<(), String> {
+    let mut busy_until: Vec<Option<u32>> = vec![Some(0); paths.len()];
+    let mut last_id: Option<u64> = None;
+    for e in errands {
+        if last_id.is_some_and(|l| e.id <= l) {
+            return Err(format!("errand {} comes twice or out of order", e.id));
         }
+        last_id = Some(e.id);
         let Some(free_from) = busy_until.get(e.robot).copied() else {
             return Err(format!("errand {} went to robot {}, which does not exist", e.id, e.robot));
         };
@@ -220,21 +238,36 @@ pub fn verify(grid: &Grid, starts: &[Pos], run: &LifelongRun) -> Result<CheckRep
             return Err(format!("errand {} was handed to robot {} while it had one open", e.id, e.robot));
         }
         if let Some(done) = e.done_tick {
-            let there = run.paths[e.robot].get(done as usize) == Some(&e.cell);
+            let there = paths[e.robot].get(done as usize) == Some(&e.cell);
             if done < e.assigned_tick || !there {
                 return Err(format!("errand {} is marked done at tick {done} off its cell {}", e.id, e.cell));
             }
         }
         busy_until[e.robot] = e.done_tick;
     }
-    Ok(report)
+    // Errands checked in id order: a robot's errands must also follow each other in time.
+    let mut by_robot: Vec<Vec<&ErrandRecord>> = vec![Vec::new(); paths.len()];
+    for e in errands {
+        by_robot[e.robot].push(e);
+    }
+    for (r, list) in by_robot.iter_mut().enumerate() {
+        list.sort_by_key(|e| e.assigned_tick);
+        for w in list.windows(2) {
+            if w[0].done_tick.is_none_or(|d| w[1].assigned_tick < d) {
+                return Err(format!(
+                    "robot {r} got errand {} at tick {} while errand {} was open",
+                    w[1].id, w[1].assigned_tick, w[0].id
+                ));
+            }
+        }
+    }
+    Ok(())
 }
 
-/// The measures of a checked run.
-#[derive(Clone, Debug, Serialize)]
-pub struct Measures {
-    pub robots: usize,
-    pub steps: u32,
+/// What the errands of a run come to, offline or in a fleet: throughput against the
+/// free-flow bound, errand times and idle ticks.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, serde::Deserialize)]
+pub struct ErrandMeasures {
     pub errands_handed: usize,
     pub errands_done: usize,
     /// Errands done per tick.
@@ -250,6 +283,62 @@ pub struct Measures {
     pub oldest_open_errand_ticks: u32,
     pub idle_ticks_total: u64,
     pub idle_ticks_max: u32,
+}
+
+/// The measures of `errands` of `robots` robots over `steps` ticks, with each robot's ticks
+/// without an errand.
+pub fn errand_measures(
+    errands: &[ErrandRecord],
+    robots: usize,
+    steps: u32,
+    idle_ticks: &[u32],
+) -> ErrandMeasures {
+    let done: Vec<&ErrandRecord> = errands.iter().filter(|e| e.done_tick.is_some()).collect();
+    let handed = errands.len();
+    let mean_distance = if handed == 0 {
+        0.0
+    } else {
+        errands.iter().map(|e| f64::from(e.distance)).sum::<f64>() / handed as f64
+    };
+    let bound = if mean_distance > 0.0 { robots as f64 / mean_distance } else { 0.0 };
+    let throughput = done.len() as f64 / f64::from(steps.max(1));
+    let took = |e: &ErrandRecord| e.done_tick.map_or(0, |d| d - e.assigned_tick);
+    let oldest_open = errands
+        .iter()
+        .filter(|e| e.done_tick.is_none())
+        .map(|e| steps.saturating_sub(e.assigned_tick))
+        .max()
+        .unwrap_or(0);
+    ErrandMeasures {
+        errands_handed: handed,
+        errands_done: done.len(),
+        throughput: round3(throughput),
+        free_flow_bound: round3(bound),
+        throughput_over_bound: if bound > 0.0 { round3(throughput / bound) } else { 0.0 },
+        mean_errand_distance: round3(mean_distance),
+        errand_ticks_mean: if done.is_empty() {
+            0.0
+        } else {
+            round3(done.iter().map(|e| f64::from(took(e))).sum::<f64>() / done.len() as f64)
+        },
+        errand_ticks_max: done.iter().map(|e| took(e)).max().unwrap_or(0),
+        oldest_open_errand_ticks: oldest_open,
+        idle_ticks_total: idle_ticks.iter().map(|&x| u64::from(x)).sum(),
+        idle_ticks_max: idle_ticks.iter().copied().max().unwrap_or(0),
+    }
+}
+
+fn round3(x: f64) -> f64 {
+    (x * 1e3).round() / 1e3
+}
+
+/// The measures of a checked run.
+#[derive(Clone, Debug, Serialize)]
+pub struct Measures {
+    pub robots: usize,
+    pub steps: u32,
+    #[serde(flatten)]
+    pub errands: ErrandMeasures,
     pub wait_ticks_total: u64,
     pub wait_ticks_max: u32,
     pub step_budget_ms: f64,
@@ -265,46 +354,14 @@ pub struct Measures {
 
 /// The measures of `run` (checked by [`verify`]) under `cfg`.
 pub fn report(run: &LifelongRun, cfg: &LifelongConfig) -> Measures {
-    let done: Vec<&ErrandRecord> = run.errands.iter().filter(|e| e.done_tick.is_some()).collect();
-    let handed = run.errands.len();
-    let mean_distance = if handed == 0 {
-        0.0
-    } else {
-        run.errands.iter().map(|e| f64::from(e.distance)).sum::<f64>() / handed as f64
-    };
     let robots = run.paths.len();
-    let bound = if mean_distance > 0.0 { robots as f64 / mean_distance } else { 0.0 };
-    let throughput = done.len() as f64 / f64::from(cfg.steps.max(1));
-    let took = |e: &ErrandRecord| e.done_tick.map_or(0, |d| d - e.assigned_tick);
-    let oldest_open = run
-        .errands
-        .iter()
-        .filter(|e| e.done_tick.is_none())
-        .map(|e| cfg.steps - e.assigned_tick)
-        .max()
-        .unwrap_or(0);
     let mut ms: Vec<f64> = run.step_times.iter().map(|d| d.as_secs_f64() * 1e3).collect();
     ms.sort_by(f64::total_cmp);
     let quantile = |q: f64| ms.get(((ms.len() as f64 - 1.0) * q).round() as usize).copied().unwrap_or(0.0);
-    let round3 = |x: f64| (x * 1e3).round() / 1e3;
     Measures {
         robots,
         steps: cfg.steps,
-        errands_handed: handed,
-        errands_done: done.len(),
-        throughput: round3(throughput),
-        free_flow_bound: round3(bound),
-        throughput_over_bound: if bound > 0.0 { round3(throughput / bound) } else { 0.0 },
-        mean_errand_distance: round3(mean_distance),
-        errand_ticks_mean: if done.is_empty() {
-            0.0
-        } else {
-            round3(done.iter().map(|e| f64::from(took(e))).sum::<f64>() / done.len() as f64)
-        },
-        errand_ticks_max: done.iter().map(|e| took(e)).max().unwrap_or(0),
-        oldest_open_errand_ticks: oldest_open,
-        idle_ticks_total: run.idle_ticks.iter().map(|&x| u64::from(x)).sum(),
-        idle_ticks_max: run.idle_ticks.iter().copied().max().unwrap_or(0),
+        errands: errand_measures(&run.errands, robots, cfg.steps, &run.idle_ticks),
         wait_ticks_total: run.wait_ticks.iter().map(|&x| u64::from(x)).sum(),
         wait_ticks_max: run.wait_ticks.iter().copied().max().unwrap_or(0),
         step_budget_ms: cfg.step_budget.as_secs_f64() * 1e3,
@@ -359,10 +416,16 @@ mod tests {
         let report = verify(&grid, &starts, &run).unwrap_or_else(|e| panic!("{e}"));
         assert_eq!((report.conflicts(), report.timesteps), (0, 301));
         let m = report_of(&run, 300);
-        assert!(m.errands_done > 100, "{m:?}");
-        assert!(m.errands_handed >= m.errands_done && m.errands_handed <= m.errands_done + 40);
-        assert!(m.throughput > 0.0 && m.throughput <= m.free_flow_bound * 1.5, "{m:?}");
-        assert_eq!((m.idle_ticks_total, m.pibt_stalls), (0, 0));
+        assert!(m.errands.errands_done > 100, "{m:?}");
+        assert!(
+            m.errands.errands_handed >= m.errands.errands_done
+                && m.errands.errands_handed <= m.errands.errands_done + 40
+        );
+        assert!(
+            m.errands.throughput > 0.0 && m.errands.throughput <= m.errands.free_flow_bound * 1.5,
+            "{m:?}"
+        );
+        assert_eq!((m.errands.idle_ticks_total, m.pibt_stalls), (0, 0));
         for e in &run.errands {
             if let Some(done) = e.done_tick {
                 assert_eq!(run.paths[e.robot][done as usize], e.cell);
@@ -391,7 +454,7 @@ mod tests {
     fn no_errand_starves() {
         let (_, _, run) = play(45, 600, 3);
         let m = report_of(&run, 600);
-        assert!(m.errand_ticks_max < 150 && m.oldest_open_errand_ticks < 150, "{m:?}");
+        assert!(m.errands.errand_ticks_max < 150 && m.errands.oldest_open_errand_ticks < 150, "{m:?}");
         let per_robot = run.errands.iter().fold(vec![0; 45], |mut v, e| {
             v[e.robot] += usize::from(e.done_tick.is_some());
             v
@@ -408,8 +471,12 @@ mod tests {
         let run = run(&grid, &starts, &mut stream, &config(120, 2));
         verify(&grid, &starts, &run).unwrap_or_else(|e| panic!("{e}"));
         let m = report_of(&run, 120);
-        assert_eq!((m.errands_handed, m.errands_done), (8, 8), "{m:?}");
-        assert!(m.idle_ticks_total > 0 && run.idle_ticks.iter().all(|&t| t > 0), "{:?}", run.idle_ticks);
+        assert_eq!((m.errands.errands_handed, m.errands.errands_done), (8, 8), "{m:?}");
+        assert!(
+            m.errands.idle_ticks_total > 0 && run.idle_ticks.iter().all(|&t| t > 0),
+            "{:?}",
+            run.idle_ticks
+        );
     }
 
     #[test]

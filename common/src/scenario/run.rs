@@ -18,6 +18,9 @@ pub struct RunSection {
     pub tick_ms: Option<u64>,
     /// Stop the run after this many ticks even if robots have not arrived.
     pub max_ticks: Option<u64>,
+    /// A lifelong run of this many ticks: each robot gets its next errand when it finishes
+    /// one (errands from `[tasks]`, else random free cells seeded by `seed`).
+    pub lifelong: Option<u64>,
     /// An agent declares the coordinator lost after this much silence (default: three ticks).
     pub silence_ms: Option<u64>,
     /// The coordinator publishes each window this long before it starts.

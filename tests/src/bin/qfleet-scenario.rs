@@ -164,6 +164,19 @@ struct RunArgs {
     /// Write the executed run in the solution format here.
     #[arg(long)]
     solution_out: Option<PathBuf>,
+    /// A lifelong run of T ticks (`[run] lifelong`): each robot gets its next errand when it
+    /// finishes one, and the run ends at tick T; the report gains errands_done, throughput
+    /// against the free-flow bound and idle ticks.
+    #[arg(long, value_name = "T")]
+    lifelong: Option<u64>,
+    /// Errands from this MovingAI .scen file's goal column, in order (default: the scenario's
+    /// [tasks], else random free cells seeded by --seed).
+    #[arg(long, value_name = "FILE")]
+    tasks: Option<PathBuf>,
+    /// Write every errand of a lifelong run as a JSON line (id, robot, cell, assigned_tick,
+    /// done_tick).
+    #[arg(long, value_name = "FILE")]
+    errands_out: Option<PathBuf>,
     /// Copy the JSONL trace here.
     #[arg(long)]
     trace: Option<PathBuf>,
@@ -291,6 +304,8 @@ fn run(args: RunArgs) -> Result<ExitCode, String> {
         router_bin: args.router_bin,
         net_delay: args.net_delay,
         net_loss: args.net_loss,
+        lifelong: args.lifelong,
+        tasks: args.tasks,
         ..options(args.fleet)
     };
     let outcome = runner::run(&source, &opts)?;
@@ -313,6 +328,13 @@ fn run(args: RunArgs) -> Result<ExitCode, String> {
     }
     if let Some(path) = &args.solution_out {
         outcome.solution.write(path, &outcome.scenario.grid).map_err(|e| e.to_string())?;
+    }
+    if let Some(path) = &args.errands_out {
+        if outcome.settings.lifelong.is_none() {
+            return Err("--errands-out needs a lifelong run (--lifelong T or [run] lifelong)".into());
+        }
+        let ids: Vec<u32> = outcome.scenario.robots.iter().map(|r| r.id).collect();
+        qfleet_tests::errands::write_jsonl(path, &ids, &outcome.errands)?;
     }
     if let Some(path) = &args.trace {
         std::fs::copy(outcome.work_dir.join("trace.jsonl"), path)

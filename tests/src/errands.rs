@@ -1,0 +1,241 @@
+//! A lifelong fleet run's errands as the robots did them: rebuilt from each robot's own states
+//! (its `errand` and `errand_done`), checked against the executed trajectories with
+//! `qfleet_common::lifelong`'s errand check, measured with its measures, and written as JSON
+//! lines (`--errands-out`).
+//!
+//! An errand's `assigned_tick` is the first tick a robot's state names it (the tick it took
+//! it), its `done_tick` the first tick a state names it done. Its distance, for the free-flow
+//! bound, is the BFS distance from the robot's previous errand cell (or its start) to its cell.
+
+use qfleet_common::Pos;
+use qfleet_common::distance::{DistanceTable, UNREACHABLE};
+use qfleet_common::grid::Grid;
+use qfleet_common::lifelong::{self, ErrandMeasures, ErrandRecord};
+use qfleet_common::wire::{StateMsg, from_wire_pos};
+use serde::{Deserialize, Serialize};
+use std::collections::{BTreeMap, HashMap};
+use std::io::Write;
+use std::path::Path;
+
+/// What the report says of a lifelong run.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct LifelongReport {
+    /// Ticks the fleet ran.
+    pub ticks: u64,
+    #[serde(flatten)]
+    pub measures: ErrandMeasures,
+    /// Ids below the highest one taken that no robot took: sent by a coordinator that died
+    /// before any robot took them (see the coordinator's errand book).
+    pub errands_skipped: u64,
+    /// Why the errands fail their check (one taken by two robots or done twice, done off its
+    /// cell, handed to a robot that had one open), when they do.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub errand_violation: Option<String>,
+    /// Per robot id: ticks without an errand.
+    pub idle_ticks: BTreeMap<u32, u32>,
+}
+
+/// Each robot's errands from its states, in id order. `ids[i]` is the robot of `paths[i]`;
+/// states of other robots are ignored. An errand two robots name, or one robot takes twice, is
+/// an error naming it.
+pub fn from_states(
+    grid: &Grid,
+    ids: &[u32],
+    starts: &[Pos],
+    states: &[StateMsg],
+) -> Result<Vec<ErrandRecord>, String> {
+    let index: HashMap<u32, usize> = ids.iter().enumerate().map(|(i, &id)| (id, i)).collect();
+    let mut by_robot: Vec<BTreeMap<u64, &StateMsg>> = vec![BTreeMap::new(); ids.len()];
+    for s in states {
+        if let Some(&i) = index.get(&s.robot) {
+            by_robot[i].insert(s.tick, s);
+        }
+    }
+    let mut records: BTreeMap<u64, ErrandRecord> = BTreeMap::new();
+    for (r, states) in by_robot.iter().enumerate() {
+        let (mut on, mut done): (Option<u64>, Option<u64>) = (None, None);
+        for (&tick, s) in states {
+            let tick =
+                u32::try_from(tick).map_err(|_| format!("robot {}: tick {tick} out of range", ids[r]))?;
+            if s.errand.is_some() && s.errand != on {
+                let id = s.errand.unwrap_or_default();
+                take(&mut records, id, r, from_wire_pos(s.goal), tick, ids)?;
+                on = s.errand;
+            }
+            if s.errand_done.is_some() && s.errand_done != done {
+                let id = s.errand_done.unwrap_or_default();
+                if on != Some(id) {
+                    // Taken and done between two states: it was on its cell then.
+                    take(&mut records, id, r, from_wire_pos(s.pos), tick, ids)?;
+                }
+                if let Some(e) = records.get_mut(&id) {
+                    if e.done_tick.is_some() {
+                        return Err(format!("errand {id} is done twice (robot {})", ids[r]));
+                    }
+                    e.done_tick = Some(tick);
+                }
+                done = s.errand_done;
+                on = s.errand.filter(|&k| k != id);
+            }
+        }
+    }
+    let mut list: Vec<ErrandRecord> = records.into_values().collect();
+    set_distances(grid, starts, &mut list);
+    Ok(list)
+}
+
+fn take(
+    records: &mut BTreeMap<u64, ErrandRecord>,
+    id: u64,
+    robot: usize,
+    cell: Pos,
+    tick: u32,
+    ids: &[u32],
+) -> Result<(), String> {
+    if let Some(e) = records.get(&id) {
+        return Err(format!(
+            "errand {id} was taken twice: by robot {} and robot {}",
+            ids[e.robot], ids[robot]
+        ));
+    }
+    records.insert(id, ErrandRecord { id, robot, cell, assigned_tick: tick, done_tick: None, distance: 0 });
+    Ok(())
+}
+
+/// Each errand's BFS distance from its robot's previous errand cell, or its start.
+fn set_distances(grid: &Grid, starts: &[Pos], errands: &mut [ErrandRecord]) {
+    let mut order: Vec<usize> = (0..errands.len()).collect();
+    order.sort_by_key(|&k| (errands[k].robot, errands[k].assigned_tick));
+    let mut tables: HashMap<Pos, DistanceTable> = HashMap::new();
+    let mut from: Vec<Pos> = starts.to_vec();
+    for k in order {
+        let e = &mut errands[k];
+        let table =
+            tables.entry(e.cell).or_insert_with(|| DistanceTable::from_target(grid, grid.index(e.cell)));
+        let d = table.get(grid.index(from[e.robot]));
+        e.distance = if d == UNREACHABLE { 0 } else { d };
+        from[e.robot] = e.cell;
+    }
+}
+
+/// Check the errands against the trajectories, and measure them over `ticks` ticks.
+pub fn report(ids: &[u32], paths: &[Vec<Pos>], errands: &[ErrandRecord], ticks: u64) -> LifelongReport {
+    let steps = u32::try_from(ticks).unwrap_or(u32::MAX);
+    let idle = idle_ticks(paths.len(), errands, steps);
+    let violation = lifelong::verify_errands(paths, errands).err();
+    let highest = errands.iter().map(|e| e.id + 1).max().unwrap_or(0);
+    LifelongReport {
+        ticks,
+        measures: lifelong::errand_measures(errands, paths.len(), steps, &idle),
+        errands_skipped: highest - errands.len() as u64,
+        errand_violation: violation,
+        idle_ticks: ids.iter().copied().zip(idle).collect(),
+    }
+}
+
+/// Per robot: ticks in `0..steps` with no errand open.
+fn idle_ticks(robots: usize, errands: &[ErrandRecord], steps: u32) -> Vec<u32> {
+    let mut busy = vec![0u32; robots];
+    for e in errands {
+        let end = e.done_tick.unwrap_or(steps).min(steps);
+        busy[e.robot] += end.saturating_sub(e.assigned_tick.min(steps));
+    }
+    busy.into_iter().map(|b| steps.saturating_sub(b)).collect()
+}
+
+/// One line of `--errands-out`.
+#[derive(Serialize)]
+struct Line {
+    id: u64,
+    robot: u32,
+    cell: [u32; 2],
+    assigned_tick: u32,
+    done_tick: Option<u32>,
+}
+
+/// Write every errand as a JSON line: `id`, `robot` (its id), `cell`, `assigned_tick`,
+/// `done_tick` (`null`: still open when the run ended).
+pub fn write_jsonl(path: &Path, ids: &[u32], errands: &[ErrandRecord]) -> Result<(), String> {
+    let fail = |e: std::io::Error| format!("cannot write {}: {e}", path.display());
+    let mut out = std::io::BufWriter::new(std::fs::File::create(path).map_err(fail)?);
+    for e in errands {
+        let line = Line {
+            id: e.id,
+            robot: ids.get(e.robot).copied().unwrap_or(u32::MAX),
+            cell: [e.cell.x, e.cell.y],
+            assigned_tick: e.assigned_tick,
+            done_tick: e.done_tick,
+        };
+        let text = serde_json::to_string(&line).map_err(|e| e.to_string())?;
+        writeln!(out, "{text}").map_err(fail)?;
+    }
+    out.flush().map_err(fail)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use qfleet_common::wire::{Mode, WIRE_VERSION};
+
+    fn state(
+        robot: u32,
+        tick: u64,
+        pos: [u32; 2],
+        goal: [u32; 2],
+        on: Option<u64>,
+        done: Option<u64>,
+    ) -> StateMsg {
+        StateMsg {
+            v: WIRE_VERSION,
+            robot,
+            tick,
+            pos,
+            goal,
+            mode: Mode::Centralized,
+            plan_window: None,
+            agent: "a".into(),
+            intent_start: None,
+            errand: on,
+            errand_done: done,
+        }
+    }
+
+    #[test]
+    fn errands_are_rebuilt_from_the_states_and_checked_against_the_trajectories() {
+        let grid = Grid::open(4, 1);
+        let starts = [Pos::new(0, 0), Pos::new(3, 0)];
+        let states = vec![
+            state(7, 0, [0, 0], [2, 0], Some(0), None),
+            state(7, 1, [1, 0], [2, 0], Some(0), None),
+            state(7, 2, [2, 0], [2, 0], None, Some(0)),
+            state(7, 3, [2, 0], [2, 0], None, Some(2)),
+            state(9, 0, [3, 0], [3, 0], Some(1), None),
+            state(9, 1, [3, 0], [3, 0], None, Some(1)),
+        ];
+        let errands = from_states(&grid, &[7, 9], &starts, &states).unwrap_or_else(|e| panic!("{e}"));
+        let got: Vec<(u64, usize, Option<u32>, u32)> =
+            errands.iter().map(|e| (e.id, e.robot, e.done_tick, e.distance)).collect();
+        assert_eq!(got, [(0, 0, Some(2), 2), (1, 1, Some(1), 0), (2, 0, Some(3), 0)]);
+        let paths = vec![
+            vec![Pos::new(0, 0), Pos::new(1, 0), Pos::new(2, 0), Pos::new(2, 0)],
+            vec![Pos::new(3, 0); 4],
+        ];
+        let r = report(&[7, 9], &paths, &errands, 3);
+        assert_eq!((r.measures.errands_done, r.errands_skipped, r.errand_violation.clone()), (3, 0, None));
+        assert_eq!(r.idle_ticks, BTreeMap::from([(7, 1), (9, 2)]));
+        let mut moved = paths.clone();
+        moved[0][2] = Pos::new(1, 0);
+        assert!(
+            report(&[7, 9], &moved, &errands, 3).errand_violation.is_some_and(|v| v.contains("off its cell"))
+        );
+    }
+
+    #[test]
+    fn an_errand_two_robots_name_is_an_error() {
+        let grid = Grid::open(4, 1);
+        let states =
+            vec![state(1, 0, [0, 0], [2, 0], Some(4), None), state(2, 0, [3, 0], [2, 0], Some(4), None)];
+        let err = from_states(&grid, &[1, 2], &[Pos::new(0, 0), Pos::new(3, 0)], &states);
+        assert!(err.is_err_and(|e| e.contains("taken twice")));
+    }
+}
