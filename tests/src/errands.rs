@@ -36,8 +36,8 @@ pub struct LifelongReport {
 }
 
 /// Each robot's errands from its states, in id order. `ids[i]` is the robot of `paths[i]`;
-/// states of other robots are ignored. An errand two robots name, or one robot takes twice, is
-/// an error naming it.
+/// states of other robots are ignored. An errand two robots name, one done twice, or one a
+/// robot stops naming without having done it (lost), is an error naming it.
 pub fn from_states(
     grid: &Grid,
     ids: &[u32],
@@ -57,6 +57,15 @@ pub fn from_states(
         for (&tick, s) in states {
             let tick =
                 u32::try_from(tick).map_err(|_| format!("robot {}: tick {tick} out of range", ids[r]))?;
+            if let Some(k) = on
+                && s.errand != on
+                && s.errand_done != Some(k)
+            {
+                return Err(format!(
+                    "errand {k} was lost: robot {} dropped it at tick {tick} undone",
+                    ids[r]
+                ));
+            }
             if s.errand.is_some() && s.errand != on {
                 let id = s.errand.unwrap_or_default();
                 take(&mut records, id, r, from_wire_pos(s.goal), tick, ids)?;
@@ -237,5 +246,14 @@ mod tests {
             vec![state(1, 0, [0, 0], [2, 0], Some(4), None), state(2, 0, [3, 0], [2, 0], Some(4), None)];
         let err = from_states(&grid, &[1, 2], &[Pos::new(0, 0), Pos::new(3, 0)], &states);
         assert!(err.is_err_and(|e| e.contains("taken twice")));
+    }
+
+    #[test]
+    fn an_errand_dropped_undone_is_lost() {
+        let grid = Grid::open(4, 1);
+        let states =
+            vec![state(1, 0, [0, 0], [2, 0], Some(4), None), state(1, 1, [0, 0], [2, 0], None, None)];
+        let err = from_states(&grid, &[1], &[Pos::new(0, 0)], &states);
+        assert!(err.is_err_and(|e| e.contains("errand 4 was lost")));
     }
 }
