@@ -328,6 +328,8 @@ mod tests {
         let run: RunSection = toml::from_str("tick_ms = 50\nfleet = \"a\"\n").unwrap();
         assert_eq!(run.tick_ms, Some(50));
         assert_eq!(run.fleet.as_deref(), Some("a"));
+        let run: RunSection = toml::from_str("lifelong = 300\n").unwrap();
+        assert_eq!(run.lifelong, Some(300));
         let run: RunSection = toml::from_str("topology = \"router\"\n").unwrap();
         assert_eq!(run.topology, Some(super::super::Topology::Router));
         let run: RunSection = toml::from_str("topology = \"routers:2\"\n").unwrap();

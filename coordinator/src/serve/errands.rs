@@ -120,15 +120,17 @@ impl Errands {
     }
 
     /// The errands to send at `tick` to `robots` (active, in id order): a robot with none open
-    /// and none in flight gets the next one; one in flight is sent again.
-    pub fn due(&mut self, tick: u64, robots: &[u32]) -> Vec<(u32, Sent)> {
+    /// and none in flight gets the next one; with `resend`, one in flight is sent again.
+    pub fn due(&mut self, tick: u64, robots: &[u32], resend: bool) -> Vec<(u32, Sent)> {
         if !self.learned {
             return Vec::new();
         }
         let mut out = Vec::new();
         for &r in robots {
             if let Some(sent) = self.sent.get(&r) {
-                out.push((r, *sent));
+                if resend {
+                    out.push((r, *sent));
+                }
                 continue;
             }
             let free = self.robots.get(&r).is_some_and(|k| k.on.is_none());
@@ -192,11 +194,12 @@ mod tests {
         e.observe(&state(1, None, None));
         assert!(!e.learn(&[0, 1, 2], false), "robot 2 not heard yet");
         assert!(e.learn(&[0, 1], false));
-        assert_eq!(ids(&e.due(5, &[0, 1])), [(0, 0), (1, 1)]);
-        assert_eq!(ids(&e.due(6, &[0, 1])), [(0, 0), (1, 1)], "resent until the states name them");
+        assert_eq!(ids(&e.due(5, &[0, 1], true)), [(0, 0), (1, 1)]);
+        assert!(e.due(5, &[0, 1], false).is_empty(), "in flight, sent again only once a tick");
+        assert_eq!(ids(&e.due(6, &[0, 1], true)), [(0, 0), (1, 1)], "resent until the states name them");
         e.observe(&state(0, Some(0), None));
         e.observe(&state(1, None, Some(1)));
-        assert_eq!(ids(&e.due(7, &[0, 1])), [(1, 2)], "robot 1 took and finished 1 at once");
+        assert_eq!(ids(&e.due(7, &[0, 1], true)), [(1, 2)], "robot 1 took and finished 1 at once");
         assert_eq!(e.handed, 3);
     }
 
@@ -207,7 +210,7 @@ mod tests {
         e.observe(&state(1, None, Some(9)));
         assert!(e.learn(&[0, 1], false));
         assert_eq!(e.skipped_at_start, 10);
-        let out = e.due(40, &[0, 1]);
+        let out = e.due(40, &[0, 1], true);
         assert_eq!(ids(&out), [(1, 10)]);
         assert_eq!(out[0].1.errand.cell, Pos::new(10, 0), "errand k is the stream's k-th cell");
     }
@@ -218,11 +221,11 @@ mod tests {
         e.observe(&state(0, None, None));
         e.observe(&state(1, Some(5), None));
         e.learn(&[0, 1], false);
-        assert_eq!(ids(&e.due(1, &[0, 1])), [(0, 6)]);
+        assert_eq!(ids(&e.due(1, &[0, 1], true)), [(0, 6)]);
         // Robot 0 turns out to be on an errand of an earlier coordinator.
         e.observe(&state(0, Some(4), None));
         e.observe(&state(1, None, Some(5)));
-        assert_eq!(ids(&e.due(2, &[0, 1])), [(1, 6)]);
+        assert_eq!(ids(&e.due(2, &[0, 1], true)), [(1, 6)]);
         assert_eq!(e.returned_count, 1);
     }
 
@@ -232,8 +235,8 @@ mod tests {
         e.observe(&state(0, None, None));
         e.observe(&state(1, None, None));
         e.learn(&[0, 1], false);
-        assert_eq!(ids(&e.due(1, &[0, 1])), [(0, 0)]);
+        assert_eq!(ids(&e.due(1, &[0, 1], true)), [(0, 0)]);
         e.observe(&state(0, None, Some(0)));
-        assert!(e.due(2, &[0, 1]).is_empty());
+        assert!(e.due(2, &[0, 1], true).is_empty());
     }
 }

@@ -503,15 +503,17 @@ impl Coordinator {
         self.out.push(Output::Heartbeat { msg, encodings });
     }
 
-    /// Once a tick while running, a lifelong fleet's errands: the next one to each robot that
-    /// has none, and again each one its robot's state does not name yet. Nothing goes out until
-    /// the errand book has heard every robot expected (or the fleet has run a few ticks
-    /// without some), so a restarted coordinator goes on after the ids its robots hold.
+    /// While running, a lifelong fleet's errands: the next one to each robot that has none, as
+    /// soon as its state shows it, and once a tick again each one its robot's state does not
+    /// name yet. Nothing goes out until the errand book has heard every robot expected (or the
+    /// fleet has run a few ticks without some), so a restarted coordinator goes on after the
+    /// ids its robots hold.
     fn send_errands(&mut self, now: Duration) {
         let (Some(tick), true) = (self.last_heartbeat, self.phase == Phase::Running) else { return };
-        if self.errands.is_none() || self.errands_sent.is_some_and(|t| t >= tick) {
+        if self.errands.is_none() {
             return;
         }
+        let resend = self.errands_sent.is_none_or(|t| t < tick);
         self.errands_sent = Some(tick);
         let since = *self.running_since.get_or_insert(tick);
         let mut active: Vec<(u32, Encoding)> = self.fleet.active(now).map(|r| (r.id, r.encoding)).collect();
@@ -523,7 +525,7 @@ impl Coordinator {
             return;
         }
         let ids: Vec<u32> = active.iter().map(|a| a.0).collect();
-        for (robot, sent) in errands.due(tick, &ids) {
+        for (robot, sent) in errands.due(tick, &ids, resend) {
             let encoding = active.iter().find(|a| a.0 == robot).map_or(Encoding::Bincode, |a| a.1);
             let msg = ErrandMsg {
                 v: WIRE_VERSION,
