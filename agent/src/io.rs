@@ -496,25 +496,13 @@ pub async fn fetch_map(session: &Session, keys: &FleetKeys, give_up: Duration) -
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
-    use qfleet_common::wire::{Encoding, Mode, WIRE_VERSION};
+    use qfleet_common::wire::{Encoding, WIRE_VERSION};
     use qfleet_net::{Role, ZenohArgs};
     use tokio::sync::mpsc::UnboundedReceiver;
 
     /// A state of `robot` at tick 0 on cell (0, 0), naming no agent.
     pub(crate) fn state(robot: u32) -> StateMsg {
-        StateMsg {
-            v: WIRE_VERSION,
-            robot,
-            tick: 0,
-            pos: [0, 0],
-            goal: [0, 0],
-            mode: Mode::Centralized,
-            plan_window: None,
-            agent: String::new(),
-            intent_start: None,
-            errand: None,
-            errand_done: None,
-        }
+        StateMsg::new(robot, 0, [0, 0], [0, 0])
     }
 
     /// The robots whose states are waiting in `rx`, after the session had time to deliver.

@@ -1,7 +1,7 @@
 //! The real coordinator binary over real Zenoh: bad payloads on a state key do not stop it, a
 //! JSON state gets a JSON plan back, and the `map` queryable answers in either encoding.
 
-use qfleet_common::wire::{self, Encoding, MapMsg, Mode, PlanMsg, StateMsg, WIRE_VERSION};
+use qfleet_common::wire::{self, Encoding, MapMsg, PlanMsg, StateMsg};
 use qfleet_net::payload::{decode_sample, zenoh_encoding};
 use qfleet_net::{FleetKeys, Role, ZenohArgs};
 use std::path::{Path, PathBuf};
@@ -109,19 +109,7 @@ async fn bad_payloads_are_dropped_and_a_json_state_gets_a_json_plan() {
         r#"{"v":99,"robot":1,"tick":0,"pos":[0,0],"goal":[4,4],"mode":"centralized","plan_window":null}"#;
     put_raw(&session, &state_key, wrong.as_bytes().to_vec(), Encoding::Json).await;
     put_raw(&session, &state_key, vec![b'x'; wire::MAX_MESSAGE_BYTES + 1], Encoding::Bincode).await;
-    let stranger = StateMsg {
-        v: WIRE_VERSION,
-        robot: 42,
-        tick: 0,
-        pos: [1, 1],
-        goal: [4, 4],
-        mode: Mode::Centralized,
-        plan_window: None,
-        agent: String::new(),
-        intent_start: None,
-        errand: None,
-        errand_done: None,
-    };
+    let stranger = StateMsg::new(42, 0, [1, 1], [4, 4]);
     put_raw(&session, &keys.state(42), wire::encode(&stranger, Encoding::Json), Encoding::Json).await;
     tokio::time::sleep(Duration::from_millis(300)).await;
     assert!(coordinator.child.try_wait().expect("wait").is_none(), "the coordinator died on bad input");

@@ -184,7 +184,6 @@ pub fn write_jsonl(path: &Path, ids: &[u32], errands: &[ErrandRecord]) -> Result
 #[cfg(test)]
 mod tests {
     use super::*;
-    use qfleet_common::wire::{Mode, WIRE_VERSION};
 
     fn state(
         robot: u32,
@@ -194,19 +193,7 @@ mod tests {
         on: Option<u64>,
         done: Option<u64>,
     ) -> StateMsg {
-        StateMsg {
-            v: WIRE_VERSION,
-            robot,
-            tick,
-            pos,
-            goal,
-            mode: Mode::Centralized,
-            plan_window: None,
-            agent: "a".into(),
-            intent_start: None,
-            errand: on,
-            errand_done: done,
-        }
+        StateMsg { errand: on, errand_done: done, ..StateMsg::new(robot, tick, pos, goal) }
     }
 
     #[test]

@@ -79,6 +79,26 @@ pub struct PlanMsg {
     pub path: Vec<[u32; 2]>,
 }
 
+impl StateMsg {
+    /// A centralised robot's state at `tick` with no plan, agent, intent or errand named: what
+    /// tests and simple clients fill in from.
+    pub fn new(robot: u32, tick: u64, pos: [u32; 2], goal: [u32; 2]) -> Self {
+        StateMsg {
+            v: WIRE_VERSION,
+            robot,
+            tick,
+            pos,
+            goal,
+            mode: Mode::Centralized,
+            plan_window: None,
+            agent: String::new(),
+            intent_start: None,
+            errand: None,
+            errand_done: None,
+        }
+    }
+}
+
 /// `robot/{id}/errand`: the coordinator sends a robot of a lifelong run its next errand, and
 /// sends it again every tick until the robot's state names it (a lost message costs a tick).
 /// Trusted as a plan is: it must name a coordinator with a live token, of an epoch the agent

@@ -161,26 +161,13 @@ impl Errands {
 mod tests {
     use super::*;
     use qfleet_common::Pos;
-    use qfleet_common::wire::{Mode, WIRE_VERSION};
 
     fn stream() -> TaskStream {
         TaskStream::from_cells((0..50).map(|i| Pos::new(i, 0)).collect(), "list")
     }
 
     fn state(robot: u32, on: Option<u64>, done: Option<u64>) -> StateMsg {
-        StateMsg {
-            v: WIRE_VERSION,
-            robot,
-            tick: 1,
-            pos: [0, 0],
-            goal: [0, 0],
-            mode: Mode::Centralized,
-            plan_window: None,
-            agent: "a".into(),
-            intent_start: None,
-            errand: on,
-            errand_done: done,
-        }
+        StateMsg { errand: on, errand_done: done, ..StateMsg::new(robot, 1, [0, 0], [0, 0]) }
     }
 
     fn ids(out: &[(u32, Sent)]) -> Vec<(u32, u64)> {
