@@ -1176,6 +1176,58 @@ mod tests {
         assert!(!out.iter().any(|o| matches!(o, Output::WarmUp { .. })), "no warm-up after a restart");
     }
 
+    fn errand_state(robot: u32, tick: u64, on: Option<u64>, done: Option<u64>) -> Input {
+        let Input::State { mut msg, encoding, source } = state(robot, tick, [0, robot], &format!("a{robot}"))
+        else {
+            unreachable!("state() makes a state")
+        };
+        (msg.errand, msg.errand_done) = (on, done);
+        Input::State { msg, encoding, source }
+    }
+
+    fn errands_sent(out: &[Output]) -> Vec<(u32, u64, u64, String)> {
+        out.iter()
+            .filter_map(|o| match o {
+                Output::Errand { msg, .. } => {
+                    Some((msg.robot, msg.errand, msg.epoch, msg.coordinator.clone()))
+                }
+                _ => None,
+            })
+            .collect()
+    }
+
+    /// A restarted lifelong coordinator hands out nothing while it gathers, then goes on after
+    /// the highest errand id its robots' states name, to the robot that has none, naming its
+    /// epoch and session; a robot that finishes its errand gets the next one at once.
+    #[test]
+    fn a_restarted_coordinator_hands_out_errands_after_the_ids_its_robots_hold() {
+        let mut c = coordinator(2);
+        let cells = (0..20).map(|i| Pos::new(i % 10, i / 10)).collect();
+        c.set_errands(Errands::new(qfleet_common::lifelong::tasks::TaskStream::from_cells(cells, "list")));
+        let mut out = Vec::new();
+        for id in 0..2 {
+            out.extend(c.step(T0, Input::Token { robot: id, zid: format!("a{id}"), alive: true }));
+        }
+        out.extend(c.step(T0, errand_state(0, 40, Some(5), Some(4))));
+        out.extend(c.step(T0, errand_state(1, 40, None, Some(7))));
+        assert!(errands_sent(&out).is_empty(), "nothing while gathering");
+        let mut out = c.step(T0 + TICK * 2, Input::Wake);
+        out.extend(c.step(T0 + TICK * 3, Input::Wake));
+        let epoch = c.epoch();
+        let mut sent = errands_sent(&out);
+        assert!(!sent.is_empty(), "errands go out once the fleet runs");
+        sent.dedup();
+        assert_eq!(
+            sent,
+            [(1, 8, epoch, "c".to_string())],
+            "the same errand, sent again each tick until taken"
+        );
+        c.step(T0 + TICK * 3 + TICK / 20, errand_state(1, 43, Some(8), Some(7)));
+        let out = c.step(T0 + TICK * 3 + TICK / 10, errand_state(0, 43, None, Some(5)));
+        assert_eq!(errands_sent(&out), [(0, 9, epoch, "c".to_string())], "at once, not a tick later");
+        assert_eq!(c.errands().map(|e| e.skipped_at_start), Some(8));
+    }
+
     /// The window job among `out`, if the machine asked for one.
     fn planned_job(out: Vec<Output>) -> Option<WindowJob> {
         out.into_iter().find_map(|o| if let Output::Plan(job) = o { Some(job) } else { None })
