@@ -37,7 +37,8 @@ pub struct LifelongReport {
 
 /// Each robot's errands from its states, in id order. `ids[i]` is the robot of `paths[i]`;
 /// states of other robots are ignored. An errand two robots name, one done twice, or one a
-/// robot stops naming without having done it (lost), is an error naming it.
+/// robot stops naming without having done it and never names again (lost), is an error naming
+/// it.
 pub fn from_states(
     grid: &Grid,
     ids: &[u32],
@@ -52,6 +53,7 @@ pub fn from_states(
         }
     }
     let mut records: BTreeMap<u64, ErrandRecord> = BTreeMap::new();
+    let mut dropped: BTreeMap<u64, (usize, u32)> = BTreeMap::new();
     for (r, states) in by_robot.iter().enumerate() {
         let (mut on, mut done): (Option<u64>, Option<u64>) = (None, None);
         for (&tick, s) in states {
@@ -61,14 +63,17 @@ pub fn from_states(
                 && s.errand != on
                 && s.errand_done != Some(k)
             {
-                return Err(format!(
-                    "errand {k} was lost: robot {} dropped it at tick {tick} undone",
-                    ids[r]
-                ));
+                // Its agent restarted and forgot it: lost unless the robot takes it again.
+                dropped.insert(k, (r, tick));
+                on = None;
             }
             if s.errand.is_some() && s.errand != on {
                 let id = s.errand.unwrap_or_default();
-                take(&mut records, id, r, from_wire_pos(s.goal), tick, ids)?;
+                if dropped.get(&id).is_some_and(|d| d.0 == r) {
+                    dropped.remove(&id);
+                } else {
+                    take(&mut records, id, r, from_wire_pos(s.goal), tick, ids)?;
+                }
                 on = s.errand;
             }
             if s.errand_done.is_some() && s.errand_done != done {
@@ -87,6 +92,9 @@ pub fn from_states(
                 on = s.errand.filter(|&k| k != id);
             }
         }
+    }
+    if let Some((k, (r, tick))) = dropped.into_iter().next() {
+        return Err(format!("errand {k} was lost: robot {} dropped it at tick {tick} undone", ids[r]));
     }
     let mut list: Vec<ErrandRecord> = records.into_values().collect();
     set_distances(grid, starts, &mut list);
@@ -242,5 +250,14 @@ mod tests {
             vec![state(1, 0, [0, 0], [2, 0], Some(4), None), state(1, 1, [0, 0], [2, 0], None, None)];
         let err = from_states(&grid, &[1], &[Pos::new(0, 0)], &states);
         assert!(err.is_err_and(|e| e.contains("errand 4 was lost")));
+        // Taken again by the same robot (its agent restarted, the coordinator sent it again).
+        let mut again = states.clone();
+        again.push(state(1, 2, [0, 0], [2, 0], Some(4), None));
+        again.push(state(1, 4, [2, 0], [2, 0], None, Some(4)));
+        let errands = from_states(&grid, &[1], &[Pos::new(0, 0)], &again).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(
+            errands.iter().map(|e| (e.id, e.assigned_tick, e.done_tick)).collect::<Vec<_>>(),
+            [(4, 0, Some(4))]
+        );
     }
 }

@@ -95,3 +95,23 @@ fn no_errand_is_lost_or_done_twice_over_a_coordinator_kill_and_restart() {
     // a robot took a higher one: at most the errands it sent in its last tick.
     assert!(lifelong.errands_skipped <= 2, "{lifelong:?}; run dir {dir}");
 }
+
+#[test]
+fn an_agent_process_restarted_mid_errand_finishes_the_errands_of_its_robots() {
+    let faults = vec![
+        FaultSection { action: FaultAction::KillAgent(1), tick: 60 },
+        FaultSection { action: FaultAction::RestartAgent(1), tick: 70 },
+    ];
+    let (outcome, _dir) = run_lifelong(200, faults);
+    let dir = outcome.work_dir.display();
+    // The restarted agents forgot their errands; the coordinator sent each robot its own again
+    // (none lost: assert_clean's check), and they were done.
+    let lifelong = assert_clean(&outcome);
+    assert!(outcome.unapplied.is_empty(), "faults not applied; run dir {dir}");
+    let stats = std::fs::read_to_string(outcome.work_dir.join("coordinator-0.stats.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .unwrap_or_else(|| panic!("no coordinator stats; run dir {dir}"));
+    assert!(stats["errands_resumed"].as_u64().unwrap_or(0) > 0, "{stats}; run dir {dir}");
+    assert_eq!(lifelong.errands_skipped, 0, "{lifelong:?}");
+}

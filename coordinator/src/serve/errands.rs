@@ -8,12 +8,14 @@
 //! them); it then fast-forwards the stream past the highest id any robot names (in `errand` or
 //! `errand_done`), so it never hands out an id that a robot took from an earlier coordinator.
 //! An errand sent and never taken (its robot turned out to be on another one) goes back to the
-//! front of the queue under its own id. An id an earlier coordinator sent and no robot took,
+//! front of the queue under its own id; one a robot's agent dropped undone (it restarted and
+//! forgot it) is sent to that robot again. An id an earlier coordinator sent and no robot took,
 //! below one that a robot did take, cannot be known here and is skipped; the run's checker
 //! counts such ids.
 
+use qfleet_common::Pos;
 use qfleet_common::lifelong::tasks::{Errand, TaskStream};
-use qfleet_common::wire::StateMsg;
+use qfleet_common::wire::{StateMsg, from_wire_pos};
 use std::collections::{BTreeMap, BTreeSet};
 
 /// An errand sent to a robot and not yet named by its state.
@@ -24,11 +26,13 @@ pub struct Sent {
     pub tick: u64,
 }
 
-/// What a robot's latest state says about its errands.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+/// What a robot's latest state says about its errands (`cell`: its goal, the errand's cell
+/// while it is on one).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 struct Known {
     on: Option<u64>,
     done: Option<u64>,
+    cell: Pos,
 }
 
 /// The coordinator's errand book.
@@ -51,6 +55,8 @@ pub struct Errands {
     pub returned_count: u64,
     /// Ids the stream was moved past at start (handed out by an earlier coordinator).
     pub skipped_at_start: u64,
+    /// Errands sent again to a robot whose agent dropped them undone (it restarted).
+    pub resumed: u64,
 }
 
 impl Errands {
@@ -67,14 +73,24 @@ impl Errands {
             sends: 0,
             returned_count: 0,
             skipped_at_start: 0,
+            resumed: 0,
         }
     }
 
     /// Take a robot's state (one the fleet accepted, the newest it has of that robot).
     pub fn observe(&mut self, state: &StateMsg) {
         self.heard.insert(state.robot);
-        let known = Known { on: state.errand, done: state.errand_done };
-        self.robots.insert(state.robot, known);
+        let known = Known { on: state.errand, done: state.errand_done, cell: from_wire_pos(state.goal) };
+        let before = self.robots.insert(state.robot, known);
+        if let Some(Known { on: Some(k), cell, .. }) = before
+            && known.on.is_none()
+            && known.done.is_none_or(|d| d < k)
+            && !self.sent.contains_key(&state.robot)
+        {
+            // Its agent restarted and forgot the errand it was on: the same errand again.
+            self.resumed += 1;
+            self.sent.insert(state.robot, Sent { errand: Errand { id: k, cell }, tick: state.tick });
+        }
         let highest = known.on.max(known.done);
         if let Some(h) = highest {
             self.next_id = self.next_id.max(h + 1);
@@ -160,7 +176,6 @@ impl Errands {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use qfleet_common::Pos;
 
     fn stream() -> TaskStream {
         TaskStream::from_cells((0..50).map(|i| Pos::new(i, 0)).collect(), "list")
@@ -214,6 +229,20 @@ mod tests {
         e.observe(&state(1, None, Some(5)));
         assert_eq!(ids(&e.due(2, &[0, 1], true)), [(1, 6)]);
         assert_eq!(e.returned_count, 1);
+    }
+
+    #[test]
+    fn a_robot_whose_agent_forgot_its_errand_gets_the_same_errand_again() {
+        let mut e = Errands::new(stream());
+        let on = |robot, id| StateMsg { errand: Some(id), ..StateMsg::new(robot, 1, [0, 0], [3, 4]) };
+        e.observe(&on(0, 2));
+        e.observe(&state(1, None, Some(1)));
+        e.learn(&[0, 1], false);
+        assert_eq!(ids(&e.due(1, &[0, 1], true)), [(1, 3)]);
+        e.observe(&state(0, None, None));
+        let out = e.due(2, &[0, 1], true);
+        assert_eq!(ids(&out), [(0, 2), (1, 3)]);
+        assert_eq!((out[0].1.errand.cell, e.resumed), (Pos::new(3, 4), 1));
     }
 
     #[test]

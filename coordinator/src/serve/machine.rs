@@ -543,6 +543,7 @@ impl Coordinator {
         self.stats.errands_sent = errands.sends;
         self.stats.errands_returned = errands.returned_count;
         self.stats.errands_skipped_at_start = errands.skipped_at_start;
+        self.stats.errands_resumed = errands.resumed;
     }
 
     /// The encodings of a message to the whole fleet: bincode, and JSON too while a robot

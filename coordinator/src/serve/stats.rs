@@ -62,6 +62,8 @@ pub struct Stats {
     pub errands_sent: u64,
     pub errands_returned: u64,
     pub errands_skipped_at_start: u64,
+    /// Errands sent again to a robot whose agent restarted and forgot the one it was on.
+    pub errands_resumed: u64,
     /// Robots ever seen.
     pub robots_seen: u64,
     /// Received samples the injected impairment (`--net-loss`) dropped.
