@@ -18,6 +18,9 @@ pub struct RunSection {
     pub tick_ms: Option<u64>,
     /// Stop the run after this many ticks even if robots have not arrived.
     pub max_ticks: Option<u64>,
+    /// A lifelong run of this many ticks: each robot gets its next errand when it finishes
+    /// one (errands from `[tasks]`, else random free cells seeded by `seed`).
+    pub lifelong: Option<u64>,
     /// An agent declares the coordinator lost after this much silence (default: three ticks).
     pub silence_ms: Option<u64>,
     /// The coordinator publishes each window this long before it starts.
@@ -325,6 +328,8 @@ mod tests {
         let run: RunSection = toml::from_str("tick_ms = 50\nfleet = \"a\"\n").unwrap();
         assert_eq!(run.tick_ms, Some(50));
         assert_eq!(run.fleet.as_deref(), Some("a"));
+        let run: RunSection = toml::from_str("lifelong = 300\n").unwrap();
+        assert_eq!(run.lifelong, Some(300));
         let run: RunSection = toml::from_str("topology = \"router\"\n").unwrap();
         assert_eq!(run.topology, Some(super::super::Topology::Router));
         let run: RunSection = toml::from_str("topology = \"routers:2\"\n").unwrap();

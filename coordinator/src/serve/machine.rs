@@ -23,6 +23,7 @@
 //! stand) and resumes at a window boundary just ahead. Heartbeats and
 //! plans name this coordinator's session id, the one in its liveliness token.
 
+use super::errands::Errands;
 use super::fleet::{Fleet, Rejected, Robot, SentPlan};
 use super::pipeline::{Outcome, WindowJob};
 use super::stats::Stats;
@@ -35,7 +36,8 @@ use qfleet_common::planner::WindowRobot;
 use qfleet_common::protocol::{DropLog, Dropped, FleetTiming};
 use qfleet_common::scenario::RobotSpec;
 use qfleet_common::wire::{
-    Encoding, FleetStatesMsg, HeartbeatMsg, IntentMsg, Mode, PlanMsg, StateMsg, WIRE_VERSION, to_wire_pos,
+    Encoding, ErrandMsg, FleetStatesMsg, HeartbeatMsg, IntentMsg, Mode, PlanMsg, StateMsg, WIRE_VERSION,
+    to_wire_pos,
 };
 use qfleet_net::clock::Clock;
 use std::collections::{HashMap, HashSet};
@@ -108,6 +110,11 @@ pub enum Output {
     /// Publish a plan to its robot.
     Send {
         msg: PlanMsg,
+        encoding: Encoding,
+    },
+    /// Publish an errand to its robot (a lifelong fleet).
+    Errand {
+        msg: ErrandMsg,
         encoding: Encoding,
     },
     /// Plan this window (off the loop) and answer with [`Input::Planned`].
@@ -188,6 +195,10 @@ pub struct Coordinator {
     /// After a restart's gathering: windows starting before this tick commit one step each
     /// while robots are still missing ([`JOINING_TICKS`]).
     joining_until: Option<u64>,
+    /// A lifelong fleet's errands, and the tick they were last sent at and the phase began.
+    errands: Option<Errands>,
+    errands_sent: Option<u64>,
+    running_since: Option<u64>,
     out: Vec<Output>,
 }
 
@@ -220,6 +231,10 @@ pub const JOINING_TICKS: u64 = 10;
 pub fn planning_budget(tick: Duration) -> Duration {
     tick * 3 / 10
 }
+
+/// Ticks of running after which a lifelong fleet's errands go out even though some robot
+/// expected was not heard (its agent is gone, or starts late).
+pub const ERRAND_LEARN_TICKS: u64 = 5;
 
 /// The search budget of that whole plan (LaCAM nodes; a node budget, not a time limit, so the
 /// same inputs give the same plan).
@@ -274,12 +289,24 @@ impl Coordinator {
             route: None,
             warm_up: WarmUp::Cold,
             joining_until: None,
+            errands: None,
+            errands_sent: None,
+            running_since: None,
             out: Vec::new(),
         }
     }
 
     pub fn stats(&self) -> &Stats {
         &self.stats
+    }
+
+    /// Make this a lifelong fleet's coordinator, handing out these errands.
+    pub fn set_errands(&mut self, errands: Errands) {
+        self.errands = Some(errands);
+    }
+
+    pub fn errands(&self) -> Option<&Errands> {
+        self.errands.as_ref()
     }
 
     pub fn epoch(&self) -> u64 {
@@ -347,6 +374,11 @@ impl Coordinator {
                     if msg.tick > 0 && self.clock.is_none() && seen.is_ok() {
                         let origin = Clock::origin_from(now, msg.tick, self.settings.timing.tick);
                         self.adopted_origin = Some(self.adopted_origin.map_or(origin, |o| o.min(origin)));
+                    }
+                    if seen.is_ok()
+                        && let (Some(errands), Some(robot)) = (&mut self.errands, self.fleet.get(msg.robot))
+                    {
+                        errands.observe(&robot.last_state);
                     }
                     match seen {
                         Ok(true) => {
@@ -422,6 +454,7 @@ impl Coordinator {
             let since = first_state.unwrap_or(since);
             self.check_ready(now, since, min_wait);
         }
+        self.send_errands(now);
         if self.phase == Phase::Running
             && self.planning.is_none()
             && let Some(job) = self.due_window(now)
@@ -468,6 +501,49 @@ impl Coordinator {
         let encodings = self.broadcast_encodings(now);
         self.stats.messages_sent += encodings.len() as u64;
         self.out.push(Output::Heartbeat { msg, encodings });
+    }
+
+    /// While running, a lifelong fleet's errands: the next one to each robot that has none, as
+    /// soon as its state shows it, and once a tick again each one its robot's state does not
+    /// name yet. Nothing goes out until the errand book has heard every robot expected (or the
+    /// fleet has run a few ticks without some), so a restarted coordinator goes on after the
+    /// ids its robots hold.
+    fn send_errands(&mut self, now: Duration) {
+        let (Some(tick), true) = (self.last_heartbeat, self.phase == Phase::Running) else { return };
+        if self.errands.is_none() {
+            return;
+        }
+        let resend = self.errands_sent.is_none_or(|t| t < tick);
+        self.errands_sent = Some(tick);
+        let since = *self.running_since.get_or_insert(tick);
+        let mut active: Vec<(u32, Encoding)> = self.fleet.active(now).map(|r| (r.id, r.encoding)).collect();
+        active.sort_by_key(|a| a.0);
+        let expected: Vec<u32> =
+            self.settings.scenario_robots.iter().filter(|r| r.start_time <= tick).map(|r| r.id).collect();
+        let Some(errands) = &mut self.errands else { return };
+        if !errands.learn(&expected, tick >= since + ERRAND_LEARN_TICKS) {
+            return;
+        }
+        let ids: Vec<u32> = active.iter().map(|a| a.0).collect();
+        for (robot, sent) in errands.due(tick, &ids, resend) {
+            let encoding = active.iter().find(|a| a.0 == robot).map_or(Encoding::Bincode, |a| a.1);
+            let msg = ErrandMsg {
+                v: WIRE_VERSION,
+                robot,
+                errand: sent.errand.id,
+                cell: to_wire_pos(sent.errand.cell),
+                tick: sent.tick,
+                epoch: self.epoch,
+                coordinator: self.settings.zid.clone(),
+            };
+            self.stats.messages_sent += 1;
+            self.out.push(Output::Errand { msg, encoding });
+        }
+        self.stats.errands_handed = errands.handed;
+        self.stats.errands_sent = errands.sends;
+        self.stats.errands_returned = errands.returned_count;
+        self.stats.errands_skipped_at_start = errands.skipped_at_start;
+        self.stats.errands_resumed = errands.resumed;
     }
 
     /// The encodings of a message to the whole fleet: bincode, and JSON too while a robot
@@ -1015,6 +1091,8 @@ mod tests {
             plan_window: None,
             agent: agent.into(),
             intent_start: None,
+            errand: None,
+            errand_done: None,
         };
         Input::State { msg, encoding: Encoding::Bincode, source: None }
     }
@@ -1097,6 +1175,58 @@ mod tests {
         out.extend(restarted.step(T0 + TICK * 2, Input::Wake));
         assert!(restarted.next.is_some(), "the running fleet is gathered");
         assert!(!out.iter().any(|o| matches!(o, Output::WarmUp { .. })), "no warm-up after a restart");
+    }
+
+    fn errand_state(robot: u32, tick: u64, on: Option<u64>, done: Option<u64>) -> Input {
+        let Input::State { mut msg, encoding, source } = state(robot, tick, [0, robot], &format!("a{robot}"))
+        else {
+            unreachable!("state() makes a state")
+        };
+        (msg.errand, msg.errand_done) = (on, done);
+        Input::State { msg, encoding, source }
+    }
+
+    fn errands_sent(out: &[Output]) -> Vec<(u32, u64, u64, String)> {
+        out.iter()
+            .filter_map(|o| match o {
+                Output::Errand { msg, .. } => {
+                    Some((msg.robot, msg.errand, msg.epoch, msg.coordinator.clone()))
+                }
+                _ => None,
+            })
+            .collect()
+    }
+
+    /// A restarted lifelong coordinator hands out nothing while it gathers, then goes on after
+    /// the highest errand id its robots' states name, to the robot that has none, naming its
+    /// epoch and session; a robot that finishes its errand gets the next one at once.
+    #[test]
+    fn a_restarted_coordinator_hands_out_errands_after_the_ids_its_robots_hold() {
+        let mut c = coordinator(2);
+        let cells = (0..20).map(|i| Pos::new(i % 10, i / 10)).collect();
+        c.set_errands(Errands::new(qfleet_common::lifelong::tasks::TaskStream::from_cells(cells, "list")));
+        let mut out = Vec::new();
+        for id in 0..2 {
+            out.extend(c.step(T0, Input::Token { robot: id, zid: format!("a{id}"), alive: true }));
+        }
+        out.extend(c.step(T0, errand_state(0, 40, Some(5), Some(4))));
+        out.extend(c.step(T0, errand_state(1, 40, None, Some(7))));
+        assert!(errands_sent(&out).is_empty(), "nothing while gathering");
+        let mut out = c.step(T0 + TICK * 2, Input::Wake);
+        out.extend(c.step(T0 + TICK * 3, Input::Wake));
+        let epoch = c.epoch();
+        let mut sent = errands_sent(&out);
+        assert!(!sent.is_empty(), "errands go out once the fleet runs");
+        sent.dedup();
+        assert_eq!(
+            sent,
+            [(1, 8, epoch, "c".to_string())],
+            "the same errand, sent again each tick until taken"
+        );
+        c.step(T0 + TICK * 3 + TICK / 20, errand_state(1, 43, Some(8), Some(7)));
+        let out = c.step(T0 + TICK * 3 + TICK / 10, errand_state(0, 43, None, Some(5)));
+        assert_eq!(errands_sent(&out), [(0, 9, epoch, "c".to_string())], "at once, not a tick later");
+        assert_eq!(c.errands().map(|e| e.skipped_at_start), Some(8));
     }
 
     /// The window job among `out`, if the machine asked for one.
