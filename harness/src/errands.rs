@@ -24,8 +24,9 @@ pub struct LifelongReport {
     pub ticks: u64,
     #[serde(flatten)]
     pub measures: ErrandMeasures,
-    /// Ids below the highest one taken that no robot took: sent by a coordinator that died
-    /// before any robot took them (see the coordinator's errand book).
+    /// Ids below the highest one taken that no robot took and that the last coordinator did
+    /// not still hold (queued, or sent and not yet taken) when the run ended: sent by a
+    /// coordinator that died before any robot took them (see the coordinator's errand book).
     pub errands_skipped: u64,
     /// Why the errands fail their check (one taken by two robots or done twice, done off its
     /// cell, handed to a robot that had one open), when they do.
@@ -135,8 +136,15 @@ fn set_distances(grid: &Grid, starts: &[Pos], errands: &mut [ErrandRecord]) {
     }
 }
 
-/// Check the errands against the trajectories, and measure them over `ticks` ticks.
-pub fn report(ids: &[u32], paths: &[Vec<Pos>], errands: &[ErrandRecord], ticks: u64) -> LifelongReport {
+/// Check the errands against the trajectories, and measure them over `ticks` ticks; `held`:
+/// the ids the last coordinator still held when it stopped.
+pub fn report(
+    ids: &[u32],
+    paths: &[Vec<Pos>],
+    errands: &[ErrandRecord],
+    ticks: u64,
+    held: &[u64],
+) -> LifelongReport {
     let steps = u32::try_from(ticks).unwrap_or(u32::MAX);
     let idle = idle_ticks(paths.len(), errands, steps);
     let violation = lifelong::verify_errands(paths, errands).err();
@@ -144,7 +152,9 @@ pub fn report(ids: &[u32], paths: &[Vec<Pos>], errands: &[ErrandRecord], ticks: 
     LifelongReport {
         ticks,
         measures: lifelong::errand_measures(errands, paths.len(), steps, &idle),
-        errands_skipped: highest - errands.len() as u64,
+        errands_skipped: highest.saturating_sub(errands.len() as u64).saturating_sub(
+            held.iter().filter(|&&id| id < highest && !errands.iter().any(|e| e.id == id)).count() as u64,
+        ),
         errand_violation: violation,
         idle_ticks: ids.iter().copied().zip(idle).collect(),
     }
@@ -224,13 +234,15 @@ mod tests {
             vec![Pos::new(0, 0), Pos::new(1, 0), Pos::new(2, 0), Pos::new(2, 0)],
             vec![Pos::new(3, 0); 4],
         ];
-        let r = report(&[7, 9], &paths, &errands, 3);
+        let r = report(&[7, 9], &paths, &errands, 3, &[]);
         assert_eq!((r.measures.errands_done, r.errands_skipped, r.errand_violation.clone()), (3, 0, None));
         assert_eq!(r.idle_ticks, BTreeMap::from([(7, 1), (9, 2)]));
         let mut moved = paths.clone();
         moved[0][2] = Pos::new(1, 0);
         assert!(
-            report(&[7, 9], &moved, &errands, 3).errand_violation.is_some_and(|v| v.contains("off its cell"))
+            report(&[7, 9], &moved, &errands, 3, &[])
+                .errand_violation
+                .is_some_and(|v| v.contains("off its cell"))
         );
     }
 

@@ -1018,7 +1018,8 @@ fn finish(
     report.stranger = fleet.stranger.as_ref().map(Stranger::report);
     let mut errands = Vec::new();
     if let Some(ticks) = settings.lifelong {
-        let (lifelong, records) = lifelong_errands(&scenario, &states, &executed, ticks);
+        let held = coordinators.last().map_or(&[][..], |c| &c.errands_held[..]);
+        let (lifelong, records) = lifelong_errands(&scenario, &states, &executed, ticks, held);
         report.success = verdict.violations.is_empty() && lifelong.errand_violation.is_none();
         report.lifelong = Some(lifelong);
         errands = records;
@@ -1044,11 +1045,13 @@ fn finish(
 
 /// A lifelong run's errands over its first `ticks` ticks, from the robots' states, checked
 /// against the executed trajectories; an errand taken or done after that tick does not count.
+/// `held`: the ids the last coordinator still held when it stopped.
 fn lifelong_errands(
     scenario: &Scenario,
     states: &[TraceLine],
     executed: &Executed,
     ticks: u64,
+    held: &[u64],
 ) -> (crate::errands::LifelongReport, Vec<ErrandRecord>) {
     let ids: Vec<u32> = scenario.robots.iter().map(|r| r.id).collect();
     let msgs: Vec<StateMsg> = states
@@ -1061,7 +1064,7 @@ fn lifelong_errands(
     let paths: Vec<Vec<Pos>> =
         executed.paths.iter().map(|p| p.iter().take(ticks as usize + 1).copied().collect()).collect();
     match crate::errands::from_states(&scenario.grid, &ids, &scenario.starts(), &msgs) {
-        Ok(records) => (crate::errands::report(&ids, &paths, &records, ticks), records),
+        Ok(records) => (crate::errands::report(&ids, &paths, &records, ticks, held), records),
         Err(violation) => {
             let report = crate::errands::LifelongReport {
                 ticks,

@@ -40,6 +40,8 @@ pub struct CoordinatorStats {
     pub living_repairs: BTreeMap<String, u64>,
     pub living_repaired_robots: u64,
     pub living_repair_qubo_soc: u64,
+    /// Errand ids the coordinator still held when it stopped (queued, or sent and not taken).
+    pub errands_held: Vec<u64>,
 }
 
 /// What one agent process reports.
@@ -111,6 +113,7 @@ impl CoordinatorStats {
             living_repairs: s.living_repairs,
             living_repaired_robots: s.living_repaired_robots,
             living_repair_qubo_soc: s.living_repair_qubo_soc,
+            errands_held: s.errands_held,
         }
     }
 }

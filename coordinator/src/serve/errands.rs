@@ -12,6 +12,12 @@
 //! forgot it) is sent to that robot again. An id an earlier coordinator sent and no robot took,
 //! below one that a robot did take, cannot be known here and is skipped; the run's checker
 //! counts such ids.
+//!
+//! No two robots are sent to one cell at once: an errand whose cell is another robot's goal
+//! (its open errand's cell, or where it waits for its next one) or the cell of an errand in
+//! flight waits at the front of the queue, under its id, until that cell is free, and the
+//! stream's next errand goes out instead. The window planner plans one-shot MAPF, which has
+//! no plan for two robots with one goal: LaCAM gives up, and the fleet moves by PIBT's steps.
 
 use qfleet_common::Pos;
 use qfleet_common::lifelong::tasks::{Errand, TaskStream};
@@ -57,6 +63,8 @@ pub struct Errands {
     pub skipped_at_start: u64,
     /// Errands sent again to a robot whose agent dropped them undone (it restarted).
     pub resumed: u64,
+    /// Errands held back because another robot was bound for their cell.
+    pub deferred: u64,
 }
 
 impl Errands {
@@ -74,6 +82,7 @@ impl Errands {
             returned_count: 0,
             skipped_at_start: 0,
             resumed: 0,
+            deferred: 0,
         }
     }
 
@@ -105,6 +114,13 @@ impl Errands {
             self.sent.remove(&state.robot);
             self.give_back(sent.errand);
         }
+    }
+
+    /// The ids waiting in the queue or sent and not yet taken, in order.
+    pub fn held(&self) -> Vec<u64> {
+        let held: BTreeSet<u64> =
+            self.returned.keys().copied().chain(self.sent.values().map(|s| s.errand.id)).collect();
+        held.into_iter().collect()
     }
 
     fn give_back(&mut self, errand: Errand) {
@@ -153,7 +169,7 @@ impl Errands {
             if !free {
                 continue;
             }
-            let Some(errand) = self.next_errand() else { break };
+            let Some(errand) = self.next_errand(r, robots.len()) else { break };
             let sent = Sent { errand, tick };
             self.handed += 1;
             self.sent.insert(r, sent);
@@ -163,13 +179,30 @@ impl Errands {
         out
     }
 
-    fn next_errand(&mut self) -> Option<Errand> {
-        if let Some((_, e)) = self.returned.pop_first() {
-            return Some(e);
+    /// The first errand, returned ones first, whose cell no robot but `robot` is bound for; the
+    /// stream's errands passed over meanwhile wait in the queue. At most `lookahead` of them
+    /// are drawn (`None` then: every cell drawn was taken).
+    fn next_errand(&mut self, robot: u32, lookahead: usize) -> Option<Errand> {
+        let taken: BTreeSet<Pos> = self
+            .robots
+            .iter()
+            .filter(|&(&r, _)| r != robot)
+            .map(|(_, k)| k.cell)
+            .chain(self.sent.iter().filter(|&(&r, _)| r != robot).map(|(_, s)| s.errand.cell))
+            .collect();
+        if let Some(&id) = self.returned.iter().find(|(_, e)| !taken.contains(&e.cell)).map(|(id, _)| id) {
+            return self.returned.remove(&id);
         }
-        let e = self.stream.next()?;
-        self.next_id = self.next_id.max(e.id + 1);
-        Some(e)
+        for _ in 0..=lookahead {
+            let e = self.stream.next()?;
+            self.next_id = self.next_id.max(e.id + 1);
+            if !taken.contains(&e.cell) {
+                return Some(e);
+            }
+            self.deferred += 1;
+            self.returned.insert(e.id, e);
+        }
+        None
     }
 }
 
@@ -181,12 +214,38 @@ mod tests {
         TaskStream::from_cells((0..50).map(|i| Pos::new(i, 0)).collect(), "list")
     }
 
+    /// A state of `robot`, standing on a cell of its own off the stream's cells.
     fn state(robot: u32, on: Option<u64>, done: Option<u64>) -> StateMsg {
-        StateMsg { errand: on, errand_done: done, ..StateMsg::new(robot, 1, [0, 0], [0, 0]) }
+        let cell = [robot, 10];
+        StateMsg { errand: on, errand_done: done, ..StateMsg::new(robot, 1, cell, cell) }
     }
 
     fn ids(out: &[(u32, Sent)]) -> Vec<(u32, u64)> {
         out.iter().map(|(r, s)| (*r, s.errand.id)).collect()
+    }
+
+    /// An errand on a cell another robot is bound for waits, under its id, until that robot
+    /// has left for its next errand; the stream's next one goes out meanwhile.
+    #[test]
+    fn no_two_robots_are_sent_to_one_cell() {
+        let cells = vec![Pos::new(5, 0), Pos::new(5, 0), Pos::new(6, 0), Pos::new(7, 0)];
+        let mut book = Errands::new(TaskStream::from_cells(cells, "list"));
+        book.observe(&state(0, None, None));
+        book.observe(&state(1, None, None));
+        assert!(book.learn(&[0, 1], false));
+        let first = book.due(1, &[0, 1], false);
+        assert_eq!(ids(&first), vec![(0, 0), (1, 2)], "errand 1 shares errand 0's cell");
+        assert_eq!(book.deferred, 1);
+        // robot 0 takes errand 0 (its goal is now (5,0)), robot 1 errand 2
+        book.observe(&StateMsg { goal: [5, 0], ..state(0, Some(0), None) });
+        book.observe(&StateMsg { goal: [6, 0], ..state(1, Some(2), None) });
+        // robot 1 is done; errand 1's cell is still robot 0's goal: errand 3 goes out
+        book.observe(&StateMsg { goal: [6, 0], ..state(1, None, Some(2)) });
+        assert_eq!(ids(&book.due(2, &[0, 1], false)), vec![(1, 3)]);
+        book.observe(&StateMsg { goal: [7, 0], ..state(1, Some(3), None) });
+        // robot 0 is done at (5,0): errand 1 is its own cell now, so it may have it
+        book.observe(&StateMsg { goal: [5, 0], ..state(0, None, Some(0)) });
+        assert_eq!(ids(&book.due(3, &[0, 1], false)), vec![(0, 1)]);
     }
 
     #[test]

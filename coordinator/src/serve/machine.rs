@@ -544,6 +544,8 @@ impl Coordinator {
         self.stats.errands_returned = errands.returned_count;
         self.stats.errands_skipped_at_start = errands.skipped_at_start;
         self.stats.errands_resumed = errands.resumed;
+        self.stats.errands_deferred = errands.deferred;
+        self.stats.errands_held = errands.held();
     }
 
     /// The encodings of a message to the whole fleet: bincode, and JSON too while a robot

@@ -70,6 +70,11 @@ pub struct Stats {
     pub errands_skipped_at_start: u64,
     /// Errands sent again to a robot whose agent restarted and forgot the one it was on.
     pub errands_resumed: u64,
+    /// Errands held back while another robot was bound for their cell.
+    pub errands_deferred: u64,
+    /// Ids this coordinator still held when it stopped (in the queue, or sent and not yet
+    /// taken): not lost, not yet handed out.
+    pub errands_held: Vec<u64>,
     /// Robots ever seen.
     pub robots_seen: u64,
     /// Received samples the injected impairment (`--net-loss`) dropped.
