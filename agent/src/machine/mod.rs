@@ -69,9 +69,12 @@
 //!   fleet in fallback grows with the neighbourhoods plus `n / beacon` per robot, not `n`.
 
 mod clock_sync;
+mod coordinator_watch;
 
 pub use clock_sync::{AHEAD_TO_RESYNC, MAX_CLOCK_STEP_TICKS};
 use clock_sync::{ClockEvidence, ClockSync};
+pub use coordinator_watch::EPOCH_AHEAD;
+use coordinator_watch::CoordinatorWatch;
 use crate::fallback::{Passing, PeerView, intent_needs, obstacles, plan_intent};
 use crate::priority::{Claim, Priority, must_yield};
 use crate::stats::Stats;
@@ -91,8 +94,6 @@ use std::collections::BTreeMap;
 use std::sync::Arc;
 use std::time::Duration;
 
-/// How far ahead of the agent's own clock a new epoch may be (epochs default to unix ms).
-pub const EPOCH_AHEAD: Duration = Duration::from_secs(60);
 /// Ticks between two publications of an unchanged fallback intent.
 pub const INTENT_REPEAT_TICKS: u64 = 4;
 /// How late, in ticks, a robot giving way takes the higher intents to be when no plan clears
@@ -266,11 +267,8 @@ pub struct Agent {
     last_tick: Option<u64>,
     in_fallback: bool,
     published_mode: Option<Mode>,
-    epoch: Option<u64>,
-    /// The coordinator the accepted epoch belongs to.
-    coordinator: Option<String>,
-    /// The coordinators' live tokens (any coordinator's session), by the trust rule.
-    coordinator_tokens: Liveness,
+    /// The coordinator followed, its epoch and heartbeats, and every coordinator's tokens.
+    watch: CoordinatorWatch,
     /// Plans of the current epoch: `(window, track)`, oldest first.
     plans: Vec<(u64, Track)>,
     window: Option<u64>,
@@ -303,7 +301,6 @@ pub struct Agent {
     /// A coordinator plan waiting for its start tick to end the fallback: `(window, epoch, track)`.
     pending: Option<(u64, u64, Track)>,
     peers: BTreeMap<u32, Peer>,
-    last_heartbeat: Option<Duration>,
     /// The coordinator's tick of the last state relay taken.
     last_relay: Option<u64>,
     /// When a trusted message from anyone last arrived.
@@ -349,9 +346,7 @@ impl Agent {
             last_tick: None,
             in_fallback: false,
             published_mode: None,
-            epoch: None,
-            coordinator: None,
-            coordinator_tokens: Liveness::default(),
+            watch: CoordinatorWatch::default(),
             plans: Vec::new(),
             window: None,
             followed_epoch: None,
@@ -367,7 +362,6 @@ impl Agent {
             intent_sent: None,
             pending: None,
             peers,
-            last_heartbeat: None,
             last_relay: None,
             last_heard: None,
             isolated: false,
@@ -399,7 +393,7 @@ impl Agent {
 
     /// The newest coordinator epoch accepted.
     pub fn epoch(&self) -> Option<u64> {
-        self.epoch
+        self.watch.epoch()
     }
 
     /// The epoch of the plan the robot last moved by.
@@ -447,7 +441,7 @@ impl Agent {
             wake = wake.min(due.max(now));
         }
         if !self.in_fallback
-            && let Some(hb) = self.last_heartbeat
+            && let Some(hb) = self.watch.last_heartbeat()
         {
             wake = wake.min((hb + self.settings.timing.silence).max(now));
         }
@@ -535,29 +529,9 @@ impl Agent {
         per_phase.len() as u64 == period && per_phase.values().all(|&n| n >= 2)
     }
 
-    fn token_up(&self) -> bool {
-        self.coordinator.as_ref().is_some_and(|z| self.coordinator_tokens.holds(z))
-    }
-
     /// Why the coordinator counts as silent now, if it does.
     fn coordinator_silence(&self, now: Duration) -> Option<String> {
-        match (self.last_heartbeat, self.sync.clock()) {
-            // Its token gone, the coordinator is gone by Zenoh's own word (its session closed or
-            // cut off): nothing it sends counts any more, so waiting for its silence would only
-            // delay the fallback. Its token up, only a long silence says it is frozen.
-            (Some(_), _) if !self.token_up() => Some("its liveliness token is gone".into()),
-            (Some(hb), _) => {
-                let quiet = now.saturating_sub(hb);
-                (quiet > self.settings.timing.hold_out() && self.hears_the_fleet(now))
-                    .then(|| format!("no heartbeat for {} ms", quiet.as_millis()))
-            }
-            (None, Some(clock)) if self.sync.from_origin() => {
-                let silent = now.saturating_sub(clock.start_of(0)) > self.settings.timing.silence
-                    && clock.tick_at(now).is_some();
-                silent.then(|| "no heartbeat since the clock's origin".into())
-            }
-            _ => None,
-        }
+        self.watch.silence(now, &self.settings.timing, &self.sync, || self.hears_the_fleet(now))
     }
 
     /// With the coordinator's token up, its silence counts only while this agent hears the rest
@@ -892,7 +866,7 @@ impl Agent {
             }
             self.pos = cell;
             self.window = Some(window);
-            self.followed_epoch = self.epoch;
+            self.followed_epoch = self.watch.epoch();
             return true;
         }
         let mut covered = false;
@@ -916,7 +890,7 @@ impl Agent {
     /// A pending coordinator plan that starts now, where the robot is, ends the fallback.
     fn take_pending(&mut self, tick: u64) -> bool {
         let Some((window, epoch, plan)) = self.pending.clone() else { return false };
-        if plan.start_tick == tick && plan.path.first() == Some(&self.pos) && self.epoch == Some(epoch) {
+        if plan.start_tick == tick && plan.path.first() == Some(&self.pos) && self.watch.epoch() == Some(epoch) {
             self.log(
                 Level::Info,
                 format!("tick {tick}: coordinator plan {window} taken: back to centralized"),
@@ -930,7 +904,7 @@ impl Agent {
             self.count_rejoin();
             return true;
         }
-        if plan.start_tick <= tick || self.epoch != Some(epoch) {
+        if plan.start_tick <= tick || self.watch.epoch() != Some(epoch) {
             self.pending = None;
             self.stats.plans_ignored += 1;
         }
@@ -1119,7 +1093,7 @@ impl Agent {
 
     /// Heartbeats of the coordinator the robot trusts come again (fresh, its token up).
     fn coordinator_talking(&self) -> bool {
-        self.heartbeat_fresh() && self.token_up()
+        self.watch.talking(&self.sync, self.last_tick, self.settings.timing.tick)
     }
 
     /// True when the intent keeps the robot where it is.
@@ -1289,32 +1263,7 @@ impl Agent {
     /// of that tick at most.
     fn heard_from_coordinator_at(&mut self, tick: u64) {
         if let Some(clock) = self.sync.clock() {
-            let sent = clock.start_of(tick);
-            self.last_heartbeat = Some(self.last_heartbeat.map_or(sent, |hb| hb.max(sent)));
-        }
-    }
-
-    /// A heartbeat came within the last two ticks (as of the last wake-up).
-    fn heartbeat_fresh(&self) -> bool {
-        match (self.last_heartbeat, self.sync.clock(), self.last_tick) {
-            (Some(hb), Some(clock), Some(t)) => clock.start_of(t) <= hb + self.settings.timing.tick * 2,
-            _ => false,
-        }
-    }
-
-    /// A heartbeat or plan names a coordinator this agent can tie to a live token.
-    fn trusted(&self, named: &str, source: Option<&str>) -> bool {
-        self.coordinator_tokens.vouches_for(named, source)
-    }
-
-    /// An epoch from a trusted coordinator: true when it may be taken (not older than the
-    /// current one, not absurdly far in the future).
-    fn epoch_acceptable(&self, now: Duration, epoch: u64) -> bool {
-        let limit = (now + EPOCH_AHEAD).as_millis() as u64;
-        match self.epoch {
-            Some(e) if epoch < e => false,
-            Some(e) if epoch == e => true,
-            _ => epoch <= limit,
+            self.watch.heard_sent_at(clock.start_of(tick));
         }
     }
 
@@ -1337,7 +1286,7 @@ impl Agent {
             Input::CoordinatorToken { zid, alive } => {
                 let word = if alive { "up" } else { "gone" };
                 self.log(Level::Debug, format!("coordinator token {zid} {word}"));
-                self.coordinator_tokens.set_token(&zid, alive, None);
+                self.watch.set_token(&zid, alive);
                 if alive && self.in_fallback {
                     // A (new) coordinator predicts robots in fallback from their intents.
                     self.publish_intent();
@@ -1374,25 +1323,25 @@ impl Agent {
     }
 
     fn on_heartbeat(&mut self, now: Duration, hb: HeartbeatMsg, source: Option<String>) {
-        if !self.trusted(&hb.coordinator, source.as_deref()) {
+        if !self.watch.trusted(&hb.coordinator, source.as_deref()) {
             self.stats.untrusted_dropped += 1;
             self.log_drop(Level::Debug, "untrusted heartbeats", || {
                 format!("heartbeat naming coordinator `{}`, which has no live token: ignored", hb.coordinator)
             });
             return;
         }
-        if !self.epoch_acceptable(now, hb.epoch) {
+        if !self.watch.epoch_acceptable(now, hb.epoch) {
             self.stats.epochs_refused += 1;
-            let current = self.epoch;
+            let current = self.watch.epoch();
             self.log_drop(Level::Warn, "heartbeats of a refused epoch", || {
                 format!("heartbeat epoch {} refused (current {current:?})", hb.epoch)
             });
             return;
         }
         let origin = Clock::origin_from(now, hb.tick, self.settings.timing.tick);
-        let new_epoch = self.epoch != Some(hb.epoch);
+        let new_epoch = self.watch.epoch() != Some(hb.epoch);
         // The word of the coordinator this agent already follows, in its epoch.
-        let followed = !new_epoch && self.coordinator.as_deref() == Some(hb.coordinator.as_str());
+        let followed = !new_epoch && self.watch.followed() == Some(hb.coordinator.as_str());
         match self.sync.observe(origin, hb.epoch, new_epoch, self.settings.timing.silence) {
             // One read late (delayed on the way, or by a starved agent) shows the coordinator
             // at work, and says nothing about the clock.
@@ -1423,7 +1372,7 @@ impl Agent {
                 // re-syncs (under load, a clock taken from a late heartbeat made every on-time
                 // heartbeat after it look early, and the robot fell back with no fault).
                 if followed {
-                    self.last_heartbeat = Some(now);
+                    self.watch.heard(now);
                     self.last_heard = Some(now);
                 }
                 return;
@@ -1432,7 +1381,7 @@ impl Agent {
         if new_epoch {
             self.take_epoch(hb.epoch, &hb.coordinator);
         }
-        self.last_heartbeat = Some(now);
+        self.watch.heard(now);
         self.last_heard = Some(now);
         self.sync.coordinator_heard();
         if self.in_fallback {
@@ -1460,11 +1409,10 @@ impl Agent {
 
     /// A newer epoch: plans of older ones no longer count.
     fn take_epoch(&mut self, epoch: u64, coordinator: &str) {
-        if self.epoch.is_some() {
+        if self.watch.epoch().is_some() {
             self.log(Level::Info, format!("new coordinator epoch {epoch} from {coordinator}"));
         }
-        self.epoch = Some(epoch);
-        self.coordinator = Some(coordinator.to_string());
+        self.watch.take_epoch(epoch, coordinator);
         self.plans.clear();
         if self.pending.as_ref().is_some_and(|(_, e, _)| *e != epoch) {
             self.pending = None;
@@ -1472,11 +1420,11 @@ impl Agent {
     }
 
     fn on_plan(&mut self, now: Duration, msg: PlanMsg, source: Option<String>) {
-        if !self.trusted(&msg.coordinator, source.as_deref()) {
+        if !self.watch.trusted(&msg.coordinator, source.as_deref()) {
             self.stats.untrusted_dropped += 1;
             return;
         }
-        if !self.epoch_acceptable(now, msg.epoch) {
+        if !self.watch.epoch_acceptable(now, msg.epoch) {
             self.stats.plans_ignored += 1;
             return;
         }
@@ -1491,7 +1439,7 @@ impl Agent {
             });
             return;
         }
-        if self.epoch != Some(msg.epoch) {
+        if self.watch.epoch() != Some(msg.epoch) {
             // A plan may overtake the first heartbeat of its epoch; it starts the epoch, but the
             // clock still only comes from heartbeats.
             self.take_epoch(msg.epoch, &msg.coordinator);
@@ -1531,14 +1479,14 @@ impl Agent {
     /// errand open, and newer than the last one done: an errand is never done twice. Its cell
     /// becomes the robot's goal.
     fn on_errand(&mut self, now: Duration, msg: ErrandMsg, source: Option<String>) {
-        if !self.trusted(&msg.coordinator, source.as_deref()) {
+        if !self.watch.trusted(&msg.coordinator, source.as_deref()) {
             self.stats.untrusted_dropped += 1;
             self.log_drop(Level::Debug, "untrusted errands", || {
                 format!("errand naming coordinator `{}`, which has no live token: ignored", msg.coordinator)
             });
             return;
         }
-        if !self.epoch_acceptable(now, msg.epoch) {
+        if !self.watch.epoch_acceptable(now, msg.epoch) {
             self.stats.errands_ignored += 1;
             return;
         }
@@ -1616,9 +1564,8 @@ impl Agent {
     /// talks: robots stop beaconing while the relays come, so in fallback every state is heard
     /// directly again.
     fn on_relayed_states(&mut self, now: Duration, msg: &FleetStatesMsg, source: Option<String>) {
-        if !self.trusted(&msg.coordinator, source.as_deref())
-            || self.coordinator.as_deref() != Some(msg.coordinator.as_str())
-            || self.epoch != Some(msg.epoch)
+        if !self.watch.trusted(&msg.coordinator, source.as_deref())
+            || !self.watch.follows(&msg.coordinator, msg.epoch)
         {
             self.stats.untrusted_dropped += 1;
             return;
