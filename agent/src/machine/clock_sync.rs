@@ -59,7 +59,13 @@ impl ClockSync {
     /// stopped until the first heartbeat.
     pub fn new(origin_ms: Option<u64>, tick: Duration) -> Self {
         let clock = origin_ms.map(|ms| Clock::from_unix_origin(ms, tick));
-        ClockSync { tick, clock, anchor: clock.map(|c| c.origin()), ahead: None, from_origin: clock.is_some() }
+        ClockSync {
+            tick,
+            clock,
+            anchor: clock.map(|c| c.origin()),
+            ahead: None,
+            from_origin: clock.is_some(),
+        }
     }
 
     /// The running clock, if any.
@@ -94,7 +100,13 @@ impl ClockSync {
     /// Take the clock a heartbeat of `epoch` implies (its tick 0 at `origin`), within bounds,
     /// and say what the heartbeat shows. `silence` is the fleet's: a heartbeat later than that
     /// is [`ClockEvidence::Stale`].
-    pub fn observe(&mut self, origin: Duration, epoch: u64, new_epoch: bool, silence: Duration) -> ClockEvidence {
+    pub fn observe(
+        &mut self,
+        origin: Duration,
+        epoch: u64,
+        new_epoch: bool,
+        silence: Duration,
+    ) -> ClockEvidence {
         let bound = self.tick * MAX_CLOCK_STEP_TICKS;
         let (Some(clock), Some(anchor)) = (self.clock, self.anchor) else {
             self.set(origin);
@@ -138,12 +150,14 @@ impl ClockSync {
     /// a heartbeat it read late, is what is off.
     fn ahead_for_sure(&mut self, origin: Duration, epoch: u64, bound: Duration) -> bool {
         let streak = match self.ahead {
-            Some(s) if s.epoch == epoch && origin.max(s.latest) - origin.min(s.earliest) <= bound => AheadStreak {
-                epoch,
-                count: s.count + 1,
-                earliest: s.earliest.min(origin),
-                latest: s.latest.max(origin),
-            },
+            Some(s) if s.epoch == epoch && origin.max(s.latest) - origin.min(s.earliest) <= bound => {
+                AheadStreak {
+                    epoch,
+                    count: s.count + 1,
+                    earliest: s.earliest.min(origin),
+                    latest: s.latest.max(origin),
+                }
+            }
             _ => AheadStreak { epoch, count: 1, earliest: origin, latest: origin },
         };
         self.ahead = Some(streak);

@@ -128,7 +128,8 @@ impl CoordinatorWatch {
                     .then(|| format!("no heartbeat for {} ms", quiet.as_millis()))
             }
             (None, Some(clock)) if sync.from_origin() => {
-                let silent = now.saturating_sub(clock.start_of(0)) > timing.silence && clock.tick_at(now).is_some();
+                let silent =
+                    now.saturating_sub(clock.start_of(0)) > timing.silence && clock.tick_at(now).is_some();
                 silent.then(|| "no heartbeat since the clock's origin".into())
             }
             _ => None,
@@ -198,7 +199,9 @@ mod tests {
         let after = before + Duration::from_millis(1);
         assert_eq!(watch.silence(before, &timing, &sync, || true), None);
         assert_eq!(watch.silence(after, &timing, &sync, || false), None, "a deaf agent stands");
-        assert!(watch.silence(after, &timing, &sync, || true).is_some_and(|w| w.starts_with("no heartbeat for")));
+        assert!(
+            watch.silence(after, &timing, &sync, || true).is_some_and(|w| w.starts_with("no heartbeat for"))
+        );
     }
 
     #[test]

@@ -70,20 +70,22 @@
 
 mod clock_sync;
 mod coordinator_watch;
+mod peers;
 
-pub use clock_sync::{AHEAD_TO_RESYNC, MAX_CLOCK_STEP_TICKS};
-use clock_sync::{ClockEvidence, ClockSync};
-pub use coordinator_watch::EPOCH_AHEAD;
-use coordinator_watch::CoordinatorWatch;
 use crate::fallback::{Passing, PeerView, intent_needs, obstacles, plan_intent};
 use crate::priority::{Claim, Priority, must_yield};
 use crate::stats::Stats;
 use crate::track::Track;
+pub use clock_sync::{AHEAD_TO_RESYNC, MAX_CLOCK_STEP_TICKS};
+use clock_sync::{ClockEvidence, ClockSync};
+use coordinator_watch::CoordinatorWatch;
+pub use coordinator_watch::EPOCH_AHEAD;
+use peers::Peers;
 use qfleet_common::distance::DistanceCache;
 use qfleet_common::grid::{Grid, Pos};
 use qfleet_common::planner::PlannerConfig;
 use qfleet_common::protocol::peers::Change;
-use qfleet_common::protocol::{DropLog, Dropped, FleetTiming, Liveness};
+use qfleet_common::protocol::{DropLog, Dropped, FleetTiming};
 use qfleet_common::wire::{
     ErrandMsg, FleetStatesMsg, HeartbeatMsg, IntentMsg, Mode, PlanMsg, StateMsg, WIRE_VERSION, from_wire_pos,
     to_wire_pos,
@@ -218,42 +220,6 @@ pub enum Output {
     },
 }
 
-/// What the agent knows about a peer.
-#[derive(Clone, Debug)]
-struct Peer {
-    pos: Pos,
-    /// Tick of the latest state (`None`: known from an intent only).
-    tick: Option<u64>,
-    mode: Mode,
-    /// The intent its latest state names.
-    intent_start: Option<u64>,
-    intent: Option<Track>,
-    /// The priority its intent was made with.
-    intent_priority: Priority,
-    /// The tick of the first state of its current fallback heard (`None`: not in fallback as
-    /// far as its states say).
-    fallback_since: Option<u64>,
-    /// Its liveliness tokens and, once every one is gone, the tick (of this agent's clock, plus
-    /// one for the peers' clock offsets) by which it had stopped moving: a crashed agent at
-    /// once, a cut-off one after [`ISOLATION_TICKS`], well within a liveliness lease.
-    live: Liveness,
-}
-
-impl Peer {
-    fn new(pos: Pos) -> Self {
-        Peer {
-            pos,
-            tick: None,
-            mode: Mode::Centralized,
-            intent_start: None,
-            intent: None,
-            intent_priority: Priority::AT_GOAL,
-            fallback_since: None,
-            live: Liveness::default(),
-        }
-    }
-}
-
 pub struct Agent {
     settings: Settings,
     grid: Arc<Grid>,
@@ -300,7 +266,7 @@ pub struct Agent {
     yield_due: bool,
     /// A coordinator plan waiting for its start tick to end the fallback: `(window, epoch, track)`.
     pending: Option<(u64, u64, Track)>,
-    peers: BTreeMap<u32, Peer>,
+    peers: Peers,
     /// The coordinator's tick of the last state relay taken.
     last_relay: Option<u64>,
     /// When a trusted message from anyone last arrived.
@@ -329,12 +295,7 @@ impl Agent {
     pub fn new(settings: Settings, grid: Arc<Grid>, cfg: PlannerConfig) -> Self {
         let sync = ClockSync::new(settings.clock_origin_ms, settings.timing.tick);
         let stats = Stats { robot: settings.id, ..Stats::default() };
-        let peers = settings
-            .fleet
-            .iter()
-            .filter(|s| s.robot != settings.id)
-            .map(|s| (s.robot, Peer { tick: Some(s.tick), ..Peer::new(s.cell) }))
-            .collect();
+        let peers = Peers::sighted(settings.fleet.iter().map(|s| (s.robot, s.cell, s.tick)), settings.id);
         Agent {
             pos: settings.start,
             settings,
@@ -518,15 +479,7 @@ impl Agent {
     /// so one lost or dead peer still leaves a word a tick from far off, and a robot alone in
     /// its area does not take itself for cut off ([`ISOLATION_TICKS`]).
     fn beacons_come_every_tick(&self) -> bool {
-        let period = self.settings.regions.beacon.max(1);
-        if (self.peers.len() as u64) < 2 * period {
-            return false;
-        }
-        let mut per_phase: BTreeMap<u64, u32> = BTreeMap::new();
-        for (id, _) in self.peers.iter().filter(|(_, p)| p.live.has_token()) {
-            *per_phase.entry(u64::from(*id) % period).or_insert(0) += 1;
-        }
-        per_phase.len() as u64 == period && per_phase.values().all(|&n| n >= 2)
+        self.peers.cover_every_beacon_phase(self.settings.regions.beacon)
     }
 
     /// Why the coordinator counts as silent now, if it does.
@@ -542,8 +495,8 @@ impl Agent {
     /// for 1.2-2.9 s at a time in one run, and all 100 robots fell back with no fault; a frozen
     /// coordinator still leaves the peers' states and beacons coming, so it is found as before.
     fn hears_the_fleet(&self, now: Duration) -> bool {
-        let live_peer = self.peers.values().any(|p| p.live.has_token());
-        !live_peer || self.last_heard.is_some_and(|t| now.saturating_sub(t) <= self.settings.timing.silence)
+        !self.peers.any_live()
+            || self.last_heard.is_some_and(|t| now.saturating_sub(t) <= self.settings.timing.silence)
     }
 
     fn advance(&mut self, now: Duration) {
@@ -607,7 +560,7 @@ impl Agent {
         }
         let mut stale = false;
         for peer in self.peers.values() {
-            if self.peer_may_be_at(peer, tick, cell, false) {
+            if peer.may_be_at(tick, cell, false) {
                 if !peer.live.alive() || peer.tick.is_none_or(|seen| seen + 1 >= tick) {
                     return false;
                 }
@@ -771,75 +724,12 @@ impl Agent {
         self.publish_state(tick);
     }
 
-    /// The cells `peer` may occupy at `tick` as far as this agent can tell; `None` when it
-    /// cannot tell (stale or missing information): then any cell within `reach` may be taken.
-    fn peer_may_be_at(&self, peer: &Peer, tick: u64, cell: Pos, fallback: bool) -> bool {
-        let Some(seen) = peer.tick else {
-            // Never heard where it is (known from its token or an intent only): it may be
-            // anywhere, unless it is gone.
-            return peer.live.alive();
-        };
-        if seen >= tick {
-            return peer.pos == cell;
-        }
-        if !peer.live.alive() {
-            // Stopped (crashed) or cut off: it moved at most until its tokens were gone, by
-            // whatever it followed, from where it was seen last (its last states may have been
-            // lost: that can be more than ISOLATION_TICKS + 1 cells).
-            return peer.pos.manhattan(cell) as u64 <= peer.live.reach(seen, tick);
-        }
-        let reach = tick - seen;
-        if peer.pos.manhattan(cell) as u64 > reach {
-            return false;
-        }
-        if let Some(next) = Self::named_step(peer, seen) {
-            // Known up to the tick after its state; from there it may go one cell a tick.
-            let doubt = reach - 1;
-            let near = |from: Pos| from.manhattan(cell) as u64 <= doubt;
-            return near(peer.pos) || next.is_some_and(near);
-        }
-        if reach > 1 {
-            return true; // stale
-        }
-        if peer.pos == cell {
-            return true;
-        }
-        match peer.mode {
-            // In fallback, its next move unknown.
-            Mode::Fallback => true,
-            // Following the coordinator itself, a robot trusts the plan about where its
-            // centralised peers go; only that they might stay where they are is checked.
-            Mode::Arrived | Mode::Centralized => fallback,
-        }
-    }
-
-    /// A peer in fallback moves at the tick after its state of `seen` only along the intent
-    /// that state names: `Some(step)` when that move is known (the cell the intent steps to,
-    /// `None` for no intent), `None` when it is not (not in fallback, or that intent unheard,
-    /// or no intent named by the state that begins its fallback: the first local plan is made
-    /// after that state went out and may start at its tick, see [`Agent::plan_if_due`]).
-    /// Either way it may also stay, held up. Its later moves are as unknown as any: a peer
-    /// read two ticks late is in doubt by one cell, not two, so a robot whose clock runs more
-    /// than a tick behind the reader's (its state of the tick before comes in during the
-    /// reader's tick) does not hold up every robot within two cells of it for as long as it
-    /// stays there.
-    fn named_step(peer: &Peer, seen: u64) -> Option<Option<Pos>> {
-        if peer.mode != Mode::Fallback {
-            return None;
-        }
-        match (peer.intent_start, &peer.intent) {
-            (None, _) if peer.fallback_since.is_some_and(|since| since < seen) => Some(None),
-            (Some(s), Some(i)) if i.start_tick == s => Some(i.step(seen + 1, peer.pos)),
-            _ => None,
-        }
-    }
-
     /// A peer that may be in `cell` at `tick`, which keeps the robot out of it. `all_peers` (in
     /// fallback): any peer that may be there; else (following the coordinator) a peer that may
     /// still stand there, or be there by its own fallback intent or after it stopped: a robot
     /// never follows another into a cell it might not have left.
     fn blocker(&self, cell: Pos, tick: u64, all_peers: bool) -> Option<u32> {
-        self.peers.iter().find(|(_, p)| self.peer_may_be_at(p, tick, cell, all_peers)).map(|(id, _)| *id)
+        self.peers.blocker(cell, tick, all_peers)
     }
 
     /// The coordinator's step for `tick` from where the robot stands, and the window it is of:
@@ -890,7 +780,10 @@ impl Agent {
     /// A pending coordinator plan that starts now, where the robot is, ends the fallback.
     fn take_pending(&mut self, tick: u64) -> bool {
         let Some((window, epoch, plan)) = self.pending.clone() else { return false };
-        if plan.start_tick == tick && plan.path.first() == Some(&self.pos) && self.watch.epoch() == Some(epoch) {
+        if plan.start_tick == tick
+            && plan.path.first() == Some(&self.pos)
+            && self.watch.epoch() == Some(epoch)
+        {
             self.log(
                 Level::Info,
                 format!("tick {tick}: coordinator plan {window} taken: back to centralized"),
@@ -980,16 +873,12 @@ impl Agent {
         let now = self.last_tick.unwrap_or(0);
         self.peers
             .values()
-            .map(|p| {
-                let fallback = p.mode == Mode::Fallback;
-                let fresh = p.tick.is_some_and(|seen| seen + ISOLATION_TICKS >= now);
-                PeerView {
-                    pos: p.pos,
-                    intent: p.intent.clone().filter(|_| fallback),
-                    priority: p.intent_priority,
-                    makes_way: fallback && p.live.alive() && fresh,
-                    pushes: false,
-                }
+            .map(|p| PeerView {
+                pos: p.pos,
+                intent: p.fallback_intent().cloned(),
+                priority: p.intent_priority,
+                makes_way: p.mode == Mode::Fallback && p.live.alive() && p.fresh_at(now),
+                pushes: false,
             })
             .collect()
     }
@@ -1000,8 +889,7 @@ impl Agent {
     fn pushed_by(&self, tick: u64) -> Option<Priority> {
         self.peers
             .values()
-            .filter(|p| p.mode == Mode::Fallback)
-            .filter(|p| p.intent.as_ref().is_some_and(|t| self.needs_my_cell(t, tick)))
+            .filter(|p| p.fallback_intent().is_some_and(|t| self.needs_my_cell(t, tick)))
             .map(|p| p.intent_priority)
             .max()
     }
@@ -1059,10 +947,9 @@ impl Agent {
         let mine = Claim { track: mine, priority: self.intent_priority, robot: self.settings.id };
         self.peers
             .iter()
-            .filter(|(_, p)| p.mode == Mode::Fallback)
             .filter_map(|(id, p)| {
-                let theirs = Claim { track: p.intent.as_ref()?, priority: p.intent_priority, robot: *id };
-                let yields = !self.planned_around(*id, theirs.track)
+                let theirs = Claim { track: p.fallback_intent()?, priority: p.intent_priority, robot: id };
+                let yields = !self.planned_around(id, theirs.track)
                     && mine.track.conflicts_with(theirs.track, tick)
                     && must_yield(mine, theirs);
                 yields.then_some(p.intent_priority)
@@ -1121,10 +1008,7 @@ impl Agent {
     /// The map to plan on: stopped peers become walls so the distances guide round them,
     /// unless that cuts the robot off from its goal.
     fn refresh_walls(&mut self) {
-        let mut dead: Vec<Pos> =
-            self.peers.values().filter(|p| !p.live.alive() && p.pos != self.pos).map(|p| p.pos).collect();
-        dead.sort();
-        dead.dedup();
+        let dead = self.peers.stopped_cells(self.pos);
         if dead.is_empty() {
             self.walled = None;
         } else if self.walled.as_ref().is_none_or(|(walls, _, _)| *walls != dead) {
@@ -1187,8 +1071,8 @@ impl Agent {
         let yielding = priority > self.own_priority();
         let mut peers = self.peer_views();
         if yielding {
-            for (view, id) in peers.iter_mut().zip(self.peers.keys()) {
-                view.pushes = self.gives_way_to(*id, tick);
+            for (view, (id, _)) in peers.iter_mut().zip(self.peers.iter()) {
+                view.pushes = self.gives_way_to(id, tick);
             }
         }
         let map = self.planning_map();
@@ -1213,8 +1097,8 @@ impl Agent {
     /// Peer `robot` has an intent of a higher priority than the robot's own that needs its cell
     /// within the next window or conflicts with its intent: the robot gives way to it.
     fn gives_way_to(&self, robot: u32, tick: u64) -> bool {
-        let Some(peer) = self.peers.get(&robot) else { return false };
-        let Some(theirs) = peer.intent.as_ref().filter(|_| peer.mode == Mode::Fallback) else { return false };
+        let Some(peer) = self.peers.get(robot) else { return false };
+        let Some(theirs) = peer.fallback_intent() else { return false };
         let in_the_way = self.needs_my_cell(theirs, tick)
             || self.intent.as_ref().is_some_and(|(mine, _)| mine.conflicts_with(theirs, tick));
         peer.intent_priority > self.own_priority() && in_the_way
@@ -1234,11 +1118,7 @@ impl Agent {
     /// The intents a plan of `priority` keeps clear of (or of them held up): those of peers in
     /// fallback that do not give way to it, by robot and start tick.
     fn higher_intents(&self, priority: Priority) -> BTreeMap<u32, u64> {
-        self.peers
-            .iter()
-            .filter(|(_, p)| p.mode == Mode::Fallback && p.intent_priority >= priority)
-            .filter_map(|(id, p)| Some((*id, p.intent.as_ref()?.start_tick)))
-            .collect()
+        self.peers.intents_at_least(priority)
     }
 
     /// The robot's plan was made around this intent of `robot` (see [`Agent::plan_local`]).
@@ -1300,12 +1180,7 @@ impl Agent {
                     return;
                 }
                 let now_tick = self.sync.tick_at(now).or(self.last_tick);
-                let peer = self.peers.entry(robot).or_insert_with(|| Peer::new(Pos::new(0, 0)));
-                let change = peer.live.set_token(&zid, alive, now_tick);
-                let seen = peer.tick;
-                if !peer.live.alive() {
-                    peer.intent = None;
-                }
+                let (change, seen) = self.peers.set_token(robot, &zid, alive, now_tick);
                 match change {
                     Change::Lost => self.log(
                         Level::Info,
@@ -1522,20 +1397,13 @@ impl Agent {
         }
     }
 
-    /// A peer message names a live token of its robot (and its sender, where known): the
-    /// protocol's trust rule ([`Liveness::vouches_for`]).
-    fn peer_trusted(&self, robot: u32, named: &str, source: Option<&str>) -> bool {
-        self.peers.get(&robot).is_some_and(|p| p.live.vouches_for(named, source))
-    }
-
-    /// A peer's state, heard directly or (`relayed`) through the coordinator's relay. A relayed
-    /// state must be newer than the one held: one of the same tick may be an earlier copy of a
-    /// state the robot re-sent within that tick on a mode change, which must not undo it.
+    /// A peer's state, heard directly or (`relayed`) through the coordinator's relay (see
+    /// [`peers::Peer::take_state`]).
     fn on_peer_state(&mut self, now: Duration, s: &StateMsg, source: Option<&str>, relayed: bool) {
         if s.robot == self.settings.id {
             return;
         }
-        if !self.peer_trusted(s.robot, &s.agent, source) {
+        if !self.peers.trusted(s.robot, &s.agent, source) {
             self.stats.untrusted_dropped += 1;
             return;
         }
@@ -1544,17 +1412,8 @@ impl Agent {
             return;
         }
         self.last_heard = Some(now);
-        let Some(peer) = self.peers.get_mut(&s.robot) else { return };
-        if peer.tick.is_some_and(|t| s.tick < t || (relayed && s.tick == t)) {
-            return; // reordered: an older state
-        }
-        peer.pos = from_wire_pos(s.pos);
-        peer.tick = Some(s.tick);
-        peer.mode = s.mode;
-        peer.intent_start = s.intent_start;
-        peer.fallback_since = (s.mode == Mode::Fallback).then(|| peer.fallback_since.unwrap_or(s.tick));
-        if s.mode != Mode::Fallback {
-            peer.intent = None;
+        if let Some(peer) = self.peers.get_mut(s.robot) {
+            peer.take_state(s, relayed);
         }
     }
 
@@ -1607,10 +1466,7 @@ impl Agent {
     /// checks, and an older state only ever makes that region larger. A process of 50 robots
     /// on the warehouse map read 22 500 relayed states a tick this way, a fifth of the machine.
     fn far_beyond_doubt(&self, robot: u32, tick: u64, margin: u64) -> bool {
-        let Some(peer) = self.peers.get(&robot) else { return false };
-        let Some(seen) = peer.tick else { return false };
-        let reach = tick.saturating_sub(seen);
-        peer.live.alive() && u64::from(peer.pos.manhattan(self.pos)) > reach + margin
+        self.peers.get(robot).is_some_and(|p| p.far_beyond_doubt(self.pos, tick, margin))
     }
 
     /// Cells between this robot and the region of doubt of a peer whose relayed states it
@@ -1628,7 +1484,7 @@ impl Agent {
     /// never revives one. Without it the peer stayed gone for good, and the cells it might have
     /// reached were avoided for the rest of the run.
     fn revive_if_relayed_past_its_loss(&mut self, state: &StateMsg) {
-        let Some(peer) = self.peers.get_mut(&state.robot) else { return };
+        let Some(peer) = self.peers.get_mut(state.robot) else { return };
         let past_loss = peer.live.lost_tick().is_some_and(|lost| state.tick > lost + 1);
         if peer.live.alive() || !past_loss || state.agent.is_empty() {
             return;
@@ -1642,7 +1498,7 @@ impl Agent {
         if msg.robot == self.settings.id {
             return;
         }
-        if !self.peer_trusted(msg.robot, &msg.agent, source.as_deref()) {
+        if !self.peers.trusted(msg.robot, &msg.agent, source.as_deref()) {
             self.stats.untrusted_dropped += 1;
             return;
         }
@@ -1652,16 +1508,10 @@ impl Agent {
             self.stats.messages_dropped += 1;
             return;
         }
-        let Some(peer) = self.peers.get_mut(&msg.robot) else { return };
-        if peer.intent.as_ref().is_some_and(|i| i.start_tick > theirs.start_tick) {
+        let Some(peer) = self.peers.get_mut(msg.robot) else { return };
+        if !peer.take_intent(theirs.clone(), Priority(msg.priority)) {
             return; // reordered: an older intent
         }
-        if peer.tick.is_none() {
-            peer.pos = theirs.path[0];
-        }
-        peer.mode = Mode::Fallback;
-        peer.intent = Some(theirs.clone());
-        peer.intent_priority = Priority(msg.priority);
         let Some(tick) = self.last_tick else { return };
         // A robot holding for a coordinator that talks again stays put; any other waits only
         // as long as no higher intent needs its cell.

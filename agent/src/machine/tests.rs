@@ -22,6 +22,10 @@ fn agent(regions: RegionGrid) -> Agent {
 }
 
 /// Just after tick `k` starts.
+fn peer(a: &Agent, robot: u32) -> &peers::Peer {
+    a.peers.get(robot).expect("a known peer")
+}
+
 fn at(k: u64, micros: u64) -> Duration {
     T0 + TICK * k as u32 + Duration::from_micros(micros)
 }
@@ -31,8 +35,7 @@ fn heartbeat(k: u64) -> Input {
 }
 
 fn beat(k: u64, epoch: u64, coordinator: &str) -> Input {
-    let msg =
-        HeartbeatMsg { v: WIRE_VERSION, tick: k, epoch, robots: 2, coordinator: coordinator.into() };
+    let msg = HeartbeatMsg { v: WIRE_VERSION, tick: k, epoch, robots: 2, coordinator: coordinator.into() };
     Input::Heartbeat { msg, source: None }
 }
 
@@ -539,13 +542,8 @@ fn peer_state(robot: u32, tick: u64, pos: [u32; 2], agent: &str) -> StateMsg {
 }
 
 fn relay(k: u64, coordinator: &str, states: Vec<StateMsg>) -> Input {
-    let msg = FleetStatesMsg {
-        v: WIRE_VERSION,
-        tick: k,
-        epoch: EPOCH,
-        coordinator: coordinator.into(),
-        states,
-    };
+    let msg =
+        FleetStatesMsg { v: WIRE_VERSION, tick: k, epoch: EPOCH, coordinator: coordinator.into(), states };
     Input::RelayedStates { msg: Arc::new(msg), source: None }
 }
 
@@ -562,18 +560,18 @@ fn a_peer_taken_for_gone_is_back_once_the_coordinator_relays_its_later_states() 
     }
     // The partition's removal, arriving late: robot 1 is taken for gone at tick 3.
     a.step(at(3, 2), Input::PeerToken { robot: 1, zid: "p1".into(), alive: false });
-    assert!(!a.peers[&1].live.alive());
-    let lost = a.peers[&1].live.lost_tick().expect("the loss is dated");
+    assert!(!peer(&a, 1).live.alive());
+    let lost = peer(&a, 1).live.lost_tick().expect("the loss is dated");
     for k in 4..=lost + 1 {
         a.step(at(k, 1), heartbeat(k));
         a.step(at(k, 2), relay(k, "c", vec![peer_state(1, k - 1, [9, 9], "p1")]));
     }
-    assert!(!a.peers[&1].live.alive(), "states up to a tick after the loss prove nothing");
+    assert!(!peer(&a, 1).live.alive(), "states up to a tick after the loss prove nothing");
     let k = lost + 2;
     a.step(at(k, 1), heartbeat(k));
     a.step(at(k, 2), relay(k, "c", vec![peer_state(1, k, [9, 8], "p1")]));
-    assert!(a.peers[&1].live.alive(), "relayed two ticks after the loss: back");
-    assert_eq!((a.peers[&1].tick, a.peers[&1].pos), (Some(k), Pos::new(9, 8)));
+    assert!(peer(&a, 1).live.alive(), "relayed two ticks after the loss: back");
+    assert_eq!((peer(&a, 1).tick, peer(&a, 1).pos), (Some(k), Pos::new(9, 8)));
 }
 
 /// While the coordinator's relays come, a robot sends no beacon (its states stay on its
@@ -599,22 +597,22 @@ fn the_coordinators_relay_replaces_the_beacons() {
     // Tick 1's state went out before any relay was in; a beacon only at that tick.
     assert!(sent.iter().skip(1).all(|(_, r)| *r == mine), "{sent:?}");
     assert_eq!(a.stats().relayed_states_taken, 9);
-    assert_eq!(a.peers[&1].tick, Some(8), "the relay keeps the far peer fresh");
+    assert_eq!(peer(&a, 1).tick, Some(8), "the relay keeps the far peer fresh");
     // A relay from a coordinator not followed, or naming a dead token, changes nothing.
     a.step(at(9, 3), relay(9, "x", vec![peer_state(1, 9, [15, 14], "p1")]));
     a.step(at(9, 4), relay(9, "c", vec![peer_state(1, 9, [15, 14], "old")]));
-    assert_eq!((a.peers[&1].tick, a.peers[&1].pos), (Some(8), Pos::new(15, 15)));
+    assert_eq!((peer(&a, 1).tick, peer(&a, 1).pos), (Some(8), Pos::new(15, 15)));
     assert_eq!(a.stats().untrusted_dropped, 2);
     // Nothing from the future: a state newer than its relay, or a relay far ahead of the
     // clock, is dropped and would not outrank the true states to come.
     a.step(at(9, 5), relay(9, "c", vec![peer_state(1, 50, [15, 14], "p1")]));
     a.step(at(9, 6), relay(40, "c", vec![peer_state(1, 40, [15, 14], "p1")]));
-    assert_eq!((a.peers[&1].tick, a.peers[&1].pos), (Some(8), Pos::new(15, 15)));
+    assert_eq!((peer(&a, 1).tick, peer(&a, 1).pos), (Some(8), Pos::new(15, 15)));
     assert_eq!(a.stats().messages_dropped, 2);
     // Nor a far-future state heard directly (a stranger with a copied token id).
     let forged = peer_state(1, 60, [15, 14], "p1");
     a.step(at(9, 7), Input::PeerState { msg: forged, source: None });
-    assert_eq!((a.peers[&1].tick, a.peers[&1].pos), (Some(8), Pos::new(15, 15)));
+    assert_eq!((peer(&a, 1).tick, peer(&a, 1).pos), (Some(8), Pos::new(15, 15)));
     assert_eq!(a.stats().messages_dropped, 3);
     // The relays stop: beacons again, at their ticks, once the last relay is two ticks old.
     let mut later = Vec::new();
@@ -643,8 +641,8 @@ fn relayed_states_of_far_peers_are_read_only_when_they_could_matter() {
         a.step(at(k, 1), heartbeat(k));
         let states = vec![peer_state(1, k - 1, [50, 2], "p1"), peer_state(2, k - 1, [6, 2], "p2")];
         a.step(at(k, 2), relay(k, "c", states));
-        assert_eq!(a.peers[&2].tick, Some(k - 1), "the near peer is read every tick");
-        let seen = a.peers[&1].tick.expect("read at the first relay");
+        assert_eq!(peer(&a, 2).tick, Some(k - 1), "the near peer is read every tick");
+        let seen = peer(&a, 1).tick.expect("read at the first relay");
         if seen == k - 1 {
             far_read.push(k);
         }
@@ -785,12 +783,8 @@ fn run_fleet(agents: &mut [Agent], ticks: u64) -> Vec<Vec<Pos>> {
                 for out in agents[i].step(now, input) {
                     let message = |j: usize| {
                         match &out {
-                            Output::State(m, _) => {
-                                Some(Input::PeerState { msg: m.clone(), source: None })
-                            }
-                            Output::Intent(m, _) => {
-                                Some(Input::PeerIntent { msg: m.clone(), source: None })
-                            }
+                            Output::State(m, _) => Some(Input::PeerState { msg: m.clone(), source: None }),
+                            Output::Intent(m, _) => Some(Input::PeerIntent { msg: m.clone(), source: None }),
                             _ => None,
                         }
                         .map(|input| (j, input))
@@ -838,38 +832,6 @@ fn a_head_on_wait_in_a_corridor_resolves() {
     assert_eq!(agents[0].pos(), Pos::new(8, 1), "{:?}", cells[0]);
     assert_eq!(agents[1].pos(), Pos::new(0, 1), "{:?}", cells[1]);
     assert!(cells[1].contains(&Pos::new(6, 0)), "robot 1 gave way in the pocket: {:?}", cells[1]);
-}
-
-/// A peer in fallback two ticks behind is in doubt by one cell past the move its state
-/// names (none, or that of an intent the agent holds), by two when that intent is unheard.
-#[test]
-fn a_fallback_peer_seen_two_ticks_ago_is_in_doubt_past_its_named_step() {
-    let robots = [(Pos::new(0, 0), Pos::new(0, 0)), (Pos::new(4, 1), Pos::new(7, 1))];
-    let agents = fleet_without_coordinator(Grid::open(8, 3), &robots);
-    let may_be_at = |peer: &Peer, x: u32| agents[0].peer_may_be_at(peer, 12, Pos::new(x, 1), true);
-    let mut peer = Peer {
-        tick: Some(10),
-        mode: Mode::Fallback,
-        fallback_since: Some(10),
-        ..Peer::new(Pos::new(4, 1))
-    };
-    assert!(may_be_at(&peer, 2), "its first state in fallback: its first local plan may follow");
-    let next_tick = |peer: &Peer, x: u32| agents[0].peer_may_be_at(peer, 11, Pos::new(x, 1), true);
-    assert!(next_tick(&peer, 5), "in doubt at the tick after, too");
-    peer.fallback_since = Some(8);
-    assert!(!next_tick(&peer, 5), "no intent named: it stands");
-    assert!(may_be_at(&peer, 4) && may_be_at(&peer, 5), "it stands at tick 11");
-    assert!(!may_be_at(&peer, 6) && !may_be_at(&peer, 2), "no intent named: not two cells off");
-    let path = vec![Pos::new(4, 1), Pos::new(5, 1), Pos::new(6, 1)];
-    peer.intent = Some(Track { start_tick: 10, path });
-    peer.intent_start = Some(10);
-    assert!(may_be_at(&peer, 6) && may_be_at(&peer, 3), "on (5,1) or held up at tick 11");
-    assert!(!may_be_at(&peer, 2), "two cells back is not on the way it named");
-    peer.intent_start = Some(9);
-    assert!(may_be_at(&peer, 2) && may_be_at(&peer, 6), "the intent named is unheard");
-    peer.intent_start = None;
-    peer.mode = Mode::Centralized;
-    assert!(may_be_at(&peer, 2), "following a coordinator: stale");
 }
 
 /// A robot whose clock runs 1.4 ticks behind its peers' (the fleet's clocks may be two
