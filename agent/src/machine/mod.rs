@@ -71,6 +71,7 @@
 mod clock_sync;
 mod coordinator_watch;
 mod peers;
+mod plans;
 
 use crate::fallback::{Passing, PeerView, intent_needs, obstacles, plan_intent};
 use crate::priority::{Claim, Priority, must_yield};
@@ -81,6 +82,7 @@ use clock_sync::{ClockEvidence, ClockSync};
 use coordinator_watch::CoordinatorWatch;
 pub use coordinator_watch::EPOCH_AHEAD;
 use peers::Peers;
+use plans::{Pending, PendingOutcome, Plans};
 use qfleet_common::distance::DistanceCache;
 use qfleet_common::grid::{Grid, Pos};
 use qfleet_common::planner::PlannerConfig;
@@ -235,11 +237,6 @@ pub struct Agent {
     published_mode: Option<Mode>,
     /// The coordinator followed, its epoch and heartbeats, and every coordinator's tokens.
     watch: CoordinatorWatch,
-    /// Plans of the current epoch: `(window, track)`, oldest first.
-    plans: Vec<(u64, Track)>,
-    window: Option<u64>,
-    /// Epoch of the plan the robot last moved by.
-    followed_epoch: Option<u64>,
     /// The intent followed in fallback, and whether it is the committed rest of a window.
     intent: Option<(Track, bool)>,
     /// The priority the intent was made with (see [`crate::priority`]).
@@ -264,8 +261,8 @@ pub struct Agent {
     /// A peer's intent this robot must yield to came after it had already re-planned in this
     /// tick: it re-plans once at its next tick (see [`Agent::on_peer_intent`]).
     yield_due: bool,
-    /// A coordinator plan waiting for its start tick to end the fallback: `(window, epoch, track)`.
-    pending: Option<(u64, u64, Track)>,
+    /// The coordinator's window plans, and the one the robot moves by.
+    plans: Plans,
     peers: Peers,
     /// The coordinator's tick of the last state relay taken.
     last_relay: Option<u64>,
@@ -308,9 +305,7 @@ impl Agent {
             in_fallback: false,
             published_mode: None,
             watch: CoordinatorWatch::default(),
-            plans: Vec::new(),
-            window: None,
-            followed_epoch: None,
+            plans: Plans::default(),
             intent: None,
             intent_priority: Priority::AT_GOAL,
             last_at_goal: 0,
@@ -321,7 +316,6 @@ impl Agent {
             planned_around: BTreeMap::new(),
             yield_due: false,
             intent_sent: None,
-            pending: None,
             peers,
             last_relay: None,
             last_heard: None,
@@ -359,7 +353,7 @@ impl Agent {
 
     /// The epoch of the plan the robot last moved by.
     pub fn followed_epoch(&self) -> Option<u64> {
-        self.followed_epoch
+        self.plans.followed_epoch()
     }
 
     pub fn settings(&self) -> &Settings {
@@ -608,7 +602,7 @@ impl Agent {
             pos: to_wire_pos(self.pos),
             goal: to_wire_pos(self.settings.goal),
             mode,
-            plan_window: self.window,
+            plan_window: self.plans.window(),
             agent: self.settings.zid.clone(),
             intent_start,
             errand: self.errand,
@@ -704,7 +698,7 @@ impl Agent {
         if !self.appeared() {
             return;
         }
-        let epoch = if self.pos != from && !self.in_fallback { self.followed_epoch } else { None };
+        let epoch = if self.pos != from && !self.in_fallback { self.plans.followed_epoch() } else { None };
         self.out.push(Output::Moved { tick, from, to: self.pos, epoch });
         self.stats.ticks += 1;
         if !covered && self.pos != self.settings.goal && tick > self.settings.start_time {
@@ -735,7 +729,7 @@ impl Agent {
     /// The coordinator's step for `tick` from where the robot stands, and the window it is of:
     /// the newest plan the robot is on.
     fn planned_step(&self, tick: u64) -> Option<(u64, Pos)> {
-        self.plans.iter().rev().find_map(|(w, t)| t.step(tick, self.pos).map(|c| (*w, c)))
+        self.plans.step(tick, self.pos)
     }
 
     /// Move for `tick` along whatever the robot follows; true when something covered the move.
@@ -755,8 +749,7 @@ impl Agent {
                 return false;
             }
             self.pos = cell;
-            self.window = Some(window);
-            self.followed_epoch = self.watch.epoch();
+            self.plans.moved_by(window, self.watch.epoch());
             return true;
         }
         let mut covered = false;
@@ -779,29 +772,23 @@ impl Agent {
 
     /// A pending coordinator plan that starts now, where the robot is, ends the fallback.
     fn take_pending(&mut self, tick: u64) -> bool {
-        let Some((window, epoch, plan)) = self.pending.clone() else { return false };
-        if plan.start_tick == tick
-            && plan.path.first() == Some(&self.pos)
-            && self.watch.epoch() == Some(epoch)
-        {
-            self.log(
-                Level::Info,
-                format!("tick {tick}: coordinator plan {window} taken: back to centralized"),
-            );
-            self.in_fallback = false;
-            self.plans = vec![(window, plan)];
-            self.window = Some(window);
-            self.followed_epoch = Some(epoch);
-            self.intent = None;
-            self.pending = None;
-            self.count_rejoin();
-            return true;
+        match self.plans.take_pending(tick, self.pos, self.watch.epoch()) {
+            PendingOutcome::Taken { window } => {
+                self.log(
+                    Level::Info,
+                    format!("tick {tick}: coordinator plan {window} taken: back to centralized"),
+                );
+                self.in_fallback = false;
+                self.intent = None;
+                self.count_rejoin();
+                true
+            }
+            PendingOutcome::Dropped => {
+                self.stats.plans_ignored += 1;
+                false
+            }
+            PendingOutcome::None | PendingOutcome::Waiting => false,
         }
-        if plan.start_tick <= tick || self.watch.epoch() != Some(epoch) {
-            self.pending = None;
-            self.stats.plans_ignored += 1;
-        }
-        false
     }
 
     fn count_rejoin(&mut self) {
@@ -816,7 +803,7 @@ impl Agent {
         self.stats.fallback_entered_unix_ms.push(unix_ms(self.now));
         let tick = self.last_tick.unwrap_or(0);
         self.log(Level::Warn, format!("tick {tick}: coordinator silent ({why}): fallback"));
-        self.intent = self.committed_rest(tick).map(|t| (t, true));
+        self.intent = self.plans.committed_rest(tick, self.pos).map(|t| (t, true));
         self.intent_priority = Priority::COMMITTED;
         if let Some((t, _)) = &mut self.intent {
             if self.last_intent_start.is_some_and(|s| s >= t.start_tick) {
@@ -830,7 +817,6 @@ impl Agent {
             }
         }
         self.plans.clear();
-        self.pending = None;
         // Nothing committed left: plan at once, so the next tick is not a stall, but only
         // after this step's outputs went out. A local plan takes a while (a whole fleet plans
         // at the same moment on a loaded machine), and the peers and the recorder learn of the
@@ -853,20 +839,6 @@ impl Agent {
         {
             self.replan(tick, self.own_priority());
         }
-    }
-
-    /// The rest of the coordinator's plans from `tick`, chained, if the robot is on them.
-    fn committed_rest(&self, tick: u64) -> Option<Track> {
-        let mut plans: Vec<&Track> = self.plans.iter().map(|(_, t)| t).collect();
-        plans.sort_by_key(|t| t.start_tick);
-        let first = plans.iter().position(|t| t.cell_at(tick) == Some(self.pos) && t.end_tick() > tick)?;
-        let mut rest = plans[first].rest_from(tick);
-        for next in &plans[first + 1..] {
-            if next.start_tick == rest.end_tick() && next.path.first() == rest.path.last() {
-                rest.path.extend(next.path.iter().skip(1));
-            }
-        }
-        (rest.path.len() > 1).then_some(rest)
     }
 
     fn peer_views(&self) -> Vec<PeerView> {
@@ -911,7 +883,7 @@ impl Agent {
     /// In fallback: plan a new local intent when the current one has run out, the robot is off
     /// it (it waited), or (`yield_due`) it still conflicts with a peer's it must yield to.
     fn keep_intent(&mut self, tick: u64, yield_due: bool) {
-        if self.pending.is_some() {
+        if self.plans.pending().is_some() {
             return;
         }
         if yield_due && let Some(higher) = self.must_yield_to(tick) {
@@ -993,10 +965,10 @@ impl Agent {
     /// robot takes it. (Going on by its own intent, a robot held up by a peer is never where
     /// the coordinator predicted it, and never takes a plan.)
     fn hold(&mut self, tick: u64) {
-        if self.pending.is_some() || self.holding() {
+        if self.plans.pending().is_some() || self.holding() {
             return;
         }
-        self.window = None;
+        self.plans.leave_window();
         let start = tick.max(self.last_intent_start.map_or(0, |s| s + 1));
         self.last_intent_start = Some(start);
         self.intent = Some((Track { start_tick: start, path: vec![self.pos, self.pos] }, false));
@@ -1038,7 +1010,7 @@ impl Agent {
     /// Plan a new local intent of `priority` from tick `tick` (or the first tick after the
     /// last intent's start).
     fn replan(&mut self, tick: u64, priority: Priority) {
-        self.window = None;
+        self.plans.leave_window();
         self.intent_delays = 0;
         // A start tick names one intent: a second plan within a tick starts a tick later.
         let tick = tick.max(self.last_intent_start.map_or(0, |s| s + 1));
@@ -1131,7 +1103,7 @@ impl Agent {
     fn rejoin_at_goal(&mut self, tick: u64) {
         let idle = self.holding() || self.intent.as_ref().is_none_or(|(t, _)| t.end_tick() <= tick);
         let talking = self.coordinator_talking();
-        if self.pos == self.settings.goal && idle && self.pending.is_none() && talking {
+        if self.pos == self.settings.goal && idle && self.plans.pending().is_none() && talking {
             self.in_fallback = false;
             self.intent = None;
             self.count_rejoin();
@@ -1275,7 +1247,8 @@ impl Agent {
     /// it published a hold.
     fn hold_at_once(&mut self) -> bool {
         let Some(tick) = self.last_tick else { return false };
-        if !self.appeared() || !self.coordinator_talking() || self.pending.is_some() || self.holding() {
+        if !self.appeared() || !self.coordinator_talking() || self.plans.pending().is_some() || self.holding()
+        {
             return false;
         }
         self.hold(tick + 1);
@@ -1288,10 +1261,7 @@ impl Agent {
             self.log(Level::Info, format!("new coordinator epoch {epoch} from {coordinator}"));
         }
         self.watch.take_epoch(epoch, coordinator);
-        self.plans.clear();
-        if self.pending.as_ref().is_some_and(|(_, e, _)| *e != epoch) {
-            self.pending = None;
-        }
+        self.plans.new_epoch(epoch);
     }
 
     fn on_plan(&mut self, now: Duration, msg: PlanMsg, source: Option<String>) {
@@ -1321,18 +1291,14 @@ impl Agent {
         }
         let track = Track { start_tick: msg.start_tick, path };
         if !self.in_fallback {
-            self.plans.retain(|(w, _)| *w != msg.window);
-            self.plans.push((msg.window, track));
-            if self.plans.len() > 3 {
-                self.plans.remove(0);
-            }
+            self.plans.keep(msg.window, track);
             return;
         }
         // In fallback: a plan is taken only if it starts where the robot will be.
         let now_tick = self.last_tick.unwrap_or(0);
         let expected = self.expected_cell(track.start_tick);
         if track.start_tick > now_tick && track.path.first() == Some(&expected) {
-            self.pending = Some((msg.window, msg.epoch, track));
+            self.plans.set_pending(Pending { window: msg.window, epoch: msg.epoch, track });
         } else if track.start_tick == now_tick && track.path.first() == Some(&self.pos) && self.holding() {
             // Read during its own start tick (a delayed link, a starved agent): the robot holds
             // on the plan's first cell, so it takes the plan a tick late, as a robot held up
@@ -1341,7 +1307,7 @@ impl Agent {
             // long as every plan comes late.
             self.stats.late_plans_taken += 1;
             let late = Track { start_tick: now_tick + 1, path: track.path };
-            self.pending = Some((msg.window, msg.epoch, late));
+            self.plans.set_pending(Pending { window: msg.window, epoch: msg.epoch, track: late });
         } else {
             self.stats.plans_ignored += 1;
             self.log(Level::Debug, format!("plan {} does not start where the robot will be", msg.window));
@@ -1515,7 +1481,7 @@ impl Agent {
         let Some(tick) = self.last_tick else { return };
         // A robot holding for a coordinator that talks again stays put; any other waits only
         // as long as no higher intent needs its cell.
-        if !self.in_fallback || self.pending.is_some() || self.coordinator_talking() {
+        if !self.in_fallback || self.plans.pending().is_some() || self.coordinator_talking() {
             return;
         }
         let theirs_claim = Claim { track: &theirs, priority: Priority(msg.priority), robot: msg.robot };
