@@ -79,7 +79,7 @@ impl ClockSync {
     }
 
     /// The clock runs from the command line's origin, no coordinator heard yet.
-    pub fn from_origin(&self) -> bool {
+    pub fn runs_from_origin(&self) -> bool {
         self.from_origin
     }
 
@@ -187,7 +187,7 @@ mod tests {
     fn the_first_heartbeat_starts_the_clock() {
         let sync = synced();
         assert_eq!(sync.tick_at(T0 + ms(250)), Some(2));
-        assert!(!sync.from_origin());
+        assert!(!sync.runs_from_origin());
     }
 
     #[test]
@@ -239,9 +239,9 @@ mod tests {
     fn a_clock_from_the_command_line_runs_until_a_coordinator_is_heard() {
         let origin_ms = T0.as_millis() as u64;
         let mut sync = ClockSync::new(Some(origin_ms), TICK);
-        assert!(sync.from_origin());
+        assert!(sync.runs_from_origin());
         assert_eq!(sync.tick_at(T0 + ms(100)), Some(1));
         sync.coordinator_heard();
-        assert!(!sync.from_origin());
+        assert!(!sync.runs_from_origin());
     }
 }

@@ -127,7 +127,7 @@ impl CoordinatorWatch {
                 (quiet > timing.hold_out() && hears_the_fleet())
                     .then(|| format!("no heartbeat for {} ms", quiet.as_millis()))
             }
-            (None, Some(clock)) if sync.from_origin() => {
+            (None, Some(clock)) if sync.runs_from_origin() => {
                 let silent =
                     now.saturating_sub(clock.start_of(0)) > timing.silence && clock.tick_at(now).is_some();
                 silent.then(|| "no heartbeat since the clock's origin".into())

@@ -1,6 +1,7 @@
 //! The agent machine as a whole: inputs in, outputs and moves out, a few robots stepped together.
 
 use super::*;
+use crate::priority::Priority;
 
 const TICK: Duration = Duration::from_millis(100);
 const T0: Duration = Duration::from_millis(1_700_000_000_000);
