@@ -230,12 +230,14 @@ struct StudyArgs {
     /// faults joined by '+', e.g. kill@10+restart@30.
     #[arg(long, default_value = "centralized,kill@10,no-coordinator")]
     modes: String,
-    /// Seeds per scenario and mode (1..=N).
+    /// Seeds per scenario and mode: N seeds from --seed on (default from 1).
     #[arg(long, default_value_t = 1)]
     seeds: u64,
     #[command(flatten)]
     fleet: FleetArgs,
-    /// Output directory for results.md, results.csv, results.svg and the run reports.
+    /// Output directory for results.md, results.csv, results.svg and the run reports (and,
+    /// with --lifelong, lifelong.md, lifelong.csv and errands.svg: throughput per mode and the
+    /// errands done over time).
     #[arg(long = "out-dir", alias = "out", value_name = "DIR", default_value = "study-out")]
     out: PathBuf,
 }

@@ -7,6 +7,7 @@
 //! it), its `done_tick` the first tick a state names it done. Its distance, for the free-flow
 //! bound, is the BFS distance from the robot's previous errand cell (or its start) to its cell.
 
+use crate::throughput::{self, Profile};
 use qfleet_common::Pos;
 use qfleet_common::distance::{DistanceTable, UNREACHABLE};
 use qfleet_common::grid::Grid;
@@ -34,6 +35,9 @@ pub struct LifelongReport {
     pub errand_violation: Option<String>,
     /// Per robot id: ticks without an errand.
     pub idle_ticks: BTreeMap<u32, u32>,
+    /// Errands done over time, and the throughput before, during and after the faults.
+    #[serde(default)]
+    pub over_time: Profile,
 }
 
 /// Each robot's errands from its states, in id order. `ids[i]` is the robot of `paths[i]`;
@@ -137,13 +141,15 @@ fn set_distances(grid: &Grid, starts: &[Pos], errands: &mut [ErrandRecord]) {
 }
 
 /// Check the errands against the trajectories, and measure them over `ticks` ticks; `held`:
-/// the ids the last coordinator still held when it stopped.
+/// the ids the last coordinator still held when it stopped; `faults`: what was done to the
+/// fleet at which tick.
 pub fn report(
     ids: &[u32],
     paths: &[Vec<Pos>],
     errands: &[ErrandRecord],
     ticks: u64,
     held: &[u64],
+    faults: &[(String, u64)],
 ) -> LifelongReport {
     let steps = u32::try_from(ticks).unwrap_or(u32::MAX);
     let idle = idle_ticks(paths.len(), errands, steps);
@@ -157,6 +163,7 @@ pub fn report(
         ),
         errand_violation: violation,
         idle_ticks: ids.iter().copied().zip(idle).collect(),
+        over_time: throughput::profile(errands, ticks, faults),
     }
 }
 
@@ -234,13 +241,14 @@ mod tests {
             vec![Pos::new(0, 0), Pos::new(1, 0), Pos::new(2, 0), Pos::new(2, 0)],
             vec![Pos::new(3, 0); 4],
         ];
-        let r = report(&[7, 9], &paths, &errands, 3, &[]);
+        let r = report(&[7, 9], &paths, &errands, 3, &[], &[]);
+        assert_eq!(r.over_time.done_by_tick, vec![0, 3]);
         assert_eq!((r.measures.errands_done, r.errands_skipped, r.errand_violation.clone()), (3, 0, None));
         assert_eq!(r.idle_ticks, BTreeMap::from([(7, 1), (9, 2)]));
         let mut moved = paths.clone();
         moved[0][2] = Pos::new(1, 0);
         assert!(
-            report(&[7, 9], &moved, &errands, 3, &[])
+            report(&[7, 9], &moved, &errands, 3, &[], &[])
                 .errand_violation
                 .is_some_and(|v| v.contains("off its cell"))
         );

@@ -4,9 +4,9 @@
 //!
 //! [`runner`] drives one run from [`process`] (children and their guards), [`faults`] (the
 //! schedule), [`recorder`] (the Zenoh trace subscription) and [`trace`] (JSONL and executed
-//! trajectories); [`report`] and [`stats`] turn it into numbers ([`errands`] those of a
-//! lifelong run), [`study`] into tables and
-//! plots (each seed's robots from [`instances`], medians and quartiles from [`summary`]),
+//! trajectories); [`report`] and [`stats`] turn it into numbers ([`errands`] and
+//! [`throughput`] those of a lifelong run), [`study`] into tables and
+//! plots ([`lifelong_study`] those of lifelong fleets) (each seed's robots from [`instances`], medians and quartiles from [`summary`]),
 //! and [`progress`] shows it live. [`stranger`] is the `forge` fault's uncredentialed session.
 //! [`topology`] is the run's network: a mesh of peers, or a router every process joins as a
 //! client. The deterministic simulation of the protocol's state machines, without processes
@@ -16,6 +16,7 @@ pub mod cli;
 pub mod errands;
 pub mod faults;
 pub mod instances;
+pub mod lifelong_study;
 pub mod process;
 pub mod progress;
 pub mod recorder;
@@ -25,5 +26,6 @@ pub mod stats;
 pub mod stranger;
 pub mod study;
 pub mod summary;
+pub mod throughput;
 pub mod topology;
 pub mod trace;

@@ -743,6 +743,18 @@ impl Report {
                 ),
             ));
             rows.push(("idle ticks", format!("{} in all, {} at most", m.idle_ticks_total, m.idle_ticks_max)));
+            if l.over_time.stretches.len() > 1 {
+                let stretches: Vec<String> = l
+                    .over_time
+                    .stretches
+                    .iter()
+                    .map(|s| format!("{} {:.3} (ticks {}-{})", s.after, s.throughput, s.from_tick, s.to_tick))
+                    .collect();
+                rows.push(("throughput by fault", stretches.join(", ")));
+                let back =
+                    l.over_time.recovered_after_ticks.map_or("never".to_string(), |t| format!("{t} ticks"));
+                rows.push(("back to its pace after", back));
+            }
             if let Some(v) = &l.errand_violation {
                 rows.push(("errand check", v.clone()));
             }

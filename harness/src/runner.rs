@@ -1019,7 +1019,7 @@ fn finish(
     let mut errands = Vec::new();
     if let Some(ticks) = settings.lifelong {
         let held = coordinators.last().map_or(&[][..], |c| &c.errands_held[..]);
-        let (lifelong, records) = lifelong_errands(&scenario, &states, &executed, ticks, held);
+        let (lifelong, records) = lifelong_errands(&scenario, &trace, &states, &executed, ticks, held);
         report.success = verdict.violations.is_empty() && lifelong.errand_violation.is_none();
         report.lifelong = Some(lifelong);
         errands = records;
@@ -1045,15 +1045,23 @@ fn finish(
 
 /// A lifelong run's errands over its first `ticks` ticks, from the robots' states, checked
 /// against the executed trajectories; an errand taken or done after that tick does not count.
-/// `held`: the ids the last coordinator still held when it stopped.
+/// `held`: the ids the last coordinator still held when it stopped; the faults come from `trace`.
 fn lifelong_errands(
     scenario: &Scenario,
+    trace: &[TraceLine],
     states: &[TraceLine],
     executed: &Executed,
     ticks: u64,
     held: &[u64],
 ) -> (crate::errands::LifelongReport, Vec<ErrandRecord>) {
     let ids: Vec<u32> = scenario.robots.iter().map(|r| r.id).collect();
+    let faults: Vec<(String, u64)> = trace
+        .iter()
+        .filter_map(|l| match &l.event {
+            TraceEvent::Fault { action, tick, .. } => Some((action.clone(), *tick)),
+            _ => None,
+        })
+        .collect();
     let msgs: Vec<StateMsg> = states
         .iter()
         .filter_map(|l| match &l.event {
@@ -1064,7 +1072,7 @@ fn lifelong_errands(
     let paths: Vec<Vec<Pos>> =
         executed.paths.iter().map(|p| p.iter().take(ticks as usize + 1).copied().collect()).collect();
     match crate::errands::from_states(&scenario.grid, &ids, &scenario.starts(), &msgs) {
-        Ok(records) => (crate::errands::report(&ids, &paths, &records, ticks, held), records),
+        Ok(records) => (crate::errands::report(&ids, &paths, &records, ticks, held, &faults), records),
         Err(violation) => {
             let report = crate::errands::LifelongReport {
                 ticks,

@@ -38,8 +38,10 @@ pub struct StudyRun {
     pub result: Result<Report, String>,
 }
 
-/// Runs the matrix, seed by seed (so a study stopped early has whole seeds), and after every
-/// run rewrites `results.md`, `cells.csv`, `results.csv` and `results.svg`; one report and
+/// Runs the matrix, seed by seed (seeds `--seed` on, 1 on by default; a study stopped early
+/// has whole seeds), and after every run rewrites `results.md`, `cells.csv`, `results.csv` and
+/// `results.svg` (and, for lifelong fleets, `lifelong.md`, `lifelong.csv` and `errands.svg`,
+/// see [`crate::lifelong_study`]); one report and
 /// work folder per run go under `runs/`, each seed's scenario file under `instances/`.
 /// Returns the Markdown table.
 pub fn run(opts: &StudyOptions) -> Result<String, String> {
@@ -50,7 +52,8 @@ pub fn run(opts: &StudyOptions) -> Result<String, String> {
     let bar = study_bar(total);
     let started = Instant::now();
     let mut runs = Vec::new();
-    for seed in 1..=opts.seeds {
+    let first = opts.base.seed.unwrap_or(1);
+    for seed in first..first.saturating_add(opts.seeds) {
         for path in &opts.scenarios {
             let scenario = scenario_name(path);
             let instance = instances::for_seed(path, seed, &instances_dir);
@@ -132,7 +135,13 @@ fn write_all(out: &Path, runs: &[StudyRun]) -> Result<(), String> {
     write(&out.join("results.md"), &markdown(runs))?;
     write(&out.join("cells.csv"), &cells_csv(runs))?;
     write(&out.join("results.csv"), &csv(runs))?;
-    write(&out.join("results.svg"), &plot(runs).to_string())
+    write(&out.join("results.svg"), &plot(runs).to_string())?;
+    if crate::lifelong_study::any(runs) {
+        write(&out.join("lifelong.md"), &crate::lifelong_study::markdown(runs))?;
+        write(&out.join("lifelong.csv"), &crate::lifelong_study::csv(runs))?;
+        write(&out.join("errands.svg"), &crate::lifelong_study::plot(runs).to_string())?;
+    }
+    Ok(())
 }
 
 fn write(path: &Path, text: &str) -> Result<(), String> {
