@@ -146,6 +146,15 @@ struct FleetArgs {
     /// deployment gives the one process the whole fleet waits for.
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(i32).range(0..=19))]
     coordinator_nice: Option<i32>,
+    /// A lifelong run of T ticks (`[run] lifelong`): each robot gets its next errand when it
+    /// finishes one, and the run ends at tick T; the report gains errands_done, throughput
+    /// against the free-flow bound and idle ticks.
+    #[arg(long, value_name = "T")]
+    lifelong: Option<u64>,
+    /// Errands from this MovingAI .scen file's goal column, in order (default: the scenario's
+    /// [tasks], else random free cells seeded by --seed).
+    #[arg(long, value_name = "FILE")]
+    tasks: Option<PathBuf>,
 }
 
 #[derive(Args)]
@@ -166,15 +175,6 @@ struct RunArgs {
     /// Write the executed run in the solution format here.
     #[arg(long)]
     solution_out: Option<PathBuf>,
-    /// A lifelong run of T ticks (`[run] lifelong`): each robot gets its next errand when it
-    /// finishes one, and the run ends at tick T; the report gains errands_done, throughput
-    /// against the free-flow bound and idle ticks.
-    #[arg(long, value_name = "T")]
-    lifelong: Option<u64>,
-    /// Errands from this MovingAI .scen file's goal column, in order (default: the scenario's
-    /// [tasks], else random free cells seeded by --seed).
-    #[arg(long, value_name = "FILE")]
-    tasks: Option<PathBuf>,
     /// Write every errand of a lifelong run as a JSON line (id, robot, cell, assigned_tick,
     /// done_tick).
     #[arg(long, value_name = "FILE")]
@@ -285,6 +285,8 @@ fn options(fleet: FleetArgs) -> RunOptions {
         region_size: fleet.region_size,
         fleet_nice: fleet.fleet_nice,
         coordinator_nice: fleet.coordinator_nice,
+        lifelong: fleet.lifelong,
+        tasks: fleet.tasks,
         ..RunOptions::default()
     }
 }
@@ -308,8 +310,6 @@ fn run(args: RunArgs) -> Result<ExitCode, String> {
         router_bin: args.router_bin,
         net_delay: args.net_delay,
         net_loss: args.net_loss,
-        lifelong: args.lifelong,
-        tasks: args.tasks,
         ..options(args.fleet)
     };
     let outcome = runner::run(&source, &opts)?;
