@@ -96,7 +96,7 @@ pub fn plan_window(req: &WindowRequest, cfg: &PlannerConfig) -> Result<WindowPla
 }
 
 /// [`plan_window`] with history, a previous plan to warm-start from, the backbone kept across
-/// windows, and optional encodings.
+/// windows, and optional encodings. The stages of the module's pipeline, in order.
 pub fn plan_window_with(
     req: &WindowRequest,
     ctx: &WindowContext,
@@ -111,57 +111,144 @@ pub fn plan_window_with(
     if backbone.forced {
         return commit_backbone(req, ctx, cfg, backbone, stats, started);
     }
-    let w = cfg.window;
-    let n = req.robots.len();
-    let grid = req.grid;
-    let tables: Vec<Arc<DistanceTable>> =
-        req.robots.iter().map(|r| req.distances.to_goal(grid, r.goal)).collect();
-    let starts: Vec<CellId> = req.robots.iter().map(|r| grid.index(r.pos)).collect();
-    let (backbone_cells, classical_used) = valid_backbone_cells(req, &backbone, w);
-    stats.classical = classical_used;
-    // the prioritised window plan is a second warm start; the cheaper of the two is the
-    // reference robots are fixed to (the backbone on ties)
-    let prioritised: Vec<Vec<CellId>> = if cfg.warm_start {
-        classical_paths(req, w).iter().map(|p| p.iter().map(|&c| grid.index(c)).collect()).collect()
-    } else {
-        Vec::new()
-    };
-    let previous = previous_paths(req, ctx, w);
-    let history: Vec<Vec<CellId>> =
-        req.robots.iter().map(|r| ctx.history.get(&r.id).cloned().unwrap_or_default()).collect();
-    let off_goal = off_goal_costs(req, ctx);
-    stats.variables_full = grid.cell_count() * w * n;
-    let base = match cfg.penalties {
-        PenaltyPreset::Qfleet => Penalties::qfleet(),
-        PenaltyPreset::Paper => Penalties::paper(),
-    };
-    let blocked: HashSet<CellId> =
-        req.static_obstacles.iter().filter(|p| grid.in_bounds(**p)).map(|&p| grid.index(p)).collect();
-    let reference: &[Vec<CellId>] = if !prioritised.is_empty()
-        && window_cost(&prioritised, &tables, &off_goal)
-            < window_cost(&backbone_cells, &tables, &off_goal) - 1e-9
-        && paths_valid(grid, &prioritised, req.static_obstacles)
-    {
-        &prioritised
-    } else {
-        &backbone_cells
-    };
-    let fixed = fixed_robots(req, &tables, reference, &off_goal, cfg);
-    stats.robots_fixed = fixed.iter().filter(|f| **f).count();
-    let fixed_cells: HashSet<(usize, CellId)> = (0..n)
-        .filter(|&r| fixed[r])
-        .flat_map(|r| reference[r].iter().enumerate().skip(1).map(|(t, &c)| (t, c)).collect::<Vec<_>>())
-        .collect();
-    let fixed_moves: HashSet<(usize, CellId, CellId)> = (0..n)
-        .filter(|&r| fixed[r])
-        .flat_map(|r| reference[r].windows(2).enumerate().map(|(t, m)| (t, m[0], m[1])).collect::<Vec<_>>())
-        .collect();
-    let forbidden = |t: usize, a: CellId, b: CellId| a != b && fixed_moves.contains(&(t, b, a));
+    let setup = WindowSetup::new(req, ctx, cfg, &backbone, &mut stats);
+    let solved = solve_attempts(req, ctx, cfg, &setup, deadline, &mut stats);
+    let qubo_paths = valid_or_repaired(req, cfg, solved.paths, solved.valid, &mut stats);
+    let committed = commit_choice(req, ctx, cfg, &setup, qubo_paths, deadline, &mut stats);
+    stats.total_ms = started.elapsed().as_secs_f64() * 1e3;
+    let plan = checked(req, cfg, WindowPlan { paths: committed, stats })?;
+    Ok(DetailedWindowPlan { plan, encodings: solved.encodings })
+}
+
+/// What every attempt at a window's QUBO starts from: the robots' goal tables and starts, the
+/// two warm starts (the backbone's steps, the prioritised window plan), the previous window's
+/// plan and the robots' history, and the robots fixed to the cheaper warm start.
+struct WindowSetup {
+    tables: Vec<Arc<DistanceTable>>,
+    starts: Vec<CellId>,
+    backbone_cells: Vec<Vec<CellId>>,
+    /// Empty without `warm_start`.
+    prioritised: Vec<Vec<CellId>>,
+    /// The prioritised plan is the reference robots are fixed to (else the backbone's).
+    prioritised_is_reference: bool,
+    previous: Option<Vec<Vec<CellId>>>,
+    history: Vec<Vec<CellId>>,
+    off_goal: Vec<f64>,
+    base: Penalties,
+    blocked: HashSet<CellId>,
+    fixed: Vec<bool>,
+    /// `(step, cell)` and `(step, from, to)` of the fixed robots.
+    fixed_cells: HashSet<(usize, CellId)>,
+    fixed_moves: HashSet<(usize, CellId, CellId)>,
+}
+
+impl WindowSetup {
+    fn new(
+        req: &WindowRequest,
+        ctx: &WindowContext,
+        cfg: &PlannerConfig,
+        backbone: &BackboneWindow,
+        stats: &mut WindowStats,
+    ) -> Self {
+        let w = cfg.window;
+        let n = req.robots.len();
+        let grid = req.grid;
+        let tables: Vec<Arc<DistanceTable>> =
+            req.robots.iter().map(|r| req.distances.to_goal(grid, r.goal)).collect();
+        let starts: Vec<CellId> = req.robots.iter().map(|r| grid.index(r.pos)).collect();
+        let (backbone_cells, classical_used) = valid_backbone_cells(req, backbone, w);
+        stats.classical = classical_used;
+        // the prioritised window plan is a second warm start; the cheaper of the two is the
+        // reference robots are fixed to (the backbone on ties)
+        let prioritised: Vec<Vec<CellId>> = if cfg.warm_start {
+            classical_paths(req, w).iter().map(|p| p.iter().map(|&c| grid.index(c)).collect()).collect()
+        } else {
+            Vec::new()
+        };
+        let previous = previous_paths(req, ctx, w);
+        let history: Vec<Vec<CellId>> =
+            req.robots.iter().map(|r| ctx.history.get(&r.id).cloned().unwrap_or_default()).collect();
+        let off_goal = off_goal_costs(req, ctx);
+        stats.variables_full = grid.cell_count() * w * n;
+        let base = match cfg.penalties {
+            PenaltyPreset::Qfleet => Penalties::qfleet(),
+            PenaltyPreset::Paper => Penalties::paper(),
+        };
+        let blocked: HashSet<CellId> =
+            req.static_obstacles.iter().filter(|p| grid.in_bounds(**p)).map(|&p| grid.index(p)).collect();
+        let prioritised_is_reference = !prioritised.is_empty()
+            && window_cost(&prioritised, &tables, &off_goal)
+                < window_cost(&backbone_cells, &tables, &off_goal) - 1e-9
+            && paths_valid(grid, &prioritised, req.static_obstacles);
+        let reference = if prioritised_is_reference { &prioritised } else { &backbone_cells };
+        let fixed = fixed_robots(req, &tables, reference, &off_goal, cfg);
+        stats.robots_fixed = fixed.iter().filter(|f| **f).count();
+        let fixed_cells: HashSet<(usize, CellId)> = (0..n)
+            .filter(|&r| fixed[r])
+            .flat_map(|r| reference[r].iter().enumerate().skip(1).map(|(t, &c)| (t, c)).collect::<Vec<_>>())
+            .collect();
+        let fixed_moves: HashSet<(usize, CellId, CellId)> = (0..n)
+            .filter(|&r| fixed[r])
+            .flat_map(|r| {
+                reference[r].windows(2).enumerate().map(|(t, m)| (t, m[0], m[1])).collect::<Vec<_>>()
+            })
+            .collect();
+        WindowSetup {
+            tables,
+            starts,
+            backbone_cells,
+            prioritised,
+            prioritised_is_reference,
+            previous,
+            history,
+            off_goal,
+            base,
+            blocked,
+            fixed,
+            fixed_cells,
+            fixed_moves,
+        }
+    }
+
+    /// The warm start the fixed robots keep to.
+    fn reference(&self) -> &[Vec<CellId>] {
+        if self.prioritised_is_reference { &self.prioritised } else { &self.backbone_cells }
+    }
+
+    /// The other warm start.
+    fn other_warm_start(&self) -> &[Vec<CellId>] {
+        if self.prioritised_is_reference { &self.backbone_cells } else { &self.prioritised }
+    }
+
+    /// A move from `a` to `b` at step `t` that swaps with a fixed robot.
+    fn forbidden(&self, t: usize, a: CellId, b: CellId) -> bool {
+        a != b && self.fixed_moves.contains(&(t, b, a))
+    }
+}
+
+/// The QUBO's window after its attempts: the merged paths, whether they are valid, and the
+/// encodings of the last attempt.
+struct Solved {
+    paths: Vec<Vec<CellId>>,
+    valid: bool,
+    encodings: Vec<(Vec<usize>, EncodedWindow)>,
+}
+
+/// Solve the window's QUBO until its merged paths are valid: each attempt with stronger
+/// penalties and another seed, the last with a widened slack; stopped by the deadline or when
+/// the window is abandoned.
+fn solve_attempts(
+    req: &WindowRequest,
+    ctx: &WindowContext,
+    cfg: &PlannerConfig,
+    setup: &WindowSetup,
+    deadline: Option<Instant>,
+    stats: &mut WindowStats,
+) -> Solved {
+    let (w, n, grid) = (cfg.window, req.robots.len(), req.grid);
     let mut slack = cfg.slack;
-    let mut encodings = Vec::new();
+    let mut solved = Solved { paths: Vec::new(), valid: false, encodings: Vec::new() };
     let attempts = cfg.max_tries.max(1) + 1; // the last attempt runs with a widened slack
-    let mut paths: Vec<Vec<CellId>> = Vec::new();
-    let mut valid = false;
     for attempt in 0..attempts {
         if attempt + 1 == attempts {
             slack += cfg.slack.max(1) * 2;
@@ -174,66 +261,37 @@ pub fn plan_window_with(
         if attempt == 0 {
             stats.variables_kept = (0..n)
                 .map(|r| {
-                    robot_domain(grid, &tables[r], starts[r], limits, |_, c| blocked.contains(&c))
-                        .variable_count()
+                    robot_domain(grid, &setup.tables[r], setup.starts[r], limits, |_, c| {
+                        setup.blocked.contains(&c)
+                    })
+                    .variable_count()
                 })
                 .sum();
         }
-        let free: Vec<usize> = (0..n).filter(|&r| !fixed[r]).collect();
-        let domains: Vec<RobotDomain> = free
-            .iter()
-            .map(|&r| {
-                let taken = |t: usize, c: CellId| blocked.contains(&c) || fixed_cells.contains(&(t, c));
-                let mut d = robot_domain(grid, &tables[r], starts[r], limits, taken);
-                if cfg.warm_start {
-                    d.include_path(&backbone_cells[r]);
-                    d.include_path(&prioritised[r]);
-                }
-                d
-            })
-            .collect();
+        let free: Vec<usize> = (0..n).filter(|&r| !setup.fixed[r]).collect();
+        let domains = free_domains(setup, grid, &free, limits, cfg.warm_start);
         stats.variables_in_qubo = domains.iter().map(RobotDomain::variable_count).sum();
         let groups: Vec<Vec<usize>> = components(&domains, grid.cell_count());
         stats.components = groups.len();
-        let penalties = base.strengthened(2f64.powi(attempt as i32));
+        let penalties = setup.base.strengthened(2f64.powi(attempt as i32));
         let seed = mix(cfg.seed, req.window_index, attempt as u64);
         let results: Vec<ComponentResult> = groups
             .par_iter()
             .map(|group| {
+                // `group` indexes the free robots (and their domains); `robots` the fleet
                 let robots: Vec<EncodeRobot> = group
                     .iter()
-                    .map(|&k| (k, free[k]))
-                    .map(|(k, r)| EncodeRobot {
+                    .map(|&k| EncodeRobot {
                         domain: &domains[k],
-                        to_goal: &tables[r],
-                        history: &history[r],
-                        off_goal_cost: off_goal[r],
+                        to_goal: &setup.tables[free[k]],
+                        history: &setup.history[free[k]],
+                        off_goal_cost: setup.off_goal[free[k]],
                     })
                     .collect();
                 let group: Vec<usize> = group.iter().map(|&k| free[k]).collect();
-                let group_starts: Vec<CellId> = group.iter().map(|&r| starts[r]).collect();
-                let mut warm = Vec::new();
-                if cfg.warm_start {
-                    warm.push(group.iter().map(|&r| reference[r].clone()).collect());
-                    let other = if std::ptr::eq(reference, &backbone_cells[..]) {
-                        &prioritised
-                    } else {
-                        &backbone_cells
-                    };
-                    warm.push(group.iter().map(|&r| other[r].clone()).collect());
-                }
-                if let Some(prev) = &previous {
-                    warm.push(group.iter().map(|&r| prev[r].clone()).collect());
-                }
-                // without the backbone's steps, each robot's greedy path (others ignored) is a
-                // cheap start state for the reads and, when it is valid, a candidate
-                if !cfg.warm_start {
-                    let greedy: Option<Vec<Vec<CellId>>> = group
-                        .iter()
-                        .map(|&r| domains[free.iter().position(|&f| f == r)?].greedy_path(grid, &tables[r]))
-                        .collect();
-                    warm.extend(greedy);
-                }
+                let group_starts: Vec<CellId> = group.iter().map(|&r| setup.starts[r]).collect();
+                let warm = warm_starts(setup, grid, &group, &free, &domains, cfg.warm_start);
+                let forbidden = |t: usize, a: CellId, b: CellId| setup.forbidden(t, a, b);
                 let input = ComponentInput {
                     grid,
                     robots: &robots,
@@ -244,62 +302,137 @@ pub fn plan_window_with(
                     seed: mix(seed, group[0] as u64, req.robots[group[0]].id as u64),
                     keep_encoding: ctx.keep_encodings,
                     forbidden: &forbidden,
-                    fixed_cells: &fixed_cells,
+                    fixed_cells: &setup.fixed_cells,
                 };
                 solve_component(&input, cfg, deadline)
             })
             .collect();
-        paths = (0..n).map(|r| if fixed[r] { reference[r].clone() } else { Vec::new() }).collect();
+        solved.paths =
+            (0..n).map(|r| if setup.fixed[r] { setup.reference()[r].clone() } else { Vec::new() }).collect();
         if attempt == 0 {
             stats.variables_aux = results.iter().map(|r| r.aux_vars).sum();
             stats.qubo_terms = results.iter().map(|r| r.terms).sum();
         }
         stats.solver_ms += results.iter().map(|r| r.solver_ms).sum::<f64>();
         stats.solver_improved += results.iter().filter(|r| r.solver_won).count();
-        encodings.clear();
+        solved.encodings.clear();
         for (group, result) in groups.iter().zip(results) {
             let group: Vec<usize> = group.iter().map(|&k| free[k]).collect();
             for (k, &r) in group.iter().enumerate() {
-                paths[r] = result.paths.get(k).cloned().unwrap_or_else(|| vec![starts[r]; w + 1]);
+                solved.paths[r] =
+                    result.paths.get(k).cloned().unwrap_or_else(|| vec![setup.starts[r]; w + 1]);
             }
             if let Some(enc) = result.encoded {
-                encodings.push((group, enc));
+                solved.encodings.push((group, enc));
             }
         }
-        valid = window_report_ok(grid, &to_pos(req, &paths), req.static_obstacles);
-        if valid || deadline.is_some_and(|d| Instant::now() >= d) || ctx.is_abandoned() {
+        solved.valid = window_report_ok(grid, &to_pos(req, &solved.paths), req.static_obstacles);
+        if solved.valid || deadline.is_some_and(|d| Instant::now() >= d) || ctx.is_abandoned() {
             break;
         }
     }
-    let mut qubo_paths = Some(to_pos(req, &paths));
-    if !valid {
-        let pos_paths = to_pos(req, &paths);
-        let report = check_window_with_static(grid, &pos_paths, req.static_obstacles);
-        let offenders: Vec<usize> = report.violations.iter().flat_map(|v| v.robots.iter().copied()).collect();
-        qubo_paths = repair_offenders(req, &pos_paths, &offenders, w).map(|(repaired, count)| {
-            stats.repairs += count;
-            repaired
-        });
+    solved
+}
+
+/// The pruned domain of each free robot, clear of static obstacles and the fixed robots'
+/// cells, with both warm starts' paths added (`warm_start`).
+fn free_domains(
+    setup: &WindowSetup,
+    grid: &crate::grid::Grid,
+    free: &[usize],
+    limits: DomainLimits,
+    warm_start: bool,
+) -> Vec<RobotDomain> {
+    free.iter()
+        .map(|&r| {
+            let taken =
+                |t: usize, c: CellId| setup.blocked.contains(&c) || setup.fixed_cells.contains(&(t, c));
+            let mut d = robot_domain(grid, &setup.tables[r], setup.starts[r], limits, taken);
+            if warm_start {
+                d.include_path(&setup.backbone_cells[r]);
+                d.include_path(&setup.prioritised[r]);
+            }
+            d
+        })
+        .collect()
+}
+
+/// The warm starts of one component's robots (`group`, robot indices): the reference and the
+/// other warm start, the previous window's plan; without `warm_start`, each robot's greedy
+/// path in its domain (others ignored), a cheap start state for the reads and, when it is
+/// valid, a candidate.
+fn warm_starts(
+    setup: &WindowSetup,
+    grid: &crate::grid::Grid,
+    group: &[usize],
+    free: &[usize],
+    domains: &[RobotDomain],
+    warm_start: bool,
+) -> Vec<Vec<Vec<CellId>>> {
+    let mut warm = Vec::new();
+    if warm_start {
+        warm.push(group.iter().map(|&r| setup.reference()[r].clone()).collect());
+        warm.push(group.iter().map(|&r| setup.other_warm_start()[r].clone()).collect());
     }
-    let backbone_cost = window_cost(&backbone_cells, &tables, &off_goal);
+    if let Some(prev) = &setup.previous {
+        warm.push(group.iter().map(|&r| prev[r].clone()).collect());
+    }
+    if !warm_start {
+        let greedy: Option<Vec<Vec<CellId>>> = group
+            .iter()
+            .map(|&r| domains[free.iter().position(|&f| f == r)?].greedy_path(grid, &setup.tables[r]))
+            .collect();
+        warm.extend(greedy);
+    }
+    warm
+}
+
+/// The QUBO's window as positions if valid, else with its offending robots repaired by
+/// space-time A* (`None` when that fails too).
+fn valid_or_repaired(
+    req: &WindowRequest,
+    cfg: &PlannerConfig,
+    paths: Vec<Vec<CellId>>,
+    valid: bool,
+    stats: &mut WindowStats,
+) -> Option<Vec<Vec<Pos>>> {
+    let pos_paths = to_pos(req, &paths);
+    if valid {
+        return Some(pos_paths);
+    }
+    let report = check_window_with_static(req.grid, &pos_paths, req.static_obstacles);
+    let offenders: Vec<usize> = report.violations.iter().flat_map(|v| v.robots.iter().copied()).collect();
+    repair_offenders(req, &pos_paths, &offenders, cfg.window).map(|(repaired, count)| {
+        stats.repairs += count;
+        repaired
+    })
+}
+
+/// The commit rule: the QUBO's window when it is strictly cheaper than the backbone's steps
+/// (and, for cautious robots, holds up beyond the window), else the backbone's.
+fn commit_choice(
+    req: &WindowRequest,
+    ctx: &WindowContext,
+    cfg: &PlannerConfig,
+    setup: &WindowSetup,
+    qubo_paths: Option<Vec<Vec<Pos>>>,
+    deadline: Option<Instant>,
+    stats: &mut WindowStats,
+) -> Vec<Vec<Pos>> {
+    let backbone_cost = window_cost(&setup.backbone_cells, &setup.tables, &setup.off_goal);
     stats.backbone_cost = backbone_cost;
     stats.committed_cost = backbone_cost;
-    let mut committed: Vec<Vec<Pos>> = to_pos(req, &backbone_cells);
-    if let Some(q) = qubo_paths
-        && q != committed
-    {
-        let cells: Vec<Vec<CellId>> = q.iter().map(|p| p.iter().map(|&c| grid.index(c)).collect()).collect();
-        let cost = window_cost(&cells, &tables, &off_goal);
-        if cost < backbone_cost - 1e-9 && (!ctx.cautious || lasts(req, ctx, cfg, &q, deadline)) {
-            stats.qubo_won = true;
-            stats.backbone_committed = false;
-            stats.committed_cost = cost;
-            committed = q;
-        }
+    let committed: Vec<Vec<Pos>> = to_pos(req, &setup.backbone_cells);
+    let Some(q) = qubo_paths.filter(|q| *q != committed) else { return committed };
+    let cells: Vec<Vec<CellId>> = q.iter().map(|p| p.iter().map(|&c| req.grid.index(c)).collect()).collect();
+    let cost = window_cost(&cells, &setup.tables, &setup.off_goal);
+    if cost < backbone_cost - 1e-9 && (!ctx.cautious || lasts(req, ctx, cfg, &q, deadline)) {
+        stats.qubo_won = true;
+        stats.backbone_committed = false;
+        stats.committed_cost = cost;
+        return q;
     }
-    stats.total_ms = started.elapsed().as_secs_f64() * 1e3;
-    let plan = checked(req, cfg, WindowPlan { paths: committed, stats })?;
-    Ok(DetailedWindowPlan { plan, encodings })
+    committed
 }
 
 /// Whether the QUBO's window `q` holds up beyond the window, for cautious robots: a complete
