@@ -8,6 +8,7 @@
 pub mod lifelong;
 pub mod outcome;
 pub mod plan;
+pub mod plan_args;
 pub mod plan_qubo;
 pub mod qubo;
 pub mod serve;

@@ -8,7 +8,7 @@
 //!
 //! Exit codes: 0 a checked run, 1 a run that failed its check, 2 bad input.
 
-use crate::plan::PlanArgs;
+use crate::plan_args::PlanArgs;
 use qfleet_common::lifelong::tasks::TaskStream;
 use qfleet_common::lifelong::{self, LifelongConfig, LifelongRun, Measures};
 use qfleet_common::scenario::Scenario;
@@ -16,31 +16,9 @@ use qfleet_common::scenario::tasks::TaskSource;
 use qfleet_common::solution::Solution;
 use serde_json::{Value, json};
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
-
-/// Flags of lifelong runs.
-#[derive(clap::Args, Debug, Default)]
-pub struct LifelongArgs {
-    /// Run the fleet for T ticks, each robot getting its next errand when it arrives (the
-    /// scenario's goals are not used).
-    #[arg(long, value_name = "T")]
-    pub lifelong: Option<u32>,
-    /// Errands from this MovingAI .scen file's goal columns, in order (default: the scenario's
-    /// [tasks], else uniformly random free cells seeded by --seed).
-    #[arg(long, value_name = "FILE", requires = "lifelong")]
-    pub tasks: Option<PathBuf>,
-    /// Wall-clock budget of one step in milliseconds; steps over it are counted.
-    #[arg(long, value_name = "MS", requires = "lifelong")]
-    pub step_budget_ms: Option<u64>,
-    /// Write every errand as a JSON line (id, robot, cell, assigned_tick, done_tick).
-    #[arg(long, value_name = "FILE", requires = "lifelong")]
-    pub errands_out: Option<PathBuf>,
-    /// Write the run's measures, per-robot idle and wait ticks included, as JSON.
-    #[arg(long, value_name = "FILE", requires = "lifelong")]
-    pub report: Option<PathBuf>,
-}
 
 /// Default step budget: the League of Robot Runners' and the fleet's tick.
 pub const DEFAULT_STEP_BUDGET_MS: u64 = 100;

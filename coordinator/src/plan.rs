@@ -5,52 +5,17 @@
 //! checker rejects: it is then not written), 2 unreadable input.
 
 pub use crate::outcome::SolverOutcome;
-use crate::source::ScenarioSource;
+pub use crate::plan_args::PlanArgs;
 use qfleet_common::checker::{self, CheckReport};
-use qfleet_common::classical::{self, CbsLimits, CbsResult, OrderedPlan, PriorityOrder, SearchLimits};
+use qfleet_common::classical::{self, CbsLimits, CbsResult, OrderedPlan, SearchLimits};
 use qfleet_common::distance::DistanceCache;
 use qfleet_common::lns::Refiner;
 use qfleet_common::planner::PlannerConfig;
 use qfleet_common::scenario::{MapfSolver, Scenario};
 use qfleet_common::solution::Solution;
 use serde_json::{Map, json};
-use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
-
-#[derive(clap::Args, Debug)]
-pub struct PlanArgs {
-    #[command(flatten)]
-    pub source: ScenarioSource,
-    /// Planner to use (default: the scenario's [planner] solver, else pp).
-    #[arg(long, value_enum)]
-    pub solver: Option<MapfSolver>,
-    /// Robot order for --solver pp (default: input).
-    #[arg(long, value_enum)]
-    pub order: Option<PriorityOrder>,
-    /// Random seed (default: the scenario's [planner] seed, else 1); recorded in the solution.
-    #[arg(long)]
-    pub seed: Option<u64>,
-    /// Write the solution file here (lacam3 format, as `run --solution-out`).
-    #[arg(long = "solution-out", alias = "out", value_name = "FILE")]
-    pub out: Option<PathBuf>,
-    /// Planning budget in milliseconds. CBS and the windowed planner give up after it (CBS:
-    /// default 60000); for lacam and qubo it is the whole plan's anytime budget: the first
-    /// solution as soon as it is found, refinement until the budget (qubo: default 3000; lacam
-    /// without --refine: the limit of the search, default 60000).
-    #[arg(long, value_name = "MS")]
-    pub time_limit_ms: Option<u64>,
-    #[command(flatten)]
-    pub lns: crate::plan_qubo::LnsArgs,
-    /// Draw the checked plan as an animated SVG: the map, every robot's path, robots moving
-    /// tick by tick (any solver).
-    #[arg(long, value_name = "FILE")]
-    pub svg: Option<PathBuf>,
-    #[command(flatten)]
-    pub qubo: crate::plan_qubo::QuboArgs,
-    #[command(flatten)]
-    pub lifelong: crate::lifelong::LifelongArgs,
-}
 
 pub fn run(args: PlanArgs) -> ExitCode {
     if let Some(steps) = args.lifelong.lifelong {

@@ -6,7 +6,7 @@
 //! schedule), [`recorder`] (the Zenoh trace subscription) and [`trace`] (JSONL and executed
 //! trajectories); [`report`] and [`stats`] turn it into numbers ([`errands`] and
 //! [`throughput`] those of a lifelong run), [`study`] into tables and
-//! plots ([`lifelong_study`] those of lifelong fleets) (each seed's robots from [`instances`], medians and quartiles from [`summary`]),
+//! plots ([`study::lifelong`] those of lifelong fleets) (each seed's robots from [`instances`], medians and quartiles from [`summary`]),
 //! and [`progress`] shows it live. [`stranger`] is the `forge` fault's uncredentialed session.
 //! [`topology`] is the run's network: a mesh of peers, or a router every process joins as a
 //! client. The deterministic simulation of the protocol's state machines, without processes
@@ -16,7 +16,6 @@ pub mod cli;
 pub mod errands;
 pub mod faults;
 pub mod instances;
-pub mod lifelong_study;
 pub mod process;
 pub mod progress;
 pub mod recorder;

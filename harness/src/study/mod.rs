@@ -3,6 +3,8 @@
 //! over the seeds) as a Markdown table and a CSV, with a CSV of every run and an SVG plot
 //! comparing the modes.
 
+pub mod lifelong;
+
 use crate::faults::Mode;
 use crate::instances;
 use crate::report::Report;
@@ -41,7 +43,7 @@ pub struct StudyRun {
 /// Runs the matrix, seed by seed (seeds `--seed` on, 1 on by default; a study stopped early
 /// has whole seeds), and after every run rewrites `results.md`, `cells.csv`, `results.csv` and
 /// `results.svg` (and, for lifelong fleets, `lifelong.md`, `lifelong.csv` and `errands.svg`,
-/// see [`crate::lifelong_study`]); one report and
+/// see [`lifelong`]); one report and
 /// work folder per run go under `runs/`, each seed's scenario file under `instances/`.
 /// Returns the Markdown table.
 pub fn run(opts: &StudyOptions) -> Result<String, String> {
@@ -136,10 +138,10 @@ fn write_all(out: &Path, runs: &[StudyRun]) -> Result<(), String> {
     write(&out.join("cells.csv"), &cells_csv(runs))?;
     write(&out.join("results.csv"), &csv(runs))?;
     write(&out.join("results.svg"), &plot(runs).to_string())?;
-    if crate::lifelong_study::any(runs) {
-        write(&out.join("lifelong.md"), &crate::lifelong_study::markdown(runs))?;
-        write(&out.join("lifelong.csv"), &crate::lifelong_study::csv(runs))?;
-        write(&out.join("errands.svg"), &crate::lifelong_study::plot(runs).to_string())?;
+    if lifelong::any(runs) {
+        write(&out.join("lifelong.md"), &lifelong::markdown(runs))?;
+        write(&out.join("lifelong.csv"), &lifelong::csv(runs))?;
+        write(&out.join("errands.svg"), &lifelong::plot(runs).to_string())?;
     }
     Ok(())
 }

@@ -3,7 +3,7 @@
 //! get back to its pace (`lifelong.md`, `lifelong.csv`); and the errands done over time, one
 //! line per mode, one panel per scenario (`errands.svg`).
 
-use crate::study::StudyRun;
+use super::StudyRun;
 use crate::summary::{Spread, text_or_dash};
 use crate::throughput::SAMPLE_TICKS;
 use std::fmt::Write as _;
