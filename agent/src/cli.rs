@@ -295,141 +295,234 @@ fn robot_files(args: &Args, robots: &[RobotPlace]) -> Result<Vec<RobotFiles>, St
         .collect()
 }
 
+/// One robot an agent process hosts: where it starts, its goal, and where its outputs go.
+pub struct HostedRobot {
+    pub id: u32,
+    pub start: Pos,
+    pub goal: Pos,
+    /// The robot appears (publishes states) from this tick on.
+    pub start_time: u64,
+    /// Where each executed tick is appended as a JSON line, if anywhere.
+    pub trajectory: Option<std::fs::File>,
+    /// Where its statistics go when it stops, if anywhere.
+    pub stats_out: Option<PathBuf>,
+}
+
+/// Everything an agent process runs with, resolved once from its flags and its scenario (the
+/// network session aside, which the caller opens).
+pub struct AgentConfig {
+    pub robots: Vec<HostedRobot>,
+    /// The map; `None`: fetched from the coordinator's map queryable.
+    pub grid: Option<Grid>,
+    pub fleet: FleetName,
+    pub timing: FleetTiming,
+    pub regions: RegionGrid,
+    /// The fallback's planner settings.
+    pub planner: PlannerConfig,
+    /// Where every robot of the fleet was at some tick (see [`machine::Settings::fleet`]).
+    pub sightings: Vec<machine::Sighting>,
+    /// Unix ms of tick 0, for a fleet without a coordinator.
+    pub clock_origin_ms: Option<u64>,
+    pub encoding: Encoding,
+    pub impairment: qfleet_common::scenario::run::Impairment,
+    /// The seed of the impairment's draws.
+    pub seed: u64,
+}
+
+impl AgentConfig {
+    /// Resolve the agent's flags against the scenario or map they name; output files are
+    /// opened here, so a bad path fails like any other bad input, before the network.
+    pub fn from_args(args: &Args) -> Result<Self, String> {
+        let ids = robot_ids(args)?;
+        let source = robot_source(args, &ids)?;
+        let regions = region_grid(args, &source)?;
+        let flags = TimingFlags { tick_ms: args.tick_ms, lead_ms: None, silence_ms: args.silence_ms };
+        let timing = FleetTiming::resolve(source.scenario.as_ref(), &flags).map_err(|e| e.to_string())?;
+        let mut planner = planner_config(&source, args.seed)?;
+        planner.reads = usize::try_from(args.fallback_reads).unwrap_or(usize::MAX);
+        if let Some(grid) = &source.grid {
+            check_cells(grid, &source.robots)?;
+        }
+        let files = robot_files(args, &source.robots)?;
+        let sightings = fleet_sightings(&source);
+        let robots = source
+            .robots
+            .iter()
+            .zip(files)
+            .map(|(r, f)| HostedRobot {
+                id: r.id,
+                start: r.start,
+                goal: r.goal,
+                start_time: r.start_time,
+                trajectory: f.trajectory,
+                stats_out: f.stats,
+            })
+            .collect();
+        Ok(AgentConfig {
+            robots,
+            grid: source.grid,
+            fleet: args.fleet.clone(),
+            timing,
+            regions,
+            planner,
+            sightings,
+            clock_origin_ms: args.clock_origin_ms,
+            encoding: args.encoding,
+            impairment: args.impair.impairment(),
+            seed: args.seed.unwrap_or(1),
+        })
+    }
+}
+
 fn run(args: Args) -> Result<(), String> {
     args.priority.apply()?;
-    let ids = robot_ids(&args)?;
-    if ids.len() == 1 {
+    let cfg = AgentConfig::from_args(&args)?;
+    if cfg.robots.len() == 1 {
         one_planning_thread()?;
     }
-    let source = robot_source(&args, &ids)?;
-    let regions = region_grid(&args, &source)?;
-    let flags = TimingFlags { tick_ms: args.tick_ms, lead_ms: None, silence_ms: args.silence_ms };
-    let timing = FleetTiming::resolve(source.scenario.as_ref(), &flags).map_err(|e| e.to_string())?;
-    let mut cfg = planner_config(&source, args.seed)?;
-    cfg.reads = usize::try_from(args.fallback_reads).unwrap_or(usize::MAX);
-    if let Some(grid) = &source.grid {
-        check_cells(grid, &source.robots)?;
-    }
-    let files = robot_files(&args, &source.robots)?;
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
         .map_err(|e| format!("cannot start the async runtime: {e}"))?;
-    let keys = FleetKeys::new(&args.fleet);
+    let stats = runtime.block_on(async {
+        let session = qfleet_net::config::open(&args.zenoh, Role::Agent).await.map_err(|e| e.to_string())?;
+        run_with(cfg, session, qfleet_net::process::shutdown_signal()).await
+    })?;
+    write_stats(&stats)
+}
+
+/// Run an agent process's robots on `session` until `shutdown` completes; returns each
+/// robot's statistics with its `stats_out` path. The session is closed at the end.
+pub async fn run_with(
+    cfg: AgentConfig,
+    session: zenoh::Session,
+    shutdown: impl std::future::Future<Output = ()>,
+) -> Result<Vec<(stats::Stats, Option<PathBuf>)>, String> {
+    let AgentConfig {
+        robots,
+        grid,
+        fleet: fleet_name,
+        timing,
+        regions,
+        planner: cfg,
+        sightings: fleet,
+        clock_origin_ms,
+        encoding,
+        impairment,
+        seed: impair_seed,
+    } = cfg;
+    let keys = FleetKeys::new(&fleet_name);
     let time = qfleet_net::clock::Timebase::new();
-    let fleet = fleet_sightings(&source);
-    let RobotSource { grid, robots, .. } = source;
     // Loss never applies to liveliness changes (see qfleet_net::impair).
     let droppable = |i: &machine::Input| {
         !matches!(i, machine::Input::CoordinatorToken { .. } | machine::Input::PeerToken { .. })
     };
     let mut net = Vec::new();
-    let mut stats = runtime.block_on(async {
-        let session = qfleet_net::config::open(&args.zenoh, Role::Agent).await.map_err(|e| e.to_string())?;
-        // Every robot's subscriptions and token first, so none misses the others' tokens.
-        let mut subs = Vec::with_capacity(robots.len());
-        let mut inboxes = Vec::with_capacity(robots.len());
-        for robot in &robots {
-            let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
-            let seed = qfleet_net::impair::process_seed(args.seed.unwrap_or(1), u64::from(robot.id));
-            let counters = Arc::new(qfleet_net::impair::Counters::default());
-            // Every subscription, the region ones declared later included, sends through the
-            // relay: with regions on, the neighbours' states are what the safety rule reads.
-            let impaired =
-                qfleet_net::impair::relay(args.impair.impairment(), seed, time, tx, droppable, counters.clone());
-            net.push(counters);
-            subs.push(
-                io::declare(&session, &keys, robot.id, time, impaired.clone())
-                    .await
-                    .map_err(|e| format!("robot {}: cannot declare: {e}", robot.id))?,
-            );
-            inboxes.push((impaired, rx));
+    // Every robot's subscriptions and token first, so none misses the others' tokens.
+    let mut subs = Vec::with_capacity(robots.len());
+    let mut inboxes = Vec::with_capacity(robots.len());
+    for robot in &robots {
+        let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
+        let seed = qfleet_net::impair::process_seed(impair_seed, u64::from(robot.id));
+        let counters = Arc::new(qfleet_net::impair::Counters::default());
+        // Every subscription, the region ones declared later included, sends through the
+        // relay: with regions on, the neighbours' states are what the safety rule reads.
+        let impaired = qfleet_net::impair::relay(impairment, seed, time, tx, droppable, counters.clone());
+        net.push(counters);
+        subs.push(
+            io::declare(&session, &keys, robot.id, time, impaired.clone())
+                .await
+                .map_err(|e| format!("robot {}: cannot declare: {e}", robot.id))?,
+        );
+        inboxes.push((impaired, rx));
+    }
+    let everyone = robots.iter().zip(&inboxes).map(|(r, (impaired, _))| (r.id, impaired.clone())).collect();
+    let region_hub = io::RegionHub::new(&session, &keys, time, robots.len());
+    let shared = io::declare_shared(&session, &keys, regions, time, everyone, region_hub.listeners())
+        .await
+        .map_err(|e| format!("cannot subscribe to the coordinator and the peers: {e}"))?;
+    let places: Vec<RobotPlace> = robots
+        .iter()
+        .map(|r| RobotPlace { id: r.id, start: r.start, goal: r.goal, start_time: r.start_time })
+        .collect();
+    let grid = match grid {
+        Some(g) => g,
+        None => {
+            let g = io::fetch_map(&session, &keys, Duration::from_secs(30)).await?;
+            check_cells(&g, &places)?;
+            g
         }
-        let everyone = robots.iter().zip(&inboxes).map(|(r, (impaired, _))| (r.id, impaired.clone())).collect();
-        let region_hub = io::RegionHub::new(&session, &keys, time, robots.len());
-        let shared = io::declare_shared(&session, &keys, regions, time, everyone, region_hub.listeners())
-            .await
-            .map_err(|e| format!("cannot subscribe to the coordinator and the peers: {e}"))?;
-        let grid = match grid {
-            Some(g) => g,
-            None => {
-                let g = io::fetch_map(&session, &keys, Duration::from_secs(30)).await?;
-                check_cells(&g, &robots)?;
-                g
-            }
-        };
-        let grid = Arc::new(grid);
-        let zid = session.zid().to_string();
-        let (stop, stopped) = tokio::sync::watch::channel(false);
-        let mut tasks = Vec::with_capacity(robots.len());
-        let outbox = (robots.len() >= io::WHOLE_TRAFFIC_FROM_ROBOTS).then(|| Arc::new(batch::Outbox::default()));
-        // The sender stops after the robots, so their last states go out too.
-        let (robots_done, done) = tokio::sync::oneshot::channel::<()>();
-        let sender = outbox.clone().map(|outbox| {
-            let (publishers, key) = (qfleet_net::payload::Publishers::new(session.clone()), keys.traffic(&zid));
-            let (agent, encoding) = (zid.clone(), args.encoding);
-            tokio::spawn(async move {
-                let shutdown = async move {
-                    let _ = done.await;
-                };
-                outbox.run(&publishers, &key, &agent, encoding, shutdown).await;
-            })
-        });
-        for ((robot, files), (impaired, events)) in robots.iter().zip(files).zip(inboxes) {
-            let settings = machine::Settings {
-                id: robot.id,
-                start: robot.start,
-                goal: robot.goal,
-                start_time: robot.start_time,
-                timing,
-                clock_origin_ms: args.clock_origin_ms,
-                zid: zid.clone(),
-                regions,
-                fleet: fleet.clone(),
-            };
-            tracing::info!(robot = robot.id, start = %robot.start, goal = %robot.goal, tick_ms = timing.tick.as_millis(), silence_ms = timing.silence.as_millis(), encoding = %args.encoding, zid = %settings.zid, "agent up");
-            let mut agent = machine::Agent::new(settings, grid.clone(), cfg.clone());
-            let driver = driver::Driver {
-                trajectory: std::sync::Mutex::new(files.trajectory),
-                publishers: qfleet_net::payload::Publishers::new(session.clone()),
-                keys: keys.clone(),
-                encoding: args.encoding,
-                time,
-                area: tokio::sync::Mutex::new(io::AreaSubscriptions::new(region_hub.clone(), robot.id, impaired)),
-                outbox: outbox.clone(),
-            };
-            let mut stopped = stopped.clone();
+    };
+    let grid = Arc::new(grid);
+    let zid = session.zid().to_string();
+    let (stop, stopped) = tokio::sync::watch::channel(false);
+    let mut tasks = Vec::with_capacity(robots.len());
+    let outbox = (robots.len() >= io::WHOLE_TRAFFIC_FROM_ROBOTS).then(|| Arc::new(batch::Outbox::default()));
+    // The sender stops after the robots, so their last states go out too.
+    let (robots_done, done) = tokio::sync::oneshot::channel::<()>();
+    let sender = outbox.clone().map(|outbox| {
+        let (publishers, key) = (qfleet_net::payload::Publishers::new(session.clone()), keys.traffic(&zid));
+        let agent = zid.clone();
+        tokio::spawn(async move {
             let shutdown = async move {
-                let _ = stopped.wait_for(|&s| s).await;
+                let _ = done.await;
             };
-            let stats_path = files.stats;
-            tasks.push(tokio::spawn(async move {
-                driver.run(&mut agent, events, shutdown).await;
-                (agent.stats(), stats_path)
-            }));
-        }
-        qfleet_net::process::shutdown_signal().await;
-        let _ = stop.send(true);
-        let mut stats = Vec::with_capacity(tasks.len());
-        for task in tasks {
-            stats.push(task.await.map_err(|e| format!("a robot's task failed: {e}"))?);
-        }
-        // The robots' last states are in the outbox by now; its task sends them and ends.
-        drop(robots_done);
-        if let Some(sender) = sender {
-            sender.await.map_err(|e| format!("the batch sender failed: {e}"))?;
-        }
-        drop(subs);
-        drop(shared);
-        drop(region_hub);
-        let _ = session.close().await;
-        Ok::<_, String>(stats)
-    })?;
+            outbox.run(&publishers, &key, &agent, encoding, shutdown).await;
+        })
+    });
+    for (robot, (impaired, events)) in robots.into_iter().zip(inboxes) {
+        let settings = machine::Settings {
+            id: robot.id,
+            start: robot.start,
+            goal: robot.goal,
+            start_time: robot.start_time,
+            timing,
+            clock_origin_ms,
+            zid: zid.clone(),
+            regions,
+            fleet: fleet.clone(),
+        };
+        tracing::info!(robot = robot.id, start = %robot.start, goal = %robot.goal, tick_ms = timing.tick.as_millis(), silence_ms = timing.silence.as_millis(), encoding = %encoding, zid = %settings.zid, "agent up");
+        let mut agent = machine::Agent::new(settings, grid.clone(), cfg.clone());
+        let driver = driver::Driver {
+            trajectory: std::sync::Mutex::new(robot.trajectory),
+            publishers: qfleet_net::payload::Publishers::new(session.clone()),
+            keys: keys.clone(),
+            encoding,
+            time,
+            area: tokio::sync::Mutex::new(io::AreaSubscriptions::new(region_hub.clone(), robot.id, impaired)),
+            outbox: outbox.clone(),
+        };
+        let mut stopped = stopped.clone();
+        let robot_shutdown = async move {
+            let _ = stopped.wait_for(|&s| s).await;
+        };
+        let stats_path = robot.stats_out;
+        tasks.push(tokio::spawn(async move {
+            driver.run(&mut agent, events, robot_shutdown).await;
+            (agent.stats(), stats_path)
+        }));
+    }
+    shutdown.await;
+    let _ = stop.send(true);
+    let mut stats = Vec::with_capacity(tasks.len());
+    for task in tasks {
+        stats.push(task.await.map_err(|e| format!("a robot's task failed: {e}"))?);
+    }
+    // The robots' last states are in the outbox by now; its task sends them and ends.
+    drop(robots_done);
+    if let Some(sender) = sender {
+        sender.await.map_err(|e| format!("the batch sender failed: {e}"))?;
+    }
+    drop(subs);
+    drop(shared);
+    drop(region_hub);
+    let _ = session.close().await;
     for ((stats, _), counters) in stats.iter_mut().zip(&net) {
         stats.net_samples_dropped = counters.dropped.load(std::sync::atomic::Ordering::Relaxed);
         stats.net_samples_delayed = counters.delayed.load(std::sync::atomic::Ordering::Relaxed);
     }
-    write_stats(&stats)
+    Ok(stats)
 }
 
 /// Logs how each robot fared and writes its `--stats-out` file; every robot's file is

@@ -112,98 +112,170 @@ pub fn run(args: ServeArgs) -> ExitCode {
     }
 }
 
+/// Everything a coordinator runs with, resolved once from its flags and its scenario (the
+/// network session aside, which the caller opens).
+pub struct CoordinatorConfig {
+    pub scenario: qfleet_common::scenario::Scenario,
+    pub planner_cfg: PlannerConfig,
+    pub planner: FleetPlanner,
+    pub timing: FleetTiming,
+    /// Robots that must be seen before tick 0.
+    pub expect: usize,
+    /// This coordinator's epoch (default: unix time in ms when it starts).
+    pub epoch: Option<u64>,
+    /// A lifelong fleet's errands.
+    pub tasks: Option<TaskStream>,
+    pub fleet: FleetName,
+    pub impairment: qfleet_common::scenario::run::Impairment,
+    /// The seed of the impairment's draws.
+    pub seed: u64,
+}
+
+impl CoordinatorConfig {
+    /// Resolve `serve`'s flags against the scenario they name (defaults, then the scenario,
+    /// then the flags).
+    pub fn from_args(args: &ServeArgs) -> Result<Self, String> {
+        let scenario = args.source.load().map_err(|e| e.to_string())?;
+        let planner_cfg = planner_config(&scenario.planner, args.seed)?;
+        let flags = TimingFlags { tick_ms: args.tick_ms, lead_ms: args.lead_ms, silence_ms: args.silence_ms };
+        let timing = FleetTiming::resolve(Some(&scenario), &flags).map_err(|e| e.to_string())?;
+        let expect =
+            args.expect.unwrap_or_else(|| scenario.robots.iter().filter(|r| r.start_time == 0).count());
+        let tasks = if args.lifelong { Some(task_stream(args, &scenario)?) } else { None };
+        Ok(CoordinatorConfig {
+            scenario,
+            planner_cfg,
+            planner: args.planner,
+            timing,
+            expect,
+            epoch: args.epoch,
+            tasks,
+            fleet: args.fleet.clone(),
+            impairment: args.impair.impairment(),
+            seed: args.seed.unwrap_or(1),
+        })
+    }
+}
+
 fn serve(args: ServeArgs) -> Result<(), String> {
     args.priority.apply()?;
-    let scenario = args.source.load().map_err(|e| e.to_string())?;
-    let cfg = planner_config(&scenario.planner, args.seed)?;
-    let flags = TimingFlags { tick_ms: args.tick_ms, lead_ms: args.lead_ms, silence_ms: args.silence_ms };
-    let timing = FleetTiming::resolve(Some(&scenario), &flags).map_err(|e| e.to_string())?;
-    let expect = args.expect.unwrap_or_else(|| scenario.robots.iter().filter(|r| r.start_time == 0).count());
+    let cfg = CoordinatorConfig::from_args(&args)?;
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
         .map_err(|e| format!("cannot start the async runtime: {e}"))?;
+    let stats = runtime.block_on(async {
+        let session =
+            qfleet_net::config::open(&args.zenoh, Role::Coordinator).await.map_err(|e| e.to_string())?;
+        run_with(cfg, session, qfleet_net::process::shutdown_signal()).await
+    })?;
+    if let Some(path) = &args.stats_out {
+        stats.write(path)?;
+    }
+    Ok(())
+}
+
+/// Run a coordinator on `session` until `shutdown` completes; returns its statistics. The
+/// session is closed at the end.
+pub async fn run_with(
+    cfg: CoordinatorConfig,
+    session: zenoh::Session,
+    shutdown: impl std::future::Future<Output = ()>,
+) -> Result<stats::Stats, String> {
+    let CoordinatorConfig {
+        scenario,
+        planner_cfg: cfg,
+        planner: kind,
+        timing,
+        expect,
+        epoch,
+        tasks,
+        fleet,
+        impairment,
+        seed,
+    } = cfg;
     let grid = Arc::new(scenario.grid.clone());
     // BFS tables for every known goal now, so the first window does not pay for them.
     let distances = Arc::new(DistanceCache::new());
     for robot in &scenario.robots {
         distances.to_goal(&grid, robot.goal);
     }
-    let tasks = if args.lifelong { Some(task_stream(&args, &scenario)?) } else { None };
     let time = qfleet_net::clock::Timebase::new();
     let planner = WindowPlanner {
         grid: grid.clone(),
         distances: distances.clone(),
         cfg: cfg.clone(),
-        kind: args.planner,
+        kind,
         walled: Arc::default(),
         time,
     };
-    let fleet = fleet::Fleet::new(scenario.robots.iter().map(|r| r.id), timing.staleness());
-    let keys = FleetKeys::new(&args.fleet);
+    let members = fleet::Fleet::new(scenario.robots.iter().map(|r| r.id), timing.staleness());
+    let keys = FleetKeys::new(&fleet);
     let net = Arc::new(qfleet_net::impair::Counters::default());
-    let mut stats = runtime.block_on(async {
-        let session = qfleet_net::config::open(&args.zenoh, Role::Coordinator).await.map_err(|e| e.to_string())?;
-        let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
-        // The coordinator's draws: member id u32::MAX + 1, beside every robot id.
-        let seed = qfleet_net::impair::process_seed(args.seed.unwrap_or(1), 1 << 32);
-        let droppable = |i: &machine::Input| !matches!(i, machine::Input::Token { .. });
-        let tx = qfleet_net::impair::relay(args.impair.impairment(), seed, time, tx, droppable, net.clone());
-        let subs =
-            io::declare(&session, &keys, &grid, time, tx).await.map_err(|e| format!("cannot declare: {e}"))?;
-        let settings = machine::Settings {
-            timing,
-            expect,
-            epoch: args.epoch.unwrap_or_else(qfleet_net::clock::unix_ms_now),
-            commit: cfg.commit,
-            window: cfg.window,
-            scenario_robots: scenario.robots.clone(),
-            zid: session.zid().to_string(),
-        };
-        tracing::info!(
-            fleet = %args.fleet, robots = scenario.robots.len(), expect, tick_ms = timing.tick.as_millis(), lead_ms = timing.lead.as_millis(),
-            silence_ms = timing.silence.as_millis(), planner = ?args.planner,
-            zid = %settings.zid, "coordinator up: {}", scenario.name
-        );
-        let mut coordinator = machine::Coordinator::new(time.now(), grid.clone(), distances, fleet, settings);
-        if let Some(stream) = tasks {
-            coordinator.set_errands(errands::Errands::new(stream));
-        }
-        let living = planner.clone();
-        let refiner = living.start_refiner(timing.tick * cfg.commit.max(1) as u32);
-        let driver = node::Driver { publishers: qfleet_net::payload::Publishers::new(session.clone()), keys, planner, time };
-        driver.run(&mut coordinator, rx, qfleet_net::process::shutdown_signal()).await;
-        drop(refiner);
-        let mut stats = coordinator.stats().clone();
-        if let Some(l) = living.living_stats() {
-            let s = &mut stats;
-            s.living_soc_start = l.soc_start;
-            s.living_soc_end = l.soc_end;
-            s.living_adopted = l.adopted;
-            s.living_dropped = l.dropped;
-            s.living_improved_soc = l.improved_soc;
-            s.qubo_improved_soc = l.qubo_improved_soc;
-            let by_cause = |counts: [u64; 5]| {
-                qfleet_common::planner::REPLAN_CAUSES
-                    .iter()
-                    .zip(counts)
-                    .map(|(cause, n)| (cause.to_string(), n))
-                    .collect()
-            };
-            s.replans = by_cause(l.replans);
-            s.living_repairs = by_cause(l.repairs);
-            s.living_repaired_robots = l.repaired_robots;
-            s.living_repair_qubo_soc = l.repair_qubo_soc;
-        }
-        drop(subs);
-        let _ = session.close().await;
-        Ok::<_, String>(stats)
-    })?;
+    let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
+    // The coordinator's draws: member id u32::MAX + 1, beside every robot id.
+    let seed = qfleet_net::impair::process_seed(seed, 1 << 32);
+    let droppable = |i: &machine::Input| !matches!(i, machine::Input::Token { .. });
+    let tx = qfleet_net::impair::relay(impairment, seed, time, tx, droppable, net.clone());
+    let subs =
+        io::declare(&session, &keys, &grid, time, tx).await.map_err(|e| format!("cannot declare: {e}"))?;
+    let settings = machine::Settings {
+        timing,
+        expect,
+        epoch: epoch.unwrap_or_else(qfleet_net::clock::unix_ms_now),
+        commit: cfg.commit,
+        window: cfg.window,
+        scenario_robots: scenario.robots.clone(),
+        zid: session.zid().to_string(),
+    };
+    tracing::info!(
+        %fleet, robots = scenario.robots.len(), expect, tick_ms = timing.tick.as_millis(), lead_ms = timing.lead.as_millis(),
+        silence_ms = timing.silence.as_millis(), planner = ?kind,
+        zid = %settings.zid, "coordinator up: {}", scenario.name
+    );
+    let mut coordinator = machine::Coordinator::new(time.now(), grid.clone(), distances, members, settings);
+    if let Some(stream) = tasks {
+        coordinator.set_errands(errands::Errands::new(stream));
+    }
+    let living = planner.clone();
+    let refiner = living.start_refiner(timing.tick * cfg.commit.max(1) as u32);
+    let driver = node::Driver {
+        publishers: qfleet_net::payload::Publishers::new(session.clone()),
+        keys,
+        planner,
+        time,
+    };
+    driver.run(&mut coordinator, rx, shutdown).await;
+    drop(refiner);
+    let mut stats = coordinator.stats().clone();
+    if let Some(l) = living.living_stats() {
+        living_stats_into(&l, &mut stats);
+    }
+    drop(subs);
+    let _ = session.close().await;
     stats.net_samples_dropped = net.dropped.load(std::sync::atomic::Ordering::Relaxed);
     stats.net_samples_delayed = net.delayed.load(std::sync::atomic::Ordering::Relaxed);
     tracing::info!(windows = stats.windows_planned, missed = stats.missed_deadlines, "coordinator stopped");
-    if let Some(path) = &args.stats_out {
-        stats.write(path)?;
-    }
-    Ok(())
+    Ok(stats)
+}
+
+/// The living plan's statistics into the coordinator's.
+fn living_stats_into(l: &qfleet_common::planner::LivingStats, s: &mut stats::Stats) {
+    s.living_soc_start = l.soc_start;
+    s.living_soc_end = l.soc_end;
+    s.living_adopted = l.adopted;
+    s.living_dropped = l.dropped;
+    s.living_improved_soc = l.improved_soc;
+    s.qubo_improved_soc = l.qubo_improved_soc;
+    let by_cause = |counts: [u64; 5]| {
+        qfleet_common::planner::REPLAN_CAUSES
+            .iter()
+            .zip(counts)
+            .map(|(cause, n)| (cause.to_string(), n))
+            .collect()
+    };
+    s.replans = by_cause(l.replans);
+    s.living_repairs = by_cause(l.repairs);
+    s.living_repaired_robots = l.repaired_robots;
+    s.living_repair_qubo_soc = l.repair_qubo_soc;
 }
