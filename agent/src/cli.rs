@@ -319,7 +319,7 @@ pub struct AgentConfig {
     pub regions: RegionGrid,
     /// The fallback's planner settings.
     pub planner: PlannerConfig,
-    /// Where every robot of the fleet was at some tick (see [`machine::Settings::fleet`]).
+    /// Where every robot of the fleet was at some tick (see [`machine::AgentSettings::fleet`]).
     pub sightings: Vec<machine::Sighting>,
     /// Unix ms of tick 0, for a fleet without a coordinator.
     pub clock_origin_ms: Option<u64>,
@@ -397,7 +397,7 @@ pub async fn run_with(
     cfg: AgentConfig,
     session: zenoh::Session,
     shutdown: impl std::future::Future<Output = ()>,
-) -> Result<Vec<(stats::Stats, Option<PathBuf>)>, String> {
+) -> Result<Vec<(stats::AgentStats, Option<PathBuf>)>, String> {
     let AgentConfig {
         robots,
         grid,
@@ -471,7 +471,7 @@ pub async fn run_with(
         })
     });
     for (robot, (impaired, events)) in robots.into_iter().zip(inboxes) {
-        let settings = machine::Settings {
+        let settings = machine::AgentSettings {
             id: robot.id,
             start: robot.start,
             goal: robot.goal,
@@ -484,7 +484,7 @@ pub async fn run_with(
         };
         tracing::info!(robot = robot.id, start = %robot.start, goal = %robot.goal, tick_ms = timing.tick.as_millis(), silence_ms = timing.silence.as_millis(), encoding = %encoding, zid = %settings.zid, "agent up");
         let mut agent = machine::Agent::new(settings, grid.clone(), cfg.clone());
-        let driver = driver::Driver {
+        let driver = driver::AgentDriver {
             trajectory: std::sync::Mutex::new(robot.trajectory),
             publishers: qfleet_net::payload::Publishers::new(session.clone()),
             keys: keys.clone(),
@@ -527,7 +527,7 @@ pub async fn run_with(
 
 /// Logs how each robot fared and writes its `--stats-out` file; every robot's file is
 /// attempted, the first failure is returned.
-fn write_stats(all: &[(stats::Stats, Option<PathBuf>)]) -> Result<(), String> {
+fn write_stats(all: &[(stats::AgentStats, Option<PathBuf>)]) -> Result<(), String> {
     let mut first_error = None;
     for (stats, path) in all {
         tracing::info!(

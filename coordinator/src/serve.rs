@@ -181,7 +181,7 @@ pub async fn run_with(
     cfg: CoordinatorConfig,
     session: zenoh::Session,
     shutdown: impl std::future::Future<Output = ()>,
-) -> Result<stats::Stats, String> {
+) -> Result<stats::CoordinatorStats, String> {
     let CoordinatorConfig {
         scenario,
         planner_cfg: cfg,
@@ -209,7 +209,7 @@ pub async fn run_with(
         walled: Arc::default(),
         time,
     };
-    let members = fleet::Fleet::new(scenario.robots.iter().map(|r| r.id), timing.staleness());
+    let members = fleet::RobotBook::new(scenario.robots.iter().map(|r| r.id), timing.staleness());
     let keys = FleetKeys::new(&fleet);
     let net = Arc::new(qfleet_net::impair::Counters::default());
     let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
@@ -219,7 +219,7 @@ pub async fn run_with(
     let tx = qfleet_net::impair::relay(impairment, seed, time, tx, droppable, net.clone());
     let subs =
         io::declare(&session, &keys, &grid, time, tx).await.map_err(|e| format!("cannot declare: {e}"))?;
-    let settings = machine::Settings {
+    let settings = machine::CoordinatorSettings {
         timing,
         expect,
         epoch: epoch.unwrap_or_else(qfleet_net::clock::unix_ms_now),
@@ -239,7 +239,7 @@ pub async fn run_with(
     }
     let living = planner.clone();
     let refiner = living.start_refiner(timing.tick * cfg.commit.max(1) as u32);
-    let driver = node::Driver {
+    let driver = node::CoordinatorDriver {
         publishers: qfleet_net::payload::Publishers::new(session.clone()),
         keys,
         planner,
@@ -260,7 +260,7 @@ pub async fn run_with(
 }
 
 /// The living plan's statistics into the coordinator's.
-fn living_stats_into(l: &qfleet_common::planner::LivingStats, s: &mut stats::Stats) {
+fn living_stats_into(l: &qfleet_common::planner::LivingStats, s: &mut stats::CoordinatorStats) {
     s.living_soc_start = l.soc_start;
     s.living_soc_end = l.soc_end;
     s.living_adopted = l.adopted;

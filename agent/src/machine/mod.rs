@@ -86,7 +86,7 @@ mod local;
 mod peers;
 mod plans;
 
-use crate::stats::Stats;
+use crate::stats::AgentStats;
 pub use area::RELAY_FRESH_TICKS;
 use clock_sync::ClockSync;
 pub use clock_sync::{AHEAD_TO_RESYNC, MAX_CLOCK_STEP_TICKS};
@@ -113,7 +113,7 @@ pub const ISOLATION_TICKS: u64 = 2;
 
 /// Fixed settings of one agent.
 #[derive(Clone, Debug)]
-pub struct Settings {
+pub struct AgentSettings {
     pub id: u32,
     pub start: Pos,
     pub goal: Pos,
@@ -222,7 +222,7 @@ pub enum Output {
 }
 
 pub struct Agent {
-    settings: Settings,
+    settings: AgentSettings,
     grid: Arc<Grid>,
     distances: DistanceCache,
     /// The map with stopped peers walled in (and its distances), for the last set of them.
@@ -262,16 +262,16 @@ pub struct Agent {
     last_idle_state: Option<Duration>,
     /// The regions the agent listens to (as last output in [`Output::Area`]).
     area: Vec<Region>,
-    stats: Stats,
+    stats: AgentStats,
     /// The log lines of dropped messages, at most one per kind per interval.
     drops: DropLog,
     out: Vec<Output>,
 }
 
 impl Agent {
-    pub fn new(settings: Settings, grid: Arc<Grid>, cfg: PlannerConfig) -> Self {
+    pub fn new(settings: AgentSettings, grid: Arc<Grid>, cfg: PlannerConfig) -> Self {
         let sync = ClockSync::new(settings.clock_origin_ms, settings.timing.tick);
-        let stats = Stats { robot: settings.id, ..Stats::default() };
+        let stats = AgentStats { robot: settings.id, ..AgentStats::default() };
         let peers = Peers::sighted(settings.fleet.iter().map(|s| (s.robot, s.cell, s.tick)), settings.id);
         Agent {
             pos: settings.start,
@@ -329,12 +329,12 @@ impl Agent {
         self.plans.followed_epoch()
     }
 
-    pub fn settings(&self) -> &Settings {
+    pub fn settings(&self) -> &AgentSettings {
         &self.settings
     }
 
     /// The counters so far (final position and arrival filled in).
-    pub fn stats(&self) -> Stats {
+    pub fn stats(&self) -> AgentStats {
         let mut s = self.stats.clone();
         s.final_tick = self.last_tick;
         s.final_pos = Some(to_wire_pos(self.pos));

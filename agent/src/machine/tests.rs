@@ -8,7 +8,7 @@ const T0: Duration = Duration::from_millis(1_700_000_000_000);
 const EPOCH: u64 = 1_700_000_000_000;
 
 fn agent(regions: RegionGrid) -> Agent {
-    let settings = Settings {
+    let settings = AgentSettings {
         id: 0,
         start: Pos::new(2, 2),
         goal: Pos::new(12, 2),
@@ -137,7 +137,7 @@ fn fleet_with_clocks(grid: Grid, robots: &[(Pos, Pos)], behind_ms: &[u64]) -> Ve
         .iter()
         .enumerate()
         .map(|(i, &(start, goal))| {
-            let settings = Settings {
+            let settings = AgentSettings {
                 id: i as u32,
                 start,
                 goal,
@@ -779,7 +779,8 @@ mod area {
     /// its region of doubt needs to stay clear of the robot; a near peer's are read every tick.
     #[test]
     fn relayed_states_of_far_peers_are_read_only_when_they_could_matter() {
-        let settings = Settings { fleet: Vec::new(), ..agent(RegionGrid::new(4, 5, 3).unwrap()).settings };
+        let settings =
+            AgentSettings { fleet: Vec::new(), ..agent(RegionGrid::new(4, 5, 3).unwrap()).settings };
         let mut a = Agent::new(settings, Arc::new(Grid::open(60, 5)), PlannerConfig::default());
         a.step(T0, Input::CoordinatorToken { zid: "c".into(), alive: true });
         for (robot, zid) in [(1, "p1"), (2, "p2")] {

@@ -46,9 +46,9 @@ use windows::NextWindow;
 pub use windows::planning_budget;
 
 use super::errands::Errands;
-use super::fleet::{Fleet, Rejected};
+use super::fleet::{Rejected, RobotBook};
 use super::pipeline::{Outcome, WindowJob};
-use super::stats::Stats;
+use super::stats::CoordinatorStats;
 use qfleet_common::distance::DistanceCache;
 use qfleet_common::grid::Grid;
 use qfleet_common::planner::WindowRobot;
@@ -64,7 +64,7 @@ use std::time::Duration;
 
 /// Fixed settings of a coordinator.
 #[derive(Clone, Debug)]
-pub struct Settings {
+pub struct CoordinatorSettings {
     /// The fleet's tick, lead and silence (the agents' hold-out decides when a stall of this
     /// coordinator's loop was a freeze).
     pub timing: FleetTiming,
@@ -172,9 +172,9 @@ enum Phase {
 pub struct Coordinator {
     grid: Arc<Grid>,
     distances: Arc<DistanceCache>,
-    fleet: Fleet,
-    settings: Settings,
-    stats: Stats,
+    fleet: RobotBook,
+    settings: CoordinatorSettings,
+    stats: CoordinatorStats,
     epoch: u64,
     clock: Option<Clock>,
     /// Earliest clock origin implied by states carrying a tick (agents already running).
@@ -224,8 +224,8 @@ impl Coordinator {
         now: Duration,
         grid: Arc<Grid>,
         distances: Arc<DistanceCache>,
-        fleet: Fleet,
-        settings: Settings,
+        fleet: RobotBook,
+        settings: CoordinatorSettings,
     ) -> Self {
         let epoch = settings.epoch;
         let min_wait = settings.timing.tick;
@@ -234,7 +234,7 @@ impl Coordinator {
             distances,
             fleet,
             settings,
-            stats: Stats { epochs: 1, ..Stats::default() },
+            stats: CoordinatorStats { epochs: 1, ..CoordinatorStats::default() },
             epoch,
             clock: None,
             adopted_origin: None,
@@ -257,7 +257,7 @@ impl Coordinator {
         }
     }
 
-    pub fn stats(&self) -> &Stats {
+    pub fn stats(&self) -> &CoordinatorStats {
         &self.stats
     }
 
@@ -274,7 +274,7 @@ impl Coordinator {
         self.epoch
     }
 
-    pub fn settings(&self) -> &Settings {
+    pub fn settings(&self) -> &CoordinatorSettings {
         &self.settings
     }
 

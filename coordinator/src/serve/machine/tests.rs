@@ -36,7 +36,7 @@ fn coordinator_with(n: u32, timing: FleetTiming) -> Coordinator {
     let robots: Vec<RobotSpec> = (0..n)
         .map(|id| RobotSpec { id, start: Pos::new(0, id), goal: Pos::new(9, id), start_time: 0 })
         .collect();
-    let settings = Settings {
+    let settings = CoordinatorSettings {
         timing,
         expect: n as usize,
         epoch: 1,
@@ -46,7 +46,7 @@ fn coordinator_with(n: u32, timing: FleetTiming) -> Coordinator {
         zid: "c".into(),
     };
     let grid = Arc::new(Grid::open(10, n));
-    let fleet = Fleet::new(0..n, timing.staleness());
+    let fleet = RobotBook::new(0..n, timing.staleness());
     let mut c = Coordinator::new(T0, grid, Arc::new(DistanceCache::new()), fleet, settings);
     // As after the fresh start's warm-up (tested on its own below).
     c.warm_up = WarmUp::Done;
