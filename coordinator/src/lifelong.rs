@@ -3,7 +3,9 @@
 //!
 //! The robots start where the scenario puts them; its goals are not used. Errands come from
 //! `--tasks FILE` (a `.scen` file's goal columns, in order), else the scenario's `[tasks]`,
-//! else a stream of uniformly random free cells seeded by `--seed`. The executed trajectories
+//! else a stream of uniformly random free cells seeded by `--seed`. `--rules fleet` steps under
+//! the fleet's rules (no robot enters a cell occupied at the tick before), as the coordinator's
+//! rolling window planner does, so offline prices those rules. The executed trajectories
 //! are checked before anything is written; a run that fails the check exits 1.
 //!
 //! Exit codes: 0 a checked run, 1 a run that failed its check, 2 bad input.
@@ -62,7 +64,7 @@ fn inapplicable(args: &PlanArgs) -> Option<&'static str> {
 pub fn run(args: &PlanArgs, steps: u32) -> ExitCode {
     if let Some(flag) = inapplicable(args) {
         eprintln!(
-            "error: {flag} does nothing with --lifelong (the lifelong planner is PIBT, one step a tick)"
+            "error: {flag} does nothing with --lifelong (the lifelong planner is PIBT, one step a tick; --rules picks its rules)"
         );
         return ExitCode::from(2);
     }
@@ -95,7 +97,8 @@ pub fn run(args: &PlanArgs, steps: u32) -> ExitCode {
         }
     };
     let budget = args.lifelong.step_budget_ms.unwrap_or(DEFAULT_STEP_BUDGET_MS);
-    let cfg = LifelongConfig { steps, step_budget: Duration::from_millis(budget), seed };
+    let rules = args.lns.rules.unwrap_or_default();
+    let cfg = LifelongConfig { steps, step_budget: Duration::from_millis(budget), seed, rules };
     let began = Instant::now();
     let executed = lifelong::run(&scenario.grid, &starts, &mut stream, &cfg);
     let run_ms = began.elapsed().as_secs_f64() * 1e3;
@@ -125,7 +128,7 @@ fn write_outputs(
 ) -> Result<(), String> {
     let mut line = json!({
         "scenario": scenario.name,
-        "solver": "lifelong-pibt",
+        "solver": solver_name(measures),
         "tasks": tasks,
         "seed": seed,
         "run_ms": (run_ms * 1e3).round() / 1e3,
@@ -141,7 +144,7 @@ fn write_outputs(
         let finals: Vec<_> = executed.paths.iter().filter_map(|p| p.last().copied()).collect();
         let mut solution = Solution::new(
             &scenario.map_label(),
-            "lifelong-pibt",
+            solver_name(measures),
             scenario.starts(),
             finals,
             executed.paths.clone(),
@@ -161,6 +164,11 @@ fn write_outputs(
     }
     println!("{line}");
     Ok(())
+}
+
+/// The planner's name in the outputs: PIBT steps under the standard rules or the fleet's.
+fn solver_name(measures: &Measures) -> &'static str {
+    if measures.rules == "fleet" { "lifelong-pibt-fleet" } else { "lifelong-pibt" }
 }
 
 fn write_errands(path: &Path, executed: &LifelongRun) -> Result<(), String> {

@@ -58,9 +58,10 @@ pub struct ServeArgs {
     /// Planner seed (default: the scenario's [planner] seed, else 1).
     #[arg(long)]
     pub seed: Option<u64>,
-    /// How the windows are planned (`[run] window_planner`).
-    #[arg(long = "window-planner", alias = "planner", value_enum, default_value = "living")]
-    pub planner: FleetPlanner,
+    /// How the windows are planned (`[run] window_planner`; default: rolling with --lifelong,
+    /// else living).
+    #[arg(long = "window-planner", alias = "planner", value_enum)]
+    pub planner: Option<FleetPlanner>,
     /// Robots that must be seen before tick 0 (default: the scenario's robots starting at 0).
     #[arg(long)]
     pub expect: Option<usize>,
@@ -130,12 +131,13 @@ fn serve(args: ServeArgs) -> Result<(), String> {
         distances.to_goal(&grid, robot.goal);
     }
     let tasks = if args.lifelong { Some(task_stream(&args, &scenario)?) } else { None };
+    let kind = args.planner.unwrap_or(if args.lifelong { FleetPlanner::Rolling } else { FleetPlanner::Living });
     let time = qfleet_net::clock::Timebase::new();
     let planner = WindowPlanner {
         grid: grid.clone(),
         distances: distances.clone(),
         cfg: cfg.clone(),
-        kind: args.planner,
+        kind,
         walled: Arc::default(),
         time,
     };
@@ -162,7 +164,7 @@ fn serve(args: ServeArgs) -> Result<(), String> {
         };
         tracing::info!(
             fleet = %args.fleet, robots = scenario.robots.len(), expect, tick_ms = timing.tick.as_millis(), lead_ms = timing.lead.as_millis(),
-            silence_ms = timing.silence.as_millis(), planner = ?args.planner,
+            silence_ms = timing.silence.as_millis(), planner = ?kind,
             zid = %settings.zid, "coordinator up: {}", scenario.name
         );
         let mut coordinator = machine::Coordinator::new(time.now(), grid.clone(), distances, fleet, settings);

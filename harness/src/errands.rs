@@ -34,6 +34,62 @@ pub struct LifelongReport {
     pub errand_violation: Option<String>,
     /// Per robot id: ticks without an errand.
     pub idle_ticks: BTreeMap<u32, u32>,
+    /// The run cut at its faults' ticks: the errands done in each stretch, from the start to
+    /// the first fault, between faults, and from the last fault to the end (one stretch when
+    /// there were none).
+    #[serde(default)]
+    pub phases: Vec<Phase>,
+    /// Ticks after the last fault until the errands done in [`RECOVERY_SPAN`] ticks first
+    /// reach the rate of the stretch before the first fault (`None`: never, or no faults).
+    #[serde(default)]
+    pub recovery_ticks: Option<u64>,
+}
+
+/// Errands done in one stretch of a lifelong run (see [`LifelongReport::phases`]).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Phase {
+    /// What began it: `start`, or the fault applied at `from_tick`.
+    pub began_with: String,
+    pub from_tick: u64,
+    pub to_tick: u64,
+    pub errands_done: u64,
+    /// Errands done per tick in it.
+    pub throughput: f64,
+}
+
+/// Ticks over which the rate after the last fault is compared with the rate before the first.
+pub const RECOVERY_SPAN: u64 = 20;
+
+/// The stretches of a run of `ticks` ticks cut at the `faults` (tick, action), with the
+/// errands done in each, and the recovery after the last fault (see [`LifelongReport`]).
+pub fn phases(errands: &[ErrandRecord], ticks: u64, faults: &[(u64, String)]) -> (Vec<Phase>, Option<u64>) {
+    let mut cuts: Vec<(u64, String)> =
+        faults.iter().filter(|(t, _)| *t > 0 && *t < ticks).cloned().collect();
+    cuts.sort_by_key(|(t, _)| *t);
+    let done: Vec<u64> = errands.iter().filter_map(|e| e.done_tick.map(u64::from)).collect();
+    let count = |from: u64, to: u64| done.iter().filter(|&&d| d > from && d <= to).count() as u64;
+    let mut out = Vec::new();
+    let mut from = (0, "start".to_string());
+    for (tick, action) in cuts.iter().cloned().chain([(ticks, String::new())]) {
+        if tick > from.0 {
+            let n = count(from.0, tick);
+            out.push(Phase {
+                began_with: from.1.clone(),
+                from_tick: from.0,
+                to_tick: tick,
+                errands_done: n,
+                throughput: (n as f64 / (tick - from.0) as f64 * 1e3).round() / 1e3,
+            });
+        }
+        from = (tick, if action.is_empty() { from.1 } else { format!("{action}@{tick}") });
+    }
+    let recovery = match (cuts.first(), cuts.last(), out.first()) {
+        (Some(_), Some(&(last, _)), Some(before)) => (last..ticks.saturating_sub(RECOVERY_SPAN))
+            .find(|&t| count(t, t + RECOVERY_SPAN) as f64 >= before.throughput * RECOVERY_SPAN as f64)
+            .map(|t| t - last),
+        _ => None,
+    };
+    (out, recovery)
 }
 
 /// Each robot's errands from its states, in id order. `ids[i]` is the robot of `paths[i]`;
@@ -157,6 +213,8 @@ pub fn report(
         ),
         errand_violation: violation,
         idle_ticks: ids.iter().copied().zip(idle).collect(),
+        phases: Vec::new(),
+        recovery_ticks: None,
     }
 }
 
@@ -244,6 +302,41 @@ mod tests {
                 .errand_violation
                 .is_some_and(|v| v.contains("off its cell"))
         );
+    }
+
+    #[test]
+    fn a_run_is_cut_at_its_faults_and_the_recovery_is_measured() {
+        let done = |ticks: &[u32]| -> Vec<ErrandRecord> {
+            ticks
+                .iter()
+                .enumerate()
+                .map(|(k, &d)| ErrandRecord {
+                    id: k as u64,
+                    robot: 0,
+                    cell: Pos::new(0, 0),
+                    assigned_tick: 0,
+                    done_tick: Some(d),
+                    distance: 1,
+                })
+                .collect()
+        };
+        // one errand a tick before tick 100, none from 100 to 150, one a tick from 160 on
+        let ticks: Vec<u32> = (1..=100).chain(161..=300).collect();
+        let faults = [(100, "kill-coordinator".to_string()), (150, "restart-coordinator".to_string())];
+        let (phases, recovery) = phases(&done(&ticks), 300, &faults);
+        let got: Vec<(&str, u64, u64, u64)> =
+            phases.iter().map(|p| (p.began_with.as_str(), p.from_tick, p.to_tick, p.errands_done)).collect();
+        assert_eq!(
+            got,
+            [
+                ("start", 0, 100, 100),
+                ("kill-coordinator@100", 100, 150, 0),
+                ("restart-coordinator@150", 150, 300, 140)
+            ]
+        );
+        assert_eq!(recovery, Some(10));
+        let (one, none) = super::phases(&done(&ticks), 300, &[]);
+        assert_eq!((one.len(), none), (1, None));
     }
 
     #[test]

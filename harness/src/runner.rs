@@ -1019,7 +1019,15 @@ fn finish(
     let mut errands = Vec::new();
     if let Some(ticks) = settings.lifelong {
         let held = coordinators.last().map_or(&[][..], |c| &c.errands_held[..]);
-        let (lifelong, records) = lifelong_errands(&scenario, &states, &executed, ticks, held);
+        let (mut lifelong, records) = lifelong_errands(&scenario, &states, &executed, ticks, held);
+        let faults: Vec<(u64, String)> = trace
+            .iter()
+            .filter_map(|l| match &l.event {
+                TraceEvent::Fault { action, tick, .. } => Some((*tick, action.clone())),
+                _ => None,
+            })
+            .collect();
+        (lifelong.phases, lifelong.recovery_ticks) = crate::errands::phases(&records, ticks, &faults);
         report.success = verdict.violations.is_empty() && lifelong.errand_violation.is_none();
         report.lifelong = Some(lifelong);
         errands = records;

@@ -3,7 +3,8 @@
 //! These are the yardstick and the safety net of the QUBO planner: [`reservation`] records what
 //! other robots use, [`astar`] plans one robot around it (to its goal, or over one window),
 //! [`prioritized`] plans robots one after another, and [`cbs`] finds plans optimal in sum of
-//! costs for small instances. [`pibt`] moves every robot one step at once, and [`lacam`] searches
+//! costs for small instances. [`pibt`] moves every robot one step at once ([`fleet_pibt`] under
+//! the fleet's rules, nobody following anybody), and [`lacam`] searches
 //! over such steps: complete, and fast on hundreds of robots. [`ordered`] carries a plan out in
 //! its order rather than its timing, for robots that may be late.
 //!
@@ -12,6 +13,7 @@
 
 pub mod astar;
 pub mod cbs;
+pub mod fleet_pibt;
 pub mod lacam;
 pub mod ordered;
 pub mod pibt;

@@ -17,6 +17,7 @@ pub mod tasks;
 use crate::checker::{self, CheckReport};
 use crate::distance::{DistanceTable, UNREACHABLE};
 use crate::grid::{Grid, Pos};
+use crate::lns::Rules;
 use serde::Serialize;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -31,6 +32,9 @@ pub struct LifelongConfig {
     /// Wall-clock budget of one step (planning and handing out errands).
     pub step_budget: Duration,
     pub seed: u64,
+    /// The rules every step keeps: the standard MAPF rules, or the fleet's (no robot enters a
+    /// cell occupied at the tick before), which prices what a fleet's safety costs.
+    pub rules: Rules,
 }
 
 /// One errand as it was handed out and done.
@@ -62,6 +66,8 @@ pub struct LifelongRun {
     pub wait_ticks: Vec<u32>,
     pub retries: u64,
     pub stalls: u64,
+    /// Priority donations of fleet-rule steps (a robot asked to make way could not).
+    pub donations: u64,
 }
 
 /// The free cells reachable from the first robot's start, when every start is among them.
@@ -148,7 +154,7 @@ pub fn run(grid: &Grid, starts: &[Pos], stream: &mut TaskStream, cfg: &LifelongC
         errands: Vec::new(),
         tables,
     };
-    let mut planner = StepPlanner::new(grid, n, cfg.seed);
+    let mut planner = StepPlanner::new(grid, n, cfg.seed, cfg.rules);
     let mut paths: Vec<Vec<Pos>> = starts.iter().map(|&p| vec![p]).collect();
     for path in &mut paths {
         path.reserve(cfg.steps as usize);
@@ -195,6 +201,7 @@ pub fn run(grid: &Grid, starts: &[Pos], stream: &mut TaskStream, cfg: &LifelongC
         wait_ticks,
         retries: planner.retries,
         stalls: planner.stalls,
+        donations: planner.donations,
     }
 }
 
@@ -349,6 +356,10 @@ pub struct Measures {
     /// Steps PIBT completed only without the swap rule, and steps every robot waited.
     pub pibt_retries: u64,
     pub pibt_stalls: u64,
+    /// The rules the steps kept (`standard` or `fleet`), and the fleet-rule steps' priority
+    /// donations.
+    pub rules: &'static str,
+    pub pibt_donations: u64,
     pub conflicts: usize,
 }
 
@@ -371,6 +382,8 @@ pub fn report(run: &LifelongRun, cfg: &LifelongConfig) -> Measures {
         step_ms_p99: round3(quantile(0.99)),
         pibt_retries: run.retries,
         pibt_stalls: run.stalls,
+        rules: cfg.rules.name(),
+        pibt_donations: run.donations,
         conflicts: 0,
     }
 }
@@ -399,15 +412,33 @@ mod tests {
     }
 
     fn config(steps: u32, seed: u64) -> LifelongConfig {
-        LifelongConfig { steps, step_budget: Duration::from_millis(100), seed }
+        LifelongConfig { steps, step_budget: Duration::from_millis(100), seed, rules: Rules::Standard }
     }
 
     fn play(n: usize, steps: u32, seed: u64) -> (Grid, Vec<Pos>, LifelongRun) {
+        play_under(n, steps, seed, Rules::Standard)
+    }
+
+    fn play_under(n: usize, steps: u32, seed: u64, rules: Rules) -> (Grid, Vec<Pos>, LifelongRun) {
         let (grid, starts) = fleet(n, seed);
         let reach = region(&grid, &starts).unwrap_or_else(|e| panic!("{e}"));
         let mut stream = TaskStream::random(&grid, &reach, seed);
-        let run = run(&grid, &starts, &mut stream, &config(steps, seed));
+        let run = run(&grid, &starts, &mut stream, &LifelongConfig { rules, ..config(steps, seed) });
         (grid, starts, run)
+    }
+
+    /// Under the fleet's rules: checked clean, nobody ever follows anybody, errands keep
+    /// being done, none starves, and the same seed gives the same run.
+    #[test]
+    fn fleet_rules_runs_follow_nobody_and_starve_nobody() {
+        let (grid, starts, run) = play_under(40, 600, 4, Rules::NoFollowing);
+        verify(&grid, &starts, &run).unwrap_or_else(|e| panic!("{e}"));
+        assert!(crate::checker::following(&run.paths).is_empty());
+        let m = report_of(&run, 600);
+        assert!(m.errands.errands_done > 150, "{m:?}");
+        assert!(m.errands.errand_ticks_max < 200 && m.errands.oldest_open_errand_ticks < 200, "{m:?}");
+        let (_, _, again) = play_under(40, 600, 4, Rules::NoFollowing);
+        assert_eq!((again.paths, again.errands), (run.paths, run.errands));
     }
 
     #[test]

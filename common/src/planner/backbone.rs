@@ -837,7 +837,7 @@ impl Backbone {
         let starts: Vec<Pos> = req.robots.iter().map(|r| r.pos).collect();
         let goals: Vec<Pos> = req.robots.iter().map(|r| r.goal).collect();
         let inst = Instance { grid, distances, starts: &starts, goals: &goals, start_times: &[] };
-        let (timed, qubo_gain) = jointly_repaired(&inst, timed, &off, req.window_index, limit);
+        let (timed, qubo_gain) = jointly_repaired(&inst, timed, &off, cfg.seed, req.window_index, limit);
         let report = check_feasibility(grid, &starts, &goals, &timed);
         if !report.feasible || !crate::checker::following(&timed).is_empty() {
             tracing::warn!("window {}: repaired plan rejected: {}", req.window_index, report.summary(3));
@@ -889,6 +889,7 @@ fn jointly_repaired(
     inst: &Instance,
     timed: Vec<Vec<Pos>>,
     off: &[usize],
+    seed: u64,
     window_index: u64,
     deadline: Instant,
 ) -> (Vec<Vec<Pos>>, u64) {
@@ -896,7 +897,7 @@ fn jointly_repaired(
         return (timed, 0);
     }
     let cfg = LnsConfig {
-        seed: window_index ^ 0x7265_7061_6972,
+        seed: mix(seed, window_index, 0x7265_7061_6972),
         rules: Rules::NoFollowing,
         pp_orders: 2,
         shortest_candidates: true,

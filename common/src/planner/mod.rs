@@ -6,7 +6,8 @@
 //! alone, the fallback), [`plan_window_classical`] (the same window planned with prioritised
 //! space-time A*), [`plan_single`] (one robot among known space-time
 //! obstacles), [`plan_scenario`] (receding horizon over a whole scenario) and [`plan_anytime`]
-//! (LaCAM's first solution refined by QUBO large-neighbourhood search).
+//! (LaCAM's first solution refined by QUBO large-neighbourhood search); [`plan_window_rolling`]
+//! (a lifelong fleet's window: fleet-rule PIBT steps from where the robots are).
 
 pub mod anytime;
 pub mod backbone;
@@ -18,6 +19,7 @@ pub mod living;
 pub mod obstacles;
 pub mod repair;
 pub mod request;
+pub mod rolling;
 pub(crate) mod seed;
 pub mod single;
 pub mod solve;
@@ -29,6 +31,7 @@ pub use classical_window::plan_window_classical;
 pub use config::{Annealer, PenaltyPreset, PlannerConfig};
 pub use horizon::{PlanStats, ScenarioPlan, ScenarioRobot, plan_scenario, plan_scenario_with};
 pub use obstacles::SpaceTimeObstacles;
+pub use rolling::{RollingMemory, plan_window_rolling};
 pub use request::{PlanError, WindowPlan, WindowRequest, WindowRobot, WindowStats};
 pub use single::plan_single;
 pub use window::{DetailedWindowPlan, WindowContext, plan_window, plan_window_backbone, plan_window_with};

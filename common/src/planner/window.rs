@@ -74,6 +74,8 @@ pub struct WindowContext {
     /// the plan of the window committed. A window's own flag: give each window a new one (a
     /// clone of the context shares it).
     pub abandoned: Arc<AtomicBool>,
+    /// What the rolling planner keeps between windows (see [`super::rolling`]).
+    pub rolling: Arc<Mutex<super::rolling::RollingMemory>>,
 }
 
 impl WindowContext {

@@ -91,8 +91,11 @@ pub enum FleetPlanner {
     /// thread of its own refines continuously by QUBO-LNS under the fleet's rules.
     #[default]
     Living,
+    /// Rolling horizon: every window planned afresh from where the robots are by PIBT steps
+    /// under the fleet's rules, robots ordered by the age of their errand (lifelong fleets).
+    Rolling,
 }
-choice!(FleetPlanner, "fleet planner", { Qubo => "qubo", Classical => "classical", Living => "living" });
+choice!(FleetPlanner, "fleet planner", { Qubo => "qubo", Classical => "classical", Living => "living", Rolling => "rolling" });
 
 /// Which QUBO solver handles components too large for exact enumeration (`[planner] annealer`).
 #[derive(Copy, Clone, Debug, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]

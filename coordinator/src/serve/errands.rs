@@ -22,7 +22,7 @@
 use qfleet_common::Pos;
 use qfleet_common::lifelong::tasks::{Errand, TaskStream};
 use qfleet_common::wire::{StateMsg, from_wire_pos};
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::{BTreeMap, BTreeSet, HashMap};
 
 /// An errand sent to a robot and not yet named by its state.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -158,6 +158,7 @@ impl Errands {
             return Vec::new();
         }
         let mut out = Vec::new();
+        let mut bound = self.bound_cells();
         for &r in robots {
             if let Some(sent) = self.sent.get(&r) {
                 if resend {
@@ -169,7 +170,8 @@ impl Errands {
             if !free {
                 continue;
             }
-            let Some(errand) = self.next_errand(r, robots.len()) else { break };
+            let Some(errand) = self.next_errand(r, &bound, robots.len()) else { break };
+            *bound.entry(errand.cell).or_default() += 1;
             let sent = Sent { errand, tick };
             self.handed += 1;
             self.sent.insert(r, sent);
@@ -179,24 +181,31 @@ impl Errands {
         out
     }
 
-    /// The first errand, returned ones first, whose cell no robot but `robot` is bound for; the
-    /// stream's errands passed over meanwhile wait in the queue. At most `lookahead` of them
-    /// are drawn (`None` then: every cell drawn was taken).
-    fn next_errand(&mut self, robot: u32, lookahead: usize) -> Option<Errand> {
-        let taken: BTreeSet<Pos> = self
-            .robots
-            .iter()
-            .filter(|&(&r, _)| r != robot)
-            .map(|(_, k)| k.cell)
-            .chain(self.sent.iter().filter(|&(&r, _)| r != robot).map(|(_, s)| s.errand.cell))
-            .collect();
-        if let Some(&id) = self.returned.iter().find(|(_, e)| !taken.contains(&e.cell)).map(|(id, _)| id) {
+    /// How many robots are bound for each cell: their goals (the open errand's cell, or where
+    /// they wait for their next) and the cells of errands in flight. Built once per
+    /// [`Errands::due`] and kept up as errands go out.
+    fn bound_cells(&self) -> HashMap<Pos, u32> {
+        let mut bound: HashMap<Pos, u32> = HashMap::new();
+        for cell in self.robots.values().map(|k| k.cell).chain(self.sent.values().map(|s| s.errand.cell)) {
+            *bound.entry(cell).or_default() += 1;
+        }
+        bound
+    }
+
+    /// The first errand, returned ones first, whose cell no robot but `robot` is bound for
+    /// (`bound`, see [`Errands::bound_cells`]; `robot` has no errand in flight); the stream's
+    /// errands passed over meanwhile wait in the queue. At most `lookahead` of them are drawn
+    /// (`None` then: every cell drawn was taken).
+    fn next_errand(&mut self, robot: u32, bound: &HashMap<Pos, u32>, lookahead: usize) -> Option<Errand> {
+        let own = self.robots.get(&robot).map(|k| k.cell);
+        let taken = |cell: &Pos| bound.get(cell).copied().unwrap_or(0) > u32::from(own == Some(*cell));
+        if let Some(&id) = self.returned.iter().find(|(_, e)| !taken(&e.cell)).map(|(id, _)| id) {
             return self.returned.remove(&id);
         }
         for _ in 0..=lookahead {
             let e = self.stream.next()?;
             self.next_id = self.next_id.max(e.id + 1);
-            if !taken.contains(&e.cell) {
+            if !taken(&e.cell) {
                 return Some(e);
             }
             self.deferred += 1;

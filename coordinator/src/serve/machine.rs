@@ -187,7 +187,7 @@ pub struct Coordinator {
     drops: DropLog,
     /// Progress of the windows: the robots planned, the least summed distance to their goals
     /// seen, and how many windows since it last fell.
-    progress: Option<(Vec<u32>, u64, u32)>,
+    progress: Option<(Vec<(u32, Pos)>, u64, u32)>,
     /// A whole plan being carried out because the window planner stalled.
     route: Option<Route>,
     /// Where the fresh start's warm-up is ([`Output::WarmUp`]).
@@ -891,8 +891,10 @@ impl Coordinator {
     }
 
     /// Count a window's progress; true when the windows have stalled (see [`STALL_WINDOWS`]).
+    /// Progress is measured against the same robots and goals: a lifelong fleet's new errands
+    /// start the count again (a sum of distances to other goals says nothing of a stall).
     fn stalled(&mut self, job: &WindowJob) -> bool {
-        let ids: Vec<u32> = job.robots.iter().map(|r| r.id).collect();
+        let ids: Vec<(u32, Pos)> = job.robots.iter().map(|r| (r.id, r.goal)).collect();
         let total: u64 = job
             .robots
             .iter()

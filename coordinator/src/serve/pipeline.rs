@@ -10,6 +10,9 @@
 //! [`WindowPlanner::plan`] is the async form the Zenoh driver uses; [`WindowPlanner::plan_blocking`]
 //! plans in the calling thread with no time budget (deterministic; the simulator uses it).
 //!
+//! With [`FleetPlanner::Rolling`] a window is planned afresh from where the robots are, by PIBT
+//! steps under the fleet's rules ([`qfleet_common::planner::rolling`]): no backbone, no search.
+//!
 //! With [`FleetPlanner::Living`] a window is only the backbone's next steps (a lookup along the
 //! kept plan, LaCAM again when the robots left it), and the kept plan is the living plan: a
 //! [`LivingRefiner`] thread refines it between and during windows under the fleet's rules
@@ -23,7 +26,7 @@ use qfleet_common::lns::LnsConfig;
 use qfleet_common::planner::living::{LivingConfig, StepOutcome, no_deadline, refine_once};
 use qfleet_common::planner::{
     LivingStats, PlanError, PlannerConfig, WindowContext, WindowPlan, WindowRequest, WindowRobot,
-    plan_window_backbone, plan_window_classical, plan_window_with,
+    plan_window_backbone, plan_window_classical, plan_window_rolling, plan_window_with,
 };
 use qfleet_common::scenario::FleetPlanner;
 use qfleet_net::clock::Timebase;
@@ -132,7 +135,7 @@ impl WindowPlanner {
     /// is of no use to them, only the warm threads are). A LaCAM plan it does not finish in
     /// time is searched for by the first window, within that window's budget.
     pub fn warm_up(&self, robots: &[WindowRobot], budget: Duration) {
-        if robots.is_empty() || self.kind == FleetPlanner::Classical {
+        if robots.is_empty() || matches!(self.kind, FleetPlanner::Classical | FleetPlanner::Rolling) {
             return;
         }
         let job = WindowJob {
@@ -188,12 +191,17 @@ impl WindowPlanner {
     /// machine that put windows past half a tick.)
     pub async fn plan(&self, job: WindowJob) -> Outcome {
         let mut out = Outcome::new(job);
-        if self.kind == FleetPlanner::Classical {
-            out.classical = true;
-            let result = match self.solve(&out.job, Step::Classical, None, Arc::default()).await {
+        let alone = match self.kind {
+            FleetPlanner::Classical => Some((Step::Classical, "fallback")),
+            FleetPlanner::Rolling => Some((Step::Rolling, "rolling")),
+            _ => None,
+        };
+        if let Some((step, what)) = alone {
+            out.classical = step == Step::Classical;
+            let result = match self.solve(&out.job, step, None, Arc::default()).await {
                 Ok(plan) => Some(plan),
                 Err(e) => {
-                    out.error = Some(format!("fallback window {}: {e}", out.job.window));
+                    out.error = Some(format!("{what} window {}: {e}", out.job.window));
                     None
                 }
             };
@@ -280,10 +288,15 @@ impl WindowPlanner {
             }
             return self.finish(out, result);
         }
-        if self.kind == FleetPlanner::Qubo {
-            match self.solve_here(&out.job, Step::Qubo, None) {
+        let first = match self.kind {
+            FleetPlanner::Qubo => Some((Step::Qubo, "QUBO")),
+            FleetPlanner::Rolling => Some((Step::Rolling, "rolling")),
+            _ => None,
+        };
+        if let Some((step, what)) = first {
+            match self.solve_here(&out.job, step, None) {
                 Ok(plan) => result = Some(plan),
-                Err(e) => out.error = Some(format!("QUBO window {}: {e}", out.job.window)),
+                Err(e) => out.error = Some(format!("{what} window {}: {e}", out.job.window)),
             }
         }
         if result.is_none() {
@@ -545,6 +558,8 @@ enum Step {
     Backbone,
     /// The prioritised window plan.
     Classical,
+    /// Fleet-rule PIBT steps from where the robots are (a lifelong fleet's rolling horizon).
+    Rolling,
 }
 
 impl Step {
@@ -558,6 +573,7 @@ impl Step {
             Step::Qubo => plan_window_with(req, ctx, cfg).map(|d| d.plan),
             Step::Backbone => plan_window_backbone(req, ctx, cfg),
             Step::Classical => plan_window_classical(req, cfg),
+            Step::Rolling => plan_window_rolling(req, &ctx.rolling, cfg),
         }
     }
 }
