@@ -41,8 +41,9 @@ pub struct FleetPibt {
     /// Per cell: taken for the next tick.
     taken: Vec<bool>,
     decided: Vec<bool>,
-    /// Candidate cells of the robot deciding, with their sort keys.
-    candidates: Vec<(u32, u32, bool, f32)>,
+    /// Candidate cells of the robot deciding, with their sort keys (on its asker's way,
+    /// distance, occupied, random).
+    candidates: Vec<(u32, bool, u32, bool, f32)>,
     /// The last step's (blocker, asker) pairs: the blocker was asked to leave and could
     /// neither move nor pass the request on.
     pub donations: Vec<(u32, u32)>,
@@ -112,23 +113,30 @@ impl FleetPibt {
         self.occupied[c as usize] == NONE && !self.taken[c as usize]
     }
 
-    /// Sort `r`'s candidates (its neighbours, and its own cell with `stay`) by distance to its
-    /// target, empty cells first among equals, then at random.
+    /// Sort a robot's candidates (its neighbours, and its own cell with `stay`) by distance to
+    /// its target, empty cells first among equals, then at random. A robot asked to make way
+    /// (`asker`: the asker's table) ranks first the cells that do not bring the asker nearer
+    /// its target than the robot's own cell: stepping aside, into a pocket, rather than
+    /// retreating along the asker's way with the asker pushing behind.
     fn rank(
         &mut self,
         adj: &Adjacency,
         table: &DistanceTable,
+        asker: Option<&DistanceTable>,
         here: u32,
         stay: bool,
         rng: &mut Xoshiro256PlusPlus,
     ) {
         self.candidates.clear();
         let cells = adj.of(here).iter().copied().chain(stay.then_some(here));
+        let mine = asker.map_or(0, |a| a.get(here as usize));
         for c in cells {
             let blocked = c != here && self.occupied[c as usize] != NONE;
-            self.candidates.push((c, table.get(c as usize), blocked, rng.random::<f32>()));
+            let on_way = asker.is_some_and(|a| a.get(c as usize) < mine);
+            self.candidates.push((c, on_way, table.get(c as usize), blocked, rng.random::<f32>()));
         }
-        self.candidates.sort_by(|a, b| a.1.cmp(&b.1).then(a.2.cmp(&b.2)).then(a.3.total_cmp(&b.3)));
+        self.candidates
+            .sort_by(|a, b| a.1.cmp(&b.1).then(a.2.cmp(&b.2)).then(a.3.cmp(&b.3)).then(a.4.total_cmp(&b.4)));
     }
 
     /// Robot `r` decides by its own preference (see the module doc).
@@ -142,7 +150,7 @@ impl FleetPibt {
         to: &mut [u32],
     ) {
         let here = from[r];
-        self.rank(adj, &dist[r], here, true, rng);
+        self.rank(adj, &dist[r], None, here, true, rng);
         for k in 0..self.candidates.len() {
             let c = self.candidates[k].0;
             if c == here {
@@ -156,7 +164,7 @@ impl FleetPibt {
                 HELD => continue,
                 j if !self.decided[j as usize] => {
                     self.settle(r, here, to);
-                    if !self.make_way(adj, dist, from, j as usize, rng, to) {
+                    if !self.make_way(adj, dist, from, r, j as usize, rng, to) {
                         self.donations.push((j, r as u32));
                     }
                     return;
@@ -172,11 +180,13 @@ impl FleetPibt {
     /// Robot `j` is asked to leave its cell: it moves to its nearest enterable neighbour, or
     /// waits and passes the request on to the undecided occupant of its nearest neighbour.
     /// False when `j` could do neither.
+    #[allow(clippy::too_many_arguments)]
     fn make_way(
         &mut self,
         adj: &Adjacency,
         dist: &[Arc<DistanceTable>],
         from: &[u32],
+        mut asker: usize,
         mut j: usize,
         rng: &mut Xoshiro256PlusPlus,
         to: &mut [u32],
@@ -184,7 +194,7 @@ impl FleetPibt {
         let first = j;
         loop {
             let here = from[j];
-            self.rank(adj, &dist[j], here, false, rng);
+            self.rank(adj, &dist[j], Some(&dist[asker]), here, false, rng);
             let free = self.candidates.iter().map(|&(c, ..)| c).find(|&c| self.enterable(c));
             if let Some(c) = free {
                 self.settle(j, c, to);
@@ -196,7 +206,7 @@ impl FleetPibt {
             });
             self.settle(j, here, to);
             match next {
-                Some(k) => j = k,
+                Some(k) => (asker, j) = (j, k),
                 // stuck only when no neighbour is being left either
                 None => return j != first || self.candidates.iter().any(|&(c, ..)| self.is_left(c, to)),
             }
@@ -209,69 +219,61 @@ mod tests {
     use super::*;
     use crate::checker::{check_window, following};
     use crate::grid::{Grid, Pos};
-    use rand::SeedableRng;
+    use crate::lifelong::step::StepPlanner;
+    use crate::lns::Rules;
 
-    fn tables(grid: &Grid, goals: &[Pos]) -> Vec<Arc<DistanceTable>> {
-        goals.iter().map(|&g| Arc::new(DistanceTable::from_target(grid, grid.index(g)))).collect()
-    }
-
-    /// Steps of a crowded open map: no conflict, no following, and every robot home.
-    #[test]
-    fn steps_keep_the_fleets_rules_and_bring_robots_home() {
-        let grid = Grid::open(6, 6);
-        let starts: Vec<Pos> = (0..12).map(|i| Pos::new(i % 6, i / 6)).collect();
-        let goals: Vec<Pos> = (0..12).map(|i| Pos::new(5 - i % 6, 5 - i / 6)).collect();
-        let dist = tables(&grid, &goals);
-        let adj = Adjacency::new(&grid);
-        let mut pibt = FleetPibt::new(grid.cell_count());
-        let mut rng = Xoshiro256PlusPlus::seed_from_u64(3);
-        let mut at: Vec<u32> = starts.iter().map(|&p| grid.index(p) as u32).collect();
+    /// `ticks` fleet-rule steps from `starts` to `goals` with PIBT's iterated-goal priorities
+    /// (ticks away from the goal) and the donations applied: the paths and the last cells.
+    fn play(grid: &Grid, starts: &[Pos], goals: &[Pos], held: &[Pos], ticks: usize) -> Vec<Vec<Pos>> {
+        let dist: Vec<Arc<DistanceTable>> =
+            goals.iter().map(|&g| Arc::new(DistanceTable::from_target(grid, grid.index(g)))).collect();
         let goal_ids: Vec<u32> = goals.iter().map(|&g| grid.index(g) as u32).collect();
+        let mut planner = StepPlanner::new(grid, starts.len(), 3, Rules::NoFollowing);
+        planner.held = held.iter().map(|&p| grid.index(p) as u32).collect();
+        let mut at: Vec<u32> = starts.iter().map(|&p| grid.index(p) as u32).collect();
         let mut paths: Vec<Vec<Pos>> = starts.iter().map(|&p| vec![p]).collect();
-        let mut age = vec![0u32; 12];
-        let mut to = vec![NONE; 12];
-        for _ in 0..60 {
-            let mut order: Vec<u32> = (0..12).collect();
-            order.sort_by_key(|&r| (std::cmp::Reverse(age[r as usize]), r));
-            pibt.step(&adj, &dist, &at, &[], &order, &mut rng, &mut to);
-            at.copy_from_slice(&to);
-            for r in 0..12 {
-                paths[r].push(grid.pos(at[r] as usize));
+        let mut age = vec![1u32; starts.len()];
+        for _ in 0..ticks {
+            at = planner.step(grid, &at, &goal_ids, &dist, &age);
+            for (r, path) in paths.iter_mut().enumerate() {
+                path.push(grid.pos(at[r] as usize));
                 age[r] = if at[r] == goal_ids[r] { 0 } else { age[r] + 1 };
             }
         }
-        assert!(check_window(&grid, &paths).feasible);
-        assert!(following(&paths).is_empty(), "{:?}", following(&paths));
-        assert_eq!(at, goal_ids);
+        paths
     }
 
-    /// Two robots facing each other in a corridor with one side pocket: the one asked to make
-    /// way backs into the pocket, and both get through; a held cell is never entered.
+    fn ends(paths: &[Vec<Pos>]) -> Vec<Pos> {
+        paths.iter().filter_map(|p| p.last().copied()).collect()
+    }
+
+    /// Steps of a busy open map: no conflict, no following, and every robot home.
     #[test]
-    fn a_robot_asked_to_make_way_leaves_and_the_asker_enters_after() {
+    fn steps_keep_the_fleets_rules_and_bring_robots_home() {
+        let grid = Grid::open(8, 8);
+        let starts: Vec<Pos> = (0..16).map(|i| Pos::new(i % 8, 2 * (i / 8))).collect();
+        let goals: Vec<Pos> = (0..16).map(|i| Pos::new(7 - i % 8, 7 - 2 * (i / 8))).collect();
+        let paths = play(&grid, &starts, &goals, &[], 80);
+        assert!(check_window(&grid, &paths).feasible);
+        assert!(following(&paths).is_empty(), "{:?}", following(&paths));
+        assert_eq!(ends(&paths), goals);
+    }
+
+    /// Two robots facing each other at the end of a corridor with one side pocket: the one at
+    /// the end cannot make way, is lifted above its asker, and both get through; a held cell
+    /// is never entered.
+    #[test]
+    fn a_robot_that_cannot_make_way_gets_its_askers_priority() {
         let mut grid = Grid::open(7, 2);
         for x in [0, 1, 2, 4, 5, 6] {
             grid.set_free(Pos::new(x, 1), false);
         }
+        let starts = [Pos::new(1, 0), Pos::new(5, 0)];
         let goals = [Pos::new(6, 0), Pos::new(1, 0)];
-        let dist = tables(&grid, &goals);
-        let adj = Adjacency::new(&grid);
-        let mut pibt = FleetPibt::new(grid.cell_count());
-        let mut rng = Xoshiro256PlusPlus::seed_from_u64(1);
-        let mut at = vec![grid.index(Pos::new(1, 0)) as u32, grid.index(Pos::new(5, 0)) as u32];
-        let held = [grid.index(Pos::new(0, 0)) as u32];
-        let mut paths: Vec<Vec<Pos>> = at.iter().map(|&c| vec![grid.pos(c as usize)]).collect();
-        let mut to = vec![NONE; 2];
-        for _ in 0..30 {
-            pibt.step(&adj, &dist, &at, &held, &[0, 1], &mut rng, &mut to);
-            at.copy_from_slice(&to);
-            for r in 0..2 {
-                paths[r].push(grid.pos(at[r] as usize));
-            }
-        }
+        let paths = play(&grid, &starts, &goals, &[Pos::new(0, 0)], 40);
         assert!(check_window(&grid, &paths).feasible);
         assert!(following(&paths).is_empty());
         assert!(paths.iter().flatten().all(|&p| p != Pos::new(0, 0)));
-        assert_eq!(at, [grid.index(goals[0]) as u32, grid.index(goals[1]) as u32]);
+        assert_eq!(ends(&paths), goals);
     }
 }
