@@ -131,7 +131,8 @@ fn serve(args: ServeArgs) -> Result<(), String> {
         distances.to_goal(&grid, robot.goal);
     }
     let tasks = if args.lifelong { Some(task_stream(&args, &scenario)?) } else { None };
-    let kind = args.planner.unwrap_or(if args.lifelong { FleetPlanner::Rolling } else { FleetPlanner::Living });
+    let kind =
+        args.planner.unwrap_or(if args.lifelong { FleetPlanner::Rolling } else { FleetPlanner::Living });
     let time = qfleet_net::clock::Timebase::new();
     let planner = WindowPlanner {
         grid: grid.clone(),

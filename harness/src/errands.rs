@@ -63,8 +63,7 @@ pub const RECOVERY_SPAN: u64 = 20;
 /// The stretches of a run of `ticks` ticks cut at the `faults` (tick, action), with the
 /// errands done in each, and the recovery after the last fault (see [`LifelongReport`]).
 pub fn phases(errands: &[ErrandRecord], ticks: u64, faults: &[(u64, String)]) -> (Vec<Phase>, Option<u64>) {
-    let mut cuts: Vec<(u64, String)> =
-        faults.iter().filter(|(t, _)| *t > 0 && *t < ticks).cloned().collect();
+    let mut cuts: Vec<(u64, String)> = faults.iter().filter(|(t, _)| *t > 0 && *t < ticks).cloned().collect();
     cuts.sort_by_key(|(t, _)| *t);
     let done: Vec<u64> = errands.iter().filter_map(|e| e.done_tick.map(u64::from)).collect();
     let count = |from: u64, to: u64| done.iter().filter(|&&d| d > from && d <= to).count() as u64;

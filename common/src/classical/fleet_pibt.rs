@@ -51,12 +51,19 @@ pub struct FleetPibt {
 
 impl FleetPibt {
     pub fn new(cells: usize) -> Self {
-        FleetPibt { occupied: vec![NONE; cells], taken: vec![false; cells], decided: Vec::new(), candidates: Vec::new(), donations: Vec::new() }
+        FleetPibt {
+            occupied: vec![NONE; cells],
+            taken: vec![false; cells],
+            decided: Vec::new(),
+            candidates: Vec::new(),
+            donations: Vec::new(),
+        }
     }
 
     /// The robots' next cells from `from` into `to`: `order` lists the robots by priority
     /// (highest first; robots not in it only move when asked), `dist[r]` is the BFS table to
     /// robot `r`'s target, `held` cells nobody may enter. Never fails: every robot may wait.
+    #[allow(clippy::too_many_arguments)]
     pub fn step(
         &mut self,
         adj: &Adjacency,
@@ -83,9 +90,9 @@ impl FleetPibt {
                 self.decide(adj, dist, from, r as usize, rng, to);
             }
         }
-        for r in 0..n {
+        for (r, &c) in from.iter().enumerate() {
             if !self.decided[r] {
-                self.settle(r, from[r], to);
+                self.settle(r, c, to);
             }
         }
         for &c in from.iter().chain(held) {

@@ -31,8 +31,8 @@ pub use classical_window::plan_window_classical;
 pub use config::{Annealer, PenaltyPreset, PlannerConfig};
 pub use horizon::{PlanStats, ScenarioPlan, ScenarioRobot, plan_scenario, plan_scenario_with};
 pub use obstacles::SpaceTimeObstacles;
-pub use rolling::{RollingMemory, plan_window_rolling};
 pub use request::{PlanError, WindowPlan, WindowRequest, WindowRobot, WindowStats};
+pub use rolling::{RollingMemory, plan_window_rolling};
 pub use single::plan_single;
 pub use window::{DetailedWindowPlan, WindowContext, plan_window, plan_window_backbone, plan_window_with};
 

@@ -77,7 +77,7 @@ pub fn plan_window_rolling(
         boost.push(if open { mem.boost.get(&r.id).copied().unwrap_or(0) } else { 0 });
     }
     let tie: Vec<f32> =
-        req.robots.iter().map(|r| (mix(cfg.seed, u64::from(r.id), 0x7469_65) >> 40) as f32).collect();
+        req.robots.iter().map(|r| (mix(cfg.seed, u64::from(r.id), 0x0074_6965) >> 40) as f32).collect();
     let rng = Xoshiro256PlusPlus::seed_from_u64(mix(cfg.seed, req.window_index, 0x726f_6c6c));
     let mut steps = StepPlanner::with_ties(grid, tie, rng, Rules::NoFollowing);
     steps.set_boosts(boost);
@@ -90,7 +90,8 @@ pub fn plan_window_rolling(
     steps.held.sort_unstable();
     steps.held.dedup();
     let goals: Vec<u32> = req.robots.iter().map(|r| grid.index(r.goal) as u32).collect();
-    let dist: Vec<Arc<DistanceTable>> = req.robots.iter().map(|r| req.distances.to_goal(grid, r.goal)).collect();
+    let dist: Vec<Arc<DistanceTable>> =
+        req.robots.iter().map(|r| req.distances.to_goal(grid, r.goal)).collect();
     let mut at: Vec<u32> = req.robots.iter().map(|r| grid.index(r.pos) as u32).collect();
     let mut paths: Vec<Vec<Pos>> = req.robots.iter().map(|r| Vec::from([r.pos])).collect();
     let commit = cfg.commit.clamp(1, cfg.window.max(1));
@@ -216,13 +217,20 @@ mod tests {
         let grid = Grid::open(10, 10);
         let distances = DistanceCache::new();
         let robots: Vec<WindowRobot> = (0..30)
-            .map(|i| WindowRobot { id: i, pos: Pos::new(i % 10, i / 10), goal: Pos::new(9 - i % 10, 9 - i / 10) })
+            .map(|i| WindowRobot {
+                id: i,
+                pos: Pos::new(i % 10, i / 10),
+                goal: Pos::new(9 - i % 10, 9 - i / 10),
+            })
             .collect();
         let run = |seed: u64| {
             let cfg = PlannerConfig { seed, ..PlannerConfig::default() };
             let memory = Mutex::new(RollingMemory::default());
             (0..3)
-                .map(|w| plan_window_rolling(&request(&grid, &distances, &robots, w), &memory, &cfg).map(|p| p.paths))
+                .map(|w| {
+                    plan_window_rolling(&request(&grid, &distances, &robots, w), &memory, &cfg)
+                        .map(|p| p.paths)
+                })
                 .collect::<Result<Vec<_>, _>>()
                 .unwrap_or_else(|e| panic!("{e}"))
         };

@@ -187,7 +187,7 @@ pub struct Coordinator {
     drops: DropLog,
     /// Progress of the windows: the robots planned, the least summed distance to their goals
     /// seen, and how many windows since it last fell.
-    progress: Option<(Vec<(u32, Pos)>, u64, u32)>,
+    progress: Option<(Vec<RobotGoal>, u64, u32)>,
     /// A whole plan being carried out because the window planner stalled.
     route: Option<Route>,
     /// Where the fresh start's warm-up is ([`Output::WarmUp`]).
@@ -212,6 +212,9 @@ enum WarmUp {
     Asked,
     Done,
 }
+
+/// A robot's id and goal: the windows' progress is counted for one set of them.
+type RobotGoal = (u32, Pos);
 
 /// Windows without progress (the summed distance to the goals not falling) after which the
 /// windows come from a whole plan of a complete solver: the windowed planner sees only a few
@@ -894,7 +897,7 @@ impl Coordinator {
     /// Progress is measured against the same robots and goals: a lifelong fleet's new errands
     /// start the count again (a sum of distances to other goals says nothing of a stall).
     fn stalled(&mut self, job: &WindowJob) -> bool {
-        let ids: Vec<(u32, Pos)> = job.robots.iter().map(|r| (r.id, r.goal)).collect();
+        let ids: Vec<RobotGoal> = job.robots.iter().map(|r| (r.id, r.goal)).collect();
         let total: u64 = job
             .robots
             .iter()
