@@ -743,6 +743,17 @@ impl Report {
                 ),
             ));
             rows.push(("idle ticks", format!("{} in all, {} at most", m.idle_ticks_total, m.idle_ticks_max)));
+            if l.phases.len() > 1 {
+                let parts: Vec<String> = l
+                    .phases
+                    .iter()
+                    .map(|p| format!("{}-{}: {} per tick", p.from_tick, p.to_tick, p.throughput))
+                    .collect();
+                let back = l.recovery_ticks.map_or("not back to the rate before".to_string(), |t| {
+                    format!("back to the rate before {t} ticks after the last fault")
+                });
+                rows.push(("by fault phase", format!("{}; {back}", parts.join(", "))));
+            }
             if let Some(v) = &l.errand_violation {
                 rows.push(("errand check", v.clone()));
             }

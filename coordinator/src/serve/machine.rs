@@ -1250,6 +1250,29 @@ mod tests {
             .collect()
     }
 
+    /// The windows' progress is counted for one set of robots and goals: windows that make no
+    /// progress stall, but a new goal (a lifelong fleet's next errand) starts the count again,
+    /// so distances to other goals are never compared.
+    #[test]
+    fn a_new_goal_starts_the_stall_count_again() {
+        let mut c = coordinator(2);
+        let job = |goal: Pos| WindowJob {
+            window: 0,
+            start_tick: 0,
+            robots: vec![
+                WindowRobot { id: 0, pos: Pos::new(0, 0), goal: Pos::new(3, 0) },
+                WindowRobot { id: 1, pos: Pos::new(0, 1), goal },
+            ],
+            statics: Vec::new(),
+            deadline: Duration::ZERO,
+        };
+        let (a, b) = (job(Pos::new(2, 1)), job(Pos::new(3, 1)));
+        let stalled: Vec<bool> = (0..STALL_WINDOWS + 1).map(|_| c.stalled(&a)).collect();
+        assert_eq!(stalled.last(), Some(&true), "{stalled:?}");
+        assert!(!c.stalled(&b), "another goal: counted afresh");
+        assert!(!c.stalled(&b));
+    }
+
     /// Once a tick the coordinator relays every robot's latest state: as soon as the states of
     /// the tick are all in, else a quarter tick after it began; a robot whose token is gone is
     /// left out, so the relay never vouches for where a lost robot stopped.
