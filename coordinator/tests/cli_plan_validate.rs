@@ -378,6 +378,43 @@ fn cell_encoding_refinement_gives_a_checked_plan() {
     assert!(line["soc"].as_u64() <= line["soc_first"].as_u64(), "{line}");
 }
 
+/// `plan --lifelong --rules fleet`: the steps keep the fleet's rules (the written trajectories
+/// have no robot entering a cell occupied at the tick before), and the line names the rules.
+#[test]
+fn lifelong_runs_under_the_fleets_rules_follow_nobody() {
+    let dir = TempDir::new().expect("temp dir");
+    let (map, scen) = (mapf_data("random-32-32-10.map"), mapf_data("random-32-32-10-random-1.scen"));
+    let sol = dir.path().join("s.txt");
+    let args = [
+        "plan",
+        "--map",
+        s(&map),
+        "--scen",
+        s(&scen),
+        "--agents",
+        "30",
+        "--lifelong",
+        "120",
+        "--seed",
+        "4",
+        "--rules",
+        "fleet",
+        "--solution-out",
+        s(&sol),
+    ];
+    let out = run(&args);
+    assert_eq!(code(&out), 0, "{}", stderr(&out));
+    let line = json_line(&out);
+    assert_eq!(
+        (line["rules"].as_str(), line["solver"].as_str()),
+        (Some("fleet"), Some("lifelong-pibt-fleet"))
+    );
+    assert!(line["errands_done"].as_u64().unwrap_or(0) > 0, "{line}");
+    let solution = qfleet_common::solution::Solution::load(&sol).expect("solution");
+    assert_eq!(solution.paths.len(), 30);
+    assert!(qfleet_common::checker::following(&solution.paths).is_empty());
+}
+
 /// `plan --lifelong`: a checked run, its measures on stdout, every errand in --errands-out
 /// and the executed trajectories in --solution-out; a bad errand file is exit 2 naming its line.
 #[test]
