@@ -378,6 +378,25 @@ fn cell_encoding_refinement_gives_a_checked_plan() {
     assert!(line["soc"].as_u64() <= line["soc_first"].as_u64(), "{line}");
 }
 
+/// `plan --lifelong 120` of 30 robots of the random 32x32 map, seed 4, with `extra` flags.
+fn lifelong_args<'a>(map: &'a Path, scen: &'a Path, extra: &[&'a str]) -> Vec<&'a str> {
+    let mut args = vec![
+        "plan",
+        "--map",
+        s(map),
+        "--scen",
+        s(scen),
+        "--agents",
+        "30",
+        "--lifelong",
+        "120",
+        "--seed",
+        "4",
+    ];
+    args.extend(extra);
+    args
+}
+
 /// `plan --lifelong --rules fleet`: the steps keep the fleet's rules (the written trajectories
 /// have no robot entering a cell occupied at the tick before), and the line names the rules.
 #[test]
@@ -385,24 +404,7 @@ fn lifelong_runs_under_the_fleets_rules_follow_nobody() {
     let dir = TempDir::new().expect("temp dir");
     let (map, scen) = (mapf_data("random-32-32-10.map"), mapf_data("random-32-32-10-random-1.scen"));
     let sol = dir.path().join("s.txt");
-    let args = [
-        "plan",
-        "--map",
-        s(&map),
-        "--scen",
-        s(&scen),
-        "--agents",
-        "30",
-        "--lifelong",
-        "120",
-        "--seed",
-        "4",
-        "--rules",
-        "fleet",
-        "--solution-out",
-        s(&sol),
-    ];
-    let out = run(&args);
+    let out = run(&lifelong_args(&map, &scen, &["--rules", "fleet", "--solution-out", s(&sol)]));
     assert_eq!(code(&out), 0, "{}", stderr(&out));
     let line = json_line(&out);
     assert_eq!(
@@ -423,25 +425,11 @@ fn lifelong_runs_are_checked_measured_and_written() {
     let (map, scen) = (mapf_data("random-32-32-10.map"), mapf_data("random-32-32-10-random-1.scen"));
     let (errands, sol, report) =
         (dir.path().join("e.jsonl"), dir.path().join("s.txt"), dir.path().join("r.json"));
-    let args = [
-        "plan",
-        "--map",
-        s(&map),
-        "--scen",
-        s(&scen),
-        "--agents",
-        "30",
-        "--lifelong",
-        "120",
-        "--seed",
-        "4",
-        "--errands-out",
-        s(&errands),
-        "--solution-out",
-        s(&sol),
-        "--report",
-        s(&report),
-    ];
+    let args = lifelong_args(
+        &map,
+        &scen,
+        &["--errands-out", s(&errands), "--solution-out", s(&sol), "--report", s(&report)],
+    );
     let out = run(&args);
     assert_eq!(code(&out), 0, "{}", stderr(&out));
     let line = json_line(&out);
