@@ -25,7 +25,7 @@ use qfleet_common::protocol::FleetTiming;
 use qfleet_common::scenario::{FleetPlanner, RobotSpec};
 use qfleet_common::wire::Encoding;
 use qfleet_coordinator::machine::{self as coord, Coordinator};
-use qfleet_coordinator::serve::fleet::Fleet;
+use qfleet_coordinator::serve::fleet::RobotBook;
 use qfleet_coordinator::serve::pipeline::WindowPlanner;
 use qfleet_net::regions::{Region, RegionGrid};
 use rand::{Rng, SeedableRng};
@@ -600,7 +600,7 @@ impl World {
         self.coordinator.incarnation += 1;
         self.coordinator.zid = format!("c{}", self.coordinator.incarnation);
         let timing = FleetTiming::with_tick(TICK);
-        let settings = coord::Settings {
+        let settings = coord::CoordinatorSettings {
             timing,
             expect: self.robots.len(),
             epoch: self.now.as_millis() as u64,
@@ -609,7 +609,7 @@ impl World {
             scenario_robots: self.robots.clone(),
             zid: self.coordinator.zid.clone(),
         };
-        let fleet = Fleet::new(self.robots.iter().map(|r| r.id), timing.staleness());
+        let fleet = RobotBook::new(self.robots.iter().map(|r| r.id), timing.staleness());
         self.coordinator.machine =
             Some(Coordinator::new(self.now, self.grid.clone(), self.distances.clone(), fleet, settings));
         self.coordinator.frozen = false;
@@ -640,7 +640,7 @@ impl World {
         slot.area_versions = 0;
         slot.zid = format!("a{i}.{}", slot.incarnation);
         let spec = &self.robots[i];
-        let settings = agent::Settings {
+        let settings = agent::AgentSettings {
             id: spec.id,
             start: at,
             goal: spec.goal,

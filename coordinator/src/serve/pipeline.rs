@@ -558,7 +558,7 @@ enum Step {
     Backbone,
     /// The prioritised window plan.
     Classical,
-    /// Fleet-rule PIBT steps from where the robots are (a lifelong fleet's rolling horizon).
+    /// RobotBook-rule PIBT steps from where the robots are (a lifelong fleet's rolling horizon).
     Rolling,
 }
 
