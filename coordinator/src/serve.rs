@@ -58,9 +58,10 @@ pub struct ServeArgs {
     /// Planner seed (default: the scenario's [planner] seed, else 1).
     #[arg(long)]
     pub seed: Option<u64>,
-    /// How the windows are planned (`[run] window_planner`).
-    #[arg(long = "window-planner", alias = "planner", value_enum, default_value = "living")]
-    pub planner: FleetPlanner,
+    /// How the windows are planned (`[run] window_planner`; default: rolling with --lifelong,
+    /// else living).
+    #[arg(long = "window-planner", alias = "planner", value_enum)]
+    pub planner: Option<FleetPlanner>,
     /// Robots that must be seen before tick 0 (default: the scenario's robots starting at 0).
     #[arg(long)]
     pub expect: Option<usize>,
@@ -145,7 +146,7 @@ impl CoordinatorConfig {
         Ok(CoordinatorConfig {
             scenario,
             planner_cfg,
-            planner: args.planner,
+            planner: args.planner.unwrap_or(if args.lifelong { FleetPlanner::Rolling } else { FleetPlanner::Living }),
             timing,
             expect,
             epoch: args.epoch,

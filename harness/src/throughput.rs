@@ -8,9 +8,9 @@ use serde::{Deserialize, Serialize};
 /// Ticks between two samples of the errands done over time.
 pub const SAMPLE_TICKS: u64 = 10;
 /// The stretch over which throughput counts as back to its level before the faults.
-pub const RECOVERY_WINDOW_TICKS: u64 = 50;
+pub const RECOVERY_WINDOW_TICKS: u64 = 20;
 /// The share of the level before the faults that counts as back to it.
-pub const RECOVERY_SHARE: f64 = 0.9;
+pub const RECOVERY_SHARE: f64 = 1.0;
 
 /// Throughput over one stretch of a run.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -147,8 +147,8 @@ mod tests {
             ]
         );
         assert_eq!(p.stretches[0].throughput, 1.0);
-        // 45 of the next 50 ticks must bring an errand: from tick 165 on.
-        assert_eq!(p.recovered_after_ticks, Some(15));
+        // Each of the next 20 ticks must bring an errand: from tick 170 on.
+        assert_eq!(p.recovered_after_ticks, Some(20));
     }
 
     #[test]

@@ -26,7 +26,8 @@ pub struct LifelongCell {
     /// Errands per tick before the first fault, and after the last (runs with faults).
     pub before_faults: Option<Spread>,
     pub after_faults: Option<Spread>,
-    /// Ticks from the last fault until the fleet worked at 90% of its pace before the first.
+    /// Ticks from the last fault until the fleet worked at its pace before the first (see
+    /// [`crate::throughput::Profile::recovered_after_ticks`]).
     pub recovered_after_ticks: Option<Spread>,
     /// Runs with faults whose fleet never got back to that pace.
     pub never_recovered: usize,
@@ -110,7 +111,7 @@ pub fn aggregate(runs: &[StudyRun]) -> Vec<LifelongCell> {
 pub fn markdown(runs: &[StudyRun]) -> String {
     let mut out = String::from(
         "| scenario | mode | success | errands done | per tick | of free-flow | per tick before the faults \
-         | per tick after the last fault | back to 90% of the pace after (ticks) | never back | conflicts |\n\
+         | per tick after the last fault | back to its pace after (ticks) | never back | conflicts |\n\
          |---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for c in aggregate(runs) {

@@ -40,7 +40,7 @@ mod windows;
 
 pub use errand_sending::ERRAND_LEARN_TICKS;
 pub use gathering::JOINING_TICKS;
-use route::Route;
+use route::{RobotGoal, Route};
 pub use route::{ROUTE_NODES, STALL_WINDOWS};
 use windows::NextWindow;
 pub use windows::planning_budget;
@@ -193,7 +193,7 @@ pub struct Coordinator {
     drops: DropLog,
     /// Progress of the windows: the robots planned, the least summed distance to their goals
     /// seen, and how many windows since it last fell.
-    progress: Option<(Vec<u32>, u64, u32)>,
+    progress: Option<(Vec<RobotGoal>, u64, u32)>,
     /// A whole plan being carried out because the window planner stalled.
     route: Option<Route>,
     /// Where the fresh start's warm-up is ([`Output::WarmUp`]).

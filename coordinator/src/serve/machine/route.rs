@@ -17,6 +17,9 @@ pub const STALL_WINDOWS: u32 = 4;
 /// same inputs give the same plan).
 pub const ROUTE_NODES: usize = 50_000;
 
+/// A robot's id and goal: the windows' progress is counted for one set of them.
+pub(super) type RobotGoal = (u32, Pos);
+
 /// A whole plan (LaCAM, complete) carried out window by window while the robots keep to it.
 #[derive(Clone, Debug)]
 pub(super) struct Route {
@@ -37,8 +40,10 @@ impl Route {
 
 impl Coordinator {
     /// Count a window's progress; true when the windows have stalled (see [`STALL_WINDOWS`]).
+    /// Progress is measured against the same robots and goals: a lifelong fleet's new errands
+    /// start the count again (a sum of distances to other goals says nothing of a stall).
     pub(super) fn stalled(&mut self, job: &WindowJob) -> bool {
-        let ids: Vec<u32> = job.robots.iter().map(|r| r.id).collect();
+        let ids: Vec<RobotGoal> = job.robots.iter().map(|r| (r.id, r.goal)).collect();
         let total: u64 = job
             .robots
             .iter()

@@ -523,6 +523,29 @@ mod route {
         WindowJob { window: start_tick, start_tick, robots, statics: Vec::new(), deadline: T0 }
     }
 
+    /// The windows' progress is counted for one set of robots and goals: windows that make no
+    /// progress stall, but a new goal (a lifelong fleet's next errand) starts the count again,
+    /// so distances to other goals are never compared.
+    #[test]
+    fn a_new_goal_starts_the_stall_count_again() {
+        let mut c = coordinator(2);
+        let job = |goal: Pos| WindowJob {
+            window: 0,
+            start_tick: 0,
+            robots: vec![
+                WindowRobot { id: 0, pos: Pos::new(0, 0), goal: Pos::new(3, 0) },
+                WindowRobot { id: 1, pos: Pos::new(0, 1), goal },
+            ],
+            statics: Vec::new(),
+            deadline: Duration::ZERO,
+        };
+        let (a, b) = (job(Pos::new(2, 1)), job(Pos::new(3, 1)));
+        let stalled: Vec<bool> = (0..STALL_WINDOWS + 1).map(|_| c.stalled(&a)).collect();
+        assert_eq!(stalled.last(), Some(&true), "{stalled:?}");
+        assert!(!c.stalled(&b), "another goal: counted afresh");
+        assert!(!c.stalled(&b));
+    }
+
     #[test]
     fn windows_without_progress_hand_the_fleet_to_a_whole_plan_while_it_keeps_to_it() {
         let mut c = coordinator(2);
