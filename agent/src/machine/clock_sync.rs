@@ -5,7 +5,9 @@
 //! what delay and a starved process look like, and moves nothing. A heartbeat never moves the
 //! running clock by more than [`MAX_CLOCK_STEP_TICKS`] ticks, and only [`AHEAD_TO_RESYNC`] in a
 //! row, agreeing with each other, that say the clock is behind set it anew: then the clock was
-//! taken from a heartbeat read late. Refusing late heartbeats kept an agent whose loop lagged in
+//! taken from a heartbeat read late. A clock from the origin hint (`clock_origin_ms`, read on
+//! this machine's clock) is a guess: the first trusted heartbeat sets it, however far off.
+//! Refusing late heartbeats kept an agent whose loop lagged in
 //! fallback for good, refusing every heartbeat of the coordinator it was waiting for.
 
 use qfleet_net::clock::Clock;
@@ -108,7 +110,9 @@ impl ClockSync {
         silence: Duration,
     ) -> ClockEvidence {
         let bound = self.tick * MAX_CLOCK_STEP_TICKS;
-        let (Some(clock), Some(anchor)) = (self.clock, self.anchor) else {
+        // A clock from the origin hint was read on this machine's clock, which may be off the
+        // coordinator's by any amount: the first trusted heartbeat sets it, however far off.
+        let (Some(clock), Some(anchor), false) = (self.clock, self.anchor, self.from_origin) else {
             self.set(origin);
             return ClockEvidence::Taken;
         };
@@ -233,6 +237,15 @@ mod tests {
         assert!(!sync.is_from_the_future(now, 7));
         assert!(sync.is_from_the_future(now, 8));
         assert!(!ClockSync::new(None, TICK).is_from_the_future(now, 1_000));
+    }
+
+    #[test]
+    fn a_clock_from_the_origin_hint_yields_to_the_first_heartbeat_however_far_off() {
+        for hint in [T0 - ms(900), T0 + ms(900)] {
+            let mut sync = ClockSync::new(Some(hint.as_millis() as u64), TICK);
+            assert_eq!(sync.observe(T0, 1, true, SILENCE), ClockEvidence::Taken);
+            assert_eq!(sync.clock().map(|c| c.origin()), Some(T0));
+        }
     }
 
     #[test]

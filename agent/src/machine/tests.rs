@@ -200,6 +200,26 @@ mod intake {
     use super::*;
 
     #[test]
+    fn a_clock_from_the_origin_hint_yields_to_the_first_heartbeat() {
+        // The hint read on a clock 900 ms fast (its ticks 9 ahead) or slow (9 behind).
+        for hint in [EPOCH - 900, EPOCH + 900] {
+            let settings =
+                AgentSettings { clock_origin_ms: Some(hint), ..agent(RegionGrid::off()).settings().clone() };
+            let mut a = Agent::new(settings, Arc::new(Grid::open(20, 20)), PlannerConfig::default());
+            a.step(at(20, 0), Input::CoordinatorToken { zid: "c".into(), alive: true });
+            for k in 20..=35 {
+                a.step(at(k, 5_000), heartbeat(k));
+            }
+            assert_eq!(
+                a.last_tick(),
+                Some(35),
+                "hint {}: on the coordinator's tick",
+                i128::from(hint) - i128::from(EPOCH)
+            );
+        }
+    }
+
+    #[test]
     fn an_errand_is_taken_from_the_trusted_coordinator_only_done_on_its_cell_and_never_twice() {
         let mut a = led_for(3);
         a.step(at(3, 10), errand(5, [2, 3], "forger"));
