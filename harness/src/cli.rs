@@ -492,7 +492,9 @@ fn simulate_cmd(args: SimulateArgs) -> Result<ExitCode, String> {
                     if seed >= end || INTERRUPTED.load(Ordering::Relaxed) {
                         break;
                     }
-                    let outcome = sim::run_seed(seed);
+                    let mut outcome = sim::run_seed(seed);
+                    // The summary needs no trajectories; a long soak would hold them all.
+                    outcome.trajectories = Vec::new();
                     results.lock().unwrap_or_else(|p| p.into_inner()).push(outcome);
                 }
             });

@@ -1,9 +1,11 @@
 //! The simulator's invariants, checked on what the robots did (their `Moved` outputs), tick by
-//! tick: no two robots in one cell, no swap, no move of more than one cell, and no move by a
-//! plan of an epoch older than one the robot had accepted.
+//! tick: no two robots in one cell, no swap, no move of more than one cell, no move off the map
+//! or onto a wall, no second move of a robot in a tick it had executed already, and no move by
+//! a plan of an epoch older than one the robot had accepted.
 
-use qfleet_common::grid::Pos;
+use qfleet_common::grid::{Grid, Pos};
 use std::collections::BTreeMap;
+use std::sync::Arc;
 
 /// One broken invariant.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -14,8 +16,10 @@ pub struct Violation {
 }
 
 /// What every robot did, tick by tick.
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug)]
 pub struct History {
+    /// The map the robots move on (walls and bounds).
+    grid: Arc<Grid>,
     /// Per robot: its cell after each tick it executed.
     cells: Vec<BTreeMap<u64, Pos>>,
     starts: Vec<Pos>,
@@ -27,8 +31,9 @@ pub struct History {
 }
 
 impl History {
-    pub fn new(starts: &[Pos]) -> Self {
+    pub fn new(grid: Arc<Grid>, starts: &[Pos]) -> Self {
         History {
+            grid,
             cells: vec![BTreeMap::new(); starts.len()],
             starts: starts.to_vec(),
             now: starts.to_vec(),
@@ -56,6 +61,34 @@ impl History {
                 tick,
                 kind: "jump",
                 message: format!("robot {r} moved {from} -> {to} in one tick"),
+            });
+        }
+        if !self.grid.in_bounds(to) {
+            self.violations.push(Violation {
+                tick,
+                kind: "off-map",
+                message: format!(
+                    "robot {r} moved to {to}, off the {}x{} map",
+                    self.grid.width(),
+                    self.grid.height()
+                ),
+            });
+        } else if !self.grid.is_free(to) {
+            self.violations.push(Violation {
+                tick,
+                kind: "wall",
+                message: format!("robot {r} moved onto the wall {to}"),
+            });
+        }
+        // A robot executes each tick once: a second move at a tick it executed already (or an
+        // earlier one) is a robot driven twice, whatever the cells say.
+        if let Some((&last, _)) = self.cells[r].iter().next_back()
+            && tick <= last
+        {
+            self.violations.push(Violation {
+                tick,
+                kind: "double-move",
+                message: format!("robot {r} moved at tick {tick} after executing tick {last}"),
             });
         }
         if let (Some(e), Some(a)) = (epoch, self.accepted[r])
@@ -87,6 +120,12 @@ impl History {
     pub fn cost(&self, r: usize, goal: Pos) -> u64 {
         let away = self.cells[r].iter().rev().find(|&(_, &p)| p != goal).map(|(&t, _)| t + 1);
         away.unwrap_or(u64::from(self.starts[r] != goal))
+    }
+
+    /// Robot `r`'s trajectory: its cell after each tick it executed, in tick order (what a
+    /// replay must reproduce exactly).
+    pub fn trajectory(&self, r: usize) -> Vec<(u64, Pos)> {
+        self.cells[r].iter().map(|(&t, &p)| (t, p)).collect()
     }
 
     /// The last tick any robot executed.
@@ -126,25 +165,64 @@ impl History {
 mod tests {
     use super::*;
 
+    fn history(starts: &[Pos]) -> History {
+        let mut grid = Grid::open(4, 4);
+        grid.set_free(Pos::new(3, 3), false);
+        History::new(Arc::new(grid), starts)
+    }
+
+    fn kinds(h: &History) -> Vec<&'static str> {
+        h.violations.iter().map(|v| v.kind).collect()
+    }
+
     #[test]
     fn each_invariant_is_caught() {
         let p = |x, y| Pos::new(x, y);
-        let mut h = History::new(&[p(0, 0), p(2, 0)]);
+        let mut h = history(&[p(0, 0), p(2, 0)]);
         h.moved(0, 1, p(0, 0), p(1, 0), None);
         h.moved(1, 1, p(2, 0), p(1, 0), None);
         h.check_ticks(0, 1);
         assert_eq!(h.violations.iter().map(|v| v.kind).collect::<Vec<_>>(), ["vertex"]);
-        let mut h = History::new(&[p(0, 0), p(1, 0)]);
+        let mut h = history(&[p(0, 0), p(1, 0)]);
         h.moved(0, 1, p(0, 0), p(1, 0), None);
         h.moved(1, 1, p(1, 0), p(0, 0), None);
         h.check_ticks(0, 1);
         assert_eq!(h.violations.iter().map(|v| v.kind).collect::<Vec<_>>(), ["swap"]);
-        let mut h = History::new(&[p(0, 0)]);
+        let mut h = history(&[p(0, 0)]);
         h.accepted(0, Some(5));
         h.moved(0, 1, p(0, 0), p(2, 0), Some(4));
         assert_eq!(h.violations.iter().map(|v| v.kind).collect::<Vec<_>>(), ["jump", "old-epoch"]);
-        let mut h = History::new(&[p(0, 0)]);
-        h.moved(0, 1, p(3, 3), p(3, 3), None);
-        assert_eq!(h.violations[0].kind, "teleport");
+        let mut h = history(&[p(0, 0)]);
+        h.moved(0, 1, p(1, 1), p(1, 1), None);
+        assert_eq!(kinds(&h), ["teleport"]);
+    }
+
+    #[test]
+    fn a_move_onto_a_wall_or_off_the_map_is_caught() {
+        let p = |x, y| Pos::new(x, y);
+        let mut h = history(&[p(3, 2)]);
+        h.moved(0, 1, p(3, 2), p(3, 3), None);
+        assert_eq!(kinds(&h), ["wall"]);
+        let mut h = history(&[p(3, 0)]);
+        h.moved(0, 1, p(3, 0), p(4, 0), None);
+        assert_eq!(kinds(&h), ["off-map"]);
+        let mut h = history(&[p(2, 2)]);
+        h.moved(0, 1, p(2, 2), p(2, 3), None);
+        h.moved(0, 2, p(2, 3), p(2, 2), None);
+        assert!(h.violations.is_empty(), "free cells: {:?}", h.violations);
+    }
+
+    #[test]
+    fn two_moves_in_one_tick_are_caught() {
+        let p = |x, y| Pos::new(x, y);
+        let mut h = history(&[p(0, 0)]);
+        h.moved(0, 1, p(0, 0), p(1, 0), None);
+        h.moved(0, 1, p(1, 0), p(2, 0), None);
+        assert_eq!(kinds(&h), ["double-move"]);
+        let mut h = history(&[p(0, 0)]);
+        h.moved(0, 2, p(0, 0), p(0, 0), None);
+        h.moved(0, 1, p(0, 0), p(0, 1), None);
+        assert_eq!(kinds(&h), ["double-move"], "a tick older than one executed");
+        assert_eq!(h.trajectory(0), [(1, p(0, 1)), (2, p(0, 0))]);
     }
 }

@@ -42,6 +42,9 @@ const TICK: Duration = Duration::from_millis(100);
 /// map's own is [`settle_ticks_for`]).
 pub const SETTLE_TICKS: u64 = 400;
 
+/// A window planned slower than this is counted as a "slow-planner" fault.
+pub const SLOW_PLAN_MS: u64 = 100;
+
 /// How many times its longest route a fleet may take to come home after its last fault.
 const SETTLE_ROUTE_FACTOR: u64 = 4;
 
@@ -58,8 +61,10 @@ pub fn settle_ticks_for(grid: &Grid, robots: &[RobotSpec]) -> u64 {
     SETTLE_TICKS.max(u64::from(longest) * SETTLE_ROUTE_FACTOR)
 }
 
-/// The kinds of fault the simulator injects, as counted in [`SimOutcome::faults`], and one
-/// condition beside them: "qubo-windows", the seeds whose coordinator plans QUBO windows.
+/// The kinds of fault the simulator injects, as counted in [`SimOutcome::faults`] when they
+/// happen (a message lost, duplicated, delayed past the base latency or overtaking an earlier
+/// one on its link; a window planned slower than [`SLOW_PLAN_MS`]; a fault action carried out),
+/// and one condition beside them: "qubo-windows", the seeds whose coordinator plans QUBO windows.
 pub const FAULT_KINDS: [&str; 12] = [
     "delay",
     "loss",
@@ -128,6 +133,9 @@ pub struct SimOutcome {
     pub peer_deliveries: u64,
     /// Of those, the ones on region keys.
     pub region_deliveries: u64,
+    /// Per robot: its cell after each tick it executed (see [`History::trajectory`]): a seed
+    /// replays exactly when these are equal.
+    pub trajectories: Vec<Vec<(u64, Pos)>>,
 }
 
 impl SimOutcome {
@@ -280,6 +288,9 @@ pub struct World {
     coordinator: CoordinatorSlot,
     agents: Vec<AgentSlot>,
     partitioned: Vec<bool>,
+    /// Per link: when the latest message sent on it is due (a later send due before it is a
+    /// reordering, counted as it happens).
+    link_latest: BTreeMap<(Node, Node), Duration>,
     /// When the token losses of a robot's latest partition arrive (its heal is announced later).
     token_loss_at: Vec<Duration>,
     history: History,
@@ -438,6 +449,7 @@ impl World {
         };
         let n = robots.len();
         let starts: Vec<Pos> = robots.iter().map(|r| r.start).collect();
+        let history = History::new(grid.clone(), &starts);
         let mut world = World {
             planner_delay_max_ms: if rng.random_bool(0.2) { 150 } else { 30 },
             rng,
@@ -460,8 +472,9 @@ impl World {
             },
             agents: (0..n).map(|_| AgentSlot::new()).collect(),
             partitioned: vec![false; n],
+            link_latest: BTreeMap::new(),
             token_loss_at: vec![T0; n],
-            history: History::new(&starts),
+            history,
             faults: BTreeMap::new(),
             fleet_origin: None,
             last_fault_tick: 0,
@@ -478,19 +491,6 @@ impl World {
             world.net = NetModel { base_ms: 5, jitter_ms: 0, loss: 0.0, duplicate: 0.0 };
             world.planner_delay_max_ms = 30;
             return world;
-        }
-        if world.net.jitter_ms > 0 {
-            world.count("delay");
-            world.count("reorder");
-        }
-        if world.net.loss > 0.0 {
-            world.count("loss");
-        }
-        if world.net.duplicate > 0.0 {
-            world.count("duplicate");
-        }
-        if world.planner_delay_max_ms > 100 {
-            world.count("slow-planner");
         }
         world.schedule_faults();
         world
@@ -570,13 +570,27 @@ impl World {
             return;
         }
         if self.net.loss > 0.0 && self.rng.random_bool(self.net.loss) {
+            self.count("loss");
             return;
         }
         let copies = if self.net.duplicate > 0.0 && self.rng.random_bool(self.net.duplicate) { 2 } else { 1 };
+        if copies > 1 {
+            self.count("duplicate");
+        }
         for _ in 0..copies {
-            let delay = self.net.base_ms
-                + if self.net.jitter_ms > 0 { self.rng.random_range(0..=self.net.jitter_ms) } else { 0 };
-            let at = self.now + ms(delay);
+            let jitter =
+                if self.net.jitter_ms > 0 { self.rng.random_range(0..=self.net.jitter_ms) } else { 0 };
+            if jitter > 0 {
+                self.count("delay");
+            }
+            let at = self.now + ms(self.net.base_ms + jitter);
+            // A message due before one sent earlier on the same link overtakes it.
+            let latest = self.link_latest.entry((from, to)).or_insert(at);
+            if at < *latest {
+                self.count("reorder");
+            } else {
+                *latest = at;
+            }
             self.push(at, Event::Deliver { to, payload: payload.clone(), incarnation: None, region });
         }
     }
@@ -980,6 +994,9 @@ impl World {
                 let outcome = self.planner.plan_blocking(job);
                 self.windows.add(&outcome);
                 let delay = self.rng.random_range(1..=self.planner_delay_max_ms);
+                if delay > SLOW_PLAN_MS {
+                    self.count("slow-planner");
+                }
                 let incarnation = self.coordinator.incarnation;
                 self.push(self.now + ms(delay), Event::Planned { incarnation, outcome: Box::new(outcome) });
             }
@@ -1141,6 +1158,7 @@ impl World {
                 ),
             });
         }
+        let trajectories = (0..self.robots.len()).map(|i| self.history.trajectory(i)).collect();
         SimOutcome {
             seed,
             robots: self.robots.len(),
@@ -1159,6 +1177,7 @@ impl World {
             regions: self.regions,
             peer_deliveries: self.peer_deliveries,
             region_deliveries: self.region_deliveries,
+            trajectories,
         }
     }
 

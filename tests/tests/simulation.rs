@@ -80,6 +80,9 @@ fn a_seed_replays_exactly() {
         let (a, b) = (sim::run_seed(seed), sim::run_seed(seed));
         assert_eq!((a.ticks, &a.faults, a.arrived), (b.ticks, &b.faults, b.arrived), "seed {seed}");
         assert_eq!(a.violations, b.violations);
+        // Every robot went the same way, tick by tick, not only as far.
+        assert!(a.trajectories.iter().any(|t| !t.is_empty()), "seed {seed}: no robot moved");
+        assert_eq!(a.trajectories, b.trajectories, "seed {seed}: trajectories differ");
     }
 }
 
