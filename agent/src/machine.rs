@@ -1491,7 +1491,10 @@ impl Agent {
     fn observe_clock(&mut self, origin: Duration, epoch: u64, new_epoch: bool) -> ClockEvidence {
         let tick = self.settings.timing.tick;
         let bound = tick * MAX_CLOCK_STEP_TICKS;
-        let (Some(clock), Some(anchor)) = (self.clock, self.anchor) else {
+        // A clock from the origin hint was read on this machine's clock, which may be off the
+        // coordinator's by any amount: the first trusted heartbeat sets it, however far off.
+        let hinted = self.clock_from_origin;
+        let (Some(clock), Some(anchor), false) = (self.clock, self.anchor, hinted) else {
             self.clock = Some(Clock::new(origin, tick));
             self.anchor = Some(origin);
             return ClockEvidence::Taken;
@@ -2583,6 +2586,26 @@ mod tests {
             grid.set_free(Pos::new(x, 0), false);
         }
         grid
+    }
+
+    #[test]
+    fn a_clock_from_the_origin_hint_yields_to_the_first_heartbeat() {
+        // The hint read on a clock 900 ms fast (its ticks 9 ahead) or slow (9 behind).
+        for hint in [EPOCH - 900, EPOCH + 900] {
+            let settings =
+                Settings { clock_origin_ms: Some(hint), ..agent(RegionGrid::off()).settings().clone() };
+            let mut a = Agent::new(settings, Arc::new(Grid::open(20, 20)), PlannerConfig::default());
+            a.step(at(20, 0), Input::CoordinatorToken { zid: "c".into(), alive: true });
+            for k in 20..=35 {
+                a.step(at(k, 5_000), heartbeat(k));
+            }
+            assert_eq!(
+                a.last_tick(),
+                Some(35),
+                "hint {}: on the coordinator's tick",
+                i128::from(hint) - i128::from(EPOCH)
+            );
+        }
     }
 
     /// Robots `(start, goal)` with no coordinator on a shared clock: they fall back and plan

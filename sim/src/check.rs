@@ -49,6 +49,12 @@ impl History {
 
     /// Robot `r` executed `tick`, from `from` to `to`, by a plan of `epoch` (if any).
     pub fn moved(&mut self, r: usize, tick: u64, from: Pos, to: Pos, epoch: Option<u64>) {
+        let executed = self.cells[r].keys().next_back().is_some_and(|&last| tick <= last);
+        if executed && from == to && to == self.now[r] {
+            // A restarted process whose clock is behind its predecessor's, standing still: it
+            // moves nothing, and its tick's cell stays the one the robot had then.
+            return;
+        }
         if from != self.now[r] {
             self.violations.push(Violation {
                 tick,
@@ -80,15 +86,14 @@ impl History {
                 message: format!("robot {r} moved onto the wall {to}"),
             });
         }
-        // A robot executes each tick once: a second move at a tick it executed already (or an
-        // earlier one) is a robot driven twice, whatever the cells say.
-        if let Some((&last, _)) = self.cells[r].iter().next_back()
-            && tick <= last
-        {
+        // A robot executes each tick once: a move at a tick it executed already (or an earlier
+        // one) is a robot driven twice in one tick.
+        if executed {
+            let last = self.last_tick_of(r);
             self.violations.push(Violation {
                 tick,
                 kind: "double-move",
-                message: format!("robot {r} moved at tick {tick} after executing tick {last}"),
+                message: format!("robot {r} moved {from} -> {to} at tick {tick} after executing tick {last}"),
             });
         }
         if let (Some(e), Some(a)) = (epoch, self.accepted[r])
@@ -126,6 +131,10 @@ impl History {
     /// replay must reproduce exactly).
     pub fn trajectory(&self, r: usize) -> Vec<(u64, Pos)> {
         self.cells[r].iter().map(|(&t, &p)| (t, p)).collect()
+    }
+
+    fn last_tick_of(&self, r: usize) -> u64 {
+        self.cells[r].keys().next_back().copied().unwrap_or(0)
     }
 
     /// The last tick any robot executed.
@@ -224,5 +233,12 @@ mod tests {
         h.moved(0, 1, p(0, 0), p(0, 1), None);
         assert_eq!(kinds(&h), ["double-move"], "a tick older than one executed");
         assert_eq!(h.trajectory(0), [(1, p(0, 1)), (2, p(0, 0))]);
+        // Standing still at a tick executed already moves nothing and rewrites nothing.
+        let mut h = history(&[p(0, 0)]);
+        h.moved(0, 1, p(0, 0), p(1, 0), None);
+        h.moved(0, 2, p(1, 0), p(2, 0), None);
+        h.moved(0, 1, p(2, 0), p(2, 0), None);
+        assert!(h.violations.is_empty(), "{:?}", h.violations);
+        assert_eq!(h.trajectory(0), [(1, p(1, 0)), (2, p(2, 0))]);
     }
 }

@@ -15,15 +15,19 @@
 //! subscribers as before. Those deliveries are counted ([`SimOutcome::peer_deliveries`]).
 
 pub mod check;
+pub mod clock;
+pub mod codec;
+pub mod stranger;
 
 use check::{History, Violation};
+use clock::Clocks;
 use qfleet_agent::machine::{self as agent, Agent};
 use qfleet_common::distance::{DistanceCache, DistanceTable};
 use qfleet_common::grid::{Grid, Pos};
 use qfleet_common::planner::PlannerConfig;
 use qfleet_common::protocol::FleetTiming;
 use qfleet_common::scenario::{FleetPlanner, RobotSpec};
-use qfleet_common::wire::Encoding;
+use qfleet_common::wire::{Encoding, WireMessage};
 use qfleet_coordinator::machine::{self as coord, Coordinator};
 use qfleet_coordinator::serve::fleet::Fleet;
 use qfleet_coordinator::serve::pipeline::WindowPlanner;
@@ -34,6 +38,7 @@ use std::cmp::Reverse;
 use std::collections::{BTreeMap, BTreeSet, BinaryHeap, VecDeque};
 use std::sync::Arc;
 use std::time::Duration;
+use stranger::{Stranger, Target};
 
 /// Simulated time starts here (a plausible unix time, so epochs look like the real ones).
 const T0: Duration = Duration::from_millis(1_700_000_000_000);
@@ -41,6 +46,9 @@ const TICK: Duration = Duration::from_millis(100);
 /// Ticks after the last fault within which every robot must have arrived (the least bound; a
 /// map's own is [`settle_ticks_for`]).
 pub const SETTLE_TICKS: u64 = 400;
+
+/// Ticks after the last scheduled fault (or the start) the stranger keeps forging.
+const STRANGER_TICKS_AFTER_FAULTS: u64 = 20;
 
 /// A window planned slower than this is counted as a "slow-planner" fault.
 pub const SLOW_PLAN_MS: u64 = 100;
@@ -63,9 +71,12 @@ pub fn settle_ticks_for(grid: &Grid, robots: &[RobotSpec]) -> u64 {
 
 /// The kinds of fault the simulator injects, as counted in [`SimOutcome::faults`] when they
 /// happen (a message lost, duplicated, delayed past the base latency or overtaking an earlier
-/// one on its link; a window planned slower than [`SLOW_PLAN_MS`]; a fault action carried out),
-/// and one condition beside them: "qubo-windows", the seeds whose coordinator plans QUBO windows.
-pub const FAULT_KINDS: [&str; 12] = [
+/// one on its link; a window planned slower than [`SLOW_PLAN_MS`]; a fault action carried out;
+/// a forged message dropped by the machine it reached), and three conditions beside them:
+/// "clock-skew", the nodes whose clocks are off the true time ([`clock`]), "json-codec", the
+/// seeds whose messages go as JSON ([`codec`]), and "qubo-windows", the seeds whose
+/// coordinator plans QUBO windows.
+pub const FAULT_KINDS: [&str; 15] = [
     "delay",
     "loss",
     "duplicate",
@@ -77,6 +88,9 @@ pub const FAULT_KINDS: [&str; 12] = [
     "crash-agent",
     "stall-agent",
     "slow-planner",
+    "forged",
+    "clock-skew",
+    "json-codec",
     "qubo-windows",
 ];
 
@@ -150,8 +164,9 @@ enum Node {
     Agent(usize),
 }
 
+/// What reaches a node: an input of its machine.
 #[derive(Clone, Debug)]
-enum Payload {
+pub(crate) enum Payload {
     Agent(agent::Input),
     Coordinator(coord::Input),
 }
@@ -199,6 +214,13 @@ enum Event {
         outcome: Box<qfleet_coordinator::serve::pipeline::Outcome>,
     },
     Fault(FaultAction),
+    /// The stranger forges its next message.
+    Stranger,
+    /// A forged message reaches `to`.
+    Forged {
+        to: Target,
+        payload: Payload,
+    },
 }
 
 struct Scheduled {
@@ -311,6 +333,13 @@ pub struct World {
     windows: WindowCounts,
     /// Since the latest coordinator restart: how its robots in fallback came back.
     rejoins: Option<Rejoins>,
+    /// What each node's clock reads (its machine's `now`).
+    clocks: Clocks,
+    /// The encoding every message goes through ([`codec`]).
+    encoding: Encoding,
+    /// The seed's stranger, forging messages until `stranger_until`.
+    stranger: Option<Stranger>,
+    stranger_until: Duration,
 }
 
 /// The robots in fallback when a coordinator restarted, and how long they took to follow its
@@ -406,9 +435,33 @@ fn random_fleet(rng: &mut Xoshiro256PlusPlus) -> (Grid, Vec<RobotSpec>) {
 impl World {
     /// The fleet, network and fault schedule of `seed`.
     pub fn new(seed: u64) -> Self {
+        Self::with(seed, Coverage::ALL)
+    }
+
+    /// The fleet, network and fault schedule of `seed`, with what `coverage` adds.
+    pub fn with(seed: u64, coverage: Coverage) -> Self {
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
         let (grid, robots) = random_fleet(&mut rng);
         let mut world = Self::build(rng, grid, robots, random_regions(seed), true);
+        if coverage.clocks {
+            world.clocks = Clocks::random(seed, world.robots.len());
+        }
+        for _ in 0..world.clocks.skewed() {
+            world.count("clock-skew");
+        }
+        if coverage.json {
+            world.encoding = codec::random_encoding(seed);
+        }
+        if world.encoding == Encoding::Json {
+            world.count("json-codec");
+        }
+        world.stranger = Stranger::random(seed).filter(|_| coverage.stranger);
+        let start = world.tick_time(0);
+        if let Some(s) = world.stranger.as_mut() {
+            let first = start + ms(s.pause_ms());
+            world.stranger_until = world.tick_time(world.last_fault_tick + STRANGER_TICKS_AFTER_FAULTS);
+            world.push(first, Event::Stranger);
+        }
         if random_planner(seed) == FleetPlanner::Qubo {
             world.planner.kind = FleetPlanner::Qubo;
             world.count("qubo-windows");
@@ -486,6 +539,10 @@ impl World {
             settle_ticks: SETTLE_TICKS,
             windows: WindowCounts::default(),
             rejoins: None,
+            clocks: Clocks::exact(n),
+            encoding: Encoding::Bincode,
+            stranger: None,
+            stranger_until: T0,
         };
         if !faults {
             world.net = NetModel { base_ms: 5, jitter_ms: 0, loss: 0.0, duplicate: 0.0 };
@@ -494,6 +551,11 @@ impl World {
         }
         world.schedule_faults();
         world
+    }
+
+    /// The coordinator's clock now.
+    fn coordinator_now(&self) -> Duration {
+        self.clocks.coordinator.local(T0, self.now)
     }
 
     fn count(&mut self, kind: &'static str) {
@@ -617,15 +679,20 @@ impl World {
         let settings = coord::Settings {
             timing,
             expect: self.robots.len(),
-            epoch: self.now.as_millis() as u64,
+            epoch: self.coordinator_now().as_millis() as u64,
             commit: self.planner.cfg.commit,
             window: self.planner.cfg.window,
             scenario_robots: self.robots.clone(),
             zid: self.coordinator.zid.clone(),
         };
         let fleet = Fleet::new(self.robots.iter().map(|r| r.id), timing.staleness());
-        self.coordinator.machine =
-            Some(Coordinator::new(self.now, self.grid.clone(), self.distances.clone(), fleet, settings));
+        self.coordinator.machine = Some(Coordinator::new(
+            self.coordinator_now(),
+            self.grid.clone(),
+            self.distances.clone(),
+            fleet,
+            settings,
+        ));
         self.coordinator.frozen = false;
         self.coordinator.backlog.clear();
         // Its token reaches the agents; the agents' tokens reach it (liveliness history).
@@ -889,9 +956,10 @@ impl World {
                     None => coord::Input::Wake,
                 };
                 let now = self.now;
+                let local = self.coordinator_now();
                 let Some(m) = self.coordinator.machine.as_mut() else { return };
-                let outputs = m.step(now, input);
-                let wake = m.next_wake(now);
+                let outputs = m.step(local, input);
+                let wake = self.clocks.coordinator.true_time(T0, m.next_wake(local));
                 if self.trace {
                     for o in &outputs {
                         if !matches!(o, coord::Output::Plan(_)) {
@@ -930,8 +998,10 @@ impl World {
                 eprintln!("{:>6} a{i} <- {input:?}", (now - T0).as_millis());
             }
         }
-        let outputs = m.step_all(now, inputs);
-        let wake = m.next_wake(now);
+        let clock = self.clocks.agents[i];
+        let local = clock.local(T0, now);
+        let outputs = m.step_all(local, inputs);
+        let wake = clock.true_time(T0, m.next_wake(local));
         let epoch = m.epoch();
         if !m.in_fallback()
             && let Some(r) = self.rejoins.as_mut()
@@ -970,23 +1040,40 @@ impl World {
         }
     }
 
+    /// `msg` through the codec, as its publisher encodes it and its subscribers decode it; a
+    /// codec fault is a violation, and the message is lost.
+    fn wire<T: WireMessage + PartialEq + std::fmt::Debug>(&mut self, msg: T) -> Option<T> {
+        match codec::round_trip(&msg, self.encoding) {
+            Ok(back) => Some(back),
+            Err(message) => {
+                let tick = self.history.last_tick();
+                self.history.violations.push(Violation { tick, kind: "codec", message });
+                None
+            }
+        }
+    }
+
     fn coordinator_output(&mut self, output: coord::Output) {
         match output {
             coord::Output::Heartbeat { msg, .. } => {
+                let Some(msg) = self.wire(msg) else { return };
                 if self.fleet_origin.is_none() {
                     self.fleet_origin = Some(self.now.saturating_sub(TICK * msg.tick as u32));
                 }
                 self.send_to_every_agent(|| agent::Input::Heartbeat { msg: msg.clone(), source: None });
             }
             coord::Output::Relay { msg, .. } => {
+                let Some(msg) = self.wire(msg) else { return };
                 let msg = Arc::new(msg);
                 self.send_to_every_agent(|| agent::Input::RelayedStates { msg: msg.clone(), source: None });
             }
             coord::Output::Send { msg, .. } => {
+                let Some(msg) = self.wire(msg) else { return };
                 let to = Node::Agent(msg.robot as usize);
                 self.send(Node::Coordinator, to, Payload::Agent(agent::Input::Plan { msg, source: None }));
             }
             coord::Output::Errand { msg, .. } => {
+                let Some(msg) = self.wire(msg) else { return };
                 let to = Node::Agent(msg.robot as usize);
                 self.send(Node::Coordinator, to, Payload::Agent(agent::Input::Errand { msg, source: None }));
             }
@@ -1020,8 +1107,9 @@ impl World {
     fn agent_output(&mut self, i: usize, output: agent::Output) {
         match output {
             agent::Output::State(msg, region) => {
+                let Some(msg) = self.wire(msg) else { return };
                 let to_coord =
-                    coord::Input::State { msg: msg.clone(), encoding: Encoding::Bincode, source: None };
+                    coord::Input::State { msg: msg.clone(), encoding: self.encoding, source: None };
                 self.send(Node::Agent(i), Node::Coordinator, Payload::Coordinator(to_coord));
                 for j in 0..self.agents.len() {
                     if j != i {
@@ -1040,6 +1128,7 @@ impl World {
                 self.push(at, Event::AreaKnown { agent: i, incarnation, version, area });
             }
             agent::Output::Intent(msg, region) => {
+                let Some(msg) = self.wire(msg) else { return };
                 let to_coord = coord::Input::Intent { msg: msg.clone(), source: None };
                 self.send(Node::Agent(i), Node::Coordinator, Payload::Coordinator(to_coord));
                 for j in 0..self.agents.len() {
@@ -1131,6 +1220,8 @@ impl World {
                         );
                     }
                 }
+                Event::Stranger => self.forge(),
+                Event::Forged { to, payload } => self.deliver_forged(to, payload),
                 Event::Fault(action) => {
                     if self.trace {
                         eprintln!("{:>6} fault {action:?}", (self.now - T0).as_millis());
@@ -1202,6 +1293,81 @@ impl World {
         }
     }
 
+    /// The stranger forges a message (while the faults last) and sends it on.
+    fn forge(&mut self) {
+        if self.now > self.stranger_until {
+            return;
+        }
+        let Some(mut stranger) = self.stranger.take() else { return };
+        let tick = (self.now.saturating_sub(self.tick_time(0)).as_millis() / TICK.as_millis()) as u64;
+        let view = stranger::View {
+            grid: &self.grid,
+            tick,
+            now_ms: self.now.as_millis() as u64,
+            coordinator: self.coordinator.machine.as_ref().map(|_| self.coordinator.zid.as_str()),
+            agents: (0..self.agents.len())
+                .map(|i| {
+                    let zid = if self.agents[i].machine.is_some() { self.agents[i].zid.as_str() } else { "" };
+                    (zid, self.history.cell(i))
+                })
+                .collect(),
+        };
+        let forged = stranger.forge(&view);
+        let (delay, pause) = (stranger.delay_ms(), stranger.pause_ms());
+        self.stranger = Some(stranger);
+        if let Some((to, payload)) = forged {
+            self.push(self.now + ms(delay), Event::Forged { to, payload });
+        }
+        self.push(self.now + ms(pause), Event::Stranger);
+    }
+
+    /// A forged message reaches `to` (through the codec, as any other): its machine must drop
+    /// it and count it as untrusted. One that reaches no running machine (down, cut off,
+    /// stalled or frozen) is lost on the way.
+    fn deliver_forged(&mut self, to: Target, payload: Payload) {
+        let payload = match codec::through_wire(payload, self.encoding) {
+            Ok(p) => p,
+            Err(message) => {
+                let tick = self.history.last_tick();
+                self.history.violations.push(Violation { tick, kind: "codec", message });
+                return;
+            }
+        };
+        let described = format!("{payload:?}");
+        let (before, after) = match (to, payload) {
+            (Target::Agent(i), Payload::Agent(input)) => {
+                let slot = &self.agents[i];
+                if self.partitioned[i] || slot.stalled.is_some() {
+                    return;
+                }
+                let Some(m) = slot.machine.as_ref() else { return };
+                let before = m.stats().untrusted_dropped;
+                self.step_agent(i, vec![input]);
+                (before, self.agents[i].machine.as_ref().map_or(before, |m| m.stats().untrusted_dropped))
+            }
+            (Target::Coordinator, p @ Payload::Coordinator(_)) => {
+                if self.coordinator.frozen {
+                    return;
+                }
+                let Some(m) = self.coordinator.machine.as_ref() else { return };
+                let before = m.stats().untrusted_dropped;
+                self.step_node(Node::Coordinator, Some(p));
+                (before, self.coordinator.machine.as_ref().map_or(before, |m| m.stats().untrusted_dropped))
+            }
+            _ => return,
+        };
+        if after == before + 1 {
+            self.count("forged");
+        } else {
+            let tick = self.history.last_tick();
+            self.history.violations.push(Violation {
+                tick,
+                kind: "forged-taken",
+                message: format!("{to:?} did not drop a forged message as untrusted: {described}"),
+            });
+        }
+    }
+
     fn is_token(&self, p: &Payload) -> bool {
         matches!(p, Payload::Agent(agent::Input::PeerToken { .. } | agent::Input::CoordinatorToken { .. }))
     }
@@ -1210,6 +1376,30 @@ impl World {
 /// Simulate `seed`.
 pub fn run_seed(seed: u64) -> SimOutcome {
     World::new(seed).run(seed)
+}
+
+/// Simulate `seed` with only what `coverage` adds (a pinned seed's run as it was pinned:
+/// [`Coverage::CLASSIC`] for the seeds pinned before skew, strangers and JSON came in).
+pub fn run_seed_with(seed: u64, coverage: Coverage) -> SimOutcome {
+    World::with(seed, coverage).run(seed)
+}
+
+/// What a seed draws beyond its map, fleet, network, fault schedule, regions and planner, each
+/// from a generator of its own, so a seed without them runs as it did before they came in.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Coverage {
+    /// Clock skew and drift per node ([`clock`]).
+    pub clocks: bool,
+    /// A stranger forging messages ([`stranger`]).
+    pub stranger: bool,
+    /// JSON instead of bincode for a quarter of the seeds ([`codec`]; bincode goes through the
+    /// codec either way).
+    pub json: bool,
+}
+
+impl Coverage {
+    pub const ALL: Coverage = Coverage { clocks: true, stranger: true, json: true };
+    pub const CLASSIC: Coverage = Coverage { clocks: false, stranger: false, json: false };
 }
 
 /// How [`run_fleet`] runs a map's fleet.
@@ -1326,4 +1516,65 @@ pub fn run_seeds(first: u64, count: u64) -> Summary {
         summary.add(run_seed(seed));
     }
     summary
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Seeds with a stranger among the first `n`.
+    fn stranger_seeds(n: u64) -> Vec<u64> {
+        (0..n).filter(|&s| Stranger::random(s).is_some()).collect()
+    }
+
+    #[test]
+    fn forgeries_are_dropped_and_counted() {
+        let seeds = stranger_seeds(30);
+        assert!(seeds.len() >= 5, "{seeds:?}");
+        let forged: u64 = seeds
+            .iter()
+            .map(|&s| {
+                let o = run_seed(s);
+                assert!(o.ok(), "seed {s}: {:?}", o.violations.first());
+                o.faults.get("forged").copied().unwrap_or(0)
+            })
+            .sum();
+        assert!(forged > 50, "{forged} forgeries dropped");
+    }
+
+    #[test]
+    fn a_forgery_a_machine_follows_is_caught() {
+        // Forgeries naming live tokens, with no sender to tell them by: the machines take some
+        // (a heartbeat, a plan, a state), and the world reports each one.
+        let taken: usize = stranger_seeds(30)
+            .into_iter()
+            .map(|s| {
+                let mut world = World::new(s);
+                if let Some(stranger) = world.stranger.as_mut() {
+                    stranger.unsourced = true;
+                }
+                world.run(s).violations.iter().filter(|v| v.kind == "forged-taken").count()
+            })
+            .sum();
+        assert!(taken > 0, "no forgery was taken");
+    }
+
+    #[test]
+    fn a_classic_seed_runs_as_before_the_coverage() {
+        // A seed with skewed clocks, a stranger or JSON runs differently from its classic self,
+        // and the classic run does not draw them.
+        let seed = (0..100)
+            .find(|&s| Clocks::random(s, 8).skewed() > 0 && Stranger::random(s).is_some())
+            .unwrap_or(0);
+        let classic = run_seed_with(seed, Coverage::CLASSIC);
+        for kind in ["clock-skew", "forged", "json-codec"] {
+            assert!(!classic.faults.contains_key(kind), "seed {seed}: {:?}", classic.faults);
+        }
+        let full = run_seed(seed);
+        assert!(
+            full.faults.contains_key("clock-skew") && full.faults.contains_key("forged"),
+            "{:?}",
+            full.faults
+        );
+    }
 }

@@ -7,7 +7,9 @@ use qfleet_sim as sim;
 fn fault_counters_count_what_happened() {
     let summary = sim::run_seeds(0, 200);
     assert_eq!(summary.violations, 0, "{:?}", summary.failing.first().map(|o| &o.violations));
-    for kind in ["delay", "loss", "duplicate", "reorder", "slow-planner"] {
+    for kind in
+        ["delay", "loss", "duplicate", "reorder", "slow-planner", "forged", "clock-skew", "json-codec"]
+    {
         assert!(summary.faults.get(kind).copied().unwrap_or(0) > 0, "no {kind}: {:?}", summary.faults);
     }
 }

@@ -1,7 +1,8 @@
 //! The deterministic fleet simulation in CI: a fixed set of seeds, each a random small map,
 //! fleet, network (delay, loss, duplication, reordering) and fault schedule (partitions,
-//! coordinator kill, freeze and restart, agent crashes), checked against every invariant, and
-//! the same seed must replay the same run.
+//! coordinator kill, freeze and restart, agent crashes and stalls), with skewed and drifting
+//! clocks, a stranger forging messages and every message through the codec on some seeds,
+//! checked against every invariant; the same seed must replay the same trajectories.
 //!
 //! Every seed of the CI set must keep every invariant, and every robot must be home within
 //! the settle time after the last fault. A failing seed replays with
@@ -66,9 +67,25 @@ fn a_thousand_seeds_keep_every_invariant() {
     }
 }
 
+/// Seeds that failed once clocks were skewed, strangers forged and JSON came in, and were fixed.
+const FIXED_WITH_COVERAGE: [u64; 2] = [
+    // An agent restarted with a clock origin read on a clock 2 s off the coordinator's ran 8
+    // ticks ahead of the fleet and took every heartbeat for a late one: it never rejoined, its
+    // states were from the future for its peers, and a peer waited for it for good. A clock
+    // from the origin hint now yields to the coordinator's first trusted heartbeat.
+    30, 265,
+];
+
 #[test]
 fn fixed_seeds_stay_fixed() {
     for seed in FIXED {
+        // As it was pinned, and with the coverage added since.
+        let o = sim::run_seed_with(seed, sim::Coverage::CLASSIC);
+        assert!(o.ok(), "seed {seed} as pinned: {:?}", o.violations.first());
+        let o = sim::run_seed(seed);
+        assert!(o.ok(), "seed {seed}: {:?}", o.violations.first());
+    }
+    for seed in FIXED_WITH_COVERAGE {
         let o = sim::run_seed(seed);
         assert!(o.ok(), "seed {seed}: {:?}", o.violations.first());
     }
