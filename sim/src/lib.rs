@@ -17,6 +17,7 @@
 pub mod check;
 pub mod clock;
 pub mod codec;
+pub mod maps;
 pub mod stranger;
 
 use check::{History, Violation};
@@ -72,11 +73,11 @@ pub fn settle_ticks_for(grid: &Grid, robots: &[RobotSpec]) -> u64 {
 /// The kinds of fault the simulator injects, as counted in [`SimOutcome::faults`] when they
 /// happen (a message lost, duplicated, delayed past the base latency or overtaking an earlier
 /// one on its link; a window planned slower than [`SLOW_PLAN_MS`]; a fault action carried out;
-/// a forged message dropped by the machine it reached), and three conditions beside them:
+/// a forged message dropped by the machine it reached), and four conditions beside them:
 /// "clock-skew", the nodes whose clocks are off the true time ([`clock`]), "json-codec", the
-/// seeds whose messages go as JSON ([`codec`]), and "qubo-windows", the seeds whose
-/// coordinator plans QUBO windows.
-pub const FAULT_KINDS: [&str; 15] = [
+/// seeds whose messages go as JSON ([`codec`]), "large-map", the seeds on a MovingAI map
+/// ([`maps`]), and "qubo-windows", the seeds whose coordinator plans QUBO windows.
+pub const FAULT_KINDS: [&str; 16] = [
     "delay",
     "loss",
     "duplicate",
@@ -91,6 +92,7 @@ pub const FAULT_KINDS: [&str; 15] = [
     "forged",
     "clock-skew",
     "json-codec",
+    "large-map",
     "qubo-windows",
 ];
 
@@ -441,8 +443,25 @@ impl World {
     /// The fleet, network and fault schedule of `seed`, with what `coverage` adds.
     pub fn with(seed: u64, coverage: Coverage) -> Self {
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
-        let (grid, robots) = random_fleet(&mut rng);
+        // A large seed draws its small fleet all the same, so its network and faults are drawn
+        // as they would be on the small map.
+        let (mut grid, mut robots) = random_fleet(&mut rng);
+        let mut map_error = None;
+        if coverage.large_maps && maps::is_large(seed) {
+            match maps::large_fleet(seed) {
+                Ok((_, g, r)) => (grid, robots) = (g, r),
+                Err(e) => map_error = Some(e),
+            }
+        }
+        let large = robots.len() > 5;
         let mut world = Self::build(rng, grid, robots, random_regions(seed), true);
+        if large {
+            world.count("large-map");
+            world.settle_ticks = settle_ticks_for(&world.grid, &world.robots);
+        }
+        if let Some(message) = map_error {
+            world.history.violations.push(Violation { tick: 0, kind: "map", message });
+        }
         if coverage.clocks {
             world.clocks = Clocks::random(seed, world.robots.len());
         }
@@ -1395,11 +1414,15 @@ pub struct Coverage {
     /// JSON instead of bincode for a quarter of the seeds ([`codec`]; bincode goes through the
     /// codec either way).
     pub json: bool,
+    /// A MovingAI map with tens to hundreds of robots for one seed in [`maps::LARGE_EVERY`].
+    pub large_maps: bool,
 }
 
 impl Coverage {
-    pub const ALL: Coverage = Coverage { clocks: true, stranger: true, json: true };
-    pub const CLASSIC: Coverage = Coverage { clocks: false, stranger: false, json: false };
+    pub const ALL: Coverage = Coverage { clocks: true, stranger: true, json: true, large_maps: true };
+    pub const CLASSIC: Coverage = Coverage { clocks: false, stranger: false, json: false, large_maps: false };
+    /// All but the large maps: every seed on a small map (what CI runs a thousand of).
+    pub const SMALL_MAPS: Coverage = Coverage { large_maps: false, ..Coverage::ALL };
 }
 
 /// How [`run_fleet`] runs a map's fleet.
@@ -1511,9 +1534,14 @@ impl Summary {
 
 /// Run seeds `first..first + count`.
 pub fn run_seeds(first: u64, count: u64) -> Summary {
+    run_seeds_with(first, count, Coverage::ALL)
+}
+
+/// Run seeds `first..first + count` with what `coverage` adds.
+pub fn run_seeds_with(first: u64, count: u64, coverage: Coverage) -> Summary {
     let mut summary = Summary::default();
     for seed in first..first + count {
-        summary.add(run_seed(seed));
+        summary.add(run_seed_with(seed, coverage));
     }
     summary
 }

@@ -42,7 +42,9 @@ const FIXED: [u64; 48] = [
 
 #[test]
 fn a_thousand_seeds_keep_every_invariant() {
-    let summary = sim::run_seeds(0, 1000);
+    // On small maps: the large ones take seconds each in a debug build (two follow below; a
+    // soak with `qfleet-scenario simulate` runs them all).
+    let summary = sim::run_seeds_with(0, 1000, sim::Coverage::SMALL_MAPS);
     let failing: Vec<String> = summary
         .failing
         .iter()
@@ -58,7 +60,7 @@ fn a_thousand_seeds_keep_every_invariant() {
     assert!(summary.region_seeds > 500 && summary.region_seeds < 1000, "{}", summary.region_seeds);
     assert!(summary.region_deliveries > 0 && summary.region_deliveries < summary.peer_deliveries);
     // Every fault kind was injected somewhere.
-    for kind in sim::FAULT_KINDS {
+    for kind in sim::FAULT_KINDS.into_iter().filter(|&k| k != "large-map") {
         assert!(
             summary.faults.get(kind).copied().unwrap_or(0) > 0,
             "no {kind} injected: {:?}",
@@ -75,6 +77,18 @@ const FIXED_WITH_COVERAGE: [u64; 2] = [
     // from the origin hint now yields to the coordinator's first trusted heartbeat.
     30, 265,
 ];
+
+#[test]
+fn seeds_on_movingai_maps_keep_every_invariant() {
+    // Two of the quick ones: 24 robots on empty-16-16 with skewed clocks, 34 on a 32x32 map
+    // with a delaying, reordering network.
+    for seed in [199, 999] {
+        assert!(sim::maps::is_large(seed));
+        let o = sim::run_seed(seed);
+        assert!(o.robots >= 20 && o.faults.contains_key("large-map"), "seed {seed}: {} robots", o.robots);
+        assert!(o.ok(), "seed {seed}: {:?}", o.violations.first());
+    }
+}
 
 #[test]
 fn fixed_seeds_stay_fixed() {
