@@ -27,6 +27,8 @@ pub struct History {
     now: Vec<Pos>,
     /// Per robot: the newest epoch it had accepted.
     accepted: Vec<Option<u64>>,
+    /// The epochs of the plans robots moved by.
+    epochs: std::collections::BTreeSet<u64>,
     pub violations: Vec<Violation>,
 }
 
@@ -38,6 +40,7 @@ impl History {
             starts: starts.to_vec(),
             now: starts.to_vec(),
             accepted: vec![None; starts.len()],
+            epochs: Default::default(),
             violations: Vec::new(),
         }
     }
@@ -105,6 +108,7 @@ impl History {
                 message: format!("robot {r} moved by a plan of epoch {e} after accepting {a}"),
             });
         }
+        self.epochs.extend(epoch);
         self.now[r] = to;
         self.cells[r].insert(tick, to);
     }
@@ -125,6 +129,11 @@ impl History {
     pub fn cost(&self, r: usize, goal: Pos) -> u64 {
         let away = self.cells[r].iter().rev().find(|&(_, &p)| p != goal).map(|(&t, _)| t + 1);
         away.unwrap_or(u64::from(self.starts[r] != goal))
+    }
+
+    /// How many coordinator epochs the robots moved by (two coordinators, or one restarted).
+    pub fn epochs_followed(&self) -> usize {
+        self.epochs.len()
     }
 
     /// Robot `r`'s trajectory: its cell after each tick it executed, in tick order (what a

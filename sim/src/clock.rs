@@ -63,13 +63,15 @@ impl NodeClock {
 /// true clocks. `QFLEET_SIM_CLOCKS=true` gives every node the true time on every seed.
 #[derive(Clone, Debug)]
 pub struct Clocks {
-    pub coordinator: NodeClock,
+    /// The coordinator's, and a second coordinator's if one is started (it runs on another
+    /// machine).
+    pub coordinators: [NodeClock; 2],
     pub agents: Vec<NodeClock>,
 }
 
 impl Clocks {
     pub fn exact(agents: usize) -> Self {
-        Clocks { coordinator: NodeClock::TRUE, agents: vec![NodeClock::TRUE; agents] }
+        Clocks { coordinators: [NodeClock::TRUE; 2], agents: vec![NodeClock::TRUE; agents] }
     }
 
     pub fn random(seed: u64, agents: usize) -> Self {
@@ -84,12 +86,17 @@ impl Clocks {
         };
         let coordinator = draw();
         let agents = (0..agents).map(|_| draw()).collect();
-        Clocks { coordinator, agents }
+        Clocks { coordinators: [coordinator, draw()], agents }
     }
 
-    /// How many nodes' clocks are off the true time.
+    /// Coordinator `k`'s clock.
+    pub fn coordinator(&self, k: usize) -> NodeClock {
+        self.coordinators.get(k).copied().unwrap_or(NodeClock::TRUE)
+    }
+
+    /// How many nodes' clocks are off the true time: the first coordinator's and the agents'.
     pub fn skewed(&self) -> usize {
-        usize::from(self.coordinator.skewed()) + self.agents.iter().filter(|c| c.skewed()).count()
+        usize::from(self.coordinators[0].skewed()) + self.agents.iter().filter(|c| c.skewed()).count()
     }
 }
 

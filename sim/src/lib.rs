@@ -72,12 +72,13 @@ pub fn settle_ticks_for(grid: &Grid, robots: &[RobotSpec]) -> u64 {
 
 /// The kinds of fault the simulator injects, as counted in [`SimOutcome::faults`] when they
 /// happen (a message lost, duplicated, delayed past the base latency or overtaking an earlier
-/// one on its link; a window planned slower than [`SLOW_PLAN_MS`]; a fault action carried out;
+/// one on its link; a window planned slower than [`SLOW_PLAN_MS`]; a fault action carried out,
+/// a second coordinator started among them;
 /// a forged message dropped by the machine it reached), and four conditions beside them:
 /// "clock-skew", the nodes whose clocks are off the true time ([`clock`]), "json-codec", the
 /// seeds whose messages go as JSON ([`codec`]), "large-map", the seeds on a MovingAI map
 /// ([`maps`]), and "qubo-windows", the seeds whose coordinator plans QUBO windows.
-pub const FAULT_KINDS: [&str; 16] = [
+pub const FAULT_KINDS: [&str; 17] = [
     "delay",
     "loss",
     "duplicate",
@@ -90,6 +91,7 @@ pub const FAULT_KINDS: [&str; 16] = [
     "stall-agent",
     "slow-planner",
     "forged",
+    "second-coordinator",
     "clock-skew",
     "json-codec",
     "large-map",
@@ -152,6 +154,8 @@ pub struct SimOutcome {
     /// Per robot: its cell after each tick it executed (see [`History::trajectory`]): a seed
     /// replays exactly when these are equal.
     pub trajectories: Vec<Vec<(u64, Pos)>>,
+    /// Coordinator epochs the robots moved by.
+    pub epochs_followed: usize,
 }
 
 impl SimOutcome {
@@ -162,9 +166,15 @@ impl SimOutcome {
 
 #[derive(Copy, Clone, Debug, PartialEq, Eq, PartialOrd, Ord)]
 enum Node {
-    Coordinator,
+    /// Coordinator [`MAIN`], or the [`RIVAL`] started beside it.
+    Coordinator(usize),
     Agent(usize),
 }
+
+/// The coordinator the faults are scheduled for.
+const MAIN: usize = 0;
+/// A second coordinator, started while the first still runs ([`rival`]).
+const RIVAL: usize = 1;
 
 /// What reaches a node: an input of its machine.
 #[derive(Clone, Debug)]
@@ -187,6 +197,10 @@ enum FaultAction {
     /// reaches it waits until it runs again, when it reads all of it in one step.
     StallAgent(usize),
     ResumeAgent(usize),
+    /// A second coordinator starts on another machine while the first runs ([`RIVAL`]), and
+    /// stops again.
+    StartRival,
+    StopRival,
 }
 
 #[derive(Clone, Debug)]
@@ -212,6 +226,7 @@ enum Event {
     Wake(Node),
     /// A planned window comes back to coordinator incarnation `incarnation`.
     Planned {
+        coordinator: usize,
         incarnation: u32,
         outcome: Box<qfleet_coordinator::serve::pipeline::Outcome>,
     },
@@ -266,6 +281,19 @@ struct CoordinatorSlot {
     wake_at: Option<Duration>,
 }
 
+impl CoordinatorSlot {
+    fn new() -> Self {
+        CoordinatorSlot {
+            machine: None,
+            zid: String::new(),
+            incarnation: 0,
+            frozen: false,
+            backlog: VecDeque::new(),
+            wake_at: None,
+        }
+    }
+}
+
 struct AgentSlot {
     machine: Option<Agent>,
     zid: String,
@@ -309,7 +337,8 @@ pub struct World {
     robots: Vec<RobotSpec>,
     planner: WindowPlanner,
     agent_cfg: PlannerConfig,
-    coordinator: CoordinatorSlot,
+    /// The [`MAIN`] coordinator and the [`RIVAL`].
+    coordinators: [CoordinatorSlot; 2],
     agents: Vec<AgentSlot>,
     partitioned: Vec<bool>,
     /// Per link: when the latest message sent on it is due (a later send due before it is a
@@ -474,6 +503,9 @@ impl World {
         if world.encoding == Encoding::Json {
             world.count("json-codec");
         }
+        if coverage.rival {
+            world.schedule_rival(seed);
+        }
         world.stranger = Stranger::random(seed).filter(|_| coverage.stranger);
         let start = world.tick_time(0);
         if let Some(s) = world.stranger.as_mut() {
@@ -534,14 +566,7 @@ impl World {
             robots,
             planner,
             agent_cfg: PlannerConfig { window: 6, reads: 1, sweeps: 20, ..PlannerConfig::default() },
-            coordinator: CoordinatorSlot {
-                machine: None,
-                zid: String::new(),
-                incarnation: 0,
-                frozen: false,
-                backlog: VecDeque::new(),
-                wake_at: None,
-            },
+            coordinators: [CoordinatorSlot::new(), CoordinatorSlot::new()],
             agents: (0..n).map(|_| AgentSlot::new()).collect(),
             partitioned: vec![false; n],
             link_latest: BTreeMap::new(),
@@ -572,9 +597,9 @@ impl World {
         world
     }
 
-    /// The coordinator's clock now.
-    fn coordinator_now(&self) -> Duration {
-        self.clocks.coordinator.local(T0, self.now)
+    /// Coordinator `k`'s clock now.
+    fn coordinator_now(&self, k: usize) -> Duration {
+        self.clocks.coordinator(k).local(T0, self.now)
     }
 
     fn count(&mut self, kind: &'static str) {
@@ -589,6 +614,29 @@ impl World {
     /// The time tick `tick` starts, as planned (the fleet starts about half a second in).
     fn tick_time(&self, tick: u64) -> Duration {
         T0 + ms(500) + TICK * tick as u32
+    }
+
+    /// A second coordinator for a fifth of the seeds, from a generator of their own: it starts
+    /// at a random tick while the first runs, with a later (so newer) epoch, and stops after a
+    /// while, or stays to the end with the first (both planning, each with its own epoch).
+    fn schedule_rival(&mut self, seed: u64) {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed ^ 0x7269_7661_6c21_2121);
+        if !rng.random_bool(0.2) {
+            return;
+        }
+        let start = rng.random_range(2..12u64);
+        let at = self.tick_time(start) + ms(rng.random_range(0..100));
+        self.push(at, Event::Fault(FaultAction::StartRival));
+        let mut last = start;
+        if rng.random_bool(0.7) {
+            let stop = start + rng.random_range(3..40u64);
+            self.push(
+                self.tick_time(stop) + ms(rng.random_range(0..100)),
+                Event::Fault(FaultAction::StopRival),
+            );
+            last = stop;
+        }
+        self.last_fault_tick = self.last_fault_tick.max(last);
     }
 
     fn schedule_faults(&mut self) {
@@ -686,36 +734,73 @@ impl World {
 
     fn incarnation(&self, node: Node) -> u32 {
         match node {
-            Node::Coordinator => self.coordinator.incarnation,
+            Node::Coordinator(k) => self.coordinators[k].incarnation,
             Node::Agent(i) => self.agents[i].incarnation,
         }
     }
 
-    fn start_coordinator(&mut self) {
-        self.coordinator.incarnation += 1;
-        self.coordinator.zid = format!("c{}", self.coordinator.incarnation);
+    /// Agent `i`'s token (session `zid`) appears (`alive`) or vanishes for every running
+    /// coordinator, and theirs for it too when `both_ways`.
+    fn link_coordinators(&mut self, i: usize, zid: &str, alive: bool, both_ways: bool) {
+        for k in [MAIN, RIVAL] {
+            if self.coordinators[k].machine.is_none() {
+                continue;
+            }
+            let token = coord::Input::Token { robot: i as u32, zid: zid.to_string(), alive };
+            self.token(Node::Coordinator(k), Payload::Coordinator(token));
+            if both_ways {
+                let zid = self.coordinators[k].zid.clone();
+                self.token(Node::Agent(i), Payload::Agent(agent::Input::CoordinatorToken { zid, alive }));
+            }
+        }
+    }
+
+    /// Coordinator `k`'s process ends: its token vanishes for every agent.
+    fn stop_coordinator(&mut self, k: usize) {
+        let slot = &mut self.coordinators[k];
+        if slot.machine.take().is_none() {
+            return;
+        }
+        slot.wake_at = None;
+        let zid = slot.zid.clone();
+        for i in 0..self.agents.len() {
+            if self.agents[i].machine.is_some() {
+                let zid = zid.clone();
+                self.token(
+                    Node::Agent(i),
+                    Payload::Agent(agent::Input::CoordinatorToken { zid, alive: false }),
+                );
+            }
+        }
+    }
+
+    fn start_coordinator(&mut self, k: usize) {
+        let slot = &mut self.coordinators[k];
+        slot.incarnation += 1;
+        slot.zid =
+            if k == MAIN { format!("c{}", slot.incarnation) } else { format!("r{}", slot.incarnation) };
         let timing = FleetTiming::with_tick(TICK);
         let settings = coord::Settings {
             timing,
             expect: self.robots.len(),
-            epoch: self.coordinator_now().as_millis() as u64,
+            epoch: self.coordinator_now(k).as_millis() as u64,
             commit: self.planner.cfg.commit,
             window: self.planner.cfg.window,
             scenario_robots: self.robots.clone(),
-            zid: self.coordinator.zid.clone(),
+            zid: self.coordinators[k].zid.clone(),
         };
         let fleet = Fleet::new(self.robots.iter().map(|r| r.id), timing.staleness());
-        self.coordinator.machine = Some(Coordinator::new(
-            self.coordinator_now(),
+        self.coordinators[k].machine = Some(Coordinator::new(
+            self.coordinator_now(k),
             self.grid.clone(),
             self.distances.clone(),
             fleet,
             settings,
         ));
-        self.coordinator.frozen = false;
-        self.coordinator.backlog.clear();
+        self.coordinators[k].frozen = false;
+        self.coordinators[k].backlog.clear();
         // Its token reaches the agents; the agents' tokens reach it (liveliness history).
-        let zid = self.coordinator.zid.clone();
+        let zid = self.coordinators[k].zid.clone();
         for i in 0..self.agents.len() {
             if self.agents[i].machine.is_some() && !self.partitioned[i] {
                 self.token(
@@ -724,12 +809,12 @@ impl World {
                 );
                 let azid = self.agents[i].zid.clone();
                 self.token(
-                    Node::Coordinator,
+                    Node::Coordinator(k),
                     Payload::Coordinator(coord::Input::Token { robot: i as u32, zid: azid, alive: true }),
                 );
             }
         }
-        self.step_node(Node::Coordinator, None);
+        self.step_node(Node::Coordinator(k), None);
     }
 
     fn start_agent(&mut self, i: usize, at: Pos) {
@@ -779,17 +864,7 @@ impl World {
                 );
             }
         }
-        if self.coordinator.machine.is_some() {
-            self.token(
-                Node::Coordinator,
-                Payload::Coordinator(coord::Input::Token { robot: i as u32, zid, alive: true }),
-            );
-            let cz = self.coordinator.zid.clone();
-            self.token(
-                Node::Agent(i),
-                Payload::Agent(agent::Input::CoordinatorToken { zid: cz, alive: true }),
-            );
-        }
+        self.link_coordinators(i, &zid, true, true);
         self.step_node(Node::Agent(i), None);
     }
 
@@ -821,19 +896,7 @@ impl World {
                 }
             }
         }
-        if self.coordinator.machine.is_some() {
-            self.token(
-                Node::Coordinator,
-                Payload::Coordinator(coord::Input::Token { robot: i as u32, zid, alive: false }),
-            );
-            if both_ways {
-                let cz = self.coordinator.zid.clone();
-                self.token(
-                    Node::Agent(i),
-                    Payload::Agent(agent::Input::CoordinatorToken { zid: cz, alive: false }),
-                );
-            }
-        }
+        self.link_coordinators(i, &zid, false, both_ways);
         self.now = saved;
     }
 
@@ -841,18 +904,15 @@ impl World {
         match action {
             FaultAction::KillCoordinator => {
                 self.count("kill-coordinator");
-                self.coordinator.machine = None;
-                self.coordinator.wake_at = None;
-                let zid = self.coordinator.zid.clone();
-                for i in 0..self.agents.len() {
-                    if self.agents[i].machine.is_some() {
-                        self.token(
-                            Node::Agent(i),
-                            Payload::Agent(agent::Input::CoordinatorToken { zid: zid.clone(), alive: false }),
-                        );
-                    }
+                self.stop_coordinator(MAIN);
+            }
+            FaultAction::StartRival => {
+                if self.coordinators[RIVAL].machine.is_none() {
+                    self.count("second-coordinator");
+                    self.start_coordinator(RIVAL);
                 }
             }
+            FaultAction::StopRival => self.stop_coordinator(RIVAL),
             FaultAction::RestartCoordinator => {
                 self.count("restart-coordinator");
                 let pending: BTreeSet<usize> = (0..self.agents.len())
@@ -860,21 +920,21 @@ impl World {
                     .collect();
                 let in_fallback = pending.len();
                 self.rejoins = Some(Rejoins { at: self.now, in_fallback, pending, latest: Duration::ZERO });
-                self.start_coordinator();
+                self.start_coordinator(MAIN);
             }
             FaultAction::FreezeCoordinator => {
                 self.count("freeze-coordinator");
-                self.coordinator.frozen = true;
+                self.coordinators[MAIN].frozen = true;
             }
             FaultAction::ResumeCoordinator => {
-                self.coordinator.frozen = false;
-                while let Some(p) = self.coordinator.backlog.pop_front() {
-                    if self.coordinator.machine.is_none() {
+                self.coordinators[MAIN].frozen = false;
+                while let Some(p) = self.coordinators[MAIN].backlog.pop_front() {
+                    if self.coordinators[MAIN].machine.is_none() {
                         break;
                     }
-                    self.step_node(Node::Coordinator, Some(p));
+                    self.step_node(Node::Coordinator(MAIN), Some(p));
                 }
-                self.step_node(Node::Coordinator, None);
+                self.step_node(Node::Coordinator(MAIN), None);
             }
             FaultAction::StallAgent(i) => {
                 if self.agents[i].machine.is_some() && self.agents[i].stalled.is_none() {
@@ -937,21 +997,7 @@ impl World {
                                 );
                             }
                         }
-                        if self.coordinator.machine.is_some() {
-                            self.token(
-                                Node::Coordinator,
-                                Payload::Coordinator(coord::Input::Token {
-                                    robot: i as u32,
-                                    zid,
-                                    alive: true,
-                                }),
-                            );
-                            let cz = self.coordinator.zid.clone();
-                            self.token(
-                                Node::Agent(i),
-                                Payload::Agent(agent::Input::CoordinatorToken { zid: cz, alive: true }),
-                            );
-                        }
+                        self.link_coordinators(i, &zid, true, true);
                     }
                     self.now = saved;
                 }
@@ -962,10 +1008,10 @@ impl World {
     /// Step one node with `payload` (or a wake-up) and carry out its outputs.
     fn step_node(&mut self, node: Node, payload: Option<Payload>) {
         match node {
-            Node::Coordinator => {
-                if self.coordinator.frozen {
+            Node::Coordinator(k) => {
+                if self.coordinators[k].frozen {
                     if let Some(p) = payload {
-                        self.coordinator.backlog.push_back(p);
+                        self.coordinators[k].backlog.push_back(p);
                     }
                     return;
                 }
@@ -975,20 +1021,20 @@ impl World {
                     None => coord::Input::Wake,
                 };
                 let now = self.now;
-                let local = self.coordinator_now();
-                let Some(m) = self.coordinator.machine.as_mut() else { return };
+                let local = self.coordinator_now(k);
+                let Some(m) = self.coordinators[k].machine.as_mut() else { return };
                 let outputs = m.step(local, input);
-                let wake = self.clocks.coordinator.true_time(T0, m.next_wake(local));
+                let wake = self.clocks.coordinator(k).true_time(T0, m.next_wake(local));
                 if self.trace {
                     for o in &outputs {
                         if !matches!(o, coord::Output::Plan(_)) {
-                            eprintln!("{:>6} c -> {o:?}", (now - T0).as_millis());
+                            eprintln!("{:>6} c{k} -> {o:?}", (now - T0).as_millis());
                         }
                     }
                 }
-                self.schedule_wake(Node::Coordinator, wake);
+                self.schedule_wake(Node::Coordinator(k), wake);
                 for o in outputs {
-                    self.coordinator_output(o);
+                    self.coordinator_output(k, o);
                 }
             }
             Node::Agent(i) => {
@@ -1043,7 +1089,7 @@ impl World {
     fn schedule_wake(&mut self, node: Node, at: Duration) {
         let at = at.max(self.now + Duration::from_micros(100));
         let slot = match node {
-            Node::Coordinator => &mut self.coordinator.wake_at,
+            Node::Coordinator(k) => &mut self.coordinators[k].wake_at,
             Node::Agent(i) => &mut self.agents[i].wake_at,
         };
         if slot.is_none_or(|w| at < w || w <= self.now) {
@@ -1053,9 +1099,9 @@ impl World {
     }
 
     /// Send what `input` makes to every agent, from the coordinator (one message each).
-    fn send_to_every_agent(&mut self, input: impl Fn() -> agent::Input) {
+    fn send_to_every_agent(&mut self, k: usize, input: impl Fn() -> agent::Input) {
         for i in 0..self.agents.len() {
-            self.send(Node::Coordinator, Node::Agent(i), Payload::Agent(input()));
+            self.send(Node::Coordinator(k), Node::Agent(i), Payload::Agent(input()));
         }
     }
 
@@ -1072,29 +1118,36 @@ impl World {
         }
     }
 
-    fn coordinator_output(&mut self, output: coord::Output) {
+    fn coordinator_output(&mut self, k: usize, output: coord::Output) {
         match output {
             coord::Output::Heartbeat { msg, .. } => {
                 let Some(msg) = self.wire(msg) else { return };
-                if self.fleet_origin.is_none() {
+                if k == MAIN && self.fleet_origin.is_none() {
                     self.fleet_origin = Some(self.now.saturating_sub(TICK * msg.tick as u32));
                 }
-                self.send_to_every_agent(|| agent::Input::Heartbeat { msg: msg.clone(), source: None });
+                self.send_to_every_agent(k, || agent::Input::Heartbeat { msg: msg.clone(), source: None });
             }
             coord::Output::Relay { msg, .. } => {
                 let Some(msg) = self.wire(msg) else { return };
                 let msg = Arc::new(msg);
-                self.send_to_every_agent(|| agent::Input::RelayedStates { msg: msg.clone(), source: None });
+                self.send_to_every_agent(k, || agent::Input::RelayedStates {
+                    msg: msg.clone(),
+                    source: None,
+                });
             }
             coord::Output::Send { msg, .. } => {
                 let Some(msg) = self.wire(msg) else { return };
                 let to = Node::Agent(msg.robot as usize);
-                self.send(Node::Coordinator, to, Payload::Agent(agent::Input::Plan { msg, source: None }));
+                self.send(Node::Coordinator(k), to, Payload::Agent(agent::Input::Plan { msg, source: None }));
             }
             coord::Output::Errand { msg, .. } => {
                 let Some(msg) = self.wire(msg) else { return };
                 let to = Node::Agent(msg.robot as usize);
-                self.send(Node::Coordinator, to, Payload::Agent(agent::Input::Errand { msg, source: None }));
+                self.send(
+                    Node::Coordinator(k),
+                    to,
+                    Payload::Agent(agent::Input::Errand { msg, source: None }),
+                );
             }
             coord::Output::Plan(job) => {
                 let outcome = self.planner.plan_blocking(job);
@@ -1103,12 +1156,13 @@ impl World {
                 if delay > SLOW_PLAN_MS {
                     self.count("slow-planner");
                 }
-                let incarnation = self.coordinator.incarnation;
-                self.push(self.now + ms(delay), Event::Planned { incarnation, outcome: Box::new(outcome) });
+                let incarnation = self.coordinators[k].incarnation;
+                let outcome = Box::new(outcome);
+                self.push(self.now + ms(delay), Event::Planned { coordinator: k, incarnation, outcome });
             }
             coord::Output::Log { level, message } => {
                 if self.log_coordinator {
-                    eprintln!("{:>8} ms c {level:?}: {message}", (self.now - T0).as_millis());
+                    eprintln!("{:>8} ms c{k} {level:?}: {message}", (self.now - T0).as_millis());
                 }
             }
             coord::Output::CancelPlanning => {}
@@ -1117,10 +1171,18 @@ impl World {
                 let payload = Payload::Coordinator(coord::Input::WarmedUp);
                 self.push(
                     self.now,
-                    Event::Deliver { to: Node::Coordinator, payload, incarnation: None, region: None },
+                    Event::Deliver { to: Node::Coordinator(k), payload, incarnation: None, region: None },
                 );
             }
         }
+    }
+
+    /// Send what agent `i` publishes for the coordinator to each one running.
+    fn send_to_coordinators(&mut self, i: usize, input: coord::Input) {
+        if self.coordinators[RIVAL].machine.is_some() {
+            self.send(Node::Agent(i), Node::Coordinator(RIVAL), Payload::Coordinator(input.clone()));
+        }
+        self.send(Node::Agent(i), Node::Coordinator(MAIN), Payload::Coordinator(input));
     }
 
     fn agent_output(&mut self, i: usize, output: agent::Output) {
@@ -1129,7 +1191,7 @@ impl World {
                 let Some(msg) = self.wire(msg) else { return };
                 let to_coord =
                     coord::Input::State { msg: msg.clone(), encoding: self.encoding, source: None };
-                self.send(Node::Agent(i), Node::Coordinator, Payload::Coordinator(to_coord));
+                self.send_to_coordinators(i, to_coord);
                 for j in 0..self.agents.len() {
                     if j != i {
                         let input = agent::Input::PeerState { msg: msg.clone(), source: None };
@@ -1149,7 +1211,7 @@ impl World {
             agent::Output::Intent(msg, region) => {
                 let Some(msg) = self.wire(msg) else { return };
                 let to_coord = coord::Input::Intent { msg: msg.clone(), source: None };
-                self.send(Node::Agent(i), Node::Coordinator, Payload::Coordinator(to_coord));
+                self.send_to_coordinators(i, to_coord);
                 for j in 0..self.agents.len() {
                     if j != i {
                         let input = agent::Input::PeerIntent { msg: msg.clone(), source: None };
@@ -1171,7 +1233,7 @@ impl World {
         if self.trace {
             self.print_map();
         }
-        self.start_coordinator();
+        self.start_coordinator(MAIN);
         for i in 0..self.robots.len() {
             let start = self.robots[i].start;
             self.start_agent(i, start);
@@ -1189,7 +1251,7 @@ impl World {
                         continue;
                     }
                     let alive = match to {
-                        Node::Coordinator => self.coordinator.machine.is_some(),
+                        Node::Coordinator(k) => self.coordinators[k].machine.is_some(),
                         Node::Agent(i) => {
                             self.agents[i].machine.is_some() && !self.partitioned[i]
                                 || self.is_token(&payload)
@@ -1223,7 +1285,7 @@ impl World {
                 }
                 Event::Wake(node) => {
                     let slot = match node {
-                        Node::Coordinator => &mut self.coordinator.wake_at,
+                        Node::Coordinator(k) => &mut self.coordinators[k].wake_at,
                         Node::Agent(i) => &mut self.agents[i].wake_at,
                     };
                     if *slot == Some(self.now) {
@@ -1231,10 +1293,11 @@ impl World {
                         self.step_node(node, None);
                     }
                 }
-                Event::Planned { incarnation, outcome } => {
-                    if incarnation == self.coordinator.incarnation && self.coordinator.machine.is_some() {
+                Event::Planned { coordinator: k, incarnation, outcome } => {
+                    let slot = &self.coordinators[k];
+                    if incarnation == slot.incarnation && slot.machine.is_some() {
                         self.step_node(
-                            Node::Coordinator,
+                            Node::Coordinator(k),
                             Some(Payload::Coordinator(coord::Input::Planned(outcome))),
                         );
                     }
@@ -1269,6 +1332,7 @@ impl World {
             });
         }
         let trajectories = (0..self.robots.len()).map(|i| self.history.trajectory(i)).collect();
+        let epochs_followed = self.history.epochs_followed();
         SimOutcome {
             seed,
             robots: self.robots.len(),
@@ -1288,6 +1352,7 @@ impl World {
             peer_deliveries: self.peer_deliveries,
             region_deliveries: self.region_deliveries,
             trajectories,
+            epochs_followed,
         }
     }
 
@@ -1323,7 +1388,10 @@ impl World {
             grid: &self.grid,
             tick,
             now_ms: self.now.as_millis() as u64,
-            coordinator: self.coordinator.machine.as_ref().map(|_| self.coordinator.zid.as_str()),
+            coordinator: self.coordinators[MAIN]
+                .machine
+                .as_ref()
+                .map(|_| self.coordinators[MAIN].zid.as_str()),
             agents: (0..self.agents.len())
                 .map(|i| {
                     let zid = if self.agents[i].machine.is_some() { self.agents[i].zid.as_str() } else { "" };
@@ -1365,13 +1433,16 @@ impl World {
                 (before, self.agents[i].machine.as_ref().map_or(before, |m| m.stats().untrusted_dropped))
             }
             (Target::Coordinator, p @ Payload::Coordinator(_)) => {
-                if self.coordinator.frozen {
+                if self.coordinators[MAIN].frozen {
                     return;
                 }
-                let Some(m) = self.coordinator.machine.as_ref() else { return };
+                let Some(m) = self.coordinators[MAIN].machine.as_ref() else { return };
                 let before = m.stats().untrusted_dropped;
-                self.step_node(Node::Coordinator, Some(p));
-                (before, self.coordinator.machine.as_ref().map_or(before, |m| m.stats().untrusted_dropped))
+                self.step_node(Node::Coordinator(MAIN), Some(p));
+                (
+                    before,
+                    self.coordinators[MAIN].machine.as_ref().map_or(before, |m| m.stats().untrusted_dropped),
+                )
             }
             _ => return,
         };
@@ -1416,11 +1487,15 @@ pub struct Coverage {
     pub json: bool,
     /// A MovingAI map with tens to hundreds of robots for one seed in [`maps::LARGE_EVERY`].
     pub large_maps: bool,
+    /// A second coordinator beside the first on a fifth of the seeds.
+    pub rival: bool,
 }
 
 impl Coverage {
-    pub const ALL: Coverage = Coverage { clocks: true, stranger: true, json: true, large_maps: true };
-    pub const CLASSIC: Coverage = Coverage { clocks: false, stranger: false, json: false, large_maps: false };
+    pub const ALL: Coverage =
+        Coverage { clocks: true, stranger: true, json: true, large_maps: true, rival: true };
+    pub const CLASSIC: Coverage =
+        Coverage { clocks: false, stranger: false, json: false, large_maps: false, rival: false };
     /// All but the large maps: every seed on a small map (what CI runs a thousand of).
     pub const SMALL_MAPS: Coverage = Coverage { large_maps: false, ..Coverage::ALL };
 }
@@ -1588,6 +1663,21 @@ mod tests {
     }
 
     #[test]
+    fn robots_follow_a_second_coordinator_and_back() {
+        // Seeds with a second coordinator: the robots took its newer epoch while the first
+        // still ran (and the first's again once it restarted), and kept every invariant.
+        let mut switched = 0;
+        for seed in 0..60 {
+            let o = run_seed(seed);
+            if o.faults.contains_key("second-coordinator") {
+                assert!(o.ok(), "seed {seed}: {:?}", o.violations.first());
+                switched += usize::from(o.epochs_followed >= 2);
+            }
+        }
+        assert!(switched >= 2, "{switched} seeds moved by both coordinators");
+    }
+
+    #[test]
     fn a_classic_seed_runs_as_before_the_coverage() {
         // A seed with skewed clocks, a stranger or JSON runs differently from its classic self,
         // and the classic run does not draw them.
@@ -1595,7 +1685,7 @@ mod tests {
             .find(|&s| Clocks::random(s, 8).skewed() > 0 && Stranger::random(s).is_some())
             .unwrap_or(0);
         let classic = run_seed_with(seed, Coverage::CLASSIC);
-        for kind in ["clock-skew", "forged", "json-codec"] {
+        for kind in ["clock-skew", "forged", "json-codec", "second-coordinator", "large-map"] {
             assert!(!classic.faults.contains_key(kind), "seed {seed}: {:?}", classic.faults);
         }
         let full = run_seed(seed);
