@@ -57,6 +57,11 @@ struct CredentialsArgs {
 
 #[derive(Args)]
 struct SimulateArgs {
+    /// Instead of random seeds: replay this scenario file's map, robots and faults under
+    /// simulated timing, once per seed, each seed drawing only the network (latency, jitter,
+    /// loss, duplication) and the planner's delays.
+    #[arg(value_name = "SCENARIO.toml", conflicts_with = "map")]
+    scenario: Option<PathBuf>,
     /// Number of seeds to run.
     #[arg(long, default_value_t = 1000)]
     seeds: u64,
@@ -422,6 +427,38 @@ fn parse_robot_ids(text: &str) -> Result<Vec<u32>, String> {
     Ok(ids.into_iter().collect())
 }
 
+/// Run `run` for seeds `first..first + count` on `threads` threads, in seed order (the
+/// outcomes do not depend on the thread count). Stops early when interrupted.
+fn run_seeds_on_threads(
+    first: u64,
+    count: u64,
+    threads: usize,
+    run: impl Fn(u64) -> qfleet_sim::SimOutcome + Sync,
+) -> Vec<qfleet_sim::SimOutcome> {
+    let next = std::sync::atomic::AtomicU64::new(first);
+    let end = first.saturating_add(count);
+    let results = std::sync::Mutex::new(Vec::new());
+    std::thread::scope(|scope| {
+        for _ in 0..threads {
+            scope.spawn(|| {
+                loop {
+                    let seed = next.fetch_add(1, Ordering::Relaxed);
+                    if seed >= end || INTERRUPTED.load(Ordering::Relaxed) {
+                        break;
+                    }
+                    let mut outcome = run(seed);
+                    // The summary needs no trajectories; a long soak would hold them all.
+                    outcome.trajectories = Vec::new();
+                    results.lock().unwrap_or_else(|p| p.into_inner()).push(outcome);
+                }
+            });
+        }
+    });
+    let mut outcomes = results.into_inner().unwrap_or_else(|p| p.into_inner());
+    outcomes.sort_by_key(|o| o.seed);
+    outcomes
+}
+
 /// Simulate seeds on a few threads; every failing seed is printed with its violations, and the
 /// last line is the JSON summary.
 fn simulate_cmd(args: SimulateArgs) -> Result<ExitCode, String> {
@@ -481,32 +518,27 @@ fn simulate_cmd(args: SimulateArgs) -> Result<ExitCode, String> {
     }
     let threads =
         args.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
-    let next = std::sync::atomic::AtomicU64::new(args.first);
-    let end = args.first.saturating_add(args.seeds);
-    let results = std::sync::Mutex::new(Vec::new());
-    std::thread::scope(|scope| {
-        for _ in 0..threads {
-            scope.spawn(|| {
-                loop {
-                    let seed = next.fetch_add(1, Ordering::Relaxed);
-                    if seed >= end || INTERRUPTED.load(Ordering::Relaxed) {
-                        break;
-                    }
-                    let mut outcome = sim::run_seed(seed);
-                    // The summary needs no trajectories; a long soak would hold them all.
-                    outcome.trajectories = Vec::new();
-                    results.lock().unwrap_or_else(|p| p.into_inner()).push(outcome);
-                }
-            });
+    let (outcomes, replay) = match &args.scenario {
+        Some(path) => {
+            let sc = qfleet_common::scenario::Scenario::load(path).map_err(|e| e.to_string())?;
+            // A scenario the simulator cannot run fails once, before any seed.
+            sim::scripted::world(&sc, args.first)?;
+            let run = |seed| {
+                sim::scripted::run(&sc, seed).unwrap_or_else(|message| sim::SimOutcome {
+                    seed,
+                    violations: vec![sim::check::Violation { tick: 0, kind: "scenario", message }],
+                    ..sim::SimOutcome::default()
+                })
+            };
+            (run_seeds_on_threads(args.first, args.seeds, threads, run), format!("{} ", path.display()))
         }
-    });
-    let mut outcomes = results.into_inner().unwrap_or_else(|p| p.into_inner());
-    outcomes.sort_by_key(|o| o.seed);
+        None => (run_seeds_on_threads(args.first, args.seeds, threads, sim::run_seed), String::new()),
+    };
     let mut summary = sim::Summary::default();
     for o in outcomes {
         if !o.ok() {
             eprintln!(
-                "seed {} ({} robots) failed; replay with `qfleet-scenario simulate --first {} --seeds 1`:",
+                "seed {} ({} robots) failed; replay with `qfleet-scenario simulate {replay}--first {} --seeds 1`:",
                 o.seed, o.robots, o.seed
             );
             for v in o.violations.iter().take(5) {

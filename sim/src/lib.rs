@@ -18,6 +18,7 @@ pub mod check;
 pub mod clock;
 pub mod codec;
 pub mod maps;
+pub mod scripted;
 pub mod stranger;
 
 use check::{History, Violation};
@@ -47,6 +48,10 @@ const TICK: Duration = Duration::from_millis(100);
 /// Ticks after the last fault within which every robot must have arrived (the least bound; a
 /// map's own is [`settle_ticks_for`]).
 pub const SETTLE_TICKS: u64 = 400;
+
+/// How far from a robot whose agent is down for good another robot's goal may be out of reach
+/// for good: the cells that robot may have moved into after its last state.
+const DEAD_REACH: u32 = 1;
 
 /// Ticks after the last scheduled fault (or the start) the stranger keeps forging.
 const STRANGER_TICKS_AFTER_FAULTS: u64 = 20;
@@ -325,6 +330,17 @@ impl AgentSlot {
     }
 }
 
+/// Where a world's faults come from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Schedule {
+    /// Drawn from the seed, on a network drawn from it too.
+    Random,
+    /// None, on a clean network.
+    Clean,
+    /// A scenario file's, on a network drawn from the seed ([`scripted`]).
+    Scripted,
+}
+
 /// One simulated fleet.
 pub struct World {
     rng: Xoshiro256PlusPlus,
@@ -366,6 +382,9 @@ pub struct World {
     rejoins: Option<Rejoins>,
     /// What each node's clock reads (its machine's `now`).
     clocks: Clocks,
+    /// No coordinator is ever started: the agents plan among themselves from a shared clock
+    /// origin (a scripted `no-coordinator`).
+    no_coordinator: bool,
     /// The encoding every message goes through ([`codec`]).
     encoding: Encoding,
     /// The seed's stranger, forging messages until `stranger_until`.
@@ -483,7 +502,7 @@ impl World {
             }
         }
         let large = robots.len() > 5;
-        let mut world = Self::build(rng, grid, robots, random_regions(seed), true);
+        let mut world = Self::build(rng, grid, robots, random_regions(seed), Schedule::Random);
         if large {
             world.count("large-map");
             world.settle_ticks = settle_ticks_for(&world.grid, &world.robots);
@@ -524,7 +543,7 @@ impl World {
     /// no fault (a traffic measurement).
     pub fn fleet(seed: u64, grid: Grid, robots: Vec<RobotSpec>, regions: RegionGrid) -> Self {
         let rng = Xoshiro256PlusPlus::seed_from_u64(seed);
-        Self::build(rng, grid, robots, regions, false)
+        Self::build(rng, grid, robots, regions, Schedule::Clean)
     }
 
     fn build(
@@ -532,7 +551,7 @@ impl World {
         grid: Grid,
         robots: Vec<RobotSpec>,
         regions: RegionGrid,
-        faults: bool,
+        schedule: Schedule,
     ) -> Self {
         let grid = Arc::new(grid);
         let distances = Arc::new(DistanceCache::new());
@@ -584,11 +603,15 @@ impl World {
             windows: WindowCounts::default(),
             rejoins: None,
             clocks: Clocks::exact(n),
+            no_coordinator: false,
             encoding: Encoding::Bincode,
             stranger: None,
             stranger_until: T0,
         };
-        if !faults {
+        if schedule == Schedule::Scripted {
+            return world;
+        }
+        if schedule == Schedule::Clean {
             world.net = NetModel { base_ms: 5, jitter_ms: 0, loss: 0.0, duplicate: 0.0 };
             world.planner_delay_max_ms = 30;
             return world;
@@ -831,7 +854,10 @@ impl World {
             goal: spec.goal,
             start_time: 0,
             timing: FleetTiming::with_tick(TICK),
-            clock_origin_ms: if slot.incarnation > 1 {
+            clock_origin_ms: if self.no_coordinator {
+                // As the runner tells every agent of a fleet without a coordinator.
+                Some((T0 + ms(500)).as_millis() as u64)
+            } else if slot.incarnation > 1 {
                 self.fleet_origin.map(|o| o.as_millis() as u64)
             } else {
                 None
@@ -1225,7 +1251,22 @@ impl World {
     }
 
     fn all_arrived(&self) -> bool {
-        (0..self.robots.len()).all(|i| self.history.cell(i) == self.robots[i].goal)
+        self.missing().is_empty()
+    }
+
+    /// The robots not on their goals, but for those whose agent is down for good (a script
+    /// that kills an agent and never restarts it), and those whose goal is within
+    /// [`DEAD_REACH`] of such a robot: nobody can tell whether it stopped there or one step on
+    /// after its last state, so no robot may ever take those cells.
+    fn missing(&self) -> Vec<usize> {
+        let dead: Vec<Pos> = (0..self.robots.len())
+            .filter(|&i| self.agents[i].machine.is_none())
+            .map(|i| self.history.cell(i))
+            .collect();
+        (0..self.robots.len())
+            .filter(|&i| self.agents[i].machine.is_some() && self.history.cell(i) != self.robots[i].goal)
+            .filter(|&i| dead.iter().all(|d| d.manhattan(self.robots[i].goal) > DEAD_REACH))
+            .collect()
     }
 
     /// Run to the end: all robots home after the faults, or the tick limit.
@@ -1233,7 +1274,9 @@ impl World {
         if self.trace {
             self.print_map();
         }
-        self.start_coordinator(MAIN);
+        if !self.no_coordinator {
+            self.start_coordinator(MAIN);
+        }
         for i in 0..self.robots.len() {
             let start = self.robots[i].start;
             self.start_agent(i, start);
@@ -1317,8 +1360,7 @@ impl World {
         }
         let ticks = self.history.last_tick();
         self.history.check_ticks(0, ticks);
-        let missing: Vec<usize> =
-            (0..self.robots.len()).filter(|&i| self.history.cell(i) != self.robots[i].goal).collect();
+        let missing = self.missing();
         let arrived = missing.is_empty();
         let costs = (0..self.robots.len()).map(|i| self.history.cost(i, self.robots[i].goal)).collect();
         if !arrived {

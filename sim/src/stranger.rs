@@ -67,6 +67,12 @@ impl Stranger {
         Some(Stranger { rng, forged: 0, unsourced: false })
     }
 
+    /// The stranger a scenario lets in (`forge`), on the network of `seed`.
+    pub fn scripted(seed: u64) -> Self {
+        let rng = Xoshiro256PlusPlus::seed_from_u64(seed ^ 0x7363_7269_7074_6564);
+        Stranger { rng, forged: 0, unsourced: false }
+    }
+
     /// The delay until its next forgery, in ms.
     pub fn pause_ms(&mut self) -> u64 {
         self.rng.random_range(20..=400)

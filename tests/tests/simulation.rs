@@ -91,6 +91,21 @@ fn seeds_on_movingai_maps_keep_every_invariant() {
 }
 
 #[test]
+fn a_scripted_restart_keeps_every_invariant_on_200_networks() {
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/10x10-hard-4-restart.toml");
+    let sc = qfleet_common::scenario::Scenario::load(&path).expect("the scenario loads");
+    for seed in 0..200 {
+        let o = sim::scripted::run(&sc, seed).expect("the simulator runs it");
+        assert!(o.ok(), "seed {seed}: {:?}", o.violations.first());
+        assert_eq!(
+            (o.faults.get("kill-coordinator"), o.faults.get("restart-coordinator")),
+            (Some(&1), Some(&1))
+        );
+    }
+}
+
+#[test]
 fn fixed_seeds_stay_fixed() {
     for seed in FIXED {
         // As it was pinned, and with the coverage added since.
