@@ -420,6 +420,11 @@ fn ms(v: u64) -> Duration {
     Duration::from_millis(v)
 }
 
+/// The true time tick `tick` starts, as planned (the fleet starts about half a second in).
+fn tick_start(tick: u64) -> Duration {
+    T0 + ms(500) + TICK * tick as u32
+}
+
 /// The region grid of a seed, drawn from its own generator so the rest of the seed's draws are
 /// those of a run without regions: off for a quarter of the seeds, else regions of 1 to 4 cells
 /// (or 8: one region for the whole map), a radius of 2 to 6 and a beacon period below it.
@@ -636,7 +641,7 @@ impl World {
 
     /// The time tick `tick` starts, as planned (the fleet starts about half a second in).
     fn tick_time(&self, tick: u64) -> Duration {
-        T0 + ms(500) + TICK * tick as u32
+        tick_start(tick)
     }
 
     /// A second coordinator for a fifth of the seeds, from a generator of their own: it starts
@@ -856,7 +861,7 @@ impl World {
             timing: FleetTiming::with_tick(TICK),
             clock_origin_ms: if self.no_coordinator {
                 // As the runner tells every agent of a fleet without a coordinator.
-                Some((T0 + ms(500)).as_millis() as u64)
+                Some(tick_start(0).as_millis() as u64)
             } else if slot.incarnation > 1 {
                 self.fleet_origin.map(|o| o.as_millis() as u64)
             } else {

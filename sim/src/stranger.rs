@@ -19,7 +19,6 @@ use qfleet_coordinator::machine as coord;
 use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use std::sync::Arc;
-use std::time::Duration;
 
 /// The session id the stranger's messages come from.
 pub const STRANGER_ZID: &str = "stranger";
@@ -172,16 +171,7 @@ impl Stranger {
                 (Target::Agent(to), Payload::Agent(agent::Input::PeerState { msg, source }))
             }
             4 => {
-                let (agent_name, source) = self.name(Some(view.agents[other].0));
-                let path = self.walk(view.grid, view.agents[other].1, 4);
-                let msg = IntentMsg {
-                    v: WIRE_VERSION,
-                    robot: other as u32,
-                    start_tick: tick,
-                    path,
-                    agent: agent_name,
-                    priority: u64::MAX,
-                };
+                let (msg, source) = self.intent(view, other, tick, u64::MAX);
                 (Target::Agent(to), Payload::Agent(agent::Input::PeerIntent { msg, source }))
             }
             5 => {
@@ -191,22 +181,18 @@ impl Stranger {
                 (Target::Coordinator, Payload::Coordinator(coord::Input::State { msg, encoding, source }))
             }
             _ => {
-                let (agent_name, source) = self.name(Some(view.agents[other].0));
-                let path = self.walk(view.grid, view.agents[other].1, 4);
-                let msg = IntentMsg {
-                    v: WIRE_VERSION,
-                    robot: other as u32,
-                    start_tick: tick,
-                    path,
-                    agent: agent_name,
-                    priority: 1,
-                };
+                let (msg, source) = self.intent(view, other, tick, 1);
                 (Target::Coordinator, Payload::Coordinator(coord::Input::Intent { msg, source }))
             }
         };
         Some(forgery)
     }
-}
 
-/// How long after a fault-free fleet's start the stranger keeps forging.
-pub const ACTIVE: Duration = Duration::from_secs(8);
+    /// A forged fallback intent of `robot` from `tick`, with the source it goes with.
+    fn intent(&mut self, view: &View, robot: usize, tick: u64, priority: u64) -> (IntentMsg, Option<String>) {
+        let (agent, source) = self.name(Some(view.agents[robot].0));
+        let path = self.walk(view.grid, view.agents[robot].1, 4);
+        let msg = IntentMsg { v: WIRE_VERSION, robot: robot as u32, start_tick: tick, path, agent, priority };
+        (msg, source)
+    }
+}
