@@ -18,11 +18,13 @@ pub mod check;
 pub mod clock;
 pub mod codec;
 pub mod maps;
+pub mod network;
 pub mod scripted;
 pub mod stranger;
 
 use check::{History, Violation};
 use clock::Clocks;
+use network::{NetModel, Network};
 use qfleet_agent::machine::{self as agent, Agent};
 use qfleet_common::distance::{DistanceCache, DistanceTable};
 use qfleet_common::grid::{Grid, Pos};
@@ -268,15 +270,6 @@ impl Ord for Scheduled {
     }
 }
 
-/// The network's behaviour for one seed.
-#[derive(Clone, Debug)]
-struct NetModel {
-    base_ms: u64,
-    jitter_ms: u64,
-    loss: f64,
-    duplicate: f64,
-}
-
 struct CoordinatorSlot {
     machine: Option<Coordinator>,
     zid: String,
@@ -347,7 +340,7 @@ pub struct World {
     now: Duration,
     seq: u64,
     queue: BinaryHeap<Reverse<Scheduled>>,
-    net: NetModel,
+    net: Network<(Node, Node)>,
     grid: Arc<Grid>,
     distances: Arc<DistanceCache>,
     robots: Vec<RobotSpec>,
@@ -357,9 +350,6 @@ pub struct World {
     coordinators: [CoordinatorSlot; 2],
     agents: Vec<AgentSlot>,
     partitioned: Vec<bool>,
-    /// Per link: when the latest message sent on it is due (a later send due before it is a
-    /// reordering, counted as it happens).
-    link_latest: BTreeMap<(Node, Node), Duration>,
     /// When the token losses of a robot's latest partition arrive (its heal is announced later).
     token_loss_at: Vec<Duration>,
     history: History,
@@ -560,12 +550,7 @@ impl World {
     ) -> Self {
         let grid = Arc::new(grid);
         let distances = Arc::new(DistanceCache::new());
-        let net = NetModel {
-            base_ms: rng.random_range(1..=10),
-            jitter_ms: if rng.random_bool(0.5) { rng.random_range(0..=60) } else { 0 },
-            loss: if rng.random_bool(0.4) { rng.random_range(0.0..0.08) } else { 0.0 },
-            duplicate: if rng.random_bool(0.3) { rng.random_range(0.0..0.1) } else { 0.0 },
-        };
+        let net = Network::new(NetModel::random(&mut rng));
         let cfg = PlannerConfig { window: 6, commit: 2, reads: 1, sweeps: 20, ..PlannerConfig::default() };
         let planner = WindowPlanner {
             grid: grid.clone(),
@@ -593,7 +578,6 @@ impl World {
             coordinators: [CoordinatorSlot::new(), CoordinatorSlot::new()],
             agents: (0..n).map(|_| AgentSlot::new()).collect(),
             partitioned: vec![false; n],
-            link_latest: BTreeMap::new(),
             token_loss_at: vec![T0; n],
             history,
             faults: BTreeMap::new(),
@@ -617,7 +601,7 @@ impl World {
             return world;
         }
         if schedule == Schedule::Clean {
-            world.net = NetModel { base_ms: 5, jitter_ms: 0, loss: 0.0, duplicate: 0.0 };
+            world.net = Network::new(NetModel::CLEAN);
             world.planner_delay_max_ms = 30;
             return world;
         }
@@ -726,35 +710,18 @@ impl World {
         {
             return;
         }
-        if self.net.loss > 0.0 && self.rng.random_bool(self.net.loss) {
-            self.count("loss");
-            return;
-        }
-        let copies = if self.net.duplicate > 0.0 && self.rng.random_bool(self.net.duplicate) { 2 } else { 1 };
-        if copies > 1 {
-            self.count("duplicate");
-        }
-        for _ in 0..copies {
-            let jitter =
-                if self.net.jitter_ms > 0 { self.rng.random_range(0..=self.net.jitter_ms) } else { 0 };
-            if jitter > 0 {
-                self.count("delay");
-            }
-            let at = self.now + ms(self.net.base_ms + jitter);
-            // A message due before one sent earlier on the same link overtakes it.
-            let latest = self.link_latest.entry((from, to)).or_insert(at);
-            if at < *latest {
-                self.count("reorder");
-            } else {
-                *latest = at;
-            }
+        let faults = &mut self.faults;
+        let due = self
+            .net
+            .send(&mut self.rng, self.now, (from, to), &mut |kind| *faults.entry(kind).or_default() += 1);
+        for at in due {
             self.push(at, Event::Deliver { to, payload: payload.clone(), incarnation: None, region });
         }
     }
 
     /// A liveliness change, delivered reliably (Zenoh's liveliness is not lossy) after a delay.
     fn token(&mut self, to: Node, payload: Payload) {
-        let delay = self.net.base_ms + self.rng.random_range(0..=40);
+        let delay = self.net.model.base_ms + self.rng.random_range(0..=40);
         let at = self.now + ms(delay);
         let incarnation = Some(self.incarnation(to));
         self.push(at, Event::Deliver { to, payload, incarnation, region: None });
@@ -905,7 +872,7 @@ impl World {
         let saved = self.now;
         if both_ways {
             self.now += ms(self.rng.random_range(300..=1000));
-            self.token_loss_at[i] = self.now + ms(self.net.base_ms + 41);
+            self.token_loss_at[i] = self.now + ms(self.net.model.base_ms + 41);
         }
         let zid = self.agents[i].zid.clone();
         for j in 0..self.agents.len() {
@@ -1236,7 +1203,7 @@ impl World {
                 slot.area = area.clone();
                 slot.area_versions += 1;
                 let (version, incarnation) = (slot.area_versions, slot.incarnation);
-                let at = self.now + ms(self.net.base_ms + self.rng.random_range(0..=40));
+                let at = self.now + ms(self.net.model.base_ms + self.rng.random_range(0..=40));
                 self.push(at, Event::AreaKnown { agent: i, incarnation, version, area });
             }
             agent::Output::Intent(msg, region) => {
