@@ -17,6 +17,7 @@
 pub mod check;
 pub mod clock;
 pub mod codec;
+pub mod faults;
 pub mod maps;
 pub mod network;
 pub mod scripted;
@@ -24,6 +25,7 @@ pub mod stranger;
 
 use check::{History, Violation};
 use clock::Clocks;
+use faults::{FaultAction, FaultSchedule};
 use network::{NetModel, Network};
 use qfleet_agent::machine::{self as agent, Agent};
 use qfleet_common::distance::{DistanceCache, DistanceTable};
@@ -188,26 +190,6 @@ const RIVAL: usize = 1;
 pub(crate) enum Payload {
     Agent(agent::Input),
     Coordinator(coord::Input),
-}
-
-#[derive(Clone, Debug)]
-enum FaultAction {
-    KillCoordinator,
-    RestartCoordinator,
-    FreezeCoordinator,
-    ResumeCoordinator,
-    CrashAgent(usize),
-    RestartAgent(usize),
-    Partition(usize),
-    Heal(usize),
-    /// The agent's process gets no CPU: its robot stands still, its tokens stay up, and what
-    /// reaches it waits until it runs again, when it reads all of it in one step.
-    StallAgent(usize),
-    ResumeAgent(usize),
-    /// A second coordinator starts on another machine while the first runs ([`RIVAL`]), and
-    /// stops again.
-    StartRival,
-    StopRival,
 }
 
 #[derive(Clone, Debug)]
@@ -518,7 +500,7 @@ impl World {
             world.count("json-codec");
         }
         if coverage.rival {
-            world.schedule_rival(seed);
+            world.schedule(faults::rival(seed));
         }
         world.stranger = Stranger::random(seed).filter(|_| coverage.stranger);
         let start = world.tick_time(0);
@@ -605,7 +587,8 @@ impl World {
             world.planner_delay_max_ms = 30;
             return world;
         }
-        world.schedule_faults();
+        let faults = faults::random(&mut world.rng, world.robots.len());
+        world.schedule(faults);
         world
     }
 
@@ -628,69 +611,12 @@ impl World {
         tick_start(tick)
     }
 
-    /// A second coordinator for a fifth of the seeds, from a generator of their own: it starts
-    /// at a random tick while the first runs, with a later (so newer) epoch, and stops after a
-    /// while, or stays to the end with the first (both planning, each with its own epoch).
-    fn schedule_rival(&mut self, seed: u64) {
-        let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed ^ 0x7269_7661_6c21_2121);
-        if !rng.random_bool(0.2) {
-            return;
+    /// Put `schedule`'s faults on the queue.
+    fn schedule(&mut self, schedule: FaultSchedule) {
+        for (at, action) in schedule.events {
+            self.push(at, Event::Fault(action));
         }
-        let start = rng.random_range(2..12u64);
-        let at = self.tick_time(start) + ms(rng.random_range(0..100));
-        self.push(at, Event::Fault(FaultAction::StartRival));
-        let mut last = start;
-        if rng.random_bool(0.7) {
-            let stop = start + rng.random_range(3..40u64);
-            self.push(
-                self.tick_time(stop) + ms(rng.random_range(0..100)),
-                Event::Fault(FaultAction::StopRival),
-            );
-            last = stop;
-        }
-        self.last_fault_tick = self.last_fault_tick.max(last);
-    }
-
-    fn schedule_faults(&mut self) {
-        let n = self.robots.len();
-        let faults = self.rng.random_range(0..=3);
-        let mut coordinator_down = false;
-        let mut last = 0;
-        for _ in 0..faults {
-            let at = self.rng.random_range(2..40u64);
-            let dur = self.rng.random_range(2..15u64);
-            let kind = self.rng.random_range(0..6);
-            let (a, b) = (self.tick_time(at) + ms(self.rng.random_range(0..100)), self.tick_time(at + dur));
-            match kind {
-                0 if !coordinator_down => {
-                    coordinator_down = true;
-                    self.push(a, Event::Fault(FaultAction::KillCoordinator));
-                    self.push(b, Event::Fault(FaultAction::RestartCoordinator));
-                }
-                1 if !coordinator_down => {
-                    coordinator_down = true;
-                    self.push(a, Event::Fault(FaultAction::FreezeCoordinator));
-                    self.push(b, Event::Fault(FaultAction::ResumeCoordinator));
-                }
-                2 => {
-                    let r = self.rng.random_range(0..n);
-                    self.push(a, Event::Fault(FaultAction::CrashAgent(r)));
-                    self.push(b, Event::Fault(FaultAction::RestartAgent(r)));
-                }
-                5 => {
-                    let r = self.rng.random_range(0..n);
-                    self.push(a, Event::Fault(FaultAction::StallAgent(r)));
-                    self.push(b, Event::Fault(FaultAction::ResumeAgent(r)));
-                }
-                _ => {
-                    let r = self.rng.random_range(0..n);
-                    self.push(a, Event::Fault(FaultAction::Partition(r)));
-                    self.push(b, Event::Fault(FaultAction::Heal(r)));
-                }
-            }
-            last = last.max(at + dur);
-        }
-        self.last_fault_tick = last;
+        self.last_fault_tick = self.last_fault_tick.max(schedule.last_tick);
     }
 
     /// Send `payload` from `from` to `to` over the simulated network.
