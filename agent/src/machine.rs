@@ -44,7 +44,9 @@
 //!   [`EPOCH_AHEAD`] in the future of the agent's own clock; a heartbeat never moves the running
 //!   tick clock by more than [`MAX_CLOCK_STEP_TICKS`] ticks (one read late moves nothing but
 //!   still counts, unless it is later than `silence`; only [`AHEAD_TO_RESYNC`] in a row that
-//!   say the clock is behind set it anew: it was taken from a heartbeat read late). Peers' states and intents count
+//!   say the clock is behind set it anew: it was taken from a heartbeat read late). A clock
+//!   from the origin hint (`clock_origin_ms`, read on this machine's clock) is a guess: the
+//!   first trusted heartbeat sets it, however far off. Peers' states and intents count
 //!   only when they name a live token of that robot.
 //! - **Hear the neighbourhood, not the fleet.** With regions on ([`RegionGrid`]), a state goes
 //!   on the key of the robot's region except every `beacon` ticks, when it goes on the plain

@@ -1,7 +1,10 @@
 //! The simulator's invariants, checked on what the robots did (their `Moved` outputs), tick by
 //! tick: no two robots in one cell, no swap, no move of more than one cell, no move off the map
 //! or onto a wall, no second move of a robot in a tick it had executed already, and no move by
-//! a plan of an epoch older than one the robot had accepted.
+//! a plan of an epoch older than one the robot had accepted. Ticks are the fleet's (the tick
+//! each robot executed, by its own clock): a process restarted with a clock behind its
+//! predecessor's that stands still at a tick executed already moves nothing, and is no second
+//! move.
 
 use qfleet_common::grid::{Grid, Pos};
 use std::collections::BTreeMap;

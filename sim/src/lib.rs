@@ -1,11 +1,18 @@
 //! Deterministic simulation of a whole fleet (the method of FoundationDB's simulator and
-//! TigerBeetle's VOPR): one coordinator machine and N agent machines on a simulated clock and
+//! TigerBeetle's VOPR): the coordinator machine and N agent machines on a simulated clock and
 //! network, all randomness drawn from one seed.
 //!
-//! The network delays, loses, duplicates and reorders messages; the fault schedule partitions
-//! single robots, kills, freezes and restarts the coordinator, and crashes (and restarts)
-//! agents. After the run, every tick is checked against the invariants of [`check`]; once the
-//! faults are over every robot must reach its goal. The same seed replays the same run exactly.
+//! The [`World`] is the nodes' lifecycle (starting, killing, freezing, stalling, cutting off
+//! and restarting processes, and the liveliness tokens that go with it) and the event queue;
+//! around it, a module each: [`network`] (latency, jitter, loss, duplication, reordering),
+//! [`faults`] (the fault injector's schedules), [`clock`] (each node's skewed, drifting clock),
+//! [`codec`] (every message through the fleet's wire codec), [`stranger`] (forged messages
+//! that must be dropped and counted), [`maps`] (small random maps, and MovingAI maps with tens
+//! to hundreds of robots), [`scripted`] (a scenario file's faults instead of random ones) and
+//! [`check`] (the invariants, on what the robots did). After the run every tick is checked;
+//! once the faults are over every robot must reach its goal. The same seed replays the same
+//! trajectories exactly; what a seed draws beyond its classic run ([`Coverage`]) comes from
+//! generators of its own, so a seed pinned before those came in still means what it did.
 //!
 //! Each seed also draws the fleet's region grid (regions off, or small regions with a random
 //! listening radius and beacon period, to stress them on these small maps): a peer's state
