@@ -108,9 +108,13 @@ fn a_scripted_restart_keeps_every_invariant_on_200_networks() {
 /// Open findings of the soak of seeds 0-29 999 with every kind of coverage (see BENCHMARKS.md),
 /// not fixed yet; each replays with `qfleet-scenario simulate --first SEED --seeds 1`.
 /// - Old epoch (a robot moved by a plan of an older epoch than one it had accepted), every one
-///   with a second coordinator, most with an agent crash: a restarted agent follows whichever
-///   live coordinator it hears first, the older one too, for a few ticks: 799, 5688, 6599,
-///   9164, 9499, 9506, 14212, 14806, 15525, 24952.
+///   with a second coordinator and an agent crash: the robot took the second coordinator's
+///   newer epoch, its agent crashed, and the restarted agent, which keeps no epoch across a
+///   restart, followed the first (older) coordinator, often after the second had stopped; the
+///   robots that had not restarted refuse that older epoch for good and stay in fallback.
+///   Safety held (no collision); the fix is a floor on the epoch a restarted agent may take
+///   (a `--min-epoch` from the runner, or its peers' epochs): 799, 5688, 6599, 9164, 9499,
+///   9506, 14212, 14806, 15525, 24952.
 /// - A robot not home in time: on MovingAI maps 1299, 10799, 13699, 18299, 18499, 18899,
 ///   25599; on small maps (all with a second coordinator) 4086, 19392, 21886.
 const OPEN: [u64; 20] = [
