@@ -376,7 +376,7 @@ fn run(args: Args) -> Result<(), String> {
             })
         });
         for ((robot, files), (impaired, events)) in robots.iter().zip(files).zip(inboxes) {
-            let settings = machine::Settings {
+            let settings = machine::AgentSettings {
                 id: robot.id,
                 start: robot.start,
                 goal: robot.goal,
@@ -389,7 +389,7 @@ fn run(args: Args) -> Result<(), String> {
             };
             tracing::info!(robot = robot.id, start = %robot.start, goal = %robot.goal, tick_ms = timing.tick.as_millis(), silence_ms = timing.silence.as_millis(), encoding = %args.encoding, zid = %settings.zid, "agent up");
             let mut agent = machine::Agent::new(settings, grid.clone(), cfg.clone());
-            let driver = driver::Driver {
+            let driver = driver::AgentDriver {
                 trajectory: std::sync::Mutex::new(files.trajectory),
                 publishers: qfleet_net::payload::Publishers::new(session.clone()),
                 keys: keys.clone(),
@@ -434,7 +434,7 @@ fn run(args: Args) -> Result<(), String> {
 
 /// Logs how each robot fared and writes its `--stats-out` file; every robot's file is
 /// attempted, the first failure is returned.
-fn write_stats(all: &[(stats::Stats, Option<PathBuf>)]) -> Result<(), String> {
+fn write_stats(all: &[(stats::AgentStats, Option<PathBuf>)]) -> Result<(), String> {
     let mut first_error = None;
     for (stats, path) in all {
         tracing::info!(

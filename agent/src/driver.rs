@@ -15,7 +15,7 @@ use tokio::sync::mpsc::UnboundedReceiver;
 const MAX_BATCH: usize = 4096;
 
 /// Publishes what the machine says, in this agent's encoding.
-pub struct Driver {
+pub struct AgentDriver {
     /// The state and intent keys' declared publishers.
     pub publishers: Publishers,
     /// Where every state also goes, one JSON line each (`--trajectory-out`).
@@ -29,7 +29,7 @@ pub struct Driver {
     pub outbox: Option<std::sync::Arc<Outbox>>,
 }
 
-impl Driver {
+impl AgentDriver {
     /// Run `agent` until `shutdown` resolves.
     pub async fn run(
         &self,

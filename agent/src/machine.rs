@@ -72,7 +72,7 @@
 
 use crate::fallback::{Passing, PeerView, intent_needs, obstacles, plan_intent};
 use crate::priority::{Claim, Priority, must_yield};
-use crate::stats::Stats;
+use crate::stats::AgentStats;
 use crate::track::Track;
 use qfleet_common::distance::DistanceCache;
 use qfleet_common::grid::{Grid, Pos};
@@ -126,7 +126,7 @@ enum ClockEvidence {
 
 /// Fixed settings of one agent.
 #[derive(Clone, Debug)]
-pub struct Settings {
+pub struct AgentSettings {
     pub id: u32,
     pub start: Pos,
     pub goal: Pos,
@@ -271,7 +271,7 @@ impl Peer {
 }
 
 pub struct Agent {
-    settings: Settings,
+    settings: AgentSettings,
     grid: Arc<Grid>,
     distances: DistanceCache,
     /// The map with stopped peers walled in (and its distances), for the last set of them.
@@ -345,16 +345,16 @@ pub struct Agent {
     last_idle_state: Option<Duration>,
     /// The regions the agent listens to (as last output in [`Output::Area`]).
     area: Vec<Region>,
-    stats: Stats,
+    stats: AgentStats,
     /// The log lines of dropped messages, at most one per kind per interval.
     drops: DropLog,
     out: Vec<Output>,
 }
 
 impl Agent {
-    pub fn new(settings: Settings, grid: Arc<Grid>, cfg: PlannerConfig) -> Self {
+    pub fn new(settings: AgentSettings, grid: Arc<Grid>, cfg: PlannerConfig) -> Self {
         let clock = settings.clock_origin_ms.map(|ms| Clock::from_unix_origin(ms, settings.timing.tick));
-        let stats = Stats { robot: settings.id, ..Stats::default() };
+        let stats = AgentStats { robot: settings.id, ..AgentStats::default() };
         let peers = settings
             .fleet
             .iter()
@@ -433,12 +433,12 @@ impl Agent {
         self.followed_epoch
     }
 
-    pub fn settings(&self) -> &Settings {
+    pub fn settings(&self) -> &AgentSettings {
         &self.settings
     }
 
     /// The counters so far (final position and arrival filled in).
-    pub fn stats(&self) -> Stats {
+    pub fn stats(&self) -> AgentStats {
         let mut s = self.stats.clone();
         s.final_tick = self.last_tick;
         s.final_pos = Some(to_wire_pos(self.pos));
@@ -1864,7 +1864,7 @@ mod tests {
     const EPOCH: u64 = 1_700_000_000_000;
 
     fn agent(regions: RegionGrid) -> Agent {
-        let settings = Settings {
+        let settings = AgentSettings {
             id: 0,
             start: Pos::new(2, 2),
             goal: Pos::new(12, 2),
@@ -2487,7 +2487,8 @@ mod tests {
     /// its region of doubt needs to stay clear of the robot; a near peer's are read every tick.
     #[test]
     fn relayed_states_of_far_peers_are_read_only_when_they_could_matter() {
-        let settings = Settings { fleet: Vec::new(), ..agent(RegionGrid::new(4, 5, 3).unwrap()).settings };
+        let settings =
+            AgentSettings { fleet: Vec::new(), ..agent(RegionGrid::new(4, 5, 3).unwrap()).settings };
         let mut a = Agent::new(settings, Arc::new(Grid::open(60, 5)), PlannerConfig::default());
         a.step(T0, Input::CoordinatorToken { zid: "c".into(), alive: true });
         for (robot, zid) in [(1, "p1"), (2, "p2")] {
@@ -2595,7 +2596,7 @@ mod tests {
         // The hint read on a clock 900 ms fast (its ticks 9 ahead) or slow (9 behind).
         for hint in [EPOCH - 900, EPOCH + 900] {
             let settings =
-                Settings { clock_origin_ms: Some(hint), ..agent(RegionGrid::off()).settings().clone() };
+                AgentSettings { clock_origin_ms: Some(hint), ..agent(RegionGrid::off()).settings().clone() };
             let mut a = Agent::new(settings, Arc::new(Grid::open(20, 20)), PlannerConfig::default());
             a.step(at(20, 0), Input::CoordinatorToken { zid: "c".into(), alive: true });
             for k in 20..=35 {
@@ -2628,7 +2629,7 @@ mod tests {
             .iter()
             .enumerate()
             .map(|(i, &(start, goal))| {
-                let settings = Settings {
+                let settings = AgentSettings {
                     id: i as u32,
                     start,
                     goal,

@@ -6,7 +6,7 @@ use std::path::Path;
 
 #[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(default)]
-pub struct Stats {
+pub struct AgentStats {
     pub robot: u32,
     /// Ticks processed.
     pub ticks: u64,
@@ -85,13 +85,13 @@ pub struct Stats {
     pub final_pos: Option<[u32; 2]>,
 }
 
-impl Stats {
+impl AgentStats {
     pub fn write(&self, path: &Path) -> Result<(), String> {
         let text = serde_json::to_string_pretty(self).map_err(|e| e.to_string())?;
         std::fs::write(path, text + "\n").map_err(|e| format!("cannot write {}: {e}", path.display()))
     }
 
-    /// Read a stats file written by [`Stats::write`]; missing keys are zero.
+    /// Read a stats file written by [`AgentStats::write`]; missing keys are zero.
     pub fn read(path: &Path) -> Result<Self, String> {
         let text =
             std::fs::read_to_string(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;

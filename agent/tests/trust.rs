@@ -108,7 +108,7 @@ async fn a_forged_heartbeat_without_the_token_changes_nothing() {
     while agent.0.try_wait().ok().flatten().is_none() && Instant::now() < until {
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
-    let stats = qfleet_agent::stats::Stats::read(&stats_path).expect("agent stats");
+    let stats = qfleet_agent::stats::AgentStats::read(&stats_path).expect("agent stats");
     assert!(stats.untrusted_dropped >= 1, "the stranger's heartbeat was not refused as untrusted: {stats:?}");
     assert!(stats.epochs_refused >= 1, "the copied-id heartbeat's epoch was not refused: {stats:?}");
     assert_eq!(stats.fallback_entries, 0, "{stats:?}");

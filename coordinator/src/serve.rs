@@ -139,7 +139,7 @@ fn serve(args: ServeArgs) -> Result<(), String> {
         walled: Arc::default(),
         time,
     };
-    let fleet = fleet::Fleet::new(scenario.robots.iter().map(|r| r.id), timing.staleness());
+    let fleet = fleet::RobotBook::new(scenario.robots.iter().map(|r| r.id), timing.staleness());
     let keys = FleetKeys::new(&args.fleet);
     let net = Arc::new(qfleet_net::impair::Counters::default());
     let mut stats = runtime.block_on(async {
@@ -151,7 +151,7 @@ fn serve(args: ServeArgs) -> Result<(), String> {
         let tx = qfleet_net::impair::relay(args.impair.impairment(), seed, time, tx, droppable, net.clone());
         let subs =
             io::declare(&session, &keys, &grid, time, tx).await.map_err(|e| format!("cannot declare: {e}"))?;
-        let settings = machine::Settings {
+        let settings = machine::CoordinatorSettings {
             timing,
             expect,
             epoch: args.epoch.unwrap_or_else(qfleet_net::clock::unix_ms_now),
@@ -171,7 +171,7 @@ fn serve(args: ServeArgs) -> Result<(), String> {
         }
         let living = planner.clone();
         let refiner = living.start_refiner(timing.tick * cfg.commit.max(1) as u32);
-        let driver = node::Driver { publishers: qfleet_net::payload::Publishers::new(session.clone()), keys, planner, time };
+        let driver = node::CoordinatorDriver { publishers: qfleet_net::payload::Publishers::new(session.clone()), keys, planner, time };
         driver.run(&mut coordinator, rx, qfleet_net::process::shutdown_signal()).await;
         drop(refiner);
         let mut stats = coordinator.stats().clone();

@@ -5,7 +5,7 @@
 //! Latencies (detection, rejoin) are measured on the runner's clock, from the moment it sent a
 //! fault signal to the moment it received an agent's state showing the reaction.
 
-use crate::stats::{AgentStats, CoordinatorStats};
+use crate::stats::{AgentReadout, CoordinatorReadout};
 use crate::trace::{Executed, TraceEvent, TraceLine};
 use qfleet_common::Pos;
 use qfleet_common::checker::{Violation, ViolationKind};
@@ -131,7 +131,7 @@ pub struct TrafficReport {
 }
 
 impl TrafficReport {
-    fn of(agents: &[crate::stats::AgentStats]) -> Self {
+    fn of(agents: &[crate::stats::AgentReadout]) -> Self {
         let ticks = agents.iter().map(|a| a.ticks).max().unwrap_or(0);
         let deliveries = agents.iter().map(|a| a.messages_received).sum::<u64>();
         let peer_deliveries = agents.iter().map(|a| a.peer_messages_received).sum::<u64>();
@@ -304,8 +304,8 @@ pub struct ReportInputs<'a> {
     pub executed: &'a Executed,
     pub goals: &'a [Pos],
     pub verdict: &'a Verdict,
-    pub coordinators: &'a [CoordinatorStats],
-    pub agents: &'a [AgentStats],
+    pub coordinators: &'a [CoordinatorReadout],
+    pub agents: &'a [AgentReadout],
 }
 
 /// Computes the report.
@@ -527,7 +527,7 @@ fn reaction_ticks<'a>(
 /// robot's stamp of the reaction.
 fn agent_reactions<'a>(
     faults: &'a [AppliedFault],
-    agents: &'a [AgentStats],
+    agents: &'a [AgentReadout],
     reaction: Reaction,
 ) -> impl Iterator<Item = f64> + 'a {
     let coordinator_fault =
@@ -568,7 +568,7 @@ fn fallback(
     trace: &[TraceLine],
     executed: &Executed,
     goals: &[Pos],
-    agents: &[AgentStats],
+    agents: &[AgentReadout],
 ) -> FallbackReport {
     let timeline = state_timeline(trace);
     let faults = applied_faults(trace);
@@ -607,7 +607,7 @@ fn ticks_in_fallback(executed: &Executed, goals: &[Pos]) -> usize {
 }
 
 /// Window statistics summed over every coordinator of the run (restarts add one).
-fn windows(coordinators: &[CoordinatorStats]) -> WindowsReport {
+fn windows(coordinators: &[CoordinatorReadout]) -> WindowsReport {
     let plan_ms: Vec<f64> = coordinators.iter().flat_map(|c| c.plan_ms.iter().copied()).collect();
     WindowsReport {
         planned: coordinators.iter().map(|c| c.windows_planned).sum(),
@@ -624,10 +624,11 @@ fn windows(coordinators: &[CoordinatorStats]) -> WindowsReport {
 }
 
 /// The living plan over the coordinators that kept one, in the order they ran.
-fn living(coordinators: &[CoordinatorStats]) -> Option<LivingReport> {
-    let kept: Vec<&CoordinatorStats> = coordinators.iter().filter(|c| c.living_soc_start.is_some()).collect();
+fn living(coordinators: &[CoordinatorReadout]) -> Option<LivingReport> {
+    let kept: Vec<&CoordinatorReadout> =
+        coordinators.iter().filter(|c| c.living_soc_start.is_some()).collect();
     let first = kept.first()?;
-    let by_cause = |counts: fn(&CoordinatorStats) -> &std::collections::BTreeMap<String, u64>| {
+    let by_cause = |counts: fn(&CoordinatorReadout) -> &std::collections::BTreeMap<String, u64>| {
         let mut sum = std::collections::BTreeMap::new();
         for c in &kept {
             for (cause, n) in counts(c) {
@@ -914,12 +915,12 @@ mod tests {
         let agents = [
             // An earlier false alarm (before the kill) is not the kill's detection; the
             // fallback after the restart is not either.
-            AgentStats {
+            AgentReadout {
                 fallback_entered_unix_ms: vec![WALL + 20, WALL + 104, WALL + 420],
                 rejoined_unix_ms: vec![WALL + 40, WALL + 690],
                 ..Default::default()
             },
-            AgentStats {
+            AgentReadout {
                 fallback_entered_unix_ms: vec![WALL + 111],
                 rejoined_unix_ms: vec![WALL + 445],
                 ..Default::default()
@@ -989,7 +990,7 @@ mod tests {
     #[test]
     fn stats_are_summed_and_percentiles_taken() {
         let coordinators = [
-            CoordinatorStats {
+            CoordinatorReadout {
                 windows_planned: 3,
                 missed_deadline: 1,
                 repaired: 0,
@@ -998,11 +999,11 @@ mod tests {
                 malformed_dropped: 2,
                 ..Default::default()
             },
-            CoordinatorStats { windows_planned: 1, plan_ms: vec![10.0], ..Default::default() },
+            CoordinatorReadout { windows_planned: 1, plan_ms: vec![10.0], ..Default::default() },
         ];
         let agents = [
-            AgentStats { stalls: 2, messages_sent: 5, malformed_dropped: 1, ..Default::default() },
-            AgentStats { stalls: 1, messages_sent: 5, ..Default::default() },
+            AgentReadout { stalls: 2, messages_sent: 5, malformed_dropped: 1, ..Default::default() },
+            AgentReadout { stalls: 1, messages_sent: 5, ..Default::default() },
         ];
         let executed = rebuild(&[], &[]);
         let report = compute(&ReportInputs {
@@ -1076,7 +1077,7 @@ mod tests {
 
     #[test]
     fn traffic_is_summed_over_agents_per_tick() {
-        let a = |ticks, received, peers| AgentStats {
+        let a = |ticks, received, peers| AgentReadout {
             ticks,
             messages_received: received,
             peer_messages_received: peers,

@@ -10,7 +10,7 @@ use crate::process::{Binaries, ChildGuard};
 use crate::progress::{Progress, Snapshot};
 use crate::recorder::{Received, Recorder};
 use crate::report::{self, Report, ReportInputs, Verdict};
-use crate::stats::{AgentStats, CoordinatorStats, read_json};
+use crate::stats::{AgentReadout, CoordinatorReadout, read_json};
 use crate::stranger::Stranger;
 use crate::topology::Network;
 use crate::trace::{Executed, TraceEvent, TraceLine, TraceWriter, TrackedRobot, rebuild};
@@ -107,7 +107,7 @@ const STOP_GRACE: Duration = Duration::from_secs(5);
 
 /// The resolved settings of a run.
 #[derive(Clone, Debug, PartialEq)]
-pub struct Settings {
+pub struct RunSettings {
     pub fleet: String,
     /// Tick, lead and silence, handed to every process of the fleet alike (so the coordinator
     /// knows when its agents give up on it).
@@ -137,7 +137,7 @@ pub struct Settings {
     pub tasks: Option<PathBuf>,
 }
 
-impl Settings {
+impl RunSettings {
     fn resolve(opts: &RunOptions, scenario: &Scenario, faults: &[FaultSection]) -> Result<Self, String> {
         let run = &scenario.run;
         let flags = TimingFlags { tick_ms: opts.tick_ms, lead_ms: opts.lead_ms, silence_ms: opts.silence_ms };
@@ -160,7 +160,7 @@ impl Settings {
             opts.secure,
             opts.router_bin.is_some(),
         );
-        Ok(Settings {
+        Ok(RunSettings {
             fleet: opts
                 .fleet
                 .clone()
@@ -239,7 +239,11 @@ fn clear_previous_run(work_dir: &Path) -> Result<(), String> {
 }
 
 /// Credentials for every member of this run's fleet, in `work_dir/credentials`.
-fn create_credentials(scenario: &Scenario, settings: &Settings, work_dir: &Path) -> Result<PathBuf, String> {
+fn create_credentials(
+    scenario: &Scenario,
+    settings: &RunSettings,
+    work_dir: &Path,
+) -> Result<PathBuf, String> {
     let dir = work_dir.join("credentials");
     let policy =
         FleetPolicy { fleet: settings.fleet.clone(), robots: scenario.robots.iter().map(|r| r.id).collect() };
@@ -257,7 +261,7 @@ fn unique_fleet_name() -> String {
 /// Everything a finished run produced.
 pub struct RunOutcome {
     pub report: Report,
-    pub settings: Settings,
+    pub settings: RunSettings,
     pub scenario: Scenario,
     pub trace: Vec<TraceLine>,
     pub executed: Executed,
@@ -288,7 +292,7 @@ pub fn run(source: &Source, opts: &RunOptions) -> Result<RunOutcome, String> {
     // The coordinator and agents resolve the same settings; a bad value fails here, with its line.
     PlannerConfig::resolve(&scenario.planner, &PlannerOverrides::default()).map_err(|e| e.to_string())?;
     let faults = opts.faults.clone().unwrap_or_else(|| scenario.faults.clone());
-    let settings = Settings::resolve(opts, &scenario, &faults)?;
+    let settings = RunSettings::resolve(opts, &scenario, &faults)?;
     FleetName::new(settings.fleet.as_str()).map_err(|e| e.to_string())?;
     if settings.agents_per_process == 0 {
         return Err("--agents-per-process must be at least 1".into());
@@ -332,8 +336,15 @@ pub fn run(source: &Source, opts: &RunOptions) -> Result<RunOutcome, String> {
     let network = Network::start(settings.topology, opts.router_bin.as_deref(), &work_dir)?;
     let credentials =
         if opts.secure { Some(create_credentials(&scenario, &settings, &work_dir)?) } else { None };
-    let mut fleet =
-        Fleet::new(source.clone(), &scenario, settings.clone(), binaries, &work_dir, credentials, network)?;
+    let mut fleet = FleetProcesses::new(
+        source.clone(),
+        &scenario,
+        settings.clone(),
+        binaries,
+        &work_dir,
+        credentials,
+        network,
+    )?;
     let progress = Progress::new(&scenario.name, settings.max_ticks, opts.progress);
     let looped = fleet.drive(schedule, &progress);
     progress.finish();
@@ -347,9 +358,9 @@ pub fn run(source: &Source, opts: &RunOptions) -> Result<RunOutcome, String> {
 }
 
 /// The processes of a run and what the run loop knows about them.
-struct Fleet {
+struct FleetProcesses {
     source: Source,
-    settings: Settings,
+    settings: RunSettings,
     binaries: Binaries,
     work_dir: PathBuf,
     /// `(id, start, start_time)` in scenario order.
@@ -401,11 +412,11 @@ fn robots_arg(ids: &[u32]) -> String {
     ids.iter().map(ToString::to_string).collect::<Vec<_>>().join(",")
 }
 
-impl Fleet {
+impl FleetProcesses {
     fn new(
         source: Source,
         scenario: &Scenario,
-        settings: Settings,
+        settings: RunSettings,
         binaries: Binaries,
         work_dir: &Path,
         credentials: Option<PathBuf>,
@@ -419,7 +430,7 @@ impl Fleet {
         let groups = group_robots(&ids, settings.agents_per_process);
         let group_of =
             groups.iter().enumerate().flat_map(|(g, ids)| ids.iter().map(move |&id| (id, g))).collect();
-        Ok(Fleet {
+        Ok(FleetProcesses {
             source,
             settings,
             binaries,
@@ -934,11 +945,11 @@ impl LiveView {
 /// Rebuilds, checks and reports the recorded run.
 fn finish(
     scenario: Scenario,
-    settings: Settings,
+    settings: RunSettings,
     trace: Vec<TraceLine>,
     ended: Ended,
     unapplied: Vec<FaultSection>,
-    fleet: &Fleet,
+    fleet: &FleetProcesses,
     work_dir: PathBuf,
 ) -> Result<RunOutcome, String> {
     if !unapplied.is_empty() {
@@ -966,14 +977,14 @@ fn finish(
         None => checker::check(&scenario.grid, &starts, &goals, &executed.paths),
     };
     let verdict = verdict(&check);
-    let coordinators: Vec<CoordinatorStats> = fleet
+    let coordinators: Vec<CoordinatorReadout> = fleet
         .coordinator_stats
         .iter()
         .filter_map(|p| read_json(p))
-        .map(|v| CoordinatorStats::from_json(&v))
+        .map(|v| CoordinatorReadout::from_json(&v))
         .collect();
-    let agents: Vec<AgentStats> =
-        fleet.agent_stats.iter().filter_map(|p| read_json(p)).map(|v| AgentStats::from_json(&v)).collect();
+    let agents: Vec<AgentReadout> =
+        fleet.agent_stats.iter().filter_map(|p| read_json(p)).map(|v| AgentReadout::from_json(&v)).collect();
     let mut report = report::compute(&ReportInputs {
         trace: &trace,
         executed: &executed,
@@ -1170,16 +1181,16 @@ mod tests {
         assert!(cap > qfleet_sim::SETTLE_TICKS, "the warehouse's long routes get more ticks: {cap}");
         assert_eq!(cap, qfleet_sim::settle_ticks_for(&warehouse.grid, &warehouse.robots));
         let given = RunOptions { max_ticks: Some(77), ..RunOptions::default() };
-        let settings = Settings::resolve(&given, &warehouse, &[]).expect("valid settings");
+        let settings = RunSettings::resolve(&given, &warehouse, &[]).expect("valid settings");
         assert_eq!((settings.max_ticks, settings.max_ticks_reason.as_str()), (77, "--max-ticks"));
         // 450 robots: the router, in 450 processes or in nine of 50.
         let hosted = RunOptions { agents_per_process: Some(50), ..RunOptions::default() };
         assert_eq!(
-            Settings::resolve(&hosted, &warehouse, &[]).expect("valid settings").topology,
+            RunSettings::resolve(&hosted, &warehouse, &[]).expect("valid settings").topology,
             Topology::Router
         );
         assert_eq!(
-            Settings::resolve(&RunOptions::default(), &warehouse, &[]).expect("valid settings").topology,
+            RunSettings::resolve(&RunOptions::default(), &warehouse, &[]).expect("valid settings").topology,
             Topology::Router
         );
     }

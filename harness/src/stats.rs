@@ -5,15 +5,15 @@
 //! binaries' own types ([`CoordinatorSchema`], [`AgentSchema`]), whose missing keys are zero, so
 //! a process killed before it could flush does not lose the rest of the report.
 
-pub use qfleet_agent::stats::Stats as AgentSchema;
-pub use qfleet_coordinator::stats::Stats as CoordinatorSchema;
+pub use qfleet_agent::stats::AgentStats as AgentSchema;
+pub use qfleet_coordinator::stats::CoordinatorStats as CoordinatorSchema;
 use serde_json::Value;
 use std::collections::BTreeMap;
 use std::path::Path;
 
 /// What one coordinator process reports.
 #[derive(Clone, Debug, Default, PartialEq)]
-pub struct CoordinatorStats {
+pub struct CoordinatorReadout {
     pub windows_planned: u64,
     pub missed_deadline: u64,
     pub repaired: u64,
@@ -46,7 +46,7 @@ pub struct CoordinatorStats {
 
 /// What one agent process reports.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
-pub struct AgentStats {
+pub struct AgentReadout {
     pub stalls: u64,
     pub messages_sent: u64,
     pub malformed_dropped: u64,
@@ -83,7 +83,7 @@ pub fn read_json(path: &Path) -> Option<Value> {
     }
 }
 
-impl CoordinatorStats {
+impl CoordinatorReadout {
     /// The numbers the report needs, read with the coordinator's own schema (missing keys are
     /// zero, so a process killed before it flushed loses nothing else).
     pub fn from_json(v: &Value) -> Self {
@@ -91,7 +91,7 @@ impl CoordinatorStats {
             tracing::warn!("coordinator statistics do not match their schema: {err}");
             CoordinatorSchema::default()
         });
-        CoordinatorStats {
+        CoordinatorReadout {
             windows_planned: s.windows_planned,
             missed_deadline: s.missed_deadlines,
             repaired: s.repairs,
@@ -118,14 +118,14 @@ impl CoordinatorStats {
     }
 }
 
-impl AgentStats {
+impl AgentReadout {
     /// The numbers the report needs, read with the agent's own schema.
     pub fn from_json(v: &Value) -> Self {
         let s: AgentSchema = serde_json::from_value(v.clone()).unwrap_or_else(|err| {
             tracing::warn!("agent statistics do not match their schema: {err}");
             AgentSchema::default()
         });
-        AgentStats {
+        AgentReadout {
             stalls: s.stalls,
             messages_sent: s.messages_sent,
             malformed_dropped: s.messages_dropped,
@@ -161,7 +161,7 @@ mod tests {
             ..Default::default()
         };
         let v = serde_json::to_value(&written).unwrap();
-        let s = CoordinatorStats::from_json(&v);
+        let s = CoordinatorReadout::from_json(&v);
         assert_eq!(s.windows_planned, 4);
         assert_eq!(s.missed_deadline, 1);
         assert_eq!(s.repaired, 2);
@@ -173,8 +173,8 @@ mod tests {
     #[test]
     fn missing_numbers_are_zero() {
         assert_eq!(
-            AgentStats::from_json(&json!({"stalls": 2})),
-            AgentStats { stalls: 2, ..Default::default() }
+            AgentReadout::from_json(&json!({"stalls": 2})),
+            AgentReadout { stalls: 2, ..Default::default() }
         );
         assert_eq!(read_json(Path::new("/nonexistent/stats.json")), None);
     }

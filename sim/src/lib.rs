@@ -42,7 +42,7 @@ use qfleet_common::protocol::FleetTiming;
 use qfleet_common::scenario::{FleetPlanner, RobotSpec};
 use qfleet_common::wire::{Encoding, WireMessage};
 use qfleet_coordinator::machine::{self as coord, Coordinator};
-use qfleet_coordinator::serve::fleet::Fleet;
+use qfleet_coordinator::serve::fleet::RobotBook;
 use qfleet_coordinator::serve::pipeline::WindowPlanner;
 use qfleet_net::regions::{Region, RegionGrid};
 use rand::{Rng, SeedableRng};
@@ -708,7 +708,7 @@ impl World {
         slot.zid =
             if k == MAIN { format!("c{}", slot.incarnation) } else { format!("r{}", slot.incarnation) };
         let timing = FleetTiming::with_tick(TICK);
-        let settings = coord::Settings {
+        let settings = coord::CoordinatorSettings {
             timing,
             expect: self.robots.len(),
             epoch: self.coordinator_now(k).as_millis() as u64,
@@ -717,7 +717,7 @@ impl World {
             scenario_robots: self.robots.clone(),
             zid: self.coordinators[k].zid.clone(),
         };
-        let fleet = Fleet::new(self.robots.iter().map(|r| r.id), timing.staleness());
+        let fleet = RobotBook::new(self.robots.iter().map(|r| r.id), timing.staleness());
         self.coordinators[k].machine = Some(Coordinator::new(
             self.coordinator_now(k),
             self.grid.clone(),
@@ -753,7 +753,7 @@ impl World {
         slot.area_versions = 0;
         slot.zid = format!("a{i}.{}", slot.incarnation);
         let spec = &self.robots[i];
-        let settings = agent::Settings {
+        let settings = agent::AgentSettings {
             id: spec.id,
             start: at,
             goal: spec.goal,

@@ -78,7 +78,7 @@ pub fn region(grid: &Grid, starts: &[Pos]) -> Result<Vec<bool>, String> {
 }
 
 /// The fleet's state while it runs.
-struct Fleet {
+struct FleetState {
     at: Vec<u32>,
     /// Index into the errand records of each robot's open errand.
     open: Vec<Option<usize>>,
@@ -89,7 +89,7 @@ struct Fleet {
     tables: Tables,
 }
 
-impl Fleet {
+impl FleetState {
     /// Give robot `r` its next errand at `tick`. An errand on the robot's own cell is done at
     /// once (at most one a tick, so a tiny map cannot spin here); with the stream dry the robot
     /// idles where it is.
@@ -139,7 +139,7 @@ pub fn run(grid: &Grid, starts: &[Pos], stream: &mut TaskStream, cfg: &LifelongC
     let at: Vec<u32> = starts.iter().map(|&p| grid.index(p) as u32).collect();
     let mut tables = Tables::default();
     let dist: Vec<Arc<DistanceTable>> = at.iter().map(|&c| tables.to(grid, c)).collect();
-    let mut fleet = Fleet {
+    let mut fleet = FleetState {
         target: at.clone(),
         at,
         open: vec![None; n],

@@ -20,7 +20,7 @@ pub struct SentPlan {
     pub start_tick: u64,
     pub path: Vec<Pos>,
     /// Sent while the robot was in fallback: it may take the plan at its start tick or, read
-    /// late, a tick later (see [`Robot::may_be_rejoining`]). Set by [`Fleet::record_plan`].
+    /// late, a tick later (see [`Robot::may_be_rejoining`]). Set by [`RobotBook::record_plan`].
     pub rejoin: bool,
 }
 
@@ -59,7 +59,7 @@ pub struct Robot {
     pub intent_start: Option<u64>,
     /// The last plans sent to it in this epoch, oldest first.
     pub plans: VecDeque<SentPlan>,
-    /// Its latest state as it sent it, relayed to the fleet ([`Fleet::relayed_states`]).
+    /// Its latest state as it sent it, relayed to the fleet ([`RobotBook::relayed_states`]).
     pub last_state: StateMsg,
 }
 
@@ -166,7 +166,7 @@ pub enum Rejected {
 }
 
 /// All robots the coordinator knows, by id.
-pub struct Fleet {
+pub struct RobotBook {
     robots: BTreeMap<u32, Robot>,
     /// Ids allowed to join (the scenario's robots).
     allowed: HashSet<u32>,
@@ -176,9 +176,9 @@ pub struct Fleet {
     stale_after: Duration,
 }
 
-impl Fleet {
+impl RobotBook {
     pub fn new(allowed: impl IntoIterator<Item = u32>, stale_after: Duration) -> Self {
-        Fleet {
+        RobotBook {
             robots: BTreeMap::new(),
             allowed: allowed.into_iter().collect(),
             book: PeerBook::default(),
@@ -397,7 +397,7 @@ mod tests {
     fn unknown_ids_and_bad_cells_are_rejected() {
         let grid = Grid::open(4, 4);
         let d = DistanceCache::new();
-        let mut f = Fleet::new([0, 1], Duration::from_secs(1));
+        let mut f = RobotBook::new([0, 1], Duration::from_secs(1));
         f.set_token(0, "z", true, None).unwrap();
         let now = Duration::from_secs(100);
         let bad =
@@ -417,7 +417,7 @@ mod tests {
     fn prediction_follows_plans_intents_or_waits() {
         let grid = Grid::open(4, 4);
         let d = DistanceCache::new();
-        let mut f = Fleet::new([0], Duration::from_secs(1));
+        let mut f = RobotBook::new([0], Duration::from_secs(1));
         f.set_token(0, "z", true, None).unwrap();
         let now = Duration::from_secs(100);
         f.observe_state(&state(0, 5, Pos::new(0, 0), Mode::Centralized), Encoding::Bincode, now, &grid, &d)
@@ -456,7 +456,7 @@ mod tests {
     fn a_robot_planned_in_behind_a_late_one_is_predicted_to_wait() {
         let grid = Grid::open(4, 4);
         let d = DistanceCache::new();
-        let mut f = Fleet::new([0, 1], Duration::from_secs(1));
+        let mut f = RobotBook::new([0, 1], Duration::from_secs(1));
         let now = Duration::from_secs(100);
         let p = |x| Pos::new(x, 0);
         for id in [0, 1] {
@@ -490,7 +490,7 @@ mod tests {
     fn a_robot_in_fallback_may_be_on_a_plan_sent_to_it_until_a_later_state_says_no() {
         let grid = Grid::open(4, 4);
         let d = DistanceCache::new();
-        let mut f = Fleet::new([0], Duration::from_secs(1));
+        let mut f = RobotBook::new([0], Duration::from_secs(1));
         f.set_token(0, "z", true, None).unwrap();
         let now = Duration::from_secs(100);
         let fallback = |tick| state(0, tick, Pos::new(0, 0), Mode::Fallback);
@@ -515,7 +515,7 @@ mod tests {
     fn a_rejoin_plan_taken_a_tick_late_keeps_the_robot_uncertain_until_the_plan_has_ended() {
         let grid = Grid::open(4, 4);
         let d = DistanceCache::new();
-        let mut f = Fleet::new([0], Duration::from_secs(1));
+        let mut f = RobotBook::new([0], Duration::from_secs(1));
         f.set_token(0, "z", true, None).unwrap();
         let now = Duration::from_secs(100);
         let at = |tick, x| state(0, tick, Pos::new(x, 0), Mode::Centralized);
@@ -542,7 +542,7 @@ mod tests {
     fn a_stopped_robot_may_be_anywhere_on_what_it_was_sent() {
         let grid = Grid::open(4, 4);
         let d = DistanceCache::new();
-        let mut f = Fleet::new([0], Duration::from_secs(1));
+        let mut f = RobotBook::new([0], Duration::from_secs(1));
         f.set_token(0, "z", true, None).unwrap();
         let now = Duration::from_secs(100);
         f.observe_state(&state(0, 5, Pos::new(0, 0), Mode::Centralized), Encoding::Bincode, now, &grid, &d)
@@ -563,7 +563,7 @@ mod tests {
     fn a_state_without_its_robots_token_is_untrusted() {
         let grid = Grid::open(4, 4);
         let d = DistanceCache::new();
-        let mut f = Fleet::new([0], Duration::from_secs(1));
+        let mut f = RobotBook::new([0], Duration::from_secs(1));
         let now = Duration::from_secs(100);
         let s = state(0, 0, Pos::new(0, 0), Mode::Centralized);
         assert_eq!(f.observe_state(&s, Encoding::Json, now, &grid, &d), Err(Rejected::Untrusted(0)));
@@ -577,7 +577,7 @@ mod tests {
     fn a_dead_token_stops_a_robot() {
         let grid = Grid::open(4, 4);
         let d = DistanceCache::new();
-        let mut f = Fleet::new([0], Duration::from_secs(1));
+        let mut f = RobotBook::new([0], Duration::from_secs(1));
         f.set_token(0, "z", true, None).unwrap();
         let now = Duration::from_secs(100);
         f.observe_state(&state(0, 0, Pos::new(0, 0), Mode::Centralized), Encoding::Bincode, now, &grid, &d)

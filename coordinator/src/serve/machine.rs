@@ -24,9 +24,9 @@
 //! plans name this coordinator's session id, the one in its liveliness token.
 
 use super::errands::Errands;
-use super::fleet::{Fleet, Rejected, Robot, SentPlan};
+use super::fleet::{Rejected, Robot, RobotBook, SentPlan};
 use super::pipeline::{Outcome, WindowJob};
-use super::stats::Stats;
+use super::stats::CoordinatorStats;
 use qfleet_common::checker::{check_feasibility, check_window_with_static};
 use qfleet_common::classical::ordered::without_following;
 use qfleet_common::classical::{LacamLimits, LacamResult, OrderedPlan, lacam};
@@ -46,7 +46,7 @@ use std::time::Duration;
 
 /// Fixed settings of a coordinator.
 #[derive(Clone, Debug)]
-pub struct Settings {
+pub struct CoordinatorSettings {
     /// The fleet's tick, lead and silence (the agents' hold-out decides when a stall of this
     /// coordinator's loop was a freeze).
     pub timing: FleetTiming,
@@ -166,9 +166,9 @@ struct NextWindow {
 pub struct Coordinator {
     grid: Arc<Grid>,
     distances: Arc<DistanceCache>,
-    fleet: Fleet,
-    settings: Settings,
-    stats: Stats,
+    fleet: RobotBook,
+    settings: CoordinatorSettings,
+    stats: CoordinatorStats,
     epoch: u64,
     clock: Option<Clock>,
     /// Earliest clock origin implied by states carrying a tick (agents already running).
@@ -263,8 +263,8 @@ impl Coordinator {
         now: Duration,
         grid: Arc<Grid>,
         distances: Arc<DistanceCache>,
-        fleet: Fleet,
-        settings: Settings,
+        fleet: RobotBook,
+        settings: CoordinatorSettings,
     ) -> Self {
         let epoch = settings.epoch;
         let min_wait = settings.timing.tick;
@@ -273,7 +273,7 @@ impl Coordinator {
             distances,
             fleet,
             settings,
-            stats: Stats { epochs: 1, ..Stats::default() },
+            stats: CoordinatorStats { epochs: 1, ..CoordinatorStats::default() },
             epoch,
             clock: None,
             adopted_origin: None,
@@ -296,7 +296,7 @@ impl Coordinator {
         }
     }
 
-    pub fn stats(&self) -> &Stats {
+    pub fn stats(&self) -> &CoordinatorStats {
         &self.stats
     }
 
@@ -313,7 +313,7 @@ impl Coordinator {
         self.epoch
     }
 
-    pub fn settings(&self) -> &Settings {
+    pub fn settings(&self) -> &CoordinatorSettings {
         &self.settings
     }
 
@@ -1113,7 +1113,7 @@ mod tests {
         let robots: Vec<RobotSpec> = (0..n)
             .map(|id| RobotSpec { id, start: Pos::new(0, id), goal: Pos::new(9, id), start_time: 0 })
             .collect();
-        let settings = Settings {
+        let settings = CoordinatorSettings {
             timing,
             expect: n as usize,
             epoch: 1,
@@ -1123,7 +1123,7 @@ mod tests {
             zid: "c".into(),
         };
         let grid = Arc::new(Grid::open(10, n));
-        let fleet = Fleet::new(0..n, timing.staleness());
+        let fleet = RobotBook::new(0..n, timing.staleness());
         let mut c = Coordinator::new(T0, grid, Arc::new(DistanceCache::new()), fleet, settings);
         // As after the fresh start's warm-up (tested on its own below).
         c.warm_up = WarmUp::Done;

@@ -20,7 +20,7 @@ async fn join_planning(h: &mut Option<JoinHandle<Outcome>>) -> Result<Outcome, t
 }
 
 /// Publishes what the machine says and runs the planner it asks for.
-pub struct Driver {
+pub struct CoordinatorDriver {
     /// The heartbeat and plan keys' declared publishers.
     pub publishers: Publishers,
     pub keys: FleetKeys,
@@ -28,7 +28,7 @@ pub struct Driver {
     pub time: Timebase,
 }
 
-impl Driver {
+impl CoordinatorDriver {
     /// Run `machine` until `shutdown` resolves.
     pub async fn run(
         &self,

@@ -8,7 +8,7 @@ use std::path::Path;
 /// Everything counted during a serve run.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
-pub struct Stats {
+pub struct CoordinatorStats {
     /// Windows published.
     pub windows_planned: u64,
     /// Windows whose QUBO solve missed its deadline and were planned classically instead.
@@ -83,14 +83,14 @@ pub struct Stats {
     pub net_samples_delayed: u64,
 }
 
-impl Stats {
+impl CoordinatorStats {
     /// Write the counters as pretty JSON.
     pub fn write(&self, path: &Path) -> Result<(), String> {
         let text = serde_json::to_string_pretty(self).map_err(|e| e.to_string())?;
         std::fs::write(path, text + "\n").map_err(|e| format!("cannot write {}: {e}", path.display()))
     }
 
-    /// Read a stats file written by [`Stats::write`]; missing keys are zero.
+    /// Read a stats file written by [`CoordinatorStats::write`]; missing keys are zero.
     pub fn read(path: &Path) -> Result<Self, String> {
         let text =
             std::fs::read_to_string(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
