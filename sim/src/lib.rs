@@ -1,11 +1,18 @@
 //! Deterministic simulation of a whole fleet (the method of FoundationDB's simulator and
-//! TigerBeetle's VOPR): one coordinator machine and N agent machines on a simulated clock and
+//! TigerBeetle's VOPR): the coordinator machine and N agent machines on a simulated clock and
 //! network, all randomness drawn from one seed.
 //!
-//! The network delays, loses, duplicates and reorders messages; the fault schedule partitions
-//! single robots, kills, freezes and restarts the coordinator, and crashes (and restarts)
-//! agents. After the run, every tick is checked against the invariants of [`check`]; once the
-//! faults are over every robot must reach its goal. The same seed replays the same run exactly.
+//! The [`World`] is the nodes' lifecycle (starting, killing, freezing, stalling, cutting off
+//! and restarting processes, and the liveliness tokens that go with it) and the event queue;
+//! around it, a module each: [`network`] (latency, jitter, loss, duplication, reordering),
+//! [`faults`] (the fault injector's schedules), [`clock`] (each node's skewed, drifting clock),
+//! [`codec`] (every message through the fleet's wire codec), [`stranger`] (forged messages
+//! that must be dropped and counted), [`maps`] (small random maps, and MovingAI maps with tens
+//! to hundreds of robots), [`scripted`] (a scenario file's faults instead of random ones) and
+//! [`check`] (the invariants, on what the robots did). After the run every tick is checked;
+//! once the faults are over every robot must reach its goal. The same seed replays the same
+//! trajectories exactly; what a seed draws beyond its classic run ([`Coverage`]) comes from
+//! generators of its own, so a seed pinned before those came in still means what it did.
 //!
 //! Each seed also draws the fleet's region grid (regions off, or small regions with a random
 //! listening radius and beacon period, to stress them on these small maps): a peer's state
@@ -15,15 +22,25 @@
 //! subscribers as before. Those deliveries are counted ([`SimOutcome::peer_deliveries`]).
 
 pub mod check;
+pub mod clock;
+pub mod codec;
+pub mod faults;
+pub mod maps;
+pub mod network;
+pub mod scripted;
+pub mod stranger;
 
 use check::{History, Violation};
+use clock::Clocks;
+use faults::{FaultAction, FaultSchedule};
+use network::{NetModel, Network};
 use qfleet_agent::machine::{self as agent, Agent};
 use qfleet_common::distance::{DistanceCache, DistanceTable};
 use qfleet_common::grid::{Grid, Pos};
 use qfleet_common::planner::PlannerConfig;
 use qfleet_common::protocol::FleetTiming;
 use qfleet_common::scenario::{FleetPlanner, RobotSpec};
-use qfleet_common::wire::Encoding;
+use qfleet_common::wire::{Encoding, WireMessage};
 use qfleet_coordinator::machine::{self as coord, Coordinator};
 use qfleet_coordinator::serve::fleet::RobotBook;
 use qfleet_coordinator::serve::pipeline::WindowPlanner;
@@ -34,6 +51,7 @@ use std::cmp::Reverse;
 use std::collections::{BTreeMap, BTreeSet, BinaryHeap, VecDeque};
 use std::sync::Arc;
 use std::time::Duration;
+use stranger::{Stranger, Target};
 
 /// Simulated time starts here (a plausible unix time, so epochs look like the real ones).
 const T0: Duration = Duration::from_millis(1_700_000_000_000);
@@ -41,6 +59,16 @@ const TICK: Duration = Duration::from_millis(100);
 /// Ticks after the last fault within which every robot must have arrived (the least bound; a
 /// map's own is [`settle_ticks_for`]).
 pub const SETTLE_TICKS: u64 = 400;
+
+/// How far from a robot whose agent is down for good another robot's goal may be out of reach
+/// for good: the cells that robot may have moved into after its last state.
+const DEAD_REACH: u32 = 1;
+
+/// Ticks after the last scheduled fault (or the start) the stranger keeps forging.
+const STRANGER_TICKS_AFTER_FAULTS: u64 = 20;
+
+/// A window planned slower than this is counted as a "slow-planner" fault.
+pub const SLOW_PLAN_MS: u64 = 100;
 
 /// How many times its longest route a fleet may take to come home after its last fault.
 const SETTLE_ROUTE_FACTOR: u64 = 4;
@@ -58,9 +86,15 @@ pub fn settle_ticks_for(grid: &Grid, robots: &[RobotSpec]) -> u64 {
     SETTLE_TICKS.max(u64::from(longest) * SETTLE_ROUTE_FACTOR)
 }
 
-/// The kinds of fault the simulator injects, as counted in [`SimOutcome::faults`], and one
-/// condition beside them: "qubo-windows", the seeds whose coordinator plans QUBO windows.
-pub const FAULT_KINDS: [&str; 12] = [
+/// The kinds of fault the simulator injects, as counted in [`SimOutcome::faults`] when they
+/// happen (a message lost, duplicated, delayed past the base latency or overtaking an earlier
+/// one on its link; a window planned slower than [`SLOW_PLAN_MS`]; a fault action carried out,
+/// a second coordinator started among them;
+/// a forged message dropped by the machine it reached), and four conditions beside them:
+/// "clock-skew", the nodes whose clocks are off the true time ([`clock`]), "json-codec", the
+/// seeds whose messages go as JSON ([`codec`]), "large-map", the seeds on a MovingAI map
+/// ([`maps`]), and "qubo-windows", the seeds whose coordinator plans QUBO windows.
+pub const FAULT_KINDS: [&str; 17] = [
     "delay",
     "loss",
     "duplicate",
@@ -72,6 +106,11 @@ pub const FAULT_KINDS: [&str; 12] = [
     "crash-agent",
     "stall-agent",
     "slow-planner",
+    "forged",
+    "second-coordinator",
+    "clock-skew",
+    "json-codec",
+    "large-map",
     "qubo-windows",
 ];
 
@@ -128,6 +167,11 @@ pub struct SimOutcome {
     pub peer_deliveries: u64,
     /// Of those, the ones on region keys.
     pub region_deliveries: u64,
+    /// Per robot: its cell after each tick it executed (see [`History::trajectory`]): a seed
+    /// replays exactly when these are equal.
+    pub trajectories: Vec<Vec<(u64, Pos)>>,
+    /// Coordinator epochs the robots moved by.
+    pub epochs_followed: usize,
 }
 
 impl SimOutcome {
@@ -138,30 +182,21 @@ impl SimOutcome {
 
 #[derive(Copy, Clone, Debug, PartialEq, Eq, PartialOrd, Ord)]
 enum Node {
-    Coordinator,
+    /// Coordinator [`MAIN`], or the [`RIVAL`] started beside it.
+    Coordinator(usize),
     Agent(usize),
 }
 
+/// The coordinator the faults are scheduled for.
+const MAIN: usize = 0;
+/// A second coordinator, started while the first still runs ([`rival`]).
+const RIVAL: usize = 1;
+
+/// What reaches a node: an input of its machine.
 #[derive(Clone, Debug)]
-enum Payload {
+pub(crate) enum Payload {
     Agent(agent::Input),
     Coordinator(coord::Input),
-}
-
-#[derive(Clone, Debug)]
-enum FaultAction {
-    KillCoordinator,
-    RestartCoordinator,
-    FreezeCoordinator,
-    ResumeCoordinator,
-    CrashAgent(usize),
-    RestartAgent(usize),
-    Partition(usize),
-    Heal(usize),
-    /// The agent's process gets no CPU: its robot stands still, its tokens stay up, and what
-    /// reaches it waits until it runs again, when it reads all of it in one step.
-    StallAgent(usize),
-    ResumeAgent(usize),
 }
 
 #[derive(Clone, Debug)]
@@ -187,10 +222,18 @@ enum Event {
     Wake(Node),
     /// A planned window comes back to coordinator incarnation `incarnation`.
     Planned {
+        coordinator: usize,
         incarnation: u32,
         outcome: Box<qfleet_coordinator::serve::pipeline::Outcome>,
     },
     Fault(FaultAction),
+    /// The stranger forges its next message.
+    Stranger,
+    /// A forged message reaches `to`.
+    Forged {
+        to: Target,
+        payload: Payload,
+    },
 }
 
 struct Scheduled {
@@ -216,15 +259,6 @@ impl Ord for Scheduled {
     }
 }
 
-/// The network's behaviour for one seed.
-#[derive(Clone, Debug)]
-struct NetModel {
-    base_ms: u64,
-    jitter_ms: u64,
-    loss: f64,
-    duplicate: f64,
-}
-
 struct CoordinatorSlot {
     machine: Option<Coordinator>,
     zid: String,
@@ -232,6 +266,19 @@ struct CoordinatorSlot {
     frozen: bool,
     backlog: VecDeque<Payload>,
     wake_at: Option<Duration>,
+}
+
+impl CoordinatorSlot {
+    fn new() -> Self {
+        CoordinatorSlot {
+            machine: None,
+            zid: String::new(),
+            incarnation: 0,
+            frozen: false,
+            backlog: VecDeque::new(),
+            wake_at: None,
+        }
+    }
 }
 
 struct AgentSlot {
@@ -265,19 +312,31 @@ impl AgentSlot {
     }
 }
 
+/// Where a world's faults come from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Schedule {
+    /// Drawn from the seed, on a network drawn from it too.
+    Random,
+    /// None, on a clean network.
+    Clean,
+    /// A scenario file's, on a network drawn from the seed ([`scripted`]).
+    Scripted,
+}
+
 /// One simulated fleet.
 pub struct World {
     rng: Xoshiro256PlusPlus,
     now: Duration,
     seq: u64,
     queue: BinaryHeap<Reverse<Scheduled>>,
-    net: NetModel,
+    net: Network<(Node, Node)>,
     grid: Arc<Grid>,
     distances: Arc<DistanceCache>,
     robots: Vec<RobotSpec>,
     planner: WindowPlanner,
     agent_cfg: PlannerConfig,
-    coordinator: CoordinatorSlot,
+    /// The [`MAIN`] coordinator and the [`RIVAL`].
+    coordinators: [CoordinatorSlot; 2],
     agents: Vec<AgentSlot>,
     partitioned: Vec<bool>,
     /// When the token losses of a robot's latest partition arrive (its heal is announced later).
@@ -300,6 +359,16 @@ pub struct World {
     windows: WindowCounts,
     /// Since the latest coordinator restart: how its robots in fallback came back.
     rejoins: Option<Rejoins>,
+    /// What each node's clock reads (its machine's `now`).
+    clocks: Clocks,
+    /// No coordinator is ever started: the agents plan among themselves from a shared clock
+    /// origin (a scripted `no-coordinator`).
+    no_coordinator: bool,
+    /// The encoding every message goes through ([`codec`]).
+    encoding: Encoding,
+    /// The seed's stranger, forging messages until `stranger_until`.
+    stranger: Option<Stranger>,
+    stranger_until: Duration,
 }
 
 /// The robots in fallback when a coordinator restarted, and how long they took to follow its
@@ -328,6 +397,11 @@ pub struct RejoinCounts {
 
 fn ms(v: u64) -> Duration {
     Duration::from_millis(v)
+}
+
+/// The true time tick `tick` starts, as planned (the fleet starts about half a second in).
+fn tick_start(tick: u64) -> Duration {
+    T0 + ms(500) + TICK * tick as u32
 }
 
 /// The region grid of a seed, drawn from its own generator so the rest of the seed's draws are
@@ -395,9 +469,53 @@ fn random_fleet(rng: &mut Xoshiro256PlusPlus) -> (Grid, Vec<RobotSpec>) {
 impl World {
     /// The fleet, network and fault schedule of `seed`.
     pub fn new(seed: u64) -> Self {
+        Self::with(seed, Coverage::ALL)
+    }
+
+    /// The fleet, network and fault schedule of `seed`, with what `coverage` adds.
+    pub fn with(seed: u64, coverage: Coverage) -> Self {
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
-        let (grid, robots) = random_fleet(&mut rng);
-        let mut world = Self::build(rng, grid, robots, random_regions(seed), true);
+        // A large seed draws its small fleet all the same, so its network and faults are drawn
+        // as they would be on the small map.
+        let (mut grid, mut robots) = random_fleet(&mut rng);
+        let mut map_error = None;
+        if coverage.large_maps && maps::is_large(seed) {
+            match maps::large_fleet(seed) {
+                Ok((_, g, r)) => (grid, robots) = (g, r),
+                Err(e) => map_error = Some(e),
+            }
+        }
+        let large = robots.len() > 5;
+        let mut world = Self::build(rng, grid, robots, random_regions(seed), Schedule::Random);
+        if large {
+            world.count("large-map");
+            world.settle_ticks = settle_ticks_for(&world.grid, &world.robots);
+        }
+        if let Some(message) = map_error {
+            world.history.violations.push(Violation { tick: 0, kind: "map", message });
+        }
+        if coverage.clocks {
+            world.clocks = Clocks::random(seed, world.robots.len());
+        }
+        for _ in 0..world.clocks.skewed() {
+            world.count("clock-skew");
+        }
+        if coverage.json {
+            world.encoding = codec::random_encoding(seed);
+        }
+        if world.encoding == Encoding::Json {
+            world.count("json-codec");
+        }
+        if coverage.rival {
+            world.schedule(faults::rival(seed));
+        }
+        world.stranger = Stranger::random(seed).filter(|_| coverage.stranger);
+        let start = world.tick_time(0);
+        if let Some(s) = world.stranger.as_mut() {
+            let first = start + ms(s.pause_ms());
+            world.stranger_until = world.tick_time(world.last_fault_tick + STRANGER_TICKS_AFTER_FAULTS);
+            world.push(first, Event::Stranger);
+        }
         if random_planner(seed) == FleetPlanner::Qubo {
             world.planner.kind = FleetPlanner::Qubo;
             world.count("qubo-windows");
@@ -409,7 +527,7 @@ impl World {
     /// no fault (a traffic measurement).
     pub fn fleet(seed: u64, grid: Grid, robots: Vec<RobotSpec>, regions: RegionGrid) -> Self {
         let rng = Xoshiro256PlusPlus::seed_from_u64(seed);
-        Self::build(rng, grid, robots, regions, false)
+        Self::build(rng, grid, robots, regions, Schedule::Clean)
     }
 
     fn build(
@@ -417,16 +535,11 @@ impl World {
         grid: Grid,
         robots: Vec<RobotSpec>,
         regions: RegionGrid,
-        faults: bool,
+        schedule: Schedule,
     ) -> Self {
         let grid = Arc::new(grid);
         let distances = Arc::new(DistanceCache::new());
-        let net = NetModel {
-            base_ms: rng.random_range(1..=10),
-            jitter_ms: if rng.random_bool(0.5) { rng.random_range(0..=60) } else { 0 },
-            loss: if rng.random_bool(0.4) { rng.random_range(0.0..0.08) } else { 0.0 },
-            duplicate: if rng.random_bool(0.3) { rng.random_range(0.0..0.1) } else { 0.0 },
-        };
+        let net = Network::new(NetModel::random(&mut rng));
         let cfg = PlannerConfig { window: 6, commit: 2, reads: 1, sweeps: 20, ..PlannerConfig::default() };
         let planner = WindowPlanner {
             grid: grid.clone(),
@@ -438,6 +551,7 @@ impl World {
         };
         let n = robots.len();
         let starts: Vec<Pos> = robots.iter().map(|r| r.start).collect();
+        let history = History::new(grid.clone(), &starts);
         let mut world = World {
             planner_delay_max_ms: if rng.random_bool(0.2) { 150 } else { 30 },
             rng,
@@ -450,18 +564,11 @@ impl World {
             robots,
             planner,
             agent_cfg: PlannerConfig { window: 6, reads: 1, sweeps: 20, ..PlannerConfig::default() },
-            coordinator: CoordinatorSlot {
-                machine: None,
-                zid: String::new(),
-                incarnation: 0,
-                frozen: false,
-                backlog: VecDeque::new(),
-                wake_at: None,
-            },
+            coordinators: [CoordinatorSlot::new(), CoordinatorSlot::new()],
             agents: (0..n).map(|_| AgentSlot::new()).collect(),
             partitioned: vec![false; n],
             token_loss_at: vec![T0; n],
-            history: History::new(&starts),
+            history,
             faults: BTreeMap::new(),
             fleet_origin: None,
             last_fault_tick: 0,
@@ -473,27 +580,28 @@ impl World {
             settle_ticks: SETTLE_TICKS,
             windows: WindowCounts::default(),
             rejoins: None,
+            clocks: Clocks::exact(n),
+            no_coordinator: false,
+            encoding: Encoding::Bincode,
+            stranger: None,
+            stranger_until: T0,
         };
-        if !faults {
-            world.net = NetModel { base_ms: 5, jitter_ms: 0, loss: 0.0, duplicate: 0.0 };
+        if schedule == Schedule::Scripted {
+            return world;
+        }
+        if schedule == Schedule::Clean {
+            world.net = Network::new(NetModel::CLEAN);
             world.planner_delay_max_ms = 30;
             return world;
         }
-        if world.net.jitter_ms > 0 {
-            world.count("delay");
-            world.count("reorder");
-        }
-        if world.net.loss > 0.0 {
-            world.count("loss");
-        }
-        if world.net.duplicate > 0.0 {
-            world.count("duplicate");
-        }
-        if world.planner_delay_max_ms > 100 {
-            world.count("slow-planner");
-        }
-        world.schedule_faults();
+        let faults = faults::random(&mut world.rng, world.robots.len());
+        world.schedule(faults);
         world
+    }
+
+    /// Coordinator `k`'s clock now.
+    fn coordinator_now(&self, k: usize) -> Duration {
+        self.clocks.coordinator(k).local(T0, self.now)
     }
 
     fn count(&mut self, kind: &'static str) {
@@ -507,49 +615,15 @@ impl World {
 
     /// The time tick `tick` starts, as planned (the fleet starts about half a second in).
     fn tick_time(&self, tick: u64) -> Duration {
-        T0 + ms(500) + TICK * tick as u32
+        tick_start(tick)
     }
 
-    fn schedule_faults(&mut self) {
-        let n = self.robots.len();
-        let faults = self.rng.random_range(0..=3);
-        let mut coordinator_down = false;
-        let mut last = 0;
-        for _ in 0..faults {
-            let at = self.rng.random_range(2..40u64);
-            let dur = self.rng.random_range(2..15u64);
-            let kind = self.rng.random_range(0..6);
-            let (a, b) = (self.tick_time(at) + ms(self.rng.random_range(0..100)), self.tick_time(at + dur));
-            match kind {
-                0 if !coordinator_down => {
-                    coordinator_down = true;
-                    self.push(a, Event::Fault(FaultAction::KillCoordinator));
-                    self.push(b, Event::Fault(FaultAction::RestartCoordinator));
-                }
-                1 if !coordinator_down => {
-                    coordinator_down = true;
-                    self.push(a, Event::Fault(FaultAction::FreezeCoordinator));
-                    self.push(b, Event::Fault(FaultAction::ResumeCoordinator));
-                }
-                2 => {
-                    let r = self.rng.random_range(0..n);
-                    self.push(a, Event::Fault(FaultAction::CrashAgent(r)));
-                    self.push(b, Event::Fault(FaultAction::RestartAgent(r)));
-                }
-                5 => {
-                    let r = self.rng.random_range(0..n);
-                    self.push(a, Event::Fault(FaultAction::StallAgent(r)));
-                    self.push(b, Event::Fault(FaultAction::ResumeAgent(r)));
-                }
-                _ => {
-                    let r = self.rng.random_range(0..n);
-                    self.push(a, Event::Fault(FaultAction::Partition(r)));
-                    self.push(b, Event::Fault(FaultAction::Heal(r)));
-                }
-            }
-            last = last.max(at + dur);
+    /// Put `schedule`'s faults on the queue.
+    fn schedule(&mut self, schedule: FaultSchedule) {
+        for (at, action) in schedule.events {
+            self.push(at, Event::Fault(action));
         }
-        self.last_fault_tick = last;
+        self.last_fault_tick = self.last_fault_tick.max(schedule.last_tick);
     }
 
     /// Send `payload` from `from` to `to` over the simulated network.
@@ -569,21 +643,18 @@ impl World {
         {
             return;
         }
-        if self.net.loss > 0.0 && self.rng.random_bool(self.net.loss) {
-            return;
-        }
-        let copies = if self.net.duplicate > 0.0 && self.rng.random_bool(self.net.duplicate) { 2 } else { 1 };
-        for _ in 0..copies {
-            let delay = self.net.base_ms
-                + if self.net.jitter_ms > 0 { self.rng.random_range(0..=self.net.jitter_ms) } else { 0 };
-            let at = self.now + ms(delay);
+        let faults = &mut self.faults;
+        let due = self
+            .net
+            .send(&mut self.rng, self.now, (from, to), &mut |kind| *faults.entry(kind).or_default() += 1);
+        for at in due {
             self.push(at, Event::Deliver { to, payload: payload.clone(), incarnation: None, region });
         }
     }
 
     /// A liveliness change, delivered reliably (Zenoh's liveliness is not lossy) after a delay.
     fn token(&mut self, to: Node, payload: Payload) {
-        let delay = self.net.base_ms + self.rng.random_range(0..=40);
+        let delay = self.net.model.base_ms + self.rng.random_range(0..=40);
         let at = self.now + ms(delay);
         let incarnation = Some(self.incarnation(to));
         self.push(at, Event::Deliver { to, payload, incarnation, region: None });
@@ -591,31 +662,73 @@ impl World {
 
     fn incarnation(&self, node: Node) -> u32 {
         match node {
-            Node::Coordinator => self.coordinator.incarnation,
+            Node::Coordinator(k) => self.coordinators[k].incarnation,
             Node::Agent(i) => self.agents[i].incarnation,
         }
     }
 
-    fn start_coordinator(&mut self) {
-        self.coordinator.incarnation += 1;
-        self.coordinator.zid = format!("c{}", self.coordinator.incarnation);
+    /// Agent `i`'s token (session `zid`) appears (`alive`) or vanishes for every running
+    /// coordinator, and theirs for it too when `both_ways`.
+    fn link_coordinators(&mut self, i: usize, zid: &str, alive: bool, both_ways: bool) {
+        for k in [MAIN, RIVAL] {
+            if self.coordinators[k].machine.is_none() {
+                continue;
+            }
+            let token = coord::Input::Token { robot: i as u32, zid: zid.to_string(), alive };
+            self.token(Node::Coordinator(k), Payload::Coordinator(token));
+            if both_ways {
+                let zid = self.coordinators[k].zid.clone();
+                self.token(Node::Agent(i), Payload::Agent(agent::Input::CoordinatorToken { zid, alive }));
+            }
+        }
+    }
+
+    /// Coordinator `k`'s process ends: its token vanishes for every agent.
+    fn stop_coordinator(&mut self, k: usize) {
+        let slot = &mut self.coordinators[k];
+        if slot.machine.take().is_none() {
+            return;
+        }
+        slot.wake_at = None;
+        let zid = slot.zid.clone();
+        for i in 0..self.agents.len() {
+            if self.agents[i].machine.is_some() {
+                let zid = zid.clone();
+                self.token(
+                    Node::Agent(i),
+                    Payload::Agent(agent::Input::CoordinatorToken { zid, alive: false }),
+                );
+            }
+        }
+    }
+
+    fn start_coordinator(&mut self, k: usize) {
+        let slot = &mut self.coordinators[k];
+        slot.incarnation += 1;
+        slot.zid =
+            if k == MAIN { format!("c{}", slot.incarnation) } else { format!("r{}", slot.incarnation) };
         let timing = FleetTiming::with_tick(TICK);
         let settings = coord::CoordinatorSettings {
             timing,
             expect: self.robots.len(),
-            epoch: self.now.as_millis() as u64,
+            epoch: self.coordinator_now(k).as_millis() as u64,
             commit: self.planner.cfg.commit,
             window: self.planner.cfg.window,
             scenario_robots: self.robots.clone(),
-            zid: self.coordinator.zid.clone(),
+            zid: self.coordinators[k].zid.clone(),
         };
         let fleet = RobotBook::new(self.robots.iter().map(|r| r.id), timing.staleness());
-        self.coordinator.machine =
-            Some(Coordinator::new(self.now, self.grid.clone(), self.distances.clone(), fleet, settings));
-        self.coordinator.frozen = false;
-        self.coordinator.backlog.clear();
+        self.coordinators[k].machine = Some(Coordinator::new(
+            self.coordinator_now(k),
+            self.grid.clone(),
+            self.distances.clone(),
+            fleet,
+            settings,
+        ));
+        self.coordinators[k].frozen = false;
+        self.coordinators[k].backlog.clear();
         // Its token reaches the agents; the agents' tokens reach it (liveliness history).
-        let zid = self.coordinator.zid.clone();
+        let zid = self.coordinators[k].zid.clone();
         for i in 0..self.agents.len() {
             if self.agents[i].machine.is_some() && !self.partitioned[i] {
                 self.token(
@@ -624,12 +737,12 @@ impl World {
                 );
                 let azid = self.agents[i].zid.clone();
                 self.token(
-                    Node::Coordinator,
+                    Node::Coordinator(k),
                     Payload::Coordinator(coord::Input::Token { robot: i as u32, zid: azid, alive: true }),
                 );
             }
         }
-        self.step_node(Node::Coordinator, None);
+        self.step_node(Node::Coordinator(k), None);
     }
 
     fn start_agent(&mut self, i: usize, at: Pos) {
@@ -646,7 +759,10 @@ impl World {
             goal: spec.goal,
             start_time: 0,
             timing: FleetTiming::with_tick(TICK),
-            clock_origin_ms: if slot.incarnation > 1 {
+            clock_origin_ms: if self.no_coordinator {
+                // As the runner tells every agent of a fleet without a coordinator.
+                Some(tick_start(0).as_millis() as u64)
+            } else if slot.incarnation > 1 {
                 self.fleet_origin.map(|o| o.as_millis() as u64)
             } else {
                 None
@@ -679,17 +795,7 @@ impl World {
                 );
             }
         }
-        if self.coordinator.machine.is_some() {
-            self.token(
-                Node::Coordinator,
-                Payload::Coordinator(coord::Input::Token { robot: i as u32, zid, alive: true }),
-            );
-            let cz = self.coordinator.zid.clone();
-            self.token(
-                Node::Agent(i),
-                Payload::Agent(agent::Input::CoordinatorToken { zid: cz, alive: true }),
-            );
-        }
+        self.link_coordinators(i, &zid, true, true);
         self.step_node(Node::Agent(i), None);
     }
 
@@ -699,7 +805,7 @@ impl World {
         let saved = self.now;
         if both_ways {
             self.now += ms(self.rng.random_range(300..=1000));
-            self.token_loss_at[i] = self.now + ms(self.net.base_ms + 41);
+            self.token_loss_at[i] = self.now + ms(self.net.model.base_ms + 41);
         }
         let zid = self.agents[i].zid.clone();
         for j in 0..self.agents.len() {
@@ -721,19 +827,7 @@ impl World {
                 }
             }
         }
-        if self.coordinator.machine.is_some() {
-            self.token(
-                Node::Coordinator,
-                Payload::Coordinator(coord::Input::Token { robot: i as u32, zid, alive: false }),
-            );
-            if both_ways {
-                let cz = self.coordinator.zid.clone();
-                self.token(
-                    Node::Agent(i),
-                    Payload::Agent(agent::Input::CoordinatorToken { zid: cz, alive: false }),
-                );
-            }
-        }
+        self.link_coordinators(i, &zid, false, both_ways);
         self.now = saved;
     }
 
@@ -741,18 +835,15 @@ impl World {
         match action {
             FaultAction::KillCoordinator => {
                 self.count("kill-coordinator");
-                self.coordinator.machine = None;
-                self.coordinator.wake_at = None;
-                let zid = self.coordinator.zid.clone();
-                for i in 0..self.agents.len() {
-                    if self.agents[i].machine.is_some() {
-                        self.token(
-                            Node::Agent(i),
-                            Payload::Agent(agent::Input::CoordinatorToken { zid: zid.clone(), alive: false }),
-                        );
-                    }
+                self.stop_coordinator(MAIN);
+            }
+            FaultAction::StartRival => {
+                if self.coordinators[RIVAL].machine.is_none() {
+                    self.count("second-coordinator");
+                    self.start_coordinator(RIVAL);
                 }
             }
+            FaultAction::StopRival => self.stop_coordinator(RIVAL),
             FaultAction::RestartCoordinator => {
                 self.count("restart-coordinator");
                 let pending: BTreeSet<usize> = (0..self.agents.len())
@@ -760,21 +851,21 @@ impl World {
                     .collect();
                 let in_fallback = pending.len();
                 self.rejoins = Some(Rejoins { at: self.now, in_fallback, pending, latest: Duration::ZERO });
-                self.start_coordinator();
+                self.start_coordinator(MAIN);
             }
             FaultAction::FreezeCoordinator => {
                 self.count("freeze-coordinator");
-                self.coordinator.frozen = true;
+                self.coordinators[MAIN].frozen = true;
             }
             FaultAction::ResumeCoordinator => {
-                self.coordinator.frozen = false;
-                while let Some(p) = self.coordinator.backlog.pop_front() {
-                    if self.coordinator.machine.is_none() {
+                self.coordinators[MAIN].frozen = false;
+                while let Some(p) = self.coordinators[MAIN].backlog.pop_front() {
+                    if self.coordinators[MAIN].machine.is_none() {
                         break;
                     }
-                    self.step_node(Node::Coordinator, Some(p));
+                    self.step_node(Node::Coordinator(MAIN), Some(p));
                 }
-                self.step_node(Node::Coordinator, None);
+                self.step_node(Node::Coordinator(MAIN), None);
             }
             FaultAction::StallAgent(i) => {
                 if self.agents[i].machine.is_some() && self.agents[i].stalled.is_none() {
@@ -837,21 +928,7 @@ impl World {
                                 );
                             }
                         }
-                        if self.coordinator.machine.is_some() {
-                            self.token(
-                                Node::Coordinator,
-                                Payload::Coordinator(coord::Input::Token {
-                                    robot: i as u32,
-                                    zid,
-                                    alive: true,
-                                }),
-                            );
-                            let cz = self.coordinator.zid.clone();
-                            self.token(
-                                Node::Agent(i),
-                                Payload::Agent(agent::Input::CoordinatorToken { zid: cz, alive: true }),
-                            );
-                        }
+                        self.link_coordinators(i, &zid, true, true);
                     }
                     self.now = saved;
                 }
@@ -862,10 +939,10 @@ impl World {
     /// Step one node with `payload` (or a wake-up) and carry out its outputs.
     fn step_node(&mut self, node: Node, payload: Option<Payload>) {
         match node {
-            Node::Coordinator => {
-                if self.coordinator.frozen {
+            Node::Coordinator(k) => {
+                if self.coordinators[k].frozen {
                     if let Some(p) = payload {
-                        self.coordinator.backlog.push_back(p);
+                        self.coordinators[k].backlog.push_back(p);
                     }
                     return;
                 }
@@ -875,19 +952,20 @@ impl World {
                     None => coord::Input::Wake,
                 };
                 let now = self.now;
-                let Some(m) = self.coordinator.machine.as_mut() else { return };
-                let outputs = m.step(now, input);
-                let wake = m.next_wake(now);
+                let local = self.coordinator_now(k);
+                let Some(m) = self.coordinators[k].machine.as_mut() else { return };
+                let outputs = m.step(local, input);
+                let wake = self.clocks.coordinator(k).true_time(T0, m.next_wake(local));
                 if self.trace {
                     for o in &outputs {
                         if !matches!(o, coord::Output::Plan(_)) {
-                            eprintln!("{:>6} c -> {o:?}", (now - T0).as_millis());
+                            eprintln!("{:>6} c{k} -> {o:?}", (now - T0).as_millis());
                         }
                     }
                 }
-                self.schedule_wake(Node::Coordinator, wake);
+                self.schedule_wake(Node::Coordinator(k), wake);
                 for o in outputs {
-                    self.coordinator_output(o);
+                    self.coordinator_output(k, o);
                 }
             }
             Node::Agent(i) => {
@@ -916,8 +994,10 @@ impl World {
                 eprintln!("{:>6} a{i} <- {input:?}", (now - T0).as_millis());
             }
         }
-        let outputs = m.step_all(now, inputs);
-        let wake = m.next_wake(now);
+        let clock = self.clocks.agents[i];
+        let local = clock.local(T0, now);
+        let outputs = m.step_all(local, inputs);
+        let wake = clock.true_time(T0, m.next_wake(local));
         let epoch = m.epoch();
         if !m.in_fallback()
             && let Some(r) = self.rejoins.as_mut()
@@ -940,7 +1020,7 @@ impl World {
     fn schedule_wake(&mut self, node: Node, at: Duration) {
         let at = at.max(self.now + Duration::from_micros(100));
         let slot = match node {
-            Node::Coordinator => &mut self.coordinator.wake_at,
+            Node::Coordinator(k) => &mut self.coordinators[k].wake_at,
             Node::Agent(i) => &mut self.agents[i].wake_at,
         };
         if slot.is_none_or(|w| at < w || w <= self.now) {
@@ -950,42 +1030,70 @@ impl World {
     }
 
     /// Send what `input` makes to every agent, from the coordinator (one message each).
-    fn send_to_every_agent(&mut self, input: impl Fn() -> agent::Input) {
+    fn send_to_every_agent(&mut self, k: usize, input: impl Fn() -> agent::Input) {
         for i in 0..self.agents.len() {
-            self.send(Node::Coordinator, Node::Agent(i), Payload::Agent(input()));
+            self.send(Node::Coordinator(k), Node::Agent(i), Payload::Agent(input()));
         }
     }
 
-    fn coordinator_output(&mut self, output: coord::Output) {
+    /// `msg` through the codec, as its publisher encodes it and its subscribers decode it; a
+    /// codec fault is a violation, and the message is lost.
+    fn wire<T: WireMessage + PartialEq + std::fmt::Debug>(&mut self, msg: T) -> Option<T> {
+        match codec::round_trip(&msg, self.encoding) {
+            Ok(back) => Some(back),
+            Err(message) => {
+                let tick = self.history.last_tick();
+                self.history.violations.push(Violation { tick, kind: "codec", message });
+                None
+            }
+        }
+    }
+
+    fn coordinator_output(&mut self, k: usize, output: coord::Output) {
         match output {
             coord::Output::Heartbeat { msg, .. } => {
-                if self.fleet_origin.is_none() {
+                let Some(msg) = self.wire(msg) else { return };
+                if k == MAIN && self.fleet_origin.is_none() {
                     self.fleet_origin = Some(self.now.saturating_sub(TICK * msg.tick as u32));
                 }
-                self.send_to_every_agent(|| agent::Input::Heartbeat { msg: msg.clone(), source: None });
+                self.send_to_every_agent(k, || agent::Input::Heartbeat { msg: msg.clone(), source: None });
             }
             coord::Output::Relay { msg, .. } => {
+                let Some(msg) = self.wire(msg) else { return };
                 let msg = Arc::new(msg);
-                self.send_to_every_agent(|| agent::Input::RelayedStates { msg: msg.clone(), source: None });
+                self.send_to_every_agent(k, || agent::Input::RelayedStates {
+                    msg: msg.clone(),
+                    source: None,
+                });
             }
             coord::Output::Send { msg, .. } => {
+                let Some(msg) = self.wire(msg) else { return };
                 let to = Node::Agent(msg.robot as usize);
-                self.send(Node::Coordinator, to, Payload::Agent(agent::Input::Plan { msg, source: None }));
+                self.send(Node::Coordinator(k), to, Payload::Agent(agent::Input::Plan { msg, source: None }));
             }
             coord::Output::Errand { msg, .. } => {
+                let Some(msg) = self.wire(msg) else { return };
                 let to = Node::Agent(msg.robot as usize);
-                self.send(Node::Coordinator, to, Payload::Agent(agent::Input::Errand { msg, source: None }));
+                self.send(
+                    Node::Coordinator(k),
+                    to,
+                    Payload::Agent(agent::Input::Errand { msg, source: None }),
+                );
             }
             coord::Output::Plan(job) => {
                 let outcome = self.planner.plan_blocking(job);
                 self.windows.add(&outcome);
                 let delay = self.rng.random_range(1..=self.planner_delay_max_ms);
-                let incarnation = self.coordinator.incarnation;
-                self.push(self.now + ms(delay), Event::Planned { incarnation, outcome: Box::new(outcome) });
+                if delay > SLOW_PLAN_MS {
+                    self.count("slow-planner");
+                }
+                let incarnation = self.coordinators[k].incarnation;
+                let outcome = Box::new(outcome);
+                self.push(self.now + ms(delay), Event::Planned { coordinator: k, incarnation, outcome });
             }
             coord::Output::Log { level, message } => {
                 if self.log_coordinator {
-                    eprintln!("{:>8} ms c {level:?}: {message}", (self.now - T0).as_millis());
+                    eprintln!("{:>8} ms c{k} {level:?}: {message}", (self.now - T0).as_millis());
                 }
             }
             coord::Output::CancelPlanning => {}
@@ -994,18 +1102,27 @@ impl World {
                 let payload = Payload::Coordinator(coord::Input::WarmedUp);
                 self.push(
                     self.now,
-                    Event::Deliver { to: Node::Coordinator, payload, incarnation: None, region: None },
+                    Event::Deliver { to: Node::Coordinator(k), payload, incarnation: None, region: None },
                 );
             }
         }
     }
 
+    /// Send what agent `i` publishes for the coordinator to each one running.
+    fn send_to_coordinators(&mut self, i: usize, input: coord::Input) {
+        if self.coordinators[RIVAL].machine.is_some() {
+            self.send(Node::Agent(i), Node::Coordinator(RIVAL), Payload::Coordinator(input.clone()));
+        }
+        self.send(Node::Agent(i), Node::Coordinator(MAIN), Payload::Coordinator(input));
+    }
+
     fn agent_output(&mut self, i: usize, output: agent::Output) {
         match output {
             agent::Output::State(msg, region) => {
+                let Some(msg) = self.wire(msg) else { return };
                 let to_coord =
-                    coord::Input::State { msg: msg.clone(), encoding: Encoding::Bincode, source: None };
-                self.send(Node::Agent(i), Node::Coordinator, Payload::Coordinator(to_coord));
+                    coord::Input::State { msg: msg.clone(), encoding: self.encoding, source: None };
+                self.send_to_coordinators(i, to_coord);
                 for j in 0..self.agents.len() {
                     if j != i {
                         let input = agent::Input::PeerState { msg: msg.clone(), source: None };
@@ -1019,12 +1136,13 @@ impl World {
                 slot.area = area.clone();
                 slot.area_versions += 1;
                 let (version, incarnation) = (slot.area_versions, slot.incarnation);
-                let at = self.now + ms(self.net.base_ms + self.rng.random_range(0..=40));
+                let at = self.now + ms(self.net.model.base_ms + self.rng.random_range(0..=40));
                 self.push(at, Event::AreaKnown { agent: i, incarnation, version, area });
             }
             agent::Output::Intent(msg, region) => {
+                let Some(msg) = self.wire(msg) else { return };
                 let to_coord = coord::Input::Intent { msg: msg.clone(), source: None };
-                self.send(Node::Agent(i), Node::Coordinator, Payload::Coordinator(to_coord));
+                self.send_to_coordinators(i, to_coord);
                 for j in 0..self.agents.len() {
                     if j != i {
                         let input = agent::Input::PeerIntent { msg: msg.clone(), source: None };
@@ -1038,7 +1156,22 @@ impl World {
     }
 
     fn all_arrived(&self) -> bool {
-        (0..self.robots.len()).all(|i| self.history.cell(i) == self.robots[i].goal)
+        self.missing().is_empty()
+    }
+
+    /// The robots not on their goals, but for those whose agent is down for good (a script
+    /// that kills an agent and never restarts it), and those whose goal is within
+    /// [`DEAD_REACH`] of such a robot: nobody can tell whether it stopped there or one step on
+    /// after its last state, so no robot may ever take those cells.
+    fn missing(&self) -> Vec<usize> {
+        let dead: Vec<Pos> = (0..self.robots.len())
+            .filter(|&i| self.agents[i].machine.is_none())
+            .map(|i| self.history.cell(i))
+            .collect();
+        (0..self.robots.len())
+            .filter(|&i| self.agents[i].machine.is_some() && self.history.cell(i) != self.robots[i].goal)
+            .filter(|&i| dead.iter().all(|d| d.manhattan(self.robots[i].goal) > DEAD_REACH))
+            .collect()
     }
 
     /// Run to the end: all robots home after the faults, or the tick limit.
@@ -1046,7 +1179,9 @@ impl World {
         if self.trace {
             self.print_map();
         }
-        self.start_coordinator();
+        if !self.no_coordinator {
+            self.start_coordinator(MAIN);
+        }
         for i in 0..self.robots.len() {
             let start = self.robots[i].start;
             self.start_agent(i, start);
@@ -1064,7 +1199,7 @@ impl World {
                         continue;
                     }
                     let alive = match to {
-                        Node::Coordinator => self.coordinator.machine.is_some(),
+                        Node::Coordinator(k) => self.coordinators[k].machine.is_some(),
                         Node::Agent(i) => {
                             self.agents[i].machine.is_some() && !self.partitioned[i]
                                 || self.is_token(&payload)
@@ -1098,7 +1233,7 @@ impl World {
                 }
                 Event::Wake(node) => {
                     let slot = match node {
-                        Node::Coordinator => &mut self.coordinator.wake_at,
+                        Node::Coordinator(k) => &mut self.coordinators[k].wake_at,
                         Node::Agent(i) => &mut self.agents[i].wake_at,
                     };
                     if *slot == Some(self.now) {
@@ -1106,14 +1241,17 @@ impl World {
                         self.step_node(node, None);
                     }
                 }
-                Event::Planned { incarnation, outcome } => {
-                    if incarnation == self.coordinator.incarnation && self.coordinator.machine.is_some() {
+                Event::Planned { coordinator: k, incarnation, outcome } => {
+                    let slot = &self.coordinators[k];
+                    if incarnation == slot.incarnation && slot.machine.is_some() {
                         self.step_node(
-                            Node::Coordinator,
+                            Node::Coordinator(k),
                             Some(Payload::Coordinator(coord::Input::Planned(outcome))),
                         );
                     }
                 }
+                Event::Stranger => self.forge(),
+                Event::Forged { to, payload } => self.deliver_forged(to, payload),
                 Event::Fault(action) => {
                     if self.trace {
                         eprintln!("{:>6} fault {action:?}", (self.now - T0).as_millis());
@@ -1127,8 +1265,7 @@ impl World {
         }
         let ticks = self.history.last_tick();
         self.history.check_ticks(0, ticks);
-        let missing: Vec<usize> =
-            (0..self.robots.len()).filter(|&i| self.history.cell(i) != self.robots[i].goal).collect();
+        let missing = self.missing();
         let arrived = missing.is_empty();
         let costs = (0..self.robots.len()).map(|i| self.history.cost(i, self.robots[i].goal)).collect();
         if !arrived {
@@ -1141,6 +1278,8 @@ impl World {
                 ),
             });
         }
+        let trajectories = (0..self.robots.len()).map(|i| self.history.trajectory(i)).collect();
+        let epochs_followed = self.history.epochs_followed();
         SimOutcome {
             seed,
             robots: self.robots.len(),
@@ -1159,6 +1298,8 @@ impl World {
             regions: self.regions,
             peer_deliveries: self.peer_deliveries,
             region_deliveries: self.region_deliveries,
+            trajectories,
+            epochs_followed,
         }
     }
 
@@ -1183,6 +1324,87 @@ impl World {
         }
     }
 
+    /// The stranger forges a message (while the faults last) and sends it on.
+    fn forge(&mut self) {
+        if self.now > self.stranger_until {
+            return;
+        }
+        let Some(mut stranger) = self.stranger.take() else { return };
+        let tick = (self.now.saturating_sub(self.tick_time(0)).as_millis() / TICK.as_millis()) as u64;
+        let view = stranger::View {
+            grid: &self.grid,
+            tick,
+            now_ms: self.now.as_millis() as u64,
+            coordinator: self.coordinators[MAIN]
+                .machine
+                .as_ref()
+                .map(|_| self.coordinators[MAIN].zid.as_str()),
+            agents: (0..self.agents.len())
+                .map(|i| {
+                    let zid = if self.agents[i].machine.is_some() { self.agents[i].zid.as_str() } else { "" };
+                    (zid, self.history.cell(i))
+                })
+                .collect(),
+        };
+        let forged = stranger.forge(&view);
+        let (delay, pause) = (stranger.delay_ms(), stranger.pause_ms());
+        self.stranger = Some(stranger);
+        if let Some((to, payload)) = forged {
+            self.push(self.now + ms(delay), Event::Forged { to, payload });
+        }
+        self.push(self.now + ms(pause), Event::Stranger);
+    }
+
+    /// A forged message reaches `to` (through the codec, as any other): its machine must drop
+    /// it and count it as untrusted. One that reaches no running machine (down, cut off,
+    /// stalled or frozen) is lost on the way.
+    fn deliver_forged(&mut self, to: Target, payload: Payload) {
+        let payload = match codec::through_wire(payload, self.encoding) {
+            Ok(p) => p,
+            Err(message) => {
+                let tick = self.history.last_tick();
+                self.history.violations.push(Violation { tick, kind: "codec", message });
+                return;
+            }
+        };
+        let described = format!("{payload:?}");
+        let (before, after) = match (to, payload) {
+            (Target::Agent(i), Payload::Agent(input)) => {
+                let slot = &self.agents[i];
+                if self.partitioned[i] || slot.stalled.is_some() {
+                    return;
+                }
+                let Some(m) = slot.machine.as_ref() else { return };
+                let before = m.stats().untrusted_dropped;
+                self.step_agent(i, vec![input]);
+                (before, self.agents[i].machine.as_ref().map_or(before, |m| m.stats().untrusted_dropped))
+            }
+            (Target::Coordinator, p @ Payload::Coordinator(_)) => {
+                if self.coordinators[MAIN].frozen {
+                    return;
+                }
+                let Some(m) = self.coordinators[MAIN].machine.as_ref() else { return };
+                let before = m.stats().untrusted_dropped;
+                self.step_node(Node::Coordinator(MAIN), Some(p));
+                (
+                    before,
+                    self.coordinators[MAIN].machine.as_ref().map_or(before, |m| m.stats().untrusted_dropped),
+                )
+            }
+            _ => return,
+        };
+        if after == before + 1 {
+            self.count("forged");
+        } else {
+            let tick = self.history.last_tick();
+            self.history.violations.push(Violation {
+                tick,
+                kind: "forged-taken",
+                message: format!("{to:?} did not drop a forged message as untrusted: {described}"),
+            });
+        }
+    }
+
     fn is_token(&self, p: &Payload) -> bool {
         matches!(p, Payload::Agent(agent::Input::PeerToken { .. } | agent::Input::CoordinatorToken { .. }))
     }
@@ -1191,6 +1413,38 @@ impl World {
 /// Simulate `seed`.
 pub fn run_seed(seed: u64) -> SimOutcome {
     World::new(seed).run(seed)
+}
+
+/// Simulate `seed` with only what `coverage` adds (a pinned seed's run as it was pinned:
+/// [`Coverage::CLASSIC`] for the seeds pinned before skew, strangers and JSON came in).
+pub fn run_seed_with(seed: u64, coverage: Coverage) -> SimOutcome {
+    World::with(seed, coverage).run(seed)
+}
+
+/// What a seed draws beyond its map, fleet, network, fault schedule, regions and planner, each
+/// from a generator of its own, so a seed without them runs as it did before they came in.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Coverage {
+    /// Clock skew and drift per node ([`clock`]).
+    pub clocks: bool,
+    /// A stranger forging messages ([`stranger`]).
+    pub stranger: bool,
+    /// JSON instead of bincode for a quarter of the seeds ([`codec`]; bincode goes through the
+    /// codec either way).
+    pub json: bool,
+    /// A MovingAI map with tens to hundreds of robots for one seed in [`maps::LARGE_EVERY`].
+    pub large_maps: bool,
+    /// A second coordinator beside the first on a fifth of the seeds.
+    pub rival: bool,
+}
+
+impl Coverage {
+    pub const ALL: Coverage =
+        Coverage { clocks: true, stranger: true, json: true, large_maps: true, rival: true };
+    pub const CLASSIC: Coverage =
+        Coverage { clocks: false, stranger: false, json: false, large_maps: false, rival: false };
+    /// All but the large maps: every seed on a small map (what CI runs a thousand of).
+    pub const SMALL_MAPS: Coverage = Coverage { large_maps: false, ..Coverage::ALL };
 }
 
 /// How [`run_fleet`] runs a map's fleet.
@@ -1302,9 +1556,90 @@ impl Summary {
 
 /// Run seeds `first..first + count`.
 pub fn run_seeds(first: u64, count: u64) -> Summary {
+    run_seeds_with(first, count, Coverage::ALL)
+}
+
+/// Run seeds `first..first + count` with what `coverage` adds.
+pub fn run_seeds_with(first: u64, count: u64, coverage: Coverage) -> Summary {
     let mut summary = Summary::default();
     for seed in first..first + count {
-        summary.add(run_seed(seed));
+        summary.add(run_seed_with(seed, coverage));
     }
     summary
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Seeds with a stranger among the first `n`.
+    fn stranger_seeds(n: u64) -> Vec<u64> {
+        (0..n).filter(|&s| Stranger::random(s).is_some()).collect()
+    }
+
+    #[test]
+    fn forgeries_are_dropped_and_counted() {
+        let seeds = stranger_seeds(30);
+        assert!(seeds.len() >= 5, "{seeds:?}");
+        let forged: u64 = seeds
+            .iter()
+            .map(|&s| {
+                let o = run_seed(s);
+                assert!(o.ok(), "seed {s}: {:?}", o.violations.first());
+                o.faults.get("forged").copied().unwrap_or(0)
+            })
+            .sum();
+        assert!(forged > 50, "{forged} forgeries dropped");
+    }
+
+    #[test]
+    fn a_forgery_a_machine_follows_is_caught() {
+        // Forgeries naming live tokens, with no sender to tell them by: the machines take some
+        // (a heartbeat, a plan, a state), and the world reports each one.
+        let taken: usize = stranger_seeds(30)
+            .into_iter()
+            .map(|s| {
+                let mut world = World::new(s);
+                if let Some(stranger) = world.stranger.as_mut() {
+                    stranger.unsourced = true;
+                }
+                world.run(s).violations.iter().filter(|v| v.kind == "forged-taken").count()
+            })
+            .sum();
+        assert!(taken > 0, "no forgery was taken");
+    }
+
+    #[test]
+    fn robots_follow_a_second_coordinator_and_back() {
+        // Seeds with a second coordinator: the robots took its newer epoch while the first
+        // still ran (and the first's again once it restarted), and kept every invariant.
+        let mut switched = 0;
+        for seed in 0..60 {
+            let o = run_seed(seed);
+            if o.faults.contains_key("second-coordinator") {
+                assert!(o.ok(), "seed {seed}: {:?}", o.violations.first());
+                switched += usize::from(o.epochs_followed >= 2);
+            }
+        }
+        assert!(switched >= 2, "{switched} seeds moved by both coordinators");
+    }
+
+    #[test]
+    fn a_classic_seed_runs_as_before_the_coverage() {
+        // A seed with skewed clocks, a stranger or JSON runs differently from its classic self,
+        // and the classic run does not draw them.
+        let seed = (0..100)
+            .find(|&s| Clocks::random(s, 8).skewed() > 0 && Stranger::random(s).is_some())
+            .unwrap_or(0);
+        let classic = run_seed_with(seed, Coverage::CLASSIC);
+        for kind in ["clock-skew", "forged", "json-codec", "second-coordinator", "large-map"] {
+            assert!(!classic.faults.contains_key(kind), "seed {seed}: {:?}", classic.faults);
+        }
+        let full = run_seed(seed);
+        assert!(
+            full.faults.contains_key("clock-skew") && full.faults.contains_key("forged"),
+            "{:?}",
+            full.faults
+        );
+    }
 }

@@ -1,7 +1,8 @@
 //! The deterministic fleet simulation in CI: a fixed set of seeds, each a random small map,
 //! fleet, network (delay, loss, duplication, reordering) and fault schedule (partitions,
-//! coordinator kill, freeze and restart, agent crashes), checked against every invariant, and
-//! the same seed must replay the same run.
+//! coordinator kill, freeze and restart, agent crashes and stalls), with skewed and drifting
+//! clocks, a stranger forging messages and every message through the codec on some seeds,
+//! checked against every invariant; the same seed must replay the same trajectories.
 //!
 //! Every seed of the CI set must keep every invariant, and every robot must be home within
 //! the settle time after the last fault. A failing seed replays with
@@ -41,7 +42,9 @@ const FIXED: [u64; 48] = [
 
 #[test]
 fn a_thousand_seeds_keep_every_invariant() {
-    let summary = sim::run_seeds(0, 1000);
+    // On small maps: the large ones take seconds each in a debug build (two follow below; a
+    // soak with `qfleet-scenario simulate` runs them all).
+    let summary = sim::run_seeds_with(0, 1000, sim::Coverage::SMALL_MAPS);
     let failing: Vec<String> = summary
         .failing
         .iter()
@@ -57,7 +60,7 @@ fn a_thousand_seeds_keep_every_invariant() {
     assert!(summary.region_seeds > 500 && summary.region_seeds < 1000, "{}", summary.region_seeds);
     assert!(summary.region_deliveries > 0 && summary.region_deliveries < summary.peer_deliveries);
     // Every fault kind was injected somewhere.
-    for kind in sim::FAULT_KINDS {
+    for kind in sim::FAULT_KINDS.into_iter().filter(|&k| k != "large-map") {
         assert!(
             summary.faults.get(kind).copied().unwrap_or(0) > 0,
             "no {kind} injected: {:?}",
@@ -66,9 +69,81 @@ fn a_thousand_seeds_keep_every_invariant() {
     }
 }
 
+/// Seeds that failed once clocks were skewed, strangers forged and JSON came in, and were fixed.
+const FIXED_WITH_COVERAGE: [u64; 2] = [
+    // An agent restarted with a clock origin read on a clock 2 s off the coordinator's ran 8
+    // ticks ahead of the fleet and took every heartbeat for a late one: it never rejoined, its
+    // states were from the future for its peers, and a peer waited for it for good. A clock
+    // from the origin hint now yields to the coordinator's first trusted heartbeat.
+    30, 265,
+];
+
+#[test]
+fn seeds_on_movingai_maps_keep_every_invariant() {
+    // Two of the quick ones: 24 robots on empty-16-16 with skewed clocks, 34 on a 32x32 map
+    // with a delaying, reordering network.
+    for seed in [199, 999] {
+        assert!(sim::maps::is_large(seed));
+        let o = sim::run_seed(seed);
+        assert!(o.robots >= 20 && o.faults.contains_key("large-map"), "seed {seed}: {} robots", o.robots);
+        assert!(o.ok(), "seed {seed}: {:?}", o.violations.first());
+    }
+}
+
+#[test]
+fn a_scripted_restart_keeps_every_invariant_on_200_networks() {
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/10x10-hard-4-restart.toml");
+    let sc = qfleet_common::scenario::Scenario::load(&path).expect("the scenario loads");
+    for seed in 0..200 {
+        let o = sim::scripted::run(&sc, seed).expect("the simulator runs it");
+        assert!(o.ok(), "seed {seed}: {:?}", o.violations.first());
+        assert_eq!(
+            (o.faults.get("kill-coordinator"), o.faults.get("restart-coordinator")),
+            (Some(&1), Some(&1))
+        );
+    }
+}
+
+/// Open findings of the soak of seeds 0-29 999 with every kind of coverage (see BENCHMARKS.md),
+/// not fixed yet; each replays with `qfleet-scenario simulate --first SEED --seeds 1`.
+/// - Old epoch (a robot moved by a plan of an older epoch than one it had accepted), every one
+///   with a second coordinator and an agent crash: the robot took the second coordinator's
+///   newer epoch, its agent crashed, and the restarted agent, which keeps no epoch across a
+///   restart, followed the first (older) coordinator, often after the second had stopped; the
+///   robots that had not restarted refuse that older epoch for good and stay in fallback.
+///   Safety held (no collision); the fix is a floor on the epoch a restarted agent may take
+///   (a `--min-epoch` from the runner, or its peers' epochs): 799, 5688, 6599, 9164, 9499,
+///   9506, 14212, 14806, 15525, 24952.
+/// - A robot not home in time: on MovingAI maps 1299, 10799, 13699, 18299, 18499, 18899,
+///   25599; on small maps (all with a second coordinator) 4086, 19392, 21886.
+const OPEN: [u64; 20] = [
+    799, 5688, 6599, 9164, 9499, 9506, 14212, 14806, 15525, 24952, 1299, 10799, 13699, 18299, 18499, 18899,
+    25599, 4086, 19392, 21886,
+];
+
+#[test]
+#[ignore = "open findings: old-epoch moves with a second coordinator, and liveness"]
+fn open_findings_keep_every_invariant() {
+    let failing: Vec<String> = OPEN
+        .iter()
+        .map(|&seed| sim::run_seed(seed))
+        .filter(|o| !o.ok())
+        .map(|o| format!("seed {}: {:?}", o.seed, o.violations.first()))
+        .collect();
+    assert!(failing.is_empty(), "{}", failing.join("\n"));
+}
+
 #[test]
 fn fixed_seeds_stay_fixed() {
     for seed in FIXED {
+        // As it was pinned, and with the coverage added since.
+        let o = sim::run_seed_with(seed, sim::Coverage::CLASSIC);
+        assert!(o.ok(), "seed {seed} as pinned: {:?}", o.violations.first());
+        let o = sim::run_seed(seed);
+        assert!(o.ok(), "seed {seed}: {:?}", o.violations.first());
+    }
+    for seed in FIXED_WITH_COVERAGE {
         let o = sim::run_seed(seed);
         assert!(o.ok(), "seed {seed}: {:?}", o.violations.first());
     }
@@ -80,6 +155,9 @@ fn a_seed_replays_exactly() {
         let (a, b) = (sim::run_seed(seed), sim::run_seed(seed));
         assert_eq!((a.ticks, &a.faults, a.arrived), (b.ticks, &b.faults, b.arrived), "seed {seed}");
         assert_eq!(a.violations, b.violations);
+        // Every robot went the same way, tick by tick, not only as far.
+        assert!(a.trajectories.iter().any(|t| !t.is_empty()), "seed {seed}: no robot moved");
+        assert_eq!(a.trajectories, b.trajectories, "seed {seed}: trajectories differ");
     }
 }
 
