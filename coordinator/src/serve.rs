@@ -146,7 +146,11 @@ impl CoordinatorConfig {
         Ok(CoordinatorConfig {
             scenario,
             planner_cfg,
-            planner: args.planner.unwrap_or(if args.lifelong { FleetPlanner::Rolling } else { FleetPlanner::Living }),
+            planner: args.planner.unwrap_or(if args.lifelong {
+                FleetPlanner::Rolling
+            } else {
+                FleetPlanner::Living
+            }),
             timing,
             expect,
             epoch: args.epoch,

@@ -40,8 +40,8 @@ mod windows;
 
 pub use errand_sending::ERRAND_LEARN_TICKS;
 pub use gathering::JOINING_TICKS;
-use route::{RobotGoal, Route};
 pub use route::{ROUTE_NODES, STALL_WINDOWS};
+use route::{RobotGoal, Route};
 use windows::NextWindow;
 pub use windows::planning_budget;
 
