@@ -3,7 +3,7 @@
 //! get back to its pace (`lifelong.md`, `lifelong.csv`); and the errands done over time, one
 //! line per mode, one panel per scenario (`errands.svg`).
 
-use super::StudyRun;
+use super::{StudyRun, by_cell};
 use crate::summary::{Spread, text_or_dash};
 use crate::throughput::SAMPLE_TICKS;
 use std::fmt::Write as _;
@@ -48,16 +48,9 @@ pub fn any(runs: &[StudyRun]) -> bool {
 
 /// Groups the lifelong runs by (scenario, mode) in first-seen order.
 pub fn aggregate(runs: &[StudyRun]) -> Vec<LifelongCell> {
-    let mut keys: Vec<(&str, &str)> = Vec::new();
-    for run in runs {
-        if !keys.contains(&(run.scenario.as_str(), run.mode.as_str())) {
-            keys.push((run.scenario.as_str(), run.mode.as_str()));
-        }
-    }
-    keys.into_iter()
-        .map(|(scenario, mode)| {
-            let cell_runs: Vec<&StudyRun> =
-                runs.iter().filter(|r| r.scenario == scenario && r.mode == mode).collect();
+    by_cell(runs)
+        .into_iter()
+        .map(|(scenario, mode, cell_runs)| {
             let reports: Vec<_> = cell_runs
                 .iter()
                 .filter_map(|r| r.result.as_ref().ok())

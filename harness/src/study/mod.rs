@@ -188,8 +188,8 @@ pub struct Cell {
     pub stalls: Option<Spread>,
 }
 
-/// Groups runs by (scenario, mode) in first-seen order.
-pub fn aggregate(runs: &[StudyRun]) -> Vec<Cell> {
+/// The runs of each (scenario, mode), in first-seen order.
+pub(crate) fn by_cell(runs: &[StudyRun]) -> Vec<(&str, &str, Vec<&StudyRun>)> {
     let mut keys: Vec<(&str, &str)> = Vec::new();
     for run in runs {
         if !keys.contains(&(run.scenario.as_str(), run.mode.as_str())) {
@@ -198,8 +198,16 @@ pub fn aggregate(runs: &[StudyRun]) -> Vec<Cell> {
     }
     keys.into_iter()
         .map(|(scenario, mode)| {
-            let cell_runs: Vec<&StudyRun> =
-                runs.iter().filter(|r| r.scenario == scenario && r.mode == mode).collect();
+            (scenario, mode, runs.iter().filter(|r| r.scenario == scenario && r.mode == mode).collect())
+        })
+        .collect()
+}
+
+/// Groups runs by (scenario, mode) in first-seen order.
+pub fn aggregate(runs: &[StudyRun]) -> Vec<Cell> {
+    by_cell(runs)
+        .into_iter()
+        .map(|(scenario, mode, cell_runs)| {
             let reports: Vec<&Report> = cell_runs.iter().filter_map(|r| r.result.as_ref().ok()).collect();
             let spread = |f: &dyn Fn(&Report) -> Option<f64>| {
                 Spread::of(&reports.iter().filter_map(|r| f(r)).collect::<Vec<f64>>())
