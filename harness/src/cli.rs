@@ -123,8 +123,9 @@ struct FleetArgs {
     #[arg(long)]
     lead_ms: Option<u64>,
     /// How the coordinator plans its windows (`[run] window_planner`; default: the coordinator's,
-    /// living): living (the kept plan of the whole fleet, refined continuously), qubo (the
-    /// windowed QUBO planner, classical on a missed deadline) or classical.
+    /// living, and rolling with --lifelong): living (the kept plan of the whole fleet, refined
+    /// continuously), rolling (each window PIBT steps under the fleet's rules, for lifelong
+    /// fleets), qubo (the windowed QUBO planner, classical on a missed deadline) or classical.
     #[arg(long = "window-planner", alias = "planner", value_parser = PossibleValuesParser::new(FleetPlanner::NAMES).try_map(|s| s.parse::<FleetPlanner>()))]
     planner: Option<FleetPlanner>,
     /// Seed for the coordinator and agents (default: the scenario's [run] seed, else 1).
