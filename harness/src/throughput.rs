@@ -80,7 +80,7 @@ pub fn profile(errands: &[ErrandRecord], ticks: u64, faults: &[(String, u64)]) -
         })
         .collect();
     let recovered_after_ticks = match (stretches.first(), faults.last()) {
-        (Some(before), Some((_, last))) if before.errands_done > 0 && faults.len() + 1 == stretches.len() => {
+        (Some(before), Some((_, last))) if before.errands_done > 0 => {
             let target = RECOVERY_SHARE * before.throughput * RECOVERY_WINDOW_TICKS as f64;
             (*last..=ticks.saturating_sub(RECOVERY_WINDOW_TICKS))
                 .find(|&t| done_in(t, t + RECOVERY_WINDOW_TICKS) as f64 >= target)
