@@ -470,7 +470,7 @@ pub async fn run_with(
             outbox.run(&publishers, &key, &agent, encoding, shutdown).await;
         })
     });
-    for (robot, (impaired, events)) in robots.into_iter().zip(inboxes) {
+    for ((robot, (impaired, events)), sub) in robots.into_iter().zip(inboxes).zip(&subs) {
         let settings = machine::AgentSettings {
             id: robot.id,
             start: robot.start,
@@ -490,8 +490,16 @@ pub async fn run_with(
             keys: keys.clone(),
             encoding,
             time,
-            area: tokio::sync::Mutex::new(io::AreaSubscriptions::new(region_hub.clone(), robot.id, impaired)),
+            area: tokio::sync::Mutex::new(io::AreaSubscriptions::new(
+                region_hub.clone(),
+                robot.id,
+                impaired.clone(),
+            )),
             outbox: outbox.clone(),
+            session: session.clone(),
+            token: sub.token.clone(),
+            events: impaired,
+            query_timeout: timing.token_ask_interval(),
         };
         let mut stopped = stopped.clone();
         let robot_shutdown = async move {

@@ -4,11 +4,13 @@
 use crate::batch::Outbox;
 use crate::io::{AreaSubscriptions, Event};
 use crate::machine::{Agent, Input, Level, Output};
+use qfleet_common::protocol::TokenOwner;
 use qfleet_common::wire::Encoding;
 use qfleet_net::FleetKeys;
 use qfleet_net::clock::Timebase;
 use qfleet_net::payload::{Publishers, Urgency};
-use tokio::sync::mpsc::UnboundedReceiver;
+use std::time::Duration;
+use tokio::sync::mpsc::{UnboundedReceiver, UnboundedSender};
 
 /// Inputs taken in one machine step at most: a backlog that a starved process finds is read
 /// in a few steps, and a flood cannot hold its ticks off for long.
@@ -27,6 +29,13 @@ pub struct AgentDriver {
     pub area: tokio::sync::Mutex<AreaSubscriptions>,
     /// In a process of many robots, where states and intents go instead of their own keys.
     pub outbox: Option<std::sync::Arc<Outbox>>,
+    /// For the liveliness queries the machine asks for; their answers come back as `events`.
+    pub session: zenoh::Session,
+    /// The robot's liveliness token, renewed on [`Output::RenewToken`].
+    pub token: std::sync::Arc<crate::io::RobotToken>,
+    pub events: UnboundedSender<Event>,
+    /// How long a liveliness query waits for its replies.
+    pub query_timeout: Duration,
 }
 
 impl AgentDriver {
@@ -108,11 +117,41 @@ impl AgentDriver {
                 }
             }
             Output::Moved { .. } => {}
+            Output::AskTokens(owner) => self.ask_tokens(owner),
+            Output::RenewToken => {
+                if let Err(e) = self.token.renew().await {
+                    tracing::warn!(robot = id, "liveliness token not renewed: {e}");
+                }
+            }
             Output::Log { level, message } => match level {
                 Level::Debug => tracing::debug!(robot = id, "{message}"),
                 Level::Info => tracing::info!(robot = id, "{message}"),
                 Level::Warn => tracing::warn!(robot = id, "{message}"),
             },
         }
+    }
+
+    /// Ask the network for `owner`'s live tokens; each comes back as a token input that is
+    /// alive.
+    fn ask_tokens(&self, owner: TokenOwner) {
+        let (keys, events, time) = (self.keys.clone(), self.events.clone(), self.time);
+        let key = match owner {
+            TokenOwner::Coordinator => keys.all_coordinators_alive(),
+            TokenOwner::Robot(robot) => keys.robot_alive_any(robot),
+        };
+        qfleet_net::liveliness::ask(&self.session, key, self.query_timeout, move |key| {
+            let input = match owner {
+                TokenOwner::Coordinator => keys
+                    .coordinator_zid(key)
+                    .map(|zid| Input::CoordinatorToken { zid: zid.to_string(), alive: true }),
+                TokenOwner::Robot(robot) => keys
+                    .robot_token(key)
+                    .filter(|&(id, _)| id == robot)
+                    .map(|(_, zid)| Input::PeerToken { robot, zid: zid.to_string(), alive: true }),
+            };
+            if let Some(input) = input {
+                let _ = events.send((time.now(), input));
+            }
+        });
     }
 }

@@ -222,8 +222,9 @@ pub async fn run_with(
     let seed = qfleet_net::impair::process_seed(seed, 1 << 32);
     let droppable = |i: &machine::Input| !matches!(i, machine::Input::Token { .. });
     let tx = qfleet_net::impair::relay(impairment, seed, time, tx, droppable, net.clone());
-    let subs =
-        io::declare(&session, &keys, &grid, time, tx).await.map_err(|e| format!("cannot declare: {e}"))?;
+    let subs = io::declare(&session, &keys, &grid, time, tx.clone())
+        .await
+        .map_err(|e| format!("cannot declare: {e}"))?;
     let settings = machine::CoordinatorSettings {
         timing,
         expect,
@@ -249,6 +250,9 @@ pub async fn run_with(
         keys,
         planner,
         time,
+        session: session.clone(),
+        events: tx,
+        query_timeout: timing.token_ask_interval(),
     };
     driver.run(&mut coordinator, rx, shutdown).await;
     drop(refiner);

@@ -175,6 +175,11 @@ impl FleetKeys {
         format!("{}/alive/robot/{id}/{zid}", self.prefix)
     }
 
+    /// `alive/robot/{id}/*`: robot `id`'s liveliness tokens (any session's).
+    pub fn robot_alive_any(&self, id: u32) -> String {
+        format!("{}/alive/robot/{id}/*", self.prefix)
+    }
+
     /// `alive/robot/*/*`: every robot's liveliness token.
     pub fn all_robots_alive(&self) -> String {
         format!("{}/alive/robot/*/*", self.prefix)

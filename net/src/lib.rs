@@ -9,12 +9,14 @@
 //! the log set-up and shutdown signal every binary uses. [`credentials`] creates a fleet's
 //! certificates and policy, and [`secure`] turns a session into a secured fleet member (mutual TLS,
 //! access control). [`impair`] injects a seeded delay, jitter and loss into what a process receives.
+//! [`liveliness`] asks the network which tokens are live, for a token event a machine missed.
 
 pub mod clock;
 pub mod config;
 pub mod credentials;
 pub mod impair;
 pub mod keys;
+pub mod liveliness;
 pub mod payload;
 pub mod process;
 pub mod regions;

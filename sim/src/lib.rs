@@ -25,6 +25,7 @@ pub mod check;
 pub mod clock;
 pub mod codec;
 pub mod faults;
+pub mod lost_tokens;
 pub mod maps;
 pub mod network;
 pub mod scripted;
@@ -33,12 +34,13 @@ pub mod stranger;
 use check::{History, Violation};
 use clock::Clocks;
 use faults::{FaultAction, FaultSchedule};
+use lost_tokens::LostTokens;
 use network::{NetModel, Network};
 use qfleet_agent::machine::{self as agent, Agent};
 use qfleet_common::distance::{DistanceCache, DistanceTable};
 use qfleet_common::grid::{Grid, Pos};
 use qfleet_common::planner::PlannerConfig;
-use qfleet_common::protocol::FleetTiming;
+use qfleet_common::protocol::{FleetTiming, TokenOwner};
 use qfleet_common::scenario::{FleetPlanner, RobotSpec};
 use qfleet_common::wire::{Encoding, WireMessage};
 use qfleet_coordinator::machine::{self as coord, Coordinator};
@@ -368,6 +370,8 @@ pub struct World {
     encoding: Encoding,
     /// The seed's stranger, forging messages until `stranger_until`.
     stranger: Option<Stranger>,
+    /// Token puts lost on a partition's heal ([`lost_tokens`]).
+    lost_tokens: LostTokens,
     stranger_until: Duration,
 }
 
@@ -510,6 +514,9 @@ impl World {
             world.schedule(faults::rival(seed));
         }
         world.stranger = Stranger::random(seed).filter(|_| coverage.stranger);
+        if coverage.lost_tokens {
+            world.lost_tokens = LostTokens::random(seed);
+        }
         let start = world.tick_time(0);
         if let Some(s) = world.stranger.as_mut() {
             let first = start + ms(s.pause_ms());
@@ -584,6 +591,7 @@ impl World {
             no_coordinator: false,
             encoding: Encoding::Bincode,
             stranger: None,
+            lost_tokens: LostTokens::off(),
             stranger_until: T0,
         };
         if schedule == Schedule::Scripted {
@@ -683,6 +691,24 @@ impl World {
         }
     }
 
+    /// Agent `i`'s partition healed: the running coordinators' tokens reach it again, and its
+    /// token reaches each of them but where the heal loses the put ([`lost_tokens`]).
+    fn heal_coordinator_links(&mut self, i: usize, zid: &str) {
+        for k in [MAIN, RIVAL] {
+            if self.coordinators[k].machine.is_none() {
+                continue;
+            }
+            if self.lost_tokens.heal_loses(k, i) {
+                self.count("token-put-lost");
+            } else {
+                let token = coord::Input::Token { robot: i as u32, zid: zid.to_string(), alive: true };
+                self.token(Node::Coordinator(k), Payload::Coordinator(token));
+            }
+            let zid = self.coordinators[k].zid.clone();
+            self.token(Node::Agent(i), Payload::Agent(agent::Input::CoordinatorToken { zid, alive: true }));
+        }
+    }
+
     /// Coordinator `k`'s process ends: its token vanishes for every agent.
     fn stop_coordinator(&mut self, k: usize) {
         let slot = &mut self.coordinators[k];
@@ -703,6 +729,7 @@ impl World {
     }
 
     fn start_coordinator(&mut self, k: usize) {
+        self.lost_tokens.restarted(k);
         let slot = &mut self.coordinators[k];
         slot.incarnation += 1;
         slot.zid =
@@ -746,6 +773,7 @@ impl World {
     }
 
     fn start_agent(&mut self, i: usize, at: Pos) {
+        self.lost_tokens.renewed(i);
         let slot = &mut self.agents[i];
         slot.incarnation += 1;
         slot.area.clear();
@@ -928,7 +956,7 @@ impl World {
                                 );
                             }
                         }
-                        self.link_coordinators(i, &zid, true, true);
+                        self.heal_coordinator_links(i, &zid);
                     }
                     self.now = saved;
                 }
@@ -1097,6 +1125,15 @@ impl World {
                 }
             }
             coord::Output::CancelPlanning => {}
+            // A liveliness query: answered with the robot's token if its agent runs and is linked.
+            coord::Output::AskTokens { robot } => {
+                let i = robot as usize;
+                if self.linked(i) && !self.lost_tokens.is_lost(k, i) {
+                    let zid = self.agents[i].zid.clone();
+                    let token = coord::Input::Token { robot, zid, alive: true };
+                    self.token(Node::Coordinator(k), Payload::Coordinator(token));
+                }
+            }
             // The simulated planner needs no warming: the fleet's start goes on at once.
             coord::Output::WarmUp { .. } => {
                 let payload = Payload::Coordinator(coord::Input::WarmedUp);
@@ -1151,7 +1188,48 @@ impl World {
                 }
             }
             agent::Output::Moved { tick, from, to, epoch } => self.history.moved(i, tick, from, to, epoch),
+            agent::Output::AskTokens(owner) => self.answer_token_query(i, owner),
+            // Liveliness is reliable here: a renewed token reaches every coordinator again.
+            agent::Output::RenewToken => {
+                if self.linked(i) {
+                    self.count("token-renewed");
+                    self.lost_tokens.renewed(i);
+                    let zid = self.agents[i].zid.clone();
+                    self.link_coordinators(i, &zid, true, false);
+                }
+            }
             agent::Output::Log { .. } => {}
+        }
+    }
+
+    /// Whether agent `i` runs and is linked to the rest of the fleet.
+    fn linked(&self, i: usize) -> bool {
+        self.agents.get(i).is_some_and(|a| a.machine.is_some()) && !self.partitioned[i]
+    }
+
+    /// Agent `i`'s liveliness query, answered with the live tokens it asks for that it can reach.
+    fn answer_token_query(&mut self, i: usize, owner: TokenOwner) {
+        if !self.linked(i) {
+            return;
+        }
+        match owner {
+            TokenOwner::Coordinator => {
+                for k in [MAIN, RIVAL] {
+                    if self.coordinators[k].machine.is_some() {
+                        let zid = self.coordinators[k].zid.clone();
+                        let input = agent::Input::CoordinatorToken { zid, alive: true };
+                        self.token(Node::Agent(i), Payload::Agent(input));
+                    }
+                }
+            }
+            TokenOwner::Robot(robot) => {
+                let j = robot as usize;
+                if j != i && self.linked(j) {
+                    let zid = self.agents[j].zid.clone();
+                    let input = agent::Input::PeerToken { robot, zid, alive: true };
+                    self.token(Node::Agent(i), Payload::Agent(input));
+                }
+            }
         }
     }
 
@@ -1436,13 +1514,27 @@ pub struct Coverage {
     pub large_maps: bool,
     /// A second coordinator beside the first on a fifth of the seeds.
     pub rival: bool,
+    /// Token puts lost on a partition's heal ([`lost_tokens`]).
+    pub lost_tokens: bool,
 }
 
 impl Coverage {
-    pub const ALL: Coverage =
-        Coverage { clocks: true, stranger: true, json: true, large_maps: true, rival: true };
-    pub const CLASSIC: Coverage =
-        Coverage { clocks: false, stranger: false, json: false, large_maps: false, rival: false };
+    pub const ALL: Coverage = Coverage {
+        clocks: true,
+        stranger: true,
+        json: true,
+        large_maps: true,
+        rival: true,
+        lost_tokens: true,
+    };
+    pub const CLASSIC: Coverage = Coverage {
+        clocks: false,
+        stranger: false,
+        json: false,
+        large_maps: false,
+        rival: false,
+        lost_tokens: false,
+    };
     /// All but the large maps: every seed on a small map (what CI runs a thousand of).
     pub const SMALL_MAPS: Coverage = Coverage { large_maps: false, ..Coverage::ALL };
 }

@@ -3,10 +3,11 @@
 
 use super::clock_sync::ClockEvidence;
 use super::plans::Pending;
-use super::{Agent, Input, Level};
+use super::{Agent, Input, Level, Output, RENEW_AFTER_RELAYS};
 use crate::priority::{Claim, Priority, must_yield};
 use crate::track::Track;
 use qfleet_common::grid::Pos;
+use qfleet_common::protocol::TokenOwner;
 use qfleet_common::protocol::peers::Change;
 use qfleet_common::wire::{
     ErrandMsg, FleetStatesMsg, HeartbeatMsg, IntentMsg, PlanMsg, StateMsg, from_wire_pos,
@@ -42,7 +43,7 @@ impl Agent {
             }
             Input::PeerState { msg, source } => self.on_peer_state(now, &msg, source.as_deref(), false),
             Input::RelayedStates { msg, source } => self.on_relayed_states(now, &msg, source),
-            Input::PeerIntent { msg, source } => self.on_peer_intent(msg, source),
+            Input::PeerIntent { msg, source } => self.on_peer_intent(now, msg, source),
             Input::PeerToken { robot, zid, alive } => {
                 if robot == self.settings.id {
                     return;
@@ -68,6 +69,7 @@ impl Agent {
     pub(super) fn on_heartbeat(&mut self, now: Duration, hb: HeartbeatMsg, source: Option<String>) {
         if !self.watch.trusted(&hb.coordinator, source.as_deref()) {
             self.stats.untrusted_dropped += 1;
+            self.ask_tokens(TokenOwner::Coordinator, now);
             self.log_drop(Level::Debug, "untrusted heartbeats", || {
                 format!("heartbeat naming coordinator `{}`, which has no live token: ignored", hb.coordinator)
             });
@@ -156,6 +158,7 @@ impl Agent {
     pub(super) fn on_plan(&mut self, now: Duration, msg: PlanMsg, source: Option<String>) {
         if !self.watch.trusted(&msg.coordinator, source.as_deref()) {
             self.stats.untrusted_dropped += 1;
+            self.ask_tokens(TokenOwner::Coordinator, now);
             return;
         }
         if !self.watch.epoch_acceptable(now, msg.epoch) {
@@ -211,6 +214,7 @@ impl Agent {
     pub(super) fn on_errand(&mut self, now: Duration, msg: ErrandMsg, source: Option<String>) {
         if !self.watch.trusted(&msg.coordinator, source.as_deref()) {
             self.stats.untrusted_dropped += 1;
+            self.ask_tokens(TokenOwner::Coordinator, now);
             self.log_drop(Level::Debug, "untrusted errands", || {
                 format!("errand naming coordinator `{}`, which has no live token: ignored", msg.coordinator)
             });
@@ -249,6 +253,7 @@ impl Agent {
         }
         if !self.peers.trusted(s.robot, &s.agent, source) {
             self.stats.untrusted_dropped += 1;
+            self.ask_peer_tokens(s.robot, now);
             return;
         }
         if self.sync.is_from_the_future(now, s.tick) {
@@ -285,12 +290,15 @@ impl Agent {
         self.last_relay = Some(self.last_relay.map_or(msg.tick, |r| r.max(msg.tick)));
         self.last_heard = Some(now);
         let margin = self.relay_margin();
+        let mut me_in_it = false;
         for state in &msg.states {
             if state.tick > msg.tick {
                 self.stats.messages_dropped += 1;
                 continue;
             }
-            if state.robot != self.settings.id {
+            if state.robot == self.settings.id {
+                me_in_it |= state.agent == self.settings.zid;
+            } else {
                 if self.far_beyond_doubt(state.robot, msg.tick, margin) {
                     self.stats.relayed_states_skipped += 1;
                     continue;
@@ -299,6 +307,32 @@ impl Agent {
                 self.stats.relayed_states_taken += 1;
                 self.on_peer_state(now, state, None, true);
             }
+        }
+        self.renew_token_if_left_out(now, me_in_it);
+    }
+
+    /// The coordinator relays only robots whose token it holds: relays that keep leaving this
+    /// robot out say the coordinator lost its token (the put that re-announced it after a
+    /// lease ran out never reached it, or its table of this session's declarations is
+    /// gone), and it takes none of this robot's states, plans nothing for it and never lets
+    /// it rejoin. Renewing the token re-announces it; at most once per hold-out.
+    fn renew_token_if_left_out(&mut self, now: Duration, me_in_it: bool) {
+        if me_in_it {
+            self.relays_without_me = 0;
+            return;
+        }
+        self.relays_without_me += 1;
+        let hold_out = self.settings.timing.hold_out();
+        let due = self.token_renewed.is_none_or(|t| now.saturating_sub(t) >= hold_out);
+        if self.relays_without_me >= RENEW_AFTER_RELAYS && due {
+            self.relays_without_me = 0;
+            self.token_renewed = Some(now);
+            self.stats.tokens_renewed += 1;
+            self.log(
+                Level::Warn,
+                "the coordinator's relays leave this robot out: liveliness token renewed".into(),
+            );
+            self.out.push(Output::RenewToken);
         }
     }
 
@@ -319,12 +353,13 @@ impl Agent {
         self.log(Level::Info, format!("robot {robot}'s agent is back: the coordinator relays its states"));
     }
 
-    pub(super) fn on_peer_intent(&mut self, msg: IntentMsg, source: Option<String>) {
+    pub(super) fn on_peer_intent(&mut self, now: Duration, msg: IntentMsg, source: Option<String>) {
         if msg.robot == self.settings.id {
             return;
         }
         if !self.peers.trusted(msg.robot, &msg.agent, source.as_deref()) {
             self.stats.untrusted_dropped += 1;
+            self.ask_peer_tokens(msg.robot, now);
             return;
         }
         let theirs =

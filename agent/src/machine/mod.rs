@@ -101,7 +101,7 @@ use plans::{PendingOutcome, Plans};
 use qfleet_common::distance::DistanceCache;
 use qfleet_common::grid::{Grid, Pos};
 use qfleet_common::planner::PlannerConfig;
-use qfleet_common::protocol::{DropLog, Dropped, FleetTiming};
+use qfleet_common::protocol::{DropLog, Dropped, FleetTiming, TokenAsks, TokenOwner};
 use qfleet_common::wire::{
     ErrandMsg, FleetStatesMsg, HeartbeatMsg, IntentMsg, Mode, PlanMsg, StateMsg, WIRE_VERSION, to_wire_pos,
 };
@@ -112,6 +112,11 @@ use std::time::Duration;
 /// Ticks without a word from any peer or coordinator after which a robot counts itself cut off
 /// and stops moving: its peers may by then take it for stopped where they saw it last.
 pub const ISOLATION_TICKS: u64 = 2;
+
+/// Relays in a row of the coordinator followed that leave this robot out before it renews its
+/// liveliness token: more than a restart's gathering or a late state explains (a robot whose
+/// token the coordinator holds is in every relay, its latest state however old).
+pub const RENEW_AFTER_RELAYS: u32 = 5;
 
 /// Fixed settings of one agent.
 #[derive(Clone, Debug)]
@@ -217,6 +222,15 @@ pub enum Output {
         to: Pos,
         epoch: Option<u64>,
     },
+    /// Ask the network which liveliness tokens of `owner` are live, and answer with a
+    /// [`Input::CoordinatorToken`] or [`Input::PeerToken`] for each: its messages name a
+    /// session holding no token known here, and a token event may have been missed
+    /// ([`TokenAsks`]).
+    AskTokens(TokenOwner),
+    /// Declare this robot's liveliness token anew (a new declaration first, then the old one
+    /// dropped, so no member sees it go): the relays of the coordinator followed keep leaving
+    /// this robot out, so that coordinator holds no token of it ([`RENEW_AFTER_RELAYS`]).
+    RenewToken,
     Log {
         level: Level,
         message: String,
@@ -251,6 +265,10 @@ pub struct Agent {
     peers: Peers,
     /// The coordinator's tick of the last state relay taken.
     last_relay: Option<u64>,
+    /// Relays of the coordinator followed in a row that left this robot out, and when the
+    /// token was last renewed for it.
+    relays_without_me: u32,
+    token_renewed: Option<Duration>,
     /// When a trusted message from anyone last arrived.
     last_heard: Option<Duration>,
     /// The robot is cut off (see [`ISOLATION_TICKS`]) as of the last wake-up.
@@ -267,12 +285,15 @@ pub struct Agent {
     stats: AgentStats,
     /// The log lines of dropped messages, at most one per kind per interval.
     drops: DropLog,
+    /// When the coordinators' and each peer's tokens were last asked for.
+    token_asks: TokenAsks,
     out: Vec<Output>,
 }
 
 impl Agent {
     pub fn new(settings: AgentSettings, grid: Arc<Grid>, cfg: PlannerConfig) -> Self {
         let sync = ClockSync::new(settings.clock_origin_ms, settings.timing.tick);
+        let token_asks = TokenAsks::new(settings.timing.token_ask_interval());
         let stats = AgentStats { robot: settings.id, ..AgentStats::default() };
         let peers = Peers::sighted(settings.fleet.iter().map(|s| (s.robot, s.cell, s.tick)), settings.id);
         Agent {
@@ -294,6 +315,8 @@ impl Agent {
             errand_done: None,
             peers,
             last_relay: None,
+            relays_without_me: 0,
+            token_renewed: None,
             last_heard: None,
             isolated: false,
             news_wait: None,
@@ -303,6 +326,7 @@ impl Agent {
             area: Vec::new(),
             stats,
             drops: DropLog::default(),
+            token_asks,
             out: Vec::new(),
         }
     }
@@ -350,6 +374,22 @@ impl Agent {
 
     /// A message of `kind` was dropped (and counted by the caller): its line goes out only if
     /// that kind's interval allows ([`DropLog`]), so a flood costs counters, not logs.
+    /// A message of `owner` named a session holding no token known here: ask the network for
+    /// its tokens, if it is due ([`TokenAsks`]).
+    fn ask_tokens(&mut self, owner: TokenOwner, now: Duration) {
+        if self.token_asks.due(owner, now) {
+            self.out.push(Output::AskTokens(owner));
+        }
+    }
+
+    /// [`Self::ask_tokens`] for a peer this agent knows of (from a token or a sighting): the
+    /// robot ids a stranger can name are unbounded, the peers are not.
+    fn ask_peer_tokens(&mut self, robot: u32, now: Duration) {
+        if self.peers.get(robot).is_some() {
+            self.ask_tokens(TokenOwner::Robot(robot), now);
+        }
+    }
+
     fn log_drop(&mut self, level: Level, kind: &'static str, detail: impl FnOnce() -> String) {
         if let Some((level, message)) = self.drops.note(self.now, level, kind, detail) {
             self.log(level, message);

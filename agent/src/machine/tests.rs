@@ -423,6 +423,65 @@ mod intake {
         assert!(!a.in_fallback(), "the coordinator kept talking");
         assert_eq!(a.last_tick(), Some(20), "the clock did not move");
     }
+
+    fn token_asks(out: &[Output]) -> Vec<TokenOwner> {
+        out.iter()
+            .filter_map(|o| if let Output::AskTokens(owner) = o { Some(*owner) } else { None })
+            .collect()
+    }
+
+    /// Token puts missed (the links came back after a lease ran out): heartbeats of a
+    /// coordinator and states of a known peer that name no token held make the agent ask the
+    /// network, once a silence each, and the answers make them count.
+    #[test]
+    fn messages_naming_no_token_held_ask_for_the_tokens_once_a_silence() {
+        let mut a = agent(RegionGrid::off());
+        a.step(T0, Input::PeerToken { robot: 1, zid: "a1".into(), alive: true });
+        a.step(T0, Input::PeerToken { robot: 1, zid: "a1".into(), alive: false });
+        let silence = a.settings().timing.silence;
+        assert_eq!(token_asks(&a.step(at(1, 0), heartbeat(1))), vec![TokenOwner::Coordinator]);
+        assert!(token_asks(&a.step(at(1, 10), heartbeat(1))).is_empty(), "asked within the silence");
+        let peer = |k| Input::PeerState { msg: peer_state(1, k, [5, 5], "a1"), source: None };
+        assert_eq!(token_asks(&a.step(at(1, 20), peer(1))), vec![TokenOwner::Robot(1)]);
+        let stranger = Input::PeerState { msg: peer_state(9, 1, [6, 6], "x"), source: None };
+        assert!(token_asks(&a.step(at(1, 30), stranger)).is_empty(), "robot 9 is no peer known here");
+        assert_eq!(token_asks(&a.step(at(1, 0) + silence, heartbeat(4))), vec![TokenOwner::Coordinator]);
+        a.step(at(4, 10), Input::CoordinatorToken { zid: "c".into(), alive: true });
+        a.step(at(4, 10), Input::PeerToken { robot: 1, zid: "a1".into(), alive: true });
+        let dropped = a.stats().untrusted_dropped;
+        assert!(token_asks(&a.step(at(5, 0) + silence, heartbeat(8))).is_empty());
+        assert!(token_asks(&a.step(at(5, 10) + silence, peer(8))).is_empty());
+        assert_eq!(a.stats().untrusted_dropped, dropped, "the answers made both count");
+    }
+
+    /// The coordinator relays only robots whose token it holds: relays that keep leaving this
+    /// robot out make it renew its token, at most once per hold-out; one that has it resets
+    /// the count.
+    #[test]
+    fn relays_that_keep_leaving_the_robot_out_renew_its_token() {
+        let mut a = led_for(3);
+        let renewals = |out: &[Output]| out.iter().filter(|o| matches!(o, Output::RenewToken)).count();
+        a.step(at(3, 2), Input::PeerToken { robot: 1, zid: "a1".into(), alive: true });
+        let mut renewed = Vec::new();
+        for k in 4..=40 {
+            let out = a.step(at(k, 1), heartbeat(k));
+            let mine = (k == 6).then(|| peer_state(0, k, [2, 2], "a0"));
+            let states = std::iter::once(peer_state(1, k, [5, 5], "a1")).chain(mine).collect();
+            let out2 = a.step(at(k, 50), relay(k, "c", states));
+            if renewals(&out) + renewals(&out2) > 0 {
+                renewed.push(k);
+            }
+        }
+        // Left out from tick 4 on but for tick 6: the fifth relay in a row is tick 11; then
+        // once per hold-out (1.2 s here: 12 ticks).
+        let hold_out_ticks = (a.settings().timing.hold_out().as_millis() / 100) as u64;
+        assert_eq!(renewed.first(), Some(&11), "{renewed:?}");
+        assert!(
+            renewed.len() > 1 && renewed.windows(2).all(|w| w[1] - w[0] >= hold_out_ticks),
+            "{renewed:?}"
+        );
+        assert_eq!(a.stats().tokens_renewed, renewed.len() as u64);
+    }
 }
 
 /// The `local` part.

@@ -1,15 +1,18 @@
 //! The fleet protocol both machines keep, coordinator and agent alike, with no network in it:
 //! the fleet's [`timing`] (tick, lead, silence and what follows from them), what a machine
 //! knows of the other members and the trust and "where may a stopped robot be" rules
-//! ([`peers`]), and how it reports the messages it drops ([`drops`], [`Dropped`]).
+//! ([`peers`]), when it asks the network again for a member's tokens ([`token_asks`]), and
+//! how it reports the messages it drops ([`drops`], [`Dropped`]).
 
 pub mod drops;
 pub mod peers;
 pub mod timing;
+pub mod token_asks;
 
 pub use drops::DropLog;
 pub use peers::{Liveness, PeerBook};
 pub use timing::{FleetTiming, TimingError, TimingFlags};
+pub use token_asks::{TokenAsks, TokenOwner};
 
 /// Log levels of the machines' log lines (the drivers hand them to `tracing`).
 #[derive(Copy, Clone, Debug, PartialEq, Eq, PartialOrd, Ord)]

@@ -113,6 +113,13 @@ impl FleetTiming {
         (self.tick * STALE_TICKS).max(MIN_STALENESS)
     }
 
+    /// How often a machine may ask the network again for one member's liveliness tokens while
+    /// its messages name none held ([`super::TokenAsks`]): once a silence, the time in which a
+    /// member's absence starts to count.
+    pub fn token_ask_interval(&self) -> Duration {
+        self.silence
+    }
+
     /// Whole ticks in the lead.
     pub fn lead_ticks(&self) -> u64 {
         (self.lead.as_nanos() / self.tick.as_nanos().max(1)) as u64

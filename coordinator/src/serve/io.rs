@@ -107,6 +107,27 @@ pub async fn declare(
     })
 }
 
+/// Ask the network which of robot `robot`'s liveliness tokens are live (the machine's
+/// [`super::machine::Output::AskTokens`]): each token in the replies becomes an
+/// [`Input::Token`] that is alive. Replies that name another robot are ignored.
+pub fn ask_robot_tokens(
+    session: &Session,
+    keys: &FleetKeys,
+    robot: u32,
+    time: Timebase,
+    events: UnboundedSender<Event>,
+    timeout: Duration,
+) {
+    let k = keys.clone();
+    qfleet_net::liveliness::ask(session, keys.robot_alive_any(robot), timeout, move |key| {
+        if let Some((id, zid)) = k.robot_token(key)
+            && id == robot
+        {
+            let _ = events.send((time.now(), Input::Token { robot, zid: zid.to_string(), alive: true }));
+        }
+    });
+}
+
 /// The batched states and intents of processes of many robots (`traffic/*`), each entry an
 /// input as if it had come on its own key ([`traffic_inputs`]).
 async fn batched_traffic(

@@ -9,7 +9,8 @@ use qfleet_common::wire::{Encoding, WireMessage};
 use qfleet_net::FleetKeys;
 use qfleet_net::clock::Timebase;
 use qfleet_net::payload::{Publishers, Urgency};
-use tokio::sync::mpsc::UnboundedReceiver;
+use std::time::Duration;
+use tokio::sync::mpsc::{UnboundedReceiver, UnboundedSender};
 use tokio::task::JoinHandle;
 
 async fn join_planning(h: &mut Option<JoinHandle<Outcome>>) -> Result<Outcome, tokio::task::JoinError> {
@@ -26,6 +27,11 @@ pub struct CoordinatorDriver {
     pub keys: FleetKeys,
     pub planner: WindowPlanner,
     pub time: Timebase,
+    /// For the liveliness queries the machine asks for; their answers come back as `events`.
+    pub session: zenoh::Session,
+    pub events: UnboundedSender<Event>,
+    /// How long a liveliness query waits for its replies.
+    pub query_timeout: Duration,
 }
 
 impl CoordinatorDriver {
@@ -126,6 +132,17 @@ impl CoordinatorDriver {
                 // Nothing else is due before tick 0 is set, which waits for this.
                 tokio::task::block_in_place(|| self.planner.warm_up(&robots, budget));
                 return Some(Input::WarmedUp);
+            }
+            Output::AskTokens { robot } => {
+                let events = self.events.clone();
+                super::io::ask_robot_tokens(
+                    &self.session,
+                    &self.keys,
+                    robot,
+                    self.time,
+                    events,
+                    self.query_timeout,
+                );
             }
             Output::Log { level, message } => match level {
                 Level::Debug => tracing::debug!("{message}"),

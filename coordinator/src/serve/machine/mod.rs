@@ -52,7 +52,7 @@ use super::stats::CoordinatorStats;
 use qfleet_common::distance::DistanceCache;
 use qfleet_common::grid::Grid;
 use qfleet_common::planner::WindowRobot;
-use qfleet_common::protocol::{DropLog, Dropped, FleetTiming};
+use qfleet_common::protocol::{DropLog, Dropped, FleetTiming, TokenAsks, TokenOwner};
 use qfleet_common::scenario::RobotSpec;
 use qfleet_common::wire::{
     Encoding, ErrandMsg, FleetStatesMsg, HeartbeatMsg, IntentMsg, PlanMsg, StateMsg, WIRE_VERSION,
@@ -146,6 +146,12 @@ pub enum Output {
         robots: Vec<WindowRobot>,
         budget: Duration,
     },
+    /// Ask the network which of robot `robot`'s liveliness tokens are live, and answer with an
+    /// [`Input::Token`] for each: its messages name a session holding no token known here,
+    /// and a token event may have been missed ([`TokenAsks`]).
+    AskTokens {
+        robot: u32,
+    },
     Log {
         level: Level,
         message: String,
@@ -189,6 +195,8 @@ pub struct Coordinator {
     /// Robots whose state of the last relay's tick was not in when it went out.
     relay_behind: Vec<u32>,
     warned_unknown: HashSet<u32>,
+    /// When each robot's tokens were last asked for (its states named none held here).
+    token_asks: TokenAsks,
     /// The log lines of dropped messages, at most one per kind per interval.
     drops: DropLog,
     /// Progress of the windows: the robots planned, the least summed distance to their goals
@@ -229,6 +237,7 @@ impl Coordinator {
     ) -> Self {
         let epoch = settings.epoch;
         let min_wait = settings.timing.tick;
+        let token_asks = TokenAsks::new(settings.timing.token_ask_interval());
         Coordinator {
             grid,
             distances,
@@ -245,6 +254,7 @@ impl Coordinator {
             last_relay: None,
             relay_behind: Vec::new(),
             warned_unknown: HashSet::new(),
+            token_asks,
             drops: DropLog::default(),
             progress: None,
             route: None,
@@ -399,6 +409,9 @@ impl Coordinator {
             }
             Some(Rejected::Untrusted(id)) => {
                 self.stats.untrusted_dropped += 1;
+                if self.token_asks.due(TokenOwner::Robot(id), now) {
+                    self.out.push(Output::AskTokens { robot: id });
+                }
                 self.log_drop(now, Level::Debug, "untrusted messages", || {
                     format!("robot {id}: a message naming no live token of it; dropped")
                 });

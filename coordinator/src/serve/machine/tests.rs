@@ -502,6 +502,36 @@ mod intake {
         // Besides the drops' lines (2 kinds, one at once and one per 10 s), the fleet's own.
         assert!(lines <= 2 * 5 + 10, "{lines} log lines");
     }
+    /// A robot's token put missed (its link came back after a lease ran out): its states,
+    /// refused for naming no live token, make the coordinator ask the network once a silence,
+    /// and the answer makes them count again.
+    #[test]
+    fn states_naming_no_token_held_ask_for_the_robots_tokens_once_a_silence() {
+        let mut c = coordinator(2);
+        c.step(T0, Input::Token { robot: 0, zid: "a0".into(), alive: true });
+        let asks = |out: &[Output]| {
+            out.iter()
+                .filter_map(|o| if let Output::AskTokens { robot } = o { Some(*robot) } else { None })
+                .collect::<Vec<_>>()
+        };
+        let silence = c.settings.timing.silence;
+        assert_eq!(asks(&c.step(T0, state(1, 0, [1, 0], "a1"))), vec![1]);
+        assert_eq!(asks(&c.step(T0 + silence / 2, state(1, 0, [1, 0], "a1"))), Vec::<u32>::new());
+        assert_eq!(
+            asks(&c.step(T0 + silence / 2, state(0, 0, [0, 0], "a0"))),
+            Vec::<u32>::new(),
+            "robot 0 is trusted"
+        );
+        assert_eq!(asks(&c.step(T0 + silence, state(1, 0, [1, 0], "a1"))), vec![1]);
+        assert_eq!(c.stats.untrusted_dropped, 3);
+        c.step(T0 + silence, Input::Token { robot: 1, zid: "a1".into(), alive: true });
+        assert!(asks(&c.step(T0 + silence * 3, state(1, 1, [1, 0], "a1"))).is_empty());
+        assert_eq!(c.stats.untrusted_dropped, 3, "the answer made robot 1's states count");
+        assert!(
+            asks(&c.step(T0 + silence * 3, state(7, 1, [1, 0], "x"))).is_empty(),
+            "no robot 7 in the fleet"
+        );
+    }
 }
 
 /// The `route` part.
