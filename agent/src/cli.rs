@@ -470,7 +470,7 @@ pub async fn run_with(
             outbox.run(&publishers, &key, &agent, encoding, shutdown).await;
         })
     });
-    for ((robot, (impaired, events)), sub) in robots.into_iter().zip(inboxes).zip(&subs) {
+    for (robot, (impaired, events)) in robots.into_iter().zip(inboxes) {
         let settings = machine::AgentSettings {
             id: robot.id,
             start: robot.start,
@@ -497,7 +497,6 @@ pub async fn run_with(
             )),
             outbox: outbox.clone(),
             session: session.clone(),
-            token: sub.token.clone(),
             events: impaired,
             query_timeout: timing.token_ask_interval(),
         };

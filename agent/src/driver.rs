@@ -31,8 +31,6 @@ pub struct AgentDriver {
     pub outbox: Option<std::sync::Arc<Outbox>>,
     /// For the liveliness queries the machine asks for; their answers come back as `events`.
     pub session: zenoh::Session,
-    /// The robot's liveliness token, renewed on [`Output::RenewToken`].
-    pub token: std::sync::Arc<crate::io::RobotToken>,
     pub events: UnboundedSender<Event>,
     /// How long a liveliness query waits for its replies.
     pub query_timeout: Duration,
@@ -118,11 +116,6 @@ impl AgentDriver {
             }
             Output::Moved { .. } => {}
             Output::AskTokens(owner) => self.ask_tokens(owner),
-            Output::RenewToken => {
-                if let Err(e) = self.token.renew().await {
-                    tracing::warn!(robot = id, "liveliness token not renewed: {e}");
-                }
-            }
             Output::Log { level, message } => match level {
                 Level::Debug => tracing::debug!(robot = id, "{message}"),
                 Level::Info => tracing::info!(robot = id, "{message}"),

@@ -43,32 +43,7 @@ pub type Event = (Duration, Input);
 pub struct Subscriptions {
     _plan: zenoh::pubsub::Subscriber<()>,
     _errand: zenoh::pubsub::Subscriber<()>,
-    /// The robot's token, shared with its driver, which renews it.
-    pub token: Arc<RobotToken>,
-}
-
-/// A robot's liveliness token (`alive/robot/{id}/{zid}`), which can be declared anew.
-pub struct RobotToken {
-    session: Session,
-    key: String,
-    token: tokio::sync::Mutex<zenoh::liveliness::LivelinessToken>,
-}
-
-impl RobotToken {
-    async fn declare(session: &Session, key: String) -> zenoh::Result<Self> {
-        let token = session.liveliness().declare_token(&key).await?;
-        Ok(RobotToken { session: session.clone(), key, token: tokio::sync::Mutex::new(token) })
-    }
-
-    /// Declare the token anew, then drop the old declaration: a member that holds it sees a
-    /// second token of the same key from the same session, and the old one's removal changes
-    /// nothing there; a member that lost it sees it appear.
-    pub async fn renew(&self) -> zenoh::Result<()> {
-        let fresh = self.session.liveliness().declare_token(&self.key).await?;
-        let old = std::mem::replace(&mut *self.token.lock().await, fresh);
-        drop(old);
-        Ok(())
-    }
+    _token: zenoh::liveliness::LivelinessToken,
 }
 
 /// The robots of a process that hear one subscription: each robot's id and its inbox.
@@ -388,8 +363,8 @@ pub async fn declare(
         })
         .await?;
     let zid = session.zid().to_string();
-    let token = Arc::new(RobotToken::declare(session, keys.robot_alive(me, &zid)).await?);
-    Ok(Subscriptions { _plan: plan, _errand: errand, token })
+    let token = session.liveliness().declare_token(keys.robot_alive(me, &zid)).await?;
+    Ok(Subscriptions { _plan: plan, _errand: errand, _token: token })
 }
 
 /// The subscriptions every robot of the process hears, declared once for all of them: the

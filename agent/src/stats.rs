@@ -74,9 +74,6 @@ pub struct AgentStats {
     pub clock_jumps_refused: u64,
     /// Times the clock was set anew because heartbeats kept saying it was behind.
     pub clock_resyncs: u64,
-    /// Times the robot's liveliness token was declared anew because the coordinator's relays
-    /// kept leaving it out.
-    pub tokens_renewed: u64,
     /// Heartbeats read more than `silence` after their tick began: not counted as fresh.
     pub stale_heartbeats: u64,
     /// Received samples the injected impairment (`--net-loss`) dropped.

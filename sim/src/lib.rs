@@ -773,7 +773,7 @@ impl World {
     }
 
     fn start_agent(&mut self, i: usize, at: Pos) {
-        self.lost_tokens.renewed(i);
+        self.lost_tokens.new_session(i);
         let slot = &mut self.agents[i];
         slot.incarnation += 1;
         slot.area.clear();
@@ -1189,15 +1189,6 @@ impl World {
             }
             agent::Output::Moved { tick, from, to, epoch } => self.history.moved(i, tick, from, to, epoch),
             agent::Output::AskTokens(owner) => self.answer_token_query(i, owner),
-            // Liveliness is reliable here: a renewed token reaches every coordinator again.
-            agent::Output::RenewToken => {
-                if self.linked(i) {
-                    self.count("token-renewed");
-                    self.lost_tokens.renewed(i);
-                    let zid = self.agents[i].zid.clone();
-                    self.link_coordinators(i, &zid, true, false);
-                }
-            }
             agent::Output::Log { .. } => {}
         }
     }

@@ -3,10 +3,9 @@
 //! re-announces its tokens once the link is back can be lost, or the peer's table of the
 //! node's declarations can be left without them (seen with Zenoh peers after a coordinator
 //! was stopped and resumed). Modelled here on a partition's heal: the coordinator may not
-//! learn that the healed robot's token is back, and a liveliness query to it finds none,
-//! until the robot renews its token. The machines must find their way back by themselves:
-//! the coordinator asks the network again, the robot renews its token when the coordinator's
-//! relays keep leaving it out.
+//! learn that the healed robot's token is back, and a liveliness query to it finds none.
+//! The coordinator must find its way back by itself: the robot's states of the same session
+//! from past the loss revive it (`Liveness::outlived_by`).
 
 use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
@@ -51,9 +50,8 @@ impl LostTokens {
         self.lost.contains(&(coordinator, robot))
     }
 
-    /// Robot `robot` declared its token anew (a renewal, or a new session): every coordinator
-    /// learns of it.
-    pub fn renewed(&mut self, robot: usize) {
+    /// Robot `robot`'s agent opened a new session: every coordinator learns of its token.
+    pub fn new_session(&mut self, robot: usize) {
         self.lost.retain(|&(_, r)| r != robot);
     }
 
@@ -68,14 +66,14 @@ mod tests {
     use super::*;
 
     #[test]
-    fn a_lost_put_stays_lost_until_the_robot_renews_or_the_coordinator_restarts() {
+    fn a_lost_put_stays_lost_until_a_new_session_or_a_coordinator_restart() {
         let mut off = LostTokens::off();
         assert!((0..100).all(|_| !off.heal_loses(0, 1)));
         let mut t = LostTokens::random(7);
         let losses = (0..1000).filter(|_| t.heal_loses(0, 1)).count();
         assert!((200..400).contains(&losses), "{losses} of 1000 heals lost the put");
         assert!(t.is_lost(0, 1) && !t.is_lost(1, 1) && !t.is_lost(0, 2));
-        t.renewed(1);
+        t.new_session(1);
         assert!(!t.is_lost(0, 1));
         while !t.heal_loses(1, 2) {}
         t.restarted(0);

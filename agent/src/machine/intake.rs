@@ -3,7 +3,7 @@
 
 use super::clock_sync::ClockEvidence;
 use super::plans::Pending;
-use super::{Agent, Input, Level, Output, RENEW_AFTER_RELAYS};
+use super::{Agent, Input, Level};
 use crate::priority::{Claim, Priority, must_yield};
 use crate::track::Track;
 use qfleet_common::grid::Pos;
@@ -251,6 +251,7 @@ impl Agent {
         if s.robot == self.settings.id {
             return;
         }
+        self.revive_if_outlived(now, s, source);
         if !self.peers.trusted(s.robot, &s.agent, source) {
             self.stats.untrusted_dropped += 1;
             self.ask_peer_tokens(s.robot, now);
@@ -290,15 +291,12 @@ impl Agent {
         self.last_relay = Some(self.last_relay.map_or(msg.tick, |r| r.max(msg.tick)));
         self.last_heard = Some(now);
         let margin = self.relay_margin();
-        let mut me_in_it = false;
         for state in &msg.states {
             if state.tick > msg.tick {
                 self.stats.messages_dropped += 1;
                 continue;
             }
-            if state.robot == self.settings.id {
-                me_in_it |= state.agent == self.settings.zid;
-            } else {
+            if state.robot != self.settings.id {
                 if self.far_beyond_doubt(state.robot, msg.tick, margin) {
                     self.stats.relayed_states_skipped += 1;
                     continue;
@@ -307,32 +305,6 @@ impl Agent {
                 self.stats.relayed_states_taken += 1;
                 self.on_peer_state(now, state, None, true);
             }
-        }
-        self.renew_token_if_left_out(now, me_in_it);
-    }
-
-    /// The coordinator relays only robots whose token it holds: relays that keep leaving this
-    /// robot out say the coordinator lost its token (the put that re-announced it after a
-    /// lease ran out never reached it, or its table of this session's declarations is
-    /// gone), and it takes none of this robot's states, plans nothing for it and never lets
-    /// it rejoin. Renewing the token re-announces it; at most once per hold-out.
-    fn renew_token_if_left_out(&mut self, now: Duration, me_in_it: bool) {
-        if me_in_it {
-            self.relays_without_me = 0;
-            return;
-        }
-        self.relays_without_me += 1;
-        let hold_out = self.settings.timing.hold_out();
-        let due = self.token_renewed.is_none_or(|t| now.saturating_sub(t) >= hold_out);
-        if self.relays_without_me >= RENEW_AFTER_RELAYS && due {
-            self.relays_without_me = 0;
-            self.token_renewed = Some(now);
-            self.stats.tokens_renewed += 1;
-            self.log(
-                Level::Warn,
-                "the coordinator's relays leave this robot out: liveliness token renewed".into(),
-            );
-            self.out.push(Output::RenewToken);
         }
     }
 
@@ -351,6 +323,27 @@ impl Agent {
         peer.live.revive(&state.agent);
         let robot = state.robot;
         self.log(Level::Info, format!("robot {robot}'s agent is back: the coordinator relays its states"));
+    }
+
+    /// A peer taken for gone whose state of the same session goes on from two ticks or more
+    /// after the loss is back (the revival rule,
+    /// [`qfleet_common::protocol::Liveness::outlived_by`]): its token's return
+    /// was never heard.
+    fn revive_if_outlived(&mut self, now: Duration, s: &StateMsg, source: Option<&str>) {
+        let from_the_future = self.sync.is_from_the_future(now, s.tick);
+        let Some(peer) = self.peers.get_mut(s.robot) else { return };
+        if from_the_future
+            || source.is_some_and(|src| src != s.agent)
+            || !peer.live.outlived_by(&s.agent, s.tick)
+        {
+            return;
+        }
+        peer.live.revive(&s.agent);
+        let robot = s.robot;
+        self.log(
+            Level::Info,
+            format!("robot {robot}'s agent is back: its states go on past its token's loss"),
+        );
     }
 
     pub(super) fn on_peer_intent(&mut self, now: Duration, msg: IntentMsg, source: Option<String>) {

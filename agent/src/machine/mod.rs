@@ -113,11 +113,6 @@ use std::time::Duration;
 /// and stops moving: its peers may by then take it for stopped where they saw it last.
 pub const ISOLATION_TICKS: u64 = 2;
 
-/// Relays in a row of the coordinator followed that leave this robot out before it renews its
-/// liveliness token: more than a restart's gathering or a late state explains (a robot whose
-/// token the coordinator holds is in every relay, its latest state however old).
-pub const RENEW_AFTER_RELAYS: u32 = 5;
-
 /// Fixed settings of one agent.
 #[derive(Clone, Debug)]
 pub struct AgentSettings {
@@ -227,10 +222,6 @@ pub enum Output {
     /// session holding no token known here, and a token event may have been missed
     /// ([`TokenAsks`]).
     AskTokens(TokenOwner),
-    /// Declare this robot's liveliness token anew (a new declaration first, then the old one
-    /// dropped, so no member sees it go): the relays of the coordinator followed keep leaving
-    /// this robot out, so that coordinator holds no token of it ([`RENEW_AFTER_RELAYS`]).
-    RenewToken,
     Log {
         level: Level,
         message: String,
@@ -265,10 +256,6 @@ pub struct Agent {
     peers: Peers,
     /// The coordinator's tick of the last state relay taken.
     last_relay: Option<u64>,
-    /// Relays of the coordinator followed in a row that left this robot out, and when the
-    /// token was last renewed for it.
-    relays_without_me: u32,
-    token_renewed: Option<Duration>,
     /// When a trusted message from anyone last arrived.
     last_heard: Option<Duration>,
     /// The robot is cut off (see [`ISOLATION_TICKS`]) as of the last wake-up.
@@ -315,8 +302,6 @@ impl Agent {
             errand_done: None,
             peers,
             last_relay: None,
-            relays_without_me: 0,
-            token_renewed: None,
             last_heard: None,
             isolated: false,
             news_wait: None,

@@ -454,33 +454,25 @@ mod intake {
         assert_eq!(a.stats().untrusted_dropped, dropped, "the answers made both count");
     }
 
-    /// The coordinator relays only robots whose token it holds: relays that keep leaving this
-    /// robot out make it renew its token, at most once per hold-out; one that has it resets
-    /// the count.
+    /// A peer taken for gone whose own states go on past the loss is back.
     #[test]
-    fn relays_that_keep_leaving_the_robot_out_renew_its_token() {
+    fn a_peer_whose_states_outlive_its_tokens_loss_is_back() {
         let mut a = led_for(3);
-        let renewals = |out: &[Output]| out.iter().filter(|o| matches!(o, Output::RenewToken)).count();
         a.step(at(3, 2), Input::PeerToken { robot: 1, zid: "a1".into(), alive: true });
-        let mut renewed = Vec::new();
-        for k in 4..=40 {
-            let out = a.step(at(k, 1), heartbeat(k));
-            let mine = (k == 6).then(|| peer_state(0, k, [2, 2], "a0"));
-            let states = std::iter::once(peer_state(1, k, [5, 5], "a1")).chain(mine).collect();
-            let out2 = a.step(at(k, 50), relay(k, "c", states));
-            if renewals(&out) + renewals(&out2) > 0 {
-                renewed.push(k);
-            }
+        a.step(at(3, 3), Input::PeerToken { robot: 1, zid: "a1".into(), alive: false });
+        let lost = peer(&a, 1).live.lost_tick().expect("dated");
+        let direct = |k| Input::PeerState { msg: peer_state(1, k, [5, 5], "a1"), source: None };
+        a.step(at(3, 4), direct(lost + 2));
+        assert!(!peer(&a, 1).live.alive(), "from the future");
+        for k in 4..=lost + 2 {
+            a.step(at(k, 1), heartbeat(k));
         }
-        // Left out from tick 4 on but for tick 6: the fifth relay in a row is tick 11; then
-        // once per hold-out (1.2 s here: 12 ticks).
-        let hold_out_ticks = (a.settings().timing.hold_out().as_millis() / 100) as u64;
-        assert_eq!(renewed.first(), Some(&11), "{renewed:?}");
-        assert!(
-            renewed.len() > 1 && renewed.windows(2).all(|w| w[1] - w[0] >= hold_out_ticks),
-            "{renewed:?}"
-        );
-        assert_eq!(a.stats().tokens_renewed, renewed.len() as u64);
+        a.step(at(lost + 2, 4), direct(lost + 1));
+        assert!(!peer(&a, 1).live.alive(), "may have been in flight");
+        a.step(at(lost + 2, 5), Input::PeerState { msg: peer_state(1, lost + 2, [5, 5], "x"), source: None });
+        assert!(!peer(&a, 1).live.alive(), "another session");
+        a.step(at(lost + 2, 6), direct(lost + 2));
+        assert!(peer(&a, 1).live.alive() && peer(&a, 1).live.holds("a1"));
     }
 }
 

@@ -25,11 +25,13 @@ pub struct Liveness {
     /// The tick (plus one) at which the machine learnt that every token was gone; `None`
     /// while alive, or when the loss came before the machine's clock ran.
     lost_tick: Option<u64>,
+    /// The session whose token was the last to go, while lost.
+    lost_zid: Option<String>,
 }
 
 impl Default for Liveness {
     fn default() -> Self {
-        Liveness { tokens: BTreeSet::new(), alive: true, lost_tick: None }
+        Liveness { tokens: BTreeSet::new(), alive: true, lost_tick: None, lost_zid: None }
     }
 }
 
@@ -58,10 +60,12 @@ impl Liveness {
         match (was_alive, self.alive) {
             (true, false) => {
                 self.lost_tick = tick.map(|t| t + 1);
+                self.lost_zid = Some(zid.to_string());
                 Change::Lost
             }
             (false, true) => {
                 self.lost_tick = None;
+                self.lost_zid = None;
                 Change::Back
             }
             _ => Change::Same,
@@ -74,6 +78,23 @@ impl Liveness {
         self.tokens.insert(zid.to_string());
         self.alive = true;
         self.lost_tick = None;
+        self.lost_zid = None;
+    }
+
+    /// The revival rule: a message of session `zid` sent at tick `tick` shows the member up
+    /// after all when that very session's token was the last to go and the message is from two
+    /// ticks or more after the loss was learnt. A stopped robot sends nothing after it stopped,
+    /// and what it sent before is older than the loss; a live one whose token's return was
+    /// never heard (the put that re-announces a token after a link's lease ran out can be lost,
+    /// or the reader's table of that session's declarations left without it) goes on sending.
+    /// Without this it stayed lost for good: refused, planned around, never back. A stranger
+    /// that names the lost session can revive it only as it can forge a live robot's state
+    /// (the fleet's Zenoh build reports no sender); a secured fleet's access policy keeps
+    /// strangers off the fleet's keys.
+    pub fn outlived_by(&self, zid: &str, tick: u64) -> bool {
+        !self.alive
+            && self.lost_zid.as_deref() == Some(zid)
+            && self.lost_tick.is_some_and(|lost| tick > lost + 1)
     }
 
     /// The trust rule: a message naming session `named`, sent from `source` where the transport
@@ -143,6 +164,17 @@ impl PeerBook {
         self.members.get(&id).is_some_and(|m| m.vouches_for(named, source))
     }
 
+    /// Revive robot `id` as session `zid` if a message of that session from tick `tick`
+    /// outlived its loss ([`Liveness::outlived_by`]); whether it did.
+    pub fn revive_if_outlived(&mut self, id: u32, zid: &str, tick: u64) -> bool {
+        let Some(member) = self.members.get_mut(&id) else { return false };
+        let outlived = member.outlived_by(zid, tick);
+        if outlived {
+            member.revive(zid);
+        }
+        outlived
+    }
+
     /// At least one token of robot `id` is up.
     pub fn has_token(&self, id: u32) -> bool {
         self.members.get(&id).is_some_and(Liveness::has_token)
@@ -181,6 +213,24 @@ mod tests {
         assert!(!book.vouches_for(3, "", None), "an empty name never vouches");
         book.set_token(3, "a", false, Some(7));
         assert!(!book.vouches_for(3, "a", None), "its token went");
+    }
+
+    #[test]
+    fn only_the_lost_session_s_word_from_past_the_loss_revives_a_member() {
+        let mut book = PeerBook::default();
+        book.set_token(3, "a", true, Some(1));
+        book.set_token(3, "a", false, Some(9));
+        assert_eq!(book.lost_tick(3), Some(10));
+        assert!(!book.revive_if_outlived(3, "a", 11), "sent a tick after the loss: may be in flight");
+        assert!(!book.revive_if_outlived(3, "b", 12), "another session");
+        assert!(!book.revive_if_outlived(4, "a", 12), "another robot");
+        assert!(book.revive_if_outlived(3, "a", 12));
+        assert!(book.vouches_for(3, "a", None) && book.lost_tick(3).is_none());
+        assert!(!book.revive_if_outlived(3, "a", 20), "alive: nothing to revive");
+        let mut unclocked = PeerBook::default();
+        unclocked.set_token(5, "z", true, None);
+        unclocked.set_token(5, "z", false, None);
+        assert!(!unclocked.revive_if_outlived(5, "z", 1_000), "a loss with no date is never outlived");
     }
 
     #[test]

@@ -273,6 +273,13 @@ impl RobotBook {
         Ok(())
     }
 
+    /// Robot `id`'s state of session `zid` and tick `tick` came after its token was learnt
+    /// gone: revived if it outlived the loss (the revival rule, [`PeerBook::revive_if_outlived`]);
+    /// whether it was.
+    pub fn revive_if_outlived(&mut self, id: u32, zid: &str, tick: u64) -> bool {
+        self.allowed.contains(&id) && self.book.revive_if_outlived(id, zid, tick)
+    }
+
     /// True when `zid` holds a live token of robot `id`.
     pub fn holds_token(&self, id: u32, zid: &str) -> bool {
         self.book.vouches_for(id, zid, None)

@@ -338,6 +338,13 @@ impl Coordinator {
                 if source.is_some_and(|s| s != msg.agent) {
                     Some(Rejected::Untrusted(msg.robot))
                 } else {
+                    if self.fleet.revive_if_outlived(msg.robot, &msg.agent, msg.tick) {
+                        let robot = msg.robot;
+                        self.log(
+                            Level::Info,
+                            format!("robot {robot}'s agent is back: its states go on past its token's loss"),
+                        );
+                    }
                     let seen = self.fleet.observe_state(&msg, encoding, now, &self.grid, &self.distances);
                     if let (Ok(_), Phase::Gathering { first_state, .. }) = (&seen, &mut self.phase) {
                         first_state.get_or_insert(now);

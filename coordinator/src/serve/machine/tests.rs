@@ -502,6 +502,30 @@ mod intake {
         // Besides the drops' lines (2 kinds, one at once and one per 10 s), the fleet's own.
         assert!(lines <= 2 * 5 + 10, "{lines} log lines");
     }
+    /// A robot's token went while it lived on (its link's lease ran out while the
+    /// coordinator was frozen, and the put that re-announced it was never processed): its
+    /// states of the same session from two ticks past the loss revive it.
+    #[test]
+    fn a_robot_whose_states_outlive_its_tokens_loss_is_back() {
+        let mut c = coordinator(2);
+        for (id, zid) in [(0, "a0"), (1, "a1")] {
+            c.step(T0, Input::Token { robot: id, zid: zid.into(), alive: true });
+            c.step(T0, state(id, 0, [0, id], zid));
+        }
+        let clock = c.clock.expect("the fleet is in: the clock runs");
+        let now = clock.start_of(5) + Duration::from_millis(1);
+        c.step(now, Input::Token { robot: 1, zid: "a1".into(), alive: false });
+        // Learnt at tick 5: lost from tick 6 on.
+        let untrusted = c.stats.untrusted_dropped;
+        c.step(now, state(1, 7, [0, 1], "a1"));
+        c.step(now, state(1, 8, [0, 1], "other"));
+        assert_eq!(c.stats.untrusted_dropped, untrusted + 2, "in flight, or another session");
+        let out = c.step(now, state(1, 8, [0, 1], "a1"));
+        assert_eq!(c.stats.untrusted_dropped, untrusted + 2, "taken");
+        assert!(c.fleet.holds_token(1, "a1"));
+        assert!(out.iter().any(|o| matches!(o, Output::Log { message, .. } if message.contains("is back"))));
+    }
+
     /// A robot's token put missed (its link came back after a lease ran out): its states,
     /// refused for naming no live token, make the coordinator ask the network once a silence,
     /// and the answer makes them count again.
