@@ -55,9 +55,21 @@ impl CoordinatorWatch {
         self.coordinator.as_ref().is_some_and(|z| self.tokens.holds(z))
     }
 
-    /// A coordinator's token of session `zid` appeared or went.
-    pub fn set_token(&mut self, zid: &str, alive: bool) {
-        self.tokens.set_token(zid, alive, None);
+    /// A coordinator's token of session `zid` appeared or went, at the agent's tick `tick`
+    /// (if its clock runs).
+    pub fn set_token(&mut self, zid: &str, alive: bool, tick: Option<u64>) {
+        self.tokens.set_token(zid, alive, tick);
+    }
+
+    /// A heartbeat of session `zid` and tick `tick` came after every coordinator's token went:
+    /// revived if it outlived the loss (the revival rule,
+    /// [`qfleet_common::protocol::Liveness::outlived_by`]); whether it was.
+    pub fn revive_if_outlived(&mut self, zid: &str, tick: u64, source: Option<&str>) -> bool {
+        let outlived = source.is_none_or(|s| s == zid) && self.tokens.outlived_by(zid, tick);
+        if outlived {
+            self.tokens.revive(zid);
+        }
+        outlived
     }
 
     /// A heartbeat, plan or errand naming session `named` (sent from `source`, where the
@@ -151,7 +163,7 @@ mod tests {
 
     fn following(zid: &str) -> (CoordinatorWatch, ClockSync) {
         let mut watch = CoordinatorWatch::default();
-        watch.set_token(zid, true);
+        watch.set_token(zid, true, None);
         watch.take_epoch(EPOCH, zid);
         watch.heard(T0);
         let mut sync = ClockSync::new(None, TICK);
@@ -163,12 +175,12 @@ mod tests {
     fn only_a_coordinator_with_a_live_token_is_trusted() {
         let mut watch = CoordinatorWatch::default();
         assert!(!watch.trusted("c1", None));
-        watch.set_token("c1", true);
+        watch.set_token("c1", true, None);
         assert!(watch.trusted("c1", None));
         assert!(watch.trusted("c1", Some("c1")));
         assert!(!watch.trusted("c1", Some("stranger")));
         assert!(!watch.trusted("c2", None));
-        watch.set_token("c1", false);
+        watch.set_token("c1", false, Some(5));
         assert!(!watch.trusted("c1", None));
     }
 
@@ -186,7 +198,7 @@ mod tests {
     fn a_gone_token_is_silence_at_once() {
         let (mut watch, sync) = following("c1");
         assert_eq!(watch.silence(T0 + TICK, &timing(), &sync, || true), None);
-        watch.set_token("c1", false);
+        watch.set_token("c1", false, Some(5));
         let why = watch.silence(T0 + TICK, &timing(), &sync, || true);
         assert_eq!(why.as_deref(), Some("its liveliness token is gone"));
     }

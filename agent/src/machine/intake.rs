@@ -35,7 +35,8 @@ impl Agent {
             Input::CoordinatorToken { zid, alive } => {
                 let word = if alive { "up" } else { "gone" };
                 self.log(Level::Debug, format!("coordinator token {zid} {word}"));
-                self.watch.set_token(&zid, alive);
+                let tick = self.sync.tick_at(now).or(self.last_tick);
+                self.watch.set_token(&zid, alive, tick);
                 if alive && self.in_fallback {
                     // A (new) coordinator predicts robots in fallback from their intents.
                     self.publish_intent();
@@ -67,6 +68,16 @@ impl Agent {
     }
 
     pub(super) fn on_heartbeat(&mut self, now: Duration, hb: HeartbeatMsg, source: Option<String>) {
+        let outlived = !self.watch.trusted(&hb.coordinator, source.as_deref())
+            && !self.sync.is_from_the_future(now, hb.tick)
+            && self.watch.revive_if_outlived(&hb.coordinator, hb.tick, source.as_deref());
+        if outlived {
+            let zid = &hb.coordinator;
+            self.log(
+                Level::Info,
+                format!("coordinator {zid} is back: its heartbeats go on past its token's loss"),
+            );
+        }
         if !self.watch.trusted(&hb.coordinator, source.as_deref()) {
             self.stats.untrusted_dropped += 1;
             self.ask_tokens(TokenOwner::Coordinator, now);

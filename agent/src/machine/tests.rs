@@ -474,6 +474,23 @@ mod intake {
         a.step(at(lost + 2, 6), direct(lost + 2));
         assert!(peer(&a, 1).live.alive() && peer(&a, 1).live.holds("a1"));
     }
+
+    /// The coordinator's token went while it lived on (a put never heard after a lease ran
+    /// out): its heartbeats from two ticks past the loss bring it back.
+    #[test]
+    fn a_coordinator_whose_heartbeats_outlive_its_tokens_loss_is_back() {
+        let mut a = led_for(3);
+        a.step(at(3, 2), Input::CoordinatorToken { zid: "c".into(), alive: false });
+        let dropped = a.stats().untrusted_dropped;
+        // Learnt at tick 3: lost from tick 4 on.
+        a.step(at(5, 1), heartbeat(5));
+        assert_eq!(a.stats().untrusted_dropped, dropped + 1, "may have been in flight");
+        a.step(at(6, 1), beat(6, EPOCH, "other"));
+        assert_eq!(a.stats().untrusted_dropped, dropped + 2, "another session");
+        let out = a.step(at(6, 2), heartbeat(6));
+        assert_eq!(a.stats().untrusted_dropped, dropped + 2, "taken");
+        assert!(logs(&out).iter().any(|l| l.contains("is back")), "{out:?}");
+    }
 }
 
 /// The `local` part.
