@@ -5,9 +5,13 @@
 //! each robot executed, by its own clock): a process restarted with a clock behind its
 //! predecessor's that stands still at a tick executed already moves nothing, and is no second
 //! move.
+//!
+//! A lifelong seed's errands are checked too ([`ErrandLog`]), on what each robot's states said
+//! when its agent published them: no errand done twice, no errand held by two robots at once,
+//! and every errand handed out before the last fault done by the end of the run.
 
 use qfleet_common::grid::{Grid, Pos};
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::sync::Arc;
 
 /// One broken invariant.
@@ -179,6 +183,127 @@ impl History {
                 }
             }
         }
+    }
+}
+
+/// A coordinator process that sent errands: its slot and incarnation.
+pub type Sender = (usize, u32);
+
+/// What a lifelong seed's errands did, as the robots' states and the coordinators' sends tell.
+#[derive(Clone, Debug, Default)]
+pub struct ErrandLog {
+    /// Per robot: the errand its agent's latest state names (none once the agent is gone).
+    holding: Vec<Option<u64>>,
+    /// Per robot: the latest errand done its agent's latest state names.
+    last_done: Vec<Option<u64>>,
+    /// Per errand done: the robot and tick.
+    done: BTreeMap<u64, (usize, u64)>,
+    /// Per errand taken: the first tick a robot's state named it.
+    taken: BTreeMap<u64, u64>,
+    /// Per errand sent: the first tick it went out, and every coordinator that sent it.
+    sent: BTreeMap<u64, (u64, BTreeSet<Sender>)>,
+    pub violations: Vec<Violation>,
+}
+
+/// A lifelong run's errands, counted at its end.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct ErrandCounts {
+    /// Errands sent by a coordinator.
+    pub handed: u64,
+    /// Errands a robot took.
+    pub taken: u64,
+    pub done: u64,
+    /// Errands sent before the last fault that no robot ever took and whose every sender is
+    /// gone: the coordinator's book skips them after a restart by design (it learns only what
+    /// the robots hold), so they are counted, not a violation.
+    pub dropped: u64,
+}
+
+impl ErrandLog {
+    pub fn new(robots: usize) -> Self {
+        ErrandLog { holding: vec![None; robots], last_done: vec![None; robots], ..Self::default() }
+    }
+
+    /// Coordinator `sender` sent errand `id` at `tick`.
+    pub fn sent(&mut self, id: u64, tick: u64, sender: Sender) {
+        self.sent.entry(id).or_insert((tick, BTreeSet::new())).1.insert(sender);
+    }
+
+    /// Robot `r`'s agent published a state at `tick` naming errand `on` and, done last, `done`.
+    pub fn state(&mut self, r: usize, tick: u64, on: Option<u64>, done: Option<u64>) {
+        if let Some(d) = done
+            && self.last_done[r] != done
+        {
+            if let Some(&(first, at)) = self.done.get(&d) {
+                self.violations.push(Violation {
+                    tick,
+                    kind: "errand-twice",
+                    message: format!("robot {r} did errand {d}, which robot {first} had done at tick {at}"),
+                });
+            } else {
+                self.done.insert(d, (r, tick));
+                self.taken.entry(d).or_insert(tick);
+            }
+        }
+        if let Some(k) = on
+            && self.holding[r] != on
+        {
+            if let Some(other) = (0..self.holding.len()).find(|&o| o != r && self.holding[o] == on) {
+                self.violations.push(Violation {
+                    tick,
+                    kind: "errand-shared",
+                    message: format!("robots {other} and {r} both on errand {k}"),
+                });
+            }
+            self.taken.entry(k).or_insert(tick);
+        }
+        self.holding[r] = on;
+        self.last_done[r] = done;
+    }
+
+    /// Robot `r`'s agent is gone (crashed): it holds nothing, and its successor starts afresh.
+    pub fn forgot(&mut self, r: usize) {
+        self.holding[r] = None;
+        self.last_done[r] = None;
+    }
+
+    /// At the end of the run (tick `end`): every errand sent up to `last_fault` must be done,
+    /// but for one no robot took whose every sender is gone (`live` says which senders still
+    /// run). Its violations go to `violations`.
+    pub fn finish(
+        &mut self,
+        end: u64,
+        last_fault: u64,
+        live: impl Fn(Sender) -> bool,
+        violations: &mut Vec<Violation>,
+    ) -> ErrandCounts {
+        let mut counts = ErrandCounts {
+            handed: self.sent.len() as u64,
+            taken: self.taken.len() as u64,
+            done: self.done.len() as u64,
+            dropped: 0,
+        };
+        for (&id, (at, senders)) in &self.sent {
+            if *at > last_fault || self.done.contains_key(&id) {
+                continue;
+            }
+            let taken = self.taken.get(&id);
+            if taken.is_none() && !senders.iter().any(|&s| live(s)) {
+                counts.dropped += 1;
+                continue;
+            }
+            let how = match taken {
+                Some(t) => format!("taken at tick {t}"),
+                None => "never taken".to_string(),
+            };
+            self.violations.push(Violation {
+                tick: end,
+                kind: "errand-undone",
+                message: format!("errand {id}, sent at tick {at} ({how}), not done by tick {end}"),
+            });
+        }
+        violations.append(&mut self.violations);
+        counts
     }
 }
 

@@ -10,7 +10,8 @@
 //! that must be dropped and counted), [`maps`] (small random maps, and MovingAI maps with tens
 //! to hundreds of robots), [`scripted`] (a scenario file's faults instead of random ones) and
 //! [`check`] (the invariants, on what the robots did). After the run every tick is checked;
-//! once the faults are over every robot must reach its goal. The same seed replays the same
+//! once the faults are over every robot must reach its goal (on a [`lifelong`] seed, every
+//! errand handed out before the last fault must be done). The same seed replays the same
 //! trajectories exactly; what a seed draws beyond its classic run ([`Coverage`]) comes from
 //! generators of its own, so a seed pinned before those came in still means what it did.
 //!
@@ -25,15 +26,17 @@ pub mod check;
 pub mod clock;
 pub mod codec;
 pub mod faults;
+pub mod lifelong;
 pub mod lost_tokens;
 pub mod maps;
 pub mod network;
 pub mod scripted;
 pub mod stranger;
 
-use check::{History, Violation};
+use check::{ErrandCounts, ErrandLog, History, Violation};
 use clock::Clocks;
 use faults::{FaultAction, FaultSchedule};
+use lifelong::Lifelong;
 use lost_tokens::LostTokens;
 use network::{NetModel, Network};
 use qfleet_agent::machine::{self as agent, Agent};
@@ -95,8 +98,9 @@ pub fn settle_ticks_for(grid: &Grid, robots: &[RobotSpec]) -> u64 {
 /// a forged message dropped by the machine it reached), and four conditions beside them:
 /// "clock-skew", the nodes whose clocks are off the true time ([`clock`]), "json-codec", the
 /// seeds whose messages go as JSON ([`codec`]), "large-map", the seeds on a MovingAI map
-/// ([`maps`]), and "qubo-windows", the seeds whose coordinator plans QUBO windows.
-pub const FAULT_KINDS: [&str; 17] = [
+/// ([`maps`]), "qubo-windows", the seeds whose coordinator plans QUBO windows, and "lifelong",
+/// the seeds run as a lifelong fleet ([`lifelong`]).
+pub const FAULT_KINDS: [&str; 18] = [
     "delay",
     "loss",
     "duplicate",
@@ -114,6 +118,7 @@ pub const FAULT_KINDS: [&str; 17] = [
     "json-codec",
     "large-map",
     "qubo-windows",
+    "lifelong",
 ];
 
 /// How the coordinator's windows were planned.
@@ -174,6 +179,8 @@ pub struct SimOutcome {
     pub trajectories: Vec<Vec<(u64, Pos)>>,
     /// Coordinator epochs the robots moved by.
     pub epochs_followed: usize,
+    /// A lifelong seed's errands.
+    pub errands: Option<ErrandCounts>,
 }
 
 impl SimOutcome {
@@ -373,6 +380,9 @@ pub struct World {
     /// Token puts lost on a partition's heal ([`lost_tokens`]).
     lost_tokens: LostTokens,
     stranger_until: Duration,
+    /// A lifelong seed's errands, and what its robots did with them.
+    lifelong: Option<Lifelong>,
+    errand_log: ErrandLog,
 }
 
 /// The robots in fallback when a coordinator restarted, and how long they took to follow its
@@ -527,6 +537,14 @@ impl World {
             world.planner.kind = FleetPlanner::Qubo;
             world.count("qubo-windows");
         }
+        if coverage.lifelong && !large {
+            let starts: Vec<Pos> = world.robots.iter().map(|r| r.start).collect();
+            world.lifelong = Lifelong::random(seed, &world.grid, &starts);
+            if world.lifelong.is_some() {
+                world.count("lifelong");
+                world.settle_ticks = lifelong::LIFELONG_SETTLE_TICKS;
+            }
+        }
         world
     }
 
@@ -593,6 +611,8 @@ impl World {
             stranger: None,
             lost_tokens: LostTokens::off(),
             stranger_until: T0,
+            lifelong: None,
+            errand_log: ErrandLog::new(n),
         };
         if schedule == Schedule::Scripted {
             return world;
@@ -745,13 +765,17 @@ impl World {
             zid: self.coordinators[k].zid.clone(),
         };
         let fleet = RobotBook::new(self.robots.iter().map(|r| r.id), timing.staleness());
-        self.coordinators[k].machine = Some(Coordinator::new(
+        let mut machine = Coordinator::new(
             self.coordinator_now(k),
             self.grid.clone(),
             self.distances.clone(),
             fleet,
             settings,
-        ));
+        );
+        if let Some(l) = &self.lifelong {
+            machine.set_errands(l.errands(&self.grid));
+        }
+        self.coordinators[k].machine = Some(machine);
         self.coordinators[k].frozen = false;
         self.coordinators[k].backlog.clear();
         // Its token reaches the agents; the agents' tokens reach it (liveliness history).
@@ -912,6 +936,7 @@ impl World {
                     self.agents[i].stalled = None;
                     self.agents[i].machine = None;
                     self.agents[i].wake_at = None;
+                    self.errand_log.forgot(i);
                     self.tokens_lost(i, false);
                 }
             }
@@ -1101,6 +1126,8 @@ impl World {
             }
             coord::Output::Errand { msg, .. } => {
                 let Some(msg) = self.wire(msg) else { return };
+                let tick = self.fleet_tick();
+                self.errand_log.sent(msg.errand, tick, (k, self.coordinators[k].incarnation));
                 let to = Node::Agent(msg.robot as usize);
                 self.send(
                     Node::Coordinator(k),
@@ -1156,6 +1183,9 @@ impl World {
     fn agent_output(&mut self, i: usize, output: agent::Output) {
         match output {
             agent::Output::State(msg, region) => {
+                if self.lifelong.is_some() {
+                    self.errand_log.state(i, self.fleet_tick(), msg.errand, msg.errand_done);
+                }
                 let Some(msg) = self.wire(msg) else { return };
                 let to_coord =
                     coord::Input::State { msg: msg.clone(), encoding: self.encoding, source: None };
@@ -1231,6 +1261,11 @@ impl World {
                 }
             }
         }
+    }
+
+    /// The fleet's tick now, by the true clock.
+    fn fleet_tick(&self) -> u64 {
+        (self.now.saturating_sub(self.tick_time(0)).as_millis() / TICK.as_millis()) as u64
     }
 
     fn all_arrived(&self) -> bool {
@@ -1337,15 +1372,33 @@ impl World {
                     self.apply_fault(action)
                 }
             }
-            if self.now > faults_over && self.all_arrived() {
+            // A lifelong fleet runs its whole settle bound: its robots are never all home.
+            if self.lifelong.is_none() && self.now > faults_over && self.all_arrived() {
                 break;
+            }
+        }
+        if self.trace {
+            for (k, c) in self.coordinators.iter().enumerate() {
+                if let Some(m) = &c.machine {
+                    eprintln!("end c{k}: errands held {:?}", m.stats().errands_held);
+                }
             }
         }
         let ticks = self.history.last_tick();
         self.history.check_ticks(0, ticks);
-        let missing = self.missing();
+        let missing = if self.lifelong.is_some() { Vec::new() } else { self.missing() };
         let arrived = missing.is_empty();
         let costs = (0..self.robots.len()).map(|i| self.history.cost(i, self.robots[i].goal)).collect();
+        let errands = self.lifelong.is_some().then(|| {
+            let live = |(k, incarnation): check::Sender| {
+                self.coordinators[k].machine.is_some() && self.coordinators[k].incarnation == incarnation
+            };
+            self.errand_log.finish(ticks, self.last_fault_tick, live, &mut self.history.violations)
+        });
+        if let Some(e) = errands {
+            *self.faults.entry("errands-done").or_default() += e.done;
+            *self.faults.entry("errands-dropped").or_default() += e.dropped;
+        }
         if !arrived {
             self.history.violations.push(Violation {
                 tick: ticks,
@@ -1378,6 +1431,7 @@ impl World {
             region_deliveries: self.region_deliveries,
             trajectories,
             epochs_followed,
+            errands,
         }
     }
 
@@ -1516,6 +1570,8 @@ pub struct Coverage {
     pub rival: bool,
     /// Token puts lost on a partition's heal ([`lost_tokens`]).
     pub lost_tokens: bool,
+    /// A lifelong fleet on a quarter of the small-map seeds ([`lifelong`]).
+    pub lifelong: bool,
 }
 
 impl Coverage {
@@ -1526,6 +1582,7 @@ impl Coverage {
         large_maps: true,
         rival: true,
         lost_tokens: true,
+        lifelong: true,
     };
     pub const CLASSIC: Coverage = Coverage {
         clocks: false,
@@ -1534,6 +1591,7 @@ impl Coverage {
         large_maps: false,
         rival: false,
         lost_tokens: false,
+        lifelong: false,
     };
     /// All but the large maps: every seed on a small map (what CI runs a thousand of).
     pub const SMALL_MAPS: Coverage = Coverage { large_maps: false, ..Coverage::ALL };
@@ -1606,6 +1664,9 @@ pub struct Summary {
     pub region_seeds: u64,
     pub peer_deliveries: u64,
     pub region_deliveries: u64,
+    /// Seeds run as a lifelong fleet, and their errands.
+    pub lifelong_seeds: u64,
+    pub errands: ErrandCounts,
 }
 
 impl Summary {
@@ -1616,6 +1677,13 @@ impl Summary {
         self.region_seeds += u64::from(o.regions.enabled());
         self.peer_deliveries += o.peer_deliveries;
         self.region_deliveries += o.region_deliveries;
+        if let Some(e) = o.errands {
+            self.lifelong_seeds += 1;
+            self.errands.handed += e.handed;
+            self.errands.taken += e.taken;
+            self.errands.done += e.done;
+            self.errands.dropped += e.dropped;
+        }
         for (k, v) in &o.faults {
             *self.faults.entry(k).or_default() += v;
         }
@@ -1638,6 +1706,8 @@ impl Summary {
             "region_seeds": self.region_seeds,
             "peer_deliveries": self.peer_deliveries,
             "region_deliveries": self.region_deliveries,
+            "lifelong_seeds": self.lifelong_seeds,
+            "errands": self.errands,
         });
         if let Some(first) = self.failing.iter().map(|o| o.seed).min() {
             v["first_failing_seed"] = first.into();
@@ -1656,6 +1726,42 @@ pub fn run_seeds_with(first: u64, count: u64, coverage: Coverage) -> Summary {
     let mut summary = Summary::default();
     for seed in first..first + count {
         summary.add(run_seed_with(seed, coverage));
+    }
+    summary
+}
+
+/// Run the first `count` lifelong seeds from `first` on (small maps, every other coverage on)
+/// on `threads` threads; the seeds in `skip` (open findings) are passed over and not counted.
+/// The summary does not depend on the thread count.
+pub fn run_lifelong_seeds(first: u64, count: u64, skip: &[u64], threads: usize) -> Summary {
+    let seeds: Vec<u64> = (first..)
+        .filter(|&s| !skip.contains(&s) && World::with(s, Coverage::SMALL_MAPS).lifelong.is_some())
+        .take(count as usize)
+        .collect();
+    let threads = threads.max(1);
+    let mut outcomes: Vec<SimOutcome> = std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..threads)
+            .map(|t| {
+                let seeds = &seeds;
+                scope.spawn(move || {
+                    seeds
+                        .iter()
+                        .skip(t)
+                        .step_by(threads)
+                        .map(|&s| run_seed_with(s, Coverage::SMALL_MAPS))
+                        .collect()
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .flat_map(|h| h.join().unwrap_or_else(|p| -> Vec<SimOutcome> { std::panic::resume_unwind(p) }))
+            .collect::<Vec<SimOutcome>>()
+    });
+    outcomes.sort_by_key(|o| o.seed);
+    let mut summary = Summary::default();
+    for o in outcomes {
+        summary.add(o);
     }
     summary
 }
