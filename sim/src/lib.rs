@@ -1593,8 +1593,11 @@ impl Coverage {
         lost_tokens: false,
         lifelong: false,
     };
-    /// All but the large maps: every seed on a small map (what CI runs a thousand of).
-    pub const SMALL_MAPS: Coverage = Coverage { large_maps: false, ..Coverage::ALL };
+    /// All but the large maps and lifelong fleets: every seed on a small map, run to all home
+    /// (what CI runs a thousand of; its lifelong seeds run apart, [`run_lifelong_seeds`]).
+    pub const SMALL_MAPS: Coverage = Coverage { large_maps: false, lifelong: false, ..Coverage::ALL };
+    /// Every seed on a small map, a quarter of them lifelong.
+    pub const SMALL_MAPS_LIFELONG: Coverage = Coverage { large_maps: false, ..Coverage::ALL };
 }
 
 /// How [`run_fleet`] runs a map's fleet.
@@ -1735,7 +1738,7 @@ pub fn run_seeds_with(first: u64, count: u64, coverage: Coverage) -> Summary {
 /// The summary does not depend on the thread count.
 pub fn run_lifelong_seeds(first: u64, count: u64, skip: &[u64], threads: usize) -> Summary {
     let seeds: Vec<u64> = (first..)
-        .filter(|&s| !skip.contains(&s) && World::with(s, Coverage::SMALL_MAPS).lifelong.is_some())
+        .filter(|&s| !skip.contains(&s) && World::with(s, Coverage::SMALL_MAPS_LIFELONG).lifelong.is_some())
         .take(count as usize)
         .collect();
     let threads = threads.max(1);
@@ -1748,7 +1751,7 @@ pub fn run_lifelong_seeds(first: u64, count: u64, skip: &[u64], threads: usize) 
                         .iter()
                         .skip(t)
                         .step_by(threads)
-                        .map(|&s| run_seed_with(s, Coverage::SMALL_MAPS))
+                        .map(|&s| run_seed_with(s, Coverage::SMALL_MAPS_LIFELONG))
                         .collect()
                 })
             })

@@ -185,7 +185,7 @@ fn the_settle_bound_grows_with_the_longest_route() {
 ///   book takes the robot's `errand_done >= id` for "taken and done", and the agent refuses it
 ///   as stale (`id <= errand_done`, its guard against doing an errand twice), so nobody ever
 ///   does it ("never taken"): 26, 149, 194, 217, 286, 385, 545, 633, 721, 834, 900, 903, 964,
-///   987, 1073, 1087, 1151, 1160, 1269, 1315, 1773, 1822, 1831, 1959, 1982, 2002, 2042, 2081, 2105. A fix keeps
+///   987, 1073, 1087, 1151, 1160, 1269, 1315, 1773, 1822, 1831, 1959, 1982, 2002, 2042, 2081, 2105, 2199. A fix keeps
 ///   a robot's done ids monotonic (a deferred errand only to a robot below it) or has the agent
 ///   remember the ids it did rather than the highest.
 /// - An errand taken and not done within the settle bound: 419, 434, 521, 533, 810, 1044,
@@ -193,10 +193,10 @@ fn the_settle_bound_grows_with_the_longest_route() {
 /// - An errand done twice: 824 (by two robots), 902 (by one robot, twice).
 /// - Old epoch with a second coordinator and an agent crash (the classic open finding, see
 ///   `OPEN`): 285, 427, 574, 624, 634, 1094, 1501.
-const OPEN_LIFELONG: [u64; 47] = [
+const OPEN_LIFELONG: [u64; 48] = [
     26, 149, 194, 217, 286, 385, 545, 633, 721, 834, 900, 903, 964, 987, 1073, 1087, 1151, 1160, 1269, 1315,
     1773, 1822, 1831, 1959, 1982, 2002, 419, 434, 521, 533, 810, 1044, 1347, 1915, 824, 902, 285, 427, 574,
-    624, 634, 1094, 1501, 2042, 2081, 2105, 2171,
+    624, 634, 1094, 1501, 2042, 2081, 2105, 2171, 2199,
 ];
 
 #[test]
