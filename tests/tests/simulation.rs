@@ -134,17 +134,22 @@ fn open_findings_keep_every_invariant() {
     assert!(failing.is_empty(), "{}", failing.join("\n"));
 }
 
+/// Every kind of coverage but lifelong fleets.
+const NOT_LIFELONG: sim::Coverage = sim::Coverage { lifelong: false, ..sim::Coverage::ALL };
+
 #[test]
 fn fixed_seeds_stay_fixed() {
     for seed in FIXED {
         // As it was pinned, and with the coverage added since.
         let o = sim::run_seed_with(seed, sim::Coverage::CLASSIC);
         assert!(o.ok(), "seed {seed} as pinned: {:?}", o.violations.first());
-        let o = sim::run_seed(seed);
+        // With the coverage added since, but lifelong fleets: a lifelong seed is another run
+        // (checked, and its open findings pinned, in the lifelong test below).
+        let o = sim::run_seed_with(seed, NOT_LIFELONG);
         assert!(o.ok(), "seed {seed}: {:?}", o.violations.first());
     }
     for seed in FIXED_WITH_COVERAGE {
-        let o = sim::run_seed(seed);
+        let o = sim::run_seed_with(seed, NOT_LIFELONG);
         assert!(o.ok(), "seed {seed}: {:?}", o.violations.first());
     }
 }
