@@ -100,7 +100,7 @@ pub fn settle_ticks_for(grid: &Grid, robots: &[RobotSpec]) -> u64 {
 /// seeds whose messages go as JSON ([`codec`]), "large-map", the seeds on a MovingAI map
 /// ([`maps`]), "qubo-windows", the seeds whose coordinator plans QUBO windows, and "lifelong",
 /// the seeds run as a lifelong fleet ([`lifelong`]).
-pub const FAULT_KINDS: [&str; 18] = [
+pub const FAULT_KINDS: [&str; 19] = [
     "delay",
     "loss",
     "duplicate",
@@ -119,6 +119,7 @@ pub const FAULT_KINDS: [&str; 18] = [
     "large-map",
     "qubo-windows",
     "lifelong",
+    "token-put-lost",
 ];
 
 /// How the coordinator's windows were planned.
@@ -949,6 +950,11 @@ impl World {
             FaultAction::Partition(i) => {
                 if !self.partitioned[i] && self.agents[i].machine.is_some() {
                     self.count("partition");
+                    for k in [MAIN, RIVAL] {
+                        if self.coordinators[k].machine.is_some() {
+                            self.lost_tokens.cut_off(k, i);
+                        }
+                    }
                     self.tokens_lost(i, true);
                     self.partitioned[i] = true;
                 }

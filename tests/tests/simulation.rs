@@ -59,8 +59,8 @@ fn a_thousand_seeds_keep_every_invariant() {
     // Regions were on for most seeds, off for some, and states went on region keys.
     assert!(summary.region_seeds > 500 && summary.region_seeds < 1000, "{}", summary.region_seeds);
     assert!(summary.region_deliveries > 0 && summary.region_deliveries < summary.peer_deliveries);
-    // Every fault kind was injected somewhere.
-    for kind in sim::FAULT_KINDS.into_iter().filter(|&k| k != "large-map") {
+    // Every fault kind was injected somewhere (lifelong fleets run in a test of their own).
+    for kind in sim::FAULT_KINDS.into_iter().filter(|&k| k != "large-map" && k != "lifelong") {
         assert!(
             summary.faults.get(kind).copied().unwrap_or(0) > 0,
             "no {kind} injected: {:?}",
