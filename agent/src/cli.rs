@@ -2,6 +2,7 @@
 //! Zenoh session and runs each robot's machine under its own driver task.
 
 use crate::robots::{self, RobotList};
+use crate::epoch_file::{self, EpochFile};
 use crate::{batch, driver, io, machine, stats};
 use clap::Parser;
 use qfleet_common::fleet::FleetName;
@@ -118,6 +119,14 @@ pub struct Args {
     /// (required with several robots).
     #[arg(long, value_name = "FILE")]
     trajectory_out: Option<PathBuf>,
+    /// Keep the robot's epoch floor in this file: the newest coordinator epoch it took, read at
+    /// start (no file: no floor) and rewritten whenever it rises, so a restarted agent never
+    /// follows a coordinator older than one it followed before (its peers refuse that one for
+    /// good). One floor per robot, not per process: a hosted robot that never took a newer
+    /// epoch may still follow an older coordinator; `{id}` is replaced by the robot id
+    /// (required with several robots). Give a restarted agent the same path.
+    #[arg(long, value_name = "FILE")]
+    epoch_file: Option<PathBuf>,
 }
 
 fn parse_pos(s: &str) -> Result<Pos, String> {
@@ -264,6 +273,7 @@ fn region_grid(args: &Args, source: &RobotSource) -> Result<RegionGrid, String> 
 struct RobotFiles {
     trajectory: Option<std::fs::File>,
     stats: Option<PathBuf>,
+    epoch: Option<EpochFile>,
 }
 
 /// Every robot's stats path and opened trajectory file (so a bad path fails like any other bad
@@ -290,7 +300,15 @@ fn robot_files(args: &Args, robots: &[RobotPlace]) -> Result<Vec<RobotFiles>, St
                 }
                 None => None,
             };
-            Ok(RobotFiles { trajectory, stats })
+            let epoch = match &args.epoch_file {
+                Some(t) => {
+                    let path = robots::output_path("--epoch-file", t, robot.id, several)?;
+                    let floor = epoch_file::read(&path)?;
+                    Some(EpochFile::new(path, floor))
+                }
+                None => None,
+            };
+            Ok(RobotFiles { trajectory, stats, epoch })
         })
         .collect()
 }
@@ -306,6 +324,8 @@ pub struct HostedRobot {
     pub trajectory: Option<std::fs::File>,
     /// Where its statistics go when it stops, if anywhere.
     pub stats_out: Option<PathBuf>,
+    /// Where its epoch floor is kept (`--epoch-file`), with the floor read at start.
+    pub epoch_file: Option<EpochFile>,
 }
 
 /// Everything an agent process runs with, resolved once from its flags and its scenario (the
@@ -356,6 +376,7 @@ impl AgentConfig {
                 start_time: r.start_time,
                 trajectory: f.trajectory,
                 stats_out: f.stats,
+                epoch_file: f.epoch,
             })
             .collect();
         Ok(AgentConfig {
@@ -481,6 +502,7 @@ pub async fn run_with(
             zid: zid.clone(),
             regions,
             fleet: fleet.clone(),
+            epoch_floor: robot.epoch_file.as_ref().and_then(EpochFile::floor),
         };
         tracing::info!(robot = robot.id, start = %robot.start, goal = %robot.goal, tick_ms = timing.tick.as_millis(), silence_ms = timing.silence.as_millis(), encoding = %encoding, zid = %settings.zid, "agent up");
         let mut agent = machine::Agent::new(settings, grid.clone(), cfg.clone());
@@ -500,6 +522,7 @@ pub async fn run_with(
             token: sub.token.clone(),
             events: impaired,
             query_timeout: timing.token_ask_interval(),
+            epoch_file: std::sync::Mutex::new(robot.epoch_file),
         };
         let mut stopped = stopped.clone();
         let robot_shutdown = async move {

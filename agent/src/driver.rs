@@ -2,6 +2,7 @@
 //! wake-ups, and carries out what it returns (publishing, logging).
 
 use crate::batch::Outbox;
+use crate::epoch_file::EpochFile;
 use crate::io::{AreaSubscriptions, Event};
 use crate::machine::{Agent, Input, Level, Output};
 use qfleet_common::protocol::TokenOwner;
@@ -36,6 +37,9 @@ pub struct AgentDriver {
     pub events: UnboundedSender<Event>,
     /// How long a liveliness query waits for its replies.
     pub query_timeout: Duration,
+    /// Where the robot's epoch floor is kept (`--epoch-file`), rewritten on
+    /// [`Output::EpochTaken`].
+    pub epoch_file: std::sync::Mutex<Option<EpochFile>>,
 }
 
 impl AgentDriver {
@@ -117,6 +121,7 @@ impl AgentDriver {
                 }
             }
             Output::Moved { .. } => {}
+            Output::EpochTaken(epoch) => self.keep_epoch(id, epoch),
             Output::AskTokens(owner) => self.ask_tokens(owner),
             Output::RenewToken => {
                 if let Err(e) = self.token.renew().await {
@@ -128,6 +133,18 @@ impl AgentDriver {
                 Level::Info => tracing::info!(robot = id, "{message}"),
                 Level::Warn => tracing::warn!(robot = id, "{message}"),
             },
+        }
+    }
+
+    /// Keep the epoch just taken on disk, before the step's states and intents go out. A write
+    /// that fails is logged and the robot goes on: the floor left is older, which a restart
+    /// would read as before the flag existed (it may follow an older coordinator).
+    fn keep_epoch(&self, id: u32, epoch: u64) {
+        let mut file = self.epoch_file.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        if let Some(f) = file.as_mut()
+            && let Err(e) = f.taken(epoch)
+        {
+            tracing::warn!(robot = id, "epoch {epoch} not kept in {}: {e}", f.path().display());
         }
     }
 

@@ -7,11 +7,13 @@
 //! whom in fallback) are its parts, [`stats`] the
 //! counters it keeps (the schema of `--stats-out`). The Zenoh side is [`io`] (subscriptions,
 //! liveliness token, map query) and [`driver`] (the event loop that feeds the machine);
-//! [`cli`] is the command line, [`robots`] the `--robots` list and per-robot output paths.
+//! [`cli`] is the command line, [`robots`] the `--robots` list and per-robot output paths,
+//! [`epoch_file`] the epoch floor kept on disk across restarts.
 
 pub mod batch;
 pub mod cli;
 pub mod driver;
+pub mod epoch_file;
 pub mod fallback;
 pub mod io;
 pub mod machine;

@@ -297,6 +297,9 @@ struct AgentSlot {
     area_versions: u64,
     /// Stalled ([`FaultAction::StallAgent`]): what reached it since.
     stalled: Option<Vec<agent::Input>>,
+    /// The newest epoch its machines took ([`agent::Output::EpochTaken`]), as its epoch file
+    /// keeps it: a restarted machine starts with it as its floor.
+    epoch_floor: Option<u64>,
 }
 
 impl AgentSlot {
@@ -310,6 +313,7 @@ impl AgentSlot {
             routed: (0, Vec::new()),
             area_versions: 0,
             stalled: None,
+            epoch_floor: None,
         }
     }
 }
@@ -802,6 +806,7 @@ impl World {
                 .iter()
                 .map(|r| agent::Sighting { robot: r.id, cell: r.start, tick: 0 })
                 .collect(),
+            epoch_floor: slot.epoch_floor,
         };
         slot.machine = Some(Agent::new(settings, self.grid.clone(), self.agent_cfg.clone()));
         let zid = slot.zid.clone();
@@ -1197,6 +1202,11 @@ impl World {
                     let zid = self.agents[i].zid.clone();
                     self.link_coordinators(i, &zid, true, false);
                 }
+            }
+            // The agent's disk, which a crash keeps.
+            agent::Output::EpochTaken(epoch) => {
+                let floor = &mut self.agents[i].epoch_floor;
+                *floor = (*floor).max(Some(epoch));
             }
             agent::Output::Log { .. } => {}
         }

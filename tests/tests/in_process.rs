@@ -66,6 +66,7 @@ fn a_fleet_runs_in_one_process_from_the_library_entry_points() {
             start_time: r.start_time,
             trajectory: Some(std::fs::File::create(trajectory(r.id)).expect("trajectory file")),
             stats_out: None,
+            epoch_file: None,
         })
         .collect();
     let agents = AgentConfig {

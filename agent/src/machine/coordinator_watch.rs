@@ -4,7 +4,9 @@
 //! - **Trust.** A heartbeat, plan or errand counts only when it names a coordinator whose
 //!   liveliness token `coordinator/alive/{zid}` is up (and, where the transport reports the
 //!   sender's session id, it is that one). A new epoch must be newer than the last and not
-//!   further than [`EPOCH_AHEAD`] in the future of the agent's own clock.
+//!   further than [`EPOCH_AHEAD`] in the future of the agent's own clock, and never below the
+//!   floor the agent was started with (the newest epoch an earlier run of it took, kept on
+//!   disk): a restarted agent must not follow a coordinator its peers have left behind.
 //! - **Silence.** The coordinator counts as gone as soon as its token is (its process or its
 //!   link is gone, and nothing it sends is trusted any more), or when heartbeats have stopped
 //!   for the fleet's hold-out ([`FleetTiming::hold_out`]: silence plus a bounded grace) while
@@ -23,6 +25,10 @@ pub const EPOCH_AHEAD: Duration = Duration::from_secs(60);
 pub struct CoordinatorWatch {
     /// The newest epoch accepted.
     epoch: Option<u64>,
+    /// No epoch below this one is taken: the newest an earlier run of this agent took. It
+    /// keeps no other state across a restart, and without it the restarted agent followed an
+    /// older coordinator that its peers (which had not restarted) refuse for good.
+    floor: Option<u64>,
     /// The session of the coordinator the accepted epoch belongs to.
     coordinator: Option<String>,
     /// The coordinators' live tokens (any coordinator's session), by the trust rule.
@@ -32,6 +38,11 @@ pub struct CoordinatorWatch {
 }
 
 impl CoordinatorWatch {
+    /// A watch that never takes an epoch below `floor`.
+    pub fn with_floor(floor: Option<u64>) -> Self {
+        CoordinatorWatch { floor, ..CoordinatorWatch::default() }
+    }
+
     pub fn epoch(&self) -> Option<u64> {
         self.epoch
     }
@@ -67,8 +78,11 @@ impl CoordinatorWatch {
     }
 
     /// An epoch from a trusted coordinator, read at `now`: true when it may be taken (not older
-    /// than the current one, not absurdly far in the future).
+    /// than the current one nor below the floor, not absurdly far in the future).
     pub fn epoch_acceptable(&self, now: Duration, epoch: u64) -> bool {
+        if self.floor.is_some_and(|floor| epoch < floor) {
+            return false;
+        }
         let limit = (now + EPOCH_AHEAD).as_millis() as u64;
         match self.epoch {
             Some(e) if epoch < e => false,
@@ -180,6 +194,15 @@ mod tests {
         assert!(watch.epoch_acceptable(T0, EPOCH + 1000));
         let too_far = (T0 + EPOCH_AHEAD).as_millis() as u64 + 1;
         assert!(!watch.epoch_acceptable(T0, too_far));
+    }
+
+    #[test]
+    fn no_epoch_below_the_floor_is_taken() {
+        let watch = CoordinatorWatch::with_floor(Some(EPOCH));
+        assert!(!watch.epoch_acceptable(T0, EPOCH - 1));
+        assert!(watch.epoch_acceptable(T0, EPOCH), "the floor's own epoch: its coordinator may live on");
+        assert!(watch.epoch_acceptable(T0, EPOCH + 1));
+        assert_eq!(watch.epoch(), None, "a floor is not an epoch followed");
     }
 
     #[test]

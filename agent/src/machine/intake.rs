@@ -145,6 +145,7 @@ impl Agent {
         }
         self.watch.take_epoch(epoch, coordinator);
         self.plans.new_epoch(epoch);
+        self.out.push(Output::EpochTaken(epoch));
     }
 
     /// The coordinator's word of tick `tick`, read late, moves its last heartbeat up to the start

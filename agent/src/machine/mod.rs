@@ -50,7 +50,8 @@
 //!   delays heartbeats therefore causes no fallback.
 //! - **Trust.** A heartbeat or plan counts only when it names a coordinator whose liveliness
 //!   token `coordinator/alive/{zid}` is up (and, where the transport reports the sender's session
-//!   id, it is that one). A new epoch must be newer than the last and not further than
+//!   id, it is that one). A new epoch must be newer than the last, not below the floor an
+//!   earlier run of the agent left ([`AgentSettings::epoch_floor`]), and not further than
 //!   [`EPOCH_AHEAD`] in the future of the agent's own clock; a heartbeat never moves the running
 //!   tick clock by more than [`MAX_CLOCK_STEP_TICKS`] ticks (one read late moves nothing but
 //!   still counts, unless it is later than `silence`; only [`AHEAD_TO_RESYNC`] in a row that
@@ -142,6 +143,9 @@ pub struct AgentSettings {
     /// peer is crashed or cut off would not know that peer exists and could drive into it.
     /// Empty when the fleet is unknown (a robot given by `--start`/`--goal` alone).
     pub fleet: Vec<Sighting>,
+    /// No coordinator epoch below this one is taken: the newest an earlier run of this agent
+    /// took ([`Output::EpochTaken`], kept on disk by the driver). `None`: a first start.
+    pub epoch_floor: Option<u64>,
 }
 
 /// A robot seen in a cell at a tick (and, before a start tick, standing there).
@@ -231,6 +235,10 @@ pub enum Output {
     /// dropped, so no member sees it go): the relays of the coordinator followed keep leaving
     /// this robot out, so that coordinator holds no token of it ([`RENEW_AFTER_RELAYS`]).
     RenewToken,
+    /// A coordinator epoch was taken (newer than any before in this run, and not below the
+    /// floor): keep it where a restart of this agent finds it ([`AgentSettings::epoch_floor`]).
+    /// Output before anything the robot does by that epoch's word in the same step.
+    EpochTaken(u64),
     Log {
         level: Level,
         message: String,
@@ -307,7 +315,7 @@ impl Agent {
             last_tick: None,
             in_fallback: false,
             published_mode: None,
-            watch: CoordinatorWatch::default(),
+            watch: CoordinatorWatch::with_floor(settings.epoch_floor),
             local: LocalIntent::default(),
             plans: Plans::default(),
             last_at_goal: 0,

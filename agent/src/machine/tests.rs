@@ -18,6 +18,7 @@ fn agent(regions: RegionGrid) -> Agent {
         zid: "a0".into(),
         fleet: Vec::new(),
         regions,
+        epoch_floor: None,
     };
     Agent::new(settings, Arc::new(Grid::open(20, 20)), PlannerConfig::default())
 }
@@ -147,6 +148,7 @@ fn fleet_with_clocks(grid: Grid, robots: &[(Pos, Pos)], behind_ms: &[u64]) -> Ve
                 zid: format!("a{i}"),
                 fleet: fleet.clone(),
                 regions: RegionGrid::off(),
+                epoch_floor: None,
             };
             Agent::new(settings, grid.clone(), PlannerConfig::default())
         })
@@ -948,5 +950,74 @@ mod peers {
         assert_eq!(agents[1].last_tick(), Some(28), "its clock runs behind");
         assert_eq!(agents[0].pos(), goal, "{:?}", cells[0]);
         assert_eq!(agents[1].pos(), parked);
+    }
+}
+
+mod epoch_floor {
+    use super::*;
+
+    fn plan(epoch: u64, coordinator: &str) -> Input {
+        let msg = PlanMsg {
+            v: WIRE_VERSION,
+            robot: 0,
+            window: 1,
+            epoch,
+            coordinator: coordinator.into(),
+            start_tick: 5,
+            path: vec![[2, 2], [3, 2]],
+        };
+        Input::Plan { msg, source: None }
+    }
+
+    fn taken(out: &[Output]) -> Vec<u64> {
+        out.iter()
+            .filter_map(|o| match o {
+                Output::EpochTaken(e) => Some(*e),
+                _ => None,
+            })
+            .collect()
+    }
+
+    /// An agent restarted with the floor its earlier run left, hearing coordinators "c" (the
+    /// older epoch) and "c2".
+    fn restarted(floor: u64) -> Agent {
+        let settings = AgentSettings { epoch_floor: Some(floor), ..agent(RegionGrid::off()).settings };
+        let mut a = Agent::new(settings, Arc::new(Grid::open(20, 20)), PlannerConfig::default());
+        a.step(T0, Input::CoordinatorToken { zid: "c".into(), alive: true });
+        a.step(T0, Input::CoordinatorToken { zid: "c2".into(), alive: true });
+        a
+    }
+
+    #[test]
+    fn a_floor_refuses_an_older_epochs_heartbeat_and_plan() {
+        let newer = EPOCH + 1_000;
+        let mut a = restarted(newer);
+        let mut out = a.step(at(1, 1), beat(1, EPOCH, "c"));
+        out.extend(a.step(at(1, 2), plan(EPOCH, "c")));
+        assert_eq!(a.epoch(), None, "the older coordinator is not followed");
+        assert_eq!(taken(&out), Vec::<u64>::new());
+        assert_eq!((a.stats().epochs_refused, a.stats().plans_ignored), (1, 1));
+    }
+
+    #[test]
+    fn an_epoch_at_or_above_the_floor_is_taken_and_reported_once() {
+        let newer = EPOCH + 1_000;
+        let mut a = restarted(newer);
+        // The floor's own coordinator may still run: its epoch is taken again.
+        let out = a.step(at(1, 1), beat(1, newer, "c2"));
+        assert_eq!((a.epoch(), taken(&out)), (Some(newer), vec![newer]));
+        let out = a.step(at(2, 1), beat(2, newer, "c2"));
+        assert_eq!(taken(&out), Vec::<u64>::new(), "reported when taken, not at every heartbeat");
+        // A newer one, first heard by its plan.
+        let out = a.step(at(2, 2), plan(newer + 1, "c"));
+        assert_eq!((a.epoch(), taken(&out)), (Some(newer + 1), vec![newer + 1]));
+    }
+
+    #[test]
+    fn with_no_floor_the_first_epoch_is_taken_and_reported() {
+        let mut a = agent(RegionGrid::off());
+        a.step(T0, Input::CoordinatorToken { zid: "c".into(), alive: true });
+        let out = a.step(at(1, 1), heartbeat(1));
+        assert_eq!(taken(&out), vec![EPOCH]);
     }
 }
