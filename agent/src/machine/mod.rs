@@ -304,6 +304,7 @@ impl Agent {
         let token_asks = TokenAsks::new(settings.timing.token_ask_interval());
         let stats = AgentStats { robot: settings.id, ..AgentStats::default() };
         let peers = Peers::sighted(settings.fleet.iter().map(|s| (s.robot, s.cell, s.tick)), settings.id);
+        let watch = CoordinatorWatch::with_floor(settings.epoch_floor);
         Agent {
             pos: settings.start,
             settings,
@@ -315,7 +316,7 @@ impl Agent {
             last_tick: None,
             in_fallback: false,
             published_mode: None,
-            watch: CoordinatorWatch::with_floor(settings.epoch_floor),
+            watch,
             local: LocalIntent::default(),
             plans: Plans::default(),
             last_at_goal: 0,
