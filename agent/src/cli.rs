@@ -1,8 +1,8 @@
 //! The `qfleet-agent` command line: reads the robot (or the robots of `--robots`), opens one
 //! Zenoh session and runs each robot's machine under its own driver task.
 
-use crate::robots::{self, RobotList};
 use crate::epoch_file::{self, EpochFile};
+use crate::robots::{self, RobotList};
 use crate::{batch, driver, io, machine, stats};
 use clap::Parser;
 use qfleet_common::fleet::FleetName;

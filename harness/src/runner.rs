@@ -215,17 +215,20 @@ pub fn instance_max_ticks(scenario: &Scenario, faults: &[FaultSection]) -> (u64,
     (after.saturating_add(settle), reason)
 }
 
-/// Remove what an earlier run left in `work_dir` (logs, statistics, trajectories, the trace).
-/// Agents append to their trajectory file, so that a restarted agent goes on where it
-/// stopped; in a reused `--work-dir`, the earlier run's lines would mix into this run's
-/// ground truth and show conflicts that never happened.
+/// Remove what an earlier run left in `work_dir` (logs, statistics, trajectories, epoch
+/// files, the trace). Agents append to their trajectory file, so that a restarted agent goes
+/// on where it stopped; in a reused `--work-dir`, the earlier run's lines would mix into this
+/// run's ground truth and show conflicts that never happened. An earlier run's epoch floor
+/// would keep this run's agents from a coordinator started with an older `--epoch`.
 fn clear_previous_run(work_dir: &Path) -> Result<(), String> {
     let entries = std::fs::read_dir(work_dir).map_err(|e| format!("{}: {e}", work_dir.display()))?;
     let mut removed = 0;
     for entry in entries.flatten() {
         let path = entry.path();
         let name = entry.file_name().to_string_lossy().into_owned();
-        let ours = [".trajectory.jsonl", ".stats.json", ".log"].iter().any(|end| name.ends_with(end))
+        let ours = [".trajectory.jsonl", ".stats.json", ".log", ".epoch", ".epoch.tmp"]
+            .iter()
+            .any(|end| name.ends_with(end))
             || name == "trace.jsonl";
         if ours && path.is_file() {
             std::fs::remove_file(&path).map_err(|e| format!("cannot clear {}: {e}", path.display()))?;
@@ -583,6 +586,10 @@ impl FleetProcesses {
         ]);
         let trajectory = self.work_dir.join(format!("agent-{id_part}.trajectory.jsonl"));
         args.extend(["--trajectory-out".into(), trajectory.display().to_string()]);
+        // Kept over restarts, as the trajectory: a restarted agent takes no epoch older than
+        // one its robot took before (one file per robot, `{id}` in a group's template).
+        let epoch_file = self.work_dir.join(format!("agent-{id_part}.epoch"));
+        args.extend(["--epoch-file".into(), epoch_file.display().to_string()]);
         for &id in &ids {
             let per_robot = |path: &Path| {
                 PathBuf::from(path.display().to_string().replace(robots::ID_PLACEHOLDER, &id.to_string()))

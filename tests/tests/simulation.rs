@@ -70,12 +70,19 @@ fn a_thousand_seeds_keep_every_invariant() {
 }
 
 /// Seeds that failed once clocks were skewed, strangers forged and JSON came in, and were fixed.
-const FIXED_WITH_COVERAGE: [u64; 2] = [
+const FIXED_WITH_COVERAGE: [u64; 12] = [
     // An agent restarted with a clock origin read on a clock 2 s off the coordinator's ran 8
     // ticks ahead of the fleet and took every heartbeat for a late one: it never rejoined, its
     // states were from the future for its peers, and a peer waited for it for good. A clock
     // from the origin hint now yields to the coordinator's first trusted heartbeat.
     30, 265,
+    // Old epoch, each with a second coordinator and an agent crash: the robot took the second
+    // coordinator's newer epoch, its agent crashed, and the restarted agent, which kept no epoch
+    // across the restart, followed the first (older) coordinator, which the robots that had not
+    // restarted refuse for good. An agent now keeps its epoch floor on disk (`--epoch-file`;
+    // here the agent's slot keeps it over a crash) and never takes an epoch below it. (799,
+    // 6599, 9499 are on MovingAI maps.)
+    799, 5688, 6599, 9164, 9499, 9506, 14212, 14806, 15525, 24952,
 ];
 
 #[test]
@@ -106,24 +113,14 @@ fn a_scripted_restart_keeps_every_invariant_on_200_networks() {
 }
 
 /// Open findings of the soak of seeds 0-29 999 with every kind of coverage (see BENCHMARKS.md),
-/// not fixed yet; each replays with `qfleet-scenario simulate --first SEED --seeds 1`.
-/// - Old epoch (a robot moved by a plan of an older epoch than one it had accepted), every one
-///   with a second coordinator and an agent crash: the robot took the second coordinator's
-///   newer epoch, its agent crashed, and the restarted agent, which keeps no epoch across a
-///   restart, followed the first (older) coordinator, often after the second had stopped; the
-///   robots that had not restarted refuse that older epoch for good and stay in fallback.
-///   Safety held (no collision); the fix is a floor on the epoch a restarted agent may take
-///   (a `--min-epoch` from the runner, or its peers' epochs): 799, 5688, 6599, 9164, 9499,
-///   9506, 14212, 14806, 15525, 24952.
+/// not fixed yet; each replays with `qfleet-scenario simulate --first SEED --seeds 1`. (The
+/// old-epoch findings of that soak are fixed: see [`FIXED_WITH_COVERAGE`].)
 /// - A robot not home in time: on MovingAI maps 1299, 10799, 13699, 18299, 18499, 18899,
 ///   25599; on small maps (all with a second coordinator) 4086, 19392, 21886.
-const OPEN: [u64; 20] = [
-    799, 5688, 6599, 9164, 9499, 9506, 14212, 14806, 15525, 24952, 1299, 10799, 13699, 18299, 18499, 18899,
-    25599, 4086, 19392, 21886,
-];
+const OPEN: [u64; 10] = [1299, 10799, 13699, 18299, 18499, 18899, 25599, 4086, 19392, 21886];
 
 #[test]
-#[ignore = "open findings: old-epoch moves with a second coordinator, and liveness"]
+#[ignore = "open findings: liveness"]
 fn open_findings_keep_every_invariant() {
     let failing: Vec<String> = OPEN
         .iter()
