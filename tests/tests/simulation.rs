@@ -81,7 +81,8 @@ const FIXED_WITH_COVERAGE: [u64; 12] = [
     // across the restart, followed the first (older) coordinator, which the robots that had not
     // restarted refuse for good. An agent now keeps its epoch floor on disk (`--epoch-file`;
     // here the agent's slot keeps it over a crash) and never takes an epoch below it. (799,
-    // 6599, 9499 are on MovingAI maps.)
+    // 6599, 9499 are on MovingAI maps. 5688 already passed without the floor once lost token
+    // events healed; the other nine still fail without it.)
     799, 5688, 6599, 9164, 9499, 9506, 14212, 14806, 15525, 24952,
 ];
 
