@@ -576,3 +576,46 @@ fn write_stats(all: &[(stats::AgentStats, Option<PathBuf>)]) -> Result<(), Strin
     }
     first_error.map_or(Ok(()), Err)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn config(extra: &[&str]) -> Result<AgentConfig, String> {
+        let scenario = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/10x10-hard-4-restart.toml");
+        let args = Args::try_parse_from(["qfleet-agent", scenario].iter().chain(extra))
+            .map_err(|e| e.to_string())?;
+        AgentConfig::from_args(&args)
+    }
+
+    fn floors(cfg: &AgentConfig) -> Vec<Option<u64>> {
+        cfg.robots.iter().map(|r| r.epoch_file.as_ref().and_then(EpochFile::floor)).collect()
+    }
+
+    #[test]
+    fn the_epoch_file_is_read_at_start_one_per_robot() {
+        let dir = tempfile::tempdir().expect("a temporary directory");
+        let one = dir.path().join("agent-1.epoch");
+        let path = one.display().to_string();
+        let cfg = config(&["--robot", "1", "--epoch-file", &path]).expect("no file yet: no floor");
+        assert_eq!(floors(&cfg), [None]);
+        epoch_file::write(&one, 1_700_000_000_123).expect("written");
+        let cfg = config(&["--robot", "1", "--epoch-file", &path]).expect("a floor");
+        assert_eq!(floors(&cfg), [Some(1_700_000_000_123)]);
+        let template = dir.path().join("agent-{id}.epoch").display().to_string();
+        let cfg = config(&["--robots", "1,2", "--epoch-file", &template]).expect("one file per robot");
+        assert_eq!(floors(&cfg), [Some(1_700_000_000_123), None]);
+        let e = config(&["--robots", "1,2", "--epoch-file", &path]).err().expect("one file for two");
+        assert!(e.contains("{id}"), "{e}");
+    }
+
+    #[test]
+    fn a_garbled_epoch_file_stops_the_agent_naming_the_file() {
+        let dir = tempfile::tempdir().expect("a temporary directory");
+        let path = dir.path().join("agent-1.epoch");
+        std::fs::write(&path, "half a numb").expect("written");
+        let shown = path.display().to_string();
+        let e = config(&["--robot", "1", "--epoch-file", &shown]).err().expect("garbage refused");
+        assert!(e.contains(&shown) && e.contains("not an epoch"), "{e}");
+    }
+}
