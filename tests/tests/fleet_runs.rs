@@ -266,4 +266,11 @@ fn a_restarted_agent_resumes_from_its_last_cell_and_arrives() {
     let r = &outcome.report;
     assert_eq!((r.agents, r.arrived), (4, 4), "report: {r:?}, run dir {}", outcome.work_dir.display());
     assert_valid_motion(&outcome, &[]);
+    // Every agent kept the coordinator's epoch as its floor, the restarted one in the same file.
+    let epochs = plan_epochs_after(&outcome, 0.0);
+    for id in 1..=4 {
+        let path = outcome.work_dir.join(format!("agent-{id}.epoch"));
+        let floor = qfleet_agent::epoch_file::read(&path).unwrap_or_else(|e| panic!("{e}"));
+        assert!(floor.is_some_and(|e| epochs.contains(&e)), "robot {id}: floor {floor:?}, epochs {epochs:?}");
+    }
 }
