@@ -70,7 +70,7 @@ fn a_thousand_seeds_keep_every_invariant() {
 }
 
 /// Seeds that failed once clocks were skewed, strangers forged and JSON came in, and were fixed.
-const FIXED_WITH_COVERAGE: [u64; 12] = [
+const FIXED_WITH_COVERAGE: [u64; 13] = [
     // An agent restarted with a clock origin read on a clock 2 s off the coordinator's ran 8
     // ticks ahead of the fleet and took every heartbeat for a late one: it never rejoined, its
     // states were from the future for its peers, and a peer waited for it for good. A clock
@@ -84,6 +84,9 @@ const FIXED_WITH_COVERAGE: [u64; 12] = [
     // 6599, 9499 are on MovingAI maps. 5688 already passed without the floor once lost token
     // events healed; the other nine still fail without it.)
     799, 5688, 6599, 9164, 9499, 9506, 14212, 14806, 15525, 24952,
+    // Liveness with a second coordinator and an agent crash (a robot not home in time): passes
+    // with or without the floor since lost token events heal; its cause was not traced.
+    21886,
 ];
 
 #[test]
@@ -117,8 +120,11 @@ fn a_scripted_restart_keeps_every_invariant_on_200_networks() {
 /// not fixed yet; each replays with `qfleet-scenario simulate --first SEED --seeds 1`. (The
 /// old-epoch findings of that soak are fixed: see [`FIXED_WITH_COVERAGE`].)
 /// - A robot not home in time: on MovingAI maps 1299, 10799, 13699, 18299, 18499, 18899,
-///   25599; on small maps (all with a second coordinator) 4086, 19392, 21886.
-const OPEN: [u64; 10] = [1299, 10799, 13699, 18299, 18499, 18899, 25599, 4086, 19392, 21886];
+///   25599; on small maps (all with a second coordinator) 4086, 19392. In 4086 robot 4 is cut
+///   off while the first coordinator is frozen and the second runs; the first, resumed, takes
+///   robot 4's agent for gone and from then on plans it to wait on its cell every window, with
+///   robots 1 and 3 waiting beside it, until the settle time runs out.
+const OPEN: [u64; 9] = [1299, 10799, 13699, 18299, 18499, 18899, 25599, 4086, 19392];
 
 #[test]
 #[ignore = "open findings: liveness"]
