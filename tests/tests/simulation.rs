@@ -121,9 +121,9 @@ fn a_scripted_restart_keeps_every_invariant_on_200_networks() {
 /// old-epoch findings of that soak are fixed: see [`FIXED_WITH_COVERAGE`].)
 /// - A robot not home in time: on MovingAI maps 1299, 10799, 13699, 18299, 18499, 18899,
 ///   25599; on small maps (all with a second coordinator) 4086, 19392. In 4086 robot 4 is cut
-///   off while the first coordinator is frozen and the second runs; the first, resumed, takes
-///   robot 4's agent for gone and from then on plans it to wait on its cell every window, with
-///   robots 1 and 3 waiting beside it, until the settle time runs out.
+///   off and healed while the first coordinator is frozen and the second runs; the first, on
+///   resuming, logs robot 4's agent as gone, and 400 ticks on still plans it (and robots 1 and
+///   3 beside it) to wait where it stands, window after window: not traced further.
 const OPEN: [u64; 9] = [1299, 10799, 13699, 18299, 18499, 18899, 25599, 4086, 19392];
 
 #[test]
