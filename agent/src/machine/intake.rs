@@ -3,7 +3,7 @@
 
 use super::clock_sync::ClockEvidence;
 use super::plans::Pending;
-use super::{Agent, Input, Level};
+use super::{Agent, Input, Level, Output};
 use crate::priority::{Claim, Priority, must_yield};
 use crate::track::Track;
 use qfleet_common::grid::Pos;
@@ -156,6 +156,7 @@ impl Agent {
         }
         self.watch.take_epoch(epoch, coordinator);
         self.plans.new_epoch(epoch);
+        self.out.push(Output::EpochTaken(epoch));
     }
 
     /// The coordinator's word of tick `tick`, read late, moves its last heartbeat up to the start
