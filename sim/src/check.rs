@@ -143,6 +143,11 @@ impl History {
         self.epochs.len()
     }
 
+    /// The newest coordinator epoch any robot moved by.
+    pub fn newest_epoch_followed(&self) -> Option<u64> {
+        self.epochs.last().copied()
+    }
+
     /// Robot `r`'s trajectory: its cell after each tick it executed, in tick order (what a
     /// replay must reproduce exactly).
     pub fn trajectory(&self, r: usize) -> Vec<(u64, Pos)> {
@@ -214,8 +219,9 @@ pub struct ErrandCounts {
     pub taken: u64,
     pub done: u64,
     /// Errands sent before the last fault that no robot ever took and whose every sender is
-    /// gone: the coordinator's book skips them after a restart by design (it learns only what
-    /// the robots hold), so they are counted, not a violation.
+    /// gone, or outranked by a newer coordinator the robots follow: the coordinator's book
+    /// skips them after a restart by design (it learns only what the robots hold), so they are
+    /// counted, not a violation.
     pub dropped: u64,
 }
 

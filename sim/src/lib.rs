@@ -7,7 +7,8 @@
 //! around it, a module each: [`network`] (latency, jitter, loss, duplication, reordering),
 //! [`faults`] (the fault injector's schedules), [`clock`] (each node's skewed, drifting clock),
 //! [`codec`] (every message through the fleet's wire codec), [`stranger`] (forged messages
-//! that must be dropped and counted), [`maps`] (small random maps, and MovingAI maps with tens
+//! that must be dropped and counted), [`lost_tokens`] (liveliness puts lost when a link comes
+//! back), [`maps`] (small random maps, and MovingAI maps with tens
 //! to hundreds of robots), [`scripted`] (a scenario file's faults instead of random ones) and
 //! [`check`] (the invariants, on what the robots did). After the run every tick is checked;
 //! once the faults are over every robot must reach its goal (on a [`lifelong`] seed, every
@@ -1397,8 +1398,14 @@ impl World {
         let arrived = missing.is_empty();
         let costs = (0..self.robots.len()).map(|i| self.history.cost(i, self.robots[i].goal)).collect();
         let errands = self.lifelong.is_some().then(|| {
+            // A sender still counts while it runs and no robot moved by a newer coordinator's
+            // word: robots refuse an outranked coordinator's errands, and the newer one's book
+            // cannot know the ids it sent that nobody took.
+            let newest = self.history.newest_epoch_followed();
             let live = |(k, incarnation): check::Sender| {
-                self.coordinators[k].machine.is_some() && self.coordinators[k].incarnation == incarnation
+                let slot = &self.coordinators[k];
+                slot.incarnation == incarnation
+                    && slot.machine.as_ref().is_some_and(|m| newest.is_none_or(|e| m.epoch() >= e))
             };
             self.errand_log.finish(ticks, self.last_fault_tick, live, &mut self.history.violations)
         });

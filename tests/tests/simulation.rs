@@ -40,11 +40,8 @@ const FIXED: [u64; 48] = [
     2564, 4826, 19276, 16275, 24386,
 ];
 
-#[test]
-fn a_thousand_seeds_keep_every_invariant() {
-    // On small maps: the large ones take seconds each in a debug build (two follow below; a
-    // soak with `qfleet-scenario simulate` runs them all).
-    let summary = sim::run_seeds_with(0, 1000, sim::Coverage::SMALL_MAPS);
+/// Every seed of `summary` kept every invariant; else the first violation of each failing one.
+fn assert_no_failing_seeds(summary: &sim::Summary) {
     let failing: Vec<String> = summary
         .failing
         .iter()
@@ -54,6 +51,14 @@ fn a_thousand_seeds_keep_every_invariant() {
         })
         .collect();
     assert!(failing.is_empty(), "{} failing seeds:\n{}", failing.len(), failing.join("\n"));
+}
+
+#[test]
+fn a_thousand_seeds_keep_every_invariant() {
+    // On small maps: the large ones take seconds each in a debug build (two follow below; a
+    // soak with `qfleet-scenario simulate` runs them all).
+    let summary = sim::run_seeds_with(0, 1000, sim::Coverage::SMALL_MAPS);
+    assert_no_failing_seeds(&summary);
     assert_eq!(summary.violations, 0);
     assert_eq!(summary.seeds, 1000);
     // Regions were on for most seeds, off for some, and states went on region keys.
@@ -188,25 +193,29 @@ fn the_settle_bound_grows_with_the_longest_route() {
 }
 
 /// Open findings among the first lifelong seeds (see `sim::lifelong`), not fixed yet; each
-/// replays with `qfleet-scenario simulate --first SEED --seeds 1`.
-/// - An errand handed out of id order is lost: the errand book hands a deferred errand (its
-///   cell was another robot's goal) or a returned one to a robot that has done a higher id; the
-///   book takes the robot's `errand_done >= id` for "taken and done", and the agent refuses it
-///   as stale (`id <= errand_done`, its guard against doing an errand twice), so nobody ever
-///   does it ("never taken"): 26, 149, 194, 217, 286, 385, 545, 633, 721, 834, 900, 903, 964,
-///   987, 1073, 1087, 1151, 1160, 1269, 1315, 1773, 1822, 1831, 1959, 1982, 2002, 2042, 2081, 2105, 2199. A fix keeps
-///   a robot's done ids monotonic (a deferred errand only to a robot below it) or has the agent
-///   remember the ids it did rather than the highest.
-/// - An errand taken and not done within the settle bound: 419, 434, 521, 533, 810, 1044,
-///   1347, 1915, 2171 (not studied yet: a stuck robot or a bound too short for the fleet).
+/// replays with `qfleet-scenario simulate --first SEED --seeds 1`. (Fixed since they were found:
+/// an errand handed out of id order to a robot that had done a higher one was never done, as
+/// both the errand book and the agent read "the last errand done" as "every lower one done";
+/// and errands an outranked coordinator sent that nobody took now count as dropped, as a
+/// stopped coordinator's do.)
+/// - An errand taken and not done within the run: 900, 419, 434, 521, 533, 810, 1044, 1347,
+///   1915, 427, 634, 2171. In 521 the robot on it crashed while a second coordinator ran, which
+///   had never heard of the errand; when its agent restarted, the coordinator that had handed
+///   it out had since seen the robot on the second one's errands and no longer resent it.
 /// - An errand done twice: 824 (by two robots), 902 (by one robot, twice).
-/// - Old epoch with a second coordinator and an agent crash (the classic open finding, see
-///   `OPEN`): 285, 427, 574, 624, 634, 1094, 1501.
-const OPEN_LIFELONG: [u64; 48] = [
-    26, 149, 194, 217, 286, 385, 545, 633, 721, 834, 900, 903, 964, 987, 1073, 1087, 1151, 1160, 1269, 1315,
-    1773, 1822, 1831, 1959, 1982, 2002, 419, 434, 521, 533, 810, 1044, 1347, 1915, 824, 902, 285, 427, 574,
-    624, 634, 1094, 1501, 2042, 2081, 2105, 2171, 2199,
-];
+const OPEN_LIFELONG: [u64; 14] = [900, 419, 434, 521, 533, 810, 1044, 1347, 1915, 427, 634, 2171, 824, 902];
+
+#[test]
+#[ignore = "open lifelong findings"]
+fn open_lifelong_findings_keep_every_invariant() {
+    let failing: Vec<String> = OPEN_LIFELONG
+        .iter()
+        .map(|&seed| sim::run_seed_with(seed, sim::Coverage::SMALL_MAPS_LIFELONG))
+        .filter(|o| !o.ok())
+        .map(|o| format!("seed {}: {:?}", o.seed, o.violations.first()))
+        .collect();
+    assert!(failing.is_empty(), "{} failing:\n{}", failing.len(), failing.join("\n"));
+}
 
 #[test]
 fn five_hundred_lifelong_seeds_keep_every_invariant() {
@@ -214,15 +223,7 @@ fn five_hundred_lifelong_seeds_keep_every_invariant() {
     // errand done twice or held by two robots at once, every errand handed out before the last
     // fault done, and the safety invariants of every seed.
     let summary = sim::run_lifelong_seeds(0, 500, &OPEN_LIFELONG, 2);
-    let failing: Vec<String> = summary
-        .failing
-        .iter()
-        .map(|o| {
-            let first = &o.violations[0];
-            format!("seed {}: tick {}: {}: {}", o.seed, first.tick, first.kind, first.message)
-        })
-        .collect();
-    assert!(failing.is_empty(), "{} failing seeds:\n{}", failing.len(), failing.join("\n"));
+    assert_no_failing_seeds(&summary);
     assert_eq!((summary.lifelong_seeds, summary.seeds), (500, 500));
     assert_eq!(summary.faults.get("lifelong"), Some(&500));
     // The fleets did errands, many a seed, under faults.

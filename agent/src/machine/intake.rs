@@ -221,7 +221,7 @@ impl Agent {
     /// A lifelong fleet's errand, trusted as a plan is (a coordinator with a live token, an
     /// epoch the agent takes). Taken only while following the coordinator (in fallback the
     /// robot finishes the errand it has; the coordinator sends again every tick), with no
-    /// errand open, and newer than the last one done: an errand is never done twice. Its cell
+    /// errand open, and not one of the last it did: an errand is never done twice. Its cell
     /// becomes the robot's goal.
     pub(super) fn on_errand(&mut self, now: Duration, msg: ErrandMsg, source: Option<String>) {
         if !self.watch.trusted(&msg.coordinator, source.as_deref()) {
@@ -246,7 +246,7 @@ impl Agent {
             });
             return;
         }
-        let stale = self.errand_done.is_some_and(|d| msg.errand <= d);
+        let stale = self.errands_done.contains(&msg.errand);
         if self.errand.is_some() || stale || self.in_fallback {
             self.stats.errands_ignored += 1;
             return;

@@ -107,12 +107,17 @@ use qfleet_common::wire::{
     ErrandMsg, FleetStatesMsg, HeartbeatMsg, IntentMsg, Mode, PlanMsg, StateMsg, WIRE_VERSION, to_wire_pos,
 };
 use qfleet_net::regions::{Region, RegionGrid};
+use std::collections::VecDeque;
 use std::sync::Arc;
 use std::time::Duration;
 
 /// Ticks without a word from any peer or coordinator after which a robot counts itself cut off
 /// and stops moving: its peers may by then take it for stopped where they saw it last.
 pub const ISOLATION_TICKS: u64 = 2;
+
+/// Errands done whose ids an agent keeps, so a late or repeated send of one is never taken
+/// again: the coordinator resends an errand only until the robot's state names it, a few ticks.
+pub const REMEMBERED_ERRANDS: usize = 64;
 
 /// Fixed settings of one agent.
 #[derive(Clone, Debug)]
@@ -259,6 +264,10 @@ pub struct Agent {
     /// last one it finished.
     errand: Option<u64>,
     errand_done: Option<u64>,
+    /// The ids of the last [`REMEMBERED_ERRANDS`] errands done, never taken again: ids do not
+    /// rise for a robot (an errand held back for a busy cell goes out after higher ones), so
+    /// the last one done does not tell a done errand from a new one.
+    errands_done: VecDeque<u64>,
     /// The coordinator's window plans, and the one the robot moves by.
     plans: Plans,
     peers: Peers,
@@ -309,6 +318,7 @@ impl Agent {
             last_at_goal: 0,
             errand: None,
             errand_done: None,
+            errands_done: VecDeque::new(),
             peers,
             last_relay: None,
             last_heard: None,
@@ -617,6 +627,10 @@ impl Agent {
             self.last_at_goal = tick;
             if let Some(done) = self.errand.take() {
                 self.errand_done = Some(done);
+                if self.errands_done.len() == REMEMBERED_ERRANDS {
+                    self.errands_done.pop_front();
+                }
+                self.errands_done.push_back(done);
                 self.stats.errands_done += 1;
                 self.log(Level::Debug, format!("tick {tick}: errand {done} done at {}", self.pos));
             }

@@ -246,6 +246,19 @@ mod intake {
         assert_eq!((a.stats().errands_taken, a.stats().errands_done), (2, 1));
     }
 
+    /// Ids do not rise for a robot: an errand below the last one done, never done, is taken.
+    #[test]
+    fn an_errand_below_the_last_done_is_taken_unless_it_was_done() {
+        let mut a = led_for(3);
+        a.step(at(3, 10), errand(7, [2, 2], "c"));
+        a.step(at(4, 1), heartbeat(4));
+        assert_eq!(a.stats().errands_done, 1, "errand 7 done on the robot's own cell");
+        a.step(at(4, 10), errand(7, [2, 2], "c"));
+        assert_eq!((a.errand, a.stats().errands_ignored), (None, 1), "done: never again");
+        a.step(at(4, 20), errand(3, [2, 3], "c"));
+        assert_eq!((a.errand, a.settings().goal), (Some(3), Pos::new(2, 3)));
+    }
+
     /// 20 000 garbage payloads and forged heartbeats over 30 s, 660 a tick, while the agent
     /// follows its coordinator: every one is counted, a handful of log lines say so, and the
     /// robot stays with the coordinator.

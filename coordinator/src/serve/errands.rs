@@ -93,7 +93,7 @@ impl Errands {
         let before = self.robots.insert(state.robot, known);
         if let Some(Known { on: Some(k), cell, .. }) = before
             && known.on.is_none()
-            && known.done.is_none_or(|d| d < k)
+            && known.done != Some(k)
             && !self.sent.contains_key(&state.robot)
         {
             // Its agent restarted and forgot the errand it was on: the same errand again.
@@ -106,8 +106,11 @@ impl Errands {
         }
         let Some(sent) = self.sent.get(&state.robot).copied() else { return };
         let id = sent.errand.id;
-        if known.on == Some(id) || known.done.is_some_and(|d| d >= id) {
-            // Taken (and maybe finished already).
+        if known.on == Some(id) || known.done == Some(id) {
+            // Taken (and maybe finished already). Ids do not rise for a robot: a returned or
+            // deferred errand goes out after higher ones, so a higher id done says nothing
+            // about this one (the robot names the errand it is on, then the one it did last,
+            // until it takes its next one, which only this book sends it).
             self.sent.remove(&state.robot);
         } else if known.on.is_some() {
             // The robot is on another errand: ours was never taken; it goes back.
@@ -255,6 +258,29 @@ mod tests {
         // robot 0 is done at (5,0): errand 1 is its own cell now, so it may have it
         book.observe(&StateMsg { goal: [5, 0], ..state(0, None, Some(0)) });
         assert_eq!(ids(&book.due(3, &[0, 1], false)), vec![(0, 1)]);
+    }
+
+    /// A deferred errand goes to a robot after higher ids: the robot's last errand done being
+    /// higher does not count it as taken; only a state naming it does.
+    #[test]
+    fn an_errand_below_the_robots_last_done_is_taken_only_when_named() {
+        let cells = vec![Pos::new(5, 0), Pos::new(5, 0), Pos::new(6, 0)];
+        let mut book = Errands::new(TaskStream::from_cells(cells, "list"));
+        book.observe(&state(0, None, None));
+        book.observe(&state(1, None, None));
+        assert!(book.learn(&[0, 1], false));
+        assert_eq!(ids(&book.due(1, &[0, 1], false)), vec![(0, 0), (1, 2)], "errand 1 waits");
+        book.observe(&StateMsg { goal: [5, 0], ..state(0, Some(0), None) });
+        book.observe(&StateMsg { goal: [6, 0], ..state(1, Some(2), None) });
+        // robot 0 leaves (5,0) for good, robot 1 finished errand 2: errand 1 goes to robot 1
+        book.observe(&StateMsg { goal: [9, 9], ..state(0, Some(0), None) });
+        book.observe(&StateMsg { goal: [6, 0], ..state(1, None, Some(2)) });
+        assert_eq!(ids(&book.due(2, &[1], false)), vec![(1, 1)]);
+        book.observe(&StateMsg { goal: [6, 0], ..state(1, None, Some(2)) });
+        assert_eq!(ids(&book.due(3, &[1], true)), vec![(1, 1)], "not taken yet: sent again");
+        book.observe(&StateMsg { goal: [5, 0], ..state(1, Some(1), Some(2)) });
+        assert!(book.due(4, &[1], true).is_empty(), "named: taken");
+        assert_eq!(book.held(), Vec::<u64>::new());
     }
 
     #[test]
