@@ -1018,6 +1018,9 @@ impl World {
                 };
                 let now = self.now;
                 let local = self.coordinator_now(k);
+                if self.trace && !matches!(input, coord::Input::Wake | coord::Input::Planned(_)) {
+                    eprintln!("{:>6} c{k} <- {input:?}", (now - T0).as_millis());
+                }
                 let Some(m) = self.coordinators[k].machine.as_mut() else { return };
                 let outputs = m.step(local, input);
                 let wake = self.clocks.coordinator(k).true_time(T0, m.next_wake(local));

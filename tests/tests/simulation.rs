@@ -128,7 +128,10 @@ fn a_scripted_restart_keeps_every_invariant_on_200_networks() {
 ///   25599; on small maps (all with a second coordinator) 4086, 19392. In 4086 robot 4 is cut
 ///   off and healed while the first coordinator is frozen and the second runs; the first, on
 ///   resuming, logs robot 4's agent as gone, and 400 ticks on still plans it (and robots 1 and
-///   3 beside it) to wait where it stands, window after window: not traced further.
+///   3 beside it) to wait where it stands, window after window. Traced with the coordinator's
+///   inputs: on resuming it reads the partition's token loss from its backlog, asks for robot
+///   4's tokens and gets it back at once, and takes its states from then on; the robots still
+///   wait, so the trust rules are not the cause; the windows are (not traced further).
 const OPEN: [u64; 9] = [1299, 10799, 13699, 18299, 18499, 18899, 25599, 4086, 19392];
 
 #[test]
