@@ -205,12 +205,10 @@ fn the_settle_bound_grows_with_the_longest_route() {
 ///   1915, 427, 634, 2171. In 521 the robot on it crashed while a second coordinator ran, which
 ///   had never heard of the errand; when its agent restarted, the coordinator that had handed
 ///   it out had since seen the robot on the second one's errands and no longer resent it.
-/// - An errand done twice: 824 (by two robots), 902 (by one robot, twice). In 902 the robot
-///   finished errand 7 while cut off, so its state saying so never came through; its agent then
-///   crashed and restarted, forgetting it, and the coordinator, which had last seen the robot on
-///   errand 7, sent it again. The agent would have to keep the errands it did on disk, as it
-///   keeps its epoch floor (`--epoch-file`).
-const OPEN_LIFELONG: [u64; 14] = [900, 419, 434, 521, 533, 810, 1044, 1347, 1915, 427, 634, 2171, 824, 902];
+/// - An errand done twice: 824 (by two robots). (902, an errand done by a robot while cut off
+///   and then forgotten by its agent's crash, which the coordinator sent it again, is fixed: a
+///   restarted robot standing on its errand's cell had finished it.)
+const OPEN_LIFELONG: [u64; 13] = [900, 419, 434, 521, 533, 810, 1044, 1347, 1915, 427, 634, 2171, 824];
 
 #[test]
 #[ignore = "open lifelong findings"]

@@ -9,7 +9,7 @@
 //! `errand_done`), so it never hands out an id that a robot took from an earlier coordinator.
 //! An errand sent and never taken (its robot turned out to be on another one) goes back to the
 //! front of the queue under its own id; one a robot's agent dropped undone (it restarted and
-//! forgot it) is sent to that robot again. An id an earlier coordinator sent and no robot took,
+//! forgot it, away from the errand's cell) is sent to that robot again. An id an earlier coordinator sent and no robot took,
 //! below one that a robot did take, cannot be known here and is skipped; the run's checker
 //! counts such ids.
 //!
@@ -94,9 +94,13 @@ impl Errands {
         if let Some(Known { on: Some(k), cell, .. }) = before
             && known.on.is_none()
             && known.done != Some(k)
+            && from_wire_pos(state.pos) != cell
             && !self.sent.contains_key(&state.robot)
         {
-            // Its agent restarted and forgot the errand it was on: the same errand again.
+            // Its agent restarted and forgot the errand it was on: the same errand again. Not
+            // when the robot stands on the errand's cell: it finished it there (an agent
+            // finishes an errand on the first tick it stands on its cell), and the state that
+            // said so was lost with the process (killed just after, or cut off until then).
             self.resumed += 1;
             self.sent.insert(state.robot, Sent { errand: Errand { id: k, cell }, tick: state.tick });
         }
@@ -281,6 +285,25 @@ mod tests {
         book.observe(&StateMsg { goal: [5, 0], ..state(1, Some(1), Some(2)) });
         assert!(book.due(4, &[1], true).is_empty(), "named: taken");
         assert_eq!(book.held(), Vec::<u64>::new());
+    }
+
+    /// A restarted agent names no errand: the errand it was on goes to it again, unless the
+    /// robot stands on that errand's cell (it finished it there; the state saying so was lost).
+    #[test]
+    fn a_restarted_agent_gets_its_errand_again_unless_it_stands_on_its_cell() {
+        let cells = vec![Pos::new(5, 0), Pos::new(6, 0), Pos::new(7, 0)];
+        let mut book = Errands::new(TaskStream::from_cells(cells, "list"));
+        book.observe(&state(0, None, None));
+        book.observe(&state(1, None, None));
+        assert!(book.learn(&[0, 1], false));
+        assert_eq!(ids(&book.due(1, &[0, 1], false)), vec![(0, 0), (1, 1)]);
+        book.observe(&StateMsg { goal: [5, 0], ..state(0, Some(0), None) });
+        book.observe(&StateMsg { goal: [6, 0], ..state(1, Some(1), None) });
+        // Both agents restart: robot 0 off its errand's cell, robot 1 on it.
+        book.observe(&state(0, None, None));
+        book.observe(&StateMsg { pos: [6, 0], goal: [6, 0], ..state(1, None, None) });
+        assert_eq!(book.resumed, 1);
+        assert_eq!(ids(&book.due(2, &[0, 1], true)), vec![(0, 0), (1, 2)], "robot 1 goes on to the next");
     }
 
     #[test]
