@@ -376,8 +376,6 @@ impl Agent {
         self.out.push(Output::Log { level, message });
     }
 
-    /// A message of `kind` was dropped (and counted by the caller): its line goes out only if
-    /// that kind's interval allows ([`DropLog`]), so a flood costs counters, not logs.
     /// A message of `owner` named a session holding no token known here: ask the network for
     /// its tokens, if it is due ([`TokenAsks`]).
     fn ask_tokens(&mut self, owner: TokenOwner, now: Duration) {
@@ -394,6 +392,8 @@ impl Agent {
         }
     }
 
+    /// A message of `kind` was dropped (and counted by the caller): its line goes out only if
+    /// that kind's interval allows ([`DropLog`]), so a flood costs counters, not logs.
     fn log_drop(&mut self, level: Level, kind: &'static str, detail: impl FnOnce() -> String) {
         if let Some((level, message)) = self.drops.note(self.now, level, kind, detail) {
             self.log(level, message);
