@@ -260,13 +260,12 @@ pub struct Agent {
     local: LocalIntent,
     /// The last tick the robot stood on its goal (0 if it never did): it has been away since.
     last_at_goal: u64,
-    /// A lifelong fleet: the errand the robot is on (its goal is the errand's cell), and the
-    /// last one it finished.
+    /// A lifelong fleet: the errand the robot is on (its goal is the errand's cell).
     errand: Option<u64>,
-    errand_done: Option<u64>,
-    /// The ids of the last [`REMEMBERED_ERRANDS`] errands done, never taken again: ids do not
-    /// rise for a robot (an errand held back for a busy cell goes out after higher ones), so
-    /// the last one done does not tell a done errand from a new one.
+    /// The ids of the last [`REMEMBERED_ERRANDS`] errands done, the latest last (its state's
+    /// `errand_done`), never taken again: ids do not rise for a robot (an errand held back for
+    /// a busy cell goes out after higher ones), so the last one done does not tell a done
+    /// errand from a new one.
     errands_done: VecDeque<u64>,
     /// The coordinator's window plans, and the one the robot moves by.
     plans: Plans,
@@ -317,7 +316,6 @@ impl Agent {
             plans: Plans::default(),
             last_at_goal: 0,
             errand: None,
-            errand_done: None,
             errands_done: VecDeque::new(),
             peers,
             last_relay: None,
@@ -584,7 +582,7 @@ impl Agent {
             agent: self.settings.zid.clone(),
             intent_start,
             errand: self.errand,
-            errand_done: self.errand_done,
+            errand_done: self.errands_done.back().copied(),
         };
         self.published_mode = Some(mode);
         self.stats.messages_sent += 1;
@@ -626,7 +624,6 @@ impl Agent {
         if self.pos == self.settings.goal {
             self.last_at_goal = tick;
             if let Some(done) = self.errand.take() {
-                self.errand_done = Some(done);
                 if self.errands_done.len() == REMEMBERED_ERRANDS {
                     self.errands_done.pop_front();
                 }
