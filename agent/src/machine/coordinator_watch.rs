@@ -76,11 +76,7 @@ impl CoordinatorWatch {
     /// revived if it outlived the loss (the revival rule,
     /// [`qfleet_common::protocol::Liveness::outlived_by`]); whether it was.
     pub fn revive_if_outlived(&mut self, zid: &str, tick: u64, source: Option<&str>) -> bool {
-        let outlived = source.is_none_or(|s| s == zid) && self.tokens.outlived_by(zid, tick);
-        if outlived {
-            self.tokens.revive(zid);
-        }
-        outlived
+        source.is_none_or(|s| s == zid) && self.tokens.revive_if_outlived(zid, tick)
     }
 
     /// A heartbeat, plan or errand naming session `named` (sent from `source`, where the

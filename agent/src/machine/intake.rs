@@ -68,17 +68,9 @@ impl Agent {
     }
 
     pub(super) fn on_heartbeat(&mut self, now: Duration, hb: HeartbeatMsg, source: Option<String>) {
-        let outlived = !self.watch.trusted(&hb.coordinator, source.as_deref())
-            && !self.sync.is_from_the_future(now, hb.tick)
-            && self.watch.revive_if_outlived(&hb.coordinator, hb.tick, source.as_deref());
-        if outlived {
-            let zid = &hb.coordinator;
-            self.log(
-                Level::Info,
-                format!("coordinator {zid} is back: its heartbeats go on past its token's loss"),
-            );
-        }
-        if !self.watch.trusted(&hb.coordinator, source.as_deref()) {
+        if !self.watch.trusted(&hb.coordinator, source.as_deref())
+            && !self.revive_coordinator(now, &hb, source.as_deref())
+        {
             self.stats.untrusted_dropped += 1;
             self.ask_tokens(TokenOwner::Coordinator, now);
             self.log_drop(Level::Debug, "untrusted heartbeats", || {
@@ -157,6 +149,21 @@ impl Agent {
         self.watch.take_epoch(epoch, coordinator);
         self.plans.new_epoch(epoch);
         self.out.push(Output::EpochTaken(epoch));
+    }
+
+    /// A heartbeat of a coordinator taken for gone revives it if it outlived its token's loss
+    /// (the revival rule, [`qfleet_common::protocol::Liveness::outlived_by`]); whether it did.
+    fn revive_coordinator(&mut self, now: Duration, hb: &HeartbeatMsg, source: Option<&str>) -> bool {
+        let revived = !self.sync.is_from_the_future(now, hb.tick)
+            && self.watch.revive_if_outlived(&hb.coordinator, hb.tick, source);
+        if revived {
+            let zid = &hb.coordinator;
+            self.log(
+                Level::Info,
+                format!("coordinator {zid} is back: its heartbeats go on past its token's loss"),
+            );
+        }
+        revived
     }
 
     /// The coordinator's word of tick `tick`, read late, moves its last heartbeat up to the start
@@ -346,11 +353,10 @@ impl Agent {
         let Some(peer) = self.peers.get_mut(s.robot) else { return };
         if from_the_future
             || source.is_some_and(|src| src != s.agent)
-            || !peer.live.outlived_by(&s.agent, s.tick)
+            || !peer.live.revive_if_outlived(&s.agent, s.tick)
         {
             return;
         }
-        peer.live.revive(&s.agent);
         let robot = s.robot;
         self.log(
             Level::Info,

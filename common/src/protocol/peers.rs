@@ -97,6 +97,16 @@ impl Liveness {
             && self.lost_tick.is_some_and(|lost| tick > lost + 1)
     }
 
+    /// Revive the member as session `zid` if a message of that session from tick `tick`
+    /// outlived its loss ([`Liveness::outlived_by`]); whether it did.
+    pub fn revive_if_outlived(&mut self, zid: &str, tick: u64) -> bool {
+        let outlived = self.outlived_by(zid, tick);
+        if outlived {
+            self.revive(zid);
+        }
+        outlived
+    }
+
     /// The trust rule: a message naming session `named`, sent from `source` where the transport
     /// says, is this member's only when `named` holds a live token of it and is the sender.
     pub fn vouches_for(&self, named: &str, source: Option<&str>) -> bool {
@@ -164,15 +174,9 @@ impl PeerBook {
         self.members.get(&id).is_some_and(|m| m.vouches_for(named, source))
     }
 
-    /// Revive robot `id` as session `zid` if a message of that session from tick `tick`
-    /// outlived its loss ([`Liveness::outlived_by`]); whether it did.
+    /// [`Liveness::revive_if_outlived`] for robot `id`.
     pub fn revive_if_outlived(&mut self, id: u32, zid: &str, tick: u64) -> bool {
-        let Some(member) = self.members.get_mut(&id) else { return false };
-        let outlived = member.outlived_by(zid, tick);
-        if outlived {
-            member.revive(zid);
-        }
-        outlived
+        self.members.get_mut(&id).is_some_and(|m| m.revive_if_outlived(zid, tick))
     }
 
     /// At least one token of robot `id` is up.
