@@ -9,9 +9,9 @@
 //! `errand_done`), so it never hands out an id that a robot took from an earlier coordinator.
 //! An errand sent and never taken (its robot turned out to be on another one) goes back to the
 //! front of the queue under its own id; one a robot's agent dropped undone (it restarted and
-//! forgot it, away from the errand's cell) is sent to that robot again. An id an earlier coordinator sent and no robot took,
-//! below one that a robot did take, cannot be known here and is skipped; the run's checker
-//! counts such ids.
+//! forgot it, away from the errand's cell) is sent to that robot again. An id an earlier
+//! coordinator sent and no robot took, below one that a robot did take, cannot be known here
+//! and is skipped; the run's checker counts such ids.
 //!
 //! No two robots are sent to one cell at once: an errand whose cell is another robot's goal
 //! (its open errand's cell, or where it waits for its next one) or the cell of an errand in
@@ -240,15 +240,21 @@ mod tests {
         out.iter().map(|(r, s)| (*r, s.errand.id)).collect()
     }
 
+    /// A book of the errands on `cells`, robots 0 and 1 heard with none: ready to hand out.
+    fn ready_book(cells: Vec<Pos>) -> Errands {
+        let mut book = Errands::new(TaskStream::from_cells(cells, "list"));
+        book.observe(&state(0, None, None));
+        book.observe(&state(1, None, None));
+        assert!(book.learn(&[0, 1], false));
+        book
+    }
+
     /// An errand on a cell another robot is bound for waits, under its id, until that robot
     /// has left for its next errand; the stream's next one goes out meanwhile.
     #[test]
     fn no_two_robots_are_sent_to_one_cell() {
         let cells = vec![Pos::new(5, 0), Pos::new(5, 0), Pos::new(6, 0), Pos::new(7, 0)];
-        let mut book = Errands::new(TaskStream::from_cells(cells, "list"));
-        book.observe(&state(0, None, None));
-        book.observe(&state(1, None, None));
-        assert!(book.learn(&[0, 1], false));
+        let mut book = ready_book(cells);
         let first = book.due(1, &[0, 1], false);
         assert_eq!(ids(&first), vec![(0, 0), (1, 2)], "errand 1 shares errand 0's cell");
         assert_eq!(book.deferred, 1);
@@ -269,10 +275,7 @@ mod tests {
     #[test]
     fn an_errand_below_the_robots_last_done_is_taken_only_when_named() {
         let cells = vec![Pos::new(5, 0), Pos::new(5, 0), Pos::new(6, 0)];
-        let mut book = Errands::new(TaskStream::from_cells(cells, "list"));
-        book.observe(&state(0, None, None));
-        book.observe(&state(1, None, None));
-        assert!(book.learn(&[0, 1], false));
+        let mut book = ready_book(cells);
         assert_eq!(ids(&book.due(1, &[0, 1], false)), vec![(0, 0), (1, 2)], "errand 1 waits");
         book.observe(&StateMsg { goal: [5, 0], ..state(0, Some(0), None) });
         book.observe(&StateMsg { goal: [6, 0], ..state(1, Some(2), None) });
@@ -292,10 +295,7 @@ mod tests {
     #[test]
     fn a_restarted_agent_gets_its_errand_again_unless_it_stands_on_its_cell() {
         let cells = vec![Pos::new(5, 0), Pos::new(6, 0), Pos::new(7, 0)];
-        let mut book = Errands::new(TaskStream::from_cells(cells, "list"));
-        book.observe(&state(0, None, None));
-        book.observe(&state(1, None, None));
-        assert!(book.learn(&[0, 1], false));
+        let mut book = ready_book(cells);
         assert_eq!(ids(&book.due(1, &[0, 1], false)), vec![(0, 0), (1, 1)]);
         book.observe(&StateMsg { goal: [5, 0], ..state(0, Some(0), None) });
         book.observe(&StateMsg { goal: [6, 0], ..state(1, Some(1), None) });

@@ -502,6 +502,7 @@ mod intake {
         // Besides the drops' lines (2 kinds, one at once and one per 10 s), the fleet's own.
         assert!(lines <= 2 * 5 + 10, "{lines} log lines");
     }
+
     /// A robot's token went while it lived on (its link's lease ran out while the
     /// coordinator was frozen, and the put that re-announced it was never processed): its
     /// states of the same session from two ticks past the loss revive it.
