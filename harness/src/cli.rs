@@ -430,38 +430,6 @@ fn parse_robot_ids(text: &str) -> Result<Vec<u32>, String> {
     Ok(ids.into_iter().collect())
 }
 
-/// Run `run` for seeds `first..first + count` on `threads` threads, in seed order (the
-/// outcomes do not depend on the thread count). Stops early when interrupted.
-fn run_seeds_on_threads(
-    first: u64,
-    count: u64,
-    threads: usize,
-    run: impl Fn(u64) -> qfleet_sim::SimOutcome + Sync,
-) -> Vec<qfleet_sim::SimOutcome> {
-    let next = std::sync::atomic::AtomicU64::new(first);
-    let end = first.saturating_add(count);
-    let results = std::sync::Mutex::new(Vec::new());
-    std::thread::scope(|scope| {
-        for _ in 0..threads {
-            scope.spawn(|| {
-                loop {
-                    let seed = next.fetch_add(1, Ordering::Relaxed);
-                    if seed >= end || INTERRUPTED.load(Ordering::Relaxed) {
-                        break;
-                    }
-                    let mut outcome = run(seed);
-                    // The summary needs no trajectories; a long soak would hold them all.
-                    outcome.trajectories = Vec::new();
-                    results.lock().unwrap_or_else(|p| p.into_inner()).push(outcome);
-                }
-            });
-        }
-    });
-    let mut outcomes = results.into_inner().unwrap_or_else(|p| p.into_inner());
-    outcomes.sort_by_key(|o| o.seed);
-    outcomes
-}
-
 /// Simulate seeds on a few threads; every failing seed is printed with its violations, and the
 /// last line is the JSON summary.
 fn simulate_cmd(args: SimulateArgs) -> Result<ExitCode, String> {
@@ -521,6 +489,8 @@ fn simulate_cmd(args: SimulateArgs) -> Result<ExitCode, String> {
     }
     let threads =
         args.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
+    let seeds: Vec<u64> = (args.first..args.first.saturating_add(args.seeds)).collect();
+    let interrupted = || INTERRUPTED.load(Ordering::Relaxed);
     let (outcomes, replay) = match &args.scenario {
         Some(path) => {
             let sc = qfleet_common::scenario::Scenario::load(path).map_err(|e| e.to_string())?;
@@ -533,9 +503,9 @@ fn simulate_cmd(args: SimulateArgs) -> Result<ExitCode, String> {
                     ..sim::SimOutcome::default()
                 })
             };
-            (run_seeds_on_threads(args.first, args.seeds, threads, run), format!("{} ", path.display()))
+            (sim::run_seeds_on_threads(&seeds, threads, interrupted, run), format!("{} ", path.display()))
         }
-        None => (run_seeds_on_threads(args.first, args.seeds, threads, sim::run_seed), String::new()),
+        None => (sim::run_seeds_on_threads(&seeds, threads, interrupted, sim::run_seed), String::new()),
     };
     let mut summary = sim::Summary::default();
     for o in outcomes {

@@ -1750,6 +1750,36 @@ pub fn run_seeds_with(first: u64, count: u64, coverage: Coverage) -> Summary {
     summary
 }
 
+/// Run `run` for each of `seeds` on `threads` threads (at least one), the outcomes in seed
+/// order whatever the thread count, without their trajectories (a summary needs none, and a
+/// long soak would hold them all). No seed is started once `stop` says so.
+pub fn run_seeds_on_threads(
+    seeds: &[u64],
+    threads: usize,
+    stop: impl Fn() -> bool + Sync,
+    run: impl Fn(u64) -> SimOutcome + Sync,
+) -> Vec<SimOutcome> {
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let results = std::sync::Mutex::new(Vec::new());
+    std::thread::scope(|scope| {
+        for _ in 0..threads.max(1) {
+            scope.spawn(|| {
+                while let Some(&seed) = seeds.get(next.fetch_add(1, std::sync::atomic::Ordering::Relaxed)) {
+                    if stop() {
+                        break;
+                    }
+                    let mut outcome = run(seed);
+                    outcome.trajectories = Vec::new();
+                    results.lock().unwrap_or_else(|p| p.into_inner()).push(outcome);
+                }
+            });
+        }
+    });
+    let mut outcomes = results.into_inner().unwrap_or_else(|p| p.into_inner());
+    outcomes.sort_by_key(|o| o.seed);
+    outcomes
+}
+
 /// Run the first `count` lifelong seeds from `first` on (small maps, every other coverage on)
 /// on `threads` threads; the seeds in `skip` (open findings) are passed over and not counted.
 /// The summary does not depend on the thread count.
@@ -1758,27 +1788,8 @@ pub fn run_lifelong_seeds(first: u64, count: u64, skip: &[u64], threads: usize) 
         .filter(|&s| !skip.contains(&s) && World::with(s, Coverage::SMALL_MAPS_LIFELONG).lifelong.is_some())
         .take(count as usize)
         .collect();
-    let threads = threads.max(1);
-    let mut outcomes: Vec<SimOutcome> = std::thread::scope(|scope| {
-        let handles: Vec<_> = (0..threads)
-            .map(|t| {
-                let seeds = &seeds;
-                scope.spawn(move || {
-                    seeds
-                        .iter()
-                        .skip(t)
-                        .step_by(threads)
-                        .map(|&s| run_seed_with(s, Coverage::SMALL_MAPS_LIFELONG))
-                        .collect()
-                })
-            })
-            .collect();
-        handles
-            .into_iter()
-            .flat_map(|h| h.join().unwrap_or_else(|p| -> Vec<SimOutcome> { std::panic::resume_unwind(p) }))
-            .collect::<Vec<SimOutcome>>()
-    });
-    outcomes.sort_by_key(|o| o.seed);
+    let outcomes =
+        run_seeds_on_threads(&seeds, threads, || false, |s| run_seed_with(s, Coverage::SMALL_MAPS_LIFELONG));
     let mut summary = Summary::default();
     for o in outcomes {
         summary.add(o);
